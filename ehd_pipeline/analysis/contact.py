@@ -326,17 +326,6 @@ register_contact_method(ContactMethod(
 
 
 # ----------------------------------------------------------------------------- baseline deviation
-def _onset(z, threshold, consecutive):
-    """First index i with z[i:i+consecutive] all > threshold, or None."""
-    above = z > threshold
-    if consecutive > 1:
-        run = np.convolve(above.astype(int), np.ones(consecutive, int), mode="valid")
-        hits = np.flatnonzero(run == consecutive)
-    else:
-        hits = np.flatnonzero(above)
-    return int(hits[0]) if hits.size else None
-
-
 def _onset_from_max(z, imax, threshold, consecutive, direction):
     """Walking from ``imax`` towards the far field (``direction`` -1 or +1), the last point
     above ``threshold`` before ``consecutive`` points in a row are at or below it."""
