@@ -133,7 +133,8 @@ def conservation(res) -> Conservation:
     Fmax = float(np.max(np.abs(F))) or 1.0
     # force re-integrated from the saved stress
     # hat weights for p, the smooth-function rule for Pi (grid.smooth_weights), tails
-    F_re = p @ g.weights + R * h[:, -1] * p[:, -1]
+    rey = Reynolds(g, R, scene.fluid.slip_length, scene.fluid.slip)
+    F_re = p @ g.weights + R * rey.tail_length(h[:, -1]) * p[:, -1]
     if scene.surface_forces is not None:
         Pi = np.asarray(res.Pi)
         smooth = getattr(g, "smooth_weights", None)
@@ -149,7 +150,6 @@ def conservation(res) -> Conservation:
         excess = np.abs(F - k * (D - Z)) - 16 * _EPS * k * (np.abs(D) + np.abs(Z))
         spring = float(np.max(np.maximum(excess, 0.0))) / Fmax
     # volume balance with the integrator's BDF formula at each step
-    rey = Reynolds(g, R, scene.fluid.slip_length, scene.fluid.slip)
     # volume relative to the parabola, from D and w (h - r^2/2R would lose digits)
     D = np.asarray(res.D)
     w = np.asarray(res.w) if "w" in res.profiles else np.zeros_like(h)

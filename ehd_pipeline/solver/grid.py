@@ -10,11 +10,11 @@ rigid force error 2e-4 at N = 25, 1.4e-5 at N = 100, second order), the outer ra
 :math:`r_{max} = 12\sqrt{2 R D_{start}}` by default.
 
 Truncation: the Reynolds operator (:mod:`.lubrication`) matches the outer
-node to the rigid far-field solution :math:`p = 3\mu R\,(-\dot h)/h^2`
-through the Robin condition :math:`p + (R h/2r)\,\partial_r p = 0`, which is
-exact for the parabolic gap of a rigid wall, and the force adds the analytic
-tail :math:`2\pi R\,h(r_{max})\,p(r_{max})` beyond ``r_max``; so a moderate
-domain suffices. Measured on the colloid-probe case (R = 5 um, k = 1 N/m,
+node to the rigid far-field solution (no slip :math:`p = 3\mu R\,(-\dot h)/h^2`,
+with slip :math:`p = 6\mu R(-\dot h)\int_h^\infty ds/K(s)`) through a Robin
+condition, which is exact for the parabolic gap of a rigid wall at any slip
+length, and the force adds the analytic tail beyond ``r_max`` (no slip
+:math:`2\pi R\,h(r_{max})\,p(r_{max})`); so a moderate domain suffices. Measured on the colloid-probe case (R = 5 um, k = 1 N/m,
 1 mm/s, 400 -> 20 nm): doubling ``r_max`` from the default changes the final
 force by 8e-7 (E = 1 MPa) and 7e-5 (E = 0.1 MPa, a dimple with
 w0/h0 = 10), halving it by 8e-6 and 9e-5: below the default tolerance.

@@ -13,8 +13,29 @@ corrected by the exact curvature of the parabolic gap (so a rigid gap is
 evaluated exactly at the face; this lowers the error constant of the
 second-order scheme about tenfold), :math:`\Phi_{-1/2} = 0`
 on the axis and at the outer node the rigid far-field (Robin) flux
-:math:`\Phi_{out} = r_{max} K(h_N)\,\partial_r p`, :math:`\partial_r p = -2 r_{max} p_N/(R h_N)`
-(exact for :math:`p = 3\mu R V/h^2`, :math:`h = h_N + (r^2-r_{max}^2)/2R`).
+:math:`\Phi_{out} = r_{max} K(h_N)\,\partial_r p`.
+
+Far field (with slip): beyond ``r_max`` the wall is taken rigid, so
+:math:`\dot h = -V` is uniform and Reynolds integrates to
+:math:`r K(h)\,\partial_r p = -6\mu V r^2`, i.e. with :math:`r\,dr = R\,dh`
+
+.. math:: p(h) = 6\mu V R\,I(h),\qquad I(h) = \int_h^\infty \frac{ds}{K(s)},
+
+so :math:`\partial_r p = -r\,p/(R\,K\,I)` and
+:math:`\Phi_{out} = -(r_{max}^2/R)\,\gamma(h_N)\,p_N` with :math:`\gamma = 1/I`
+(:meth:`Reynolds.far_field`); the force beyond ``r_max`` is
+:math:`2\pi\int p\,r\,dr = 2\pi R\,\lambda(h_N)\,p_N`,
+:math:`\lambda = \int_{h_N}^\infty I\,dh / I(h_N)`. In closed form, with
+:math:`\phi(x) = (x - \ln(1+x))/x^2` and :math:`\psi(x) = \ln(1+x)/x - \phi(x)`:
+no slip :math:`I = 1/2h^2`, :math:`\int I = 1/2h` (:math:`\gamma = 2h^2`,
+:math:`\lambda = h`); slip on both walls (:math:`x = 6b/h`)
+:math:`I = \phi(x)/h^2`, :math:`\int I = \psi(x)/h`; slip on one wall
+(:math:`x = 4b/h`) :math:`I = (1/8 + 3\phi(x)/4)/h^2`,
+:math:`\int I = (1/8 + 3\psi(x)/4)/h`. Derivatives:
+:math:`\gamma' = \gamma^2/K`, :math:`\lambda' = \lambda\gamma/K - 1`. This is
+exact for the parabolic rigid gap at any slip length (a no-slip far field
+``p ~ 1/h^2`` under-estimates the force by 16 % at b = 100 um with slip on
+both walls, because the slip pressure decays only as 1/(b h) out to h ~ 6b).
 The sum over all nodes telescopes: :math:`\sum_i V_i \dot h_i = \Phi_{out}/12\mu`
 exactly (to round-off), i.e. the fluid volume :math:`2\pi\sum V_i h_i` changes only
 by the flow through ``r_max``.
@@ -27,7 +48,39 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["Reynolds"]
+__all__ = ["Reynolds", "slip_phi_psi"]
+
+
+_NSER = 24
+# phi(x) = sum_{n>=2} (-1)^n x^(n-2)/n ; psi(x) = sum_{k>=0} (-1)^k x^k/((k+1)(k+2))
+_PHI_C = np.array([(-1.0) ** n / n for n in range(2, 2 + _NSER)])
+_PSI_C = np.array([(-1.0) ** k / ((k + 1) * (k + 2)) for k in range(_NSER)])
+_SER_X = 0.05    # series below (truncation 0.05^24 ~ 6e-32), closed form above
+
+
+def _series(c, x):
+    acc = np.zeros_like(x)
+    for ck in c[::-1]:
+        acc = acc * x + ck
+    return acc
+
+
+def slip_phi_psi(x):
+    r""":math:`\phi(x) = (x - \ln(1+x))/x^2` and :math:`\psi(x) = \ln(1+x)/x - \phi(x)`
+    for ``x >= 0`` (arrays), without cancellation (series for small x).
+
+    ``phi(0) = psi(0) = 1/2``; ``phi ~ 1/x``, ``psi ~ (ln x - 1)/x`` for large x.
+    """
+    x = np.asarray(x, dtype=float)
+    small = x < _SER_X
+    xs = np.where(small, x, 1.0)
+    xl = np.where(small, 1.0, x)
+    l1 = np.log1p(xl)
+    phi_l = (xl - l1) / (xl * xl)
+    psi_l = l1 / xl - phi_l
+    phi = np.where(small, _series(_PHI_C, xs), phi_l)
+    psi = np.where(small, _series(_PSI_C, xs), psi_l)
+    return phi, psi
 
 
 class Reynolds:
@@ -72,6 +125,29 @@ class Reynolds:
         """Gap at the inner faces [m] (mean corrected by the parabolic curvature)."""
         return 0.5 * (h[1:] + h[:-1]) - self.face_shift
 
+    def far_field(self, h):
+        r"""Far-field functions at gaps ``h`` [m] (arrays; see the module docstring).
+
+        Returns ``(gamma, dgamma, lam, dlam)``: the outer conductance
+        :math:`\gamma = 1/I(h)` [m^2] (outer flux :math:`-(r_{max}^2/R)\gamma p_N`),
+        its derivative [m], the tail length :math:`\lambda` [m] (force beyond
+        ``r_max``: :math:`2\pi R\lambda p_N`) and its derivative (dimensionless).
+        """
+        h = np.asarray(h, dtype=float)
+        b = self.b
+        if b == 0.0:
+            return 2.0 * h * h, 4.0 * h, h, np.ones_like(h)
+        K, _ = self.mobility(h)
+        if self.slip == "both":
+            phi, psi = slip_phi_psi(6.0 * b / h)
+            inv_h2I, J_h = phi, psi                 # h^2 I and h int I
+        else:
+            phi, psi = slip_phi_psi(4.0 * b / h)
+            inv_h2I, J_h = 0.125 + 0.75 * phi, 0.125 + 0.75 * psi
+        gamma = h * h / inv_h2I
+        lam = h * J_h / inv_h2I
+        return gamma, gamma * gamma / K, lam, lam * gamma / K - 1.0
+
     def fluxes(self, h, p):
         """Face fluxes: inner faces (N-1,) and the outer flux [m^3 Pa / m ...].
 
@@ -80,14 +156,16 @@ class Reynolds:
         """
         Kf, _ = self.mobility(self.face_gap(h))
         inner = self.T * Kf * (p[1:] - p[:-1])
-        Km, _ = self.mobility(h[-1:])
-        outer = -2.0 * self.rmax ** 2 * Km[0] * p[-1] / (self.R * h[-1])
-        return inner, outer
+        return inner, self.fluxes_outer(h[-1], p[-1])
 
     def fluxes_outer(self, hN, pN):
         """The outer (Robin) flux alone, from the outer node's gap and pressure."""
-        Km, _ = self.mobility(np.array([hN], dtype=float))
-        return float(-2.0 * self.rmax ** 2 * Km[0] * pN / (self.R * hN))
+        gamma = self.far_field(float(hN))[0]
+        return float(-self.rmax ** 2 * gamma * pN / self.R)
+
+    def tail_length(self, hN):
+        """``lambda(h_N)`` [m]: the force beyond ``r_max`` is ``2 pi R lambda p_N``."""
+        return self.far_field(hN)[2]
 
     def apply(self, h, p):
         """``L(h) p`` = flux differences (N,) so that ``V dh/dt = L(h) p / (12 mu)``."""
@@ -104,7 +182,6 @@ class Reynolds:
         Returns ``(Lp, Lh)``, each a tuple ``(lower, diag, upper)`` of the
         sub-, main and super-diagonals (lengths N-1, N, N-1).
         """
-        K, dK = self.mobility(h)
         T = self.T
         Kf, dKf = self.mobility(self.face_gap(h))
         g = T * Kf                                        # face conductance
@@ -113,8 +190,9 @@ class Reynolds:
         dp_diag = np.zeros(n)
         dp_diag[:-1] -= g
         dp_diag[1:] -= g
-        beta = 2.0 * self.rmax ** 2 / self.R
-        dp_diag[-1] -= beta * K[-1] / h[-1]
+        gam, dgam, _, _ = self.far_field(float(h[-1]))
+        beta = self.rmax ** 2 / self.R
+        dp_diag[-1] -= beta * gam
         Lp = (g.copy(), dp_diag, g.copy())
         # d/dh: inner flux_f = T * 0.5 (K_i + K_{i+1}) (p_{i+1} - p_i)
         dpf = p[1:] - p[:-1]
@@ -128,8 +206,8 @@ class Reynolds:
         h_up += dfl_dhj
         h_diag[1:] -= dfl_dhj
         h_lo -= dfl_dhi
-        # outer flux: -beta K(h) p / h
-        h_diag[-1] += -beta * p[-1] * (dK[-1] / h[-1] - K[-1] / h[-1] ** 2)
+        # outer flux: -beta gamma(h) p
+        h_diag[-1] += -beta * p[-1] * dgam
         Lh = (h_lo, h_diag, h_up)
         return Lp, Lh
 

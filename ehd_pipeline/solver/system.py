@@ -20,11 +20,12 @@ Equations (residuals):
   :math:`V_i(\dot D + \dot w_i) - (L(h)p)_i/12\mu = 0`, with :math:`\dot D`
   the BDF formula of ``D`` (the drive ``Z(t)`` for a prescribed motion);
 - spring (only with a spring): :math:`D - Z(t) - F/k = 0`,
-  :math:`F = 2\pi\left[\sum_j W_j p_j + \sum_j W^s_j \Pi_j + R\,h_N p_N + R\,W_\Pi(h_N)\right]`
+  :math:`F = 2\pi\left[\sum_j W_j p_j + \sum_j W^s_j \Pi_j + R\,\lambda(h_N) p_N + R\,W_\Pi(h_N)\right]`
   (hat-function weights ``W`` for the pressure, smooth-function weights
   ``W^s`` for the disjoining pressure, plus the analytic tails beyond
   ``r_max`` of the rigid far-field pressure and of the disjoining pressure,
-  :math:`W_\Pi` the interaction energy per area).
+  :math:`W_\Pi` the interaction energy per area; :math:`\lambda = h_N` without slip,
+  the slip-aware tail length of :meth:`.lubrication.Reynolds.far_field` with it).
 
 The separation rate is the BDF formula of ``D`` also for a prescribed motion
 (exact for the piecewise-linear drives, and the same formula the volume check
@@ -106,7 +107,7 @@ class System:
         self.VcG = None if G is None else self.V @ self.cG
         self.cG_lastcol = None if G is None else np.ascontiguousarray(self.cG[:, -1])
         self.Vsum = float(self.V.sum())
-        self.beta = 2.0 * float(grid.r[-1]) ** 2 / self.R
+        self.beta = float(grid.r[-1]) ** 2 / self.R     # outer flux -beta gamma(h_N) p_N
         self.spring = scene.spring is not None
         self.k = scene.spring.stiffness if self.spring else None
         sf = scene.surface_forces
@@ -143,12 +144,12 @@ class System:
     def force(self, q, h, p, Pi=None):
         """F [N] from the total stress q (quadrature + analytic tails).
 
-        ``2 pi [W_hat . p + W_smooth . Pi + R h_N p_N + R W_Pi(h_N)]``: hat
+        ``2 pi [W_hat . p + W_smooth . Pi + R lambda(h_N) p_N + R W_Pi(h_N)]``: hat
         weights for the hydrodynamic pressure, the smooth-function rule for the
         disjoining pressure (see :class:`~.grid.Grid`).
         """
         R = self.R
-        F = self.Wq @ q + R * h[-1] * p[-1]
+        F = self.Wq @ q + R * self.rey.tail_length(h[-1]) * p[-1]
         if Pi is not None:
             F += self.dW @ Pi + R * float(self.W_fn(h[-1]))
         return 2.0 * math.pi * F
@@ -213,10 +214,8 @@ class System:
             vol += dv
             mag += abs(dv)
         hN = float(st.h[-1])
-        if self.rey.b == 0.0:            # the outer Robin flux of Reynolds.fluxes, inlined
-            out = -self.beta * hN * hN * float(st.p[-1]) / (12.0 * self.mu)
-        else:
-            out = self.rey.fluxes_outer(hN, st.p[-1]) / (12.0 * self.mu)
+        gam = self.rey.far_field(hN)[0]
+        out = -self.beta * gam * float(st.p[-1]) / (12.0 * self.mu)
         S = vol - out
         mag += abs(out)
         P = (st.D - st.Z - st.F / self.k) if self.spring else None
@@ -245,14 +244,9 @@ class System:
         for _ in range(max_iter):
             S, P, _ = self.balances(st, co)
             hN, pN = float(st.h[-1]), float(st.p[-1])
-            b = self.rey.b
-            if b == 0.0:
-                K, dK = hN ** 3, 3.0 * hN ** 2
-            else:
-                Ka, dKa = self.rey.mobility(np.array([hN]))
-                K, dK = float(Ka[0]), float(dKa[0])
-            dPhi_dh = -self.beta * pN * (dK / hN - K / hN ** 2)
-            dPhi_dp = -self.beta * K / hN
+            gam, dgam, lam, dlam = (float(v) for v in self.rey.far_field(hN))
+            dPhi_dh = -self.beta * pN * dgam
+            dPhi_dp = -self.beta * gam
             if self.deformable:
                 dh_dq = co.a * self.cG_lastcol                 # dh/dq_N
                 dhN_q = float(dh_dq[-1])
@@ -275,8 +269,8 @@ class System:
                 R = self.R
                 dpN_D = -dPiN
                 S_D = (co.alpha0 / co.dt) * self.Vsum - (dPhi_dh + dPhi_dp * dpN_D) / mu12
-                F_q = self.Wq[-1] + R * (pN * dhN_q + hN * dpN_q)
-                F_D = R * (pN + hN * dpN_D)
+                F_q = self.Wq[-1] + R * (pN * dlam * dhN_q + lam * dpN_q)
+                F_D = R * (pN * dlam + lam * dpN_D)
                 if dPi is not None:     # smooth-weight disjoining term and its tail
                     if dh_dq is not None:
                         F_q += float(self.dW @ (dPi * dh_dq))
@@ -351,11 +345,12 @@ class System:
             hm, pm = st.h[-1], st.p[-1]
             Pim = 0.0 if st.Pi is None else st.Pi[-1]
             dPim = 0.0 if dPi is None else dPi[-1]
-            dF_dhm = 2 * math.pi * R * (pm - hm * dPim - Pim)
+            _, _, lam, dlam = self.rey.far_field(float(hm))
+            dF_dhm = 2 * math.pi * R * (pm * dlam - lam * dPim - Pim)
             # dF/dh_j of the smooth-weight disjoining term
             dF_dh = 2 * math.pi * self.dW * dPi if dPi is not None else None
             dFdq = 2 * math.pi * self.Wq.copy()
-            dFdq[-1] += 2 * math.pi * R * hm
+            dFdq[-1] += 2 * math.pi * R * lam
             dFdD = dF_dhm
             if dF_dh is not None:
                 dFdD += dF_dh.sum()

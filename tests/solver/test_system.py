@@ -14,8 +14,9 @@ from ehd_pipeline.solver.system import StepCoefficients, System
 R = 5e-6
 
 
-def system_for(wall, spring=True, forces=True, slip=5e-9):
-    d = {"probe": {"radius": R}, "fluid": {"viscosity": 1e-3, "slip_length": slip},
+def system_for(wall, spring=True, forces=True, slip=5e-9, walls="both"):
+    d = {"probe": {"radius": R}, "fluid": {"viscosity": 1e-3, "slip_length": slip,
+                                           "slip": walls},
          "wall": wall,
          "drive": {"start_separation": 100e-9, "velocity": 1e-4,
                    "stop": {"central_gap": 10e-9}},
@@ -38,8 +39,9 @@ def system_for(wall, spring=True, forces=True, slip=5e-9):
      "retardation_time": 1e-4},
 ])
 @pytest.mark.parametrize("spring", [True, False])
-def test_jacobian_matches_finite_differences(wall, spring):
-    s, g = system_for(wall, spring=spring)
+@pytest.mark.parametrize("slip", [(5e-9, "both"), (1e-3, "both"), (1e-3, "one")])
+def test_jacobian_matches_finite_differences(wall, spring, slip):
+    s, g = system_for(wall, spring=spring, slip=slip[0], walls=slip[1])
     n = g.n
     rng = np.random.default_rng(0)
     dt = 2e-5
