@@ -57,10 +57,25 @@ class _Drive:
             self.slopes = np.diff(self.zk) / np.diff(self.tk)
 
     def turn(self, t):
-        self.z_turn = self.position(t)
+        self.z_turn = self._base_position(t)
         self.t_turn = t
 
     def position(self, t):
+        osc = self.d.oscillation
+        z = self._base_position(t)
+        if osc is not None:
+            z += osc.amplitude * math.sin(2.0 * math.pi * osc.frequency * t)
+        return z
+
+    def velocity(self, t):
+        osc = self.d.oscillation
+        v = self._base_velocity(t)
+        if osc is not None:
+            w = 2.0 * math.pi * osc.frequency
+            v += osc.amplitude * w * math.cos(w * t)
+        return v
+
+    def _base_position(self, t):
         d = self.d
         if d.kind == "table":
             return float(np.interp(t, self.tk, self.zk))
@@ -70,7 +85,7 @@ class _Drive:
             return d.start_separation - (d.velocity + 0.5 * d.acceleration * t) * t
         return d.start_separation - d.velocity * t
 
-    def velocity(self, t):
+    def _base_velocity(self, t):
         d = self.d
         if d.kind == "table":
             i = int(np.searchsorted(self.tk, t, side="left")) - 1
@@ -87,8 +102,13 @@ class _Drive:
         d = self.d
         if d.kind == "table":
             v = float(np.max(np.abs(self.slopes)))
-            return v if v > 0 else d.start_separation / float(self.tk[-1])
-        return abs(d.velocity)
+            if v == 0 and d.oscillation is None:
+                v = d.start_separation / float(self.tk[-1])
+        else:
+            v = abs(d.velocity)
+        if d.oscillation is not None:
+            v = max(v, 2.0 * math.pi * d.oscillation.frequency * d.oscillation.amplitude)
+        return v
 
 
 # -- influence matrices (cached) -------------------------------------------
@@ -297,6 +317,9 @@ def _solve(scene, save_profiles, t_start):
     if system.Pi_fn is not None:
         x0, st0 = _rest_state(system, x0, co0, st0)
     integ = Integrator(system, num.rtol, num.max_steps, F_scale, on_step)
+    osc = scene.drive.oscillation
+    if osc is not None:     # the error test does not see a prescribed oscillation: cap the step
+        integ.max_dt = 1.0 / (osc.frequency * osc.steps_per_period)
     Ts = system.Ts
     try:
         status, message, st, ev = integ.run(x0, st0, 1e-4 * Ts, events, breakpoints, t_end,

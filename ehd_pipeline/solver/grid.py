@@ -168,6 +168,10 @@ def expected_gaps(scene):
             highs.append(start + abs(dr.velocity) * dr.stop.time)
     else:
         fine = min(cands) if cands else 0.05 * start
+    osc = getattr(dr, "oscillation", None)
+    if osc is not None:             # the oscillation reaches A below and above the base
+        fine = max(min(fine, start) - osc.amplitude, 0.5 * min(fine, start))
+        highs.append(max(highs) + osc.amplitude)
     high = max(highs)
     fine = max(min(fine, high), 1e-3 * high)
     return fine, high

@@ -264,6 +264,36 @@ class Conditions:
 
 
 @dataclass(frozen=True)
+class Oscillation:
+    """A small harmonic oscillation added to the drive: ``Z += A sin(2 pi f t)``.
+
+    ``amplitude`` A [m] (> 0), ``frequency`` f [Hz] (> 0); numerical:
+    ``steps_per_period`` (default 200, >= 16) caps the time step of the
+    time-domain solver at ``1/(f steps_per_period)`` (BDF2 with a prescribed
+    oscillation: amplitude and phase error ~ (2 pi/steps)^2/3, 3e-4 at 200).
+    The frequency-domain response
+    (:func:`ehd_pipeline.solver.oscillation.frequency_response`) needs only the
+    frequency.
+    """
+
+    amplitude: float
+    frequency: float
+    steps_per_period: int = 200
+
+    @classmethod
+    def from_dict(cls, d, path="drive.oscillation"):
+        d = _mapping(d, path)
+        _keys(d, path, ("amplitude", "frequency", "steps_per_period"),
+              ("amplitude", "frequency"))
+        spp = d.get("steps_per_period", 200)
+        if isinstance(spp, bool) or not isinstance(spp, int) or not 16 <= spp <= 100000:
+            raise SceneError(f"{path}.steps_per_period must be an integer in [16, 100000], "
+                             f"got {spp!r}")
+        return cls(_num(d, "amplitude", path, "m", gt=0.0),
+                   _num(d, "frequency", path, "Hz", gt=0.0), spp)
+
+
+@dataclass(frozen=True)
 class Drive:
     """The drive Z(t): constant velocity (optionally approach-then-retract) or a table.
 
@@ -276,7 +306,8 @@ class Drive:
     Table drive: ``table_time`` [s] and ``table_position`` Z [m], piecewise
     linear, strictly increasing times; the run starts at rest at the first row.
     ``stop`` conditions end the run (with a turn they apply after it; a
-    ``time`` stop always applies).
+    ``time`` stop always applies). ``oscillation`` (:class:`Oscillation`)
+    adds ``A sin(2 pi f t)`` to either kind.
     """
 
     start_separation: float
@@ -287,6 +318,7 @@ class Drive:
     table_position: tuple | None = None
     stop: Conditions | None = None
     acceleration: float | None = None
+    oscillation: Oscillation | None = None
 
     @property
     def kind(self) -> str:
@@ -296,7 +328,7 @@ class Drive:
     def from_dict(cls, d, path="drive"):
         d = _mapping(d, path)
         if "table" in d:
-            _keys(d, path + " (table drive)", ("table", "stop"), ("table",))
+            _keys(d, path + " (table drive)", ("table", "stop", "oscillation"), ("table",))
             tab = _mapping(d["table"], path + ".table")
             _keys(tab, path + ".table", ("time", "position"), ("time", "position"))
             cols = {}
@@ -324,10 +356,11 @@ class Drive:
                 raise SceneError(f"{path}.table.position[0] must be > 0 m (the run starts "
                                  f"from rest out of contact), got {z[0]:g}")
             stop = Conditions.from_dict(d["stop"], path + ".stop") if "stop" in d else None
-            return cls(z[0], table_time=t, table_position=z, stop=stop)
+            osc = cls._oscillation(d, path, min(z))
+            return cls(z[0], table_time=t, table_position=z, stop=stop, oscillation=osc)
         _keys(d, path + " (velocity drive)",
               ("start_separation", "velocity", "turn", "retract_velocity", "acceleration",
-               "stop"),
+               "stop", "oscillation"),
               ("start_separation", "velocity"))
         D0 = _num(d, "start_separation", path, "m", gt=0.0)
         v = _num(d, "velocity", path, "m/s")
@@ -353,7 +386,18 @@ class Drive:
                              "(the retraction after a turn runs at constant speed)")
         if acc == 0.0:
             acc = None
-        return cls(D0, v, turn, rv, None, None, stop, acc)
+        osc = cls._oscillation(d, path, D0)
+        return cls(D0, v, turn, rv, None, None, stop, acc, osc)
+
+    @staticmethod
+    def _oscillation(d, path, z_ref):
+        if "oscillation" not in d or d["oscillation"] is None:
+            return None
+        osc = Oscillation.from_dict(d["oscillation"], path + ".oscillation")
+        if osc.amplitude >= z_ref:
+            raise SceneError(f"{path}.oscillation.amplitude must be smaller than the starting "
+                             f"separation ({z_ref:g} m), got {osc.amplitude:g} m")
+        return osc
 
 
 @dataclass(frozen=True)
@@ -562,6 +606,8 @@ class Scene:
                 d["drive"]["acceleration"] = dr.acceleration
         if dr.stop is not None:
             d["drive"]["stop"] = dr.stop.named()
+        if dr.oscillation is not None:
+            d["drive"]["oscillation"] = clean(dr.oscillation)
         if self.surface_forces is not None:
             d["surface_forces"] = clean(self.surface_forces)
         d["numerics"] = clean(self.numerics)

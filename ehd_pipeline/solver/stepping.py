@@ -135,6 +135,7 @@ class Integrator:
         self._lu = None
         self._lu_dt = None
         self.newton_tol = 0.01
+        self.max_dt = None          # optional cap on the step [s] (oscillating drives)
         # floored: below ~1e-9 the scaled residual is at the round-off of the operator
         self.residual_tol = max(1e-2 * self.rtol, 1e-9)
 
@@ -306,6 +307,8 @@ class Integrator:
                 if change > 0:
                     dt_new = min(dt_new, dt * 0.25 * min(a, b) / change)
             dt = max(dt_new, min_dt * 10)
+            if self.max_dt is not None:
+                dt = min(dt, self.max_dt)
 
     def _collapse(self, st, dt):
         s = self.sys
