@@ -32,7 +32,8 @@ complex modulus ``E (1 + i omega tau)``; ``tau = 0`` elastic), and the force
 ``F_hat = 2 pi int (p_hat + Pi' h_hat) r dr`` (hat-function quadrature plus the
 rigid far-field tail ``2 pi R h_N p_N``, as in :mod:`.system`). One complex
 dense linear system per distance. All distances share one grid (fine on the
-scale ``sqrt(2 R D_min)``, outer radius ``12 sqrt(2 R max(D_max, D_c))``), so
+scale ``sqrt(2 R D_min)``, outer radius ``30 sqrt(2 R max(D_max, D_c))``: the elastic
+truncation error of the first-order G' falls as (sqrt(2 R D)/r_max)^3, 4e-4 at 12), so
 the influence matrix is built once.
 
 Closed forms it is tested against (``tests/solver/test_oscillation.py``)
@@ -224,7 +225,7 @@ def frequency_response(scene, distances, *, frequency=None, amplitude=None,
     if wall.deformable:
         outer = max(outer, crossover_distance(R, mu, f, wall.youngs_modulus,
                                               wall.poisson_ratio))
-    r_max = 12.0 * math.sqrt(2.0 * R * outer)
+    r_max = 30.0 * math.sqrt(2.0 * R * outer)
     grid = make_grid(R, float(D.min()), outer, n, r_max)
     rey = Reynolds(grid, R, scene.fluid.slip_length, scene.fluid.slip)
     Gm = _influence(scene, grid)
