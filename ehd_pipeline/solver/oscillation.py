@@ -30,7 +30,7 @@ the time-domain solver):
 with ``c(omega) = (1 - nu^2)/(E (1 + i omega tau))`` (Kelvin-Voigt as the
 complex modulus ``E (1 + i omega tau)``; ``tau = 0`` elastic), and the force
 ``F_hat = 2 pi int (p_hat + Pi' h_hat) r dr`` (hat-function quadrature plus the
-rigid far-field tail ``2 pi R h_N p_N``, as in :mod:`.system`). One complex
+slip-aware rigid far-field tail ``2 pi R lambda(h_N) p_N``, as in :mod:`.system`). One complex
 dense linear system per distance. All distances share one grid (fine on the
 scale ``sqrt(2 R D_min)``, outer radius ``30 sqrt(2 R max(D_max, D_c))``: the elastic
 truncation error of the first-order G' falls as (sqrt(2 R D)/r_max)^3, 4e-4 at 12), so
@@ -294,7 +294,7 @@ def frequency_response(scene, distances, *, frequency=None, amplitude=None,
         solves += 1
         p_hat = s * P
         h_hat = np.ones(n) if hh0 is None else (hh0 + (Bp @ p_hat if Bp is not None else 0.0))
-        F = W @ p_hat + R * h0[-1] * p_hat[-1]
+        F = W @ p_hat + R * rey.tail_length(h0[-1]) * p_hat[-1]
         if dPi is not None:
             q_s = dPi * h_hat
             F += W @ q_s + dW @ q_s - R * float(Pi_fn(np.array([h0[-1]]))[0]) * h_hat[-1]

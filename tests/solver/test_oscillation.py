@@ -43,7 +43,7 @@ def test_rigid_wall_is_purely_dissipative():
 
 
 @pytest.mark.parametrize("walls", ["both", "one"])
-@pytest.mark.parametrize("b", [1e-9, 1e-8, 1e-7])
+@pytest.mark.parametrize("b", [1e-9, 1e-7, 1e-5, 1e-3, 1.0])
 def test_slip_follows_vinogradova(b, walls):
     D = np.logspace(-8, -6, 5)
     r = frequency_response(scene({"model": "rigid"}, slip_length=b, slip=walls), D,
