@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from . import _calibration
 from .errors import FormatError, MissingMetadataError
 
 __all__ = [
@@ -134,6 +135,12 @@ def _readonly(a, dtype=None) -> np.ndarray:
     return arr
 
 
+def _unit_of(key: str, meta: Mapping[str, Any]) -> str | None:
+    """A unit other than the key's SI one stated in ``extra`` (NT-MDT: sensitivity in m/A)."""
+    stated = str((meta.get("extra") or {}).get(f"{key}_unit", ""))
+    return stated.split()[0] if stated else None
+
+
 def _check_metadata(meta: Mapping[str, Any], source) -> dict:
     out = {}
     unknown = [k for k in meta if k not in METADATA and k != "extra"]
@@ -156,6 +163,8 @@ def _check_metadata(meta: Mapping[str, Any], source) -> dict:
                                   source) from None
             if not math.isfinite(value):
                 raise FormatError(f"metadata {key!r} is not finite ({value!r})", source)
+            if key in _calibration.KEYS:   # impossible calibrations, whichever loader read them
+                _calibration.check_calibration(key, value, path=source, unit=_unit_of(key, meta))
         elif q.dtype is int:
             value = int(value)
         else:

@@ -24,6 +24,8 @@ __all__ = [
     "ResultsFileError",
     "CalibrationError",
     "FringeError",
+    "EhdWarning",
+    "PlausibilityWarning",
 ]
 
 
@@ -104,3 +106,11 @@ class CalibrationError(ValueError, EhdError):
 
 class FringeError(ValueError, EhdError):
     """FECO fringes could not be traced or assigned an order unambiguously."""
+
+
+class EhdWarning(UserWarning):
+    """Base class of every warning issued by ehd_pipeline."""
+
+
+class PlausibilityWarning(EhdWarning):
+    """A value read or given is possible but implausible (a likely unit slip, a cut recording)."""

@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _calibration
 from ..data import METADATA, ForceCurve, file_sha256
 from ..errors import EhdError, FormatError, MissingMetadataError
 
@@ -168,7 +169,7 @@ def _afm_version() -> str:
     return getattr(afmformats, "__version__", "?")
 
 
-def check_overrides(overrides: Mapping[str, Any], path) -> dict:
+def check_overrides(overrides: Mapping[str, Any], path, unit: str | None = None) -> dict:
     """Validated metadata overrides (SI units); ``None`` values mean "not given".
 
     Raises
@@ -187,14 +188,8 @@ def check_overrides(overrides: Mapping[str, Any], path) -> dict:
         if value is None:
             continue
         if key in _POSITIVE:
-            try:
-                number = float(value)
-            except (TypeError, ValueError):
-                number = math.nan
-            if not (math.isfinite(number) and number > 0):
-                raise FormatError(f"metadata override {key}={value!r} must be a positive finite "
-                                  f"number in {METADATA[key].unit}", path)
-            value = number
+            value = _calibration.check_calibration(key, value, path=path, source="override",
+                                                   unit=unit if key == "sensitivity" else None)
         out[key] = value
     return out
 
@@ -326,6 +321,14 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
     for name, arr in cols.items():
         if arr.size != n:
             raise FormatError(f"column {name!r} has {arr.size} points, 'force' has {n}", path)
+    _check_point_count(afm_meta, n, path)
+    for afm_key, ours in _CALIBRATION_FIELDS.items():
+        if afm_key in afm_meta and overrides.get(ours) is None:
+            value = _calibration.check_calibration(
+                ours, afm_meta[afm_key], path=path, field=afm_key,
+                unit=recipe.sensitivity_unit if ours == "sensitivity" else None)
+            if METADATA_MAP.get(afm_key) == ours:
+                meta[ours] = value
     if "segment" not in cols:
         cols["segment"] = np.zeros(n, dtype=np.int8)
         extra["segment_source"] = "not in the file: all points are segment 0"
@@ -379,6 +382,36 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
     return cols, meta
 
 
+#: afmformats metadata keys holding calibrations -> our keys (checked at load).
+_CALIBRATION_FIELDS = MappingProxyType({
+    "spring constant": "spring_constant",
+    "sensitivity": "sensitivity",
+    "rate approach": "rate",
+    "rate retract": "rate",
+    "speed approach": "speed_approach",
+    "speed retract": "speed_retract",
+})
+
+
+def _check_point_count(afm_meta: dict, n: int, path) -> None:
+    """Refuse a curve with fewer or more points than its file declares (``point count``).
+
+    afmformats' own exports (``.tab``, ``.h5``) state the exact number of
+    points of each curve; a file cut short (or edited) holds fewer.
+    """
+    declared = afm_meta.get("point count")
+    if declared is None or isinstance(declared, bool):
+        return
+    try:
+        declared = int(declared)
+    except (TypeError, ValueError, OverflowError):
+        raise FormatError(f"metadata 'point count' = {declared!r} is not an integer", path) from None
+    if declared != n:
+        raise FormatError(f"the file declares {declared} points ('point count') but holds {n}: "
+                          "it is truncated or was edited; re-export the curve from the original "
+                          "recording", path)
+
+
 def _rates(meta: dict, afm_meta: dict, overrides: dict):
     """Sampling rate [Hz] per segment code (0 approach, 1 retract, 2 pause), or None when unknown."""
     if "rate" in overrides:
@@ -425,7 +458,7 @@ def load(path, recipe: AfmRecipe, loader: Callable, overrides: Mapping[str, Any]
         Anything else that keeps the file from being read.
     """
     path = pathlib.Path(path)
-    ov = check_overrides(overrides, path)
+    ov = check_overrides(overrides, path, recipe.sensitivity_unit)
     missing: list[str] = []
     if recipe.needs_calibration:
         missing += [k for k in CALIBRATION_KEYS if k not in ov]

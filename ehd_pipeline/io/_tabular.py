@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import _calibration
 from ..data import METADATA
 from ..errors import FormatError
 
@@ -244,6 +245,9 @@ def metadata_from_lines(meta_lines, path, *, skip=()) -> tuple[dict, dict]:
                                   f"[{q.unit}], got {value!r}", path)
             scale, offset = factor(unit or q.unit, q.unit, f"line {no}: metadata {key!r}", path)
             meta[key] = x * scale + offset
+            if key in _calibration.KEYS:
+                _calibration.check_calibration(key, meta[key], path=path,
+                                               field=f"line {no}: # {key}")
         elif q.dtype is int:
             try:
                 meta[key] = int(value)

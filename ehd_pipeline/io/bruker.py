@@ -95,6 +95,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import _calibration
 from ..data import METADATA, ForceCurve, file_sha256
 from ..errors import FormatError, MissingMetadataError
 from .registry import FormatDescription
@@ -491,6 +492,8 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
         sens = float(overrides["sensitivity"])
     elif zscale.soft_scale:
         sens, _ = _sensitivity(header, zscale.soft_scale, path)
+        sens = _calibration.check_calibration("sensitivity", sens, path=path,
+                                              field=f"\\@{zscale.soft_scale}")
     else:
         sens = None
         missing.append("sensitivity")
@@ -499,8 +502,11 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
         k_raw = _get(d, "Spring Constant")
         if k_raw is not None:
             k = _number(k_raw, "Spring Constant", path)
-            if k <= 0:
+            if k == 0:      # Nanoscope writes 0 for "not calibrated"
                 k = None
+            else:
+                k = _calibration.check_calibration("spring_constant", k, path=path,
+                                                   field="\\@Spring Constant")
         if k is None:
             missing.append("spring_constant")
     if missing:

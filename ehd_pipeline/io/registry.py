@@ -10,11 +10,13 @@ every format's ``detect``.
 from __future__ import annotations
 
 import importlib
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import EhdError, FormatError, UnknownFormatError
+from .. import _calibration
+from ..errors import EhdError, FormatError, PlausibilityWarning, UnknownFormatError
 
 __all__ = ["FormatDescription", "FORMAT_MODULES", "formats", "find_format", "load"]
 
@@ -169,8 +171,11 @@ def load(path, **metadata_overrides) -> list:
     """
     path = Path(path)
     fmt = find_format(path)
+    unit = _SENSITIVITY_UNITS.get(fmt.name)
+    notes = _check_overrides(metadata_overrides, path, unit)
     try:
-        return fmt.loader(path, **metadata_overrides)
+        items = fmt.loader(path, **metadata_overrides)
+        return _flag_implausible(items, metadata_overrides, notes, path, unit)
     except EhdError:
         raise
     except MemoryError:
@@ -181,3 +186,54 @@ def load(path, **metadata_overrides) -> list:
     except BaseException as exc:  # afmformats' errors derive from BaseException
         raise FormatError(f"{fmt.label}: cannot read the file ({type(exc).__name__}: {exc})",
                           path) from exc
+
+
+#: Formats whose ``sensitivity`` is not in m/V (NT-MDT: metres per ampere of DFL signal).
+_SENSITIVITY_UNITS = {"ntmdt-txt": "m/A"}
+
+
+def _check_overrides(overrides: dict, path: Path, unit) -> list[str]:
+    """Refuse impossible calibration overrides; the warning texts of implausible ones."""
+    notes = []
+    for key, value in overrides.items():
+        if key in _calibration.KEYS and value is not None:
+            u = unit if key == "sensitivity" else None
+            _calibration.check_calibration(key, value, path=path, source="override", unit=u)
+            note = _calibration.implausibility(key, value, source="override", unit=u)
+            if note:
+                notes.append(note)
+    return notes
+
+
+def _flag_implausible(items: list, overrides: dict, notes: list[str], path: Path, unit) -> list:
+    """Warn (:class:`PlausibilityWarning`) about implausible calibrations, and record them.
+
+    Checks the overrides and the values the file itself states (every key of
+    :data:`ehd_pipeline._calibration.BOUNDS` a curve's metadata holds that
+    no override replaced); the texts are added to each affected curve's
+    ``metadata["extra"]["warnings"]`` and issued once per load.
+    """
+    out = []
+    seen = dict.fromkeys(notes)
+    for item in items:
+        meta = getattr(item, "metadata", None)
+        if meta is None:
+            out.append(item)
+            continue
+        mine = list(notes)
+        for key in _calibration.KEYS:
+            if key in meta and overrides.get(key) is None:
+                note = _calibration.implausibility(
+                    key, meta[key], field=key, unit=unit if key == "sensitivity" else None)
+                if note:
+                    mine.append(note)
+        if mine and hasattr(item, "with_metadata"):
+            extra = dict(meta.get("extra") or {})
+            extra["warnings"] = list(extra.get("warnings") or []) + \
+                [m for m in mine if m not in (extra.get("warnings") or [])]
+            item = item.with_metadata(extra=extra)
+            seen.update(dict.fromkeys(mine))
+        out.append(item)
+    for note in seen:
+        warnings.warn(f"{path}: {note}", PlausibilityWarning, stacklevel=3)
+    return out
