@@ -32,7 +32,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from ..errors import SolverError
+from ..errors import SceneError, SolverError
 from .grid import expected_gaps, make_grid
 from .result import Counters, SolveResult
 from .scene import load_scene
@@ -316,6 +316,8 @@ def _solve(scene, save_profiles, t_start):
     st0 = system.state(x0, co0)
     if system.Pi_fn is not None:
         x0, st0 = _rest_state(system, x0, co0, st0)
+    _check_stops(scene, events, st0)
+    bound = None if t_end is not None else _reach_bound(scene, drive, st0)
     integ = Integrator(system, num.rtol, num.max_steps, F_scale, on_step)
     osc = scene.drive.oscillation
     if osc is not None:     # the error test does not see a prescribed oscillation: cap the step
@@ -323,7 +325,7 @@ def _solve(scene, save_profiles, t_start):
     Ts = system.Ts
     try:
         status, message, st, ev = integ.run(x0, st0, 1e-4 * Ts, events, breakpoints, t_end,
-                                            num.contact_gap, 1e-13 * Ts)
+                                            num.contact_gap, 1e-13 * Ts, bound=bound)
     except FloatingPointError as exc:  # pragma: no cover - guarded by the checks
         status, message, st, ev = "failure", f"floating-point error: {exc}", st0, None
     if status == "stop_condition":
@@ -332,7 +334,15 @@ def _solve(scene, save_profiles, t_start):
     elif status == "contact":
         attractive = scene.surface_forces is not None and (
             np.asarray(scene.surface_forces.pressure_function()(st.h)).min() < 0)
-        why = (" (attractive surface forces: a jump-in)" if attractive else "")
+        why = ""
+        if attractive and system.spring:
+            why = " (attractive surface forces: a jump-in)"
+        elif attractive and system.deformable:
+            why = (" (attractive surface forces pull the wall in; the sphere follows the "
+                   "prescribed drive)")
+        elif attractive:
+            why = (" (the prescribed drive closed the gap: with prescribed motion and a rigid "
+                   "wall there is no jump-in; attractive surface forces only add to the force)")
         message = (f"the minimum gap fell to numerics.contact_gap = "
                    f"{num.contact_gap:.3g} m at r = {grid.r[int(np.argmin(st.h))]:.4g} m, "
                    f"t = {st.t:.6g} s{why}")
@@ -370,6 +380,82 @@ def _solve(scene, save_profiles, t_start):
     return SolveResult(success, status, message, counters, time.perf_counter() - t_start,
                        scene, grid.r, MappingProxyType(series), MappingProxyType(profiles),
                        tuple(marks))
+
+
+_GEOMETRIC = ("central_gap", "minimum_gap", "separation")
+
+
+def _check_stops(scene, events, st0):
+    """Refuse stop/turn conditions already reached or passed at the start.
+
+    A condition armed at the start whose quantity already equals its value,
+    or, for a constant-velocity approach (the gaps can only shrink), a gap or
+    separation condition at or above the start value, would be silently
+    ignored (the run would end at contact instead). Raises SceneError naming
+    the key and the start value.
+    """
+    dr = scene.drive
+    approach = dr.kind == "velocity" and dr.velocity > 0 and dr.acceleration is None
+    for ev in events:
+        if ev.kind not in ("stop", "turn"):
+            continue
+        value = ev.value(st0) + ev.target
+        where = "drive." + ev.name
+        unit = _unit(ev.key)
+        if ev.value(st0) == 0.0 or abs(ev.value(st0)) <= 1e-12 * ev.scale:
+            raise SceneError(f"{where} = {ev.target:.6g} {unit} is already reached at the "
+                             f"start ({ev.key} = {value:.6g} {unit} at t = 0): name a value "
+                             "the run moves to")
+        if approach and ev.key in _GEOMETRIC and ev.target > value:
+            raise SceneError(
+                f"{where} = {ev.target:.6g} m is already passed at the start: the approach "
+                f"starts at {ev.key} = {value:.6g} m and only moves to smaller gaps; name a "
+                f"value below {value:.6g} m (or retract: drive.velocity < 0)")
+
+
+def _reach_bound(scene, drive, st0):
+    """A bound on time and drive travel beyond which no stop condition can be reached.
+
+    Scale ``L``: the largest of the start separation, the largest gap the
+    drive spans, the geometric condition values and (with a spring)
+    |force value|/k. The run ends with status "unreachable" once the
+    separation D or the central gap has grown by more than ``10 L`` since the
+    start (moving apart; on an approach into a soft wall D may legitimately go
+    far below zero, and a spring's base travel further), or after
+    ``100 L / |v|`` (``v`` the drive's speed scale). Returns a
+    callable ``bound(state) -> message or None``.
+    """
+    dr = scene.drive
+    _, high = expected_gaps(scene)
+    L = max(dr.start_separation, high)
+    k = scene.spring.stiffness if scene.spring is not None else None
+    for cond in (dr.turn, dr.stop):
+        if cond is None:
+            continue
+        for key, v in cond.named().items():
+            if key in _GEOMETRIC:
+                L = max(L, abs(v))
+            elif key == "force" and k is not None:
+                L = max(L, abs(v) / k)
+    travel_max = 10.0 * L
+    t_max = 100.0 * L / drive.speed_scale
+    D0, h00 = st0.D, float(st0.h[0])
+    names = ", ".join(f"{key} = {v:.6g} {_unit(key)}"
+                      for cond in (dr.turn, dr.stop) if cond is not None
+                      for key, v in cond.named().items())
+
+    def bound(st):
+        travel = max(st.D - D0, float(st.h[0]) - h00)
+        if travel > travel_max:
+            why = (f"the surfaces moved {travel:.4g} m apart from the start (> 10 x "
+                   f"{L:.4g} m, the scale of the conditions)")
+        elif st.t > t_max:
+            why = f"t = {st.t:.6g} s exceeds 100 x {L:.4g} m / {drive.speed_scale:.4g} m/s"
+        else:
+            return None
+        return (f"the conditions ({names}) cannot be reached: {why}; the run ended at "
+                f"t = {st.t:.6g} s, separation {st.D:.6g} m, central gap {st.h[0]:.6g} m")
+    return bound
 
 
 def _rest_state(system, x0, co0, st0):

@@ -61,7 +61,7 @@ __all__ = ["MapPreset", "PRESETS", "DeformationMap", "deformation_map", "plot_ma
 WATER_VISCOSITY = 0.89e-3
 #: Possible outcomes of a map point (plus the solver's non-success statuses).
 OUTCOMES = ("ok", "dimple", "beyond_model", "rim_contact", "max_steps", "instability",
-            "failure")
+            "unreachable", "failure")
 _REACHED = ("ok", "dimple", "beyond_model")
 #: Largest deformed radius / R inside the parabolic lubrication model.
 GEOMETRY_LIMIT = 0.3

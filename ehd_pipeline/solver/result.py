@@ -16,7 +16,8 @@ import numpy as np
 __all__ = ["STATUSES", "SERIES_UNITS", "PROFILE_UNITS", "Counters", "SolveResult"]
 
 #: Possible values of :attr:`SolveResult.status`.
-STATUSES = ("finished", "stop_condition", "contact", "instability", "max_steps", "failure")
+STATUSES = ("finished", "stop_condition", "contact", "instability", "max_steps", "unreachable",
+            "failure")
 
 #: Time series (one value per saved time): name -> unit.
 SERIES_UNITS = MappingProxyType({

@@ -207,8 +207,12 @@ class Integrator:
         return None, None
 
     # -- main loop -----------------------------------------------------
-    def run(self, x0, st0, dt0, events, breakpoints, t_end, contact_gap, min_dt):
-        """Integrate; returns (status, message, final_state, event)."""
+    def run(self, x0, st0, dt0, events, breakpoints, t_end, contact_gap, min_dt, bound=None):
+        """Integrate; returns (status, message, final_state, event).
+
+        ``bound(state)``, when given, is called after each accepted step: a
+        message ends the run with status "unreachable".
+        """
         s = self.sys
         pts = [_Point(st0)]
         x = x0
@@ -286,6 +290,10 @@ class Integrator:
                 self.on_step(st, "stop")
                 return ("stop_condition", None, st, ev)
             self.on_step(st, "step")
+            if bound is not None:
+                why = bound(st)
+                if why:
+                    return ("unreachable", why, st, None)
             for e in events:  # arm conditions that started exactly at zero
                 if e.ref is None and (e.kind in ("stop", "contact")
                                       or (e.kind == "post_turn" and turned)):
@@ -318,9 +326,11 @@ class Integrator:
             _, dPi = s.Pi_and_slope(st.h)
             attractive = bool(dPi[np.argmin(st.h)] > 0)
         if attractive:
+            what = ("a jump-in" if s.spring else
+                    "the wall is pulled in (the sphere follows the prescribed drive)")
             return ("instability", f"the gap runs away at t = {st.t:.6g} s (minimum gap "
                     f"{hmin:.4g} m): attractive surface forces pull the surfaces together "
-                    f"faster than the solver can follow (step size {dt:.3g} s); a jump-in",
+                    f"faster than the solver can follow (step size {dt:.3g} s); {what}",
                     st, None)
         return ("failure", f"the step size collapsed to {dt:.3g} s at t = {st.t:.6g} s "
                 f"(minimum gap {hmin:.4g} m): the Newton iteration does not converge",

@@ -122,3 +122,46 @@ def test_table_drive_below_zero_with_a_spring():
     from ehd_pipeline.errors import SceneError
     with pytest.raises(SceneError, match="without a spring"):
         solve(scene(drive=table))
+
+
+# -- stops validated (issue 12 item 4) ---------------------------------------------------
+
+@pytest.mark.parametrize("stop,key", [({"separation": 500e-9}, "drive.stop.separation"),
+                                      ({"central_gap": 100e-9}, "drive.stop.central_gap"),
+                                      ({"force": 0.0}, "drive.stop.force")])
+def test_stop_already_passed_at_the_start_is_an_error(stop, key):
+    from ehd_pipeline.errors import EhdError, SceneError
+    d = {"start_separation": 100e-9, "velocity": 1e-4, "stop": stop}
+    with pytest.raises(SceneError, match=key.replace(".", r"\.")) as exc:
+        solve(scene(drive=d, spring={"stiffness": 1.0}))
+    assert isinstance(exc.value, EhdError) and isinstance(exc.value, ValueError)
+    assert "at the start" in str(exc.value)
+
+
+def test_turn_already_passed_is_an_error():
+    from ehd_pipeline.errors import SceneError
+    d = {"start_separation": 100e-9, "velocity": 1e-4, "turn": {"minimum_gap": 200e-9},
+         "stop": {"separation": 100e-9}}
+    with pytest.raises(SceneError, match=r"drive\.turn\.minimum_gap"):
+        solve(scene(drive=d))
+
+
+@pytest.mark.parametrize("spring", [None, {"stiffness": 1.0}])
+def test_unreachable_stop_ends_early_with_a_named_status(spring):
+    """Retracting from 20 nm with stop central_gap 1 nm once ran to t = 1e12 s and a gap of
+    1e9 m; now it ends within 10 x the conditions' scale of drive travel."""
+    d = {"start_separation": 20e-9, "velocity": -1e-3, "stop": {"central_gap": 1e-9}}
+    extra = {"spring": spring} if spring else {}
+    res = solve(scene(drive=d, **extra))
+    assert res.status == "unreachable" and not res.success
+    assert "central_gap = 1e-09 m" in res.message and "cannot be reached" in res.message
+    assert res.D[-1] < 20e-9 + 10 * 20e-9 * 1.1       # the bound on travel: 10 L, L = 20 nm
+    assert res.t[-1] < 1e-3 and res.counters.steps < 200
+
+
+def test_prescribed_approach_with_strong_vdw_is_not_called_a_jump_in():
+    res = solve(scene(drive={"start_separation": 100e-9, "velocity": 1e-6,
+                             "stop": {"central_gap": 0.01e-9}},
+                      surface_forces={"hamaker": 1e-19}))
+    assert res.status == "contact"
+    assert "a jump-in)" not in res.message and "no jump-in" in res.message
