@@ -113,4 +113,11 @@ class EhdWarning(UserWarning):
 
 
 class PlausibilityWarning(EhdWarning):
-    """A value read or given is possible but implausible (a likely unit slip, a cut recording)."""
+    """A value read or given is possible but implausible (a likely unit slip, a cut recording).
+
+    Also issued at load time by :mod:`ehd_pipeline.io._plausibility` when the
+    data disagree with what the file itself records, or with physics (a force
+    rise far above the recorded trigger set-point, a contact compliance far
+    above 1); those texts are kept in the curve's
+    ``metadata["extra"]["plausibility_warnings"]``.
+    """

@@ -16,7 +16,11 @@ different placeholders: e.g. a setpoint in N computed from volts x k).
         {"index": 0, "kind": "force_curve", "n_points": 4000,
          "segments": {"0": 2000, "1": 2000}, "columns": [...],
          "spring_constant": 0.0434937, "sensitivity": ..., "metadata": {...},
-         "missing": []}, ...]}
+         "missing": [], "warnings": []}, ...]}
+
+``warnings`` (and ``warning:`` lines in the text output) are the curve's
+load-time plausibility warnings (see :mod:`ehd_pipeline.io._plausibility`);
+they do not change the exit status.
 
 Film profiles have ``"kind": "film_profiles"``, ``n_t``, ``n_r`` and
 ``series`` instead of segments. A file that cannot be read at all gives
@@ -27,14 +31,21 @@ from __future__ import annotations
 
 import json
 import sys
+import warnings
 from pathlib import Path
 
 from ..data import METADATA, SEGMENT_CODES, ForceCurve
-from ..errors import EhdError, MissingMetadataError
+from ..errors import EhdError, MissingMetadataError, PlausibilityWarning
 from ..io import find_format, load
+from ..io._plausibility import findings_of
 from ..io.results import is_results_file, read_results
-from ._options import (METADATA_FLAGS, add_metadata_arguments, cli_hint, metadata_overrides,
-                       required_missing)
+from ._options import (
+    METADATA_FLAGS,
+    add_metadata_arguments,
+    cli_hint,
+    metadata_overrides,
+    required_missing,
+)
 
 HELP = "describe instrument or results files: format, curves, points, metadata, missing keys"
 
@@ -85,6 +96,8 @@ def _describe_measurement(i, m, unset, hidden=frozenset()) -> dict:
     entry["metadata"] = meta
     entry["n_extra"] = len(m.metadata.get("extra", {}))
     entry["missing"] = missing
+    # with placeholder calibration the plausibility checks say nothing about the file
+    entry["warnings"] = [] if unset else findings_of(m.metadata)
     return entry
 
 
@@ -109,15 +122,20 @@ def describe(path, overrides=None) -> dict:
     unset: tuple[str, ...] = ()
     hidden: frozenset = frozenset()
     try:
-        items = load(path, **overrides)
+        with warnings.catch_warnings():
+            # the plausibility warnings are shown per curve ("warnings"), not on stderr
+            warnings.simplefilter("ignore", PlausibilityWarning)
+            items = load(path, **overrides)
     except MissingMetadataError as exc:
         unset = tuple(exc.keys)
         try:
-            items = load(path, **overrides, **_placeholders(unset))
-            # metadata the loader derived from the placeholders (e.g. a setpoint in N
-            # from volts x k) would be shown wrong: load again with other placeholders
-            # and hide whatever changed
-            again = load(path, **overrides, **_placeholders(unset, scale=2.0))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", PlausibilityWarning)
+                items = load(path, **overrides, **_placeholders(unset))
+                # metadata the loader derived from the placeholders (e.g. a setpoint in N
+                # from volts x k) would be shown wrong: load again with other placeholders
+                # and hide whatever changed
+                again = load(path, **overrides, **_placeholders(unset, scale=2.0))
             hidden = _placeholder_dependent(items, again)
         except EhdError:
             items = []
@@ -155,6 +173,8 @@ def _print_text(d) -> None:
             print(f"    {meta}")
         if c["missing"]:
             print(f"    missing: {', '.join(c['missing'])} ({cli_hint(c['missing'])})")
+        for text in c.get("warnings", ()):
+            print(f"    warning: {text}")
     if d.get("missing"):
         print(f"  missing: {', '.join(d['missing'])} ({cli_hint(d['missing'])})")
 

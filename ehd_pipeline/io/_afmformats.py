@@ -47,6 +47,7 @@ import numpy as np
 from .. import _calibration
 from ..data import METADATA, ForceCurve, file_sha256
 from ..errors import EhdError, FormatError, MissingMetadataError
+from ._plausibility import check_curve, check_positions, flag
 
 __all__ = ["COLUMN_MAP", "METADATA_MAP", "AfmRecipe", "recipe_loader", "check_overrides", "load"]
 
@@ -374,8 +375,11 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
             extra["time_source"] = ("not in the file: built from the sampling rate "
                                     f"({', '.join(f'{r:g}' for r in sorted(set(rates.values())))} Hz), "
                                     "starting at 0")
-    if "ramp_size" not in meta:
+    ramp_from_header = "ramp_size" in meta
+    if not ramp_from_header:
         meta["ramp_size"] = float(np.ptp(cols["height_piezo"]))
+    for finding in check_curve(cols, meta, ramp_from_header=ramp_from_header):
+        flag(extra, finding)
     meta.update(common)
     meta["index"] = index
     meta["extra"] = extra
@@ -487,6 +491,9 @@ def load(path, recipe: AfmRecipe, loader: Callable, overrides: Mapping[str, Any]
                 raise FormatError(f"{recipe.label}: the file holds no curve", path)
             common = {"path": str(path), "sha256": file_sha256(path), "format": recipe.name}
             parts = [_convert(dd, i, recipe, path, common, ov) for i, dd in enumerate(datasets)]
+            for i, found in check_positions([meta for _, meta in parts]).items():
+                for finding in found:
+                    flag(parts[i][1]["extra"], finding)
         notes = sorted({str(w.message) for w in caught
                         if not issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning))})
         curves = []

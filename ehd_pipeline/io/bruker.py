@@ -39,13 +39,57 @@ What the data showed (the shared MultiMode 8 file, NanoScope 9.20)
   ``\Data length`` / (number of curves x points per curve), which must be
   2 or 4, and records the header's claim in ``extra``.
 * **Scaling.** volts = LSB x hard scale (the number in parentheses of
-  ``@4:Z scale``, 0.000375 V/LSB), with no rescaling by 2^16 or 2^32 for
-  force data: with that scale the approach rises by 1.27 V from its far
-  baseline to the turnaround, matching the recorded relative trigger
-  ``@4:Trig Threshold Deflection`` of 1.2 V. Deflection [m] = volts x
-  deflection sensitivity (``\@Sens. DeflSens``; a sensitivity line without
-  a unit, as in this file, is read as nm/V; V/nm is inverted).
-  ``\Deflection Sensitivity Correction`` is kept in ``extra``, not applied.
+  ``@4:Z scale``, 0.000375 V/LSB). That hard scale is the step of a
+  16-bit converter (65536 x 0.000375 V = 24.576 V, i.e. +-12.288 V), so the
+  LSB it refers to is a 16-bit count, whatever width the words on disk
+  have. With that scale the single curve's approach rises by 1.27 V from
+  its far baseline to the turnaround, matching the recorded relative
+  trigger ``@4:Trig Threshold Deflection`` of 1.2 V. Deflection [m] = volts
+  x deflection sensitivity (``\@Sens. DeflSens``; a sensitivity line
+  without a unit, as in this file, is read as nm/V; V/nm is inverted).
+* **Force volumes: 8 fractional bits (the factor 256).** The force-volume
+  file (NanoScope 9.20, ``Operating mode: Force Volume``) declares the same
+  ``Bytes/pixel: 2`` and the same hard scale, and its ``\Data length``
+  (2097152 = 256 curves x 2048 points x 4) again says 4 bytes per point.
+  But the header does not say how a 16-bit count sits in a 32-bit word,
+  and the two files differ: in the single curve the words *are* the counts
+  (upper two bytes a sign extension, every low-byte value occurs); in the
+  force volume **every** word's low byte is 0x00 or 0xFF (0xFF almost
+  only for negative words): the words are counts x 256, a fixed-point
+  number with 8 fractional bits (0xFF = a fraction of -1/256 from
+  rounding). Read as counts they give a 8.5 um deflection rise on a 2 um
+  ramp, 256 x the trigger and a contact slope |d deflection / dz| of 30
+  (a hard wall gives at most 1); divided by 256 the rise of every one of
+  the 256 curves is 32.2-34.5 nm (median 33.3 nm) against the trigger's
+  1.2 V x 27.39 nm/V = 32.9 nm, and the baseline noise equals the single
+  curve's. The loader therefore decides **from the bytes**: 4-byte words
+  whose low bytes are all 0x00/0xFF (and that use more than 12 bits, so a
+  flat or tiny signal is not mistaken for it) are divided by 256; other
+  words are counts. A genuine 32-bit count signal passes this test with
+  probability (2/256)^n for n points, i.e. never. ``extra["sample
+  encoding"]`` says which was found, and the load-time plausibility checks
+  (the trigger set-point and the contact compliance, see
+  :mod:`ehd_pipeline.io._plausibility`) would flag a wrong decision.
+* **Deflection Sensitivity Correction** (``\*Ciao force list``, 1.08
+  here) is *not* applied to the deflection: it is the single correction
+  factor of Bruker's thermal-tune spring-constant calibration (treated
+  like the chi factor, squared in the denominator, per Bruker's
+  application support on the Nanoscale World forum), i.e. it is already
+  inside the recorded ``\Spring Constant``. It is kept in ``extra``.
+* **Fields refused unless neutral.** ``@Z magnify`` and ``Z magnew force``
+  (1), ``@4:Z offset``, ``@4:Z input offset``, ``@4:Volume offset`` and
+  ``Force offset`` (0) and ``Invert`` (Normal) would change the numbers;
+  the shared files have only the neutral values, so any other value is
+  refused with a message naming the field instead of being guessed at.
+* **Channel by name.** The deflection is the force image list whose
+  ``@4:Image Data`` is ``"Deflection Error"`` (then ``"Deflection"``,
+  ``"Vertical Deflection"``, then any single name containing
+  "deflection"); two candidates of the same name are refused. Other
+  channels (e.g. ``"Height Sensor"``) are listed in ``extra["channels"]``.
+* **Trigger.** ``Trigger mode: Relative`` or ``Absolute`` with ``@4:Trig
+  Threshold Deflection`` [V] gives ``metadata["setpoint"]`` [N] = volts x
+  sensitivity x spring constant (with any override applied), which the
+  plausibility check compares with the force reached.
 * **Order and offsets.** Each curve is stored as the extend segment (the
   first ``Samps/line`` points) followed by the retract segment, both
   **ordered from the turnaround point outwards** ("left to right" on a
@@ -81,8 +125,13 @@ A file with a ``\*Ciao image list`` (the height image of a force volume)
 holds nx x ny curves (``\Samps/line`` x ``\Number of lines`` of that
 image list) one after the other in the force image data, each as
 [extend | retract]; curve ``i`` is grid point ``(i % nx, i // nx)``
-(row-major, as recorded). Without an image list the file is a single
-curve.
+(row-major, as recorded). ``\Scan Size`` of the image list (``2 2 ~m``:
+Nanoscope writes ``~m`` for um; one number means a square) gives
+``grid_size_x/y`` [m]; ``position_x/y`` [m] are pixel centres relative to
+the scan centre ``\X Offset`` / ``\Y Offset`` of the ``\*Ciao scan
+list``: ``offset + (index + 0.5 - n / 2) x size / n`` (which image corner
+row 0 is, the header does not say). Without an image list the file is a
+single curve.
 
 Other channels (e.g. a height sensor) are listed in ``extra`` but not read.
 """
@@ -98,6 +147,7 @@ import numpy as np
 from .. import _calibration
 from ..data import METADATA, ForceCurve, file_sha256
 from ..errors import FormatError, MissingMetadataError
+from ._plausibility import check_curve, flag
 from .registry import FormatDescription
 
 __all__ = ["read_header", "load_bruker", "detect_bruker", "NanoscopeHeader", "CiaoValue", "FORMAT"]
@@ -109,7 +159,8 @@ _CIAO_RE = re.compile(r"^([VCS])\s*(?:\[([^\]]*)\])?\s*(?:\(([^)]*)\))?\s*(.*)$"
 _NUM_RE = re.compile(r"^[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 
 #: Length units of sensitivities, in metres.
-_LENGTH = {"pm": 1e-12, "nm": 1e-9, "um": 1e-6, "\u00b5m": 1e-6, "\u03bcm": 1e-6, "mm": 1e-3, "m": 1.0}
+_LENGTH = {"pm": 1e-12, "nm": 1e-9, "um": 1e-6, "~m": 1e-6, "\u00b5m": 1e-6, "\u03bcm": 1e-6,
+           "mm": 1e-3, "m": 1.0}
 
 
 @dataclass(frozen=True)
@@ -364,6 +415,99 @@ def _channels(header: NanoscopeHeader, path) -> list[_Channel]:
     return out
 
 
+#: Names of the cantilever deflection channel, in order of preference ("Deflection Error"
+#: is the vertical photodiode signal the trigger and the contact-mode feedback act on).
+_DEFLECTION_NAMES = ("deflection error", "deflection", "vertical deflection")
+
+
+def _deflection_channel(channels: list[_Channel], path) -> _Channel:
+    """The channel whose ``@4:Image Data`` names the deflection, chosen by name."""
+    names = ", ".join(repr(c.name) for c in channels)
+    for wanted in _DEFLECTION_NAMES:
+        found = [c for c in channels if c.name.strip().lower() == wanted]
+        if len(found) == 1:
+            return found[0]
+        if len(found) > 1:
+            raise FormatError(f"{len(found)} force image lists have '\\@4:Image Data' "
+                              f"{found[0].name!r}: which one is the deflection is ambiguous", path)
+    loose = [c for c in channels if "deflection" in (c.name + " " + c.tag).lower()]
+    if len(loose) == 1:
+        return loose[0]
+    raise FormatError(
+        f"no unambiguous deflection channel among the force image lists ({names}); "
+        f"'\\@4:Image Data' must name one of {', '.join(map(repr, _DEFLECTION_NAMES))}", path)
+
+
+def _lsb_values(raw: np.ndarray, bpp: int) -> tuple[np.ndarray, str]:
+    """Samples in LSB of the ``Z scale`` hard scale, and how they were stored.
+
+    See the module docstring: 4-byte samples whose low byte is always
+    0x00 or 0xFF (and that use more than 12 bits) carry 8 fractional bits.
+    """
+    if bpp == 4 and raw.size:
+        low = raw & 0xFF
+        big = int(np.max(np.abs(raw.astype(np.int64)))) >= 1 << 12
+        if big and bool(np.all((low == 0) | (low == 0xFF))):
+            return raw.astype(np.float64) / 256.0, ("32-bit words with 8 fractional bits "
+                                                    "(every low byte 0x00 or 0xFF): LSB = word / 256")
+        return raw.astype(np.float64), "32-bit integers in LSB"
+    return raw.astype(np.float64), f"{8 * bpp}-bit integers in LSB"
+
+
+#: Header fields that would change the numbers and that this loader has only seen at
+#: their neutral values: another value is refused rather than guessed at.
+_NEUTRAL = (("@Z magnify", 1.0), ("Z magnew force", 1.0), ("@4:Z offset", 0.0),
+            ("@4:Z input offset", 0.0), ("@4:Volume offset", 0.0), ("Force offset", 0.0))
+
+
+def _refuse_unverified(header: NanoscopeHeader, d: dict, path) -> None:
+    for key, neutral in _NEUTRAL:
+        raw = _get(d, key) if not key.startswith("@4:") else _get_group(d, key[3:])
+        if raw is None:
+            continue
+        try:
+            value = parse_ciao(raw).value if key.startswith("@") else _number(raw, key, path)
+        except ValueError:
+            value = None
+        if value is None or value != neutral:
+            raise FormatError(f"'\\{key}: {raw}' of the '\\*Ciao force image list' is not "
+                              f"{neutral:g}; this loader applies no such scale or offset (only "
+                              "files with the neutral value are verified): convert the file "
+                              "with that field at its neutral value or report it", path)
+    inv = _get(d, "Invert")
+    if inv is not None and inv.strip().lower() not in ("normal", "no", "off"):
+        raise FormatError(f"'\\Invert: {inv}' of the '\\*Ciao force image list': inverted "
+                          "deflection data are not verified; expected 'Normal'", path)
+
+
+def _trigger(fl: dict, sens: float, k: float, path):
+    """``(setpoint [N], description)`` from the trigger threshold, or None without one."""
+    mode = (_get(fl, "Trigger mode") or "").strip()
+    raw = _get_group(fl, "Trig Threshold Deflection")
+    if raw is None or mode.lower() not in ("relative", "absolute"):
+        return None
+    try:
+        cv = parse_ciao(raw)
+    except ValueError as exc:
+        raise FormatError(f"'\\@4:Trig Threshold Deflection' is malformed: {exc}", path) from None
+    if cv.value is None or not cv.value > 0 or (cv.unit or "V").strip() != "V":
+        return None
+    return cv.value * sens * k, (f"{mode} trigger at {cv.value:g} V of deflection "
+                                 "('\\@4:Trig Threshold Deflection')")
+
+
+def _offset(text: str | None, field: str, path) -> float:
+    """``\\X Offset: 0 nm`` -> metres (0 when absent)."""
+    if text is None:
+        return 0.0
+    parts = text.split()
+    unit = _LENGTH.get(parts[-1]) if len(parts) == 2 else None
+    if unit is None:
+        raise FormatError(f"'\\{field}: {text}' of the '\\*Ciao scan list' is not "
+                          "'<number> <length unit>'", path)
+    return _number(parts[0], field, path) * unit
+
+
 def _grid(header: NanoscopeHeader, path) -> tuple[int, int] | None:
     img = header.section("Ciao image list")
     if img is None:
@@ -450,13 +594,7 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
     size = path.stat().st_size
     header = read_header(path)
     channels = _channels(header, path)
-    defl = [c for c in channels if "deflection" in (c.name + " " + c.tag).lower()]
-    if not defl:
-        raise FormatError(
-            "no deflection channel among the force image lists "
-            f"({', '.join(repr(c.name) for c in channels)}); '\\@4:Image Data' must name "
-            "a deflection", path)
-    ch = defl[0]
+    ch = _deflection_channel(channels, path)
     d = ch.section
     where = "Ciao force image list"
     n_pc = ch.n_ext + ch.n_ret
@@ -477,7 +615,9 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
     raw = np.fromfile(path, dtype=f"<i{bpp}", count=n_curves * n_pc, offset=ch.offset)
     if raw.size != n_curves * n_pc:
         raise FormatError(f"'\\Data length' of the '\\*{where}': the file ends early", path)
-    raw = raw.reshape(n_curves, n_pc).astype(np.float64)
+    raw, encoding = _lsb_values(raw, bpp)
+    raw = raw.reshape(n_curves, n_pc)
+    _refuse_unverified(header, d, path)
 
     # deflection scale: LSB -> V -> m
     zscale = _ciao(d, "Z scale", path, where)
@@ -556,7 +696,10 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
         "channels": ", ".join(c.name for c in channels),
         "Z scale": _get_group(d, "Z scale"),
         "Ramp Size": _get_group(d, "Ramp Size"),
+        "sample encoding": encoding,
         "Deflection Sensitivity Correction": _get(fl, "Deflection Sensitivity Correction"),
+        "Deflection Sensitivity Correction (use)": (
+            "not applied: the thermal-tune factor, already in the recorded spring constant"),
         "Trigger mode": _get(fl, "Trigger mode"),
         "Z direction": _get(d, "Z direction"),
         "Operating mode": header.find("Operating mode"),
@@ -578,13 +721,24 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
         "sha256": file_sha256(path),
         "extra": extra,
     }
+    k_final = float(overrides.get("spring_constant") or k)
+    trigger = _trigger(fl, sens, k_final, path)
+    if trigger is not None:
+        meta["setpoint"], extra["trigger"] = trigger
+    origin = (0.0, 0.0)
+    pitch = None
     if grid is not None:
         meta["grid_shape_x"], meta["grid_shape_y"] = grid
         img = header.section("Ciao image list") or {}
         scan = _get(img, "Scan Size") or header.find("Scan Size")
         size_xy = _scan_size(scan)
-        if size_xy is not None:
-            meta["grid_size_x"], meta["grid_size_y"] = size_xy
+        if size_xy is None:
+            raise FormatError(f"'\\Scan Size: {scan}' of the '\\*Ciao image list' is not "
+                              "'<x> [<y>] <unit>' with a length unit (nm, ~m, um)", path)
+        meta["grid_size_x"], meta["grid_size_y"] = size_xy
+        pitch = (size_xy[0] / grid[0], size_xy[1] / grid[1])
+        scan_list = header.section("Ciao scan list") or {}
+        origin = tuple(_offset(_get(scan_list, f"{a} Offset"), f"{a} Offset", path) for a in "XY")
     out = []
     for i in range(n_curves):
         v = volts[i]
@@ -592,11 +746,18 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
         m = dict(meta)
         m["index"] = i
         if grid is not None:
-            m["grid_index_x"], m["grid_index_y"] = i % grid[0], i // grid[0]
+            ix, iy = i % grid[0], i // grid[0]
+            m["grid_index_x"], m["grid_index_y"] = ix, iy
+            m["position_x"] = origin[0] + (ix + 0.5 - grid[0] / 2) * pitch[0]
+            m["position_y"] = origin[1] + (iy + 0.5 - grid[1] / 2) * pitch[1]
         m.update({kk: vv for kk, vv in overrides.items() if vv is not None})
         m["sensitivity"] = sens
-        out.append(ForceCurve({"time": time, "height_piezo": height,
-                               "deflection": stored * sens, "segment": segment}, m))
+        cols = {"time": time, "height_piezo": height, "deflection": stored * sens,
+                "segment": segment}
+        m["extra"] = dict(extra)
+        for finding in check_curve(cols, m):
+            flag(m["extra"], finding)
+        out.append(ForceCurve(cols, m))
     return out
 
 

@@ -168,6 +168,13 @@ def load(path, **metadata_overrides) -> list:
     ------
     FormatError, MissingMetadataError (both :class:`~ehd_pipeline.errors.EhdError`)
         The file cannot be read, or metadata needed for SI units is absent.
+
+    Warns
+    -----
+    PlausibilityWarning
+        Once per file and check when curves disagree with what the file
+        records (see :mod:`ehd_pipeline.io._plausibility`); the texts are
+        also kept in each curve's ``metadata["extra"]["plausibility_warnings"]``.
     """
     path = Path(path)
     fmt = find_format(path)
@@ -175,7 +182,7 @@ def load(path, **metadata_overrides) -> list:
     notes = _check_overrides(metadata_overrides, path, unit)
     try:
         items = fmt.loader(path, **metadata_overrides)
-        return _flag_implausible(items, metadata_overrides, notes, path, unit)
+        items = _flag_implausible(items, metadata_overrides, notes, path, unit)
     except EhdError:
         raise
     except MemoryError:
@@ -186,6 +193,10 @@ def load(path, **metadata_overrides) -> list:
     except BaseException as exc:  # afmformats' errors derive from BaseException
         raise FormatError(f"{fmt.label}: cannot read the file ({type(exc).__name__}: {exc})",
                           path) from exc
+    from ._plausibility import warn_file
+
+    warn_file(path, items)
+    return items
 
 
 #: Formats whose ``sensitivity`` is not in m/V (NT-MDT: metres per ampere of DFL signal).

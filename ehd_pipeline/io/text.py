@@ -71,6 +71,7 @@ import numpy as np
 from ..data import METADATA, SEGMENT_CODES, ForceCurve, file_sha256
 from ..errors import FormatError, MissingMetadataError
 from . import _tabular as tab
+from ._plausibility import check_curve, flag
 from .registry import FormatDescription
 
 __all__ = ["load_text", "write_text", "detect_text", "TEXT_COLUMNS", "FORMAT"]
@@ -235,6 +236,9 @@ def load_text(path, **overrides) -> list[ForceCurve]:
                               f"(curve {label}); rows must be in time order", path)
         m = dict(base)
         m["index"] = label
+        m["extra"] = dict(base.get("extra") or {})
+        for finding in check_curve(columns, m):
+            flag(m["extra"], finding)
         out.append(ForceCurve(columns, m))
     return out
 

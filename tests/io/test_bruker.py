@@ -256,3 +256,103 @@ def test_parse_ciao():
     assert (s.kind, s.soft_scale, s.unit, s.value) == ("S", "DeflectionError", "Deflection Error", None)
     z = bruker.parse_ciao("V 13.20300 nm/V")
     assert (z.soft_scale, z.hard_scale, z.value, z.unit) == (None, None, 13.203, "nm/V")
+
+
+# -- the real force volume (16 x 16) --------------------------------------------
+FV = "20200903_Egel2.0_00023.spm"
+
+
+@pytest.fixture(scope="module")
+def fv_curves():
+    from tests.conftest import shared_file
+
+    return bruker.load_bruker(shared_file(FV))
+
+
+def test_force_volume_scaling_matches_trigger_and_single_curve(fv_curves, real_curve):
+    """Every curve's approach rises by the relative trigger, 1.2 V x 27.39 nm/V = 32.87 nm."""
+    trigger = 1.2 * 27.39e-9
+    rises, noise = [], []
+    for c in fv_curves:
+        d = c.deflection[c.segment == 0]
+        rises.append(d.max() - np.median(d[:200]))
+        noise.append(np.std(np.diff(d[:300])))
+    rises = np.array(rises)
+    assert np.all((rises > 0.95 * trigger) & (rises < 1.1 * trigger))
+    assert np.median(rises) == pytest.approx(33.3e-9, rel=0.01)
+    # the noise of the far baseline matches the single-curve file taken the next day
+    d1 = real_curve.deflection[real_curve.segment == 0]
+    assert np.median(noise) == pytest.approx(np.std(np.diff(d1[:300])), rel=0.3)
+    m = fv_curves[0].metadata
+    assert m["setpoint"] == pytest.approx(trigger * 0.1332, rel=1e-9)
+    assert "8 fractional bits" in m["extra"]["sample encoding"]
+    assert "fractional" not in real_curve.metadata["extra"]["sample encoding"]
+
+
+def test_force_volume_grid_and_positions(fv_curves):
+    assert len(fv_curves) == 256
+    pitch = 2e-6 / 16
+    for i in (0, 1, 16, 255):
+        m = fv_curves[i].metadata
+        assert (m["grid_shape_x"], m["grid_shape_y"]) == (16, 16)
+        assert m["grid_size_x"] == m["grid_size_y"] == pytest.approx(2e-6, rel=1e-12)
+        assert (m["grid_index_x"], m["grid_index_y"]) == (i % 16, i // 16)
+        assert m["position_x"] == pytest.approx((i % 16 + 0.5 - 8) * pitch, abs=1e-15)
+        assert m["position_y"] == pytest.approx((i // 16 + 0.5 - 8) * pitch, abs=1e-15)
+    xs = [c.metadata["position_x"] for c in fv_curves]
+    assert max(xs) - min(xs) == pytest.approx(2e-6 - pitch)
+
+
+def test_pyfmlab_header_facts(fv_curves, real_curve):
+    """Mirrors PyFMReader's tests/test_pyafmreader.py test_load_NANOSC_{single_curve,FV}_header.
+
+    Their facts in our units: zscan_sens 13.203 nm/V, defl_sens 27.39 nm/V, spring constant
+    0.1332 N/m, 1024 + 1024 points, forward/reverse velocity 462.282 (single) / 308.188 (FV)
+    V/s, ramp 227.2211 V (single) / 151.4807 V (FV), FV grid 16 x 16 over 2e-6 m x 2e-6 m,
+    instrument MultiMode 8, version 0x0920B046, trigger mode Relative.
+    """
+    for c, vel, ramp_v in ((real_curve, 462.282, 227.2211), (fv_curves[0], 308.188, 151.4807)):
+        m = c.metadata
+        assert m["sensitivity"] == pytest.approx(27.39e-9, rel=1e-12)
+        assert m["spring_constant"] == pytest.approx(0.1332, rel=1e-12)
+        assert c.segment_counts == {0: 1024, 1: 1024}
+        assert m["speed_approach"] == pytest.approx(vel * 13.203e-9, rel=1e-9)
+        assert m["speed_retract"] == pytest.approx(vel * 13.203e-9, rel=1e-9)
+        assert m["ramp_size"] == pytest.approx(ramp_v * 13.203e-9, rel=1e-9)
+        assert m["instrument"] == "MultiMode 8"
+        assert m["extra"]["Version"] == "0x0920B046"
+        assert m["extra"]["Trigger mode"] == "Relative"
+        assert m["extra"]["Deflection Sensitivity Correction"] == "1.08"
+        assert m["extra"]["Bytes/pixel (declared)"] == 2
+    assert "grid_shape_x" not in real_curve.metadata
+    m = fv_curves[0].metadata
+    assert (m["grid_shape_x"], m["grid_shape_y"]) == (16, 16)
+    assert (m["grid_size_x"], m["grid_size_y"]) == (pytest.approx(2e-6), pytest.approx(2e-6))
+
+
+@pytest.mark.parametrize("line, field", [
+    (r"\@Z magnify: C [4:Z scale] 2.000000", "Z magnify"),
+    (r"\@4:Z offset: V [Sens. DeflSens] (0.0003750000 V/LSB) 0.5 V", "Z offset"),
+    (r"\Invert: Inverted", "Invert"),
+])
+def test_unverified_scale_fields_are_refused(tmp_path, line, field):
+    raw = _synthetic_curves(1, 8, 8)
+    p = make_nanoscope(tmp_path / "z.spm", raw, n_ext=8, n_ret=8, extra_lines=(line,))
+    with pytest.raises(FormatError, match=field):
+        bruker.load_bruker(p)
+
+
+def test_channel_chosen_by_name(tmp_path):
+    raw = _synthetic_curves(1, 8, 8)
+    p = make_nanoscope(tmp_path / "two.spm", raw, n_ext=8, n_ret=8)
+    blob = p.read_bytes()
+    # a second force image list, of the height sensor, listed first
+    height = (r"\*Ciao force image list" "\r\n" r"\Data offset: 16384" "\r\n"
+              rf"\Data length: {raw.size * 4}" "\r\n" r"\Samps/line: 8 8" "\r\n"
+              r'\@4:Image Data: S [ZSensor] "Height Sensor"' "\r\n").encode()
+    i = blob.index(rb"\*Ciao force image list")
+    q = tmp_path / "two_channels.spm"
+    q.write_bytes(blob[:i] + height + blob[i:16384 - len(height)] + blob[16384:])
+    c = bruker.load_bruker(q)[0]
+    assert c.metadata["extra"]["channel"] == "Deflection Error"
+    assert c.metadata["extra"]["channels"] == "Height Sensor, Deflection Error"
