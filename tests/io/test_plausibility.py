@@ -18,7 +18,7 @@ SUPPLIED = {
         {"spring_constant": 0.05, "sensitivity": 50e-9},
     "fmt-jpk-fd_single-modified_2023.jpk-force": {"spring_constant": 0.05},
     "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt":
-        {"spring_constant": 0.05, "sensitivity": 50e-9},
+        {"spring_constant": 0.05, "sensitivity": 50.0},  # m/A of the DFL current
     "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip": {"spring_constant": 0.1, "sensitivity": 50e-9},
 }
 
@@ -49,7 +49,7 @@ def _load(path, **kw):
 
 
 def _checks(curves):
-    return {t.split(":", 1)[0] for c in curves for t in pl.findings_of(c.metadata)}
+    return {t.split(":", 1)[0] for c in curves for t in pl.findings_of(c.metadata, calibration=False)}
 
 
 #: Formats afmformats reads that ehd.load does not yet (issue 9, item 3): strict xfail.
