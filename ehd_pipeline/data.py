@@ -1,4 +1,5 @@
-"""The data model: :class:`ForceCurve` (AFM) and :class:`FilmProfiles` (SFA).
+"""The data model: :class:`ForceCurve` (AFM), :class:`FilmProfiles` (SFA) and
+:class:`DynamicResponse` (oscillatory G', G'' against distance).
 
 Units and conventions
 ---------------------
@@ -52,6 +53,7 @@ __all__ = [
     "METADATA",
     "ForceCurve",
     "FilmProfiles",
+    "DynamicResponse",
     "file_sha256",
 ]
 
@@ -461,6 +463,93 @@ class FilmProfiles:
         return self.h[:, int(np.argmin(np.abs(self.r)))]
 
     def with_metadata(self, **updates) -> "FilmProfiles":
+        meta = dict(self.metadata)
+        meta.update(updates)
+        return dataclasses.replace(self, metadata=meta)
+
+
+@dataclass(frozen=True, eq=False)
+class DynamicResponse:
+    r"""The small-amplitude oscillatory response ``G = G' + i G''`` against mean distance.
+
+    Dynamic SFA / force-feedback AFM: at each mean separation ``D`` a small
+    oscillation ``D(t) = D + Re(delta e^{i omega t})`` gives a force
+    ``F_hat e^{i omega t}``; ``G = -F_hat/delta`` [N/m] (``G' > 0`` pushes back
+    when the gap closes, ``G'' > 0`` dissipates; rigid wall ``G'' = 6 pi mu R^2
+    omega / D``), as in :mod:`ehd_pipeline.solver.oscillation`.
+
+    Parameters
+    ----------
+    distance : array_like (n,)
+        Mean separation D [m] (the instrument's distance; a fit may shift its zero).
+    storage, loss : array_like (n,)
+        ``G'`` and ``G''`` [N/m].
+    frequency : float
+        Drive frequency f [Hz] (> 0).
+    storage_err, loss_err : array_like (n,), optional
+        One-standard-deviation uncertainties [N/m] (> 0).
+    amplitude : float, optional
+        Drive (separation) amplitude [m].
+    metadata : mapping
+        Keys of :data:`METADATA` (``radius_of_curvature`` or ``probe_radius``,
+        ``viscosity``, ``fluid``, ``materials``, ``layer_thickness``, ...).
+    """
+
+    distance: np.ndarray
+    storage: np.ndarray
+    loss: np.ndarray
+    frequency: float
+    storage_err: np.ndarray | None = None
+    loss_err: np.ndarray | None = None
+    amplitude: float | None = None
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        source = self.metadata.get("path")
+        D = _readonly(self.distance, np.float64)
+        if D.ndim != 1 or D.size == 0:
+            raise FormatError(f"'distance' must be a non-empty 1-D array, got shape {D.shape}",
+                              source)
+        if not np.all(np.isfinite(D)):
+            raise FormatError("'distance' has non-finite values", source)
+        arrays = {"distance": D}
+        for name in ("storage", "loss", "storage_err", "loss_err"):
+            v = getattr(self, name)
+            if v is None:
+                arrays[name] = None
+                continue
+            a = _readonly(v, np.float64)
+            if a.shape != D.shape:
+                raise FormatError(f"{name!r} must have the shape of 'distance' {D.shape}, got "
+                                  f"{a.shape}", source)
+            if not np.all(np.isfinite(a)):
+                raise FormatError(f"{name!r} has non-finite values", source)
+            if name.endswith("_err") and np.any(a <= 0):
+                raise FormatError(f"{name!r} must be > 0 N/m (one-sigma uncertainties)", source)
+            arrays[name] = a
+        f = self.frequency
+        if isinstance(f, bool) or not isinstance(f, (int, float, np.floating)) or \
+                not math.isfinite(f) or f <= 0:
+            raise FormatError(f"'frequency' must be a finite number > 0 Hz, got {f!r}", source)
+        if self.amplitude is not None and not (math.isfinite(self.amplitude)
+                                               and self.amplitude > 0):
+            raise FormatError(f"'amplitude' must be > 0 m, got {self.amplitude!r}", source)
+        for k, a in arrays.items():
+            object.__setattr__(self, k, a)
+        object.__setattr__(self, "frequency", float(f))
+        object.__setattr__(self, "metadata", MappingProxyType(_check_metadata(self.metadata,
+                                                                               source)))
+
+    def __repr__(self) -> str:
+        name = Path(self.metadata.get("path", "?")).name
+        return f"DynamicResponse({name!r}, n={self.distance.size}, f={self.frequency:g} Hz)"
+
+    @property
+    def G(self) -> np.ndarray:
+        """``G' + i G''`` [N/m]."""
+        return self.storage + 1j * self.loss
+
+    def with_metadata(self, **updates) -> "DynamicResponse":
         meta = dict(self.metadata)
         meta.update(updates)
         return dataclasses.replace(self, metadata=meta)

@@ -23,6 +23,7 @@ __all__ = ["FormatDescription", "FORMAT_MODULES", "formats", "find_format", "loa
 #: Modules (relative to ``ehd_pipeline.io``) that each define ``FORMAT``.
 FORMAT_MODULES = (
     "bruker",
+    "dynamic_csv",
     "text",
     "sfa_csv",
     "sfa_hdf5",
@@ -54,8 +55,9 @@ class FormatDescription:
         Reads the file and returns a list of measurements
         (:class:`~ehd_pipeline.data.ForceCurve` or
         :class:`~ehd_pipeline.data.FilmProfiles`).
-    kind : {"afm", "sfa"}
-        What the loader yields: force curves or film profiles.
+    kind : {"afm", "sfa", "dynamic"}
+        What the loader yields: force curves, film profiles or a dynamic
+        (oscillatory) response.
     """
 
     name: str
@@ -72,8 +74,8 @@ class FormatDescription:
             raise ValueError(f"format {self.name!r}: suffixes must be lower-case and start with '.'")
         if not callable(self.detect) or not callable(self.loader):
             raise ValueError(f"format {self.name!r}: detect and loader must be callable")
-        if self.kind not in ("afm", "sfa"):
-            raise ValueError(f"format {self.name!r}: kind must be 'afm' or 'sfa'")
+        if self.kind not in ("afm", "sfa", "dynamic"):
+            raise ValueError(f"format {self.name!r}: kind must be 'afm', 'sfa' or 'dynamic'")
 
 
 _FORMATS: dict[str, FormatDescription] | None = None
