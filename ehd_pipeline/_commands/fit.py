@@ -355,7 +355,7 @@ def fit_summary(rec) -> dict:
         if key in stats:
             out[key] = _number(stats[key]) if key in ("chisqr", "redchi") else \
                 int(stats[key]) if np.isfinite(stats[key]) else None
-    out.update({"success": rec.status == "success", "status": rec.status,
+    out.update({"success": rec.success, "status": rec.status,
                 "message": rec.message, "measurements": [int(i) for i in rec.measurements]})
     return out
 

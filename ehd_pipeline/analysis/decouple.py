@@ -47,7 +47,7 @@ from scipy import stats
 
 from ..errors import ConfigError, FitError
 from .models import (MODELS, PARAMETERS, FitReport, ForceModel, ParameterEstimate,
-                     failed_report, scale_of, summarize_fit)
+                     failed_report, minimize, physical_limits, scale_of, summarize_fit)
 from .stages import PreparedCurve
 
 __all__ = ["CurveComponents", "ConservativeForce", "CrossCheck", "DecouplingResult",
@@ -370,7 +370,8 @@ def fit_global(curves: Sequence[PreparedCurve], *, hydrodynamic: str = "drainage
                velocity_noise: bool = True,
                grid=None, check: bool = True,
                check_pair=None, check_bins: int = 25,
-               max_nfev: int | None = None) -> DecouplingResult:
+               max_nfev: int | None = None,
+               max_time: float | None = None) -> DecouplingResult:
     """Global fit of curves at several velocities (see the module docstring).
 
     Parameters
@@ -418,6 +419,8 @@ def fit_global(curves: Sequence[PreparedCurve], *, hydrodynamic: str = "drainage
         points over the fitted range.
     check, check_pair, check_bins
         The model-free cross-check, its pair ``((i, seg), (j, seg))`` and number of bins.
+    max_nfev, max_time : int, float, optional
+        Caps on residual evaluations and wall time [s] (status ``stopped_at_cap``).
 
     Returns
     -------
@@ -508,14 +511,22 @@ def fit_global(curves: Sequence[PreparedCurve], *, hydrodynamic: str = "drainage
         return np.concatenate(out)
 
     units = {n: PARAMETERS[n.split(SEP)[0]].unit for n in params}
-    try:
-        res = lmfit.minimize(residual, params, method="leastsq", nan_policy="raise",
-                             max_nfev=max_nfev)
-        report = summarize_fit(res, units, scales)
-    except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-        report = failed_report(params, units, scales, f"global fit failed: {exc}",
-                               sum(b.force.size for b in blocks))
-        res = None
+    run = minimize(residual, params, method="leastsq", nan_policy="raise", max_nfev=max_nfev,
+                   max_time=max_time, physical=physical_limits(params, scales))
+    res = run.result
+    sigmas = np.concatenate([np.full(b.force.size, b.sigma) for b in blocks])
+    definition = ("(model - data) / w, w = sqrt(sigma^2 (1 - dF/dD / k)^2 + (dF/dv sigma_v)^2) "
+                  "(effective variance; sigma = baseline noise of the curve's segment)"
+                  if velocity_noise else "(model - data) / sigma (baseline noise of the "
+                  "curve's segment)")
+    if res is None:
+        report = failed_report(params, units, scales, f"global {run.error}",
+                               sum(b.force.size for b in blocks), sigma=sigmas,
+                               residual_definition=definition)
+    else:
+        report = summarize_fit(res, units, scales, initial=run.initial, held=run.held,
+                               cap=run.cap, sigma=sigmas, nfev=run.nfev,
+                               residual_definition=definition)
     final = {n: p.value for n, p in report.params.items()}
     kinds = {c: MODELS[c].kind for c in model.components}
     comps = []

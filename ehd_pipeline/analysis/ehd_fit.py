@@ -112,7 +112,8 @@ Honest outcome
 :class:`EhdFitResult` holds a :class:`~ehd_pipeline.analysis.models.FitReport`
 under the canonical names with ``status``:
 
-``ok``; ``no_convergence`` (also when the ``max_nfev`` cap was reached);
+``ok``; ``stopped_at_cap`` (the ``max_nfev`` or ``max_time`` cap was reached);
+``no_convergence``;
 ``singular_covariance``; ``at_bounds``; ``unidentifiable`` (the modulus is
 free but the predicted deformation changes the model by less than
 ``deformation_threshold`` noise units, ``deformation_signal`` =
@@ -175,6 +176,13 @@ DEFORMATION_THRESHOLD = 2.0
 #: Reduced chi-square (with a given noise) above which a fit is called a poor fit.
 POOR_FIT_REDCHI = 3.0
 
+
+#: The residuals of the EHD fits.
+_AFM_RESIDUAL = ("(model - data) / sigma; model = the solver's F at D = separation - "
+                 "zero_offset (PCHIP in D) [+ baseline_offset], sigma = the baseline noise [N]")
+_SFA_RESIDUAL = ("(model - data) / sigma over the finite points h(r, t); model = the solver's "
+                 "h (PCHIP in t, linear in r), sigma = h_err [m] (its median where not finite; "
+                 "1 nm when absent)")
 
 #: Separator of per-curve parameter names in a global fit (``zero_offset__2``).
 _SEP = "__"
@@ -272,7 +280,7 @@ class EhdFitResult:
             correlations=corr if corr.size else None,
             correlated=self.fit.free if corr.size else None,
             settings=dict(self.settings), stages=tuple(stages), statistics=stats,
-            status="success" if self.success else self.status, message=self.message,
+            status="success" if self.status == "ok" else self.status, message=self.message,
             measurements=tuple(measurements))
 
 
@@ -402,21 +410,23 @@ def _check_names(names, values, free):
                        f"its parameters: {', '.join(names)}")
 
 
-def _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol):
-    with np.errstate(all="ignore"):
-        try:
-            return lmfit.minimize(residual, params, method="least_squares",
-                                  max_nfev=int(max_nfev), diff_step=diff_step, ftol=ftol,
-                                  xtol=xtol, gtol=1e-10), None
-        except (SceneError, ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-            return None, f"fit failed: {exc}"
+def _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol, max_time=None):
+    """The fit through the package's one minimiser (:func:`ehd_pipeline.analysis.models.minimize`)."""
+    return _models.minimize(residual, params, method="least_squares", max_nfev=int(max_nfev),
+                            max_time=max_time, raises=(SceneError,), diff_step=diff_step,
+                            ftol=ftol, xtol=xtol, gtol=1e-10)
 
 
 def _canonical_report(result, names, free, transforms, units, extra_messages,
-                      status_override=None) -> FitReport:
-    """A FitReport under the canonical names, with an honest status."""
+                      status_override=None, *, run=None, start=None, bounds=None, sigma=None,
+                      residual_definition=_models.RESIDUAL_DEFINITION) -> FitReport:
+    """A FitReport under the canonical names, with an honest status (``start``,
+    ``bounds``: canonical SI start values and bounds of the free parameters)."""
     internal_of = {n: transforms[n].internal if n in transforms else n for n in free}
     base = _models.summarize_fit(result, {internal_of[n]: units[n] for n in free})
+    start = dict(start or {})
+    bounds = dict(bounds or {})
+    cap = None if run is None else run.cap
     covar = base.covariance
     k = len(free)
     order = [base.free.index(internal_of[n]) for n in free] if k else []
@@ -432,13 +442,15 @@ def _canonical_report(result, names, free, transforms, units, extra_messages,
             corr = c
     singular = base.status == "singular_covariance" or not np.all(np.isfinite(corr))
     messages, statuses = [], []
-    if not result.success or getattr(result, "aborted", False):
+    if cap is not None:
+        statuses.append("stopped_at_cap")
+        what = ("residual evaluations (max_nfev)" if cap == "evaluations"
+                else "wall time (max_time)")
+        messages.append(f"the cap on {what} was reached after {run.nfev} evaluations, before "
+                        "convergence: the values are the last ones tried, not an optimum")
+    elif not result.success:
         statuses.append("no_convergence")
-        why = result.message
-        if getattr(result, "aborted", False):
-            why = (f"the cap of {result.nfev} residual evaluations (max_nfev) was reached "
-                   "before convergence")
-        messages.append(f"the minimiser did not converge: {why}")
+        messages.append(f"the minimiser did not converge: {result.message}")
     if singular and k:
         statuses.append("singular_covariance")
         msg = next((m for m in base.message.split("; ") if "singular" in m),
@@ -470,9 +482,12 @@ def _canonical_report(result, names, free, transforms, units, extra_messages,
             se = p.stderr
             if se is not None and not np.isfinite(se):
                 se = None
-        params[n] = ParameterEstimate(n, units[n], float(p.value),
-                                      None if se is None else float(se), n in free,
-                                      at_bounds.get(n), None)
+        lo, hi = bounds.get(n, (-np.inf, np.inf)) if n in free else (-np.inf, np.inf)
+        params[n] = ParameterEstimate(
+            name=n, unit=units[n], value=float(p.value),
+            stderr=None if se is None else float(se), vary=n in free,
+            at_bound=at_bounds.get(n), minimum=float(lo), maximum=float(hi),
+            initial=float(start.get(n, p.value)))
     poor = []
     for n in free:
         if n in at_bounds or singular:
@@ -489,16 +504,21 @@ def _canonical_report(result, names, free, transforms, units, extra_messages,
     for st, msg in extra_messages:
         statuses.append(st)
         messages.append(msg)
-    priority = ("failed", "no_convergence", "solver_failed", "singular_covariance",
+    priority = ("failed", "stopped_at_cap", "no_convergence", "solver_failed", "singular_covariance",
                 "unidentifiable", "at_bounds", "poor_fit", "poorly_determined")
     status = next((s for s in priority if s in statuses), "ok")
     if status_override:
         status = status_override
     message = "; ".join(messages) if messages else "fit converged; covariance well defined"
-    return FitReport(MappingProxyType(params), corr, tuple(free), cov_c,
-                     float(result.chisqr), float(result.redchi), int(result.ndata),
-                     int(result.nvarys), int(result.nfev), np.asarray(result.residual),
-                     status, status == "ok", message, result)
+    return FitReport(params=MappingProxyType(params), correlations=corr, free=tuple(free),
+                     covariance=cov_c, chisqr=float(result.chisqr),
+                     redchi=float(result.redchi), ndata=int(result.ndata),
+                     nvarys=int(result.nvarys),
+                     nfev=int(result.nfev if run is None else run.nfev),
+                     residual=np.asarray(result.residual), status=status,
+                     success=status in _models.SUCCESS_STATUSES, message=message,
+                     lmfit_result=result, residual_definition=residual_definition,
+                     sigma=sigma)
 
 
 def _poor_fit(result, nominal, threshold):
@@ -510,12 +530,14 @@ def _poor_fit(result, nominal, threshold):
              "wrong drive speed, contact or fit range?); the standard errors are scaled by it")]
 
 
-def _failed(names, start, free, units, message, ndata) -> FitReport:
-    params = {n: ParameterEstimate(n, units[n], float(start[n]), None, n in free)
-              for n in names}
+def _failed(names, start, free, units, message, ndata, sigma=None) -> FitReport:
+    params = {n: ParameterEstimate(name=n, unit=units[n], value=float(start[n]), stderr=None,
+                                   vary=n in free, initial=float(start[n])) for n in names}
     k = len(free)
-    return FitReport(MappingProxyType(params), np.full((k, k), np.nan), tuple(free), None,
-                     np.nan, np.nan, ndata, k, 0, np.array([]), "failed", False, message)
+    return FitReport(params=MappingProxyType(params), correlations=np.full((k, k), np.nan),
+                     free=tuple(free), covariance=None, chisqr=np.nan, redchi=np.nan,
+                     ndata=ndata, nvarys=k, nfev=0, residual=np.array([]), status="failed",
+                     success=False, message=message, sigma=sigma)
 
 
 def _start_values(names, values, defaults):
@@ -646,7 +668,7 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
                     start_separation: float | None = None,
                     max_separation: float | None = None, grid_points: int = 48,
                     rtol: float = 1e-4, max_nfev: int = 60, diff_step: float = 1e-3,
-                    ftol: float = 1e-6, xtol: float = 1e-6,
+                    ftol: float = 1e-6, xtol: float = 1e-6, max_time: float | None = None,
                     deformation_threshold: float = DEFORMATION_THRESHOLD,
                     poor_fit_redchi: float = POOR_FIT_REDCHI) -> EhdFitResult:
     """Fit the EHD solver to the approach of an AFM force curve.
@@ -687,6 +709,8 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
     grid_points, rtol : solver numerics (see the Solver section of the README).
     max_nfev : int
         Cap on residual evaluations (the solver calls are at most this many).
+    max_time : float, optional
+        Cap on wall time [s]. Either cap ends the fit with status ``stopped_at_cap``.
     diff_step, ftol, xtol : least-squares settings (relative step of the
         Jacobian on the internal variables; tolerances).
     deformation_threshold, poor_fit_redchi : float
@@ -784,7 +808,8 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
         return (model(vals) - F) / sig
 
     cache0 = influence_cache_info()
-    result, err = _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol)
+    run = _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol, max_time)
+    result, err = run.result, run.error
     builds, hits = _cache_delta(cache0)
     settings = {"model": "ehd", "data": "force_curve", "wall": wall,
                 "poisson_ratio": poisson_ratio, "free": list(free),
@@ -828,7 +853,9 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
             f"{deformation_threshold:g}): youngs_modulus is not identifiable from these data "
             f"(at most a lower bound)")))
     extra += _poor_fit(result, nominal, poor_fit_redchi)
-    report = _canonical_report(result, names, free, transforms, units, extra)
+    report = _canonical_report(result, names, free, transforms, units, extra, run=run,
+                               start=start, bounds=bounds, sigma=np.array(sig),
+                               residual_definition=_AFM_RESIDUAL)
     stats = {"chisqr": report.chisqr, "redchi": report.redchi, "ndata": float(report.ndata),
              "deformation_signal": signal,
              "central_deformation_at_closest": float(best_res.w0[-1])}
@@ -853,7 +880,7 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
                             log_space: Sequence[str] = LOG_SPACE_DEFAULT, fit_range=None,
                             max_separation: float | None = None, grid_points: int = 48,
                             rtol: float = 1e-4, max_nfev: int = 80, diff_step: float = 1e-3,
-                            ftol: float = 1e-6, xtol: float = 1e-6,
+                            ftol: float = 1e-6, xtol: float = 1e-6, max_time: float | None = None,
                             deformation_threshold: float = DEFORMATION_THRESHOLD,
                             poor_fit_redchi: float = POOR_FIT_REDCHI) -> EhdFitResult:
     r"""One EHD fit over the approaches of several curves of a run (several speeds).
@@ -1042,7 +1069,8 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
         return (m - F_all) / S_all
 
     cache0 = influence_cache_info()
-    result, err = _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol)
+    run = _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol, max_time)
+    result, err = run.result, run.error
     settings = {"model": "ehd", "data": "force_curves", "wall": wall,
                 "poisson_ratio": poisson_ratio, "free": list(free_all),
                 "zero_offset": zero_offset, "baseline_offset": bool(baseline_offset),
@@ -1095,7 +1123,9 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
             f"(threshold {deformation_threshold:g}): youngs_modulus is not identifiable from "
             f"these data (at most a lower bound)")))
     extra += _poor_fit(result, False, poor_fit_redchi)
-    report = _canonical_report(result, names, free_all, transforms, units, extra)
+    report = _canonical_report(result, names, free_all, transforms, units, extra, run=run,
+                               start=start, bounds=bounds, sigma=S_all,
+                               residual_definition=_AFM_RESIDUAL)
     stats = {"chisqr": report.chisqr, "redchi": report.redchi, "ndata": float(report.ndata),
              "deformation_signal": signal, "n_curves": float(len(data))}
     arrays = {"separation": (np.concatenate([d[0] for d in data]), "m"),
@@ -1203,7 +1233,7 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
                       log_space: Sequence[str] = LOG_SPACE_DEFAULT, time_range=None,
                       r_range=None, lead_in: float = 0.25, grid_points: int = 48,
                       rtol: float = 1e-4, max_nfev: int = 60, diff_step: float = 1e-3,
-                      ftol: float = 1e-6, xtol: float = 1e-6,
+                      ftol: float = 1e-6, xtol: float = 1e-6, max_time: float | None = None,
                       deformation_threshold: float = DEFORMATION_THRESHOLD,
                     poor_fit_redchi: float = POOR_FIT_REDCHI) -> EhdFitResult:
     """Fit the EHD solver to SFA film profiles h(r, t) (see the module docstring).
@@ -1417,7 +1447,8 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
         return (model(vals)[mask] - hm) / sm
 
     cache0 = influence_cache_info()
-    result, err = _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol)
+    run = _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol, max_time)
+    result, err = run.result, run.error
     builds, hits = _cache_delta(cache0)
     settings = {"model": "ehd", "data": "film_profiles", "wall": wall,
                 "poisson_ratio": poisson_ratio, "free": list(free),
@@ -1468,7 +1499,9 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
             f"(threshold {deformation_threshold:g}): youngs_modulus is not identifiable from "
             f"these data (at most a lower bound)")))
     extra += _poor_fit(result, nominal, poor_fit_redchi)
-    report = _canonical_report(result, names, free, transforms, units, extra)
+    report = _canonical_report(result, names, free, transforms, units, extra, run=run,
+                               start=start, bounds=bounds, sigma=sm,
+                               residual_definition=_SFA_RESIDUAL)
 
     def series_at(name):
         return np.interp(tq, ts, np.asarray(getattr(best_res, name))[idx])

@@ -61,7 +61,8 @@ import numpy as np
 from ..errors import ConfigError, FitError
 from ..physics import hydrodynamics as hyd
 from ..physics import surface_forces as sf
-from ..physics.constants import ROOM_TEMPERATURE, WATER_RELATIVE_PERMITTIVITY
+from ..physics.constants import (BOLTZMANN, ELEMENTARY_CHARGE, ROOM_TEMPERATURE,
+                                 WATER_RELATIVE_PERMITTIVITY)
 from ._options import Option, resolve_options
 
 __all__ = [
@@ -75,6 +76,10 @@ __all__ = [
     "ParameterEstimate",
     "FitReport",
     "summarize_fit",
+    "check_parameter",
+    "minimize",
+    "MinimizerRun",
+    "SUCCESS_STATUSES",
 ]
 
 #: Inputs a component may use -> unit.
@@ -103,6 +108,14 @@ class ParameterSpec:
         Typical magnitude [unit]: the minimiser works with value / scale, so
         that SI values of 1e-20 J or 1e-9 m do not meet its absolute
         tolerances and finite-difference steps.
+    physical_minimum, physical_maximum : float
+        The physical domain of the quantity [unit] (e.g. a viscosity is > 0, a
+        slip length >= 0): every value given for it (fixed, start value,
+        option, config) is checked against it (:func:`check_parameter`), and a
+        free parameter that ends on a fit bound equal to a physical limit is
+        reported ``at_physical_bound``, not as a failed fit.
+    exclusive : bool
+        The physical limits themselves are excluded (radius > 0, not >= 0).
     """
 
     name: str
@@ -113,43 +126,136 @@ class ParameterSpec:
     vary: bool = True
     doc: str = ""
     scale: float = 1.0
+    physical_minimum: float = -np.inf
+    physical_maximum: float = np.inf
+    exclusive: bool = False
+
+    def check(self, value, where: str = "") -> float:
+        """``value`` as a float, or :class:`ConfigError` naming ``where``, the
+        parameter and its physical domain (NaN, inf, non-numbers and values
+        outside the domain are refused)."""
+        label = f"{where}: " if where else ""
+        if isinstance(value, bool):
+            raise ConfigError(f"{label}parameter {self.name} must be a number [{self.unit}], "
+                              f"got {value!r}")
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{label}parameter {self.name} must be a number [{self.unit}], "
+                              f"got {value!r}") from None
+        if not np.isfinite(v):
+            raise ConfigError(f"{label}parameter {self.name} must be finite, got {value!r}")
+        lo, hi = self.physical_minimum, self.physical_maximum
+        bad = (v <= lo or v >= hi) if self.exclusive else (v < lo or v > hi)
+        if bad:
+            raise ConfigError(f"{label}parameter {self.name} = {v!r} {self.unit} is outside "
+                              f"its physical domain ({self.domain()}); give a value in it")
+        return v
+
+    def domain(self) -> str:
+        lo, hi = self.physical_minimum, self.physical_maximum
+        lt = "<" if self.exclusive else "<="
+        parts = []
+        if np.isfinite(lo):
+            parts.append(f"{lo:g} {lt} ")
+        parts.append(self.name)
+        if np.isfinite(hi):
+            parts.append(f" {lt} {hi:g}")
+        if len(parts) == 1:
+            return "any finite value"
+        return "".join(parts) + (f" {self.unit}" if self.unit else "")
 
 
-def _p(name, unit, default, minimum=-np.inf, maximum=np.inf, vary=True, doc="", scale=1.0):
-    return ParameterSpec(name, unit, default, minimum, maximum, vary, doc, scale)
+def _p(name, unit, default, minimum=-np.inf, maximum=np.inf, vary=True, doc="", scale=1.0,
+       physical=(-np.inf, np.inf), exclusive=False):
+    return ParameterSpec(name, unit, default, minimum, maximum, vary, doc, scale,
+                         physical[0], physical[1], exclusive)
 
+
+_POS = (0.0, np.inf)
+#: (4 kT/e)^2 [V^2] at the highest temperature the fits allow (400 K): the largest
+#: |surface_potential_product| (tanh -> 1).
+_GAMMA_V2_MAX = (4.0 * BOLTZMANN * 400.0 / ELEMENTARY_CHARGE) ** 2
 
 #: The canonical parameters (names used in outputs, configs and the CLI).
 PARAMETERS = MappingProxyType({p.name: p for p in (
-    _p("radius", "m", None, 0.0, np.inf, False, "sphere (probe) radius", 1e-6),
+    _p("radius", "m", None, 0.0, np.inf, False, "sphere (probe) radius", 1e-6, _POS, True),
     _p("viscosity", "Pa s", 8.9e-4, 0.0, np.inf, False, "liquid viscosity (default water, 25 C)",
-       1e-3),
-    _p("slip_length", "m", 0.0, 0.0, 1e-6, True, "Navier slip length", 1e-9),
+       1e-3, _POS, True),
+    _p("slip_length", "m", 0.0, 0.0, 1e-6, True, "Navier slip length", 1e-9, _POS),
     _p("zero_offset", "m", 0.0, -1e-6, 1e-6, True, "shift of the zero of separation", 1e-9),
-    _p("drag_coefficient", "N s/m", 0.0, 0.0, 1e-3, True, "cantilever drag coefficient", 1e-6),
+    _p("drag_coefficient", "N s/m", 0.0, 0.0, 1e-3, True, "cantilever drag coefficient", 1e-6,
+       _POS),
     _p("cantilever_effective_length", "m", 1e-4, 1e-7, 1e-2, True,
-       "effective radius of the beam (distance-dependent drag)", 1e-6),
+       "effective radius of the beam (distance-dependent drag)", 1e-6, _POS, True),
     _p("cantilever_effective_height", "m", 1e-5, 1e-8, 1e-2, True,
-       "effective height of the beam above the probe apex", 1e-6),
+       "effective height of the beam above the probe apex", 1e-6, _POS, True),
     _p("hamaker_constant", "J", 1e-20, -1e-18, 1e-18, True, "Hamaker constant (> 0 attracts)",
        1e-20),
-    _p("debye_length", "m", 1e-8, 1e-10, 1e-6, True, "Debye screening length", 1e-9),
-    _p("ionic_strength", "mol/m^3", 1.0, 1e-5, 1e4, True, "ionic strength (1 mM = 1 mol/m^3)"),
-    _p("temperature", "K", ROOM_TEMPERATURE, 200.0, 400.0, False, "temperature"),
+    _p("debye_length", "m", 1e-8, 1e-10, 1e-6, True, "Debye screening length", 1e-9, _POS,
+       True),
+    _p("ionic_strength", "mol/m^3", 1.0, 1e-5, 1e4, True, "ionic strength (1 mM = 1 mol/m^3)",
+       physical=_POS, exclusive=True),
+    _p("temperature", "K", ROOM_TEMPERATURE, 200.0, 400.0, False, "temperature",
+       physical=_POS, exclusive=True),
     _p("relative_permittivity", "", WATER_RELATIVE_PERMITTIVITY, 1.0, 200.0, False,
-       "relative permittivity of the liquid"),
+       "relative permittivity of the liquid", physical=(1.0, np.inf)),
     _p("surface_potential_1", "V", -0.05, -0.5, 0.5, True, "potential of the probe", 1e-2),
     _p("surface_potential_2", "V", -0.05, -0.5, 0.5, True, "potential of the sample", 1e-2),
+    _p("surface_potential_product", "V^2", 2.5e-3, -0.999 * _GAMMA_V2_MAX,
+       0.999 * _GAMMA_V2_MAX, True,
+       "weak-overlap double layer: (4kT/e)^2 tanh(e psi_1/4kT) tanh(e psi_2/4kT), = psi_1 "
+       "psi_2 for |psi| << 4kT/e (103 mV at 25 C)", 1e-3,
+       (-_GAMMA_V2_MAX, _GAMMA_V2_MAX), True),
     _p("surface_charge_1", "C/m^2", -0.005, -1.0, 1.0, True, "surface charge of the probe", 1e-3),
     _p("surface_charge_2", "C/m^2", -0.005, -1.0, 1.0, True, "surface charge of the sample", 1e-3),
     _p("baseline_offset", "N", 0.0, -np.inf, np.inf, True, "constant force offset", 1e-12),
     _p("baseline_slope", "N/m", 0.0, -np.inf, np.inf, True,
        "residual baseline tilt, force per metre of separation", 1e-6),
     # EHD wall parameters (ehd_fit.py fits them, in log10 space)
-    _p("youngs_modulus", "Pa", None, 1e2, 1e12, True, "Young's modulus of the wall", 1e6),
-    _p("layer_thickness", "m", None, 1e-9, 1e-2, False, "soft layer thickness", 1e-6),
-    _p("retardation_time", "s", 0.0, 0.0, 1e4, False, "Kelvin-Voigt retardation time", 1e-3),
+    _p("youngs_modulus", "Pa", None, 1e2, 1e12, True, "Young's modulus of the wall", 1e6,
+       _POS, True),
+    _p("layer_thickness", "m", None, 1e-9, 1e-2, False, "soft layer thickness", 1e-6, _POS,
+       True),
+    _p("retardation_time", "s", 0.0, 0.0, 1e4, False, "Kelvin-Voigt retardation time", 1e-3,
+       _POS),
 )})
+
+
+def check_parameter(name: str, value, where: str = "", allowed=None) -> float:
+    """Validate one fit parameter NAME and VALUE, whatever it came from.
+
+    Parameters
+    ----------
+    name : str
+        A canonical name (a per-curve ``name__i`` is checked as ``name``).
+    value : object
+        The value [SI unit of the parameter].
+    where : str
+        Where it came from, for the message (e.g. ``"--fix"``,
+        ``"experiment.yaml analysis.fixed"``).
+    allowed : sequence of str, optional
+        The names the fit knows (default: every canonical name); a name not
+        in it is refused, listing them.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    ConfigError
+        Unknown name (listing the allowed ones), a non-number, NaN/inf, or a
+        value outside the parameter's physical domain.
+    """
+    base = str(name).split("__")[0]
+    names = tuple(PARAMETERS) if allowed is None else tuple(allowed)
+    if base not in PARAMETERS or (allowed is not None and base not in names
+                                  and name not in names):
+        label = f"{where}: " if where else ""
+        raise ConfigError(f"{label}unknown parameter {name!r}; allowed: {', '.join(names)}")
+    return PARAMETERS[base].check(value, where)
+
 
 KINDS = ("hydrodynamic", "drag", "conservative", "baseline")
 
@@ -253,8 +359,10 @@ _EDL_OPTIONS = (
            choices=sf.EDL_MODELS),
     Option("debye", "free", "", "Debye length free, or from ionic strength and temperature",
            kind="str", choices=("free", "ionic_strength")),
-    Option("charge", "potential", "", "parametrise by surface potentials or (constant_charge "
-           "only) surface charges", kind="str", choices=("potential", "charge")),
+    Option("charge", "potential", "", "parametrise by the two surface potentials, (constant_charge "
+           "only) the two surface charges, or (linear_superposition only) their one "
+           "identifiable combination surface_potential_product", kind="str",
+           choices=("potential", "charge", "product")),
 )
 
 
@@ -262,13 +370,27 @@ def _edl_parameters(model, debye, charge):
     if charge == "charge" and model != "constant_charge":
         raise ConfigError(f"model 'edl': option charge='charge' needs model='constant_charge', "
                           f"got model={model!r}")
+    if charge == "product" and model != "linear_superposition":
+        raise ConfigError(f"model 'edl': option charge='product' needs "
+                          f"model='linear_superposition' (the weak-overlap force depends on "
+                          f"the potentials through their product only), got model={model!r}")
     names = ["radius", "relative_permittivity"]
     names += ["debye_length"] if debye == "free" else ["ionic_strength", "temperature"]
     if model == "linear_superposition" and "temperature" not in names:
         names.append("temperature")
-    names += (["surface_charge_1", "surface_charge_2"] if charge == "charge"
-              else ["surface_potential_1", "surface_potential_2"])
+    names += {"charge": ["surface_charge_1", "surface_charge_2"],
+              "product": ["surface_potential_product"]}.get(
+        charge, ["surface_potential_1", "surface_potential_2"])
     return tuple(names)
+
+
+def _product_potentials(product, temperature):
+    """Two potentials [V] (equal magnitude) whose weak-overlap factor
+    (4kT/e)^2 tanh(e psi_1/4kT) tanh(e psi_2/4kT) is ``product`` [V^2]."""
+    kt4 = 4.0 * BOLTZMANN * temperature / ELEMENTARY_CHARGE
+    g = min(np.sqrt(abs(product)) / kt4, 1.0 - 1e-12)
+    psi = kt4 * np.arctanh(g)
+    return psi, (psi if product >= 0 else -psi)
 
 
 def _edl(inputs, p, model, debye, charge):
@@ -276,9 +398,13 @@ def _edl(inputs, p, model, debye, charge):
     temperature = p.get("temperature", ROOM_TEMPERATURE)
     lam = (p["debye_length"] if debye == "free"
            else sf.debye_length(p["ionic_strength"], temperature, eps_r))
-    kw = ({"charge_1": p["surface_charge_1"], "charge_2": p["surface_charge_2"]}
-          if charge == "charge" else
-          {"potential_1": p["surface_potential_1"], "potential_2": p["surface_potential_2"]})
+    if charge == "charge":
+        kw = {"charge_1": p["surface_charge_1"], "charge_2": p["surface_charge_2"]}
+    elif charge == "product":
+        psi1, psi2 = _product_potentials(p["surface_potential_product"], temperature)
+        kw = {"potential_1": psi1, "potential_2": psi2}
+    else:
+        kw = {"potential_1": p["surface_potential_1"], "potential_2": p["surface_potential_2"]}
     return sf.edl_force_sphere_plane(inputs["separation"], p["radius"], lam, model=model,
                                      permittivity=eps_r, temperature=temperature, **kw)
 
@@ -312,21 +438,41 @@ register_model(ModelComponent(
 
 
 # ----------------------------------------------------------------------------- fit reports
-@dataclass(frozen=True)
+#: What the residual of every fit is (stored with each :class:`FitReport`).
+RESIDUAL_DEFINITION = "(model - data) / sigma"
+#: The sign conventions of the data every force fit sees.
+SIGN_CONVENTION = ("force positive = repulsive; separation positive out of contact (D = tip "
+                   "position - contact); velocity dD/dt negative on approach")
+
+#: Statuses of a fit whose parameters and standard errors can be used.
+SUCCESS_STATUSES = ("ok", "at_physical_bound")
+
+
+@dataclass(frozen=True, kw_only=True)
 class ParameterEstimate:
-    """A fitted (or fixed) parameter.
+    """A fitted (or fixed) parameter, in SI units.
 
     Attributes
     ----------
     name, unit : str
     value : float
     stderr : float or None
-        One standard error (None when fixed or when the covariance is unavailable).
+        One standard error (None when fixed, resting on a physical bound, or
+        when the covariance is unavailable).
     vary : bool
+        Free in the fit (a parameter that ended on its physical bound stays
+        ``vary=True`` with ``at_bound="physical_minimum"``/``"physical_maximum"``).
     at_bound : str or None
-        "minimum" or "maximum" when a free parameter ended on a bound.
+        "minimum" or "maximum" when a free parameter ended on a fit bound,
+        "physical_minimum"/"physical_maximum" when that bound is the physical
+        limit of the quantity (e.g. slip length 0).
     expr : str or None
         Constraint expression for a tied parameter.
+    minimum, maximum : float
+        Bounds of the fit [unit] (-inf/inf: none; fixed parameters: their value's
+        bounds are not used and are reported as -inf/inf).
+    initial : float
+        Start value [unit] (the fixed value for a fixed parameter).
     """
 
     name: str
@@ -336,15 +482,19 @@ class ParameterEstimate:
     vary: bool
     at_bound: str | None = None
     expr: str | None = None
+    minimum: float = -np.inf
+    maximum: float = np.inf
+    initial: float = np.nan
 
     def to_dict(self) -> dict:
         return {"value": self.value, "stderr": self.stderr, "unit": self.unit,
-                "vary": self.vary, "at_bound": self.at_bound}
+                "vary": self.vary, "at_bound": self.at_bound, "minimum": self.minimum,
+                "maximum": self.maximum, "initial": self.initial}
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class FitReport:
-    """Outcome of a least-squares fit, honest about failure.
+    """Outcome of a least-squares fit, honest about failure (built by keyword).
 
     Attributes
     ----------
@@ -357,13 +507,29 @@ class FitReport:
     chisqr, redchi : float
         Weighted chi-square and reduced chi-square.
     ndata, nvarys, nfev : int
+        ``ndata``: the points actually fitted.
     residual : ndarray
-        Weighted residual (model - data)/sigma.
+        Weighted residual, see ``residual_definition``.
     status : str
-        "ok", "no_convergence", "at_bounds", "singular_covariance" or "failed".
+        "ok", "at_physical_bound" (a free parameter rests on its physical limit,
+        e.g. slip length 0: the others are fitted with it held there; usable),
+        "no_convergence", "stopped_at_cap" (evaluation or wall-time cap), "at_bounds",
+        "singular_covariance" or "failed" (and, for EHD fits, the findings of
+        :mod:`ehd_pipeline.analysis.ehd_fit`).
     success : bool
-        ``status == "ok"``.
+        ``status`` in :data:`SUCCESS_STATUSES`.
     message : str
+    residual_definition : str
+        How ``residual`` is made (default :data:`RESIDUAL_DEFINITION`).
+    sigma : float or ndarray or None
+        The sigma of the residual [unit of the data] (per point or one value;
+        None when unknown).
+    sign_convention : str
+        Sign conventions of the fitted data (default :data:`SIGN_CONVENTION`).
+    uncertainty_terms : mapping of str to mapping of str to float
+        Extra uncertainty contributions per parameter besides the statistical
+        standard error, e.g. ``{"discretisation": {"youngs_modulus": 1.2e3}}``
+        (EHD fits: the solver's discretisation error), shown separately.
     """
 
     params: Mapping[str, ParameterEstimate]
@@ -380,6 +546,11 @@ class FitReport:
     success: bool
     message: str
     lmfit_result: Any = field(default=None, repr=False)
+    residual_definition: str = RESIDUAL_DEFINITION
+    sigma: Any = None
+    sign_convention: str = SIGN_CONVENTION
+    uncertainty_terms: Mapping[str, Mapping[str, float]] = field(
+        default_factory=lambda: MappingProxyType({}))
 
     def value(self, name: str) -> float:
         return self.params[name].value
@@ -390,21 +561,38 @@ class FitReport:
     def correlation(self, a: str, b: str) -> float:
         return float(self.correlations[self.free.index(a), self.free.index(b)])
 
+    def total_uncertainty(self, name: str) -> float | None:
+        """The standard error and every extra uncertainty term of ``name`` in quadrature."""
+        se = self.params[name].stderr
+        if se is None:
+            return None
+        extra = [t.get(name, 0.0) for t in self.uncertainty_terms.values()]
+        return float(np.sqrt(se ** 2 + sum(e ** 2 for e in extra)))
+
 
 #: |correlation| above which the covariance is called (nearly) singular.
 SINGULAR_CORRELATION = 0.9999
 
 
 def summarize_fit(result, units: Mapping[str, str], scales: Mapping[str, float] | None = None,
-                  extra_message: str = "") -> FitReport:
+                  extra_message: str = "", *, initial: Mapping[str, float] | None = None,
+                  held: Mapping[str, str] | None = None, cap: str | None = None, sigma=None,
+                  nfev: int | None = None,
+                  residual_definition: str = RESIDUAL_DEFINITION,
+                  sign_convention: str = SIGN_CONVENTION) -> FitReport:
     """A :class:`FitReport` from an lmfit ``MinimizerResult``, with an honest status.
 
     ``scales`` maps each lmfit parameter name to the factor that turns its
-    (scaled) value into SI; the report is in SI units.
+    (scaled) value into SI; the report is in SI units. ``initial``: start
+    values (lmfit units) by name; ``held``: parameters :func:`minimize` held on
+    their physical limit (name -> "minimum"/"maximum"); ``cap``: the cap that stopped the minimiser
+    ("evaluations" or "wall_time"); ``sigma``: the sigma of the residual [SI].
     """
     params = result.params
     scales = {n: float((scales or {}).get(n, 1.0)) for n in params}
-    free = tuple(result.var_names)
+    initial = dict(initial or {})
+    held = dict(held or {})
+    free = tuple(n for n in result.var_names if n not in held)
     covar = getattr(result, "covar", None)
     n = len(free)
     messages = []
@@ -416,7 +604,11 @@ def summarize_fit(result, units: Mapping[str, str], scales: Mapping[str, float] 
         d = np.sqrt(np.abs(np.diag(covar)))
         if np.all(np.isfinite(covar)) and np.all(d > 0):
             corr = covar / np.outer(d, d)
-    if not result.success:
+    if cap is not None:
+        status = "stopped_at_cap"
+        messages.append(f"stopped at the {cap} cap before convergence ({result.message}); the "
+                        "values are the last ones tried, not an optimum")
+    elif not result.success:
         status = "no_convergence"
         messages.append(f"the minimiser did not converge: {result.message}")
     at_bounds = {}
@@ -453,34 +645,197 @@ def summarize_fit(result, units: Mapping[str, str], scales: Mapping[str, float] 
             f"{k} ({v} {(params[k].min if v == 'minimum' else params[k].max) * scales[k]:g} "
             f"{units.get(k, '')})" for k, v in at_bounds.items())
             + "; their standard errors are not reliable")
+    held_side = {name: f"physical_{side}" for name, side in held.items()}
+    if held:
+        if status == "ok":
+            status = "at_physical_bound"
+        messages.append("parameter(s) resting on a physical limit: " + ", ".join(
+            f"{k} = {params[k].value * scales[k]:g} {units.get(k, '')}" for k in held)
+            + " (the data prefer a value at or beyond it); the other parameters were fitted "
+            "with it held there, so their standard errors are conditional on it; none for it")
     estimates = {}
     for name, p in params.items():
-        stderr = p.stderr if (p.vary or p.expr) and not singular else None
+        stderr = p.stderr if (p.vary or p.expr) and not singular and name not in held else None
         if stderr is not None and not np.isfinite(stderr):
             stderr = None
         sc = scales[name]
-        estimates[name] = ParameterEstimate(name, units.get(name, ""), float(p.value) * sc,
-                                            None if stderr is None else float(stderr) * sc,
-                                            bool(p.vary), at_bounds.get(name), p.expr)
+        vary = bool(p.vary) or name in held
+        lo = p.min * sc if vary else -np.inf
+        hi = p.max * sc if vary else np.inf
+        init = initial.get(name, p.init_value if p.init_value is not None else p.value)
+        estimates[name] = ParameterEstimate(
+            name=name, unit=units.get(name, ""), value=float(p.value) * sc,
+            stderr=None if stderr is None else float(stderr) * sc, vary=vary,
+            at_bound=held_side.get(name, at_bounds.get(name)), expr=p.expr,
+            minimum=float(lo), maximum=float(hi), initial=float(init) * sc)
     if extra_message:
         messages.append(extra_message)
     message = "; ".join(messages) if messages else "fit converged; covariance well defined"
-    return FitReport(MappingProxyType(estimates), corr, free, covar,
-                     float(result.chisqr), float(result.redchi), int(result.ndata),
-                     int(result.nvarys), int(result.nfev), np.asarray(result.residual),
-                     status, status == "ok", message, result)
+    resid = np.asarray(getattr(result, "residual", None) if getattr(result, "residual", None)
+                       is not None else [], float)
+    ndata = int(getattr(result, "ndata", resid.size))
+    chisqr = float(getattr(result, "chisqr", np.sum(resid ** 2) if resid.size else np.nan))
+    redchi = float(getattr(result, "redchi", chisqr / max(ndata - n, 1)))
+    return FitReport(params=MappingProxyType(estimates), correlations=corr, free=free,
+                     covariance=covar, chisqr=chisqr, redchi=redchi,
+                     ndata=ndata, nvarys=int(n),
+                     nfev=int(result.nfev if nfev is None else nfev),
+                     residual=resid, status=status,
+                     success=status in SUCCESS_STATUSES, message=message, lmfit_result=result,
+                     residual_definition=residual_definition, sigma=sigma,
+                     sign_convention=sign_convention)
 
 
-def failed_report(params: lmfit.Parameters, units, scales, message, ndata) -> FitReport:
+def failed_report(params: lmfit.Parameters, units, scales, message, ndata, *,
+                  sigma=None, residual_definition: str = RESIDUAL_DEFINITION,
+                  sign_convention: str = SIGN_CONVENTION) -> FitReport:
     """A :class:`FitReport` with status "failed" (the minimiser raised)."""
     scales = scales or {}
-    estimates = {n: ParameterEstimate(n, units.get(n, ""), float(p.value) * scales.get(n, 1.0),
-                                      None, bool(p.vary), None, p.expr)
-                 for n, p in params.items()}
+    estimates = {}
+    for n, p in params.items():
+        sc = scales.get(n, 1.0)
+        estimates[n] = ParameterEstimate(
+            name=n, unit=units.get(n, ""), value=float(p.value) * sc, stderr=None,
+            vary=bool(p.vary), expr=p.expr,
+            minimum=float(p.min * sc) if p.vary else -np.inf,
+            maximum=float(p.max * sc) if p.vary else np.inf, initial=float(p.value) * sc)
     free = tuple(n for n, p in params.items() if p.vary)
     k = len(free)
-    return FitReport(MappingProxyType(estimates), np.full((k, k), np.nan), free, None,
-                     np.nan, np.nan, ndata, k, 0, np.array([]), "failed", False, message)
+    return FitReport(params=MappingProxyType(estimates), correlations=np.full((k, k), np.nan),
+                     free=free, covariance=None, chisqr=np.nan, redchi=np.nan, ndata=ndata,
+                     nvarys=k, nfev=0, residual=np.array([]), status="failed", success=False,
+                     message=message, residual_definition=residual_definition, sigma=sigma,
+                     sign_convention=sign_convention)
+
+
+# ----------------------------------------------------------------------------- the minimiser
+@dataclass(frozen=True, kw_only=True)
+class MinimizerRun:
+    """What :func:`minimize` did.
+
+    Attributes
+    ----------
+    result : lmfit.MinimizerResult or None
+        None when the minimiser raised (``error`` says why).
+    error : str or None
+    cap : str or None
+        "evaluations" or "wall_time" when a cap stopped it.
+    held : mapping of str to str
+        Free parameters that ended on a physical limit and were held there
+        for a second pass (name -> "minimum" or "maximum").
+    initial : mapping of str to float
+        Start values (lmfit units) of every parameter.
+    nfev : int
+        Residual evaluations of all passes.
+    seconds : float
+        Wall time of all passes [s].
+    """
+
+    result: Any
+    error: str | None
+    cap: str | None
+    held: Mapping[str, str]
+    initial: Mapping[str, float]
+    nfev: int
+    seconds: float
+
+
+def physical_limits(params: lmfit.Parameters,
+                    scales: Mapping[str, float] | None = None) -> dict[str, tuple]:
+    """The physical limits of canonical (or ``name__i``) lmfit parameters, in their units."""
+    out = {}
+    for n in params:
+        spec = PARAMETERS.get(n.split("__")[0])
+        if spec is None:
+            continue
+        sc = float((scales or {}).get(n, 1.0))
+        out[n] = (spec.physical_minimum / sc, spec.physical_maximum / sc)
+    return out
+
+
+def minimize(residual, params: lmfit.Parameters, *, method: str = "leastsq",
+             max_nfev: int | None = None, max_time: float | None = None,
+             physical: Mapping[str, tuple] | None = None, raises=(), **kws) -> MinimizerRun:
+    """The one lmfit minimisation of the package (force models and EHD fits).
+
+    Parameters
+    ----------
+    residual : callable(lmfit.Parameters) -> ndarray
+    params : lmfit.Parameters
+        Not modified.
+    method : str
+        lmfit method ("leastsq" or "least_squares").
+    max_nfev : int, optional
+        Cap on residual evaluations (all passes together).
+    max_time : float, optional
+        Cap on wall time [s] (checked after each evaluation).
+    physical : mapping of str to (float, float), optional
+        Physical limits of parameters (lmfit units). A free parameter that ends
+        within 1e-6 of its fit span on a fit bound equal to such a limit
+        (slip length 0) is held there and the fit repeated from the optimum: the
+        other parameters then get a covariance conditional on it (a parameter on
+        a bound has no Gaussian error), and the status says ``at_physical_bound``.
+    raises : tuple of exception types
+        Exceptions of the residual taken as a failed fit (``error``) instead
+        of propagating (ValueError, FloatingPointError, LinAlgError always are).
+    **kws
+        Passed to :func:`lmfit.minimize` (e.g. ``diff_step``, ``ftol``).
+    """
+    import time
+
+    t0 = time.perf_counter()
+    initial = {n: float(p.value) for n, p in params.items()}
+    state = {"n": 0, "cap": None}
+
+    def stop(pars, it, resid, *args, **kw):
+        if state["cap"] is not None:      # lmfit's re-evaluation after the abort
+            return True
+        state["n"] += 1
+        if max_nfev is not None and state["n"] >= max_nfev:
+            state["cap"] = "evaluations"
+            return True
+        if max_time is not None and time.perf_counter() - t0 > max_time:
+            state["cap"] = "wall_time"
+            return True
+        return False
+
+    catch = (ValueError, FloatingPointError, np.linalg.LinAlgError) + tuple(raises)
+    big = 10 ** 9
+
+    def one(pars):
+        try:
+            with np.errstate(all="ignore"):
+                return lmfit.minimize(residual, pars, method=method, iter_cb=stop,
+                                      max_nfev=big, **kws), None
+        except catch as exc:
+            return None, f"fit failed: {exc}"
+
+    res, err = one(params.copy())
+    held = []
+    if res is not None and state["cap"] is None and physical:
+        for n in res.var_names:
+            p = res.params[n]
+            lim = physical.get(n)
+            if lim is None:
+                continue
+            span = p.max - p.min if np.isfinite(p.max - p.min) else max(abs(p.value), 1.0)
+            tol = 1e-6 * span
+            for side, bound, limit in (("minimum", p.min, lim[0]), ("maximum", p.max, lim[1])):
+                if np.isfinite(bound) and abs(bound - limit) <= tol and abs(p.value - bound) <= tol:
+                    held.append((n, side, bound))
+        if held:
+            pars = res.params.copy()
+            for n, side, bound in held:
+                pars[n].set(value=bound, vary=False)
+            res2, err2 = one(pars)
+            if res2 is not None:
+                res = res2
+            else:
+                held = []
+    return MinimizerRun(result=res, error=err, cap=state["cap"],
+                        held=MappingProxyType({n: side for n, side, _ in held}),
+                        initial=MappingProxyType(initial),
+                        nfev=state["n"], seconds=time.perf_counter() - t0)
 
 
 def scale_of(name: str) -> float:
@@ -660,10 +1015,13 @@ class ForceModel:
         return {n: PARAMETERS[n].scale for n in self.param_names}
 
     def fit(self, data, inputs: Mapping[str, Any], *, values=None, fixed=None, free=(),
-            bounds=None, ties=None, sigma=None, max_nfev: int | None = None) -> FitReport:
+            bounds=None, ties=None, sigma=None, max_nfev: int | None = None,
+            max_time: float | None = None) -> FitReport:
         """Weighted least-squares fit of ``data`` [N] (residual (model - data)/sigma).
 
-        Returns a :class:`FitReport` in SI units; a failure is a status, not an exception.
+        ``max_nfev`` / ``max_time`` [s] cap the residual evaluations and the wall
+        time (status ``stopped_at_cap``). Returns a :class:`FitReport` in SI
+        units; a failure is a status, not an exception.
         """
         y = np.asarray(data, float)
         arrays = {k: np.asarray(inputs[k], float) for k in self.inputs if k in inputs}
@@ -678,12 +1036,14 @@ class ForceModel:
             v = {n: val * scales[n] for n, val in pars.valuesdict().items()}
             return (self.evaluate(arrays, v) - y) / s
 
-        try:
-            res = lmfit.minimize(residual, params, method="leastsq", nan_policy="raise",
-                                 max_nfev=max_nfev)
-        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-            return failed_report(params, self.units(), scales, f"fit failed: {exc}", y.size)
-        return summarize_fit(res, self.units(), scales)
+        run = minimize(residual, params, method="leastsq", nan_policy="raise",
+                       max_nfev=max_nfev, max_time=max_time,
+                       physical=physical_limits(params, scales))
+        sig = None if sigma is None else np.array(s)
+        if run.result is None:
+            return failed_report(params, self.units(), scales, run.error, y.size, sigma=sig)
+        return summarize_fit(run.result, self.units(), scales, initial=run.initial,
+                             held=run.held, cap=run.cap, sigma=sig, nfev=run.nfev)
 
 
 def _inside(v, lo, hi):

@@ -362,8 +362,9 @@ class AnalysisRecord:
 
     @property
     def success(self) -> bool:
-        """True when ``status == "success"``."""
-        return self.status == "success"
+        """True when the status is "success" or "at_physical_bound" (a parameter rests on
+        its physical limit, e.g. slip length 0; the others are usable)."""
+        return self.status in ("success", "at_physical_bound")
 
 
 @dataclass(frozen=True, eq=False)

@@ -313,7 +313,7 @@ def _force_fit(exp, run, model_name, prepared, log):
     settings["vary"] = {n: bool(p.vary) for n, p in report.params.items()}
     settings["notes"] = list(result.notes)
     message = report.message + ("" if not result.notes else " (" + "; ".join(result.notes) + ")")
-    status = "success" if report.success else report.status
+    status = "success" if report.status == "ok" else report.status
     return AnalysisRecord(
         name, parameters=params, arrays=arrays,
         correlations=corr if has_corr else None,
@@ -508,7 +508,7 @@ def _ehd_contacts(exp, records, fits, prepared, log) -> list[AnalysisRecord]:
     by_curve = {rec.measurements[0]: rec for rec in fits
                 if rec.measurements and not rec.name.endswith("-global")}
     glob = next((rec for rec in fits if rec.name.endswith("-global")
-                 and rec.status == "success"), None)
+                 and rec.success), None)
     if glob is not None:  # the global fit's modulus is the better one for every curve
         by_curve.update({i: glob for i in glob.measurements})
     out = []
@@ -523,7 +523,7 @@ def _ehd_contacts(exp, records, fits, prepared, log) -> list[AnalysisRecord]:
         params = dict(rec.parameters)
         fit = by_curve.get(i)
         E = fit.parameters.get("youngs_modulus") if fit is not None else None
-        if fit is None or E is None or fit.status != "success":
+        if fit is None or E is None or not fit.success:
             errors["ehd"] = ("not computed: needs a successful EHD fit of this curve (status "
                              f"{fit.status if fit is not None else 'missing'})")
         else:

@@ -140,10 +140,22 @@ def test_afm_nfev_cap_is_honest():
     out = ef.fit_force_curve(D, F, radius=R_AFM, spring_constant=K_AFM, drive_velocity=V_AFM,
                              viscosity=MU_AFM, sigma=noise, values={"youngs_modulus": 1e7},
                              max_nfev=4)
-    assert out.status == "no_convergence"
+    assert out.status == "stopped_at_cap"
     assert not out.success
-    assert "max_nfev" in out.message
+    assert "max_nfev" in out.message and out.nfev == 4
     assert out.counters["solver_calls"] <= 4 + 2   # + best-fit and rigid runs
+
+
+def test_afm_wall_time_cap_is_a_named_status():
+    noise = 5e-11
+    D, F = afm_data(1e6, 2e-9, noise)
+    out = ef.fit_force_curve(D, F, radius=R_AFM, spring_constant=K_AFM, drive_velocity=V_AFM,
+                             viscosity=MU_AFM, sigma=noise, values={"youngs_modulus": 1e7},
+                             max_time=1e-6)
+    assert out.status == "stopped_at_cap" and "max_time" in out.message
+    assert out.nfev == 1
+    e = out.params["youngs_modulus"]
+    assert e.initial == pytest.approx(1e7) and e.vary and e.maximum > e.minimum > 0
 
 
 def test_afm_fixed_modulus_fits_only_the_offset():

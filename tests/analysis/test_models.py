@@ -34,6 +34,9 @@ def _cases():
             if name in ("edl", "dlvo") and opts["charge"] == "charge" \
                     and opts["model"] != "constant_charge":
                 continue
+            if name in ("edl", "dlvo") and opts["charge"] == "product" \
+                    and opts["model"] != "linear_superposition":
+                continue
             yield name, opts
 
 
@@ -166,5 +169,81 @@ def test_fit_reports_no_convergence():
                                          potentials=(-0.03, -0.04))
     rep = model.fit(data, {"separation": sep}, fixed={"radius": 5e-6, "zero_offset": 0.0},
                     sigma=1e-12, max_nfev=3)
-    assert rep.status == "no_convergence" and not rep.success
-    assert "did not converge" in rep.message
+    assert rep.status == "stopped_at_cap" and not rep.success
+    assert "before convergence" in rep.message
+
+
+def test_potential_product_is_the_low_potential_closed_form():
+    """Weak overlap, |psi| << 4kT/e: F = 4 pi eps R kappa psi1 psi2 exp(-kappa D) (closed form,
+    not the module's formula), whatever the split of the product between the surfaces."""
+    from scipy.constants import epsilon_0 as VACUUM_PERMITTIVITY
+
+    model = md.ForceModel(["edl"], {"edl": {"model": "linear_superposition",
+                                            "charge": "product"}})
+    assert "surface_potential_product" in model.param_names
+    assert "surface_potential_1" not in model.param_names
+    lam, R, eps = 10e-9, 5e-6, 78.5
+    for psi1, psi2 in ((-2e-3, -3e-3), (4e-3, -1.5e-3)):
+        vals = model.defaults(radius=R, debye_length=lam, relative_permittivity=eps,
+                              surface_potential_product=psi1 * psi2)
+        got = model.evaluate({"separation": D}, vals)
+        want = 4 * np.pi * eps * VACUUM_PERMITTIVITY * R / lam * psi1 * psi2 * np.exp(-D / lam)
+        np.testing.assert_allclose(got, want, rtol=2e-3)
+    with pytest.raises(ConfigError, match="linear_superposition"):
+        md.ForceModel(["edl"], {"edl": {"charge": "product"}})
+
+
+@pytest.mark.parametrize("name, value, match", [
+    ("viscosity", -1e-3, "physical domain"), ("radius", -1e-5, "physical domain"),
+    ("radius", 0.0, "physical domain"), ("slip_length", float("nan"), "finite"),
+    ("debye_length", float("inf"), "finite"), ("viscosty", 1e-3, "allowed: .*viscosity"),
+    ("hamaker_constant", "abc", "must be a number")])
+def test_every_parameter_value_is_checked_against_its_physical_domain(name, value, match):
+    with pytest.raises(ConfigError, match=match):
+        md.check_parameter(name, value, "--fix")
+    assert md.check_parameter("slip_length", 0.0) == 0.0
+    assert md.check_parameter("hamaker_constant", -1e-20) == -1e-20
+
+
+def test_slip_on_its_physical_bound_is_a_named_usable_status():
+    """Drainage data without slip: the fit puts slip on its limit 0; that is
+    ``at_physical_bound`` (success), and the other parameters keep standard errors."""
+    model = md.ForceModel(["drainage"])
+    v = -np.full(D.size, 20e-6)
+    truth = model.defaults(radius=5e-6, slip_length=0.0, zero_offset=0.0)
+    f = model.evaluate({"separation": D, "velocity": v}, truth)
+    # 3 % more force than no-slip drainage near the wall: the data want a negative slip
+    data = f * (1 + 0.03 * np.exp(-D / 20e-9))
+    sigma = 0.01 * np.abs(f)
+    rep = model.fit(data, {"separation": D, "velocity": v}, fixed={"radius": 5e-6},
+                    values={"slip_length": 1e-9}, sigma=sigma)
+    p = rep.params["slip_length"]
+    assert rep.status == "at_physical_bound" and rep.success, rep.message
+    assert p.at_bound == "physical_minimum" and p.value == 0.0 and p.stderr is None and p.vary
+    z = rep.params["zero_offset"]
+    assert z.stderr is not None and z.stderr > 0 and "slip_length" not in rep.free
+    assert p.minimum == 0.0 and p.maximum == md.PARAMETERS["slip_length"].maximum
+
+
+def test_caps_on_evaluations_end_with_a_named_status():
+    model = md.ForceModel(["vdw"])
+    y = model.evaluate({"separation": D}, model.defaults(radius=5e-6, hamaker_constant=3e-20))
+    rep = model.fit(y, {"separation": D}, fixed={"radius": 5e-6}, sigma=1e-12, max_nfev=3)
+    assert rep.status == "stopped_at_cap" and not rep.success and "evaluations" in rep.message
+    assert rep.nfev == 3
+
+
+def test_fit_report_carries_bounds_initial_values_and_the_residual_definition():
+    model = md.ForceModel(["vdw"])
+    y = model.evaluate({"separation": D}, model.defaults(radius=5e-6, hamaker_constant=3e-20))
+    rep = model.fit(y * (1 + 0.01 * np.sin(D * 1e8)), {"separation": D}, fixed={"radius": 5e-6},
+                    sigma=1e-12, values={"hamaker_constant": 2e-20})
+    a = rep.params["hamaker_constant"]
+    assert a.initial == pytest.approx(2e-20) and a.minimum == -1e-18 and a.maximum == 1e-18
+    r = rep.params["radius"]
+    assert not r.vary and r.initial == 5e-6 and r.minimum == -np.inf
+    assert rep.residual_definition == "(model - data) / sigma" and "repulsive" in \
+        rep.sign_convention
+    assert np.all(np.asarray(rep.sigma) == 1e-12)
+    with pytest.raises(TypeError):
+        md.ParameterEstimate("a", "m", 1.0, None, True)      # keyword only
