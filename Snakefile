@@ -14,7 +14,7 @@ from pathlib import Path
 
 from snakemake.utils import validate
 
-from ehd_pipeline.errors import ConfigError
+from ehd_pipeline.errors import EhdError
 from ehd_pipeline.workflow import discover_experiments, load_experiment
 
 
@@ -38,8 +38,9 @@ for folder in discover_experiments(ROOT):
         continue
     try:
         EXPERIMENTS[ident] = load_experiment(folder, root=ROOT)
-    except ConfigError as exc:
-        print(f"ehd workflow: {exc}", file=sys.stderr)
+    except Exception as exc:  # noqa: BLE001 - one broken experiment must not stop the others
+        kind = "" if isinstance(exc, EhdError) else f"{type(exc).__name__}: "
+        print(f"ehd workflow: {folder}: skipped, {kind}{exc}", file=sys.stderr)
         BROKEN[ident] = folder
 unknown = sorted(set(config.get("experiments", [])) - set(EXPERIMENTS) - set(BROKEN))
 if unknown:

@@ -58,7 +58,8 @@ def describe_error(error, *, quoted_number: str,
         given = sorted(error.instance) if isinstance(error.instance, dict) else []
         return f"{where}: {schema['x-message']} (given: {', '.join(given) or 'none'})"
     desc = schema.get("description")
-    msg = f"{where}: {error.message}"
+    text = error.message   # jsonschema quotes the value: never more than a line of it
+    msg = f"{where}: {text if len(text) <= 200 else text[:200] + '...'}"
     if error.validator == "type" and isinstance(error.instance, str):
         try:
             float(error.instance)

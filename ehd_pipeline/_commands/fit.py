@@ -49,7 +49,6 @@ from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
-import yaml
 
 from ..errors import ConfigError, FormatError, MissingMetadataError
 from ..workflow.experiment import Experiment, Run, validate_experiment
@@ -171,13 +170,11 @@ def _instrument_of(paths) -> str:
 
 
 def _read_config(path) -> dict:
-    try:
-        doc = yaml.safe_load(Path(path).read_text("utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the config ({exc.strerror}); check --config") \
-            from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc})") from None
+    from .._yaml import read_yaml
+
+    if not Path(path).is_file():
+        raise ConfigError(f"{path}: cannot read the config (no such file); check --config")
+    doc = read_yaml(Path(path), finite=True)
     doc = {} if doc is None else doc
     if not isinstance(doc, dict):
         raise ConfigError(f"{path}: expected a mapping of experiment.yaml keys, got "

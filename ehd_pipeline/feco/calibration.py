@@ -665,7 +665,6 @@ def load_calibration(path, *, degree: int | None = None,
     CalibrationError
         Too few points or lines, ambiguous mercury lines.
     """
-    import yaml
 
     path = Path(path)
     if not path.is_file():
@@ -676,12 +675,12 @@ def load_calibration(path, *, degree: int | None = None,
     if suffix in (".csv", ".txt"):
         return _read_csv(path, degree)
     if suffix in (".yaml", ".yml", ".json"):
-        from .images import _yaml_loader
+        from .._yaml import read_yaml
 
         try:
-            text = path.read_text("utf-8")
-            doc = json.loads(text) if suffix == ".json" else yaml.load(text, Loader=_yaml_loader())
-        except (yaml.YAMLError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+            doc = (json.loads(path.read_text("utf-8")) if suffix == ".json"
+                   else read_yaml(path, error=FormatError))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise FormatError(f"not valid {suffix[1:].upper()} ({exc})", path) from None
         if not isinstance(doc, Mapping):
             raise ConfigError(f"{path}: expected a mapping with 'pairs' (or 'pairs_nm', "

@@ -117,8 +117,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..data import file_sha256
 from .._schema import validate_document
+from ..data import file_sha256
 from ..errors import CalibrationError, ConfigError, FormatError
 from .calibration import WavelengthCalibration, calibration_from_mapping
 
@@ -153,21 +153,6 @@ def sidecar_schema() -> dict:
     """The JSON schema of the FECO sidecar (a dict)."""
     text = resources.files(__package__).joinpath("sidecar.schema.json").read_text("utf-8")
     return json.loads(text)
-
-
-@lru_cache(maxsize=1)
-def _yaml_loader():
-    """SafeLoader that also reads ``1e-6`` (no dot, YAML 1.1 text) as a float."""
-    import yaml
-
-    class _Loader(yaml.SafeLoader):
-        pass
-
-    _Loader.add_implicit_resolver(
-        "tag:yaml.org,2002:float",
-        re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-        list("-+0123456789"))
-    return _Loader
 
 
 def _validate(doc: Any, schema: dict, source) -> None:
@@ -207,7 +192,6 @@ def read_sidecar(path_or_mapping, *, base_dir=None) -> dict:
         Missing file, invalid YAML, a schema violation (naming the key and the
         rule), or ``frame_times`` not strictly increasing.
     """
-    import yaml
 
     if isinstance(path_or_mapping, Mapping):
         doc = copy.deepcopy(dict(path_or_mapping))
@@ -218,10 +202,9 @@ def read_sidecar(path_or_mapping, *, base_dir=None) -> dict:
         source = str(path)
         if not path.is_file():
             raise ConfigError(f"{path}: sidecar not found; check the path")
-        try:
-            doc = yaml.load(path.read_text("utf-8"), Loader=_yaml_loader())
-        except (yaml.YAMLError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"{path}: not valid YAML ({exc})") from None
+        from .._yaml import read_yaml
+
+        doc = read_yaml(path)   # the project's reader: aliases, duplicate keys, depth refused
         if doc is None:
             doc = {}
         if not isinstance(doc, dict):

@@ -632,29 +632,6 @@ class Scene:
         return Scene.from_dict(d)
 
 
-def _yaml_loader():
-    """A safe YAML loader that reads ``1.0e6`` and ``1e-9`` as floats (YAML 1.2).
-
-    PyYAML follows YAML 1.1, where a float needs a dot and a signed exponent
-    (``1.0e+6``); ``1.0e6`` would be the string "1.0e6".
-    """
-    import copy
-    import re
-
-    import yaml
-
-    class Loader(yaml.SafeLoader):
-        pass
-
-    Loader.yaml_implicit_resolvers = copy.deepcopy(yaml.SafeLoader.yaml_implicit_resolvers)
-    Loader.add_implicit_resolver(
-        "tag:yaml.org,2002:float",
-        re.compile(r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*|\.[0-9_]+|[0-9][0-9_]*)"
-                   r"(?:[eE][-+]?[0-9]+)?$"),
-        list("-+0123456789."))
-    return Loader
-
-
 def load_scene(scene) -> Scene:
     """A :class:`Scene` from a Scene, a mapping, or a path to a YAML file."""
     if isinstance(scene, Scene):
@@ -662,17 +639,10 @@ def load_scene(scene) -> Scene:
     if isinstance(scene, Mapping):
         return Scene.from_dict(scene)
     if isinstance(scene, (str, Path)):
-        import yaml
+        from .._yaml import read_yaml
 
         path = Path(scene)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise SceneError(f"{path}: cannot read the scene file ({exc.strerror})") from None
-        try:
-            d = yaml.load(text, Loader=_yaml_loader())  # noqa: S506 - a SafeLoader
-        except yaml.YAMLError as exc:
-            raise SceneError(f"{path}: not valid YAML ({exc})") from None
+        d = read_yaml(path, error=SceneError)   # aliases, duplicate keys, depth refused
         try:
             return Scene.from_dict(d if d is not None else {})
         except SceneError as exc:

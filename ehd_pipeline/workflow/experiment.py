@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import glob
 import json
+import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
@@ -63,9 +64,8 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
-import yaml
-
 from .._schema import validate_document
+from .._yaml import read_yaml
 from ..errors import ConfigError
 
 __all__ = [
@@ -117,11 +117,23 @@ def validate_experiment(doc: Any, source="experiment.yaml") -> dict:
         Naming the file, the key and the rule broken (all errors, one per line,
         the most specific first).
     """
-    # YAML 1.1 reads 1e-3 (no dot) as text
+    _refuse_non_finite(doc, source)   # NaN passes every bound of a JSON schema
     validate_document(doc, experiment_schema(), source, special=_run_name_error,
-                      quoted_number=" (YAML reads {value} as text: write it with a dot, "
-                                    "e.g. 1.0e-3)")
+                      quoted_number=" (a number written in quotes is text: remove the quotes)")
     return doc
+
+
+def _refuse_non_finite(doc: Any, source, where: str = "") -> None:
+    """Raise ConfigError naming the key of the first NaN or infinite number in ``doc``."""
+    if isinstance(doc, float) and not math.isfinite(doc):
+        raise ConfigError(f"{source}: {where or '(top level)'}: {doc!r} is not a finite number "
+                          "(NaN and infinity are refused: write a number)")
+    if isinstance(doc, Mapping):
+        for key, value in doc.items():
+            _refuse_non_finite(value, source, f"{where}.{key}" if where else str(key))
+    elif isinstance(doc, (list, tuple)):
+        for i, value in enumerate(doc):
+            _refuse_non_finite(value, source, f"{where}[{i}]")
 
 
 def _merge_analysis(base: Mapping, override: Mapping | None) -> dict:
@@ -178,7 +190,7 @@ class Run:
                         if c.is_file()]
             if sidecars:
                 try:
-                    doc = yaml.safe_load(sidecars[0].read_text()) or {}
+                    doc = read_yaml(sidecars[0]) or {}
                     hg = (doc.get("calibration") or {}).get("mercury_image")
                 except Exception:  # noqa: BLE001 - a broken sidecar fails its run, not this
                     hg = None
@@ -273,10 +285,7 @@ def load_experiment(folder, root=None) -> Experiment:
     if not sidecar.is_file():
         raise ConfigError(f"{folder}: not an experiment folder (no {SIDECAR}); "
                           "see the README section 'Experiment folders'")
-    try:
-        doc = yaml.safe_load(sidecar.read_text("utf-8"))
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{sidecar}: not valid YAML ({exc})") from None
+    doc = read_yaml(sidecar, finite=True)   # aliases, duplicate keys, NaN/inf refused
     if doc is None:
         doc = {}
     validate_experiment(doc, sidecar)

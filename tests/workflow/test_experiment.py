@@ -70,15 +70,19 @@ def test_schema_errors_name_the_key(path, value, needle):
     assert msg.startswith("exp/experiment.yaml: ")
 
 
-def test_yaml_numbers_without_a_dot_get_a_hint(tmp_path):
+def test_yaml_numbers_without_a_dot_are_numbers_and_quoted_ones_get_a_hint(tmp_path):
     folder = tmp_path / "e"
     folder.mkdir()
     (folder / "a.txt").write_text("x")
     (folder / "experiment.yaml").write_text(
         "instrument: afm\nprobe: {radius: 5e-6}\nfluid: {viscosity: 1.0e-3}\n"
         "runs: {r: {files: [a.txt]}}\n")
+    assert load_experiment(folder).config["probe"]["radius"] == 5e-6
+    (folder / "experiment.yaml").write_text(
+        "instrument: afm\nprobe: {radius: '5e-6'}\nfluid: {viscosity: 1.0e-3}\n"
+        "runs: {r: {files: [a.txt]}}\n")
     with pytest.raises(ConfigError, match=r"probe\.radius: '5e-6' is not of type 'number'.*"
-                                          r"write it with a dot"):
+                                          r"remove the quotes"):
         load_experiment(folder)
 
 

@@ -126,3 +126,22 @@ def test_workflow_end_to_end(tmp_path):
     p = _snakemake(tmp_path, "--config", f"root={root}", "-n")
     assert p.returncode == 0
     assert "Nothing to be done" in p.stdout + p.stderr
+
+
+def test_a_broken_experiment_yaml_does_not_stop_the_others(tmp_path):
+    """Latin-1 bytes, 5000 nested brackets or an alias: reported, and the good experiment runs."""
+    shutil.copy(REPO / "Snakefile", tmp_path / "Snakefile")
+    shutil.copytree(REPO / "config", tmp_path / "config")
+    root = tmp_path / "examples"
+    _experiment(root / "good", {"slow": ["silica_v00500nm_s.txt"]})
+    for name, body in {"latin1": "name: caf\xe9\n".encode("latin-1"),
+                       "deep": b"[" * 5000 + b"]" * 5000,
+                       "alias": b"a: &x [1]\nb: *x\n"}.items():
+        (root / name).mkdir()
+        (root / name / "experiment.yaml").write_bytes(body)
+    p = _snakemake(tmp_path, "--config", f"root={root}", "-n")
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "Traceback" not in p.stderr
+    for name, why in {"latin1": "byte 0xe9", "deep": "nested deeper", "alias": "alias"}.items():
+        assert re.search(rf"{name}.*skipped.*{why}", p.stderr), p.stderr[-2000:]
+    assert "good/runs/slow.h5" in p.stdout + p.stderr
