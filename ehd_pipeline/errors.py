@@ -26,6 +26,7 @@ __all__ = [
     "FringeError",
     "EhdWarning",
     "PlausibilityWarning",
+    "ContactWarning",
 ]
 
 
@@ -121,3 +122,8 @@ class PlausibilityWarning(EhdWarning):
     above 1); those texts are kept in the curve's
     ``metadata["extra"]["plausibility_warnings"]``.
     """
+
+
+class ContactWarning(EhdWarning):
+    """A contact point was found but is doubtful: definitions disagree, or the method's
+    assumption (a hard wall) does not hold for this curve."""

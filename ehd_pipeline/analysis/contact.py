@@ -16,17 +16,39 @@ Methods (:data:`CONTACT_METHODS`; options in each method's table):
     its zero crossing is the contact height h_c, equal to the tip position at
     contact (the deflection is zero there). Uncertainty: the fit's standard
     error of h_c, the baseline noise divided by the slope, and half the spread
-    of h_c over three alternative windows, added in quadrature (on a soft
-    sample the curve is not straight and the window spread says so).
+    of h_c over three alternative windows, added in quadrature. A contact slope below
+    ``hard_wall_ratio`` x k means a compliant sample: the extrapolated zero lies inside the
+    onset of the force; flagged ``not_hard_wall`` with a :class:`ContactWarning`.
+``onset_fit``
+    The joint h_c of a local straight baseline (tilt and any slow pre-contact rise) and a
+    power-law rise: F = a + b (h - h_c) + A max(h_c - h, 0)^p, A > 0, fitted from a
+    baseline stretch up to where the force reaches ``high`` x its maximum, profiled over
+    h_c at every data height, for p = 1 (hard wall), 1.5 (Hertz sphere) and 2 (smooth
+    onset); the best-fitting p gives the position (the tip position at h_c). Uncertainty:
+    the profile's Delta-chi^2 = 1 half-width (noise = the baseline scatter, inflated by the
+    misfit) and, in quadrature, the largest distance to the joints of the exponents that fit
+    about as well (RSS within 2 x the best): on a gradual onset the contact is defined only
+    to that spread. A force that never rises ``min_force`` noise units above the local
+    baseline is no contact (:class:`FitError`).
 ``baseline_deviation``
-    Walking from the maximum force towards the far field, the last point that
-    deviates from the baseline (zero) by more than ``threshold`` times the
-    baseline scatter before ``consecutive`` points in a row do not (so a slow
-    wobble of the far-field baseline cannot trigger it). It is the onset of a *measurable* force, which is
-    the contact only when the surface forces are short ranged compared with the
-    noise; long-range repulsion moves it outwards. Uncertainty: half the
-    tip-position span between the onsets at threshold/2 and 2 x threshold, at
-    least one sampling step.
+    The first sustained departure of the force from a *local* tilted baseline: a line
+    fitted to the force before the onset, the onset being the last point above
+    ``threshold`` x the baseline scatter walking out from the maximum force before
+    ``consecutive`` points in a row are not; the two are iterated until the onset stops
+    moving, so a slow, straight pre-contact rise belongs to the baseline. It is the onset of
+    a *measurable* departure (deeper than ``onset_fit`` on a gradual onset). A departure
+    that never reaches 2 x ``threshold`` or starts fewer than ``consecutive`` points before
+    the end is refused (:class:`FitError`), never returned as "the last point".
+    Uncertainty: half the tip-position span between the onsets at threshold/2 and 2 x
+    threshold, at least one sampling step.
+``consensus``
+    Runs several definitions (``methods``, default onset_fit, baseline_deviation,
+    constant_compliance), reports ``prefer``'s position (default onset_fit) with the
+    uncertainty sqrt(u_prefer^2 + s^2), s the largest distance to another definition's
+    position; constant compliance on a compliant sample (flag ``not_hard_wall``) is not a
+    contact definition and is excluded with the reason. Definitions that differ by more than
+    ``agreement`` x their combined own uncertainties set the flag ``methods_disagree`` and
+    a :class:`~ehd_pipeline.errors.ContactWarning`.
 ``drainage_fit``
     The zero offset of the Reynolds (Taylor) drainage force fitted to the
     approach out of contact, F = -6 pi mu R^2 (dD/dt) f*(D) / D + const with
@@ -44,6 +66,7 @@ Methods (:data:`CONTACT_METHODS`; options in each method's table):
 """
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -51,7 +74,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, FitError
+from ..errors import ConfigError, ContactWarning, FitError
 from ._options import Option, resolve_options
 
 __all__ = [
@@ -64,6 +87,8 @@ __all__ = [
     "get_contact_method",
     "available_methods",
     "find_contact",
+    "ONSET_EXPONENTS",
+    "CONSENSUS_METHODS",
 ]
 
 
@@ -131,6 +156,10 @@ class ContactEstimate:
         The segment it was found on.
     details : mapping
         Method-specific numbers (SI), e.g. the compliance slope.
+    flags : tuple of str
+        Doubts about this estimate (each also issued as a
+        :class:`~ehd_pipeline.errors.ContactWarning`): ``"not_hard_wall"``,
+        ``"methods_disagree"``, ``"preferred_failed"``.
     """
 
     method: str
@@ -139,6 +168,7 @@ class ContactEstimate:
     index: int
     segment: str
     details: Mapping[str, Any] = field(default_factory=dict)
+    flags: tuple[str, ...] = ()
 
     def __post_init__(self):
         if not (np.isfinite(self.position) and np.isfinite(self.uncertainty)
@@ -150,7 +180,8 @@ class ContactEstimate:
     def to_dict(self) -> dict:
         return {"method": self.method, "position": float(self.position),
                 "uncertainty": float(self.uncertainty), "index": int(self.index),
-                "segment": self.segment, "details": dict(self.details)}
+                "segment": self.segment, "details": dict(self.details),
+                "flags": list(self.flags)}
 
 
 @dataclass(frozen=True)
@@ -275,7 +306,8 @@ def _compliance_zero(h, f, lo, hi, imax):
     return hc, b, float(np.sqrt(max(g @ cov @ g, 0.0))), idx.size
 
 
-def _constant_compliance(data: ContactInput, low: float, high: float, min_force: float):
+def _constant_compliance(data: ContactInput, low: float, high: float, min_force: float,
+                         hard_wall_ratio: float):
     _check_input(data, "constant_compliance")
     if not low < high:
         raise ConfigError(f"contact method 'constant_compliance': option 'low' ({low}) must be "
@@ -307,11 +339,22 @@ def _constant_compliance(data: ContactInput, low: float, high: float, min_force:
     noise_term = data.noise / abs(slope)
     u = float(np.sqrt(se ** 2 + noise_term ** 2 + spread ** 2))
     index = int(np.argmin(np.abs(data.tip_position - hc)))
+    ratio = float(-slope / data.spring_constant)
+    hard = ratio >= hard_wall_ratio
+    flags = ()
+    if not hard:
+        flags = ("not_hard_wall",)
+        warnings.warn(f"{data.source}: constant_compliance on the {data.segment} segment: the "
+                      f"contact slope is {ratio:.3g} x the spring constant (a hard wall gives "
+                      f"about 1; limit {hard_wall_ratio:g}): the sample is compliant and the "
+                      "extrapolated zero lies inside the onset of the force, not at the "
+                      "contact; use contact method 'consensus', 'onset_fit' or 'ehd'",
+                      ContactWarning, stacklevel=3)
     return ContactEstimate(
         "constant_compliance", float(hc), u, index, data.segment,
-        {"slope": float(slope), "compliance_ratio": float(-slope / data.spring_constant),
+        {"slope": float(slope), "compliance_ratio": ratio, "hard_wall": hard,
          "fit_points": int(npts), "standard_error": se, "noise_term": noise_term,
-         "window_spread": spread, "max_force": fmax})
+         "window_spread": spread, "max_force": fmax}, flags)
 
 
 register_contact_method(ContactMethod(
@@ -321,20 +364,195 @@ register_contact_method(ContactMethod(
      Option("high", 0.95, "", "upper end of the fitted window, as a fraction of the maximum force",
             minimum=0.0, maximum=1.0),
      Option("min_force", 10.0, "", "the maximum force must exceed this many baseline-noise "
-            "standard deviations", exclusive_minimum=True, minimum=0.0)),
+            "standard deviations", exclusive_minimum=True, minimum=0.0),
+     Option("hard_wall_ratio", 0.8, "", "a contact slope below this fraction of the spring "
+            "constant is a compliant sample: flagged 'not_hard_wall' with a ContactWarning",
+            exclusive_minimum=True, minimum=0.0)),
     doc="hard-wall (constant-compliance) line fit extrapolated to zero force"))
+
+
+# ----------------------------------------------------------------------------- onset geometry
+def _far_to_max(data: ContactInput) -> np.ndarray:
+    """Indices of the segment from the far field up to the maximum force (inclusive).
+
+    The far field is the start of the approach and the end of the retract.
+    """
+    order = np.arange(data.force.size)
+    if data.segment == "retract":
+        order = order[::-1]
+    imax = int(np.argmax(data.force[order]))
+    return order[:imax + 1]
+
+
+@dataclass(frozen=True)
+class _Window:
+    """Where the onset is searched, in :func:`_far_to_max` order: baseline from ``start``,
+    the force first stays above ``low`` x max at ``guess`` and reaches ``high`` x max at
+    ``stop`` (inclusive)."""
+
+    start: int
+    guess: int
+    stop: int
+
+
+def _onset_window(f: np.ndarray, low: float, high: float, min_baseline: int = 50,
+                  baseline_factor: int = 3) -> _Window:
+    fmax = f[-1]
+    below = np.flatnonzero(f < low * fmax)
+    guess = int(below[-1]) + 1 if below.size else 0
+    reach = np.flatnonzero(f[guess:] >= high * fmax)
+    stop = guess + int(reach[0]) if reach.size else f.size - 1
+    stop = min(max(stop, guess + 5), f.size - 1)
+    rise = max(stop - guess, 5)
+    start = max(0, guess - max(baseline_factor * rise, min_baseline))
+    return _Window(start, guess, stop)
+
+
+def _no_contact(data: ContactInput, method: str, fmax: float, min_force: float):
+    return FitError(f"{data.source}: no contact region on the {data.segment} segment: the "
+                    f"force never exceeds {min_force:g} x the baseline noise above its local "
+                    f"baseline ({fmax:.3g} N vs noise {data.noise:.3g} N); contact method "
+                    f"{method!r} finds no contact on this curve")
+
+
+# ----------------------------------------------------------------------------- onset fit
+#: Onset exponents of :func:`_onset_fit`: hard wall, Hertz sphere, smooth (quadratic) onset.
+ONSET_EXPONENTS = (1.0, 1.5, 2.0)
+#: An onset exponent whose residual sum of squares is within this factor of the best one's
+#: counts as an equally good definition (its position enters the definition spread).
+RSS_FACTOR = 2.0
+
+
+@dataclass(frozen=True)
+class _Profile:
+    """Best joint of a line + power-law onset for one exponent (in window coordinates)."""
+
+    exponent: float
+    joint: int
+    height: float
+    force: float
+    rss: float
+    stat: float
+
+
+def _power_profile(h, y, p, scale):
+    """Profile the joint of F = a + b (h - h_c) + A max(h_c - h, 0)^p (A > 0) over the data
+    heights; ``y`` is the force in units of the noise. Returns (candidates, rss, coef)."""
+    n = h.size
+    x = (h - h.mean()) / scale
+    cand = np.arange(5, n - 3)
+    if cand.size > 1500:                       # a few thousand candidates at most
+        cand = cand[np.unique(np.linspace(0, cand.size - 1, 1500).astype(int))]
+    hc = x[cand][:, None]
+    d = np.clip(hc - x[None, :], 0.0, None) ** p
+    Sx, Sxx, Sy = x.sum(), x @ x, y.sum()
+    Sxy, Syy = x @ y, y @ y
+    sd = d.sum(1)
+    G = np.empty((cand.size, 3, 3))
+    G[:, 0, 0] = n
+    G[:, 0, 1] = G[:, 1, 0] = Sx - n * hc[:, 0]
+    G[:, 0, 2] = G[:, 2, 0] = sd
+    G[:, 1, 1] = Sxx - 2 * hc[:, 0] * Sx + n * hc[:, 0] ** 2
+    G[:, 1, 2] = G[:, 2, 1] = d @ x - hc[:, 0] * sd
+    G[:, 2, 2] = (d * d).sum(1)
+    r = np.stack([np.full(cand.size, Sy), Sxy - hc[:, 0] * Sy, d @ y], axis=1)
+    ok = G[:, 2, 2] > 0
+    coef = np.full((cand.size, 3), np.nan)
+    coef[ok] = np.linalg.solve(G[ok], r[ok][..., None])[..., 0]
+    rss = Syy - np.einsum("ij,ij->i", coef, r)
+    rss[~ok | ~(coef[:, 2] > 0)] = np.inf
+    return cand, rss, coef
+
+
+def _profile_onset(h, y, p, step) -> _Profile:
+    scale = float(np.ptp(h)) or 1.0
+    cand, rss, coef = _power_profile(h, y, p, scale)
+    if not np.any(np.isfinite(rss)):
+        return None
+    k = int(np.argmin(rss))
+    dof = max(h.size - 4, 1)
+    s2 = max(1.0, rss[k] / dof)               # misfit inflates the scatter, never deflates it
+    inside = cand[(rss - rss[k]) / s2 <= 1.0]
+    stat = max(float(np.max(np.abs(h[inside] - h[cand[k]]))), 0.5 * step)
+    return _Profile(p, int(cand[k]), float(h[cand[k]]), float(coef[k, 0]), float(rss[k]), stat)
+
+
+def _onset_fit(data: ContactInput, exponent, low, high, min_force):
+    _check_input(data, "onset_fit")
+    if not low < high:
+        raise ConfigError(f"contact method 'onset_fit': option 'low' ({low}) must be smaller "
+                          f"than 'high' ({high})")
+    order = _far_to_max(data)
+    f = data.force[order]
+    h = data.height[order]
+    win = _onset_window(f, low, high)
+    sl = slice(win.start, win.stop + 1)
+    hw, yw = h[sl], f[sl] / data.noise
+    if hw.size < 12:
+        raise FitError(f"{data.source}: contact method 'onset_fit': only {hw.size} points "
+                       f"between the baseline and {high:g} x the maximum force on the "
+                       f"{data.segment} segment (needs 12)")
+    step = _sampling_step(hw)
+    exps = ONSET_EXPONENTS if exponent is None else (float(exponent),)
+    profiles = [pr for pr in (_profile_onset(hw, yw, p, step) for p in exps) if pr is not None]
+    if not profiles:
+        raise FitError(f"{data.source}: contact method 'onset_fit': no onset with a rising "
+                       f"force was found on the {data.segment} segment")
+    best = min(profiles, key=lambda pr: pr.rss)
+    # the maximum force above the local baseline (line a + b (h - h_c) before the joint)
+    pre = slice(0, best.joint + 1)
+    a, b, _ = _line_fit(hw[pre] - best.height, yw[pre]) if best.joint >= 3 else (0.0, 0.0, None)
+    rise = float(f[-1] / data.noise - (a + b * (h[-1] - best.height)))
+    if not rise > min_force:
+        raise _no_contact(data, "onset_fit", rise * data.noise, min_force)
+
+    def tip_at(pr):
+        return pr.height + pr.force * data.noise / data.spring_constant + data.deflection_offset
+
+    position = tip_at(best)
+    # exponents that describe the data about as well as the best one (residual sum of
+    # squares within ``RSS_FACTOR`` of it) are equally reasonable onset definitions
+    alike = [pr for pr in profiles if pr.rss <= RSS_FACTOR * best.rss]
+    spread = max(abs(tip_at(pr) - position) for pr in alike)
+    u = float(np.hypot(best.stat, spread))
+    index = int(order[win.start + best.joint])
+    return ContactEstimate(
+        "onset_fit", float(position), u, index, data.segment,
+        {"exponent": best.exponent, "statistical_uncertainty": best.stat,
+         "definition_spread": float(spread),
+         "alike_exponents": tuple(pr.exponent for pr in alike),
+         "positions": {f"{pr.exponent:g}": float(tip_at(pr)) for pr in profiles},
+         "reduced_chisqr": {f"{pr.exponent:g}": float(pr.rss / max(hw.size - 4, 1))
+                            for pr in profiles},
+         "joint_height": best.height, "fit_points": int(hw.size), "noise": data.noise,
+         "rise_over_noise": rise, "sampling_step": step})
+
+
+register_contact_method(ContactMethod(
+    "onset_fit", _onset_fit,
+    (Option("exponent", None, "", "onset exponent p (default: the best-fitting of 1, 1.5 and "
+            "2; the others give the definition spread)", exclusive_minimum=True, minimum=0.0,
+            allow_none=True),
+     Option("low", 0.1, "", "the onset is searched before the force last rises through this "
+            "fraction of its maximum", exclusive_minimum=True, minimum=0.0, maximum=1.0),
+     Option("high", 0.5, "", "the fit ends where the force reaches this fraction of its maximum",
+            exclusive_minimum=True, minimum=0.0, maximum=1.0),
+     Option("min_force", 10.0, "", "the force must rise this many baseline-noise standard "
+            "deviations above its local baseline", exclusive_minimum=True, minimum=0.0)),
+    doc="joint of a local tilted baseline and a power-law rise (p = 1, 1.5, 2)"))
 
 
 # ----------------------------------------------------------------------------- baseline deviation
 def _onset_from_max(z, imax, threshold, consecutive, direction):
     """Walking from ``imax`` towards the far field (``direction`` -1 or +1), the last point
-    above ``threshold`` before ``consecutive`` points in a row are at or below it."""
+    above ``threshold`` before ``consecutive`` points in a row are at or below it; None when
+    the walk reaches the end of the data without such a run (no far field below threshold)."""
     i = imax
     n = z.size
     while True:
         nxt = i + direction
         if nxt < 0 or nxt >= n:
-            return i
+            return None
         window = z[nxt: nxt + direction * consecutive: direction] if direction > 0 else \
             z[max(nxt - consecutive + 1, 0): nxt + 1]
         if np.all(window <= threshold):
@@ -342,29 +560,63 @@ def _onset_from_max(z, imax, threshold, consecutive, direction):
         i = nxt
 
 
+def _local_deviation_onset(h, f, noise, start, guess, threshold, consecutive):
+    """Onset of a sustained deviation from a straight local baseline (far field first).
+
+    The baseline is a line fitted to the force from ``start`` up to the current onset; the
+    onset is the last point above ``threshold`` x noise walking out from the maximum; the
+    two are iterated until the onset stops moving (so a slow, straight pre-contact rise is
+    part of the baseline, not the contact). Returns (onset index or None, line coefficients).
+    """
+    end = max(guess, start + 10)
+    onset = None
+    a = b = 0.0
+    for _ in range(20):
+        lo = min(start, max(end - 50, 0))
+        a, b, _ = _line_fit(h[lo:end], f[lo:end])
+        z = (f - (a + b * h)) / noise
+        onset = _onset_from_max(z, f.size - 1, threshold, consecutive, -1)
+        if onset is None or onset == end or onset < 10:
+            break
+        end = onset
+    return onset, (a, b)
+
+
 def _baseline_deviation(data: ContactInput, threshold: float, consecutive: int):
     _check_input(data, "baseline_deviation")
-    f = data.force
-    tip = data.tip_position
-    z = np.abs(f) / data.noise
-    imax = int(np.argmax(f))
-    if not z[imax] > threshold:
+    order = _far_to_max(data)
+    f = data.force[order]
+    h = data.height[order]
+    tip = data.tip_position[order]
+    win = _onset_window(f, 0.1, 0.5)
+    onsets = {}
+    line = (0.0, 0.0)
+    for th in (threshold, 0.5 * threshold, 2.0 * threshold):
+        i, ln = _local_deviation_onset(h, f, data.noise, win.start, win.guess, th, consecutive)
+        if th == threshold:
+            line = ln
+        if i is not None:
+            onsets[th] = i
+    rise = float((f[-1] - (line[0] + line[1] * h[-1])) / data.noise)
+    if threshold not in onsets or rise <= 2.0 * threshold:
         raise FitError(f"{data.source}: the force on the {data.segment} segment never departs "
-                       f"from the baseline by {threshold:g} x its scatter ({data.noise:.3g} N); "
-                       "use another contact method")
-    # the far field is at the start of the approach and at the end of the retract
-    direction = -1 if data.segment == "approach" else +1
-    idx = _onset_from_max(z, imax, threshold, consecutive, direction)
-    positions = [tip[idx]]
-    for th in (0.5 * threshold, 2.0 * threshold):
-        if z[imax] > th:
-            positions.append(tip[_onset_from_max(z, imax, th, consecutive, direction)])
+                       f"from its local baseline by a sustained {threshold:g} x its scatter "
+                       f"(maximum {rise:.3g} x {data.noise:.3g} N; confirmation needs "
+                       f"{2 * threshold:g} x); use another contact method")
+    idx = onsets[threshold]
+    if f.size - idx < consecutive:
+        raise FitError(f"{data.source}: baseline_deviation: the departure on the "
+                       f"{data.segment} segment starts only {f.size - idx} point(s) before the "
+                       f"maximum force (needs {consecutive}): no confirmed contact")
+    positions = [tip[i] for i in onsets.values()]
     step = _sampling_step(tip)
     u = max(0.5 * (max(positions) - min(positions)), step)
     if not u > 0:
         u = max(abs(float(tip[idx])) * 1e-9, 1e-12)
-    return ContactEstimate("baseline_deviation", float(tip[idx]), float(u), idx, data.segment,
-                           {"threshold": threshold, "noise": data.noise, "sampling_step": step})
+    return ContactEstimate("baseline_deviation", float(tip[idx]), float(u), int(order[idx]),
+                           data.segment,
+                           {"threshold": threshold, "noise": data.noise, "sampling_step": step,
+                            "baseline_slope": float(line[1]), "rise_over_noise": rise})
 
 
 register_contact_method(ContactMethod(
@@ -373,7 +625,7 @@ register_contact_method(ContactMethod(
             exclusive_minimum=True, minimum=0.0),
      Option("consecutive", 5, "", "number of consecutive points that must all deviate",
             kind="int", minimum=1)),
-    doc="first sustained departure of the force from the baseline"))
+    doc="first sustained departure of the force from its local tilted baseline"))
 
 
 # ----------------------------------------------------------------------------- drainage fit
@@ -440,6 +692,84 @@ register_contact_method(ContactMethod(
     doc="zero offset of the Reynolds drainage force fitted to the approach"))
 
 
+# ----------------------------------------------------------------------------- consensus
+#: Methods that the ``consensus`` method may combine (the others need a user value or a fit).
+CONSENSUS_METHODS = ("onset_fit", "baseline_deviation", "constant_compliance", "drainage_fit")
+
+
+def _method_list(text: str) -> tuple[str, ...]:
+    return tuple(dict.fromkeys(m.strip() for m in str(text).split(",") if m.strip()))
+
+
+def _consensus(data: ContactInput, methods: str, prefer: str, agreement: float):
+    names = _method_list(methods)
+    runs: dict[str, ContactEstimate] = {}
+    failed: dict[str, str] = {}
+    excluded: dict[str, str] = {}
+    with warnings.catch_warnings(record=True) as caught:   # reported once, below
+        warnings.simplefilter("always", ContactWarning)
+        for name in names:
+            try:
+                runs[name] = find_contact(data, name)
+            except (FitError, ConfigError) as exc:
+                failed[name] = str(exc)
+    del caught
+    for name, est in runs.items():
+        if "not_hard_wall" in est.flags:
+            excluded[name] = (f"not a contact definition on this compliant sample (contact "
+                              f"slope {est.details['compliance_ratio']:.3g} x k)")
+    usable = {n: e for n, e in runs.items() if n not in excluded}
+    flags: list[str] = []
+    chosen = prefer if prefer in usable else next(iter(usable), None)
+    if chosen is None:
+        why = "; ".join(f"{n}: {m}" for n, m in {**failed, **excluded}.items())
+        raise FitError(f"{data.source}: contact method 'consensus': no method found a contact "
+                       f"on the {data.segment} segment ({why})")
+    if chosen != prefer:
+        flags.append("preferred_failed")
+    best = usable[chosen]
+    offsets = {n: float(e.position - best.position) for n, e in usable.items()}
+    spread = max((abs(d) for n, d in offsets.items() if n != chosen), default=0.0)
+    u = float(np.hypot(best.uncertainty, spread))
+    disagree = sorted(n for n, e in usable.items() if n != chosen and abs(offsets[n]) >
+                      agreement * np.hypot(e.uncertainty, best.uncertainty))
+    if disagree:
+        flags.append("methods_disagree")
+        parts = ", ".join(f"{n} {offsets[n] * 1e9:+.4g} nm (+/- {usable[n].uncertainty * 1e9:.3g})"
+                          for n in disagree)
+        warnings.warn(f"{data.source}: contact points on the {data.segment} segment disagree "
+                      f"beyond their uncertainties: relative to {chosen} "
+                      f"(+/- {best.uncertainty * 1e9:.3g} nm): {parts}; the reported "
+                      f"uncertainty {u * 1e9:.3g} nm includes the spread",
+                      ContactWarning, stacklevel=3)
+    if "preferred_failed" in flags:
+        warnings.warn(f"{data.source}: contact method 'consensus': the preferred method "
+                      f"{prefer!r} gave no contact ({failed.get(prefer) or excluded.get(prefer)})"
+                      f"; {chosen!r} is used", ContactWarning, stacklevel=3)
+    return ContactEstimate(
+        "consensus", float(best.position), u, best.index, data.segment,
+        {"chosen": chosen, "own_uncertainty": float(best.uncertainty),
+         "method_spread": float(spread),
+         "positions": {n: float(e.position) for n, e in runs.items()},
+         "uncertainties": {n: float(e.uncertainty) for n, e in runs.items()},
+         "excluded": excluded, "failed": failed, "disagreeing": disagree},
+        tuple(flags))
+
+
+register_contact_method(ContactMethod(
+    "consensus", _consensus,
+    (Option("methods", "onset_fit,baseline_deviation,constant_compliance", "",
+            "comma-separated contact definitions to compare (of " +
+            ", ".join(CONSENSUS_METHODS) + "), each with its defaults", kind="str"),
+     Option("prefer", "onset_fit", "", "the definition whose position is reported",
+            kind="str", choices=CONSENSUS_METHODS),
+     Option("agreement", 2.0, "", "definitions differing by more than this many combined "
+            "uncertainties are flagged 'methods_disagree'", exclusive_minimum=True,
+            minimum=0.0)),
+    doc="the preferred contact definition, with an uncertainty covering the spread of the "
+        "others and a flag when they disagree"))
+
+
 # ----------------------------------------------------------------------------- manual
 def _manual(data: ContactInput, position, uncertainty):
     index = int(np.argmin(np.abs(data.tip_position - position)))
@@ -460,7 +790,21 @@ def _check_manual(opts: dict):
         raise ConfigError(f"contact method 'manual' needs option(s) {', '.join(missing)} [m]")
 
 
-_VALIDATORS: dict[str, Callable[[dict], None]] = {"manual": _check_manual}
+def _check_consensus(opts: dict):
+    names = _method_list(opts["methods"])
+    bad = [n for n in names if n not in CONSENSUS_METHODS]
+    if bad or not names:
+        raise ConfigError(f"contact method 'consensus': option 'methods' "
+                          f"({opts['methods']!r}) must list methods of "
+                          f"{', '.join(CONSENSUS_METHODS)}" +
+                          (f"; unknown: {', '.join(bad)}" if bad else ""))
+    if opts["prefer"] not in names:
+        raise ConfigError(f"contact method 'consensus': the preferred method "
+                          f"{opts['prefer']!r} is not in 'methods' ({opts['methods']!r})")
+
+
+_VALIDATORS: dict[str, Callable[[dict], None]] = {"manual": _check_manual,
+                                                   "consensus": _check_consensus}
 
 
 def resolve_method_options(method: str, options: Mapping[str, Any] | None) -> dict[str, Any]:

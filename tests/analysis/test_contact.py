@@ -1,6 +1,8 @@
 """Contact-point methods: synthetic curves with known contact (tilt + noise), and every real file."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -8,7 +10,7 @@ import ehd_pipeline as ehd
 from ehd_pipeline.analysis import contact as ct
 from ehd_pipeline.analysis import stages as st
 from ehd_pipeline.analysis import synthetic as syn
-from ehd_pipeline.errors import ConfigError, FitError
+from ehd_pipeline.errors import ConfigError, ContactWarning, FitError
 
 PRE = ["force", "split", "baseline"]
 
@@ -59,15 +61,20 @@ def test_baseline_deviation_on_tilted_noisy_hard_wall(seed):
     assert -2 * step < est.position - true < 5 * est.details["noise"] / 0.05 + 5 * step
 
 
-def test_baseline_deviation_sees_long_range_repulsion_first():
-    # documented: with a double-layer repulsion the onset is outside the contact
+def test_a_long_range_repulsion_is_not_taken_for_the_contact():
+    # a double-layer repulsion (Debye length 20 nm) rises slowly before the hard wall: the
+    # local tilted baseline follows it, so the onset methods find the wall, not the tail
     surf = syn.SurfaceParameters(debye_length=20e-9, surface_potential_1=-0.08,
                                  surface_potential_2=-0.08)
     curve = syn.contact_curve(surface=surf, noise=5e-12, contact_height=2e-6, seed=3)
-    bd = _contact(curve, "baseline_deviation").contact
-    cc = _contact(curve, "constant_compliance").contact
-    assert bd.position - 2e-6 > 20e-9
-    assert abs(cc.position - 2e-6) < 3 * cc.uncertainty + 1e-9
+    prep = st.run_pipeline(curve, PRE)
+    data = st.contact_input(prep)
+    far = data.force[data.tip_position > 2e-6 + 20e-9]
+    assert far.max() > 20 * data.noise            # the tail is far above the noise
+    for method in ("baseline_deviation", "onset_fit", "constant_compliance", "consensus"):
+        est = ct.find_contact(data, method)
+        assert abs(est.position - 2e-6) < 3 * est.uncertainty + 1e-9, method
+        assert est.uncertainty < 10e-9, method
 
 
 def test_drainage_fit_recovers_the_zero_of_separation():
@@ -100,7 +107,7 @@ def test_stable_under_resampling():
 
     curve = syn.contact_curve(tilt=1e-4, noise=10e-12, seed=6, n_points=4000)
     half = ForceCurve({k: v[::2] for k, v in curve.columns.items()}, curve.metadata)
-    for method in ("constant_compliance", "baseline_deviation"):
+    for method in ("constant_compliance", "baseline_deviation", "onset_fit", "consensus"):
         a = _contact(curve, method).contact
         b = _contact(half, method).contact
         assert abs(a.position - b.position) < 2 * np.hypot(a.uncertainty, b.uncertainty)
@@ -149,13 +156,18 @@ def test_contact_on_real_files(shared_afm, name):
     curves = ehd.load(shared_afm(name), **overrides)
     for curve in curves:
         if has_contact:
-            for method in ("constant_compliance", "baseline_deviation"):
+            for method in ("constant_compliance", "baseline_deviation", "onset_fit",
+                           "consensus"):
                 prep = _contact(curve, method)
                 _check_real_estimate(prep, prep.contact)
         else:
-            # documented: no force rises 10 x above the baseline scatter on these approaches
-            with pytest.raises(FitError, match="no contact region"):
-                _contact(curve, "constant_compliance")
+            # documented: no force rises 10 x above the baseline scatter on these approaches;
+            # no method may return a point (e.g. the last one) as a contact
+            for method in ("constant_compliance", "onset_fit", "consensus"):
+                with pytest.raises(FitError, match="no contact region"):
+                    _contact(curve, method)
+            with pytest.raises(FitError, match="never departs|no confirmed contact"):
+                _contact(curve, "baseline_deviation")
 
 
 def test_reserved_methods_are_refused_until_registered(monkeypatch):
@@ -175,7 +187,143 @@ def test_real_contacts_are_stable_under_resampling(shared_afm, name):
     overrides, _ = REAL[name]
     curve = ehd.load(shared_afm(name), **overrides)[0]
     half = ForceCurve({k: v[::2] for k, v in curve.columns.items()}, curve.metadata)
-    for method in ("constant_compliance", "baseline_deviation"):
+    for method in ("constant_compliance", "baseline_deviation", "onset_fit", "consensus"):
         a = _contact(curve, method).contact
         b = _contact(half, method).contact
         assert abs(a.position - b.position) < 3 * np.hypot(a.uncertainty, b.uncertainty), method
+
+
+# ----------------------------------------------------------------------------- trust
+def test_consensus_on_a_hard_wall_agrees_and_stays_tight():
+    curve = syn.contact_curve(tilt=3e-4, noise=10e-12, contact_height=2e-6, seed=7)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ContactWarning)       # nothing to doubt here
+        est = _contact(curve, "consensus").contact
+    assert est.flags == ()
+    assert set(est.details["positions"]) == {"onset_fit", "baseline_deviation",
+                                             "constant_compliance"}
+    assert est.details["excluded"] == {}
+    assert abs(est.position - 2e-6) < 3 * est.uncertainty
+    assert est.uncertainty < 3e-9
+    # the reported uncertainty covers every definition's position
+    for pos in est.details["positions"].values():
+        assert abs(pos - est.position) <= est.uncertainty * (1 + 1e-12)
+
+
+def test_consensus_options_are_checked_before_running():
+    for opts, msg in (({"methods": "onset_fit,frechet"}, "unknown: frechet"),
+                      ({"methods": "onset_fit", "prefer": "baseline_deviation"},
+                       "not in 'methods'")):
+        with pytest.raises(ConfigError, match=msg):
+            st.validate_pipeline(PRE + [{"stage": "contact", "options": {
+                "method": "consensus", **opts}}])
+
+
+def _prepared(shared_afm, name, index=0, **overrides):
+    curve = ehd.load(shared_afm(name), **overrides)[index]
+    prep = st.run_pipeline(curve, PRE)
+    return st.contact_input(prep)
+
+
+def _consensus(data):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ContactWarning)
+        est = ct.find_contact(data, "consensus")
+    return est, [w for w in caught if issubclass(w.category, ContactWarning)]
+
+
+#: Published contact points (indices into the approach) of nanite's methods on the files it
+#: ships (AFM-analysis/nanite tests, commit 77636dd): test_poc.py for spot3 (six methods),
+#: test_preproc.py for the tilted-baseline files (piecewise line + polynomial fit; the
+#: slope-corrected baseline ends there).
+NANITE_POC = {
+    "fmt-jpk-fd_spot3-0192.jpk-force": {
+        "gradient_zero_crossing": 1895, "fit_constant_line": 1919,
+        "fit_constant_polynomial": 1898, "fit_line_polynomial": 1899,
+        "frechet_direct_path": 1903, "deviation_from_baseline": 1908},
+    "fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force": {
+        "fit_line_polynomial": 15602},
+    "fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26.jpk-force": {
+        "fit_line_polynomial": 3201},
+}
+
+
+@pytest.mark.parametrize("name", sorted(NANITE_POC))
+def test_contact_uncertainty_covers_nanite_methods(shared_afm, name):
+    data = _prepared(shared_afm, name)
+    est, _ = _consensus(data)
+    for method, index in NANITE_POC[name].items():
+        # the tip position at nanite's contact index lies within 2 of our uncertainties
+        off = abs(data.tip_position[index] - est.position)
+        assert off <= 2 * est.uncertainty, (method, off, est.uncertainty)
+    # and the uncertainty covers the spread of our own definitions
+    for pos in est.details["positions"].values() if not est.details["excluded"] else ():
+        assert abs(pos - est.position) <= est.uncertainty * (1 + 1e-12)
+    for m, pos in est.details["positions"].items():
+        if m not in est.details["excluded"]:
+            assert abs(pos - est.position) <= est.uncertainty * (1 + 1e-12), m
+
+
+def test_spot3_onset_methods_land_among_nanite_methods(shared_afm):
+    name = "fmt-jpk-fd_spot3-0192.jpk-force"
+    data = _prepared(shared_afm, name)
+    lo, hi = min(NANITE_POC[name].values()), max(NANITE_POC[name].values())
+    for method in ("onset_fit", "baseline_deviation"):
+        est = ct.find_contact(data, method)
+        assert lo - 3 <= est.index <= hi + 3, method
+    # nanite's deviation_from_baseline (2 x the maximum baseline excursion) gives 1908
+    bd = ct.find_contact(data, "baseline_deviation")
+    assert abs(bd.index - 1908) <= 3
+
+
+def test_shifted_baseline_file_flags_disagreeing_definitions(shared_afm):
+    # the onset joint and the first 5-sigma departure differ by ~100 nm on this soft sample,
+    # far beyond either's own uncertainty: the consensus says so and covers it
+    data = _prepared(shared_afm, "fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26"
+                                 ".jpk-force")
+    est, caught = _consensus(data)
+    assert "methods_disagree" in est.flags and caught
+    pos = est.details["positions"]
+    assert abs(pos["onset_fit"] - pos["baseline_deviation"]) > 50e-9
+    assert est.uncertainty >= abs(pos["onset_fit"] - pos["baseline_deviation"])
+    assert "disagree beyond their uncertainties" in str(caught[0].message)
+
+
+@pytest.mark.parametrize("name, index", [
+    ("20200904_Egel4-Z1.0_00025.spm", 0),
+    ("fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force", 0),
+    ("fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26.jpk-force", 0),
+    ("fmt-jpk-fd_map1d_2016-11-07.jpk-force-map", 0)])
+def test_soft_samples_constant_compliance_is_flagged_not_trusted(shared_afm, name, index):
+    data = _prepared(shared_afm, name, index)
+    with pytest.warns(ContactWarning, match="compliant"):
+        cc = ct.find_contact(data, "constant_compliance")
+    assert "not_hard_wall" in cc.flags and cc.details["compliance_ratio"] < 0.8
+    est, _ = _consensus(data)
+    assert "constant_compliance" in est.details["excluded"]
+    # the hard-wall extrapolation lies deeper (smaller tip position) than the onset, by
+    # more than its own stated uncertainty: that is why it is excluded
+    assert est.position - cc.position > cc.uncertainty
+    # model-free check of the onset: the force rises at least 3 x more steeply (against the
+    # base height) between 2 and 6 uncertainties inside the consensus contact than between
+    # 2 and 6 uncertainties outside it
+    u, tip = est.uncertainty, data.tip_position
+    slopes = []
+    for lo, hi in ((2, 6), (-6, -2)):
+        m = (tip >= est.position + lo * u) & (tip <= est.position + hi * u)
+        m &= np.arange(tip.size) <= int(np.argmax(data.force))
+        assert np.count_nonzero(m) >= 5
+        slopes.append(-np.polyfit(data.height[m], data.force[m], 1)[0])
+    assert slopes[1] > 3 * max(slopes[0], 0.0) and slopes[1] > 0
+
+
+def test_slow_pre_contact_rise_is_not_the_contact(shared_afm):
+    # Bruker force volume on a gel: the force creeps up over ~1 um before the steep contact
+    data = _prepared(shared_afm, "20200903_Egel2.0_00023.spm")
+    of = ct.find_contact(data, "onset_fit")
+    bd = ct.find_contact(data, "baseline_deviation")
+    far = data.force[: data.force.size // 4]
+    before = data.force[max(of.index - 20, 0): of.index]
+    assert np.mean(before) - np.mean(far) > 5 * data.noise      # a real rise before contact
+    # the deviation onset is not fired early on it (within 3 uncertainties of the joint)
+    assert bd.position - of.position < 3 * np.hypot(bd.uncertainty, of.uncertainty)
