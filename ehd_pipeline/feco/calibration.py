@@ -109,6 +109,14 @@ class WavelengthCalibration:
     source : str
         Where it came from: ``"pairs"``, ``"mercury"``, ``"mercury:<path>"``,
         a calibration file's path, ...
+    held_out_rms : float
+        Leave-one-line-out residual [m]: rms over the points of (the fit of the
+        others at that point - its wavelength). Unlike ``residual_rms`` it tests
+        the model (a missing quadratic term shows here); NaN with fewer than
+        ``degree + 2`` points.
+    degree_selection : str
+        ``"given"``, or ``"held-out"`` when ``degree: auto`` chose the degree (1..3)
+        with the smallest held-out residual.
     """
 
     coefficients: np.ndarray
@@ -118,6 +126,8 @@ class WavelengthCalibration:
     residuals: np.ndarray
     residual_rms: float
     source: str = "pairs"
+    held_out_rms: float = math.nan
+    degree_selection: str = "given"
 
     def __post_init__(self):
         coef = _frozen_array(self.coefficients)
@@ -142,6 +152,8 @@ class WavelengthCalibration:
         rms = self.residual_rms
         object.__setattr__(self, "residual_rms", math.nan if rms is None else float(rms))
         object.__setattr__(self, "source", str(self.source))
+        ho = self.held_out_rms
+        object.__setattr__(self, "held_out_rms", math.nan if ho is None else float(ho))
 
     # -- evaluation --------------------------------------------------------
     @property
@@ -213,6 +225,8 @@ class WavelengthCalibration:
             "wavelengths": [float(v) for v in self.wavelengths],
             "residuals": [float(v) for v in self.residuals],
             "residual_rms": None if math.isnan(rms) else float(rms),
+            "held_out_rms": None if math.isnan(self.held_out_rms) else float(self.held_out_rms),
+            "degree_selection": self.degree_selection,
             "source": self.source,
             "units": {"pixel": "px", "wavelength": "m"},
         }
@@ -238,7 +252,8 @@ class WavelengthCalibration:
         rms = d.get("residual_rms")
         return cls(coefficients=coef, degree=degree, pixels=pixels, wavelengths=wavelengths,
                    residuals=residuals, residual_rms=math.nan if rms is None else rms,
-                   source=d.get("source", "dict"))
+                   source=d.get("source", "dict"), held_out_rms=d.get("held_out_rms"),
+                   degree_selection=d.get("degree_selection", "given"))
 
     def __repr__(self) -> str:
         rms = "exact" if math.isnan(self.residual_rms) else f"rms {self.residual_rms * 1e9:.4g} nm"
@@ -246,7 +261,47 @@ class WavelengthCalibration:
                 f"source={self.source!r})")
 
 
-def calibrate_from_pairs(pixels, wavelengths, degree: int = 1,
+#: largest degree ``degree: auto`` tries
+AUTO_MAX_DEGREE = 3
+
+
+def held_out_rms(pixels, wavelengths, degree: int) -> float:
+    """Leave-one-line-out residual [m] of a degree-``degree`` polynomial (NaN if too few).
+
+    Each point is predicted by the fit of all the others; the rms of those
+    prediction errors. Needs ``degree + 2`` points.
+    """
+    px = np.asarray(pixels, dtype=np.float64).ravel()
+    wl = np.asarray(wavelengths, dtype=np.float64).ravel()
+    if px.size < degree + 2:
+        return math.nan
+    err = []
+    for i in range(px.size):
+        keep = np.arange(px.size) != i
+        if np.unique(px[keep]).size < degree + 1:
+            return math.nan
+        fit = Polynomial.fit(px[keep], wl[keep], degree)
+        err.append(float(fit(px[i]) - wl[i]))
+    return math.sqrt(float(np.mean(np.square(err))))
+
+
+def _auto_degree(px, wl, source) -> int:
+    """The degree 1..AUTO_MAX_DEGREE with the smallest held-out residual; a higher degree
+    must lower it by more than 10 % (and 1e-15 m) to be taken."""
+    best, best_rms = None, math.inf
+    for d in range(1, AUTO_MAX_DEGREE + 1):
+        r = held_out_rms(px, wl, d)
+        if math.isnan(r):
+            break
+        if best is None or r < 0.9 * best_rms - 1e-15:
+            best, best_rms = d, r
+    if best is None:
+        raise CalibrationError(f"calibration ({source}): degree: auto needs at least 3 points to "
+                               f"compare held-out residuals, got {px.size}; give the degree")
+    return best
+
+
+def calibrate_from_pairs(pixels, wavelengths, degree: int | str = 1,
                          source: str = "pairs") -> WavelengthCalibration:
     """Least-squares polynomial through pixel/wavelength pairs.
 
@@ -256,8 +311,9 @@ def calibrate_from_pairs(pixels, wavelengths, degree: int = 1,
         Column positions [px] (sub-pixel floats welcome).
     wavelengths : array_like, shape (n,)
         Vacuum wavelengths [m] at those columns.
-    degree : int
-        Polynomial degree, >= 1 (1 = linear dispersion).
+    degree : int or "auto"
+        Polynomial degree, >= 1 (1 = linear dispersion); ``"auto"``: the degree
+        1..3 with the smallest leave-one-line-out residual (:func:`held_out_rms`).
     source : str
         Recorded in :attr:`WavelengthCalibration.source`.
 
@@ -265,7 +321,8 @@ def calibrate_from_pairs(pixels, wavelengths, degree: int = 1,
     -------
     WavelengthCalibration
         With residuals; ``residual_rms`` is NaN when ``n == degree + 1``
-        (``redundant`` is False: an exact interpolation).
+        (``redundant`` is False: an exact interpolation); ``held_out_rms`` the
+        leave-one-line-out residual (NaN below ``degree + 2`` points).
 
     Raises
     ------
@@ -276,7 +333,14 @@ def calibrate_from_pairs(pixels, wavelengths, degree: int = 1,
     """
     px = np.asarray(pixels, dtype=np.float64).ravel()
     wl = np.asarray(wavelengths, dtype=np.float64).ravel()
-    if isinstance(degree, bool) or int(degree) != degree or degree < 1:
+    selection = "given"
+    if isinstance(degree, str) and degree.strip().lower() == "auto":
+        if px.size == wl.size and np.all(np.isfinite(px)) and np.all(np.isfinite(wl)):
+            degree, selection = _auto_degree(px, wl, source), "held-out"
+        else:
+            degree = 1
+    if isinstance(degree, bool) or not isinstance(degree, (int, np.integer, float)) \
+            or int(degree) != degree or degree < 1:
         raise CalibrationError(f"calibration ({source}): degree must be an integer >= 1, got {degree!r}")
     degree = int(degree)
     need = degree + 1
@@ -304,7 +368,9 @@ def calibrate_from_pairs(pixels, wavelengths, degree: int = 1,
     dof = px.size - need
     rms = math.sqrt(float(np.sum(residuals ** 2)) / dof) if dof > 0 else math.nan
     cal = WavelengthCalibration(coefficients=coef, degree=degree, pixels=px, wavelengths=wl,
-                                residuals=residuals, residual_rms=rms, source=source)
+                                residuals=residuals, residual_rms=rms, source=source,
+                                held_out_rms=held_out_rms(px, wl, degree),
+                                degree_selection=selection)
     grid = np.linspace(px.min(), px.max(), 257)
     slope = cal.derivative(grid)
     if not (np.all(slope > 0) or np.all(slope < 0)):
@@ -519,7 +585,7 @@ def calibrate_from_mercury(image, lines=MERCURY_LINES, degree: int = 1,
     flat, noise = _flatten(spectrum)
     height = max(6.0 * noise, 0.01 * float(flat.max()))
     peaks, _ = find_peaks(flat, height=height, prominence=height)
-    need = max(3, degree + 1)
+    need = max(3, (1 if isinstance(degree, str) else int(degree)) + 1)
     if peaks.size < 3:
         raise CalibrationError(
             f"mercury calibration ({source}): found {peaks.size} line(s) at column(s) "
@@ -574,7 +640,8 @@ def calibration_from_mapping(block: Mapping[str, Any], *, base_dir=None, source=
     from .images import _validate_calibration_block
 
     _validate_calibration_block(block, source)
-    deg = int(block.get("degree", 1)) if degree is None else int(degree)
+    deg = block.get("degree", 1) if degree is None else degree
+    deg = deg if isinstance(deg, str) else int(deg)
     if "mercury_image" in block:
         path = Path(block["mercury_image"])
         if not path.is_absolute():

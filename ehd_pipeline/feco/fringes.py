@@ -653,6 +653,11 @@ class FringeTrace:
         (clipped samples are left out of the sub-pixel fits) but are flagged.
     n_peaks : ndarray of int, shape (n_t,)
         Peaks detected per frame.
+    link_notes : tuple of str
+        Per frame ``""`` or why its time link is only a guess (``"jump: ..."``: with
+        ``follow_jumps`` a frame whose fringes moved further than ``max_shift`` keeps the
+        best-fitting labels; they may be off by whole fringes, which the order assignment
+        of :func:`~ehd_pipeline.feco.feco_profiles` decides).
     """
 
     labels: np.ndarray
@@ -662,6 +667,7 @@ class FringeTrace:
     centre_row: int
     frame_flags: tuple
     n_peaks: np.ndarray
+    link_notes: tuple = ()
 
 
 _TOL = 0.3            # acceptance of a predicted position [local fringe spacings]
@@ -984,7 +990,8 @@ def _find_centre(pos: np.ndarray, start: int) -> int:
 
 
 def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=None,
-                  threshold=5.0, max_shift=None, progress=None) -> FringeTrace:
+                  threshold=5.0, max_shift=None, follow_jumps=False,
+                  progress=None) -> FringeTrace:
     """Detect and trace the fringes of a FECO stack with fixed relative labels.
 
     Parameters
@@ -1005,6 +1012,10 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
         Largest accepted frame-to-frame motion [px] of the fringes at the centre
         row (median over fringes) relative to the prediction from the last good
         frame(s). Default: 0.4 times the local fringe spacing.
+    follow_jumps : bool
+        False: a frame that moved further is flagged "lost" (NaN). True: it keeps the
+        labels of the best-fitting shift, with a ``link_notes`` entry; its labels are then
+        only a hint (consecutive within the frame, possibly off by whole fringes).
     progress : callable(done, total), optional
         Called after each frame (the last call once everything is linked).
 
@@ -1138,6 +1149,7 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
     base = int(np.nonzero(np.isfinite(Xc))[0][0])       # label 0
 
     flags = [""] * n_t
+    notes = [""] * n_t
     n_peaks = np.zeros(n_t, dtype=np.int64)
     results = {}                # frame -> (x, e) float32 (n_slit, L)
     pending = []                # (frame, peaks, seed)
@@ -1185,8 +1197,13 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
                     X, flag = None, (f"blank: {len(pk)} peaks ({P.size} at the centre row), "
                                      f"reference frame {n_ref}")
                 else:
-                    X, flag = _centre_link(P, X1, X2, t - t1,
-                                           0 if t2 is None else t1 - t2, max_shift, n_px, margin)
+                    dt12 = 0 if t2 is None else t1 - t2
+                    X, flag = _centre_link(P, X1, X2, t - t1, dt12, max_shift, n_px, margin)
+                    if X is None and follow_jumps and flag.startswith("lost: fringes moved"):
+                        X, _ = _centre_link(P, X1, X2, t - t1, dt12, math.inf, n_px, margin)
+                        if X is not None:
+                            notes[t] = "jump: " + flag[len("lost: "):]
+                            flag = ""
                 if X is not None:
                     h_.insert(0, (t, X))
                     del h_[2:]
@@ -1223,4 +1240,5 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
     if progress is not None:
         progress(n_t, n_t)
     return FringeTrace(labels=labels, position=pos, position_err=perr, reference_frame=ref,
-                       centre_row=int(c), frame_flags=tuple(flags), n_peaks=n_peaks)
+                       centre_row=int(c), frame_flags=tuple(flags), n_peaks=n_peaks,
+                       link_notes=tuple(notes))

@@ -242,6 +242,27 @@ def read_sidecar(path_or_mapping, *, base_dir=None) -> dict:
         inter.setdefault(key, copy.deepcopy(value))
     if "films" in inter:
         inter["films"] = [dict(f) for f in inter["films"]]
+    from .dispersion import index_from_config
+
+    for key in ("medium", "mica", "backing"):       # impossible indices fail here, named
+        if key in inter:
+            try:
+                index_from_config(inter[key], f"interferometer.{key}")
+            except ConfigError as exc:
+                raise ConfigError(f"{source}: {exc}") from None
+    for i, f in enumerate(inter.get("films") or ()):
+        try:
+            index_from_config(f.get("material"), f"interferometer.films[{i}].material")
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
+        d = f.get("thickness")
+        if not (isinstance(d, (int, float)) and math.isfinite(d) and d >= 0):
+            raise ConfigError(f"{source}: interferometer.films[{i}].thickness must be a finite "
+                              f"thickness >= 0 [m], got {d!r}")
+    st = inter.get("silver_thickness")
+    if st is not None and not (math.isfinite(st) and 0 < st < 1e-6):
+        raise ConfigError(f"{source}: interferometer.silver_thickness must be a finite thickness "
+                          f"in (0, 1 um) [m], got {st!r}")
     out["interferometer"] = inter
     return out
 

@@ -136,12 +136,23 @@ class Thickness:
 
 
 # --------------------------------------------------------------------------- indices
+def _index(spec, lam) -> np.ndarray:
+    """Complex index of ``spec``: a callable ``wavelength [m] -> index`` (e.g. a
+    :class:`~ehd_pipeline.feco.dispersion.Cauchy` from a sidecar), else a material name
+    or a number of :func:`~ehd_pipeline.physics.optical.refractive_index`."""
+    if callable(spec):
+        lam = np.asarray(lam, dtype=float)
+        return np.broadcast_to(np.asarray(spec(lam), dtype=complex), lam.shape)
+    return refractive_index(spec, lam)
+
+
 def _real_index(spec, lam: np.ndarray) -> np.ndarray:
     """Real index of ``spec`` (material name, callable or number/array) at ``lam``."""
     if isinstance(spec, str):
         return refractive_index(spec, lam).real
     if callable(spec):
-        return np.asarray(spec(lam), dtype=float)
+        return np.real(np.broadcast_to(np.asarray(spec(np.asarray(lam, dtype=float))),
+                                       np.shape(lam))).astype(float)
     return np.broadcast_to(np.asarray(spec, dtype=float), np.shape(lam))
 
 
@@ -398,7 +409,7 @@ class SymmetricInterferometer:
     def __init__(self, medium="water", mica="mica", *, silver_thickness=45e-9, backing="glass"):
         for spec in (medium, mica, backing):
             if isinstance(spec, str):
-                refractive_index(spec, 550e-9)    # unknown names fail here
+                _index(spec, 550e-9)    # unknown names fail here
         if silver_thickness is not None and not (np.isfinite(silver_thickness) and silver_thickness > 0):
             raise ConfigError(f"silver_thickness must be > 0 [m] or None, got {silver_thickness!r}")
         self.medium = medium
@@ -468,9 +479,9 @@ class SymmetricInterferometer:
 
 def _silver_excess_phase(lam, mica, silver_thickness, backing) -> np.ndarray:
     """2 arg(-r) [rad] of silver (+ backing) seen from mica; 0 for an ideal mirror."""
-    n_mica = refractive_index(mica, lam)
-    n_ag = refractive_index("silver", lam)
-    n_back = refractive_index(backing, lam)
+    n_mica = _index(mica, lam)
+    n_ag = _index("silver", lam)
+    n_back = _index(backing, lam)
     r = _reflection(n_mica, _stack_vector([(n_ag, silver_thickness)], lam, n_back))
     return 2.0 * np.angle(-r)
 
@@ -601,7 +612,7 @@ class MultilayerInterferometer:
                 raise ConfigError(f"film {material!r}: thickness must be >= 0 [m], got {d!r}")
             parsed.append((material, float(d)))
         for spec in [medium, mica, backing] + [m for m, _ in parsed]:
-            refractive_index(spec, 550e-9)        # unknown names fail here
+            _index(spec, 550e-9)        # unknown names fail here
         self.medium = medium
         self.mica = mica
         self.silver_thickness = float(silver_thickness)
@@ -610,7 +621,7 @@ class MultilayerInterferometer:
         self.mica_fraction_left = float(mica_fraction_left)
         self.backing = backing
         lam_ref = np.array([600e-9])
-        r_l = self._silver_reflection(lam_ref, refractive_index(mica, lam_ref))
+        r_l = self._silver_reflection(lam_ref, _index(mica, lam_ref))
         self.reference_phase = float(2.0 * np.angle(-r_l[0]))
 
     def __repr__(self) -> str:
@@ -621,18 +632,18 @@ class MultilayerInterferometer:
 
     # ------------------------------------------------------------------ building blocks
     def _silver_reflection(self, lam, n_mica):
-        n_ag = refractive_index("silver", lam)
-        n_back = refractive_index(self.backing, lam)
+        n_ag = _index("silver", lam)
+        n_back = _index(self.backing, lam)
         return _reflection(n_mica, _stack_vector([(n_ag, self.silver_thickness)], lam, n_back))
 
     def _film_layers(self, lam):
-        return [(refractive_index(m, lam), d) for m, d in self.films]
+        return [(_index(m, lam), d) for m, d in self.films]
 
     def _layers(self, lam, thickness, mica_thickness):
         """All layers between the two backings, left to right, and the backing index."""
-        n_mica = refractive_index(self.mica, lam)
-        n_med = refractive_index(self.medium, lam)
-        n_ag = refractive_index("silver", lam)
+        n_mica = _index(self.mica, lam)
+        n_med = _index(self.medium, lam)
+        n_ag = _index("silver", lam)
         films = self._film_layers(lam)
         f = self.mica_fraction_left
         left = [(n_mica, f * mica_thickness)]
@@ -643,13 +654,13 @@ class MultilayerInterferometer:
             right = films[::-1] + right
         inner = left + [(n_med, thickness)] + right
         return [(n_ag, self.silver_thickness)] + inner + [(n_ag, self.silver_thickness)], \
-            refractive_index(self.backing, lam)
+            _index(self.backing, lam)
 
     def _prepare(self, lam, mica_thickness) -> _Precomputed:
-        n_mica = refractive_index(self.mica, lam)
-        n_med = refractive_index(self.medium, lam)
-        n_ag = refractive_index("silver", lam)
-        n_back = refractive_index(self.backing, lam)
+        n_mica = _index(self.mica, lam)
+        n_med = _index(self.medium, lam)
+        n_ag = _index("silver", lam)
+        n_back = _index(self.backing, lam)
         films = self._film_layers(lam)
         f = self.mica_fraction_left
         mica_l = (n_mica, f * mica_thickness)
@@ -748,8 +759,8 @@ class MultilayerInterferometer:
         lam, idx = _sorted_contact(wavelengths)
         ls = lam[idx]
         i = np.arange(ls.size, dtype=float)
-        n_mica = refractive_index(self.mica, ls).real
-        film_opt = sum(refractive_index(m, ls).real * d for m, d in self.films)
+        n_mica = _index(self.mica, ls).real
+        film_opt = sum(_index(m, ls).real * d for m, d in self.films)
         # starting point: ideal mirrors, films known
         w = n_mica / ls
         a = np.column_stack([np.ones_like(w), -w])
@@ -826,10 +837,40 @@ class MultilayerInterferometer:
         dd_out = np.full(lam.shape, np.nan)
         ok = np.isfinite(lam) & np.isfinite(order) & (np.round(order) == order)
         if np.any(ok):
-            d_ok, dd_ok = self._solve(lam[ok], order[ok], float(contact.mica_thickness))
+            target = order[ok] + self.contact_phase_offset(order[ok], contact)
+            d_ok, dd_ok = self._solve(lam[ok], target, float(contact.mica_thickness))
             d_out[ok] = d_ok
             dd_out[ok] = dd_ok
         return Thickness(thickness=d_out.reshape(shape), dthickness_dwavelength=dd_out.reshape(shape))
+
+    def contact_phase_offset(self, order, contact: ContactFit) -> np.ndarray:
+        r"""Per-order referencing :math:`\delta_n = \Phi(\lambda_n^0, 0; T)/2\pi - n`.
+
+        The model's resonance phase at each order's own measured contact wavelength,
+        minus its integer order: what the model's optical constants (silver, mica,
+        films) miss at D = 0.  :meth:`thickness` solves
+        :math:`\Phi(\lambda, D; T) = 2\pi(n + \delta_n)`, so that ``D = 0`` exactly at
+        :math:`\lambda_n^0` and an error in the constants that is the same at contact
+        and at D cancels (the symmetric model is referenced the same way through
+        :math:`\lambda_n^0` in Israelachvili's equation).  Orders the contact frame did
+        not show take the offset of the nearest measured order.
+        """
+        order = np.asarray(order, dtype=float)
+        n0 = np.asarray(contact.orders, dtype=float)
+        lam0 = np.asarray(contact.wavelengths, dtype=float)
+        fin = np.isfinite(lam0) & (lam0 > 0)
+        if not fin.any():
+            return np.zeros(order.shape)
+        key = (float(contact.mica_thickness), tuple(lam0[fin]), tuple(n0[fin]))
+        cache = getattr(self, "_offset_cache", None)
+        if cache is None or cache[0] != key:
+            t = float(contact.mica_thickness)
+            phi = self._phase(self._prepare(lam0[fin], np.full(fin.sum(), t)), 0.0, False)[0]
+            cache = (key, n0[fin], phi / (2.0 * np.pi) - n0[fin])
+            self._offset_cache = cache
+        _, n_have, delta = cache
+        nearest = np.abs(order.reshape(-1, 1) - n_have[None, :]).argmin(1)
+        return delta[nearest].reshape(order.shape)
 
     def _solve(self, lam, order, t):
         p = self._prepare(lam, t)

@@ -51,6 +51,8 @@ import numpy as np
 
 from ..data import FilmProfiles
 from ..errors import CalibrationError, ConfigError, FringeError
+from ._orders import NEGATIVE_LIMIT, assign_orders, model_error
+from .optics import _real_index
 
 __all__ = ["FecoResult", "feco_profiles", "interferometer_from_config", "FLAGS"]
 
@@ -60,7 +62,7 @@ __all__ = ["FecoResult", "feco_profiles", "interferometer_from_config", "FLAGS"]
 CONTACT_RESIDUAL_WARN = 0.01
 
 #: Point flags of :attr:`FecoResult.flags` (bit values).
-FLAGS = {"no_fringe": 1, "inconsistent": 2, "frame_flagged": 4}
+FLAGS = {"no_fringe": 1, "inconsistent": 2, "frame_flagged": 4, "negative": 8}
 
 
 @dataclass(frozen=True)
@@ -134,8 +136,13 @@ def interferometer_from_config(config: Mapping | None):
     """
     from .optics import MultilayerInterferometer, SymmetricInterferometer
 
+    from .dispersion import index_from_config
+
     cfg = dict(config or {"model": "symmetric", "medium": "water"})
     model = cfg.pop("model", "symmetric")
+    for key in ("medium", "mica", "backing"):
+        if key in cfg:
+            cfg[key] = index_from_config(cfg[key], f"interferometer.{key}")
     if model == "symmetric":
         unknown = set(cfg) - {"medium", "mica", "silver_thickness", "backing"}
         if unknown:
@@ -144,7 +151,8 @@ def interferometer_from_config(config: Mapping | None):
                               "backing)")
         return SymmetricInterferometer(**cfg)
     if model == "multilayer":
-        films = tuple((f["material"], float(f["thickness"])) for f in cfg.pop("films", ()))
+        films = tuple((index_from_config(f["material"], f"interferometer.films[{i}].material"),
+                       float(f["thickness"])) for i, f in enumerate(cfg.pop("films", ())))
         return MultilayerInterferometer(films=films, **cfg)
     raise ConfigError(f"interferometer: model {model!r} is unknown; use 'symmetric' or "
                       "'multilayer'")
@@ -193,8 +201,6 @@ def _extend_contact(contact, orders, interferometer):
     at the nearest measured order. Models whose thickness needs only T (the
     multilayer) are returned unchanged.
     """
-    from ..physics.optical import refractive_index
-
     have = np.asarray(contact.orders)
     missing = np.setdiff1d(orders, have)
     if missing.size == 0 or not hasattr(interferometer, "mirror_phase"):
@@ -206,9 +212,13 @@ def _extend_contact(contact, orders, interferometer):
         lam = np.full(np.shape(n), float(np.median(contact.wavelengths * have)))
         lam = lam / np.asarray(n, float)
         for _ in range(50):                       # fixed point: lambda = 2 mu T / (n - eps)
-            mu = refractive_index(mica, lam).real
-            new = 2 * mu * T / (np.asarray(n, float) - interferometer.mirror_phase(lam))
-            if np.all(np.abs(new - lam) < 1e-16):
+            # orders whose contact wavelength leaves the index models' range stay NaN
+            lam = np.where((lam > 360e-9) & (lam < 880e-9), lam, np.nan)
+            new = np.full(lam.shape, np.nan)
+            f = np.isfinite(lam)
+            new[f] = 2 * _real_index(mica, lam[f]) * T / (
+                np.asarray(n, float)[f] - interferometer.mirror_phase(lam[f]))
+            if not np.any(np.abs(new - lam) >= 1e-16):
                 break
             lam = new
         return new
@@ -228,7 +238,7 @@ def _extend_contact(contact, orders, interferometer):
 def feco_profiles(stack, *, calibration=None, interferometer=None, reference_frame=None,
                   centre_row=None, contact_rows: int = 6, consistency: float = 5.0,
                   consistency_floor: float = 1e-9, fringe_width=None, threshold: float = 5.0,
-                  progress=None) -> FecoResult:
+                  max_thickness: float = 2e-6, progress=None) -> FecoResult:
     """Film-thickness profiles h(x, t) from a FECO image stack.
 
     Parameters
@@ -287,7 +297,8 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
         raise FringeError(f"{_where(stack)}: the reference frame {ref} is unusable "
                           f"({quality[ref]}); choose another reference_frame (--reference)")
     trace = trace_fringes(stack.frames, reference_frame=ref, centre_row=centre,
-                          fringe_width=fringe_width, threshold=threshold, progress=progress)
+                          fringe_width=fringe_width, threshold=threshold, follow_jumps=True,
+                          progress=progress)
     pos, pos_err = trace.position, trace.position_err
     lam = cal(pos)
     lam_err = np.abs(cal.derivative(pos)) * pos_err
@@ -304,6 +315,8 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     contact = interf.fit_contact(lam0[present][sort])
     labels = np.asarray(trace.labels)
     lab_present = labels[present][sort]
+    orders_present = np.asarray(contact.orders)
+    lam0_err_present = lam0_err[present][sort]
     # orders follow adjacency: the contact fit's orders must be consecutive with the labels
     if np.any(np.diff(contact.orders) != -np.abs(np.diff(lab_present))):
         raise FringeError(f"{_where(stack)}: contact fringes are not consecutive orders "
@@ -311,6 +324,23 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
                           "a fringe is missing in the reference frame")
     k_first = lab_present[0]
     orders = (int(contact.orders[0]) - (labels - k_first) * direction).astype(int)
+
+    # orders of every other frame on its own: the offset that makes its fringes agree
+    pre_flags = [bool(f) or bool(q) for f, q in zip(trace.frame_flags, quality)]
+    mu_med = float(np.nanmax(_real_index(interf.medium, np.array([float(np.nanmin(lam)),
+                                                                   float(np.nanmax(lam))]))))
+    m_hi = int(np.ceil(2.0 * mu_med * max_thickness / float(np.nanmin(lam)))) + 1
+    search = np.arange(int(orders.min()) - 2, int(orders.max()) + m_hi + 1)
+    contact_search = _extend_contact(contact, search, interf)
+    assignment = assign_orders(lam, lam_err, orders, contact_search, interf,
+                               reference_frame=ref, max_thickness=max_thickness,
+                               skip=pre_flags, hints=trace.link_notes)
+    if np.any(assignment.offsets):
+        trace, labels = _relabel(trace, assignment.offsets, direction)
+        pos, pos_err = trace.position, trace.position_err
+        lam = cal(pos)
+        lam_err = np.abs(cal.derivative(pos)) * pos_err
+        orders = (int(contact.orders[0]) - (labels - k_first) * direction).astype(int)
     contact_all = _extend_contact(contact, orders, interf)
 
     order_b = np.broadcast_to(orders, lam.shape)
@@ -321,16 +351,20 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     D[ok] = th.thickness
     dDdl[ok] = th.dthickness_dwavelength
     # contact-wavelength error enters with (about) the opposite sensitivity
-    l0_err = np.full(labels.size, np.nan)
-    l0_err[present] = lam0_err[present]
-    l0_err = np.where(np.isfinite(l0_err), l0_err, np.nanmedian(lam0_err[present]))
-    D_err = np.abs(dDdl) * np.hypot(lam_err, l0_err[None, None, :])
+    l0_err = np.full(labels.size, np.nanmedian(lam0_err[present]))
+    for n, e in zip(orders_present, lam0_err_present):
+        l0_err[orders == n] = e
+    D_stat = np.abs(dDdl) * np.hypot(lam_err, l0_err[None, None, :])
+    D_err = np.hypot(D_stat, model_error(D))
 
-    h, h_err, birge, flags = _combine(D, D_err, consistency, consistency_floor)
+    h, h_err, birge, flags = _combine(D, D_stat, D_err, consistency, consistency_floor)
     frame_flags = list(trace.frame_flags)
     for i, why in enumerate(quality):      # the root cause first, then the tracer's view
         if why:
             frame_flags[i] = f"{why}; {frame_flags[i]}" if frame_flags[i] else why
+    for i, why in enumerate(assignment.flags):
+        if why and not frame_flags[i]:
+            frame_flags[i] = why
     if tuple(frame_flags) != tuple(trace.frame_flags):
         trace = replace(trace, frame_flags=tuple(frame_flags))
     for i, f in enumerate(frame_flags):
@@ -388,25 +422,60 @@ def _finite_or_none(v):
     return float(v) if v is not None and np.isfinite(v) else None
 
 
-def _combine(D, D_err, consistency, floor):
-    """Inverse-variance mean over the last axis with a consistency check."""
-    ok = np.isfinite(D) & np.isfinite(D_err) & (D_err > 0)
+def _combine(D, D_stat, D_err, consistency, floor):
+    """Inverse-variance mean over the last axis with a consistency check.
+
+    ``D_stat``: the fringes' statistical errors (the weights, and the Birge-scaled
+    statistical part of ``h_err``); ``D_err``: statistical and model error, which
+    bounds the accepted disagreement. ``h_err = sqrt((stat * max(1, Birge))^2 +
+    model_error(h)^2)``: the model error is common to the fringes and does not
+    average down. Points below ``-NEGATIVE_LIMIT`` are flagged ``negative``.
+    """
+    ok = np.isfinite(D) & np.isfinite(D_err) & (D_err > 0) & np.isfinite(D_stat) & (D_stat > 0)
     w = np.where(ok, 1.0 / np.where(ok, D_err, 1.0) ** 2, 0.0)
+    ws = np.where(ok, 1.0 / np.where(ok, D_stat, 1.0) ** 2, 0.0)
     n = ok.sum(-1)
     wsum = w.sum(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = np.where(n > 0, (w * np.where(ok, D, 0.0)).sum(-1) / wsum, np.nan)
-        err = np.where(n > 0, 1.0 / np.sqrt(wsum), np.nan)
+        stat = np.where(n > 0, np.sqrt((w ** 2 / np.where(ok, ws, 1.0)).sum(-1)) / wsum, np.nan)
         dev = np.where(ok, np.abs(D - mean[..., None]), 0.0)
         chi2 = (w * dev ** 2).sum(-1)
         birge = np.where(n > 1, np.sqrt(chi2 / np.maximum(n - 1, 1)), np.nan)
         bad = np.any(ok & (dev > consistency * np.where(ok, D_err, np.inf)) & (dev > floor), -1)
+        err = np.hypot(stat * np.where(np.isfinite(birge), np.maximum(birge, 1.0), 1.0),
+                       model_error(mean))
+        negative = (n > 0) & (mean < -NEGATIVE_LIMIT)
     flags = np.zeros(mean.shape, np.uint8)
     flags[n == 0] |= FLAGS["no_fringe"]
     flags[bad] |= FLAGS["inconsistent"]
-    mean = np.where(bad, np.nan, mean)
-    err = np.where(bad, np.nan, err * np.where(np.isfinite(birge), np.maximum(birge, 1.0), 1.0))
+    flags[negative] |= FLAGS["negative"]
+    drop = bad | negative
+    mean = np.where(drop, np.nan, mean)
+    err = np.where(drop, np.nan, err)
     return mean, err, birge, flags
+
+
+def _relabel(trace, offsets, direction):
+    """The trace with each frame's labels moved so that one label is one order in every
+    frame: order_f(label) = order_ref(label) + offsets[f] -> label - offsets[f] * direction."""
+    shift = -np.asarray(offsets, dtype=int) * int(direction)
+    pad = int(np.abs(shift).max())
+    n_t, n_slit, L = trace.position.shape
+    pos = np.full((n_t, n_slit, L + 2 * pad), np.nan)
+    err = np.full_like(pos, np.nan)
+    for f in range(n_t):
+        a = pad + int(shift[f])
+        pos[f, :, a:a + L] = trace.position[f]
+        err[f, :, a:a + L] = trace.position_err[f]
+    used = np.isfinite(pos).any(axis=(0, 1))
+    idx = np.nonzero(used)[0]
+    lo, hi = int(idx[0]), int(idx[-1]) + 1
+    labels = np.arange(int(trace.labels[0]) - pad, int(trace.labels[-1]) + pad + 1)[lo:hi]
+    pos, err = pos[..., lo:hi], err[..., lo:hi]
+    for a_ in (labels, pos, err):
+        a_.setflags(write=False)
+    return replace(trace, labels=labels, position=pos, position_err=err), labels
 
 
 def _where(stack) -> str:

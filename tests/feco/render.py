@@ -38,28 +38,56 @@ class Interferometer:
     films: tuple = ()                        # ((material, thickness), ...) on the left mica
     backing: object = "glass"
 
-    def layers(self, thickness):
-        """(materials, thicknesses) from the incident to the exit medium."""
-        half = self.mica_thickness / 2
-        mats = [self.backing, "silver", self.mica] + [m for m, _ in self.films] + \
-            [self.medium, self.mica, "silver", self.backing]
+    silver: object = "silver"
+
+    def layers(self, thickness, mica_change=0.0):
+        """(materials, thicknesses) from the incident to the exit medium.
+
+        ``mica_change`` [m] is added to each sheet (a wedge: see :func:`render`)."""
+        half = self.mica_thickness / 2 + mica_change
+        mats = [self.backing, self.silver, self.mica] + [m for m, _ in self.films] + \
+            [self.medium, self.mica, self.silver, self.backing]
         ds = [np.inf, self.silver_thickness, half] + [d for _, d in self.films] + \
             [thickness, half, self.silver_thickness, np.inf]
         return mats, ds
 
 
 def _index(material, wavelength):
+    """Complex index: a callable ``wavelength [m] -> index`` (the generator's own constants,
+    e.g. :func:`cauchy_mica`, :func:`drude_silver`), else the package's material table."""
+    if callable(material):
+        return np.asarray(material(np.asarray(wavelength, dtype=float)), dtype=complex)
     from ehd_pipeline.physics.optical import refractive_index
 
     return np.asarray(refractive_index(material, wavelength), dtype=complex)
 
 
-def spectrum_tmm(wavelengths, thickness, optics: Interferometer):
+def cauchy_mica(a=1.5757, b_A2=5.89e5):
+    """The SFA groups' mica dispersion mu = a + b / lambda^2 (b in Angstrom^2), a callable."""
+    def index(lam):
+        return a + b_A2 / (np.asarray(lam) * 1e10) ** 2
+    index.__name__ = f"cauchy_mica({a}, {b_A2})"
+    return index
+
+
+def drude_silver(eps_inf=5.0, plasma_ev=9.0, damping_ev=0.022):
+    """A Drude silver, eps = eps_inf - wp^2 / (w^2 + i g w): the generator's own constants,
+    deliberately not the Johnson & Christy table the package uses (their |eps| differ by a
+    few per cent in the visible), so that the tests see a realistic optical-constant error."""
+    def index(lam):
+        w = 1239.841984e-9 / np.asarray(lam)          # photon energy [eV]
+        eps = eps_inf - plasma_ev ** 2 / (w ** 2 + 1j * damping_ev * w)
+        n = np.sqrt(eps.astype(complex))
+        return np.where(n.imag < 0, -n, n)
+    return index
+
+
+def spectrum_tmm(wavelengths, thickness, optics: Interferometer, mica_change=0.0):
     """Transmission T(lambda) for one medium thickness [m], from ``tmm``."""
     import tmm
 
     wavelengths = np.asarray(wavelengths, dtype=float)
-    mats, ds = optics.layers(float(thickness))
+    mats, ds = optics.layers(float(thickness), float(mica_change))
     idx = np.array([_index(m, wavelengths) * np.ones(wavelengths.size) for m in mats])
     d_nm = [np.inf if not np.isfinite(d) else d * 1e9 for d in ds]
     out = np.empty(wavelengths.size)
@@ -68,7 +96,7 @@ def spectrum_tmm(wavelengths, thickness, optics: Interferometer):
     return out
 
 
-def spectrum_fast(wavelengths, thickness, optics: Interferometer):
+def spectrum_fast(wavelengths, thickness, optics: Interferometer, mica_change=0.0):
     """Transmission T, shape (thickness.size, wavelengths.size), vectorised.
 
     Characteristic matrices at normal incidence, layer by layer (indices
@@ -78,7 +106,9 @@ def spectrum_fast(wavelengths, thickness, optics: Interferometer):
     """
     lam = np.asarray(wavelengths, dtype=float)[None, :]
     D = np.atleast_1d(np.asarray(thickness, dtype=float))[:, None]
+    dm = np.broadcast_to(np.atleast_1d(np.asarray(mica_change, dtype=float)), D.shape[:1])[:, None]
     mats, ds = optics.layers(0.0)
+    mica_at = (2, 4 + len(optics.films))
     n0 = _index(mats[0], lam)
     ns = _index(mats[-1], lam)
     m11 = np.ones((D.shape[0], lam.shape[1]), complex)
@@ -88,7 +118,7 @@ def spectrum_fast(wavelengths, thickness, optics: Interferometer):
     medium_at = 3 + len(optics.films)
     for j in range(1, len(mats) - 1):
         N = _index(mats[j], lam)
-        d = D if j == medium_at else ds[j]
+        d = D if j == medium_at else (ds[j] + dm if j in mica_at else ds[j])
         delta = 2 * np.pi * N * d / lam
         c, s = np.cos(delta), np.sin(delta)
         a11, a12, a21, a22 = c, -1j * s / N, -1j * N * s, c
@@ -104,6 +134,7 @@ class Camera:
 
     wavelength_first: float = 540e-9   # wavelength at column 0 [m]
     dispersion: float = 0.125e-9       # [m/px]; negative: wavelength decreases with column
+    curvature: float = 0.0             # [m/px^2]: lambda = first + dispersion p + curvature p^2
     n_px: int = 512
     resolution: float = 0.15e-9        # instrument function sigma [m]
     lamp_centre: float = 580e-9
@@ -116,13 +147,18 @@ class Camera:
     shot_noise: bool = True
     oversample: int = 3
 
+    def wavelength(self, px):
+        """Vacuum wavelength [m] at (fractional) column ``px``: the true pixel map."""
+        px = np.asarray(px, dtype=float)
+        return self.wavelength_first + self.dispersion * px + self.curvature * px ** 2
+
     def pixel_wavelengths(self):
-        return self.wavelength_first + self.dispersion * np.arange(self.n_px)
+        return self.wavelength(np.arange(self.n_px))
 
     def fine_wavelengths(self):
         k = self.oversample
         px = (np.arange(self.n_px * k) + 0.5) / k - 0.5
-        return self.wavelength_first + self.dispersion * px
+        return self.wavelength(px)
 
     def lamp(self, lam):
         return np.exp(-0.5 * ((lam - self.lamp_centre) / self.lamp_width) ** 2)
@@ -144,20 +180,25 @@ def _expose(T_fine, camera: Camera, rng):
 
 
 def render(D, optics: Interferometer, camera: Camera = Camera(), *, engine="fast",
-           seed=0, noise=True):
+           seed=0, noise=True, mica_change=None):
     """Frames (n_t, n_slit, n_px) uint16 for film thicknesses D (n_t, n_slit) [m].
 
     ``engine="tmm"`` computes each distinct thickness with ``tmm`` (slow);
-    ``"fast"`` with :func:`spectrum_fast`.
+    ``"fast"`` with :func:`spectrum_fast`. ``mica_change`` (n_slit,) [m]: added to each
+    mica sheet at each row (a non-uniform mica, e.g. a wedge).
     """
     D = np.atleast_2d(np.asarray(D, dtype=float))
     lam = camera.fine_wavelengths()
-    uniq, inv = np.unique(np.round(D, 15), return_inverse=True)
+    dm = np.zeros(D.shape) if mica_change is None else \
+        np.broadcast_to(np.asarray(mica_change, dtype=float)[None, :], D.shape)
+    key = np.stack([np.round(D, 15), np.round(dm, 15)], -1).reshape(-1, 2)
+    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = np.asarray(inv).ravel()
     if engine == "tmm":
-        T_u = np.array([spectrum_tmm(lam, d, optics) for d in uniq])
+        T_u = np.array([spectrum_tmm(lam, d, optics, m) for d, m in uniq])
     elif engine == "fast":
-        T_u = np.concatenate([spectrum_fast(lam, uniq[i:i + 256], optics)
-                              for i in range(0, uniq.size, 256)])
+        T_u = np.concatenate([spectrum_fast(lam, uniq[i:i + 256, 0], optics, uniq[i:i + 256, 1])
+                              for i in range(0, uniq.shape[0], 256)])
     else:
         raise ValueError(engine)
     T = T_u[inv.reshape(D.shape)]

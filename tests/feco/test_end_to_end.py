@@ -98,7 +98,8 @@ def test_symmetric_mica_within_half_a_nanometre(tmp_path, engine, camera):
     assert err.max() < 0.5e-9, f"max |D error| = {err.max() * 1e9:.3f} nm"
     # the reported errors are honest: most points within 3 sigma, none wildly off
     z = (np.abs(h - D) / res.profiles.h_err)[ok]
-    assert np.mean(z < 3) > 0.9 and np.median(res.profiles.h_err[ok]) < 0.2e-9
+    # (h_err includes the model-error term, 0.3 % of D: ~0.3 nm at 100 nm)
+    assert np.mean(z < 3) > 0.99 and np.median(res.profiles.h_err[ok]) < 0.4e-9
     # mica thickness of the contact frame, which fits integer orders: no warning
     assert abs(res.contact.mica_thickness - 4.0e-6) < 10e-9
     assert res.summary()["warnings"] == []
@@ -271,7 +272,7 @@ def test_blank_and_saturated_frames_are_flagged(tmp_path):
     assert set(s["flagged_frames"]) == {4, 7}
 
 
-def test_a_jump_between_frames_is_not_followed_silently(tmp_path):
+def test_a_jump_between_frames_gets_its_orders_from_the_fringes(tmp_path):
     from ehd_pipeline.feco import feco_profiles
 
     D = _approach(8, 60e-9)
@@ -280,13 +281,12 @@ def test_a_jump_between_frames_is_not_followed_silently(tmp_path):
     frames = render.render(D, optics, CAMERA, seed=22)
     res = feco_profiles(_stack_of(tmp_path, frames))
     h = res.profiles.h
-    # the frames after the jump (toward the reference at the end) are right
-    assert np.nanmax(np.abs(h[3:] - D[3:])) < 0.5e-9
-    assert not any(res.trace.frame_flags[3:])
-    # the frames before it cannot be linked: flagged and NaN, not a thickness off by an order
-    for i in range(3):
-        assert res.trace.frame_flags[i].startswith("lost"), res.trace.frame_flags[i]
-        assert np.isnan(h[i]).all()
+    # the tracer saw the jump (its time link is only a hint there) ...
+    assert any(n.startswith("jump") for n in res.trace.link_notes[:3]), res.trace.link_notes
+    # ... and the orders of each frame, fixed by its own fringes, put every frame right
+    assert not any(res.trace.frame_flags)
+    assert np.isfinite(h).mean() > 0.95
+    assert np.nanmax(np.abs(h - D)) < 0.5e-9
 
 
 def test_a_reference_frame_without_fringes_is_an_error(tmp_path):
