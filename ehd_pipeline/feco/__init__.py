@@ -12,18 +12,41 @@ The chain, one module a step (data flow one way)::
 ``ehd feco STACK... -o PROFILES.h5`` runs the chain from the command line; its
 output loads with :func:`ehd_pipeline.load` as FilmProfiles and feeds ``ehd fit``.
 """
-from .calibration import (MERCURY_LINES, WavelengthCalibration, calibrate_from_mercury,
-                          calibrate_from_pairs, load_calibration)
+from .calibration import (
+                          MERCURY_LINES,
+                          WavelengthCalibration,
+                          calibrate_from_mercury,
+                          calibrate_from_pairs,
+                          load_calibration,
+)
 from .fringes import FringeTrace, Peaks, detect_peaks, trace_fringes
 from .images import FecoStack, load_feco_stack, read_sidecar
-from .optics import (MultilayerInterferometer, SymmetricInterferometer,
-                     israelachvili_thickness, small_separation_thickness)
+from .optics import (
+                          MultilayerInterferometer,
+                          SymmetricInterferometer,
+                          israelachvili_thickness,
+                          small_separation_thickness,
+)
 from .profiles import FecoResult, feco_profiles, interferometer_from_config
 
 __all__ = [
-    "MERCURY_LINES", "WavelengthCalibration", "calibrate_from_mercury", "calibrate_from_pairs",
-    "load_calibration", "FringeTrace", "Peaks", "detect_peaks", "trace_fringes", "FecoStack",
-    "load_feco_stack", "read_sidecar", "MultilayerInterferometer", "SymmetricInterferometer",
-    "israelachvili_thickness", "small_separation_thickness", "FecoResult", "feco_profiles",
-    "interferometer_from_config",
+                          "MERCURY_LINES",
+                          "FecoResult",
+                          "FecoStack",
+                          "FringeTrace",
+                          "MultilayerInterferometer",
+                          "Peaks",
+                          "SymmetricInterferometer",
+                          "WavelengthCalibration",
+                          "calibrate_from_mercury",
+                          "calibrate_from_pairs",
+                          "detect_peaks",
+                          "feco_profiles",
+                          "interferometer_from_config",
+                          "israelachvili_thickness",
+                          "load_calibration",
+                          "load_feco_stack",
+                          "read_sidecar",
+                          "small_separation_thickness",
+                          "trace_fringes",
 ]

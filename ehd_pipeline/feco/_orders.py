@@ -26,13 +26,18 @@ it keeps the time link's labels unless that link was a jump (then it is flagged)
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["OrderAssignment", "assign_orders", "model_error", "NEGATIVE_LIMIT",
-           "MODEL_ABS", "MODEL_REL"]
+__all__ = [
+    "MODEL_ABS",
+    "MODEL_REL",
+    "NEGATIVE_LIMIT",
+    "OrderAssignment",
+    "assign_orders",
+    "model_error",
+]
 
 #: [m] A thickness below -NEGATIVE_LIMIT is impossible (flagged, never resolved).
 NEGATIVE_LIMIT = 3e-9
@@ -94,7 +99,7 @@ def _row_statistic(D, s):
 
 
 def assign_orders(lam, lam_err, orders, contact, interferometer, *, reference_frame,
-                  max_thickness=3e-6, skip=(), hints=(), rows=24) -> OrderAssignment:
+                  max_offset, skip=(), hints=(), rows=24) -> OrderAssignment:
     """Integer order offset of each frame from the agreement of its fringes (module doc).
 
     Parameters
@@ -109,8 +114,9 @@ def assign_orders(lam, lam_err, orders, contact, interferometer, *, reference_fr
         The thickness model (``thickness(wavelength, order, contact)``).
     reference_frame : int
         Its offset is 0 by definition.
-    max_thickness : float
-        Largest D [m] the search allows (sets the largest offset).
+    max_offset : int
+        Largest offset searched (the caller's ``2 mu D_max / lambda_min + 1`` for the
+        largest thickness ``D_max`` it allows); the smallest is -2.
     skip : sequence of bool
         Frames not to assign (already flagged).
     hints : sequence of str
@@ -118,11 +124,8 @@ def assign_orders(lam, lam_err, orders, contact, interferometer, *, reference_fr
     rows : int
         Largest number of slit rows used per frame.
     """
-    n_t, n_slit, L = lam.shape
-    lam_min = float(np.nanmin(lam)) if np.isfinite(lam).any() else 500e-9
-    mu_max = 2.0
-    m_hi = int(math.ceil(2.0 * mu_max * max_thickness / lam_min)) + 1
-    cands = np.arange(-2, m_hi + 1)
+    n_t = lam.shape[0]
+    cands = np.arange(-2, int(max_offset) + 1)
     offsets = np.zeros(n_t, dtype=int)
     stat = np.full(n_t, np.nan)
     second = np.full(n_t, np.nan)

@@ -50,9 +50,10 @@ from __future__ import annotations
 import json
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from numpy.polynomial import Polynomial
@@ -62,8 +63,8 @@ from ..errors import CalibrationError, ConfigError, FormatError
 __all__ = [
     "MERCURY_LINES",
     "WavelengthCalibration",
-    "calibrate_from_pairs",
     "calibrate_from_mercury",
+    "calibrate_from_pairs",
     "calibration_from_mapping",
     "load_calibration",
 ]
@@ -232,7 +233,7 @@ class WavelengthCalibration:
         }
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "WavelengthCalibration":
+    def from_dict(cls, d: Mapping[str, Any]) -> WavelengthCalibration:
         """Inverse of :meth:`to_dict` (residuals recomputed when absent)."""
         try:
             coef = d["coefficients"]

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["Cauchy", "Tabulated", "index_from_config", "MAX_INDEX"]
+__all__ = ["MAX_INDEX", "Cauchy", "Tabulated", "index_from_config"]
 
 #: Largest plausible refractive index of a transparent layer of an SFA interferometer.
 MAX_INDEX = 3.0

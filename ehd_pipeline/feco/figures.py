@@ -15,12 +15,12 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
 
-from .._atomic import atomic_path  # noqa: E402
-from ..errors import ResultsFileError  # noqa: E402
+from .._atomic import atomic_path
+from ..errors import ResultsFileError
 
 __all__ = ["frame_figure", "write_frame_figures"]
 

@@ -80,7 +80,7 @@ from scipy.stats import chi2 as chi2_dist
 
 from ..errors import FringeError
 
-__all__ = ["Peaks", "detect_peaks", "FringeTrace", "trace_fringes"]
+__all__ = ["FringeTrace", "Peaks", "detect_peaks", "trace_fringes"]
 
 _FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
 _MIN_WIDTH, _MAX_WIDTH = 1.5, 40.0      # accepted fringe FWHM range [px]

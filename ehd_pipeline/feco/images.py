@@ -108,12 +108,13 @@ import copy
 import json
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -123,14 +124,14 @@ from ..errors import CalibrationError, ConfigError, FormatError
 from .calibration import WavelengthCalibration, calibration_from_mapping
 
 __all__ = [
-    "SIDECAR_NAME",
     "IMAGE_SUFFIXES",
-    "FrameQuality",
+    "SIDECAR_NAME",
     "FecoStack",
-    "sidecar_schema",
-    "read_sidecar",
+    "FrameQuality",
     "find_sidecar",
     "load_feco_stack",
+    "read_sidecar",
+    "sidecar_schema",
 ]
 
 #: Folder-wide sidecar name (the per-file one is ``<stem>.feco.yaml``).

@@ -60,7 +60,6 @@ for the phase and order convention).  Both interferometers share the interface
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,12 +69,12 @@ from ..physics.optical import refractive_index
 
 __all__ = [
     "ContactFit",
+    "MultilayerInterferometer",
+    "SymmetricInterferometer",
     "Thickness",
+    "contact_orders",
     "israelachvili_thickness",
     "small_separation_thickness",
-    "contact_orders",
-    "SymmetricInterferometer",
-    "MultilayerInterferometer",
 ]
 
 #: Largest accepted fractional order mismatch of a contact fringe.

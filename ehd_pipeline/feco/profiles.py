@@ -43,9 +43,10 @@ folds to |x|.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -54,7 +55,7 @@ from ..errors import CalibrationError, ConfigError, FringeError
 from ._orders import NEGATIVE_LIMIT, assign_orders, model_error
 from .optics import _real_index
 
-__all__ = ["FecoResult", "feco_profiles", "interferometer_from_config", "FLAGS"]
+__all__ = ["FLAGS", "FecoResult", "feco_profiles", "interferometer_from_config"]
 
 #: Largest fractional-order mismatch of the contact fringes before a warning that the
 #: reference frame may not be in contact (a true contact fits to ~1e-3; a gap of 10 nm
@@ -134,9 +135,8 @@ def interferometer_from_config(config: Mapping | None):
     thickness}], film_side}`` -> :class:`MultilayerInterferometer`. Without a
     section: symmetric mica in water (said in the result's ``info``).
     """
-    from .optics import MultilayerInterferometer, SymmetricInterferometer
-
     from .dispersion import index_from_config
+    from .optics import MultilayerInterferometer, SymmetricInterferometer
 
     cfg = dict(config or {"model": "symmetric", "medium": "water"})
     model = cfg.pop("model", "symmetric")
@@ -261,6 +261,9 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
         standard deviations (together with ``consistency_floor`` [m]).
     fringe_width, threshold
         Passed to :func:`~ehd_pipeline.feco.fringes.trace_fringes`.
+    max_thickness : float
+        Largest D [m] the per-frame order search considers (see
+        :mod:`ehd_pipeline.feco._orders`); frames beyond it are flagged.
     progress : callable(done, total), optional
         Called after each traced frame.
 
@@ -333,7 +336,7 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     search = np.arange(int(orders.min()) - 2, int(orders.max()) + m_hi + 1)
     contact_search = _extend_contact(contact, search, interf)
     assignment = assign_orders(lam, lam_err, orders, contact_search, interf,
-                               reference_frame=ref, max_thickness=max_thickness,
+                               reference_frame=ref, max_offset=m_hi,
                                skip=pre_flags, hints=trace.link_notes)
     if np.any(assignment.offsets):
         trace, labels = _relabel(trace, assignment.offsets, direction)

@@ -14,8 +14,8 @@ import pytest
 from scipy.special import erf
 
 from ehd_pipeline.errors import FringeError
-from ehd_pipeline.feco.fringes import FringeTrace, Peaks, detect_peaks, trace_fringes
 from ehd_pipeline.feco import fringes as fr
+from ehd_pipeline.feco.fringes import FringeTrace, Peaks, detect_peaks, trace_fringes
 
 N_ROWS, N_PX = 240, 360
 S1, S2 = 26.0, 32.0                  # alternating fringe spacings [px]

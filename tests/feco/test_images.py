@@ -11,7 +11,12 @@ import yaml
 
 from ehd_pipeline.errors import CalibrationError, ConfigError, FormatError
 from ehd_pipeline.feco.calibration import MERCURY_LINES
-from ehd_pipeline.feco.images import FecoStack, find_sidecar, load_feco_stack, read_sidecar
+from ehd_pipeline.feco.images import (
+    FecoStack,
+    find_sidecar,
+    load_feco_stack,
+    read_sidecar,
+)
 
 SIDE = {"frame_interval": 0.05, "pixel_size": 1.2e-6}
 

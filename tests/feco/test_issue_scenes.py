@@ -17,7 +17,7 @@ import pytest
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import scenes  # noqa: E402
+import scenes
 
 render = scenes.render
 pytest.importorskip("tifffile")

@@ -10,9 +10,14 @@ import pytest
 from scipy.optimize import brentq, minimize_scalar
 
 from ehd_pipeline.errors import ConfigError, FringeError
-from ehd_pipeline.feco.optics import (ContactFit, MultilayerInterferometer, SymmetricInterferometer,
-                                      contact_orders, israelachvili_thickness,
-                                      small_separation_thickness)
+from ehd_pipeline.feco.optics import (
+    ContactFit,
+    MultilayerInterferometer,
+    SymmetricInterferometer,
+    contact_orders,
+    israelachvili_thickness,
+    small_separation_thickness,
+)
 from ehd_pipeline.physics.optical import refractive_index
 
 tmm = pytest.importorskip("tmm")
