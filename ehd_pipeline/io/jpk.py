@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import _afmformats, _jpk_archive
+from . import _afmformats, _archive
 from .registry import FormatDescription
 
 __all__ = ["load_jpk", "detect_jpk", "FORMAT"]
@@ -91,10 +91,10 @@ def load_jpk(path, **overrides) -> list:
     FormatError
         The archive is not a readable JPK file.
     """
-    notes = _jpk_archive.check_archive(path, overrides)  # sizes, factors, aborted segments
+    notes = _archive.check_archive(path, overrides)  # sizes, factors, aborted segments
     curves = _afmformats.load(path, RECIPE,
                               _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix), overrides)
-    return _jpk_archive.flag_curves(curves, notes, path)
+    return _archive.flag_curves(curves, notes, path)
 
 
 def detect_jpk(path) -> bool:

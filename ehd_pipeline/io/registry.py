@@ -178,7 +178,10 @@ def load(path, **metadata_overrides) -> list:
         records (see :mod:`ehd_pipeline.io._plausibility`); the texts are
         also kept in each curve's ``metadata["extra"]["plausibility_warnings"]``.
     """
+    from ._archive import check_zip_bounds
+
     path = Path(path)
+    check_zip_bounds(path)   # zip members bounded before any detector or loader inflates them
     fmt = find_format(path)
     unit = _SENSITIVITY_UNITS.get(fmt.name)
     notes = _check_overrides(metadata_overrides, path, unit)

@@ -156,7 +156,8 @@ class Run:
     ----------
     name : str
     files : tuple of Path
-        The resolved files (absolute), sorted, without duplicates.
+        The files (absolute paths inside the experiment folder, sorted, one per
+        target file); a file may be a symlink to data outside the folder.
     patterns : tuple of str
         As written in ``experiment.yaml``.
     analysis : mapping
@@ -257,8 +258,13 @@ def _resolve_files(folder: Path, name: str, patterns, sidecar) -> tuple:
         if not matches:
             raise ConfigError(f"{sidecar}: runs.{name}.files[{i}]: {pattern!r} matches no file "
                               f"in {folder}")
-        files.extend(m.resolve() for m in matches)
-    return tuple(dict.fromkeys(files))
+        # the path inside the folder, not resolved: a symlink to data elsewhere keeps its
+        # name in the folder (provenance records the target as well)
+        files.extend(folder / m.relative_to(folder) for m in matches)
+    unique = {}
+    for f in files:              # two links to one file are one input
+        unique.setdefault(f.resolve(), f)
+    return tuple(unique.values())
 
 
 def load_experiment(folder, root=None) -> Experiment:

@@ -131,8 +131,11 @@ def load_run(experiment, run: str, log: Callable[[str], None] | None = None):
                                            hint=f"add them under 'metadata' in {exp.sidecar}")
             fill = {"path": rel, "sha256": sha, "format": fmt, "index": i}
             measurements.append(m.with_metadata(**fill))
-        inputs.append({"path": rel, "sha256": sha, "bytes": path.stat().st_size, "format": fmt,
-                       "n_measurements": len(items)})
+        entry = {"path": rel, "sha256": sha, "bytes": path.stat().st_size, "format": fmt,
+                 "n_measurements": len(items)}
+        if path.is_symlink() or path.resolve() != path:
+            entry["target"] = str(path.resolve())   # where a symlinked file's data live
+        inputs.append(entry)
     return measurements, inputs
 
 

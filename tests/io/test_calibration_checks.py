@@ -218,3 +218,23 @@ def test_every_error_is_ours(tmp_path):
         with pytest.raises(EhdError):
             ehd.load(_text(tmp_path, k=k))
     assert json.dumps(sorted(_calibration.KEYS))
+
+
+def test_any_zip_member_above_the_cap_is_refused_before_inflating(tmp_path, shared_afm,
+                                                                   monkeypatch):
+    """Every zip (not only a JPK channel) is bounded by the absolute member and archive caps."""
+    from ehd_pipeline.io import _archive
+
+    monkeypatch.setattr(_archive, "MEMBER_CAP", 2**20)
+
+    def edit(name, data):
+        return data + b"\n" * (2 * 2**20) if name == "header.properties" else data
+
+    p = _rewrite_zip(shared_afm(JPK), tmp_path / JPK, edit)
+    with pytest.raises(FormatError, match=r"'header.properties' declares \d+ bytes uncompressed, "
+                                          r"more than the cap"):
+        ehd.load(p)
+    monkeypatch.setattr(_archive, "ARCHIVE_CAP", 2**20)
+    monkeypatch.setattr(_archive, "MEMBER_CAP", 2**30)
+    with pytest.raises(FormatError, match="the archive declares"):
+        ehd.load(p)

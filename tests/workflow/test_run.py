@@ -218,3 +218,27 @@ def test_soft_multi_speed_run_has_a_global_ehd_fit_near_the_truth(tmp_path):
     # the EHD-corrected contacts use the global modulus
     pre = res.analyses["preprocess-0"]
     assert "contact_ehd" in pre.parameters
+
+
+def test_symlinked_run_file_to_data_outside_the_folder(tmp_path):
+    """Common practice: the experiment folder links to raw data kept elsewhere."""
+    from ehd_pipeline.workflow.run import load_run
+
+    data = tmp_path / "raw_data"
+    data.mkdir()
+    target = data / "silica_v00500nm_s.txt"
+    shutil.copy(RIGID / "silica_v00500nm_s.txt", target)
+    exp = tmp_path / "exp"
+    exp.mkdir()
+    shutil.copy(RIGID / "experiment.yaml", exp / "experiment.yaml")
+    (exp / "silica_v00500nm_s.txt").symlink_to(target)
+    (exp / "silica_v_again.txt").symlink_to(target)     # a second link: one input
+    loaded = load_experiment(exp)
+    assert [p.name for p in loaded.run("slowest").files] == ["silica_v00500nm_s.txt"]
+    assert [p.name for p in loaded.run("velocities").files] == ["silica_v00500nm_s.txt"]
+    measurements, inputs = load_run(loaded, "slowest")
+    assert inputs == [{"path": "silica_v00500nm_s.txt", "sha256": file_sha256(target),
+                       "bytes": target.stat().st_size, "format": inputs[0]["format"],
+                       "n_measurements": len(measurements),
+                       "target": str(target.resolve())}]
+    assert measurements[0].metadata["path"] == "silica_v00500nm_s.txt"

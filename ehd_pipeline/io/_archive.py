@@ -1,4 +1,10 @@
-"""Checks of a JPK archive made before afmformats inflates it (private).
+"""Checks of zip archives made before anything is inflated (private).
+
+Every zip file :func:`ehd_pipeline.load` opens (JPK, AFM Workshop maps,
+Chiaro exports, ...) first passes :func:`check_zip_bounds`: each member's
+declared uncompressed size at most :data:`MEMBER_CAP`, all of them at most
+:data:`ARCHIVE_CAP` (a reader of the :mod:`zipfile` module never inflates a
+member beyond its declared size). JPK archives are checked further:
 
 A JPK file (``.jpk-force``, ``.jpk-force-map``, ``.jpk-qi-data``) is a zip
 archive of Java property headers and raw channel data. :func:`check_archive`
@@ -54,6 +60,37 @@ MIN_SEGMENT_POINTS = 10
 _FACTOR_RANGE = (1e-30, 1e30)
 
 _SEGMENT = re.compile(r"^(?:index/(?P<curve>\d+)/)?segments/(?P<seg>\d+)/")
+
+
+def check_zip_bounds(path) -> None:
+    """Refuse a zip archive whose members declare more than the caps (no-op for other files).
+
+    Raises
+    ------
+    FormatError
+        A member above :data:`MEMBER_CAP` or a total above :data:`ARCHIVE_CAP`.
+    """
+    try:
+        with open(path, "rb") as fh:
+            if fh.read(4) != b"PK\x03\x04":
+                return
+        zf = zipfile.ZipFile(path)
+    except (OSError, zipfile.BadZipFile, ValueError):
+        return   # not a readable zip: the format's loader reports it
+    with zf:
+        _bounds(zf.infolist(), path)
+
+
+def _bounds(infos, path) -> None:
+    total = sum(i.file_size for i in infos)
+    if total > ARCHIVE_CAP:
+        raise FormatError(f"the archive declares {total} bytes uncompressed, more than the cap "
+                          f"of {ARCHIVE_CAP}; refused before inflating", path)
+    big = next((i for i in infos if i.file_size > MEMBER_CAP), None)
+    if big is not None:
+        raise FormatError(f"archive member {big.filename!r} declares {big.file_size} bytes "
+                          f"uncompressed, more than the cap of {MEMBER_CAP}; refused before "
+                          "inflating (corrupt file or zip bomb)", path)
 
 
 def _properties(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path) -> dict[str, str]:
@@ -145,15 +182,7 @@ def check_archive(path, overrides: dict | None = None) -> list[tuple[int, str]]:
         raise FormatError(f"not a readable zip archive ({exc})", path) from None
     with zf:
         infos = zf.infolist()
-        total = sum(i.file_size for i in infos)
-        if total > ARCHIVE_CAP:
-            raise FormatError(f"the JPK archive declares {total} bytes uncompressed, more than "
-                              f"the cap of {ARCHIVE_CAP}; refused before inflating", path)
-        big = next((i for i in infos if i.file_size > MEMBER_CAP), None)
-        if big is not None:
-            raise FormatError(f"JPK archive member {big.filename!r} declares {big.file_size} "
-                              f"bytes uncompressed, more than the cap of {MEMBER_CAP}; refused "
-                              "before inflating (corrupt file or zip bomb)", path)
+        _bounds(infos, path)
         by_name = {i.filename: i for i in infos}
         notes = []
         curve_headers = {}
@@ -186,7 +215,7 @@ def check_archive(path, overrides: dict | None = None) -> list[tuple[int, str]]:
                                                               max(points, 1) * _POINT_BYTES)
                 if size > limit:
                     raise FormatError(
-                        f"JPK archive member '{base}/{member}' declares {size} bytes "
+                        f"archive member '{base}/{member}' declares {size} bytes "
                         f"uncompressed, but its header declares {points} points (at most "
                         f"{limit} bytes); refused before inflating (corrupt file or zip bomb)",
                         path)
