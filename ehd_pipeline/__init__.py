@@ -9,17 +9,25 @@ The public API is small:
 
 See the README for the layout of the package and its conventions.
 """
-from importlib.metadata import PackageNotFoundError, version as _version
+from typing import TYPE_CHECKING
 
-from .data import FilmProfiles, ForceCurve
+from ._lazy import lazy_exports
 from .errors import EhdError, FormatError, MissingMetadataError
-from .io import load
-from .solver import Scene, solve
 
-try:
-    __version__ = _version("ehd_pipeline")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0+unknown"
+# The loaders, the solver and the data model pull in numpy, scipy and h5py; they
+# are imported on first use so that ``import ehd_pipeline`` and ``ehd --help`` are fast.
+__getattr__, __dir__ = lazy_exports(__name__, globals(), {
+    "load": ".io", "solve": ".solver", "Scene": ".solver",
+    "ForceCurve": ".data", "FilmProfiles": ".data", "__version__": "._version",
+    # the subpackages, as attributes of the package (``ehd_pipeline.io.formats()``)
+    **{name: f".{name}" for name in ("data", "io", "solver", "physics", "analysis", "feco",
+                                      "workflow", "report")}})
+
+if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
+    from ._version import __version__
+    from .data import FilmProfiles, ForceCurve
+    from .io import load
+    from .solver import Scene, solve
 
 __all__ = [
     "__version__",

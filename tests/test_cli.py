@@ -332,3 +332,61 @@ def test_info_hides_metadata_derived_from_placeholders(shared_afm):
     assert "setpoint" not in curve["metadata"] and "spring_constant" not in curve["metadata"]
     (with_k,) = describe(path, {"spring_constant": 0.05})["curves"]
     assert with_k["missing"] == [] and with_k["metadata"]["setpoint"] > 0
+
+
+# -- import cost: the parser build and ``import ehd_pipeline`` stay light ------------------
+HEAVY = ("numpy", "scipy", "h5py", "lmfit", "matplotlib", "pandas")
+
+
+def _imported_heavy(code: str) -> dict:
+    """Run ``code`` in a fresh interpreter; the heavy top-level packages it imported."""
+    probe = (code + "\nimport json, sys\n"
+             f"print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)))")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_help_of_every_subcommand_imports_no_heavy_package():
+    """``ehd --help`` and ``ehd COMMAND --help`` build the whole parser and format every
+    help text without importing numpy, scipy, h5py, lmfit, matplotlib or pandas (those
+    load inside a command's ``run``); a top-level heavy import in any ``_commands``
+    module fails this test."""
+    code = ("import argparse\n"
+            "from ehd_pipeline.cli import SUBCOMMANDS, build_parser\n"
+            "parser = build_parser()\n"
+            "text = parser.format_help()\n"
+            "sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))\n"
+            "assert set(sub.choices) == set(SUBCOMMANDS), sorted(sub.choices)\n"
+            "for p in sub.choices.values():\n"
+            "    text += p.format_help()\n")
+    assert _imported_heavy(code) == []
+    # the probe does see a heavy import when there is one
+    assert _imported_heavy(code + "import ehd_pipeline.io.results\n") == ["h5py", "numpy"]
+
+
+def test_import_package_is_light_and_public_names_resolve():
+    assert _imported_heavy("import ehd_pipeline") == []
+    assert _imported_heavy("from ehd_pipeline import EhdError, FormatError, "
+                           "MissingMetadataError") == []
+    # the lazily exported names are the real objects, importable and listed
+    from ehd_pipeline.data import FilmProfiles, ForceCurve as FC
+    from ehd_pipeline.io.registry import load
+    from ehd_pipeline.solver.core import solve
+    from ehd_pipeline.solver.scene import Scene
+
+    assert (ehd_pipeline.load, ehd_pipeline.solve, ehd_pipeline.Scene) == (load, solve, Scene)
+    assert (ehd_pipeline.ForceCurve, ehd_pipeline.FilmProfiles) == (FC, FilmProfiles)
+    assert set(ehd_pipeline.__all__) <= set(dir(ehd_pipeline))
+    assert isinstance(ehd_pipeline.__version__, str) and ehd_pipeline.__version__
+    with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
+        ehd_pipeline.nonexistent  # noqa: B018
+
+
+def test_version_option_prints_the_installed_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out == f"ehd_pipeline {ehd_pipeline.__version__}\n"
+    assert ehd_pipeline.io.formats is registry.formats  # subpackages are attributes

@@ -6,10 +6,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ..data import METADATA, ForceCurve
 from ..errors import MissingMetadataError
 from ..io import load
-from ..io.results import is_results_file, read_results
 
 #: Metadata keys that have a command-line option: key -> (flag, metavar, unit).
 METADATA_FLAGS = {
@@ -29,6 +27,8 @@ def _positive_float(text: str) -> float:
 
 
 def _key_value(text: str) -> tuple[str, Any]:
+    from ..data import METADATA
+
     key, sep, value = text.partition("=")
     key = key.strip().replace("-", "_")
     if not sep or not key or not value.strip():
@@ -83,6 +83,8 @@ def metadata_overrides(args) -> dict:
 
 def cli_hint(keys) -> str:
     """How to supply missing metadata keys on the command line."""
+    from ..data import METADATA
+
     flags = [f"{METADATA_FLAGS[k][0]} {METADATA_FLAGS[k][1]} [{METADATA_FLAGS[k][2]}]"
              for k in keys if k in METADATA_FLAGS]
     for k in keys:
@@ -98,6 +100,8 @@ def read_measurements(path, overrides: dict) -> list:
     Missing metadata raise :class:`MissingMetadataError` whose message names
     the command-line options that supply it.
     """
+    from ..io.results import is_results_file, read_results
+
     path = Path(path)
     if path.suffix.lower() in (".h5", ".hdf5") and is_results_file(path):
         items = list(read_results(path).measurements)
@@ -112,6 +116,8 @@ def read_measurements(path, overrides: dict) -> list:
 
 def required_missing(measurement) -> tuple[str, ...]:
     """The metadata a measurement still needs before it can be analysed."""
+    from ..data import ForceCurve
+
     if isinstance(measurement, ForceCurve):
         return measurement.missing_metadata()
     return ()

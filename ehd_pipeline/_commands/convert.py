@@ -13,10 +13,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..data import file_sha256
 from ..errors import MissingMetadataError, ResultsFileError
 from ..io import find_format
-from ..io.results import is_results_file, write_results
 from ._options import add_metadata_arguments, cli_hint, metadata_overrides, read_measurements, \
     required_missing
 
@@ -32,12 +30,17 @@ def add_arguments(parser) -> None:
 
 
 def _format_name(path: Path) -> str:
+    from ..io.results import is_results_file
+
     if path.suffix.lower() in (".h5", ".hdf5") and is_results_file(path):
         return "ehd-results"
     return find_format(path).name
 
 
 def run(args) -> int:
+    from ..data import file_sha256
+    from ..io.results import write_results
+
     overrides = metadata_overrides(args)
     if Path(args.output).exists() and not args.force:  # fail before reading the inputs
         raise ResultsFileError("the output file exists already; give --force to replace it",

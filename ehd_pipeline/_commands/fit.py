@@ -48,8 +48,6 @@ import sys
 from pathlib import Path
 from types import MappingProxyType
 
-import numpy as np
-
 from ..errors import ConfigError, FormatError, MissingMetadataError
 from ..workflow.experiment import Experiment, Run, validate_experiment
 from ._options import _finite_float, _positive_float, add_metadata_arguments, cli_hint, \
@@ -351,7 +349,7 @@ def fit_summary(rec) -> dict:
     for key in ("chisqr", "redchi", "ndata", "nfev"):
         if key in stats:
             out[key] = _number(stats[key]) if key in ("chisqr", "redchi") else \
-                int(stats[key]) if np.isfinite(stats[key]) else None
+                int(stats[key]) if math.isfinite(stats[key]) else None
     out.update({"success": rec.success, "status": rec.status,
                 "message": rec.message, "measurements": [int(i) for i in rec.measurements]})
     return out

@@ -34,11 +34,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from ..data import METADATA, SEGMENT_CODES, ForceCurve
 from ..errors import EhdError, MissingMetadataError, PlausibilityWarning
 from ..io import find_format, load
-from ..io._plausibility import findings_of
-from ..io.results import is_results_file, read_results
 from ._options import (
     METADATA_FLAGS,
     add_metadata_arguments,
@@ -61,6 +58,8 @@ def add_arguments(parser) -> None:
 
 
 def _placeholders(keys, scale: float = 1.0) -> dict:
+    from ..data import METADATA
+
     out = {}
     for k in keys:
         if k in METADATA:
@@ -80,6 +79,9 @@ def _placeholder_dependent(first, second) -> frozenset:
 
 
 def _describe_measurement(i, m, unset, hidden=frozenset()) -> dict:
+    from ..data import ForceCurve
+    from ..io._plausibility import findings_of
+
     meta = {k: v for k, v in m.metadata.items()
             if k != "extra" and k not in unset and k not in hidden}
     missing = sorted(set(unset) | set(required_missing(m)))
@@ -109,6 +111,8 @@ def describe(path, overrides=None) -> dict:
     EhdError
         The file cannot be read at all (not found, unknown format, corrupt).
     """
+    from ..io.results import is_results_file, read_results
+
     overrides = dict(overrides or {})
     path = Path(path)
     if path.suffix.lower() in (".h5", ".hdf5") and is_results_file(path):
@@ -147,6 +151,8 @@ def describe(path, overrides=None) -> dict:
 
 
 def _fmt_value(key, value) -> str:
+    from ..data import METADATA
+
     unit = METADATA[key].unit if key in METADATA else ""
     if isinstance(value, float):
         return f"{value:.6g} {unit}".rstrip()
@@ -154,6 +160,8 @@ def _fmt_value(key, value) -> str:
 
 
 def _print_text(d) -> None:
+    from ..data import SEGMENT_CODES
+
     curves = d["curves"]
     print(f"{d['path']}: {d['format']} ({d['label']}), {len(curves)} measurement(s)")
     if "analyses" in d:

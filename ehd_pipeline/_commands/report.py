@@ -5,7 +5,6 @@ The report has only the sections the run's results hold (see
 """
 from __future__ import annotations
 
-from ..report.pdf import build_report
 from ._options import refuse_existing
 
 HELP = "write the PDF report of one run's results file"
@@ -19,6 +18,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    from ..report.pdf import build_report
+
     refuse_existing((args.output,), args.force)
     out = build_report(args.results, args.output, png_dir=args.png)
     print(f"wrote {out.path}: {len(out.sections)} page(s): {', '.join(out.sections)}")

@@ -15,8 +15,6 @@ import re
 import shutil
 import sys
 
-from ..workflow import load_experiment, run_analysis
-
 _COUNT = re.compile(r"\b(\d+)/(\d+)\b")
 
 
@@ -63,6 +61,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    from ..workflow import load_experiment, run_analysis
+
     exp = load_experiment(args.experiment, root=args.root)
     if args.list or args.run is None:
         for name, r in exp.runs.items():

@@ -7,7 +7,6 @@ every parameter with its standard error; see
 """
 from __future__ import annotations
 
-from ..workflow.summary import write_summary
 from ._options import refuse_existing
 
 HELP = "summarise the fits of several results files in one table (CSV, PDF)"
@@ -21,6 +20,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    from ..workflow.summary import write_summary
+
     refuse_existing((args.output, args.pdf), args.force)
     df = write_summary(args.results, args.output, args.pdf)
     print(f"wrote {args.output}" + (f" and {args.pdf}" if args.pdf else "")
