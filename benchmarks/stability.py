@@ -17,7 +17,6 @@ mismatch, a ``failure`` status or a violated check is flagged in the report.
 from __future__ import annotations
 
 import copy
-import math
 import os
 import platform
 import time

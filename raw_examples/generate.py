@@ -61,7 +61,6 @@ from scipy.integrate import solve_ivp
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # run from a source tree without installing
 
-from ehd_pipeline.physics import hydrodynamics as hyd  # noqa: E402
 from ehd_pipeline.physics import surface_forces as sf  # noqa: E402
 
 #: The seed of every random draw (noise).

@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import shutil
 import sys
-from pathlib import Path
 
 from ._options import refuse_existing
 

@@ -588,7 +588,6 @@ def feco_figure(res, name) -> Figure:
     frames = _arr(rec, "frames").astype(int)
     times = _arr(rec, "frame_times")
     cmap = plt.get_cmap("tab10")
-    rows = np.arange(x.size)
     for k, (img_key, pos_key, what) in enumerate(
             (("image_reference", "position_reference", "reference (contact) frame"),
              ("image_frame", "position_frame", "frame"))):

@@ -136,8 +136,6 @@ def test_baseline_removes_offset_and_tilt_and_reports_drag_not_force():
 
 
 def test_velocity_is_the_sphere_velocity_not_the_piezo_speed():
-    from ehd_pipeline.physics import hydrodynamics as hyd
-
     v, k, R, mu = 10e-6, 0.1, 10e-6, 1e-3
     surf = syn.SurfaceParameters(debye_length=10e-9, surface_potential_1=-0.05,
                                  surface_potential_2=-0.05)

@@ -9,6 +9,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
+from ehd_pipeline.errors import ResultsFileError
 from ehd_pipeline.io.results import AnalysisRecord, read_results, write_results
 from ehd_pipeline.report.pdf import build_report, report_sections, summary_pdf
 from ehd_pipeline.workflow import run_analysis
@@ -122,6 +123,6 @@ def test_summary_pdf(afm_results, sfa_results, tmp_path):
 def test_report_does_not_replace_on_failure(afm_results, tmp_path):
     target = tmp_path / "r.pdf"
     target.write_bytes(b"old")
-    with pytest.raises(Exception):
+    with pytest.raises(ResultsFileError, match="missing.h5"):
         build_report(tmp_path / "missing.h5", target)
     assert target.read_bytes() == b"old"
