@@ -2,7 +2,7 @@
 
 Run:  python benchmarks/decouple_speed.py
 
-Target (analysis issue): a global DLVO + drainage fit of 8 curves x 2000 points in <= 5 s on
+Target: a global DLVO + drainage fit of 8 curves x 2000 points in <= 5 s on
 the 2-core machine. Synthetic curves (``ehd_pipeline.analysis.synthetic``: the force balance
 integrated with the physics formulas) at 8 velocities, with drag, tilt and white noise; the
 preprocessing (all stages) and the fit are timed separately (best of 3; the machine is shared,

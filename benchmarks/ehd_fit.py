@@ -134,7 +134,7 @@ def main():
     lines.append(row(f"SFA layer, E + H + drive zero, {fp.t.size} profiles x {fp.r.size} radii",
                      out, wt, sfa_truth))
     print(lines[-1])
-    lines += ["", "Targets (issue 4): EHD fit of E to one approach curve <= 10 s; SFA fit of "
+    lines += ["", "Targets: EHD fit of E to one approach curve <= 10 s; SFA fit of "
               "E and H to 50 profiles <= 30 s.", ""]
     # honesty of the standard errors
     hits = {n: [0, 0] for n in truth}

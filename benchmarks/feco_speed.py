@@ -14,7 +14,7 @@ work without the figures), by process CPU and wall time:
 * ``trace + thickness``: :func:`ehd_pipeline.feco.feco_profiles`;
 * ``write``: the profiles file.
 
-Target (issue 6): under 60 s wall on 2 cores, with a progress bar. The
+Target: under 60 s wall on 2 cores, with a progress bar. The
 accuracy against the rendered truth is reported too. Writes
 ``reports/feco_speed.md``.
 

@@ -342,10 +342,6 @@ class ForceCurve:
             raise KeyError(f"{self.metadata.get('path')}: the curve has no height_{height} column")
         return _readonly(z + self.deflection)
 
-    def segment_slice(self, code: int) -> np.ndarray:
-        """Boolean mask of the points in segment ``code``."""
-        return self.segment == code
-
     # -- derived copies -----------------------------------------------------
     def with_metadata(self, **updates) -> "ForceCurve":
         """A copy with metadata keys updated (values in SI units)."""

@@ -208,10 +208,11 @@ class ContactMethod:
 #: Registered (selectable) contact methods, by name.
 CONTACT_METHODS: dict[str, ContactMethod] = {}
 
-#: Method names reserved for methods not implemented yet -> why they are not selectable.
+#: Method names registered by another module on import -> why they are not selectable
+#: before it (registering the method releases the name).
 RESERVED_METHODS: dict[str, str] = {
-    "ehd": ("the EHD-based contact correction for soft surfaces needs the EHD solver and the "
-            "EHD fit (issue 4, part B) and is not implemented yet"),
+    "ehd": ("the EHD-based contact correction for soft surfaces is registered by "
+            "ehd_pipeline.analysis.ehd_fit (it needs the EHD solver); import that module first"),
 }
 
 

@@ -45,8 +45,8 @@ Components (kind in brackets):
     A residual linear baseline ``baseline_slope`` [N/m] x (data separation).
 
 Formulas are imported from :mod:`ehd_pipeline.physics` (never re-implemented
-here). A model for the EHD solver (part B of the analysis issue) plugs in by
-:func:`register_model` with kind ``"hydrodynamic"``.
+here). Further models plug in by :func:`register_model`; a model for the EHD
+solver does so with kind ``"hydrodynamic"``.
 """
 from __future__ import annotations
 

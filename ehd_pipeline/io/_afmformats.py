@@ -124,9 +124,6 @@ class AfmRecipe:
     needs_calibration : bool
         The file holds no calibration at all: spring constant and
         sensitivity must be supplied before it can be read.
-    needs_rate : bool
-        The file has neither a time column nor a sampling rate: ``rate``
-        [Hz] must be supplied to build the time base.
     single_height_is_piezo : bool
         The file has one height column (afmformats calls it "height
         (measured)"); it becomes ``height_piezo`` (the base height our
@@ -146,7 +143,6 @@ class AfmRecipe:
     suffix: str
     native_calibration: bool = False
     needs_calibration: bool = False
-    needs_rate: bool = False
     single_height_is_piezo: bool = False
     sensitivity_unit: str = "m/V"
     notes: Mapping[str, Any] | None = None

@@ -45,7 +45,6 @@ RECIPE = _afmformats.AfmRecipe(
     maker="AFM workshop",
     suffix=".csv",
     native_calibration=True,
-    needs_rate=True,
     single_height_is_piezo=True,
 )
 

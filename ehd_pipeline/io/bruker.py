@@ -243,16 +243,23 @@ def _get_group(d: dict, name: str) -> str | None:
 
 
 def parse_ciao(text: str) -> CiaoValue:
-    """Parse the value of a Ciao (``\\@...``) parameter; FormatError if malformed."""
+    """Parse the value of a Ciao (``\\@...``) parameter.
+
+    Raises
+    ------
+    FormatError
+        ``text`` is not a Ciao value or its hard scale is not a number (the
+        message names the text; callers add the file and the key).
+    """
     m = _CIAO_RE.match(text.strip())
     if not m:
-        raise ValueError(f"not a Ciao value: {text!r}")
+        raise FormatError(f"not a Ciao value: {text!r}")
     kind, soft, hard, rest = m.groups()
     hard_scale = hard_unit = None
     if hard:
         hm = _NUM_RE.match(hard.strip())
         if not hm:
-            raise ValueError(f"hard scale {hard!r} is not a number")
+            raise FormatError(f"hard scale {hard!r} is not a number")
         hard_scale = float(hm.group(0))
         hard_unit = hard.strip()[hm.end():].strip() or None
     value = None

@@ -46,7 +46,6 @@ RECIPE = _afmformats.AfmRecipe(
     suffix=".txt",
     native_calibration=True,
     needs_calibration=True,
-    needs_rate=True,
     single_height_is_piezo=True,
     sensitivity_unit="m/A",
     notes=MappingProxyType({"sensitivity_unit": "m/A (the DFL signal of the file is in nA)"}),

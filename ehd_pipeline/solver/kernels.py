@@ -49,8 +49,8 @@ An elastic layer of thickness ``H`` bonded to a rigid substrate, frictionless
 .. math:: \hat w(k) = \frac{2(1-\nu^2)}{E}\,\frac{\hat p(k)}{k}\,C(kH),\quad
           C(q) = \frac{(3-4\nu)\sinh 2q - 2q}{(3-4\nu)\cosh 2q + 2q^2 + 5 - 12\nu + 8\nu^2}
 
-(the classical solution for a layer bonded to a rigid base, as given in the
-solver issue; its thin-layer limits are those used by Skotheim & Mahadevan
+(the classical solution for a layer bonded to a rigid base; its thin-layer
+limits are those used by Skotheim & Mahadevan
 2005, Phys. Fluids 17, 092101, and Wang & Frechette, and are checked in the
 tests).  ``C -> 1`` (half-space) as
 ``kH -> inf``.  The matrix is built as ``G_layer = G_half + dG`` with

@@ -256,6 +256,10 @@ def test_parse_ciao():
     assert (s.kind, s.soft_scale, s.unit, s.value) == ("S", "DeflectionError", "Deflection Error", None)
     z = bruker.parse_ciao("V 13.20300 nm/V")
     assert (z.soft_scale, z.hard_scale, z.value, z.unit) == (None, None, 13.203, "nm/V")
+    # malformed values raise the project's FormatError (also a ValueError), as documented
+    for bad, what in (("X 1.0 nm", "not a Ciao value"), ("V (abc V/LSB) 2.0 V", "hard scale")):
+        with pytest.raises(FormatError, match=what):
+            bruker.parse_ciao(bad)
 
 
 # -- the real force volume (16 x 16) --------------------------------------------

@@ -52,7 +52,7 @@ def _checks(curves):
     return {t.split(":", 1)[0] for c in curves for t in pl.findings_of(c.metadata, calibration=False)}
 
 
-#: Formats afmformats reads that ehd.load does not yet (issue 9, item 3): strict xfail.
+#: Formats afmformats reads that ehd.load does not yet: strict xfail (a new loader fails it).
 _PENDING = {"fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip",
             "fmt-chiaro-txt_AEBP1_Indentation_002.zip", "fmt-jpk-sr_cell1-0008.jpk-force",
             "map-data-2021.11.05-17.37.44.432.jpk-force-map"}

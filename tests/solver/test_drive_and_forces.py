@@ -124,7 +124,7 @@ def test_table_drive_below_zero_with_a_spring():
         solve(scene(drive=table))
 
 
-# -- stops validated (issue 12 item 4) ---------------------------------------------------
+# -- stops validated ---------------------------------------------------------------------
 
 @pytest.mark.parametrize("stop,key", [({"separation": 500e-9}, "drive.stop.separation"),
                                       ({"central_gap": 100e-9}, "drive.stop.central_gap"),
