@@ -135,6 +135,10 @@ class AfmRecipe:
     before, after : callable(path) or None
         Hooks run before reading and after (also on failure), e.g. to drop
         afmformats' cache of open zip archives.
+    fix_metadata : callable(dict) -> dict, or None
+        Applied to afmformats' metadata of each curve before it is mapped
+        onto ours, for recipes that hand over values in the file's own
+        units (Optics11 Chiaro: set-point in uN, speeds in um/s).
     """
 
     name: str
@@ -148,6 +152,7 @@ class AfmRecipe:
     notes: Mapping[str, Any] | None = None
     before: Callable[[pathlib.Path], None] | None = None
     after: Callable[[pathlib.Path], None] | None = None
+    fix_metadata: Callable[[dict], dict] | None = None
 
 
 def recipe_loader(maker: str, suffix: str) -> Callable:
@@ -212,9 +217,13 @@ def _column(data, name: str, path, dtype=np.float64) -> np.ndarray:
     return arr
 
 
-def _segments(data, mode, path) -> np.ndarray:
-    """Our segment codes from afmformats' segment column (integers or floats)."""
-    table = _SEGMENT_MAPS.get(mode or "force-distance")
+def _segments(data, mode, path, table=None) -> np.ndarray:
+    """Our segment codes from afmformats' segment column (integers or floats).
+
+    ``table`` (segment number -> our code), when the loader knows it from the
+    file (JPK: each segment's style), replaces the per-mode default.
+    """
+    table = tuple(table) if table is not None else _SEGMENT_MAPS.get(mode or "force-distance")
     if table is None:
         raise FormatError(f"imaging mode {mode!r} is not supported (only "
                           f"{', '.join(_SEGMENT_MAPS)})", path)
@@ -238,6 +247,13 @@ def _segments(data, mode, path) -> np.ndarray:
     if table == tuple(range(len(table))) and raw.dtype.kind in "biu":
         return raw.astype(np.int8)
     return np.asarray(table, dtype=np.int8)[raw.astype(np.intp)]
+
+
+def grid_index(pos: float, size: float, center: float, n: int) -> int:
+    """Index of the nearest of ``n`` pixel centres spanning ``size`` [m] around ``center`` [m]."""
+    pitch = size / n
+    centres = center - size / 2 + pitch * (np.arange(n) + 0.5)
+    return int(np.argmin(np.abs(centres - pos)))
 
 
 def _time_base(segment: np.ndarray, rates: Mapping[int, float]) -> np.ndarray:
@@ -267,8 +283,15 @@ def _metadata_items(md, path) -> dict:
     out = {}
     for key in list(dict.keys(md)) if isinstance(md, dict) else list(md):
         value = dict.get(md, key) if isinstance(md, dict) else md[key]
-        if isinstance(value, LazyMetaValue) or key in DROPPED_KEYS:
+        if key in DROPPED_KEYS:
             continue
+        if isinstance(value, LazyMetaValue):
+            if not str(key).startswith("grid index"):
+                continue  # e.g. "z range": computed from our columns instead
+            try:
+                value = md[key]  # afmformats computes the grid index from the positions
+            except Exception:  # noqa: BLE001 - an index it cannot compute is simply absent
+                continue
         if key in DEF_ALL:
             try:
                 value = DEF_ALL[key][2](value.strip() if isinstance(value, str) else value)
@@ -282,12 +305,14 @@ def _metadata_items(md, path) -> dict:
 
 
 def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict,
-             overrides: dict) -> tuple[dict, dict]:
+             overrides: dict, segment_codes=None) -> tuple[dict, dict]:
     """Columns and metadata of one afmformats dataset (ours, SI units)."""
     if not isinstance(dd, Mapping) or "data" not in dd or "metadata" not in dd:
         raise FormatError("afmformats returned an unexpected dataset structure", path)
     data = dd["data"]
     afm_meta = _metadata_items(dd["metadata"], path)
+    if recipe.fix_metadata is not None:
+        afm_meta = recipe.fix_metadata(dict(afm_meta))
     meta: dict[str, Any] = {}
     extra: dict[str, Any] = dict(recipe.notes or {})
     for key, value in afm_meta.items():
@@ -297,12 +322,19 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
         else:
             meta[ours] = value
 
+    for ax in ("x", "y"):  # afmformats fills the grid index in only on attribute access
+        keys = [f"position_{ax}", f"grid_size_{ax}", f"grid_shape_{ax}"]
+        center = afm_meta.get(f"grid center {ax}")
+        if f"grid_index_{ax}" not in meta and center is not None and all(k in meta for k in keys):
+            meta[f"grid_index_{ax}"] = grid_index(float(meta[keys[0]]), float(meta[keys[1]]),
+                                                  float(center), int(meta[keys[2]]))
+
     cols: dict[str, np.ndarray] = {}
     for afm_name, ours in COLUMN_MAP.items():
         if afm_name in data and ours != "segment":
             cols[ours] = _column(data, afm_name, path)
     if "segment" in data:
-        cols["segment"] = _segments(data, afm_meta.get("imaging mode"), path)
+        cols["segment"] = _segments(data, afm_meta.get("imaging mode"), path, segment_codes)
     if "force" not in data:
         raise FormatError("the file has no force/deflection column", path)
     force = _column(data, "force", path)
@@ -429,7 +461,8 @@ def _rates(meta: dict, afm_meta: dict, overrides: dict):
     return {0: ra} if ra == rr else {0: ra, 1: rr, 2: ra}
 
 
-def load(path, recipe: AfmRecipe, loader: Callable, overrides: Mapping[str, Any]) -> list:
+def load(path, recipe: AfmRecipe, loader: Callable, overrides: Mapping[str, Any],
+         segment_codes=None) -> list:
     """Read ``path`` with an afmformats recipe ``loader`` into ForceCurve objects.
 
     Parameters
@@ -442,6 +475,9 @@ def load(path, recipe: AfmRecipe, loader: Callable, overrides: Mapping[str, Any]
         afmformats' recipe loader, ``loader(path, meta_override=...)``.
     overrides : mapping
         Metadata overrides in SI units (our keys); ``None`` values are ignored.
+    segment_codes : sequence of int, optional
+        Our segment code of each afmformats segment number (default: by
+        imaging mode, :data:`_SEGMENT_MAPS`).
 
     Returns
     -------
@@ -486,7 +522,8 @@ def load(path, recipe: AfmRecipe, loader: Callable, overrides: Mapping[str, Any]
             if not isinstance(datasets, list) or not datasets:
                 raise FormatError(f"{recipe.label}: the file holds no curve", path)
             common = {"path": str(path), "sha256": file_sha256(path), "format": recipe.name}
-            parts = [_convert(dd, i, recipe, path, common, ov) for i, dd in enumerate(datasets)]
+            parts = [_convert(dd, i, recipe, path, common, ov, segment_codes)
+                     for i, dd in enumerate(datasets)]
             for i, found in check_positions([meta for _, meta in parts]).items():
                 for finding in found:
                     flag(parts[i][1]["extra"], finding)

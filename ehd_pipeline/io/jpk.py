@@ -1,12 +1,20 @@
-"""JPK Instruments force curves, force maps and QI maps (read with afmformats).
+"""JPK Instruments force curves, force maps, QI maps and QI series.
 
-Suffixes ``.jpk-force`` (one curve), ``.jpk-force-map`` (force map) and
-``.jpk-qi-data`` (quantitative-imaging map). The files are zip archives of
-Java property headers and integer-encoded channels; afmformats converts the
-channels to SI units with the header's conversion sets: ``height`` (piezo,
-"calibrated" slot), ``strainGaugeHeight`` / ``capacitiveSensorHeight`` /
+Suffixes ``.jpk-force`` (one curve), ``.jpk-force-map`` (force map),
+``.jpk-qi-data`` (quantitative-imaging map) and ``.jpk-qi-series``. The files
+are zip archives of Java property headers and integer-encoded channels.
+Protocols afmformats 0.18 reads (segment styles extend-retract,
+extend-pause-retract = creep-compliance, pause-extend-pause-retract =
+stress-relaxation) are read with afmformats, which converts the channels to
+SI units with the header's conversion sets: ``height`` (piezo, "calibrated"
+slot), ``strainGaugeHeight`` / ``capacitiveSensorHeight`` /
 ``measuredHeight`` (measured height, "nominal" slot) and ``vDeflection``
-("force" slot = volts x sensitivity x spring constant).
+("force" slot = volts x sensitivity x spring constant). Any other protocol
+(e.g. the 9-segment extend, pause, 6 x modulation, retract map of
+PyFMLab's tests, which afmformats refuses) is read by our own reader
+:mod:`ehd_pipeline.io._jpk_direct`, checked against afmformats to 1e-12 on
+every file afmformats reads. Every segment is labelled by its header's
+``settings.style``.
 
 What the curves hold
 --------------------
@@ -16,7 +24,9 @@ What the curves hold
 * ``deflection`` [m] = vDeflection volts x sensitivity (stored; the force
   follows from ``spring_constant``).
 * ``time`` [s] from each segment's duration and number of points;
-  ``segment`` 0 extend, 1 retract (2 pause for creep-compliance files).
+  ``segment`` 0 extend, 1 retract, 2 pause, 3 modulation, by each segment's
+  style (a stress-relaxation curve is pause, extend, pause, retract:
+  2, 0, 2, 1).
 * Maps and QI files: ``grid_index_x/y``, ``position_x/y`` [m],
   ``grid_shape_x/y`` and ``grid_size_x/y`` [m] per curve.
 
@@ -28,14 +38,16 @@ header's conversion factors).
 """
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
-from . import _afmformats, _archive
+from ..errors import FormatError
+from . import _afmformats, _archive, _jpk_direct
 from .registry import FormatDescription
 
 __all__ = ["load_jpk", "detect_jpk", "FORMAT"]
 
-SUFFIXES = (".jpk-force", ".jpk-force-map", ".jpk-qi-data")
+SUFFIXES = (".jpk-force", ".jpk-force-map", ".jpk-qi-data", ".jpk-qi-series")
 
 #: The first entry of a JPK archive (a zip local file header at byte 0).
 _FIRST_ENTRIES = (b"header.properties", b"index/", b"segments/", b"shared-data/")
@@ -92,13 +104,33 @@ def load_jpk(path, **overrides) -> list:
         The archive is not a readable JPK file.
     """
     notes = _archive.check_archive(path, overrides)  # sizes, factors, aborted segments
-    curves = _afmformats.load(path, RECIPE,
-                              _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix), overrides)
+    styles = _jpk_direct.segment_styles(path)
+    unknown = [st for st in styles if st not in _jpk_direct.STYLE_CODES]
+    if unknown:
+        raise FormatError(f"segment style(s) {unknown} ('force-segment-header.settings.style'); "
+                          f"known: {', '.join(_jpk_direct.STYLE_CODES)}", path)
+    if _afmformats_reads(styles):
+        curves = _afmformats.load(path, RECIPE,
+                                  _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix), overrides,
+                                  segment_codes=[_jpk_direct.STYLE_CODES[st] for st in styles])
+    else:
+        curves = _jpk_direct.load_direct(path, _afmformats.check_overrides(overrides, path))
     return _archive.flag_curves(curves, notes, path)
 
 
+def _afmformats_reads(styles) -> bool:
+    """afmformats 0.18 reads extend-retract, creep-compliance and stress-relaxation only."""
+    return tuple(styles) in (("extend", "retract"), ("extend", "pause", "retract"),
+                             ("pause", "extend", "pause", "retract"))
+
+
 def detect_jpk(path) -> bool:
-    """True for a zip archive whose first entry is a JPK header or folder (reads 64 bytes)."""
+    """True for a JPK zip archive (never raises).
+
+    The first entry is a JPK header or folder; maps that start with a
+    preview (``data-image.force``, ``thumbnail.png``) are recognised by their
+    zip directory: a ``header.properties`` beside ``index/`` or ``segments/``.
+    """
     try:
         with open(path, "rb") as fh:
             head = fh.read(64)
@@ -107,7 +139,17 @@ def detect_jpk(path) -> bool:
     if len(head) < 30 or not head.startswith(b"PK\x03\x04"):
         return False
     n = int.from_bytes(head[26:28], "little")
-    return head[30:30 + n].startswith(_FIRST_ENTRIES)
+    if head[30:30 + n].startswith(_FIRST_ENTRIES):
+        return True
+    if not head[30:30 + n].startswith((b"data-image", b"thumbnail")):
+        return False
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+    except (OSError, zipfile.BadZipFile, ValueError, RuntimeError, EOFError):
+        return False
+    return "header.properties" in names and any(
+        nm.startswith(("index/", "segments/")) for nm in names)
 
 
 FORMAT = FormatDescription(

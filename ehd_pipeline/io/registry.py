@@ -30,6 +30,8 @@ FORMAT_MODULES = (
     "jpk",
     "igor",
     "afm_workshop",
+    "afm_workshop_map",
+    "chiaro",
     "ntmdt",
     "afmformats_hdf5",
     "afmformats_tab",

@@ -19,7 +19,15 @@ import pytest
 
 import ehd_pipeline as ehd
 from ehd_pipeline import EhdError, ForceCurve, FormatError, MissingMetadataError
-from ehd_pipeline.io import afm_workshop, afmformats_hdf5, afmformats_tab, find_format, igor, jpk, ntmdt
+from ehd_pipeline.io import (
+    afm_workshop,
+    afmformats_hdf5,
+    afmformats_tab,
+    find_format,
+    igor,
+    jpk,
+    ntmdt,
+)
 
 # NT-MDT: the DFL signal is in nA, so the sensitivity is in m/A (20 m/A: 1 nA -> 20 nm)
 NTMDT_OVERRIDES = {"spring_constant": 0.1, "sensitivity": 20.0, "rate": 500.0}
@@ -35,6 +43,8 @@ class Case:
     overrides: dict = field(default_factory=dict)
     afm_override: dict = field(default_factory=dict)  # what afmformats needs to read it
     later: tuple = ()  # points per segment of curves 1, 2, ... where they differ from curve 0
+    seg_map: tuple | None = None  # our segment code of afmformats' segment numbers, if not equal
+    unzip: bool = False  # afmformats reads the single member of the zip, not the zip
 
 
 CASES = [
@@ -55,6 +65,35 @@ CASES = [
          {"spring constant": 0.1, "sensitivity": 20.0}),
     Case("fmt-hdf5-fd_version_0.13.3.h5", "afmformats-hdf5", 1, {0: 5396, 1: 2400}, 0.0223007),
     Case("fmt-tab-fd_version_0.13.3.tab", "afmformats-tab", 1, {0: 3146, 1: 882}, 0.0223007),
+    # formats and protocols added for issue 9 (values: PROVENANCE.md and the file headers)
+    Case("fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip", "afm-workshop-map", 16,
+         {0: 391, 1: 391}, 0.1, {"spring_constant": 0.1, "sensitivity": 50e-9, "rate": 1000.0},
+         {"spring constant": 0.1, "sensitivity": 50e-9}),
+    Case("fmt-afm-workshop-fd_single_2018-08-01_13.06.09.csv", "afm-workshop-csv", 1,
+         {0: 570, 1: 570}, 0.1, {"spring_constant": 0.1, "sensitivity": 50e-9, "rate": 1000.0},
+         {"spring constant": 0.1, "sensitivity": 50e-9}),
+    Case("fmt-chiaro-txt_AEBP1_Indentation_002.zip", "chiaro-txt", 1, {0: 12664, 1: 1163}, 0.019,
+         unzip=True),
+    # creep compliance: extend, pause at constant force, retract
+    Case("fmt-jpk-cc_pr14-brain-2021.06.30.jpk-force", "jpk", 1, {0: 3000, 1: 3000, 2: 3000},
+         0.061, seg_map=(0, 2, 1)),
+    # stress relaxation: the header's styles are pause, extend, pause (constant height), retract
+    Case("fmt-jpk-sr_cell1-0008.jpk-force", "jpk", 1, {0: 2048, 1: 1951, 2: 256 + 7680}, 1.0677,
+         seg_map=(2, 0, 2, 1)),
+    Case("fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force", "jpk", 1,
+         {0: 2048, 1: 2048}, 0.05, {"spring_constant": 0.05, "sensitivity": 50e-9},
+         {"spring constant": 0.05, "sensitivity": 50e-9}),
+    Case("fmt-jpk-fd_map0d_extracted.jpk-force-map", "jpk", 1, {0: 12030, 1: 12030}, 0.0154817),
+    Case("fmt-jpk-fd_qi-data-2021.04.13.jpk-qi-series", "jpk", 1, {0: 1000, 1: 1000}, 35.028),
+    Case("fmt-jpk-fd_map1d_2016-11-07.jpk-force-map", "jpk", 8, {0: 4649, 1: 5357}, 0.0191082,
+         later=tuple({0: n, 1: 5357} for n in (4744, 5357, 5336, 5357, 5357, 5357, 5357))),
+    Case("fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force", "jpk", 1,
+         {0: 16644, 1: 16292}, 0.0470851),
+    Case("fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26.jpk-force", "jpk", 1,
+         {0: 4096, 1: 4096}, 0.0880603),
+    Case("fmt-jpk-fd_single_bad_2017-01-16_1.jpk-force", "jpk", 1, {0: 3750, 1: 3750}, 0.018),
+    Case("fmt-jpk-fd_map_bad_2013-05-27_1.jpk-force-map", "jpk", 1, {0: 12030, 1: 12030},
+         0.0154817),
 ]
 IDS = [c.fmt + ":" + c.name.split("_", 1)[1][:24] for c in CASES]
 
@@ -97,12 +136,31 @@ def test_provenance_counts_units_and_bookkeeping(case):
         assert find_format(path).name == c.fmt
 
 
-def test_columns_agree_with_afmformats(case):
+def _afm_path(c, path, tmp_path):
+    if not c.unzip:
+        return path
+    import zipfile
+
+    with zipfile.ZipFile(path) as zf:
+        (member,) = zf.namelist()
+        return zf.extract(member, tmp_path)
+
+
+def test_columns_agree_with_afmformats(case, tmp_path):
     c, path = case
     ours = ehd.load(path, **c.overrides)
-    theirs = afmformats.load_data(path, meta_override=dict(c.afm_override))
+    theirs = afmformats.load_data(_afm_path(c, path, tmp_path), meta_override=dict(c.afm_override))
     assert len(ours) == len(theirs)
     for a, b in zip(ours, theirs):
+        # the calibration afmformats reports is ours
+        for key, afm_key in (("spring_constant", "spring constant"), ("sensitivity", "sensitivity")):
+            if afm_key in b.metadata:
+                assert a.metadata[key] == pytest.approx(b.metadata[afm_key], rel=1e-12)
+        for key in ("grid_index_x", "grid_index_y", "grid_shape_x", "grid_shape_y",
+                    "grid_size_x", "grid_size_y", "position_x", "position_y"):
+            afm_key = key.replace("_", " ")
+            if afm_key in b.metadata:
+                assert a.metadata[key] == pytest.approx(b.metadata[afm_key], rel=1e-12), key
         np.testing.assert_allclose(a.force, b["force"], rtol=1e-12, atol=0)
         if "height (piezo)" in b:
             np.testing.assert_array_equal(a.height_piezo, b["height (piezo)"])
@@ -111,7 +169,10 @@ def test_columns_agree_with_afmformats(case):
         else:  # the only height is the z sensor's: it becomes height_piezo
             np.testing.assert_array_equal(a.height_piezo, b["height (measured)"])
             assert "height_piezo_source" in a.metadata["extra"]
-        np.testing.assert_array_equal(a.segment, b["segment"])
+        expected = np.asarray(b["segment"], int)
+        if c.seg_map is not None:
+            expected = np.asarray(c.seg_map)[expected]
+        np.testing.assert_array_equal(a.segment, expected)
         if "time" in b:
             np.testing.assert_allclose(a.time, b["time"], rtol=0, atol=1e-12)
         else:

@@ -52,15 +52,7 @@ def _checks(curves):
     return {t.split(":", 1)[0] for c in curves for t in pl.findings_of(c.metadata, calibration=False)}
 
 
-#: Formats afmformats reads that ehd.load does not yet: strict xfail (a new loader fails it).
-_PENDING = {"fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip",
-            "fmt-chiaro-txt_AEBP1_Indentation_002.zip", "fmt-jpk-sr_cell1-0008.jpk-force",
-            "map-data-2021.11.05-17.37.44.432.jpk-force-map"}
-
-
-@pytest.mark.parametrize("name", [
-    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason="format not read yet"))
-    if n in _PENDING else n for n in _shared_names()])
+@pytest.mark.parametrize("name", _shared_names())
 def test_real_files_raise_only_the_expected_warnings(name):
     path = shared_file(name)
     curves, caught = _load(path, **SUPPLIED.get(name, {}))
