@@ -30,7 +30,6 @@ RECIPE = _afmformats.AfmRecipe(
     suffix=".zip",
     native_calibration=True,
     needs_calibration=True,
-    needs_rate=True,
     single_height_is_piezo=True,
 )
 
