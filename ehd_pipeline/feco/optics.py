@@ -306,7 +306,8 @@ def _check_consecutive(lam_sorted: np.ndarray, w: np.ndarray, residual: np.ndarr
             f"contact fringes at {nm} nm do not fit consecutive integer orders "
             f"(largest fractional order mismatch {worst:.2f}, limit {MAX_ORDER_RESIDUAL}; "
             f"fringe spacing ratio {ratio:.2f}): a fringe is missing, spurious, or belongs "
-            "to the other mica polarisation; check the reference frame, the detection "
+            "to the other mica polarisation, or the reference frame is not in contact; check "
+            "the reference frame, the detection "
             "threshold and the mica axis")
 
 
@@ -450,6 +451,14 @@ class SymmetricInterferometer:
         lam, idx = _sorted_contact(wavelengths)
         ls = lam[idx]
         return _fit_orders(lam, idx, _real_index(self.mica, ls) / ls, self.mirror_phase(ls))
+
+    def contact_mismatch(self, wavelength, order, mica_thickness) -> np.ndarray:
+        r"""Fractional order mismatch of fringes at D = 0:
+        :math:`2\mu(\lambda)T/\lambda + \epsilon(\lambda) - n` (zero on the model's
+        contact resonance), broadcast over the inputs."""
+        lam = np.asarray(wavelength, dtype=float)
+        return (2.0 * _real_index(self.mica, lam) * float(mica_thickness) / lam
+                + self.mirror_phase(lam) - np.asarray(order, dtype=float))
 
     def thickness(self, wavelength, order, contact: ContactFit) -> Thickness:
         r"""``D`` [m] and ``dD/dlambda`` of fringes of the given orders.
@@ -841,6 +850,14 @@ class MultilayerInterferometer:
             d_out[ok] = d_ok
             dd_out[ok] = dd_ok
         return Thickness(thickness=d_out.reshape(shape), dthickness_dwavelength=dd_out.reshape(shape))
+
+    def contact_mismatch(self, wavelength, order, mica_thickness) -> np.ndarray:
+        r"""Fractional order mismatch at D = 0: :math:`\Phi(\lambda, 0; T)/2\pi - n`."""
+        lam, order = np.broadcast_arrays(np.asarray(wavelength, dtype=float),
+                                         np.asarray(order, dtype=float))
+        p = self._prepare(lam.ravel(), np.full(lam.size, float(mica_thickness)))
+        phi = self._phase(p, 0.0, False)[0].reshape(lam.shape)
+        return phi / (2.0 * np.pi) - order
 
     def contact_phase_offset(self, order, contact: ContactFit) -> np.ndarray:
         r"""Per-order referencing :math:`\delta_n = \Phi(\lambda_n^0, 0; T)/2\pi - n`.

@@ -52,18 +52,15 @@ import numpy as np
 
 from ..data import FilmProfiles
 from ..errors import CalibrationError, ConfigError, FringeError
+from ._contact import check_contact
 from ._orders import NEGATIVE_LIMIT, assign_orders, model_error
 from .optics import _real_index
 
 __all__ = ["FLAGS", "FecoResult", "feco_profiles", "interferometer_from_config"]
 
-#: Largest fractional-order mismatch of the contact fringes before a warning that the
-#: reference frame may not be in contact (a true contact fits to ~1e-3; a gap of 10 nm
-#: leaves ~0.01 through the different shifts of odd and even orders).
-CONTACT_RESIDUAL_WARN = 0.01
-
 #: Point flags of :attr:`FecoResult.flags` (bit values).
-FLAGS = {"no_fringe": 1, "inconsistent": 2, "frame_flagged": 4, "negative": 8}
+FLAGS = {"no_fringe": 1, "inconsistent": 2, "frame_flagged": 4, "negative": 8,
+         "reference_gap": 16}
 
 
 @dataclass(frozen=True)
@@ -238,7 +235,8 @@ def _extend_contact(contact, orders, interferometer):
 def feco_profiles(stack, *, calibration=None, interferometer=None, reference_frame=None,
                   centre_row=None, contact_rows: int = 6, consistency: float = 5.0,
                   consistency_floor: float = 1e-9, fringe_width=None, threshold: float = 5.0,
-                  max_thickness: float = 2e-6, progress=None) -> FecoResult:
+                  max_thickness: float = 2e-6, reference_check=None,
+                  progress=None) -> FecoResult:
     """Film-thickness profiles h(x, t) from a FECO image stack.
 
     Parameters
@@ -264,6 +262,12 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     max_thickness : float
         Largest D [m] the per-frame order search considers (see
         :mod:`ehd_pipeline.feco._orders`); frames beyond it are flagged.
+    reference_check : {"flag", "warn"}, optional
+        What a reference frame that fails the odd/even contact test
+        (:mod:`ehd_pipeline.feco._contact`) does: ``"flag"`` (default; the
+        sidecar's ``reference_check``) refuses to report thicknesses relative to
+        it (FringeError), ``"warn"`` keeps them with a warning. The test's gap and
+        error are in ``info`` (``reference_gap_m``, ``reference_gap_err_m``).
     progress : callable(done, total), optional
         Called after each traced frame.
 
@@ -293,6 +297,10 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
         raise ConfigError(f"{_where(stack)}: reference_frame {ref} is outside the {n_t} frames")
     ref = int(ref) % n_t
     centre = side.get("centre_row") if centre_row is None else centre_row
+    ref_check = side.get("reference_check") or "flag" if reference_check is None \
+        else reference_check
+    if ref_check not in ("flag", "warn"):
+        raise ConfigError(f"reference_check must be 'flag' or 'warn', got {ref_check!r}")
 
     # saturated (clipped peaks) or blank frames: flagged; the reference must be good
     quality = [stack.quality(i).reason if hasattr(stack, "quality") else "" for i in range(n_t)]
@@ -320,6 +328,7 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     lab_present = labels[present][sort]
     orders_present = np.asarray(contact.orders)
     lam0_err_present = lam0_err[present][sort]
+    check = check_contact(interf, contact, lam0_err_present, reference_frame=ref)
     # orders follow adjacency: the contact fit's orders must be consecutive with the labels
     if np.any(np.diff(contact.orders) != -np.abs(np.diff(lab_present))):
         raise FringeError(f"{_where(stack)}: contact fringes are not consecutive orders "
@@ -375,8 +384,16 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
             flags[i] |= FLAGS["frame_flagged"]
             h[i] = np.nan
             h_err[i] = np.nan
+    if check.verdict == "not in contact" and ref_check == "flag":
+        flags |= FLAGS["reference_gap"]
+        h[:] = np.nan
+        h_err[:] = np.nan
+        raise FringeError(f"{_where(stack)}: {check.message}; no thickness is reported (set "
+                          "reference_check: warn in the sidecar to keep thicknesses relative "
+                          "to this frame)")
     if not np.isfinite(h).any():
-        raise FringeError(f"{_where(stack)}: no film thickness could be resolved in any frame")
+        raise FringeError(f"{_where(stack)}: no film thickness could be resolved in any frame"
+                          + (f" ({check.message})" if check.message else ""))
 
     x = (np.arange(stack.frames.shape[1]) - c) * float(stack.pixel_size)
     meta = dict(side.get("metadata") or {})
@@ -387,14 +404,9 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
         shas = tuple(getattr(stack, "sha256", ()))
         if shas:
             meta["sha256"] = shas[0]
-    warnings = []
-    worst = float(np.max(np.abs(contact.residual))) if np.size(contact.residual) else 0.0
-    if worst > CONTACT_RESIDUAL_WARN:
-        warnings.append(f"the contact fringes fit integer orders only to {worst:.3f} (expected "
-                        f"< {CONTACT_RESIDUAL_WARN}): the reference frame {ref} may not be in "
-                        "contact (D = 0), or the interferometer model (medium, silver) is off; "
-                        "every thickness is relative to it")
-    info = {"interferometer": type(interf).__name__, "warnings": warnings,
+    # (an untested reference is said in info["reference_check"/"_message"], not warned about)
+    warnings = [check.message] if check.verdict == "not in contact" else []
+    info = {"interferometer": type(interf).__name__, "warnings": warnings, **check.to_dict(),
             "calibration_residual_rms_m": _finite_or_none(getattr(cal, "residual_rms", None)),
             "contact_wavelengths_m": [float(v) for v in contact.wavelengths],
             "contact_orders": [int(n) for n in contact.orders]}

@@ -301,14 +301,18 @@ def test_a_reference_frame_without_fringes_is_an_error(tmp_path):
         feco_profiles(_stack_of(tmp_path, frames))
 
 
-def test_a_reference_frame_out_of_contact_is_warned_about(tmp_path):
+def test_a_reference_frame_out_of_contact_is_refused_or_warned_about(tmp_path):
+    from ehd_pipeline.errors import FringeError
     from ehd_pipeline.feco import feco_profiles
 
     D = _approach(3, 30e-9)          # the contact is the last frame; take the first instead
     frames = render.render(D, render.Interferometer(silver_thickness=40e-9), CAMERA, seed=25)
-    res = feco_profiles(_stack_of(tmp_path, frames, reference=0))
+    with pytest.raises(FringeError, match=r"not in contact: .* gap of (2[89]|3[01])\.\d+ "):
+        feco_profiles(_stack_of(tmp_path, frames, reference=0))
+    res = feco_profiles(_stack_of(tmp_path, frames, reference=0), reference_check="warn")
     (w,) = res.summary()["warnings"]
-    assert "may not be in contact" in w
+    assert "not in contact" in w
+    assert res.info["reference_gap_m"] == pytest.approx(30e-9, abs=1.5e-9)
 
 
 def test_missing_calibration_is_an_error(tmp_path):

@@ -162,3 +162,32 @@ def test_dispersion_as_data_and_as_callable():
     gen = scenes.render.cauchy_mica(*scenes.CAUCHY)
     s = SymmetricInterferometer("water", mica=gen)         # a plain callable
     assert np.isfinite(s.mirror_phase(lam)).all()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("medium, films", [("water", ()), ("tetradecane", (("pdms", 1.5e-6),))],
+                         ids=["symmetric", "pdms-film"])
+def test_contact_test_tells_0_from_4_and_25_nm(tmp_path, medium, films):
+    """The odd/even statistic D_ref (ehd_pipeline/feco/_contact.py) of the reference frame."""
+    from ehd_pipeline.errors import FringeError
+
+    got = {}
+    for gap in (0.0, 4e-9, 25e-9):
+        D = scenes.truth(np.array([gap, 60e-9, 30e-9]), 60)
+        frames = scenes.render_stack(D, optic=scenes.optics(medium=medium, films=films), seed=3)
+        folder = tmp_path / f"g{gap * 1e9:.0f}"
+        folder.mkdir()
+        side = scenes.interferometer_block(medium=medium, films=films)
+        path = scenes.write_stack(folder, frames, interferometer=side)
+        if gap > 0:       # refused by default: every thickness would be off by the gap
+            with pytest.raises(FringeError, match="not in contact"):
+                _run(path)
+        res = _run(path, reference_check="warn")
+        got[gap] = (res.info["reference_gap_m"], res.info["reference_gap_err_m"],
+                    res.info["reference_check"])
+    g0, s0, v0 = got[0.0]
+    assert v0 == "contact" and abs(g0) < 3 * s0 and s0 < 0.5e-9
+    for gap in (4e-9, 25e-9):
+        g, s, v = got[gap]
+        assert v == "not in contact", got
+        assert abs(g - gap) < max(3 * s, 0.05 * gap), got
