@@ -318,7 +318,7 @@ class _Problem:
             self._memo.move_to_end(key)
             return hit
         sc = scene if scene is not None else self.scene_for(values)
-        res = solve(sc, save_profiles=self.save_profiles)
+        res = solve(sc, save_profiles=self.save_profiles, error_estimate=False)   # fit loop
         self.solver_calls += 1
         self._memo[key] = res
         while len(self._memo) > 8:

@@ -25,6 +25,7 @@ reuses one matrix (kept in a small cache, :func:`influence_cache_info`).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import OrderedDict
@@ -211,7 +212,7 @@ def _one_blas_thread():
         return contextlib.nullcontext()
 
 
-def solve(scene, *, save_profiles=None) -> SolveResult:
+def solve(scene, *, save_profiles=None, error_estimate=None) -> SolveResult:
     """Run a scene.
 
     Parameters
@@ -220,18 +221,72 @@ def solve(scene, *, save_profiles=None) -> SolveResult:
         The scene (validated here if it is a mapping or a YAML path).
     save_profiles : bool, optional
         Override ``numerics.save_profiles`` (False in fit loops saves memory).
+    error_estimate : bool, optional
+        Override ``numerics.error_estimate`` (False inside a fit loop saves the
+        replays, about 1-2 x the cost of the run; estimate the best fit only).
 
     Returns
     -------
     SolveResult
         Never raises for a physical outcome (contact, instability, ...): the
         status and message say what happened. Raises SceneError for an
-        invalid scene.
+        invalid scene. With ``numerics.target_error`` the solver chooses
+        ``grid_points`` and ``rtol`` from its error estimate (up to 4 runs;
+        the result is the last run's, its message says what was chosen).
     """
     t_start = time.perf_counter()
     scene = load_scene(scene)
+    estimate = scene.numerics.error_estimate if error_estimate is None else bool(error_estimate)
     with _one_blas_thread():
-        return _solve(scene, save_profiles, t_start)
+        if scene.numerics.target_error is not None:
+            return _solve_to_target(scene, save_profiles, t_start)
+        return _solve(scene, save_profiles, t_start, estimate)
+
+
+#: Time error per unit rtol is roughly proportional to rtol^TIME_ORDER (measured on the
+#: colloid-probe and SFA cases, reports/solver_accuracy.md).
+_TIME_ORDER = 0.7
+
+
+def _solve_to_target(scene, save_profiles, t_start):
+    """Meet ``numerics.target_error`` (relative force error, |grid| + |time| parts of the
+    estimate, so no reliance on their cancellation) by choosing N and rtol: a first
+    guess, then each part that exceeds half the target is scaled down to 0.4 x target
+    (grid error ~ 1/N^2, time error ~ rtol^0.7); at most 4 runs."""
+    target = scene.numerics.target_error
+    # first guess (grid error ~2e-4 at N = 120 on the validation cases, time error
+    # ~3-8 rtol); numerics.grid_points and rtol are ignored
+    n = int(min(max(math.ceil(120 * math.sqrt(2e-4 / (0.4 * target))), 25), 3999))
+    n = n + (n - 1) % 2
+    rtol = min(max(target / 10.0, 1e-8), 1e-2)
+    history = []
+    res = None
+    for _ in range(4):
+        sc = scene.replace(**{"numerics.grid_points": int(n), "numerics.rtol": float(rtol)})
+        res = _solve(sc, save_profiles, time.perf_counter(), True, target)
+        est = res.error_estimate
+        if not res.success or est is None or est.final_force == 0:
+            break
+        eg = abs(est.force_grid / est.final_force)
+        et = abs(est.force_time / est.final_force)
+        history.append(f"N = {n}, rtol = {rtol:.3g}: grid {eg:.2g}, time {et:.2g}")
+        if eg + et <= target:
+            break
+        if eg > 0.5 * target:
+            n = math.ceil(n * math.sqrt(eg / (0.4 * target)))
+            n = min(n + (n - 1) % 2, 3999)      # N - 1 even: the coarse grid is nested
+        if et > 0.5 * target:
+            rtol = max(rtol * (0.4 * target / et) ** (1.0 / _TIME_ORDER), 1e-8)
+    est = res.error_estimate
+    met = (res.success and est is not None and est.final_force != 0
+           and abs(est.force_grid / est.final_force) + abs(est.force_time / est.final_force)
+           <= target)
+    note = (f"numerics.target_error = {target:g} {'met' if met else 'NOT met'} after "
+            f"{len(history)} run(s) ({'; '.join(history)})")
+    if not met and res.success:
+        note = "warning: " + note
+    return dataclasses.replace(res, message=f"{res.message}; {note}",
+                               wall_time=time.perf_counter() - t_start)
 
 
 def _resolution_warning(scene, grid, fine_gap):
@@ -262,7 +317,7 @@ def _resolution_warning(scene, grid, fine_gap):
             "is less affected while w << h)")
 
 
-def _solve(scene, save_profiles, t_start):
+def _solve(scene, save_profiles, t_start, estimate_errors=True, warn_level=None):
     num = scene.numerics
     save = num.save_profiles if save_profiles is None else bool(save_profiles)
     grid = grid_for(scene)
@@ -356,6 +411,16 @@ def _solve(scene, save_profiles, t_start):
     warning = _resolution_warning(scene, grid, fine)
     if warning:
         message = f"{message}; warning: {warning}"
+    estimate = None
+    if success and estimate_errors and rec["t"]:
+        estimate = _estimate(scene, grid, integ, system, (fine, start, Vs), F_scale,
+                             ev if status == "stop_condition" else None,
+                             (float(st.F), float(st.w[0]) if st.w is not None else None))
+        if estimate is None:
+            message = (f"{message}; warning: no error estimate (a replay on the coarse grid "
+                       "did not converge)")
+        else:
+            message = f"{message}{_estimate_warning(estimate, warn_level)}"
 
     series = {}
     keep = ["t", "D", "F", "h0", "hmin", "r_hmin", "p_min"]
@@ -377,9 +442,64 @@ def _solve(scene, save_profiles, t_start):
     counters = Counters(integ.steps, integ.rejected, system.rhs_evaluations,
                         system.jacobian_evaluations, integ.lu_decompositions,
                         integ.newton_iterations)
-    return SolveResult(success, status, message, counters, time.perf_counter() - t_start,
-                       scene, grid.r, MappingProxyType(series), MappingProxyType(profiles),
-                       tuple(marks))
+    return SolveResult(success=success, status=status, message=message, counters=counters,
+                       wall_time=time.perf_counter() - t_start, scene=scene, r=grid.r,
+                       series=MappingProxyType(series), profiles=MappingProxyType(profiles),
+                       events=tuple(marks), error_estimate=estimate)
+
+
+#: Estimated relative errors above which a result's message carries a warning.
+WARN_FORCE_ERROR = 1e-3
+WARN_DEFORMATION_ERROR = 1e-2
+
+
+def _estimate_warning(est, level=None):
+    """'; warning: ...' when the estimated error exceeds the warning levels (relative force
+    error ``level``, default WARN_FORCE_ERROR; w0: 10 x that), else ''."""
+    lf = WARN_FORCE_ERROR if level is None else level
+    lw = WARN_DEFORMATION_ERROR if level is None else 10.0 * level
+    fr = est.force_relative
+    wr = est.central_deformation_relative
+    if fr <= lf and (wr is None or wr <= lw):
+        return ""
+    parts = []
+    if est.final_force:
+        parts.append(f"force {fr:.2g} (grid {abs(est.force_grid / est.final_force):.2g}, "
+                     f"time {abs(est.force_time / est.final_force):.2g})")
+    if wr is not None:
+        parts.append(f"central deformation {wr:.2g}")
+    fix = ("raise numerics.grid_points (grid part) or lower numerics.rtol (time part), or "
+           "set numerics.target_error" if level is None else "see the runs below")
+    return (f"; warning: estimated relative error {', '.join(parts)} exceeds {lf:g} (force) / "
+            f"{lw:g} (w0): {fix}")
+
+
+def _estimate(scene, grid, integ, system, scales, F_scale, ev, final):
+    """The run's :class:`ErrorEstimate` from replays on a nested coarse grid (see
+    :mod:`._estimate`), or None."""
+    from ._estimate import coarse_points, estimate_error
+    num = scene.numerics
+    fine, start, Vs = scales
+
+    def make_replay(nc):
+        g = make_grid(scene.probe.radius, fine, start, nc, num.r_max)
+        G = influence_matrix(scene.wall, g)
+        drv = _Drive(scene.drive)
+        sysc = System(scene, g, G, drv, (fine, Vs))
+        x0 = np.zeros(sysc.nx)
+        if sysc.spring:
+            x0[g.n] = drv.position(0.0) / sysc.Hs
+        co0 = StepCoefficients(0.0, 1.0, 1.0, np.zeros(g.n) if sysc.deformable else None,
+                               0.0, 1.0, 0.0)
+        st0 = sysc.state(x0, co0)
+        if sysc.Pi_fn is not None:
+            x0, st0 = _rest_state(sysc, x0, co0, st0)
+        return Integrator(sysc, num.rtol, num.max_steps, F_scale, lambda *a: None), x0, st0
+
+    key, target = (ev.key, ev.target) if ev is not None else (None, None)
+    return estimate_error(make_replay, integ.times, integ.restarts, integ.turn_time, final,
+                          key, target, grid.n, coarse_points(grid.n),
+                          system.deformable or system.spring)
 
 
 _GEOMETRIC = ("central_gap", "minimum_gap", "separation")
@@ -395,7 +515,8 @@ def _check_stops(scene, events, st0):
     the key and the start value.
     """
     dr = scene.drive
-    approach = dr.kind == "velocity" and dr.velocity > 0 and dr.acceleration is None
+    approach = (dr.kind == "velocity" and dr.velocity > 0 and dr.acceleration is None
+                and dr.oscillation is None)
     for ev in events:
         if ev.kind not in ("stop", "turn"):
             continue

@@ -251,7 +251,7 @@ def deformation_map(preset="afm", *, moduli=None, velocities=None, viscosity=WAT
     for i, v in enumerate(v_list):
         if progress is not None:
             progress(done, total, float(v), None)
-        rig = solve(base.replace(**{"drive.velocity": float(v)}))
+        rig = solve(base.replace(**{"drive.velocity": float(v)}), error_estimate=False)
         done += 1
         if rig.success:
             rigid_F[i] = rig.F[-1]
@@ -262,7 +262,7 @@ def deformation_map(preset="afm", *, moduli=None, velocities=None, viscosity=WAT
             sc = base.replace(**{"drive.velocity": float(v),
                                  "wall": {"model": "half_space", "youngs_modulus": float(E),
                                           "poisson_ratio": poisson_ratio}})
-            res = solve(sc)
+            res = solve(sc, error_estimate=False)
             done += 1
             kind, msg = _classify(res, R, central_gap)
             outcome[i, j], messages[i, j] = kind, msg

@@ -4,7 +4,8 @@ Layout::
 
     /                    attrs: ehd_pipeline_schema = "ehd-solution/1", package_version,
                                 created (UTC ISO 8601), scene (JSON of the scene's named keys),
-                                success, status, message, wall_time [s], counters (JSON)
+                                success, status, message, wall_time [s], counters (JSON),
+                                error_estimate (JSON: N and m, signed, or null)
     /series/<name>       1-D, one value per saved time: t [s], D [m], F [N], h0 [m],
                          hmin [m], r_hmin [m], p_min [Pa]; w0 [m] (deformable wall),
                          Z [m] (with a spring)
@@ -54,6 +55,9 @@ def write_solution(path, result, overwrite=False) -> Path:
         h5.attrs["message"] = result.message
         h5.attrs["wall_time"] = float(result.wall_time)
         h5.attrs["counters"] = json.dumps(result.counters.to_dict())
+        est = result.error_estimate
+        # SI: N and m (signed, computed minus exact), "null" when not estimated
+        h5.attrs["error_estimate"] = json.dumps(None if est is None else est.to_dict())
         g = h5.create_group("series")
         for name, arr in result.series.items():
             ds = g.create_dataset(name, data=np.asarray(arr))
@@ -88,6 +92,8 @@ def read_solution(path) -> dict:
         attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in h5.attrs.items()}
         attrs["scene"] = json.loads(attrs["scene"])
         attrs["counters"] = json.loads(attrs["counters"])
+        if "error_estimate" in attrs:
+            attrs["error_estimate"] = json.loads(attrs["error_estimate"])
         series = {k: ds[()] for k, ds in h5["series"].items()}
         units = {k: ds.attrs["unit"] for k, ds in h5["series"].items()}
         profiles = {k: ds[()] for k, ds in h5["profiles"].items()}

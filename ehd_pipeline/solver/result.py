@@ -13,7 +13,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-__all__ = ["STATUSES", "SERIES_UNITS", "PROFILE_UNITS", "Counters", "SolveResult"]
+__all__ = ["STATUSES", "SERIES_UNITS", "PROFILE_UNITS", "Counters", "ErrorEstimate", "SolveResult"]
 
 #: Possible values of :attr:`SolveResult.status`.
 STATUSES = ("finished", "stop_condition", "contact", "instability", "max_steps", "unreachable",
@@ -65,7 +65,67 @@ class Counters:
         return d
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, kw_only=True)
+class ErrorEstimate:
+    """A-posteriori estimate of the error of a run's final force and central deformation.
+
+    Errors are signed, *computed minus exact* (SI units: N and m), at the end
+    of the run (at the stop condition), split into the spatial (grid) and the
+    time-integration part; method in :mod:`ehd_pipeline.solver._estimate`
+    (Richardson from replays of the run on a nested coarse grid).
+
+    Attributes
+    ----------
+    force, force_grid, force_time : float
+        Estimated error of the final force [N]: total = grid + time.
+    central_deformation, central_deformation_grid, central_deformation_time : float or None
+        The same for the final central deformation w0 [m] (None: rigid wall).
+    final_force, final_central_deformation : float or None
+        The run's final values they refer to [N], [m].
+    coarse_grid_points : int
+        Nodes of the coarse replays.
+    replayed_steps : int
+        Time steps the replays took (their cost).
+    """
+
+    force: float
+    force_grid: float
+    force_time: float
+    central_deformation: float | None
+    central_deformation_grid: float | None
+    central_deformation_time: float | None
+    final_force: float
+    final_central_deformation: float | None
+    coarse_grid_points: int
+    replayed_steps: int
+
+    @property
+    def force_relative(self) -> float:
+        """|estimated force error| / |F| (dimensionless)."""
+        return _rel(self.force, self.final_force)
+
+    @property
+    def central_deformation_relative(self) -> float | None:
+        """|estimated w0 error| / |w0| (None: rigid wall)."""
+        return _rel(self.central_deformation, self.final_central_deformation)
+
+    def to_dict(self) -> dict:
+        """Plain dict (the fields plus the relative errors), for JSON."""
+        d = {f: getattr(self, f) for f in self.__dataclass_fields__}
+        d["force_relative"] = self.force_relative
+        d["central_deformation_relative"] = self.central_deformation_relative
+        return d
+
+
+def _rel(err, value):
+    if err is None or value is None:
+        return None
+    if value == 0:
+        return 0.0 if err == 0 else float("inf")
+    return abs(err / value)
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
 class SolveResult:
     """Outcome of :func:`ehd_pipeline.solve`.
 
@@ -91,6 +151,13 @@ class SolveResult:
         and ``Pi`` (surface forces).
     events : tuple of (str, float)
         Turn/stop conditions reached, with their times [s].
+    error_estimate : ErrorEstimate or None
+        Estimated error of the final force and central deformation (grid and
+        time parts); None for an unsuccessful run, with
+        ``numerics.error_estimate: false``, or when a replay failed (then
+        :attr:`message` says so).
+
+    Built by keyword only.
     """
 
     success: bool
@@ -103,6 +170,7 @@ class SolveResult:
     series: MappingProxyType = field(repr=False)
     profiles: MappingProxyType = field(repr=False)
     events: tuple = ()
+    error_estimate: ErrorEstimate | None = None
 
     def __getattr__(self, name):
         # only called when normal lookup fails
@@ -145,8 +213,10 @@ class SolveResult:
 
     def summary(self) -> dict:
         """The JSON object of ``ehd solve --json``."""
+        est = self.error_estimate
         return {"success": bool(self.success), "status": self.status, "message": self.message,
                 "final": self.final, "counters": self.counters.to_dict(brief=True),
+                "error_estimate": None if est is None else est.to_dict(),
                 "wall_time": float(self.wall_time)}
 
     def __repr__(self):

@@ -481,7 +481,10 @@ class Numerics:
     (default: 12 sqrt(2 R D_start)), ``contact_gap`` [m] below which the run
     stops with status "contact" (default 1e-10), ``max_steps`` (default
     20000), ``save_profiles`` keep h, p, w on the grid at every saved step
-    (default true).
+    (default true), ``error_estimate`` estimate the error of the final force
+    and central deformation from replays on a coarse grid (default true),
+    ``target_error`` a relative force error (1e-6 ... 0.1) the solver meets by
+    choosing ``grid_points`` and ``rtol`` itself from its error estimate.
     """
 
     grid_points: int = 120
@@ -490,12 +493,14 @@ class Numerics:
     contact_gap: float = 1.0e-10
     max_steps: int = 20000
     save_profiles: bool = True
+    error_estimate: bool = True
+    target_error: float | None = None
 
     @classmethod
     def from_dict(cls, d, path="numerics"):
         d = _mapping(d, path)
         _keys(d, path, ("grid_points", "rtol", "r_max", "contact_gap", "max_steps",
-                        "save_profiles"))
+                        "save_profiles", "error_estimate", "target_error"))
         kw = {}
         for k in ("grid_points", "max_steps"):
             if k in d:
@@ -517,11 +522,13 @@ class Numerics:
             kw["r_max"] = _num(d, "r_max", path, "m", gt=0.0)
         if "contact_gap" in d:
             kw["contact_gap"] = _num(d, "contact_gap", path, "m", gt=0.0)
-        if "save_profiles" in d:
-            if not isinstance(d["save_profiles"], bool):
-                raise SceneError(f"{path}.save_profiles must be true or false, got "
-                                 f"{d['save_profiles']!r}")
-            kw["save_profiles"] = d["save_profiles"]
+        for k in ("save_profiles", "error_estimate"):
+            if k in d:
+                if not isinstance(d[k], bool):
+                    raise SceneError(f"{path}.{k} must be true or false, got {d[k]!r}")
+                kw[k] = d[k]
+        if "target_error" in d:
+            kw["target_error"] = _num(d, "target_error", path, "", ge=1e-6, le=0.1)
         return cls(**kw)
 
 

@@ -136,6 +136,10 @@ class Integrator:
         self._lu_dt = None
         self.newton_tol = 0.01
         self.max_dt = None          # optional cap on the step [s] (oscillating drives)
+        # the accepted step sequence (for replays: the error estimate)
+        self.times = []
+        self.restarts = set()       # indices of self.times after which BDF restarted
+        self.turn_time = None
         # floored: below ~1e-9 the scaled residual is at the round-off of the operator
         self.residual_tol = max(1e-2 * self.rtol, 1e-9)
 
@@ -221,6 +225,7 @@ class Integrator:
             if ev.kind != "post_turn":
                 ev.arm(st0)
         turned = False
+        self.times = [st0.t]
         self.on_step(st0, "start")
         while True:
             if self.steps >= self.max_steps:
@@ -270,6 +275,7 @@ class Integrator:
             pts.append(_Point(st))
             pts = pts[-3:]
             x = x_new
+            self.times.append(st.t)
             if hit is not None:
                 ev = hit[1]
                 if ev.kind == "contact":
@@ -278,6 +284,8 @@ class Integrator:
                 if ev.kind == "turn":
                     self.on_step(st, "turn")
                     s.drive.turn(st.t)
+                    self.turn_time = st.t
+                    self.restarts.add(len(self.times) - 1)
                     turned = True
                     for e in events:
                         if e.kind == "turn":
@@ -302,6 +310,7 @@ class Integrator:
                 return ("finished", None, st, None)
             if landing is not None and landing != t_end:
                 pts = pts[-1:]           # drive velocity may jump at a knot: restart BDF1
+                self.restarts.add(len(self.times) - 1)
                 dt = max(dt * 1e-3, min_dt * 10)
                 continue
             # next step size: error control and a limit on the change of the gap
@@ -317,6 +326,45 @@ class Integrator:
             dt = max(dt_new, min_dt * 10)
             if self.max_dt is not None:
                 dt = min(dt, self.max_dt)
+
+    def replay(self, x0, st0, times, restarts=(), turn_time=None):
+        """Integrate through the given times (no error control, no events).
+
+        The BDF history restarts after the indices in ``restarts`` (as the run
+        did), the drive turns at ``turn_time``. A step whose Newton iteration
+        fails is split in two (at most twice). Returns the list of states at
+        ``times`` or None when a step cannot be solved.
+        """
+        s = self.sys
+        pts = [_Point(st0)]
+        x = x0
+        out = [st0]
+        for i in range(1, len(times)):
+            target = times[i]
+            for _ in range(4):                  # at most 3 sub-steps added
+                dt = target - pts[-1].t
+                xn, st, _, _ = self._solve_step(pts, x, dt)
+                if st is None:
+                    xh, sth, _, _ = self._solve_step(pts, x, 0.5 * dt)
+                    if sth is None:
+                        return None
+                    pts.append(_Point(sth))
+                    pts = pts[-3:]
+                    x = xh
+                    continue
+                break
+            else:
+                return None
+            self.steps += 1
+            pts.append(_Point(st))
+            pts = pts[-3:]
+            x = xn
+            out.append(st)
+            if turn_time is not None and target == turn_time:
+                s.drive.turn(target)
+            if i in restarts:
+                pts = pts[-1:]
+        return out
 
     def _collapse(self, st, dt):
         s = self.sys

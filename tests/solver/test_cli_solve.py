@@ -33,7 +33,11 @@ def scene_file(tmp_path):
 def test_json_object(scene_file, capsys):
     assert main(["solve", str(scene_file), "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
-    assert set(obj) == {"success", "status", "message", "final", "counters", "wall_time"}
+    assert set(obj) == {"success", "status", "message", "final", "counters", "error_estimate",
+                        "wall_time"}
+    est = obj["error_estimate"]
+    assert est["final_force"] == obj["final"]["force"]
+    assert est["force"] == pytest.approx(est["force_grid"] + est["force_time"], rel=1e-12)
     assert set(obj["final"]) == {"time", "separation", "central_gap", "central_deformation",
                                  "minimum_gap", "force"}
     assert set(obj["counters"]) == {"steps", "rhs_evaluations", "jacobian_evaluations",

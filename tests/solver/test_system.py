@@ -89,10 +89,10 @@ def test_influence_matrix_is_built_once_per_grid():
     forces = []
     for E in (1e5, 1e6, 1e7):          # a fit loop over E: one matrix
         sc["wall"]["youngs_modulus"] = E
-        forces.append(solve(sc, save_profiles=False).F[-1])
+        forces.append(solve(sc, save_profiles=False, error_estimate=False).F[-1])
     info = influence_cache_info()
     assert info["misses"] == 1 and info["hits"] == 2
     assert 0 < forces[0] < forces[1] < forces[2]   # a softer wall: a smaller force at equal D
     sc["numerics"]["grid_points"] = 25                   # another grid: another matrix
-    solve(sc, save_profiles=False)
+    solve(sc, save_profiles=False, error_estimate=False)
     assert influence_cache_info()["misses"] == 2

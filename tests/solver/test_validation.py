@@ -342,4 +342,4 @@ def test_under_resolved_incompressible_thin_layer_is_flagged():
     assert "under-resolved" not in fine.message
     assert coarse.w0[-1] > 2.0 * fine.w0[-1]      # what the warning is about
     thick = run(40e-6, 40)                          # H far above the spacing: no warning
-    assert thick.success and "warning" not in thick.message
+    assert thick.success and "under-resolved" not in thick.message
