@@ -16,6 +16,7 @@ from snakemake.utils import validate
 
 from ehd_pipeline.errors import EhdError
 from ehd_pipeline.workflow import discover_experiments, load_experiment
+from ehd_pipeline.workflow._resume import clear_stale_lock
 
 
 configfile: "config/config.yaml"
@@ -29,6 +30,12 @@ REPORTS = config["reports"]
 LOGS = config["logs"]
 # the `ehd` of the Python that runs snakemake (works without an activated venv)
 EHD = f"{shlex.quote(sys.executable)} -m ehd_pipeline.cli"
+
+# a run killed outright (SIGKILL) left its lock: remove it when that process is gone, so that a
+# plain rerun resumes (profiles/default sets rerun-incomplete for the jobs it left incomplete)
+_resumed = clear_stale_lock()
+if _resumed:
+    print(f"ehd workflow: {_resumed}", file=sys.stderr)
 
 EXPERIMENTS = {}  # identifier -> Experiment
 BROKEN = {}  # identifier -> folder whose experiment.yaml is invalid (its summary job fails)
@@ -83,6 +90,8 @@ rule all:
         [f"{RESULTS}/{e}/summary.csv" for e in IDENTS],
         [f"{REPORTS}/{e}/summary.pdf" for e in IDENTS],
         [f"{REPORTS}/{e}/runs/{r}.pdf" for e, x in EXPERIMENTS.items() for r in x.runs],
+        # the run results are products too: a deleted one is made again (then its report)
+        [f"{RESULTS}/{e}/runs/{r}.h5" for e, x in EXPERIMENTS.items() for r in x.runs],
     default_target: True
 
 

@@ -145,3 +145,60 @@ def test_a_broken_experiment_yaml_does_not_stop_the_others(tmp_path):
     for name, why in {"latin1": "byte 0xe9", "deep": "nested deeper", "alias": "alias"}.items():
         assert re.search(rf"{name}.*skipped.*{why}", p.stderr), p.stderr[-2000:]
     assert "good/runs/slow.h5" in p.stdout + p.stderr
+
+
+def _workdir(tmp_path: Path) -> Path:
+    shutil.copy(REPO / "Snakefile", tmp_path / "Snakefile")
+    shutil.copytree(REPO / "config", tmp_path / "config")
+    shutil.copytree(REPO / "profiles", tmp_path / "profiles")
+    return tmp_path
+
+
+def test_killed_workflow_resumes_with_a_plain_rerun(tmp_path):
+    """SIGKILL mid-run, then `snakemake -j 2` as the README says; a deleted result is remade."""
+    import os
+    import signal
+    import socket
+    import time
+
+    work = _workdir(tmp_path)
+    root = work / "examples"
+    _experiment(root / "rigid", {"slow": ["silica_v00500nm_s.txt"],
+                                 "fast": ["silica_v30000nm_s.txt"]})
+    runs = work / "results" / "rigid" / "runs"
+    proc = subprocess.Popen([sys.executable, "-m", "snakemake", "-j", "1", "--config",
+                             f"root={root}"], cwd=work, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not list(runs.glob("*.h5")) and time.monotonic() < deadline:
+            if proc.poll() is not None:
+                pytest.fail("the workflow ended before it could be killed")
+            time.sleep(0.2)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert list((work / ".snakemake" / "locks").iterdir())      # the killed run's lock
+    # a killed write's temporary file, as SIGKILL leaves one
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    stale = runs / f".fast.h5.{socket.gethostname()}.{dead.pid}.0badc0de.tmp"
+    stale.write_bytes(b"partial")
+
+    p = _snakemake(work, "--config", f"root={root}")             # the one documented command
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "removed its stale lock" in p.stderr
+    for r in ("slow", "fast"):
+        assert read_results(runs / f"{r}.h5").measurements
+        assert (work / "reports" / "experiments" / "rigid" / "runs" / f"{r}.pdf").is_file()
+    assert not stale.exists() and not list(runs.glob(".*.tmp"))
+
+    # a deleted run result whose report still exists is made again (and its report)
+    report = work / "reports" / "experiments" / "rigid" / "runs" / "fast.pdf"
+    before = report.stat().st_mtime_ns
+    (runs / "fast.h5").unlink()
+    p = _snakemake(work, "--config", f"root={root}")
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert (runs / "fast.h5").is_file() and report.stat().st_mtime_ns > before
+    p = _snakemake(work, "--config", f"root={root}", "-n")
+    assert "Nothing to be done" in p.stdout + p.stderr
