@@ -218,6 +218,7 @@ def make_afm_rigid(out: Path, seed: int = SEED) -> list[Path]:
             "fixed": {"slip_length": 0.0, "surface_potential_2": p["surface_potential"]},
             "initial": {"hamaker_constant": 1.0e-20, "surface_potential_1": -0.02},
             "fit_range": {"min": 3.0e-9, "max": 300.0e-9},
+            "edl_model": "constant_potential",
             "contact_methods": ["constant_compliance", "baseline_deviation"],
         },
         "runs": {"velocities": {"files": ["silica_v*.txt"],

@@ -25,7 +25,7 @@ RIGID_OPTIONS = ["--radius", "5e-6", "--viscosity", "8.9e-4", "--spring-constant
                  "--fix", "slip_length=0", "--fix", "surface_potential_2=-0.03",
                  "--free", "hamaker_constant", "--free", "surface_potential_1",
                  "--free", "drag_coefficient", "--free", "zero_offset",
-                 "--fit-range", "3e-9:3e-7"]
+                 "--fit-range", "3e-9:3e-7", "--edl", "constant_potential"]
 
 
 def _fit(args, capsys):
@@ -300,3 +300,93 @@ def test_ehd_report_reads_the_output(global_fit, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "fit:fit-drainage+drag+dlvo" in text and "conservative:fit-drainage+drag+dlvo" in text
     assert (tmp_path / "fit.pdf").read_bytes().startswith(b"%PDF")
+
+
+# ----------------------------------------------------------------------------- validation
+def _junk(tmp_path):
+    """A file no loader reads: an option error must come before any file is read."""
+    p = tmp_path / "junk.txt"
+    p.write_text("not a force curve\n")
+    return p
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--fix", "viscosity=-1e-3"], "viscosity = -0.001 Pa s is outside its physical domain"),
+    (["--fix", "radius=-1e-5"], "radius = -1e-05 m is outside its physical domain"),
+    (["--fix", "radius=6e-6"], "radius given twice: --radius 5e-06 and --fix radius=6e-06"),
+    (["--fix", "slip_lenght=0"], "slip_lenght'; allowed: radius"),
+    (["--fix", "slip_length=0", "--free", "slip_length"], "both in --fix and --free"),
+    (["--model", "drainage", "--wall", "layer"], "--wall apply to --model ehd only"),
+    (["--model", "drainage", "--edl", "constant_charge"], "--edl chooses the double-layer"),
+    (["--model", "ehd", "--wall", "rigid"], "--wall rigid cannot deform"),
+    (["--model", "drainage+ehd"], "'ehd' is a model of its own"),
+])
+def test_options_are_validated_before_any_file_is_read(tmp_path, capsys, extra, message):
+    rc, _, err = _fit([_junk(tmp_path), "-o", tmp_path / "x.h5", "--instrument", "afm",
+                       "--radius", "5e-6", "--viscosity", "1e-3", "--spring-constant", "0.12",
+                       *extra], capsys)
+    assert rc == 2 and message in err, err
+    assert "junk.txt" not in err and not (tmp_path / "x.h5").exists()
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+def test_fix_refuses_non_finite_values(tmp_path, value):
+    with pytest.raises(SystemExit) as exc:
+        main(["fit", str(_junk(tmp_path)), "-o", str(tmp_path / "x.h5"), "--radius", "5e-6",
+              "--viscosity", "1e-3", "--fix", f"slip_length={value}"])
+    assert exc.value.code == 2
+
+
+@pytest.mark.parametrize("analysis, message", [
+    ({"fixed": {"viscosity": -1e-3}}, "analysis.fixed: parameter viscosity = -0.001"),
+    ({"fixed": {"hamakr_constant": 1e-20}}, "analysis.fixed: unknown parameter 'hamakr_constant'"),
+    ({"initial": {"debye_length": 0.0}}, "debye_length = 0.0 m is outside"),
+    ({"free": ["slip"]}, "analysis.free: unknown parameter 'slip'"),
+    ({"fixed": {"radius": 1e-5}}, "radius is given twice with different values"),
+    ({"models": ["drainage+dlvo"]}, "have no drag term: add 'drag' to the model"),
+])
+def test_config_values_are_validated_the_same_way(tmp_path, capsys, analysis, message):
+    cfg = tmp_path / "fit.yaml"
+    doc = {"probe": {"radius": 5e-6}, "fluid": {"viscosity": 1e-3}, "instrument": "afm",
+           "analysis": analysis}
+    if "models" in analysis:    # the preprocessing keeps the drag, the model has none
+        doc["analysis"]["preprocessing"] = ["force", "split", "baseline", "velocity",
+                                            "contact", "separation"]
+    cfg.write_text(yaml.safe_dump(doc))
+    rc, _, err = _fit([_junk(tmp_path), "-o", tmp_path / "x.h5", "--config", cfg,
+                       "--spring-constant", "0.12"], capsys)
+    assert rc == 2 and message in err, err
+    assert "allowed:" in err or "unknown" not in message
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_experiment_yaml_is_validated_before_its_files_are_read(tmp_path):
+    """``ehd run``'s path: a bad analysis.fixed value stops the run before loading."""
+    from ehd_pipeline.errors import ConfigError
+    from ehd_pipeline.workflow.experiment import load_experiment
+
+    (tmp_path / "curve.txt").write_text("junk\n")
+    (tmp_path / "experiment.yaml").write_text(yaml.safe_dump({
+        "instrument": "afm", "probe": {"radius": 5e-6}, "fluid": {"viscosity": 1e-3},
+        "analysis": {"fixed": {"viscosity": -1e-3}}, "runs": {"r": {"files": ["curve.txt"]}}}))
+    with pytest.raises(ConfigError, match="physical domain"):
+        run_analysis(load_experiment(tmp_path), "r", tmp_path / "out.h5")
+
+
+def test_default_model_describes_data_with_drag(tmp_path, capsys):
+    """The default model (drainage+drag+dlvo) on curves whose preprocessing keeps the drag:
+    the drag per curve is recovered (generator 2e-6 N s/m) and chi-square ~ 1, not the
+    +-57 sigma approach/retract residuals of a model without drag."""
+    rc, doc, err = _json([*RIGID_FILES, "-o", tmp_path / "d.h5", "--radius", "5e-6",
+                          "--viscosity", "8.9e-4", "--spring-constant", "0.12",
+                          "--electrolyte-concentration", "1.0", "--temperature", "298.15",
+                          "--fit-range", "3e-9:3e-7", "--fix", "zero_offset=0"], capsys)
+    assert doc["analysis"] == "fit-drainage+drag+dlvo", doc
+    assert "points fitted" in err
+    p = doc["parameters"]
+    assert "surface_potential_product" in p and "surface_potential_1" not in p
+    assert p["surface_potential_product"]["stderr"] is not None      # not degenerate
+    assert doc["redchi"] < 1.5, doc["message"]
+    d = p["drag_coefficient__3"]
+    assert abs(d["value"] - TRUTH["drag_coefficient"]) < 3 * d["stderr"]
+    assert rc == (0 if doc["status"] in ("success", "at_physical_bound") else 1)

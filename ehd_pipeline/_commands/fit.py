@@ -19,8 +19,9 @@ Options (SI units) and the keys they set:
 ``--temperature T`` [K]        ``fluid.temperature``
 ``--electrolyte-concentration C`` [mol/m^3]  ``fluid.electrolyte_concentration``
 ``--spring-constant K``, ``--sensitivity S``, ``--meta KEY=VALUE``  ``metadata``
-``--model M``                  ``analysis.models`` (e.g. drainage, dlvo, drainage+dlvo, ehd)
-``--wall W``                   ``wall.model`` (``ehd``: half_space or layer)
+``--model M``                  ``analysis.models`` (default drainage+drag+dlvo for AFM, ehd for SFA)
+``--edl FORM``                 ``analysis.edl_model`` (double-layer form; default linear_superposition)
+``--wall W``                   ``wall.model`` (``ehd`` only: half_space or layer)
 ``--youngs-modulus``, ``--poisson-ratio``, ``--layer-thickness``   ``wall`` (start values)
 ``--fix NAME=VALUE``           ``analysis.fixed`` (repeatable; removes NAME from ``free``)
 ``--free NAME``                ``analysis.free`` (repeatable; replaces the list)
@@ -126,10 +127,17 @@ def add_arguments(parser) -> None:
     add_metadata_arguments(parser)
     parser.add_argument("--model", metavar="MODEL",
                         help="a sum of registered components (drainage, drag, dlvo, vdw, edl, "
-                             "...: e.g. drainage+dlvo) or ehd; default: the config's, else "
-                             "drainage+dlvo (AFM) / ehd (SFA)")
+                             "...: e.g. drainage+drag+dlvo) or ehd; default: the config's, else "
+                             "drainage+drag+dlvo (AFM: the baseline stage keeps the cantilever "
+                             "drag in the force) / ehd (SFA)")
+    parser.add_argument("--edl", choices=("linear_superposition", "constant_potential",
+                                          "constant_charge"),
+                        help="double-layer form of dlvo/edl (default linear_superposition, "
+                             "fitted by the potential product surface_potential_product; the "
+                             "other forms by both potentials: fix one)")
     parser.add_argument("--wall", choices=("rigid", "half_space", "layer"),
-                        help="wall model (ehd: half_space or layer; default half_space)")
+                        help="wall model of the ehd model (half_space or layer; default "
+                             "half_space)")
     parser.add_argument("--youngs-modulus", type=_positive_float, metavar="E",
                         help="start value of the wall's Young's modulus [Pa]")
     parser.add_argument("--poisson-ratio", type=_poisson, metavar="NU",
@@ -180,40 +188,77 @@ def _read_config(path) -> dict:
     return doc
 
 
-def _allowed_parameters(model: str, instrument: str) -> tuple[str, ...]:
-    """Canonical parameter names a fit of ``model`` knows (every option variant)."""
-    from ..workflow._afm import EHD_PARAMETERS
-
-    parts = model.split("+")
-    if "ehd" in parts:
-        return EHD_PARAMETERS
-    from ..analysis import models as md
-
-    md.ForceModel(parts)  # unknown or overlapping components: ConfigError naming them
-    names = []
-    edl = [c for c in parts if c in ("dlvo", "edl")]
-    variants = [{}] + [{c: o for c in edl} for o in (
-        {"debye": "ionic_strength"}, {"model": "constant_charge", "charge": "charge"})] if edl \
-        else [{}]
-    for options in variants:
-        for n in md.ForceModel(parts + ["baseline", "tilt"], options).param_names:
-            if n not in names:
-                names.append(n)
-    return tuple(names)
-
-
 def _check_names(names, models, instrument, flag):
+    from ..workflow._afm import allowed_parameters
+
     allowed = []
     for m in models:
-        allowed.extend(n for n in _allowed_parameters(m, instrument) if n not in allowed)
-    bad = [n for n in names if n not in allowed]
+        allowed.extend(n for n in allowed_parameters(m) if n not in allowed)
+    bad = [n for n in names if n.split("__")[0] not in allowed]
     if bad:
         raise ConfigError(f"{flag}: unknown parameter(s) {', '.join(bad)} for model(s) "
                           f"{', '.join(models)}; allowed: {', '.join(allowed)}")
 
 
+def check_options(args) -> None:
+    """The options alone, before any file is read: model and wall/double-layer/modulus
+    options that go together, every --fix NAME=VALUE (known name, finite, in its physical
+    domain) and --radius/--viscosity against --fix of the same parameter.
+
+    Raises
+    ------
+    ConfigError
+        Naming the option and the fix.
+    """
+    from ..analysis import models as md
+    from ..workflow._afm import allowed_parameters, is_ehd
+
+    model = args.model.strip() if args.model else None
+    if model:
+        try:
+            allowed_parameters(model)
+        except ConfigError as exc:
+            raise ConfigError(f"--model: {exc}") from None
+        ehd = is_ehd(model)
+        if not ehd:
+            wall_only = [f for f, v in (("--wall", args.wall),
+                                        ("--youngs-modulus", args.youngs_modulus),
+                                        ("--layer-thickness", args.layer_thickness),
+                                        ("--grid-points", args.grid_points)) if v is not None]
+            if wall_only:
+                raise ConfigError(f"{', '.join(wall_only)} apply to --model ehd only (the EHD "
+                                  f"solver), not to --model {model}")
+        if args.edl and not any(c in ("dlvo", "edl") for c in model.split("+")):
+            raise ConfigError(f"--edl chooses the double-layer form of dlvo or edl; --model "
+                              f"{model} has neither")
+    if args.wall == "rigid" and model is not None and is_ehd(model):
+        raise ConfigError("--wall rigid cannot deform: --model ehd needs --wall half_space or "
+                          "layer")
+    if args.layer_thickness is not None and args.wall not in (None, "layer"):
+        raise ConfigError(f"--layer-thickness needs --wall layer, got --wall {args.wall}")
+    if model:
+        for flag, names in (("--fix", [n for n, _ in args.fix]), ("--free", args.free)):
+            _check_names(names, [model], None, flag)
+    for name, value in args.fix:
+        md.check_parameter(name, value, "--fix")
+    fixed = dict(args.fix)
+    for name, flag, value in (("radius", "--radius", args.radius),
+                              ("viscosity", "--viscosity", args.viscosity),
+                              ("temperature", "--temperature", args.temperature),
+                              ("ionic_strength", "--electrolyte-concentration",
+                               args.electrolyte_concentration)):
+        if value is not None and name in fixed and float(fixed[name]) != float(value):
+            raise ConfigError(f"{name} given twice: {flag} {value!r} and --fix {name}="
+                              f"{fixed[name]!r}; give it once")
+    both = set(fixed) & set(args.free)
+    if both:
+        raise ConfigError(f"parameter(s) {', '.join(sorted(both))} given both in --fix and "
+                          "--free; give one")
+
+
 def build_document(args, paths) -> tuple[dict, str]:
     """The experiment description (``experiment.yaml`` keys) and its source label."""
+    check_options(args)
     doc = _read_config(args.config) if args.config else {}
     source = f"{args.config}" if args.config else "ehd fit options"
     doc.pop("runs", None)
@@ -250,6 +295,8 @@ def build_document(args, paths) -> tuple[dict, str]:
     analysis = section("analysis")
     if args.model:
         analysis["models"] = [args.model.strip()]
+    if args.edl:
+        analysis["edl_model"] = args.edl
     if args.fit_range:
         analysis["fit_range"] = dict(args.fit_range)
     if args.segment:
@@ -283,8 +330,9 @@ def build_document(args, paths) -> tuple[dict, str]:
     names = [n for n, _ in args.fix] + list(args.free)
     doc["runs"] = {RUN_NAME: {"files": ["placeholder"]}}
     validate(doc)
-    models = list(doc.get("analysis", {}).get("models")
-                  or (["drainage+dlvo"] if doc["instrument"] == "afm" else ["ehd"]))
+    from ..workflow._afm import models_of
+
+    models = models_of(doc.get("analysis", {}), doc["instrument"])
     if names:
         flag = "--fix/--free" if args.fix and args.free else ("--fix" if args.fix else "--free")
         _check_names(names, models, doc["instrument"], flag)
@@ -403,8 +451,9 @@ def run(args) -> int:
             hint += f" (or under 'metadata' in {args.config})"
         raise MissingMetadataError(keys, exc.path, hint=hint) from None
     res = read_results(outcome.path)
-    models = list(exp.config.get("analysis", {}).get("models")
-                  or (["drainage+dlvo"] if exp.instrument == "afm" else ["ehd"]))
+    from ..workflow._afm import models_of
+
+    models = models_of(exp.config.get("analysis", {}), exp.instrument)
     rec, model = main_fit(res.analyses, models)
     if rec is None:
         raise ConfigError(f"{exp.sidecar}: the run produced no fit (analyses: "

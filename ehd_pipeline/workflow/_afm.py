@@ -51,9 +51,202 @@ import numpy as np
 from ..errors import ConfigError, EhdError
 from ..io.results import AnalysisRecord
 
-#: Parameters of the EHD fits (the others of an experiment's analysis block are ignored there).
-EHD_PARAMETERS = ("youngs_modulus", "layer_thickness", "retardation_time", "zero_offset",
-                  "viscosity")
+#: The default model of AFM runs: every term the default preprocessing leaves in the force
+#: (the baseline stage keeps the cantilever drag offset, so the model has a drag term).
+DEFAULT_MODEL = "drainage+drag+dlvo"
+#: The default double-layer form of the force fits: weak overlap (linear superposition),
+#: parametrised by the one combination of the potentials it depends on
+#: (surface_potential_product); every boundary condition tends to it at D > a Debye length.
+DEFAULT_EDL_MODEL = "linear_superposition"
+
+_POTENTIALS = ("surface_potential_1", "surface_potential_2")
+_CHARGES = ("surface_charge_1", "surface_charge_2")
+
+
+def models_of(cfg, instrument: str = "afm") -> list[str]:
+    """The models of a run's analysis block (default: :data:`DEFAULT_MODEL` / ``ehd``)."""
+    return list(cfg.get("models") or ([DEFAULT_MODEL] if instrument == "afm" else ["ehd"]))
+
+
+def is_ehd(model: str) -> bool:
+    """True for the EHD solver model (``ehd``)."""
+    return model.split("+") == ["ehd"]
+
+
+def _named(cfg):
+    return set(cfg.get("free") or ()) | set(cfg.get("fixed") or {}) | \
+        set(cfg.get("initial") or {})
+
+
+def edl_options(cfg, fluid) -> dict:
+    """Options of the ``dlvo``/``edl`` component of a force fit from the analysis block.
+
+    The form is ``analysis.edl_model`` (``--edl``), default :data:`DEFAULT_EDL_MODEL`.
+    Parametrisation: the potential product for the weak-overlap form unless the
+    block names a single potential (then both potentials); the charges for
+    ``constant_charge`` when it names one. The Debye length follows from the
+    electrolyte concentration unless ``debye_length`` is free.
+    """
+    named = _named(cfg)
+    model = cfg.get("edl_model") or DEFAULT_EDL_MODEL
+    o = {"model": model}
+    if model == "linear_superposition" and not named & set(_POTENTIALS):
+        o["charge"] = "product"
+    elif model == "constant_charge" and named & set(_CHARGES):
+        o["charge"] = "charge"
+    if "debye_length" not in (cfg.get("free") or ()) and \
+            "electrolyte_concentration" in fluid:
+        o["debye"] = "ionic_strength"
+    return o
+
+
+def model_options(md, model_name, cfg, fluid) -> dict:
+    """Component options of a force model from the analysis block."""
+    options = {}
+    for c in model_name.split("+"):
+        if c in ("dlvo", "edl"):
+            options[c] = edl_options(cfg, fluid)
+        elif c == "drainage" and cfg.get("slip"):
+            options[c] = {"walls": cfg["slip"]}
+    return options
+
+
+def allowed_parameters(model: str) -> tuple[str, ...]:
+    """Canonical parameter names a fit of ``model`` knows (every option variant).
+
+    Raises
+    ------
+    ConfigError
+        Unknown or overlapping components.
+    """
+    if is_ehd(model):
+        from ..analysis import ehd_fit as ef
+        return tuple(ef.EHD_PARAMETER_NAMES) + ("baseline_offset",)
+    if "ehd" in model.split("+"):
+        raise ConfigError(f"model {model!r}: 'ehd' is a model of its own (the EHD solver); it "
+                          "does not combine with other components")
+    from ..analysis import models as md
+
+    parts = model.split("+")
+    md.ForceModel(parts)  # unknown or overlapping components: ConfigError naming them
+    names = []
+    edl = [c for c in parts if c in ("dlvo", "edl")]
+    variants = [{}]
+    if edl:
+        variants += [{c: o for c in edl} for o in (
+            {"debye": "ionic_strength"}, {"model": "constant_charge", "charge": "charge"},
+            {"model": "linear_superposition", "charge": "product"})]
+    for options in variants:
+        for n in md.ForceModel(parts + ["baseline", "tilt"], options).param_names:
+            if n not in names:
+                names.append(n)
+    return tuple(names)
+
+
+def _keeps_drag(pipeline) -> bool:
+    from ..analysis import stages as st
+
+    for spec in st.validate_pipeline(pipeline):
+        if spec.name == "baseline":
+            return spec.options["drag"] == "keep"
+    return False
+
+
+def _has_drag(md, model: str) -> bool:
+    return any(md.MODELS[c].kind == "drag" for c in model.split("+") if c in md.MODELS)
+
+
+def validate_run(exp, run) -> None:
+    """Check a run's analysis settings before any file is read.
+
+    Models (components known, ``ehd`` alone and on a deformable wall), the
+    double-layer form, every parameter NAME (known to the run's models,
+    misspelt ones listed with the allowed names) and VALUE (finite, in its
+    physical domain) of ``analysis.free``/``fixed``/``initial`` and of the
+    probe and fluid blocks, conflicts between ``probe.radius``/
+    ``fluid.viscosity`` and a fixed value of the same parameter, the
+    preprocessing pipeline, and that a force model has a drag term when the
+    preprocessing keeps the drag in the force.
+
+    Raises
+    ------
+    ConfigError
+        Naming the experiment file (or the ``ehd fit`` options), the key and the fix.
+    """
+    from ..analysis import models as md
+
+    where = exp.sidecar
+    cfg = run.analysis
+    models = models_of(cfg, exp.instrument)
+    allowed = []
+    for m in models:
+        try:
+            names = allowed_parameters(m)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: analysis.models: {exc}") from None
+        allowed.extend(n for n in names if n not in allowed)
+        if is_ehd(m):
+            wall = (exp.config.get("wall") or {}).get("model", "half_space")
+            if wall not in ("half_space", "layer"):
+                raise ConfigError(f"{where}: the 'ehd' model needs wall.model half_space or "
+                                  f"layer (--wall), got {wall!r}")
+        elif exp.instrument != "afm":
+            raise ConfigError(f"{where}: analysis.models: SFA runs support the model 'ehd' "
+                              f"only, got {m!r}")
+    for n in cfg.get("free") or ():
+        if n.split("__")[0] not in allowed:
+            raise ConfigError(f"{where}: analysis.free: unknown parameter {n!r} for model(s) "
+                              f"{', '.join(models)}; allowed: {', '.join(allowed)}")
+    for key in ("fixed", "initial"):
+        for n, v in (cfg.get(key) or {}).items():
+            if n.split("__")[0] not in allowed:
+                raise ConfigError(f"{where}: analysis.{key}: unknown parameter {n!r} for "
+                                  f"model(s) {', '.join(models)}; allowed: {', '.join(allowed)}")
+            md.check_parameter(n, v, f"{where}: analysis.{key}")
+    both = set(cfg.get("free") or ()) & set(cfg.get("fixed") or {})
+    if both:
+        raise ConfigError(f"{where}: parameter(s) {', '.join(sorted(both))} are both in "
+                          "analysis.free and analysis.fixed; keep one")
+    probe, fluid = exp.config.get("probe") or {}, exp.config.get("fluid") or {}
+    given = {"radius": ("probe.radius (--radius)", probe.get("radius")),
+             "viscosity": ("fluid.viscosity (--viscosity)", fluid.get("viscosity")),
+             "temperature": ("fluid.temperature (--temperature)", fluid.get("temperature")),
+             "ionic_strength": ("fluid.electrolyte_concentration (--electrolyte-concentration)",
+                                fluid.get("electrolyte_concentration"))}
+    for n, (label, value) in given.items():
+        if value is None:
+            continue
+        md.check_parameter(n, value, f"{where}: {label.split(' ')[0]}")
+        fixed = (cfg.get("fixed") or {}).get(n)
+        if fixed is not None and float(fixed) != float(value):
+            raise ConfigError(f"{where}: {n} is given twice with different values: {label} = "
+                              f"{value!r} and analysis.fixed {n} = {fixed!r} (--fix); give it "
+                              "once")
+    if "edl_model" in cfg and not any(c in ("dlvo", "edl") for m in models
+                                      for c in m.split("+")):
+        raise ConfigError(f"{where}: analysis.edl_model (--edl) needs a model with a double "
+                          f"layer (dlvo or edl), got {', '.join(models)}")
+    force_models = [m for m in models if not is_ehd(m)]
+    for m in force_models:
+        try:
+            md.ForceModel(m.split("+"), model_options(md, m, cfg, fluid))
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: analysis: {exc}") from None
+    if exp.instrument == "afm":
+        methods = [x for x in cfg.get("contact_methods") or () if x != "ehd"] or \
+            ["constant_compliance"]
+        pipeline = _pipeline(cfg, methods)
+        try:
+            keeps = _keeps_drag(pipeline)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: analysis.preprocessing: {exc}") from None
+        lacking = [m for m in force_models if not _has_drag(md, m)]
+        if keeps and lacking:
+            raise ConfigError(f"{where}: the preprocessing keeps the cantilever drag in the "
+                              f"force (baseline stage, drag: keep) but model(s) "
+                              f"{', '.join(lacking)} have no drag term: add 'drag' to the model "
+                              f"(e.g. {lacking[0].replace('drainage', 'drainage+drag', 1)}) or "
+                              "set the baseline option drag: subtract")
 
 def unavailable(name: str, message: str, settings=None, measurements=()) -> AnalysisRecord:
     """An analysis the installed package cannot do, said so (nothing estimated)."""
@@ -68,9 +261,19 @@ def _pipeline(cfg, methods, contact_options=None):
     # retract: per-segment tilts absorb the antisymmetric far-field drainage tail (at
     # 30 um/s 0.018 pN/nm) and their independent noise, a few pN at the wall of opposite
     # sign on approach and retract, which the fit took for drag (-21 sigma) and DLVO
-    base = "baseline"
-    if any("ehd" not in m.split("+") for m in cfg.get("models") or ["drainage+dlvo"]):
-        base = {"stage": "baseline", "options": {"tilt": "common"}}
+    # the drag offset stays in the force (and is fitted per curve) when every force
+    # model has a drag term; otherwise it is subtracted, so the force holds exactly the
+    # terms the models describe (EHD fits absorb the approach's constant drag offset in
+    # their baseline_offset)
+    from ..analysis import models as md
+
+    force = [m for m in models_of(cfg) if not is_ehd(m)]
+    opts = {}
+    if force:
+        opts["tilt"] = "common"
+    if any(not _has_drag(md, m) for m in force):
+        opts["drag"] = "subtract"
+    base = {"stage": "baseline", "options": opts} if opts else "baseline"
     # the contact that sets the separation gets the experiment's radius and viscosity too
     # (drainage_fit with water's viscosity put a glycerol run's zero 20 nm off)
     return ["force", "split", base, "velocity",
@@ -220,19 +423,8 @@ def _force_fit(exp, run, model_name, prepared, log):
         curves = [dataclasses.replace(p, separation=p.tip_position - ref) for p in curves]
         settings["separation_reference"] = ref
         settings["separation_reference_curve"] = used[slowest]
-    options = {}
-    for kind in ("hydrodynamic", "conservative"):
-        c = by_kind.get(kind)
-        if c in ("dlvo", "edl"):
-            o = {}
-            if cfg.get("edl_model"):
-                o["model"] = cfg["edl_model"]
-            if "debye_length" not in cfg.get("free", []) and \
-                    "electrolyte_concentration" in exp.config["fluid"]:
-                o["debye"] = "ionic_strength"
-            options[c] = o
-        elif c == "drainage" and cfg.get("slip"):
-            options[c] = {"walls": cfg["slip"]}
+    options = {c: o for c, o in model_options(md, model_name, cfg, exp.config["fluid"]).items()
+               if c in by_kind.values()}
     settings["options"] = options
     comps = [by_kind[k] for k in ("hydrodynamic", "drag", "conservative") if k in by_kind]
     probe_model = md.ForceModel(comps + ["baseline", "tilt"], options)
@@ -258,6 +450,8 @@ def _force_fit(exp, run, model_name, prepared, log):
         conservative=by_kind.get("conservative"), options=options, fixed=fixed, free=free,
         values=values, segments=_segments(cfg), fit_range=fit_range)
     report = result.report
+    log(f"global fit {model_name}: {report.ndata} points fitted, {report.nvarys} free "
+        f"parameters, {report.nfev} evaluations: {report.status}")
     order = list(used)                       # position in `curves` -> measurement index
     cat = {k: [] for k in ("separation", "velocity", "force", "model_force", "residual",
                            "component_hydrodynamic", "component_drag",
@@ -326,7 +520,7 @@ def _force_fit(exp, run, model_name, prepared, log):
 def analyse(exp, run, curves, log) -> list[AnalysisRecord]:
     """All analysis records of one AFM run (see the module docstring)."""
     cfg = run.analysis
-    models = list(cfg.get("models") or ["drainage+dlvo"])
+    models = models_of(cfg)
     try:
         from ..analysis import contact as _ct, stages as _st  # noqa: F401
     except ImportError as exc:
@@ -336,7 +530,7 @@ def analyse(exp, run, curves, log) -> list[AnalysisRecord]:
                         {"model": m}) for m in models]
     records, prepared = _preprocess(exp, run, curves, log)
     for m in models:
-        if "ehd" in m.split("+"):
+        if is_ehd(m):
             fits = _ehd_fit(exp, run, m, prepared, log)
             records.extend(fits)
             if "ehd" in (cfg.get("contact_methods") or ()):
@@ -396,8 +590,10 @@ def ehd_settings(exp, cfg) -> EhdSettings:
         values["retardation_time"] = wall["retardation_time"]
     values.update(cfg.get("initial", {}))
     values.update(cfg.get("fixed", {}))
-    values = {k: v for k, v in values.items() if k in EHD_PARAMETERS}
-    free = tuple(n for n in cfg.get("free") or () if n in EHD_PARAMETERS) or \
+    from ..analysis.ehd_fit import EHD_PARAMETER_NAMES as names
+
+    values = {k: v for k, v in values.items() if k in names}
+    free = tuple(n for n in cfg.get("free") or () if n in names) or \
         ("youngs_modulus", "zero_offset")
     return EhdSettings(wall, wall_model, values, free)
 
@@ -438,13 +634,15 @@ def _ehd_fit(exp, run, model_name, prepared, log) -> list[AnalysisRecord]:
             continue
         data = ef.force_curve_data(prep, fit_range)
         log(f"EHD fit ({wall_model}) of curve {i + 1}/{len(prepared)}: "
-            f"{data.separation.size} points, v = {data.drive_velocity:.3g} m/s")
+            f"v = {data.drive_velocity:.3g} m/s")
         res = ef.fit_force_curve(
             data.separation, data.force, radius=exp.config["probe"]["radius"],
             spring_constant=data.spring_constant, drive_velocity=data.drive_velocity,
             viscosity=exp.config["fluid"]["viscosity"], sigma=data.sigma, wall=wall_model,
             poisson_ratio=wall.get("poisson_ratio", 0.5), values=values,
             free=free + ("baseline_offset",), **numerics)
+        log(f"EHD fit of curve {i + 1}: {res.fit.ndata} points fitted, {res.nfev} "
+            f"evaluations: {res.status}")
         rec = res.to_record(name, stages=[{"stage": s.name, "options": dict(s.options)}
                                           for s in prep.stages], measurements=(i,))
         records.append(rec)
@@ -470,6 +668,7 @@ def _ehd_global(exp, model_name, prepared, used, fit_range, wall, wall_model, va
         data, radius=exp.config["probe"]["radius"], viscosity=exp.config["fluid"]["viscosity"],
         wall=wall_model, poisson_ratio=wall.get("poisson_ratio", 0.5), values=values,
         free=free, baseline_offset=True, **numerics)
+    log(f"global EHD fit: {res.fit.ndata} points fitted, {res.nfev} evaluations: {res.status}")
     rec = res.to_record(name, stages=[{"stage": s.name, "options": dict(s.options)}
                                       for s in prepared[used[0]].stages],
                         measurements=tuple(used))

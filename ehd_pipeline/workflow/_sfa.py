@@ -53,6 +53,8 @@ def _fit(exp, run, model_name, i, fp, log) -> AnalysisRecord:
         poisson_ratio=wall.get("poisson_ratio", 0.5), values=values, free=free,
         time_range=time_range,
         **({"grid_points": int(cfg["grid_points"])} if cfg.get("grid_points") else {}))
+    log(f"EHD fit: {res.fit.ndata} points h(r, t) fitted, {res.nfev} evaluations: "
+        f"{res.status}")
     return res.to_record(f"fit-{model_name}" + (f"-{i}" if i else ""), measurements=(i,))
 
 

@@ -196,6 +196,9 @@ def run_analysis(experiment, run: str, output, *, overwrite: bool = False,
         from ..errors import ResultsFileError
         raise ResultsFileError("the output file exists already; pass overwrite=True "
                                "(command line: --force) to replace it", output)
+    from ._afm import validate_run
+
+    validate_run(exp, exp.run(run))      # every setting checked before a file is read
     measurements, inputs = load_run(exp, run, log)
     log(f"{len(measurements)} measurement(s) from {len(inputs)} file(s)")
     analyses = _analyse(exp, run, measurements, log)

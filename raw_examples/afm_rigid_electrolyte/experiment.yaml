@@ -12,6 +12,7 @@ analysis:
   fixed: {slip_length: 0.0, surface_potential_2: -0.03}
   initial: {hamaker_constant: 1.0e-20, surface_potential_1: -0.02}
   fit_range: {min: 3.0e-09, max: 3.0e-07}
+  edl_model: constant_potential
   contact_methods: [constant_compliance, baseline_deviation]
 runs:
   velocities:
