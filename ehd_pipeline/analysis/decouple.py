@@ -274,10 +274,58 @@ def _near_turn(mask, segment, n):
     return out
 
 
-def _near_contact(mask, separation, tip, n, polyorder, sigma_tip):
+#: Separation [m] below which a point with a large force or a hard-contact slope is taken
+#: as in contact (adhesive contact on the retract sits at 0.001-0.5 nm, not at <= 0).
+HARD_CONTACT_GAP = 0.5e-9
+
+
+def hard_contact(mask, separation, height, tip, force, sigma_force, gap=HARD_CONTACT_GAP):
+    """Points of a segment in hard contact although their separation is (just) positive.
+
+    A point is in contact when its separation is below ``gap`` [m] and either
+    its |force| exceeds 5 x ``sigma_force`` [N] (adhesion pulling on the retract,
+    load on the approach) or the tip does not move with the base (hard-contact
+    slope: |d tip / d height| < 0.2 over the point's neighbours; out of contact
+    it is ~1). Points at separation <= 0 are always in contact.
+
+    Returns
+    -------
+    ndarray of bool
+        Full length, True where in contact (within ``mask`` only).
+    """
+    out = np.zeros(np.shape(mask), bool)
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return out
+    sep = np.asarray(separation, float)[idx]
+    near = sep < gap
+    big = np.abs(np.asarray(force, float)[idx]) > 5.0 * sigma_force
+    slope = np.ones(idx.size)
+    for run in np.split(np.arange(idx.size), np.flatnonzero(np.diff(idx) > 1) + 1):
+        if run.size < 3:
+            continue
+        h = np.asarray(height, float)[idx[run]]
+        x = np.asarray(tip, float)[idx[run]]
+        # least-squares slope of tip against height over 9 neighbours (noise-robust)
+        w = min(9, run.size if run.size % 2 else run.size - 1)
+        k = np.ones(w) / w
+
+        def mean(y):
+            return np.convolve(np.pad(y, w // 2, mode="edge"), k, mode="valid")
+
+        mh, mx = mean(h), mean(x)
+        var = mean(h * h) - mh * mh
+        with np.errstate(invalid="ignore", divide="ignore"):
+            slope[run] = np.where(var > 0, (mean(h * x) - mh * mx) / var, 1.0)
+    out[idx] = (sep <= 0) | (near & (big | (np.abs(slope) < 0.2)))
+    return out
+
+
+def _near_contact(mask, separation, tip, n, polyorder, sigma_tip, contact=None):
     """Mask without the points of a segment within n samples of a contact or a jump.
 
-    Points at separation <= 0 (in contact) are not fitted. The sphere jumps in
+    Points at separation <= 0 (in contact), and those of ``contact`` (full-length
+    bool, :func:`hard_contact`), are not fitted. The sphere jumps in
     (attraction) and snaps out (adhesion) faster than the velocity filter can
     follow, so the filtered dD/dt of the points whose filter window reaches a
     contact point or a jump is biased (a mid-snap-out point came out 20
@@ -292,6 +340,8 @@ def _near_contact(mask, separation, tip, n, polyorder, sigma_tip):
     if n <= 0 or idx.size == 0:
         return out
     bad = separation[idx] <= 0
+    if contact is not None:
+        bad |= np.asarray(contact, bool)[idx]
     w = n if n % 2 else n - 1
     if sigma_tip > 0 and polyorder < w <= idx.size:
         for run in np.split(np.arange(idx.size), np.flatnonzero(np.diff(idx) > 1) + 1):
@@ -307,7 +357,8 @@ def _near_contact(mask, separation, tip, n, polyorder, sigma_tip):
     return out
 
 
-def _blocks(curves, segments, fit_range, exclude_turning, velocity_noise):
+def _blocks(curves, segments, fit_range, exclude_turning, velocity_noise,
+            contact_gap=HARD_CONTACT_GAP):
     lo, hi = fit_range
     blocks = []
     for i, prep in enumerate(curves):
@@ -322,9 +373,13 @@ def _blocks(curves, segments, fit_range, exclude_turning, velocity_noise):
         tip = prep.tip_position
         for seg in segments:
             sigma_tip = prep.baseline.noise(seg) / prep.spring_constant
-            m = (_near_turn(prep.mask(seg), seg, n_turn) & (prep.separation > 0)
+            contact = hard_contact(prep.mask(seg), prep.separation, prep.height, tip,
+                                   prep.force - prep.baseline.kept_offset(seg),
+                                   prep.baseline.noise(seg), contact_gap)
+            m = (_near_turn(prep.mask(seg), seg, n_turn) & (prep.separation > 0) & ~contact
                  & _near_contact(prep.mask(seg), prep.separation, tip, n_turn,
-                                 int(prep.info["velocity"]["polyorder"]), sigma_tip))
+                                 int(prep.info["velocity"]["polyorder"]), sigma_tip,
+                                 contact))
             if lo is not None:
                 m &= prep.separation >= lo
             if hi is not None:
@@ -371,7 +426,8 @@ def fit_global(curves: Sequence[PreparedCurve], *, hydrodynamic: str = "drainage
                grid=None, check: bool = True,
                check_pair=None, check_bins: int = 25,
                max_nfev: int | None = None,
-               max_time: float | None = None) -> DecouplingResult:
+               max_time: float | None = None,
+               contact_gap: float = HARD_CONTACT_GAP) -> DecouplingResult:
     """Global fit of curves at several velocities (see the module docstring).
 
     Parameters
@@ -419,6 +475,12 @@ def fit_global(curves: Sequence[PreparedCurve], *, hydrodynamic: str = "drainage
         points over the fitted range.
     check, check_pair, check_bins
         The model-free cross-check, its pair ``((i, seg), (j, seg))`` and number of bins.
+    contact_gap : float
+        Per segment, points below this separation [m] with a large force or a
+        hard-contact slope are in contact and left out with their filter window
+        (:func:`hard_contact`): adhesive contact on the retract sits at 0.001-0.5
+        nm with -7 to +17 nN and would otherwise be fitted as drainage (and set
+        the zero offset's bound).
     max_nfev, max_time : int, float, optional
         Caps on residual evaluations and wall time [s] (status ``stopped_at_cap``).
 
@@ -447,7 +509,8 @@ def fit_global(curves: Sequence[PreparedCurve], *, hydrodynamic: str = "drainage
     if bad:
         raise ConfigError(f"per-curve parameter(s) {bad} are not in the model {model.name} "
                           f"({', '.join(model.param_names)})")
-    blocks = _blocks(curves, tuple(segments), fit_range, exclude_turning, velocity_noise)
+    blocks = _blocks(curves, tuple(segments), fit_range, exclude_turning, velocity_noise,
+                     contact_gap)
     hyd_names = [c for c in model.components if MODELS[c].kind == "hydrodynamic"]
     hyd_model = (ForceModel(hyd_names, {c: model.options[c] for c in hyd_names})
                  if hyd_names and velocity_noise else None)

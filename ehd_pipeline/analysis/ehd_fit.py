@@ -159,9 +159,8 @@ __all__ = [
     "ehd_contact",
 ]
 
-#: The parameters an EHD fit knows (canonical names).
-EHD_PARAMETER_NAMES = ("youngs_modulus", "layer_thickness", "retardation_time", "zero_offset",
-                       "viscosity")
+#: The parameters an EHD fit knows (canonical names; defined in the model registry).
+EHD_PARAMETER_NAMES = _models.EHD_PARAMETER_NAMES
 
 #: Parameters fitted as log10 of their SI value by default.
 LOG_SPACE_DEFAULT = ("youngs_modulus", "layer_thickness", "retardation_time", "viscosity")

@@ -257,6 +257,12 @@ def check_parameter(name: str, value, where: str = "", allowed=None) -> float:
     return PARAMETERS[base].check(value, where)
 
 
+#: Parameters of the EHD solver model (:mod:`ehd_pipeline.analysis.ehd_fit`; a free
+#: ``baseline_offset`` may be added), kept in the registry so that settings are checked
+#: without importing the solver.
+EHD_PARAMETER_NAMES = ("youngs_modulus", "layer_thickness", "retardation_time", "zero_offset",
+                       "viscosity")
+
 KINDS = ("hydrodynamic", "drag", "conservative", "baseline")
 
 

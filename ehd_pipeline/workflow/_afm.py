@@ -120,8 +120,8 @@ def allowed_parameters(model: str) -> tuple[str, ...]:
         Unknown or overlapping components.
     """
     if is_ehd(model):
-        from ..analysis import ehd_fit as ef
-        return tuple(ef.EHD_PARAMETER_NAMES) + ("baseline_offset",)
+        from ..analysis.models import EHD_PARAMETER_NAMES
+        return tuple(EHD_PARAMETER_NAMES) + ("baseline_offset",)
     if "ehd" in model.split("+"):
         raise ConfigError(f"model {model!r}: 'ehd' is a model of its own (the EHD solver); it "
                           "does not combine with other components")
@@ -590,7 +590,7 @@ def ehd_settings(exp, cfg) -> EhdSettings:
         values["retardation_time"] = wall["retardation_time"]
     values.update(cfg.get("initial", {}))
     values.update(cfg.get("fixed", {}))
-    from ..analysis.ehd_fit import EHD_PARAMETER_NAMES as names
+    from ..analysis.models import EHD_PARAMETER_NAMES as names
 
     values = {k: v for k, v in values.items() if k in names}
     free = tuple(n for n in cfg.get("free") or () if n in names) or \

@@ -42,3 +42,27 @@ def test_contact_points_remove_their_neighbours_only_within_the_segment():
     first_out = 100 + np.flatnonzero(sep > 0)[0]
     assert not keep[:100].any()                       # outside the segment stays out
     assert not keep[100:first_out + 7].any() and keep[first_out + 7:].all()
+
+
+def test_adhesive_contact_on_the_retract_is_excluded_although_its_separation_is_positive():
+    """Retract: the sphere stays in hard contact (separation 0.001-0.5 nm, the tip does not
+    move with the base, force -7 nN of adhesion) until it snaps off; those points are in
+    contact, the free points after the snap-off and close approach points are not."""
+    from ehd_pipeline.analysis.decouple import hard_contact
+
+    rng = np.random.default_rng(1)
+    n_c, n_f = 60, 200
+    height = np.concatenate([np.linspace(0.0, 60e-9, n_c), np.linspace(61e-9, 300e-9, n_f)])
+    sep = np.concatenate([rng.uniform(0.001e-9, 0.5e-9, n_c),          # in contact, > 0
+                          np.linspace(8e-9, 250e-9, n_f)])
+    tip = sep.copy()
+    force = np.concatenate([np.linspace(17e-9, -7e-9, n_c), 1e-12 * rng.normal(size=n_f)])
+    mask = np.ones(sep.size, bool)
+    c = hard_contact(mask, sep, height, tip, force, 10e-12)
+    assert c[:n_c].all() and not c[n_c:].any()
+    # an approach close to a rigid wall (1-3 nm, strong repulsion, the tip moving with the
+    # base) is not contact
+    h2 = np.linspace(300e-9, 1e-9, 200)
+    sep2 = np.linspace(300e-9, 1e-9, 200)
+    f2 = 1e-9 / (sep2 / 1e-9)
+    assert not hard_contact(np.ones(200, bool), sep2, h2, sep2, f2, 10e-12).any()

@@ -127,7 +127,7 @@ def test_wrong_instrument_is_a_config_error(tmp_path):
     doc = yaml.safe_load((exp / "experiment.yaml").read_text())
     doc["instrument"] = "sfa"
     (exp / "experiment.yaml").write_text(yaml.safe_dump(doc))
-    with pytest.raises(EhdError, match="instrument: sfa"):
+    with pytest.raises(EhdError, match="instrument: sfa|SFA runs support the model"):
         run_analysis(exp, "slowest", tmp_path / "out.h5")
 
 
@@ -135,6 +135,9 @@ def test_missing_analysis_code_is_reported_unavailable(tmp_path, monkeypatch):
     exp = _copy(tmp_path)
     doc = yaml.safe_load((exp / "experiment.yaml").read_text())
     doc["analysis"]["models"] = ["ehd"]
+    # the EHD model's parameters only (names of other models are refused)
+    doc["analysis"].update(free=["youngs_modulus", "zero_offset"], fixed={}, initial={})
+    doc["analysis"].pop("edl_model", None)
     doc["wall"]["model"] = "half_space"
     (exp / "experiment.yaml").write_text(yaml.safe_dump(doc))
     import ehd_pipeline.analysis as analysis
