@@ -43,10 +43,14 @@ Methods (:data:`CONTACT_METHODS`; options in each method's table):
     threshold, at least one sampling step.
 ``consensus``
     Runs several definitions (``methods``, default onset_fit, baseline_deviation,
-    constant_compliance), reports ``prefer``'s position (default onset_fit) with the
-    uncertainty sqrt(u_prefer^2 + s^2), s the largest distance to another definition's
-    position; constant compliance on a compliant sample (flag ``not_hard_wall``) is not a
-    contact definition and is excluded with the reason. Definitions that differ by more than
+    constant_compliance), reports ``prefer``'s position (default ``auto``: constant
+    compliance on a hard wall, onset_fit otherwise) with the uncertainty
+    sqrt(u_prefer^2 + s^2), s the largest distance to another applicable definition's
+    position. Not applicable, and listed in ``details["excluded"]`` with the reason:
+    constant compliance on a compliant sample (flag ``not_hard_wall``: its zero lies inside
+    the onset), and on a hard wall the onset methods (they mark where a long-range surface
+    or drainage force becomes measurable, which is outside the wall when such forces are
+    present). Definitions that differ by more than
     ``agreement`` x their combined own uncertainties set the flag ``methods_disagree`` and
     a :class:`~ehd_pipeline.errors.ContactWarning`.
 ``drainage_fit``
@@ -715,12 +719,20 @@ def _consensus(data: ContactInput, methods: str, prefer: str, agreement: float):
             except (FitError, ConfigError) as exc:
                 failed[name] = str(exc)
     del caught
+    cc = runs.get("constant_compliance")
+    hard = cc is not None and "not_hard_wall" not in cc.flags
     for name, est in runs.items():
-        if "not_hard_wall" in est.flags:
+        if name == "constant_compliance" and not hard:
             excluded[name] = (f"not a contact definition on this compliant sample (contact "
                               f"slope {est.details['compliance_ratio']:.3g} x k)")
+        elif hard and name in ("onset_fit", "baseline_deviation"):
+            excluded[name] = ("a hard wall: the compliance line defines the contact; the onset "
+                              "of the force marks where a long-range (surface or hydrodynamic) "
+                              "force becomes measurable, at or outside the contact")
     usable = {n: e for n, e in runs.items() if n not in excluded}
     flags: list[str] = []
+    if prefer == "auto":
+        prefer = "constant_compliance" if hard else "onset_fit"
     chosen = prefer if prefer in usable else next(iter(usable), None)
     if chosen is None:
         why = "; ".join(f"{n}: {m}" for n, m in {**failed, **excluded}.items())
@@ -762,8 +774,9 @@ register_contact_method(ContactMethod(
     (Option("methods", "onset_fit,baseline_deviation,constant_compliance", "",
             "comma-separated contact definitions to compare (of " +
             ", ".join(CONSENSUS_METHODS) + "), each with its defaults", kind="str"),
-     Option("prefer", "onset_fit", "", "the definition whose position is reported",
-            kind="str", choices=CONSENSUS_METHODS),
+     Option("prefer", "auto", "", "the definition whose position is reported (auto: "
+            "constant_compliance on a hard wall, else onset_fit)", kind="str",
+            choices=("auto",) + CONSENSUS_METHODS),
      Option("agreement", 2.0, "", "definitions differing by more than this many combined "
             "uncertainties are flagged 'methods_disagree'", exclusive_minimum=True,
             minimum=0.0)),
@@ -799,7 +812,7 @@ def _check_consensus(opts: dict):
                           f"({opts['methods']!r}) must list methods of "
                           f"{', '.join(CONSENSUS_METHODS)}" +
                           (f"; unknown: {', '.join(bad)}" if bad else ""))
-    if opts["prefer"] not in names:
+    if opts["prefer"] != "auto" and opts["prefer"] not in names:
         raise ConfigError(f"contact method 'consensus': the preferred method "
                           f"{opts['prefer']!r} is not in 'methods' ({opts['methods']!r})")
 

@@ -202,12 +202,15 @@ def test_consensus_on_a_hard_wall_agrees_and_stays_tight():
     assert est.flags == ()
     assert set(est.details["positions"]) == {"onset_fit", "baseline_deviation",
                                              "constant_compliance"}
-    assert est.details["excluded"] == {}
+    # a hard wall: the compliance line is the contact; the onset methods are listed
+    assert est.details["chosen"] == "constant_compliance"
+    assert set(est.details["excluded"]) == {"onset_fit", "baseline_deviation"}
     assert abs(est.position - 2e-6) < 3 * est.uncertainty
     assert est.uncertainty < 3e-9
-    # the reported uncertainty covers every definition's position
-    for pos in est.details["positions"].values():
-        assert abs(pos - est.position) <= est.uncertainty * (1 + 1e-12)
+    # without long-range forces the onsets agree with the wall within their uncertainties
+    for m, pos in est.details["positions"].items():
+        u = est.details["uncertainties"][m]
+        assert abs(pos - 2e-6) < 3 * u + 1e-9, m
 
 
 def test_consensus_options_are_checked_before_running():
