@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import SceneError, SolverError
 from .grid import expected_gaps, make_grid
 from .result import Counters, SolveResult
-from .scene import load_scene
+from .scene import MAX_GRID_POINTS, load_scene
 from .stepping import Event, Integrator
 from .system import StepCoefficients, System
 
@@ -256,7 +256,7 @@ def _solve_to_target(scene, save_profiles, t_start):
     target = scene.numerics.target_error
     # first guess (grid error ~2e-4 at N = 120 on the validation cases, time error
     # ~3-8 rtol); numerics.grid_points and rtol are ignored
-    n = int(min(max(math.ceil(120 * math.sqrt(2e-4 / (0.4 * target))), 25), 3999))
+    n = int(min(max(math.ceil(120 * math.sqrt(2e-4 / (0.4 * target))), 25), _MAX_N))
     n = n + (n - 1) % 2
     rtol = min(max(target / 10.0, 1e-8), 1e-2)
     history = []
@@ -274,7 +274,7 @@ def _solve_to_target(scene, save_profiles, t_start):
             break
         if eg > 0.5 * target:
             n = math.ceil(n * math.sqrt(eg / (0.4 * target)))
-            n = min(n + (n - 1) % 2, 3999)      # N - 1 even: the coarse grid is nested
+            n = min(n + (n - 1) % 2, _MAX_N)      # N - 1 even: the coarse grid is nested
         if et > 0.5 * target:
             rtol = max(rtol * (0.4 * target / et) ** (1.0 / _TIME_ORDER), 1e-8)
     est = res.error_estimate
@@ -287,6 +287,10 @@ def _solve_to_target(scene, save_profiles, t_start):
         note = "warning: " + note
     return dataclasses.replace(res, message=f"{res.message}; {note}",
                                wall_time=time.perf_counter() - t_start)
+
+
+#: Largest odd grid the target_error search uses (the scene's maximum, minus one if even).
+_MAX_N = MAX_GRID_POINTS - 1 + MAX_GRID_POINTS % 2
 
 
 def _resolution_warning(scene, grid, fine_gap):

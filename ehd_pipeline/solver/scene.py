@@ -116,6 +116,37 @@ def _num(d, key, path, unit, *, required=True, default=None, gt=None, ge=None, l
     return v
 
 
+#: Physical bounds of scene values (SI units), beyond the signs checked where they are read.
+MIN_THICKNESS = 1e-10          # m: wall.thickness of a layer (an atomic monolayer)
+MAX_HAMAKER = 1e-17            # J: |A| (metals ~4e-19 J)
+DEBYE_RANGE = (1e-10, 1e-3)    # m: debye_length (10 M salt ... far beyond pure water, ~1 um)
+MAX_POTENTIAL = 1.0            # V: |surface potential| (~40 kT/e)
+MAX_CHARGE = 1.0               # C/m^2: |surface charge| (~6 e/nm^2)
+#: Largest numerics.grid_points (dense N x N matrices; CPU ~2 s at 500, ~6 s at 1000, ~24 s
+#: at 2000 on the colloid-probe example, one core; 4000 took 264 s).
+MAX_GRID_POINTS = 2000
+
+
+def _merge_collinear(t: tuple, z: tuple) -> tuple[tuple, tuple]:
+    """Drop the interior knots of a table drive where the velocity does not change.
+
+    The integrator restarts (first order, a small step) at every knot, so a
+    straight line written as 10^4 points would cost 10^4 restarts: knots whose
+    two segments have the same velocity (to 1e-9 of the largest speed, i.e.
+    round-off) are removed; the drive Z(t) is unchanged.
+    """
+    if len(t) <= 2:
+        return t, z
+    import numpy as np
+
+    ta, za = np.asarray(t), np.asarray(z)
+    v = np.diff(za) / np.diff(ta)
+    scale = float(np.max(np.abs(v))) or 1.0
+    keep = np.ones(ta.size, bool)
+    keep[1:-1] = np.abs(np.diff(v)) > 1e-9 * scale
+    return tuple(float(x) for x in ta[keep]), tuple(float(x) for x in za[keep])
+
+
 def _choice(d, key, path, choices, default):
     full = f"{path}.{key}"
     v = d.get(key, default)
@@ -213,7 +244,8 @@ class Wall:
         _keys(d, f"{path} (model: {model})", allowed, required)
         E = _num(d, "youngs_modulus", path, "Pa", gt=0.0)
         nu = _num(d, "poisson_ratio", path, "", gt=-1.0, le=0.5)
-        H = _num(d, "thickness", path, "m", gt=0.0) if model == "layer" else None
+        # a continuum elastic layer is thicker than an atom (below ~1e-20 m the kernel failed)
+        H = _num(d, "thickness", path, "m", ge=MIN_THICKNESS) if model == "layer" else None
         tau = _num(d, "retardation_time", path, "s", required=False, ge=0.0)
         return cls(model, E, nu, H, tau)
 
@@ -355,6 +387,7 @@ class Drive:
             if z[0] <= 0:
                 raise SceneError(f"{path}.table.position[0] must be > 0 m (the run starts "
                                  f"from rest out of contact), got {z[0]:g}")
+            t, z = _merge_collinear(t, z)   # the integrator restarts at every knot
             stop = Conditions.from_dict(d["stop"], path + ".stop") if "stop" in d else None
             osc = cls._oscillation(d, path, min(z))
             return cls(z[0], table_time=t, table_position=z, stop=stop, oscillation=osc)
@@ -423,8 +456,10 @@ class SurfaceForces:
         d = _mapping(d, path)
         _keys(d, path, ("hamaker", "debye_length", "potentials", "charges", "model",
                         "relative_permittivity", "temperature"))
-        A = _num(d, "hamaker", path, "J", required=False)
-        lam = _num(d, "debye_length", path, "m", required=False, gt=0.0)
+        # physical bounds (1e300 J gave NaN forces, a Debye length of 1e-300 m an overflow)
+        A = _num(d, "hamaker", path, "J", required=False, ge=-MAX_HAMAKER, le=MAX_HAMAKER)
+        lam = _num(d, "debye_length", path, "m", required=False, ge=DEBYE_RANGE[0],
+                   le=DEBYE_RANGE[1])
         model = _choice(d, "model", path, EDL_MODELS, "constant_potential")
         pair = {}
         for k, unit in (("potentials", "V"), ("charges", "C/m^2")):
@@ -433,7 +468,8 @@ class SurfaceForces:
                 if isinstance(v, (str, bytes)) or not hasattr(v, "__len__") or len(v) != 2:
                     raise SceneError(f"{path}.{k} must be a pair [first, second] in {unit}, "
                                      f"got {v!r}")
-                pair[k] = tuple(_num({k: x}, k, path, unit) for x in v)
+                lim = MAX_POTENTIAL if k == "potentials" else MAX_CHARGE
+                pair[k] = tuple(_num({k: x}, k, path, unit, ge=-lim, le=lim) for x in v)
         if "charges" in pair and model != "constant_charge":
             raise SceneError(f"{path}.charges needs model: constant_charge (got {model})")
         if "charges" in pair and "potentials" in pair:
@@ -510,8 +546,9 @@ class Numerics:
                 lo = 16 if k == "grid_points" else 1
                 if v < lo:
                     raise SceneError(f"{path}.{k} must be >= {lo}, got {v}")
-                if k == "grid_points" and v > 4000:
-                    raise SceneError(f"{path}.grid_points must be <= 4000 (dense matrices), "
+                if k == "grid_points" and v > MAX_GRID_POINTS:
+                    raise SceneError(f"{path}.grid_points must be <= {MAX_GRID_POINTS} (dense "
+                                     f"matrices: {MAX_GRID_POINTS} nodes take ~25 s of CPU), "
                                      f"got {v}")
                 kw[k] = v
         if "rtol" in d:

@@ -7,6 +7,7 @@ import pytest
 from ehd_pipeline.physics import surface_forces as sf
 from ehd_pipeline.physics.hydrodynamics import taylor_force
 from ehd_pipeline.solver import solve
+from ehd_pipeline.solver.scene import Scene
 
 R, MU = 5e-6, 1e-3
 
@@ -43,15 +44,21 @@ def test_double_layer_and_vdw_force_rigid(model):
 def test_table_drive_equals_velocity_drive():
     vel = solve(scene(spring={"stiffness": 0.5}))
     t_end = vel.t[-1]
-    # the same motion as a table with knots (the velocity does not change at them)
+    # the same motion as a table with knots where the velocity does not change: the scene
+    # drops them (the integrator would restart at each), the result is the velocity drive's
     ts = [0.0, 0.3 * t_end, 0.7 * t_end, t_end]
     table = {"table": {"time": ts, "position": [100e-9 - 1e-4 * t for t in ts]}}
-    tab = solve(scene(drive=table, spring={"stiffness": 0.5}))
-    assert tab.status == "finished" and tab.t[-1] == pytest.approx(t_end, rel=1e-12)
+    assert len(Scene.from_dict(scene(drive=table)).drive.table_time) == 2
+    # knots with a (tiny) change of velocity are kept and hit exactly
+    zs = [100e-9 - 1e-4 * t * (1 + 1e-6 * i) for i, t in enumerate(ts)]
+    kinked = {"table": {"time": ts, "position": zs}}
+    for drive in (table, kinked):
+        tab = solve(scene(drive=drive, spring={"stiffness": 0.5}))
+        assert tab.status == "finished" and tab.t[-1] == pytest.approx(t_end, rel=1e-12)
+        assert tab.F[-1] == pytest.approx(vel.F[-1], rel=5e-4)
+        assert tab.D[-1] == pytest.approx(vel.D[-1], rel=1e-4)
     for t in ts[1:-1]:
         assert np.min(np.abs(tab.t - t)) < 1e-12 * t_end      # knots are hit exactly
-    assert tab.F[-1] == pytest.approx(vel.F[-1], rel=5e-4)
-    assert tab.D[-1] == pytest.approx(vel.D[-1], rel=1e-4)
 
 
 def test_approach_then_retract_and_negative_pressure():
