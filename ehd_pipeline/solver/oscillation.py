@@ -117,6 +117,9 @@ class OscillatoryResponse:
         ``solver_steps``).
     wall_time : float
         Seconds.
+    warnings : tuple of str
+        Numerical caveats (an under-resolved thin incompressible layer: G'
+        comes directly from the deformation, so it is affected first).
     """
 
     distance: np.ndarray
@@ -129,6 +132,7 @@ class OscillatoryResponse:
     method: str
     counters: dict = field(default_factory=dict)
     wall_time: float = 0.0
+    warnings: tuple = ()
 
     @property
     def G(self) -> np.ndarray:
@@ -187,7 +191,7 @@ def _influence(scene, grid):
 
 
 def frequency_response(scene, distances, *, frequency=None, amplitude=None,
-                       grid_points=None) -> OscillatoryResponse:
+                       grid_points=None, distance_span=None) -> OscillatoryResponse:
     """``G'`` and ``G''`` at each mean distance by linearisation (one complex solve each).
 
     Parameters
@@ -204,6 +208,10 @@ def frequency_response(scene, distances, *, frequency=None, amplitude=None,
         Recorded only (the linear response is per unit amplitude) [m].
     grid_points : int, optional
         Radial nodes (default: ``max(200, scene.numerics.grid_points)``).
+    distance_span : (float, float), optional
+        (smallest, largest) distance [m] the grid is built for, instead of the
+        distances' range and ``D_c``: a fit keeps one grid (and one influence
+        matrix) while the modulus changes.
 
     Returns
     -------
@@ -221,12 +229,20 @@ def frequency_response(scene, distances, *, frequency=None, amplitude=None,
         raise SolverError(f"grid_points must be >= 16, got {n}")
     # one grid for all distances: fine at the smallest, wide enough for the largest and
     # for the pressure spread of a soft wall (lateral scale sqrt(2 R D_c))
-    outer = float(D.max())
-    if wall.deformable:
-        outer = max(outer, crossover_distance(R, mu, f, wall.youngs_modulus,
-                                              wall.poisson_ratio))
+    if distance_span is not None:
+        fine, outer = (float(x) for x in distance_span)
+        if not (0 < fine <= outer and math.isfinite(outer)):
+            raise SolverError(f"distance_span must be (smallest, largest) > 0 m, got "
+                              f"{distance_span!r}")
+    else:
+        fine, outer = float(D.min()), float(D.max())
+        if wall.deformable:
+            outer = max(outer, crossover_distance(R, mu, f, wall.youngs_modulus,
+                                                  wall.poisson_ratio))
     r_max = 30.0 * math.sqrt(2.0 * R * outer)
-    grid = make_grid(R, float(D.min()), outer, n, r_max)
+    grid = make_grid(R, fine, outer, n, r_max)
+    from .core import _resolution_warning
+    note = _resolution_warning(scene, grid, fine)
     rey = Reynolds(grid, R, scene.fluid.slip_length, scene.fluid.slip)
     Gm = _influence(scene, grid)
     builds = 0 if Gm is None else 1
@@ -309,7 +325,9 @@ def frequency_response(scene, distances, *, frequency=None, amplitude=None,
                                method="frequency_domain",
                                counters={"linear_solves": solves, "kernel_builds": builds,
                                          "grid_points": n},
-                               wall_time=time.perf_counter() - t0)
+                               wall_time=time.perf_counter() - t0,
+                               warnings=(note.replace("numerics.grid_points",
+                                                      "grid_points"),) if note else ())
 
 
 def _solve(fn):
