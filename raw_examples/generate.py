@@ -36,6 +36,14 @@ Experiments
     it under ``metadata`` (as for an instrument whose export omits it).
     Written in the generic text format of :mod:`ehd_pipeline.io.text`.
 
+``sfa_dynamic_soft_film``
+    Dynamic SFA: a glass sphere (R = 3 mm) oscillated by 0.5 nm at 50 Hz in
+    glycerol-water (50 mPa s) about 16 mean distances from 50 nm to 20 um
+    above a 20 um elastomer film (E = 1.5 MPa, nu = 0.49) bonded to glass.
+    G' and G'' come from the nonlinear time-domain solver (harmonic
+    extraction), plus 1 % noise; the workflow fits E (and slip) with the
+    linear frequency-domain model (:mod:`ehd_pipeline.analysis.dynamic_fit`).
+
 ``sfa_feco_soft_oil``
     The approach of ``sfa_soft_layer_oil`` as raw FECO spectrometer frames
     (multi-page TIFF, its ``.feco.yaml`` sidecar, a mercury-lamp exposure, the
@@ -560,11 +568,91 @@ def make_sfa_feco(out: Path, seed: int = SEED) -> list[Path]:
             folder / "experiment.yaml", folder / "truth.json"]
 
 
+# ----------------------------------------------------------------------------- dynamic SFA
+SFA_DYN = {
+    "radius": 3.0e-3,            # m (glass sphere of a dynamic SFA)
+    "viscosity": 0.050,          # Pa s (glycerol-water)
+    "frequency": 50.0,           # Hz
+    "amplitude": 0.5e-9,         # m, drive (separation) amplitude
+    "youngs_modulus": 1.5e6,     # Pa, elastomer film
+    "poisson_ratio": 0.49,
+    "layer_thickness": 20e-6,    # m, bonded to glass
+    "distances": (50e-9, 20e-6, 16),   # m, log-spaced mean distances
+    "noise": 0.01,               # relative noise of G', G'' (of |G|)
+}
+
+
+def make_sfa_dynamic(out: Path, seed: int = SEED) -> list[Path]:
+    """The ``sfa_dynamic_soft_film`` experiment: G', G'' against D on a soft film.
+
+    The truth is the full nonlinear time-domain solver (the sphere oscillated by
+    0.5 nm at 50 Hz about each mean distance, four periods from rest, the
+    fundamental of the force over the last two), an independent route from the
+    linear frequency-domain model the workflow fits; then 1 % noise of |G| on
+    G' and G''.
+    """
+    from ehd_pipeline.data import DynamicResponse
+    from ehd_pipeline.io.dynamic_csv import write_dynamic_csv
+    from ehd_pipeline.solver.oscillation import time_domain_response
+    from ehd_pipeline.solver.scene import Scene
+
+    p = SFA_DYN
+    folder = out / "sfa_dynamic_soft_film"
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed + 5)
+    D = np.geomspace(*p["distances"][:2], p["distances"][2])
+    sc = Scene.from_dict({
+        "probe": {"radius": p["radius"]}, "fluid": {"viscosity": p["viscosity"]},
+        "wall": {"model": "layer", "youngs_modulus": p["youngs_modulus"],
+                 "poisson_ratio": p["poisson_ratio"], "thickness": p["layer_thickness"]},
+        "drive": {"start_separation": float(D.max()), "velocity": 1e-9,
+                  "stop": {"separation": float(D.min())}},
+        "numerics": {"grid_points": 100, "rtol": 1e-6, "save_profiles": False}})
+    td = time_domain_response(sc, D, frequency=p["frequency"], amplitude=p["amplitude"],
+                              periods=4, discard=2)
+    if not td.success:
+        raise RuntimeError(f"time-domain truth failed: {td.status}")
+    sig = p["noise"] * np.abs(td.G)
+    sig = np.array([float(_g(x, 3)) for x in sig])
+    G1 = np.array([float(_g(x)) for x in td.storage + sig * rng.standard_normal(D.size)])
+    G2 = np.array([float(_g(x)) for x in td.loss + sig * rng.standard_normal(D.size)])
+    resp = DynamicResponse(distance=np.array([float(_g(x)) for x in D]), storage=G1, loss=G2,
+                           frequency=p["frequency"], storage_err=sig, loss_err=sig,
+                           amplitude=p["amplitude"],
+                           metadata={"radius_of_curvature": p["radius"],
+                                     "viscosity": p["viscosity"], "fluid": "glycerol-water",
+                                     "materials": "glass sphere / elastomer film on glass",
+                                     "layer_thickness": p["layer_thickness"]})
+    data = write_dynamic_csv(resp, folder / "oscillation_50Hz.csv")
+    experiment = {
+        "name": "dynamic SFA on a soft elastomer film (G', G'' before contact)",
+        "description": "0.5 nm oscillation at 50 Hz about mean distances 50 nm - 20 um",
+        "instrument": "sfa",
+        "probe": {"radius": p["radius"], "material": "glass sphere"},
+        "fluid": {"name": "glycerol-water", "viscosity": p["viscosity"],
+                  "temperature": 298.15},
+        "wall": {"material": "elastomer film bonded to glass", "model": "layer",
+                 "youngs_modulus": 3.0e6, "poisson_ratio": p["poisson_ratio"],
+                 "thickness": p["layer_thickness"]},    # nominal: the start of the fit
+        "analysis": {"models": ["dynamic"], "free": ["youngs_modulus", "slip_length"]},
+        "runs": {"oscillation_50Hz": {"files": ["oscillation_50Hz.csv"]}},
+    }
+    _write_yaml(folder / "experiment.yaml", experiment,
+                "# generated by raw_examples/generate.py (do not edit; regenerate)\n")
+    truth = {k: p[k] for k in ("youngs_modulus", "poisson_ratio", "layer_thickness",
+                               "viscosity", "radius", "frequency", "amplitude", "noise")}
+    truth.update({"slip_length": 0.0, "seed": seed,
+                  "truth_route": "time-domain solver, harmonic extraction"})
+    _write_json(folder / "truth.json", truth)
+    return [data, folder / "experiment.yaml", folder / "truth.json"]
+
+
 GENERATORS = {
     "afm_rigid_electrolyte": make_afm_rigid,
     "afm_soft_pdms": make_afm_soft,
     "sfa_soft_layer_oil": make_sfa,
     "sfa_feco_soft_oil": make_sfa_feco,
+    "sfa_dynamic_soft_film": make_sfa_dynamic,
 }
 
 

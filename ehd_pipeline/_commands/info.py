@@ -22,6 +22,8 @@ different placeholders: e.g. a setpoint in N computed from volts x k).
 load-time plausibility warnings (see :mod:`ehd_pipeline.io._plausibility`);
 they do not change the exit status.
 
+A dynamic response has ``"kind": "dynamic_response"``, ``frequency`` [Hz],
+``amplitude`` [m] and ``has_errors``.
 Film profiles have ``"kind": "film_profiles"``, ``n_t``, ``n_r`` and
 ``series`` instead of segments. A file that cannot be read at all gives
 ``{"path": ..., "error": "..."}`` (and the message on stderr); the exit
@@ -90,6 +92,10 @@ def _describe_measurement(i, m, unset, hidden=frozenset()) -> dict:
         entry.update(kind="force_curve", n_points=len(m),
                      segments={str(c): n for c, n in sorted(m.segment_counts.items())},
                      columns=list(m.columns))
+    elif hasattr(m, "storage"):           # DynamicResponse
+        entry.update(kind="dynamic_response", n_points=int(m.distance.size),
+                     frequency=m.frequency, amplitude=m.amplitude,
+                     has_errors=m.storage_err is not None)
     else:
         entry.update(kind="film_profiles", n_points=int(m.h.size), n_t=int(m.t.size),
                      n_r=int(m.r.size), series=list(m.series), has_h_err=m.h_err is not None)
@@ -172,6 +178,9 @@ def _print_text(d) -> None:
                              for s, n in c["segments"].items())
             print(f"  curve {c['index']}: {c['n_points']} points ({segs}); "
                   f"columns {', '.join(c['columns'])}")
+        elif c["kind"] == "dynamic_response":
+            print(f"  dynamic response {c['index']}: G', G'' at {c['n_points']} distances, "
+                  f"{c['frequency']:g} Hz" + ("" if c["has_errors"] else ", no errors"))
         else:
             print(f"  profiles {c['index']}: {c['n_t']} times x {c['n_r']} positions; "
                   f"series {', '.join(c['series']) or 'none'}")

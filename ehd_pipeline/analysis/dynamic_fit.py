@@ -39,7 +39,8 @@ from ..data import DynamicResponse
 from ..errors import ConfigError, FitError
 from .models import PARAMETERS, FitReport, summarize_fit
 
-__all__ = ["DYNAMIC_PARAMETERS", "DynamicFit", "fit_dynamic_response", "start_modulus"]
+__all__ = ["DYNAMIC_PARAMETERS", "DynamicFit", "fit_dynamic_response", "start_modulus",
+           "to_record"]
 
 #: Parameters of the dynamic model.
 DYNAMIC_PARAMETERS = ("youngs_modulus", "slip_length", "layer_thickness", "retardation_time",
@@ -293,3 +294,36 @@ def _physical_bounds(rep: FitReport) -> FitReport:
                                status="at_physical_bound", success=True,
                                message=msg + "; other parameters: standard errors valid "
                                "with these held at the bound")
+
+
+def to_record(fit: DynamicFit, name: str = "fit-dynamic", *, measurements=()):
+    """An :class:`~ehd_pipeline.io.results.AnalysisRecord` of a dynamic fit.
+
+    Arrays: ``distance`` [m], ``storage``, ``loss`` (data), ``storage_err``,
+    ``loss_err`` (the sigmas used), ``model_storage``, ``model_loss``,
+    ``rigid_loss`` [N/m], ``residual`` (``(data - model)/sigma``, G' then
+    G''), ``model_deformation`` (|w0|/|delta|, a layer or half-space).
+    Statistics: ``crossover_distance`` [m], ``frequency`` [Hz], chi-square.
+    """
+    from ..io.results import AnalysisRecord
+    rep = fit.report
+    m = fit.model
+    arrays = {"distance": (fit.data.distance, "m"), "storage": (fit.data.storage, "N/m"),
+              "loss": (fit.data.loss, "N/m"), "storage_err": (fit.sigma_storage, "N/m"),
+              "loss_err": (fit.sigma_loss, "N/m"), "model_storage": (m.storage, "N/m"),
+              "model_loss": (m.loss, "N/m"), "rigid_loss": (fit.rigid_loss, "N/m"),
+              "residual": (-np.asarray(rep.residual), "")}
+    if m.deformation is not None:
+        arrays["model_deformation"] = (np.abs(m.deformation), "")
+    corr = np.asarray(rep.correlations, float)
+    stats = {"crossover_distance": fit.crossover_distance, "frequency": fit.data.frequency,
+             "chisqr": rep.chisqr, "redchi": rep.redchi, "ndata": rep.ndata,
+             "nfev": rep.nfev}
+    return AnalysisRecord(
+        name, parameters={n: (p.value, p.stderr, p.unit) for n, p in rep.params.items()},
+        arrays=arrays, correlations=corr if corr.size else None,
+        correlated=rep.free if corr.size else None,
+        settings={"model": "dynamic", "wall": fit.wall, "free": list(rep.free),
+                  "residual": "(data - model)/sigma; G' points, then G''"},
+        statistics=stats, status="success" if rep.success else rep.status,
+        message=rep.message, measurements=tuple(measurements))

@@ -22,7 +22,8 @@ dimensionless quantities and integer codes).
         reading.
 
 ``/raw/<i>`` (one group per measurement, ``i`` = 0, 1, 2, ... in order)
-    Attributes: ``ehd_kind`` (``"force_curve"`` or ``"film_profiles"``),
+    Attributes: ``ehd_kind`` (``"force_curve"``, ``"film_profiles"`` or
+    ``"dynamic_response"``),
     every metadata key of the measurement that is set, under the names of
     :data:`ehd_pipeline.data.METADATA` and in the units listed there
     (e.g. ``spring_constant`` [N/m], ``sensitivity`` [m/V]); the provenance
@@ -47,6 +48,11 @@ dimensionless quantities and integer codes).
     resolved), optionally ``h_err`` [m] (same shape), and a group
     ``series`` with the recorded time series (``time`` [s],
     ``motor_position`` [m], ``force`` [N], ...).
+
+    A dynamic response (``ehd_kind = "dynamic_response"``) holds
+    ``distance`` [m], ``storage`` and ``loss`` [N/m] (G', G''), optionally
+    ``storage_err`` and ``loss_err`` [N/m]; attributes ``frequency`` [Hz] and
+    optionally ``amplitude`` [m] besides the metadata.
 
     Datasets of one or more elements are gzip-compressed with Fletcher-32
     checksums. Arrays are written with their exact values (float64), so a
@@ -116,7 +122,7 @@ import h5py
 import numpy as np
 
 from .._atomic import atomic_path
-from ..data import COLUMNS, METADATA, FilmProfiles, ForceCurve
+from ..data import COLUMNS, METADATA, DynamicResponse, FilmProfiles, ForceCurve
 from ..errors import EhdError, FormatError, ResultsFileError
 
 __all__ = [
@@ -143,6 +149,9 @@ _ROOT_ATTRS = ("ehd_pipeline_schema", "package_version", "created", "configurati
                "configuration_sha256")
 _KIND_CURVE = "force_curve"
 _KIND_PROFILES = "film_profiles"
+_KIND_DYNAMIC = "dynamic_response"
+_DYNAMIC_UNITS = {"distance": "m", "storage": "N/m", "loss": "N/m", "storage_err": "N/m",
+                  "loss_err": "N/m"}
 _PROFILE_UNITS = {"r": "m", "t": "s", "h": "m", "h_err": "m"}
 _COMPRESSION = {"compression": "gzip", "fletcher32": True}
 
@@ -443,12 +452,26 @@ def _write_profiles(group, fp: FilmProfiles):
             _dataset(sg, name, values, FilmProfiles.SERIES_UNITS[name])
 
 
+def _write_dynamic(group, resp: DynamicResponse):
+    group.attrs["ehd_kind"] = _KIND_DYNAMIC
+    group.attrs["frequency"] = np.float64(resp.frequency)
+    if resp.amplitude is not None:
+        group.attrs["amplitude"] = np.float64(resp.amplitude)
+    _write_metadata(group, resp.metadata)
+    for name, unit in _DYNAMIC_UNITS.items():
+        values = getattr(resp, name)
+        if values is not None:
+            _dataset(group, name, values, unit)
+
+
 def _write_raw(h5, measurements):
     raw = h5.create_group("raw")
     for i, m in enumerate(measurements):
         g = raw.create_group(str(i), track_order=True)  # keeps the metadata order
         if isinstance(m, ForceCurve):
             _write_curve(g, m)
+        elif isinstance(m, DynamicResponse):
+            _write_dynamic(g, m)
         else:
             _write_profiles(g, m)
 
@@ -516,9 +539,9 @@ def write_results(path, *, measurements: Iterable = (), analyses: Iterable = (),
                                "(command line: --force) to replace it", path)
     measurements = list(measurements)
     for i, m in enumerate(measurements):
-        if not isinstance(m, (ForceCurve, FilmProfiles)):
+        if not isinstance(m, (ForceCurve, FilmProfiles, DynamicResponse)):
             raise ResultsFileError(f"measurement {i} is a {type(m).__name__}, expected "
-                                   "ForceCurve or FilmProfiles", path)
+                                   "ForceCurve, FilmProfiles or DynamicResponse", path)
     analyses = list(analyses)
     names = set()
     for rec in analyses:
@@ -597,7 +620,9 @@ def _py(value):
 def _read_metadata(group, path) -> dict:
     meta = {}
     for key, value in group.attrs.items():
-        if key in ("ehd_kind", "metadata_units"):
+        if key in ("ehd_kind", "metadata_units") or (
+                key in ("frequency", "amplitude") and
+                group.attrs.get("ehd_kind") == _KIND_DYNAMIC):
             continue
         if key == "extra":
             meta["extra"] = _attr_json(group, "extra", path, group.name)
@@ -641,12 +666,21 @@ def _read_measurement(group, path):
                         raise ResultsFileError(f"{sg.name}: unknown series {name!r}", path)
                     series[name], _ = _read_dataset(sg, name, path, unit)
             return FilmProfiles(series=series, metadata=meta, **arrays)
+        if kind == _KIND_DYNAMIC:
+            arrays = {}
+            for name, unit in _DYNAMIC_UNITS.items():
+                if name in group or not name.endswith("_err"):
+                    arrays[name], _ = _read_dataset(group, name, path, unit)
+            amp = group.attrs.get("amplitude")
+            return DynamicResponse(frequency=float(group.attrs["frequency"]),
+                                   amplitude=None if amp is None else float(amp),
+                                   metadata=meta, **arrays)
     except ResultsFileError:
         raise
     except FormatError as exc:  # the data model rejected the stored content
         raise ResultsFileError(f"{group.name}: invalid measurement ({exc})", path) from None
     raise ResultsFileError(f"{group.name}: attribute 'ehd_kind' is {kind!r}; expected "
-                           f"{_KIND_CURVE!r} or {_KIND_PROFILES!r}", path)
+                           f"{_KIND_CURVE!r}, {_KIND_PROFILES!r} or {_KIND_DYNAMIC!r}", path)
 
 
 def _read_analysis(group, path, n_measurements) -> AnalysisRecord:

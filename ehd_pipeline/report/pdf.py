@@ -65,7 +65,10 @@ def report_sections(res: ResultsFile) -> list[tuple[str, object]]:
         a = rec.arrays
         if not n.startswith("fit-"):
             continue
-        if "component_hydrodynamic" in a or "component_conservative" in a:
+        if "model_storage" in a and "model_loss" in a:
+            from .dynamic import dynamic_figure
+            sections.append((f"dynamic:{n}", lambda n=n: dynamic_figure(res, n)))
+        elif "component_hydrodynamic" in a or "component_conservative" in a:
             sections.append((f"fit:{n}", lambda n=n: fg.force_fit_figure(res, n)))
             sections.append((f"components:{n}", lambda n=n: fg.components_figure(res, n)))
             if "fs_force" in a:

@@ -84,6 +84,9 @@ from ..errors import SolverError
 from .grid import make_grid
 from .lubrication import Reynolds, tridiag_dense
 
+#: Smallest amplitude/distance the time-domain route resolves (see time_domain_response).
+MIN_RELATIVE_AMPLITUDE = 2e-5
+
 __all__ = ["OscillatoryResponse", "frequency_response", "time_domain_response",
            "crossover_distance", "rigid_loss"]
 
@@ -379,7 +382,9 @@ def time_domain_response(scene, distances, *, frequency=None, amplitude=None, pe
     ``G = -F_hat/delta`` with ``delta = -i A``.
 
     Parameters as :func:`frequency_response`; ``amplitude`` A [m] is required
-    here (> 0, < D); ``periods`` > ``discard`` >= 0 whole periods;
+    here (> 0, < D, and >= ``MIN_RELATIVE_AMPLITUDE`` D = 2e-5 D: below it the
+    nonlinear solver's Newton iteration stalls, status
+    ``amplitude_below_resolution``); ``periods`` > ``discard`` >= 0 whole periods;
     ``steps_per_period`` caps the time step (see
     :class:`~ehd_pipeline.solver.scene.Oscillation`).
     """
@@ -403,6 +408,11 @@ def time_domain_response(scene, distances, *, frequency=None, amplitude=None, pe
     for j, Dj in enumerate(D):
         if a >= Dj:
             status.append("amplitude_exceeds_distance")
+            continue
+        if a < MIN_RELATIVE_AMPLITUDE * Dj:
+            # measured: the Newton iteration stalls below ~2e-5 (the step's change of the
+            # gap is at the round-off of the scaled residual)
+            status.append(f"amplitude_below_resolution (A/D < {MIN_RELATIVE_AMPLITUDE:g})")
             continue
         d = dict(base)
         d.pop("spring", None)

@@ -33,7 +33,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..data import FilmProfiles, ForceCurve, file_sha256
+from ..data import DynamicResponse, FilmProfiles, ForceCurve, file_sha256
 from ..errors import ConfigError, FormatError, MissingMetadataError
 from ..io import find_format, load
 from ..io.results import AnalysisRecord, read_results, write_results
@@ -104,7 +104,7 @@ def load_run(experiment, run: str, log: Callable[[str], None] | None = None):
     exp = _as_experiment(experiment)
     r = exp.run(run)
     overrides = _overrides(exp)
-    want = ForceCurve if exp.instrument == "afm" else FilmProfiles
+    want = ForceCurve if exp.instrument == "afm" else (FilmProfiles, DynamicResponse)
     measurements, inputs = [], []
     for path in r.files:
         rel = path.relative_to(exp.folder).as_posix()
@@ -157,6 +157,13 @@ def _analyse(exp: Experiment, run: str, measurements, log) -> list[AnalysisRecor
     if exp.instrument == "afm":
         from . import _afm
         return _afm.analyse(exp, exp.run(run), measurements, log)
+    dynamic = [isinstance(m, DynamicResponse) for m in measurements]
+    if any(dynamic):
+        if not all(dynamic):
+            raise ConfigError(f"{exp.sidecar}: run {run!r} mixes film profiles and dynamic "
+                              "responses; put them in separate runs")
+        from . import _dynamic
+        return _dynamic.analyse(exp, exp.run(run), measurements, log)
     from . import _sfa
     return _sfa.analyse(exp, exp.run(run), measurements, log)
 
