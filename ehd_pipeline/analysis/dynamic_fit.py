@@ -37,7 +37,8 @@ import numpy as np
 
 from ..data import DynamicResponse
 from ..errors import ConfigError, FitError
-from .models import PARAMETERS, FitReport, summarize_fit
+from .models import (PARAMETERS, FitReport, check_parameter, failed_report, minimize,
+                     physical_limits, summarize_fit)
 
 __all__ = ["DYNAMIC_PARAMETERS", "DynamicFit", "fit_dynamic_response", "start_modulus",
            "to_record"]
@@ -45,8 +46,6 @@ __all__ = ["DYNAMIC_PARAMETERS", "DynamicFit", "fit_dynamic_response", "start_mo
 #: Parameters of the dynamic model.
 DYNAMIC_PARAMETERS = ("youngs_modulus", "slip_length", "layer_thickness", "retardation_time",
                       "zero_offset", "radius", "viscosity")
-#: Lower bounds that are physics, not a numerical limit: ending there is a result.
-PHYSICAL_BOUNDS = {"slip_length": 0.0, "retardation_time": 0.0}
 WALLS = ("half_space", "layer")
 
 
@@ -100,25 +99,11 @@ def _check_names(names, what):
                           f"the dynamic model has: {', '.join(DYNAMIC_PARAMETERS)}")
 
 
-def _check_value(name, v):
-    spec = PARAMETERS[name]
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or \
-            not math.isfinite(v):
-        raise ConfigError(f"{name} must be a finite number [{spec.unit}], got {v!r}")
-    lo = PHYSICAL_BOUNDS.get(name, spec.minimum)
-    if name in ("radius", "viscosity", "youngs_modulus", "layer_thickness") and v <= 0:
-        raise ConfigError(f"{name} must be > 0 {spec.unit}, got {v!r}")
-    if not (lo <= v <= spec.maximum):
-        raise ConfigError(f"{name} must lie in [{lo:g}, {spec.maximum:g}] {spec.unit}, "
-                          f"got {v!r}")
-    return float(v)
-
-
 def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
                          poisson_ratio: float = 0.5, slip: str = "both",
                          free: Sequence[str] | None = None,
                          values: Mapping[str, float] | None = None, grid_points: int = 120,
-                         max_nfev: int = 200) -> DynamicFit:
+                         max_nfev: int = 200, max_time: float | None = 600.0) -> DynamicFit:
     """Fit G', G'' against distance (see the module docstring).
 
     Parameters
@@ -137,8 +122,9 @@ def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
         Start or fixed values [SI] of any parameter.
     grid_points : int
         Nodes of the model grid.
-    max_nfev : int
-        Cap on model evaluations; reaching it ends with status ``no_convergence``.
+    max_nfev, max_time : int, float
+        Caps on model evaluations and wall time [s]; reaching one ends with the
+        status ``stopped_at_cap`` (the shared :func:`~.models.minimize`).
 
     Returns
     -------
@@ -174,11 +160,13 @@ def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
                           "give them in values= (SI) or in the file's metadata "
                           "(radius_of_curvature [m], viscosity [Pa s], layer_thickness [m])")
     v = {k: values.get(k, defaults[k]) for k in DYNAMIC_PARAMETERS if k != "youngs_modulus"}
-    v = {k: (None if x is None else _check_value(k, x)) for k, x in v.items()}
+    v = {k: (None if x is None else check_parameter(k, x, "dynamic fit",
+                                                     allowed=DYNAMIC_PARAMETERS))
+         for k, x in v.items()}
     E0 = values.get("youngs_modulus")
     if E0 is None:
         E0 = start_modulus(resp, v["radius"], v["viscosity"], poisson_ratio)
-    v["youngs_modulus"] = _check_value("youngs_modulus", E0)
+    v["youngs_modulus"] = check_parameter("youngs_modulus", E0, "dynamic fit")
     if wall != "layer":
         v["layer_thickness"] = None
     # sigmas
@@ -200,8 +188,7 @@ def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
         spec = PARAMETERS[name]
         sc = spec.scale if name != "youngs_modulus" else v["youngs_modulus"]
         scales[name] = sc
-        lo = PHYSICAL_BOUNDS.get(name, spec.minimum)
-        hi = spec.maximum
+        lo, hi = spec.minimum, spec.maximum
         if name == "youngs_modulus":          # six decades around the start
             lo, hi = max(lo, 1e-3 * v[name]), min(hi, 1e3 * v[name])
         params.add(name, value=v[name] / sc, vary=name in free, min=lo / sc, max=hi / sc)
@@ -255,18 +242,26 @@ def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
             return np.full(2 * D.size, big)
         return np.concatenate([(m.storage - resp.storage) / s1, (m.loss - resp.loss) / s2])
 
-    mini = lmfit.Minimizer(residual, params, scale_covar=scale_covar)
-    try:
-        out = mini.minimize(method="least_squares", max_nfev=max_nfev, x_scale="jac")
-    except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-        raise FitError(f"the dynamic fit failed: {exc}") from exc
+    run = minimize(residual, params, method="least_squares", max_nfev=max_nfev,
+                   max_time=max_time, physical=physical_limits(params, scales),
+                   x_scale="jac", scale_covar=scale_covar)
     units = {k: PARAMETERS[k].unit for k in params}
-    best, x = model(out.params)
+    sigma = np.concatenate([s1, s2])
+    definition = "(model - data) / sigma; G' points, then G''"
+    convention = ("G = -F_hat/delta [N/m]: G' > 0 pushes back as the gap closes, G'' > 0 "
+                  "dissipates; D positive out of contact")
+    if run.result is None:
+        rep = failed_report(params, units, scales, run.error, 2 * D.size, sigma=sigma,
+                            residual_definition=definition, sign_convention=convention)
+        raise FitError(f"the dynamic fit failed: {rep.message}")
+    best, x = model(run.result.params)
     if best is None:
         raise FitError("the best fit puts a distance at or below the wall (zero_offset too "
                        "large)")
     note = "; ".join(n for n in (weight_note,) + tuple(best.warnings) if n)
-    rep = _physical_bounds(summarize_fit(out, units, scales, extra_message=note))
+    rep = summarize_fit(run.result, units, scales, note, initial=run.initial, held=run.held,
+                        cap=run.cap, sigma=sigma, nfev=run.nfev,
+                        residual_definition=definition, sign_convention=convention)
     w = 2 * math.pi * resp.frequency
     rigid = 6 * math.pi * x["viscosity"] * x["radius"] ** 2 * w / (D - x["zero_offset"])
     Dc = crossover_distance(x["radius"], x["viscosity"], resp.frequency,
@@ -274,26 +269,6 @@ def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
     return DynamicFit(report=rep, data=resp, model=best, rigid_loss=rigid,
                       crossover_distance=Dc, sigma_storage=np.asarray(s1),
                       sigma_loss=np.asarray(s2), wall=wall)
-
-
-def _physical_bounds(rep: FitReport) -> FitReport:
-    """Status ``at_physical_bound`` when the only bounds reached are physical ones."""
-    if rep.status != "at_bounds":
-        return rep
-    hits = {k: e for k, e in rep.params.items() if e.at_bound}
-    if not all(k in PHYSICAL_BOUNDS and e.at_bound == "minimum" for k, e in hits.items()):
-        return rep
-    import dataclasses
-    from types import MappingProxyType
-    params = {k: (dataclasses.replace(e, value=PHYSICAL_BOUNDS[k], stderr=None) if k in hits
-                  else e) for k, e in rep.params.items()}
-    msg = ("; ".join(f"{k} rests on its physical bound {PHYSICAL_BOUNDS[k]:g} "
-                     f"{e.unit} (the data prefer no {k.replace('_', ' ')})"
-                     for k, e in hits.items()))
-    return dataclasses.replace(rep, params=MappingProxyType(params),
-                               status="at_physical_bound", success=True,
-                               message=msg + "; other parameters: standard errors valid "
-                               "with these held at the bound")
 
 
 def to_record(fit: DynamicFit, name: str = "fit-dynamic", *, measurements=()):

@@ -26,7 +26,8 @@ One file holds one frequency. Layout (comma- or tab-separated, UTF-8)::
   apart from the other CSV formats (content detection).
 
 :func:`write_dynamic_csv` writes G', G'' (and errors) in this layout;
-reading it back gives the same values.
+reading it back gives the same values (to 2e-16 relative: distances are
+written in nm with 12 digits where that suffices).
 """
 from __future__ import annotations
 
@@ -181,13 +182,21 @@ def write_dynamic_csv(resp: DynamicResponse, path, *, distance_unit: str = "nm")
         unit = METADATA[k].unit
         lines.append(f"# {k}: {f(v)} [{unit}]" if isinstance(v, float) and unit
                      else f"# {k}: {v}")
-    cols = [("distance", distance_unit, resp.distance / ds), ("storage", "N/m", resp.storage),
+    cols = [("distance", distance_unit, resp.distance), ("storage", "N/m", resp.storage),
             ("loss", "N/m", resp.loss)]
     if resp.storage_err is not None and resp.loss_err is not None:
         cols += [("storage_err", "N/m", resp.storage_err), ("loss_err", "N/m", resp.loss_err)]
     lines.append(", ".join(f"{n} [{u}]" for n, u, _ in cols))
+
+    def cell(x, scale):
+        """x [SI] in the column's unit: 12 digits if they read back to 2e-16 (5e-8 m as
+        50 nm, not 49.99999999999999), else the shortest exact text."""
+        short = f"{x / scale:.12g}"
+        return short if abs(float(short) * scale - x) <= 2e-16 * abs(x) else f(x / scale)
+
+    scales = [ds] + [1.0] * (len(cols) - 1)
     for i in range(resp.distance.size):
-        lines.append(", ".join(f(c[2][i]) for c in cols))
+        lines.append(", ".join(cell(c[2][i], sc) for c, sc in zip(cols, scales)))
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
 

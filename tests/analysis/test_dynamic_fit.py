@@ -76,8 +76,8 @@ def test_data_that_want_negative_slip_end_on_the_physical_bound_not_failed():
     fit = fit_dynamic_response(resp)
     assert fit.report.status == "at_physical_bound" and fit.report.success, fit.report.message
     slip = fit.report.params["slip_length"]
-    assert slip.value == 0.0 and slip.stderr is None and slip.at_bound == "minimum"
-    assert "physical bound" in fit.report.message
+    assert slip.value == 0.0 and slip.stderr is None and slip.at_bound == "physical_minimum"
+    assert "physical limit" in fit.report.message
     assert fit.report.params["youngs_modulus"].value == pytest.approx(E, rel=0.02)
 
 
@@ -101,7 +101,7 @@ def test_under_resolved_thin_incompressible_layer_says_so():
 
 @pytest.mark.parametrize("kw, msg", [
     ({"free": ["youngs_modulus", "slip_lenght"]}, "slip_lenght"),
-    ({"values": {"viscosity": -1e-3}}, "viscosity must be > 0"),
+    ({"values": {"viscosity": -1e-3}}, "viscosity"),
     ({"values": {"radius": float("nan")}}, "finite"),
     ({"free": ["layer_thickness"]}, "wall='layer'"),
     ({"wall": "plate"}, "wall must be"),

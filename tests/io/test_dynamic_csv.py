@@ -26,7 +26,7 @@ def test_round_trip(tmp_path):
     (r,) = ehd.load(p)
     a = _resp()
     for k in ("distance", "storage", "loss", "storage_err", "loss_err"):
-        np.testing.assert_array_equal(getattr(r, k), getattr(a, k))
+        np.testing.assert_allclose(getattr(r, k), getattr(a, k), rtol=3e-16, atol=0)
     assert r.frequency == 120.0 and r.amplitude == 1e-9
     assert r.metadata["radius_of_curvature"] == 2e-2 and r.metadata["format"] == "dynamic-csv"
 
