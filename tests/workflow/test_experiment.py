@@ -152,8 +152,8 @@ def test_discovery_finds_nested_folders_and_skips_hidden(tmp_path):
 def test_the_raw_examples_are_valid():
     idents = [load_experiment(f, root=REPO / "raw_examples").ident
               for f in discover_experiments(REPO / "raw_examples")]
-    assert idents == ["afm_rigid_electrolyte", "afm_soft_pdms", "sfa_feco_soft_oil",
-                      "sfa_soft_layer_oil"]
+    assert idents == ["afm_rigid_electrolyte", "afm_soft_pdms", "sfa_dynamic_soft_film",
+                      "sfa_feco_soft_oil", "sfa_soft_layer_oil"]
 
 
 def test_workflow_config_schema_names_the_key(tmp_path):
