@@ -184,8 +184,9 @@ class ForceCurve:
     columns : mapping of str to array_like
         Raw columns, each 1-D and of equal length. Names from :data:`COLUMNS`:
         ``time`` [s] (optional: without it, time = point number / the
-        ``rate`` metadata), ``height_piezo`` [m] (required),
-        ``height_measured`` [m] (optional), ``segment`` (required, int codes
+        ``rate`` metadata), ``height_piezo`` [m] and/or ``height_measured``
+        [m] (at least one: files that record only a z-sensor height have no
+        piezo height), ``segment`` (required, int codes
         of :data:`SEGMENT_CODES`), and exactly one of ``deflection`` [m] or
         ``force`` [N]; the other is derived with the spring constant.
     metadata : mapping
@@ -206,7 +207,9 @@ class ForceCurve:
         unknown = [c for c in cols if c not in COLUMNS]
         if unknown:
             raise FormatError(f"unknown column(s) {unknown}; allowed: {list(COLUMNS)}", source)
-        missing = [c for c in ("height_piezo", "segment") if c not in cols]
+        missing = [c for c in ("segment",) if c not in cols]
+        if "height_piezo" not in cols and "height_measured" not in cols:
+            missing.append("height_piezo or height_measured")
         if ("deflection" in cols) == ("force" in cols):
             missing_or_both = "both" if "deflection" in cols else "neither"
             raise FormatError(
@@ -252,7 +255,7 @@ class ForceCurve:
         raise KeyError(f"no column {name!r}; available: {self.available_columns}")
 
     def __len__(self) -> int:
-        return self.columns["height_piezo"].size
+        return self.columns["segment"].size
 
     def __repr__(self) -> str:
         name = Path(self.metadata.get("path", "?")).name
@@ -295,9 +298,15 @@ class ForceCurve:
         return _readonly(np.arange(len(self), dtype=np.float64) / rate)
 
     @property
-    def height_piezo(self) -> np.ndarray:
-        """Piezo (base) height [m], decreasing on approach."""
-        return self.columns["height_piezo"]
+    def height_piezo(self) -> np.ndarray | None:
+        """Piezo (base) height [m], decreasing on approach; None where the file has none.
+
+        Files that record only a z-sensor height (``height_measured``) have no
+        piezo height. The analysis does not need one: it uses the measured
+        height whenever there is one (:meth:`tip_position` ``"auto"``, the
+        ``height`` option of the analysis stages).
+        """
+        return self.columns.get("height_piezo")
 
     @property
     def height_measured(self) -> np.ndarray | None:

@@ -126,8 +126,12 @@ class AfmRecipe:
         sensitivity must be supplied before it can be read.
     single_height_is_piezo : bool
         The file has one height column (afmformats calls it "height
-        (measured)"); it becomes ``height_piezo`` (the base height our
-        model requires) and ``extra["height_piezo_source"]`` says so.
+        (measured)"); it becomes ``height_piezo`` and
+        ``extra["height_piezo_source"]`` says so (AFM Workshop, NT-MDT).
+        Without it, a file with only a measured height keeps it as
+        ``height_measured`` (no piezo height; the analysis uses the measured
+        one), and a file with only ``tip position`` gets ``height_measured``
+        = tip position - deflection (``extra["height_measured_source"]``).
     sensitivity_unit : str
         Unit of ``sensitivity`` for this format (NT-MDT: m/A).
     notes : mapping
@@ -342,8 +346,9 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
         cols["height_piezo"] = cols.pop("height_measured")
         extra["height_piezo_source"] = ("the file's only height column (a z-sensor height, "
                                         "afmformats' 'height (measured)')")
-    if "height_piezo" not in cols:
-        raise FormatError("the file has no piezo height column", path)
+    if "height_piezo" not in cols and "height_measured" not in cols and "tip position" not in data:
+        raise FormatError("the file has no height column (neither 'height (piezo)', "
+                          "'height (measured)' nor 'tip position')", path)
     n = force.size
     if n == 0:
         raise FormatError("the curve has no data points", path)
@@ -392,6 +397,19 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
         if "sensitivity" in overrides:
             extra["sensitivity_override"] = "recorded only: the file stores forces in N"
 
+    if "height_piezo" not in cols and "height_measured" not in cols:
+        # only a tip position: the base height is tip - deflection (data.py's convention)
+        if "deflection" not in cols:
+            raise MissingMetadataError(
+                ["spring_constant"], path,
+                hint="the file has no height column, only 'tip position'; the base height "
+                     "(tip position - force / spring constant) needs spring_constant=... [N/m]")
+        tip = _column(data, "tip position", path)
+        if tip.size != n:
+            raise FormatError(f"column 'tip position' has {tip.size} points, 'force' has {n}", path)
+        cols["height_measured"] = tip - cols["deflection"]
+        extra["height_measured_source"] = ("derived: the file's tip position - deflection (it "
+                                           "has no height column)")
     meta.update(overrides)
     if "time" not in cols:
         rates = _rates(meta, afm_meta, overrides)
@@ -405,7 +423,7 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
                                     "starting at 0")
     ramp_from_header = "ramp_size" in meta
     if not ramp_from_header:
-        meta["ramp_size"] = float(np.ptp(cols["height_piezo"]))
+        meta["ramp_size"] = float(np.ptp(cols.get("height_piezo", cols.get("height_measured"))))
     for finding in check_curve(cols, meta, ramp_from_header=ramp_from_header):
         flag(extra, finding)
     meta.update(common)

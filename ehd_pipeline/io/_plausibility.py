@@ -246,7 +246,8 @@ def check_curve(columns: Mapping[str, Any], metadata: dict, *,
     ----------
     columns : mapping
         The columns (SI units) about to become a ForceCurve: ``segment``,
-        ``height_piezo`` and ``deflection`` [m] or ``force`` [N];
+        ``height_piezo`` (or ``height_measured``) and ``deflection`` [m] or
+        ``force`` [N];
         optionally ``time`` [s].
     metadata : dict
         Its metadata (SI units). ``metadata["rate"]`` is replaced by the
@@ -276,7 +277,8 @@ def check_curve(columns: Mapping[str, Any], metadata: dict, *,
         f = _check_setpoint(np.asarray(force, dtype=float)[sel], setpoint)
         if f:
             out.append(f)
-    height = np.asarray(columns["height_piezo"], dtype=float)
+    base = columns.get("height_piezo")
+    height = np.asarray(base if base is not None else columns["height_measured"], dtype=float)
     if defl is not None:
         f = _check_compliance(np.asarray(defl, dtype=float)[sel], height[sel])
         if f:

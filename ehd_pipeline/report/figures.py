@@ -209,7 +209,8 @@ def curves_figure(res, pre_names) -> Figure:
         rec = res.analyses[name]
         i = rec.measurements[0]
         m = res.measurements[i]
-        ax1.plot(m.height_piezo * UM, m.deflection * NM, lw=0.6, color=c,
+        base = m.height_piezo if m.height_piezo is not None else m.height_measured
+        ax1.plot(base * UM, m.deflection * NM, lw=0.6, color=c,
                  label=_curve_label(res, i), rasterized=True)
         sep, f = _arr(rec, "separation"), _arr(rec, "force")
         app = _arr(rec, "approach")

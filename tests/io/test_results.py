@@ -264,7 +264,9 @@ def _edit(name):
         "no unit": (delete("raw/0/height_piezo", "unit"), "'unit'"),
         "no kind": (delete("raw/0", "ehd_kind"), "ehd_kind"),
         "bad kind": (set_attr("raw/0", "ehd_kind", "image"), "ehd_kind"),
-        "no height": (delete("raw/0/height_piezo"), "height_piezo"),
+        # a curve needs a height: piezo or measured (files may record only the latter)
+        "no height": (lambda h5: [h5["raw/0"].pop(n) for n in ("height_piezo", "height_measured")
+                                  if n in h5["raw/0"]], "height_piezo"),
         "unknown column": (lambda h5: h5["raw/0"].create_dataset("volts", data=[1.0]), "volts"),
         "unknown metadata": (set_attr("raw/0", "colour", "red"), "colour"),
         "metadata unit": (set_attr("raw/0", "metadata_units", '{"spring_constant":"mN/m"}'),
