@@ -75,8 +75,8 @@ def check_zip_bounds(path) -> None:
             if fh.read(4) != b"PK\x03\x04":
                 return
         zf = zipfile.ZipFile(path)
-    except (OSError, zipfile.BadZipFile, ValueError):
-        return   # not a readable zip: the format's loader reports it
+    except (OSError, zipfile.BadZipFile, ValueError, NotImplementedError, EOFError):
+        return   # not a readable zip (NotImplementedError: a corrupt version field): the loader reports it
     with zf:
         _bounds(zf.infolist(), path)
 

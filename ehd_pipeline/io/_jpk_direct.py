@@ -115,7 +115,7 @@ class _Archive:
         self.path = path
         try:
             self.zf = zipfile.ZipFile(path)
-        except (zipfile.BadZipFile, OSError) as exc:
+        except (zipfile.BadZipFile, OSError, NotImplementedError, ValueError) as exc:
             raise FormatError(f"not a readable JPK archive ({exc})", path) from None
         self.names = set(self.zf.namelist())
         self.general = self._props("header.properties", required=True)

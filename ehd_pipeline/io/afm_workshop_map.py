@@ -77,7 +77,7 @@ def detect_afm_workshop_map(path) -> bool:
                 if not head.startswith("Force-Distance Curve"):
                     return False
             return True
-    except (OSError, zipfile.BadZipFile, ValueError, RuntimeError, EOFError):
+    except (OSError, zipfile.BadZipFile, ValueError, RuntimeError, EOFError, NotImplementedError):
         return False
 
 

@@ -128,7 +128,7 @@ def detect_chiaro(path) -> bool:
         else:
             with open(path, "rb") as fh:
                 head = fh.read(8192).decode("utf-8", "replace")
-    except (OSError, zipfile.BadZipFile, ValueError, RuntimeError, EOFError):
+    except (OSError, zipfile.BadZipFile, ValueError, RuntimeError, EOFError, NotImplementedError):
         return False
     return _looks_like_chiaro(head)
 

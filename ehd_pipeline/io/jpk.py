@@ -146,7 +146,7 @@ def detect_jpk(path) -> bool:
     try:
         with zipfile.ZipFile(path) as zf:
             names = zf.namelist()
-    except (OSError, zipfile.BadZipFile, ValueError, RuntimeError, EOFError):
+    except (OSError, zipfile.BadZipFile, ValueError, RuntimeError, EOFError, NotImplementedError):
         return False
     return "header.properties" in names and any(
         nm.startswith(("index/", "segments/")) for nm in names)
