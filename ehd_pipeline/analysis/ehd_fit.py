@@ -270,12 +270,29 @@ class EhdFitResult:
         """An :class:`~ehd_pipeline.io.results.AnalysisRecord` for the HDF5 results file."""
         from ..io.results import AnalysisRecord
 
-        params = {n: (p.value, p.stderr, p.unit) for n, p in self.fit.params.items()}
+        from ..io.results import NamedArray, Parameter, residual_attributes
+
+        bounds = dict(self.settings.get("bounds") or {})
+        start = dict(self.settings.get("start") or {})
+        params = {}
+        for n, p in self.fit.params.items():
+            lo, hi = bounds.get(n, (None, None)) if p.vary else (None, None)
+            params[n] = Parameter(p.value, p.stderr, p.unit, vary=bool(p.vary),
+                                  min=-np.inf if p.vary and lo is None else lo,
+                                  max=np.inf if p.vary and hi is None else hi,
+                                  init=start.get(n, p.value if not p.vary else None))
+        arrays = dict(self.arrays)
+        if "residual" in arrays and "sigma" in arrays:
+            data, unit = ("h", "m") if self.kind == "film_profiles" else ("force", "N")
+            model = "model_h" if self.kind == "film_profiles" else "model_force"
+            arrays["residual"] = NamedArray(arrays["residual"][0], "", residual_attributes(
+                unit, data_name=data, model_name=model,
+                sigma_source=str(self.settings.get("sigma", ""))))
         corr = np.asarray(self.fit.correlations, float)
         stats = dict(self.statistics)
         stats.update({k: float(v) for k, v in self.counters.items()})
         return AnalysisRecord(
-            name, parameters=params, arrays=dict(self.arrays),
+            name, parameters=params, arrays=arrays,
             correlations=corr if corr.size else None,
             correlated=self.fit.free if corr.size else None,
             settings=dict(self.settings), stages=tuple(stages), statistics=stats,
@@ -380,6 +397,19 @@ def _make_params(names, start, free, bounds, log_space):
         params.add(tr.internal, value=x, min=xlo, max=xhi)
         params.add(n, expr=tr.backward)
     return params, transforms
+
+
+def _start_of(params, transforms, names) -> dict:
+    """The start value [SI] of every canonical parameter as the minimiser got it (after
+    clipping into the bounds), from the lmfit Parameters before the fit."""
+    out = {}
+    for n in names:
+        tr = transforms.get(n)
+        if tr is not None and tr.internal != n:
+            out[n] = float(tr.inverse(params[tr.internal].value))
+        else:
+            out[n] = float(params[n].value)
+    return out
 
 
 def _bounds_for(names, free, given, problem_defaults):
@@ -721,8 +751,8 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
     EhdFitResult
         ``arrays``: ``separation``, ``force`` (the fitted data), ``model_force``,
         ``rigid_force`` (the rigid-wall prediction with the same fluid, drive and
-        zero offset), ``residual`` (weighted), ``model_separation`` and
-        ``model_series_force`` (the best-fit run: D and F along the approach),
+        zero offset), ``residual`` ((data - model)/sigma) and ``sigma`` [N],
+        ``model_separation`` and ``model_series_force`` (the best-fit run: D and F along the approach),
         ``model_central_deformation`` (w0 along the run).
     """
     _check_wall(wall)
@@ -813,6 +843,7 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
     settings = {"model": "ehd", "data": "force_curve", "wall": wall,
                 "poisson_ratio": poisson_ratio, "free": list(free),
                 "bounds": {k: list(v) for k, v in bounds.items()},
+                "start": _start_of(params, transforms, names),
                 "log_space": [n for n in log_space if n in free], "fit_range": (
                     None if fit_range is None else list(fit_range)),
                 "radius": radius, "spring_constant": spring_constant,
@@ -860,7 +891,8 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
              "central_deformation_at_closest": float(best_res.w0[-1])}
     settings["scene"] = best_res.scene.to_dict()
     arrays = {"separation": (D, "m"), "force": (F, "N"), "model_force": (model_f, "N"),
-              "rigid_force": (rigid_f, "N"), "residual": ((model_f - F) / sig, ""),
+              "rigid_force": (rigid_f, "N"), "residual": ((F - model_f) / sig, ""),
+              "sigma": (np.asarray(sig, float), "N"),
               "model_separation": (np.asarray(best_res.D), "m"),
               "model_series_force": (np.asarray(best_res.F), "N"),
               "model_central_deformation": (np.asarray(best_res.w0), "m")}
@@ -937,8 +969,8 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
     EhdFitResult
         ``kind = "force_curves"``. ``arrays``: the concatenated fitted data
         ``separation`` (common frame), ``force``, ``model_force``,
-        ``rigid_force``, ``residual`` (weighted), with ``curve_index`` (position
-        in ``curves``) and ``velocity`` [m/s] per point; per curve ``i`` the
+        ``rigid_force``, ``residual`` ((data - model)/sigma), ``sigma`` [N], with
+        ``curve_index`` (position in ``curves``) and ``velocity`` [m/s] per point; per curve ``i`` the
         best-fit run ``model_separation_<i>``, ``model_series_force_<i>``,
         ``model_central_deformation_<i>``. ``statistics``: chi-square, the
         deformation signal of all curves, ``central_deformation_at_closest_<i>``.
@@ -1074,6 +1106,7 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
                 "poisson_ratio": poisson_ratio, "free": list(free_all),
                 "zero_offset": zero_offset, "baseline_offset": bool(baseline_offset),
                 "bounds": {k: list(v) for k, v in bounds.items()},
+                "start": _start_of(params, transforms, names),
                 "log_space": [n for n in log_space if n in free], "fit_range": (
                     None if fit_range is None else list(fit_range)),
                 "radius": radius, "spring_constants": [c.spring_constant for c in curves],
@@ -1129,7 +1162,8 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
              "deformation_signal": signal, "n_curves": float(len(data))}
     arrays = {"separation": (np.concatenate([d[0] for d in data]), "m"),
               "force": (F_all, "N"), "model_force": (model_f, "N"),
-              "rigid_force": (rigid_f, "N"), "residual": ((model_f - F_all) / S_all, ""),
+              "rigid_force": (rigid_f, "N"), "residual": ((F_all - model_f) / S_all, ""),
+              "sigma": (np.asarray(S_all, float), "N"),
               "curve_index": (np.concatenate([np.full(d[0].size, i)
                                               for i, d in enumerate(data)]), ""),
               "velocity": (np.concatenate([np.full(d[0].size, c.drive_velocity)
@@ -1271,7 +1305,8 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
         ``arrays``: ``t``, ``r`` (|r| used), ``h`` (measured, fitted times),
         ``model_h``, ``rigid_h`` (n_t x n_r, at every position, also where h
         is NaN; the rigid prediction is NaN after its run reached the
-        minimum-gap stop), ``residual`` (weighted, NaN where not fitted),
+        minimum-gap stop), ``residual`` ((data - model)/sigma, NaN where not fitted),
+        ``sigma`` [m] (NaN where not fitted),
         ``model_h0``, ``rigid_h0`` (central gaps), ``model_w0``,
         ``model_r_hmin`` (radius of the minimum gap: > 0 = dimpled),
         ``model_dimpled`` and ``measured_dimpled`` (1/0
@@ -1452,6 +1487,7 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
     settings = {"model": "ehd", "data": "film_profiles", "wall": wall,
                 "poisson_ratio": poisson_ratio, "free": list(free),
                 "bounds": {k: list(v) for k, v in bounds.items()},
+                "start": _start_of(params, transforms, names),
                 "log_space": [n for n in log_space if n in free], "coordinate": coord,
                 "radius": float(radius), "spring_constant": float(spring_constant),
                 "drive": "velocity" if linear else "table",
@@ -1528,11 +1564,13 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
              "model_dimple_onset_time": onset(model_dimpled),
              "measured_dimple_onset_time": onset(measured_dimpled)}
     res_full = np.full(h.shape, np.nan)
-    res_full[mask] = (model_h[mask] - hm) / sm
+    res_full[mask] = (hm - model_h[mask]) / sm
+    sig_full = np.full(h.shape, np.nan)
+    sig_full[mask] = sm
     settings["scene"] = best_res.scene.to_dict()
     arrays = {"t": (t, "s"), "r": (r, "m"), "h": (h, "m"), "model_h": (model_h, "m"),
               "rigid_h": (rigid_show, "m"), "rigid_h0": (rigid_h0, "m"),
-              "residual": (res_full, ""),
+              "residual": (res_full, ""), "sigma": (sig_full, "m"),
               "model_h0": (series_at("h0"), "m"), "model_w0": (series_at("w0"), "m"),
               "model_r_hmin": (model_r_hmin, "m"), "model_dimpled": (model_dimpled, ""),
               "measured_dimpled": (measured_dimpled, "")}

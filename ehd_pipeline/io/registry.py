@@ -22,6 +22,7 @@ __all__ = ["FormatDescription", "FORMAT_MODULES", "formats", "find_format", "loa
 
 #: Modules (relative to ``ehd_pipeline.io``) that each define ``FORMAT``.
 FORMAT_MODULES = (
+    "results",      # before the other .h5 formats: its detect checks the schema attribute
     "bruker",
     "dynamic_csv",
     "text",

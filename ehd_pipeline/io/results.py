@@ -67,15 +67,54 @@ dimensionless quantities and integer codes).
     and ``statistics`` (JSON object of scalar figures such as ``chisqr``,
     ``redchi``, ``nfev``).
 
-    ``parameters/<pname>``: one float64 scalar dataset per fitted or derived
-    parameter (the value) with attributes ``unit`` and ``stderr`` (one
-    standard error in the unit of the value; NaN when not estimated).
+    ``parameters/<pname>``: one float64 scalar dataset per fitted, fixed or
+    derived parameter (the value) with attributes ``unit``, ``stderr`` (one
+    standard error in the unit of the value; NaN when not estimated, always
+    for a fixed parameter), ``role`` (``"fitted"``: free in the fit,
+    ``"fixed"``: held at its value, ``"derived"``: an estimate that was no
+    fit parameter, e.g. a contact point), ``vary`` (bool; fitted and fixed
+    parameters only), ``min`` and ``max`` (bounds of a free parameter in its
+    unit, ``-inf``/``inf`` when open; NaN when not applicable) and ``init``
+    (the start value of the fit; the value itself for a fixed parameter; NaN
+    for derived values). Files written before these attributes existed read
+    as ``role = "derived"``.
 
     ``correlations`` (optional): float64 (n x n) correlation matrix with the
     attribute ``parameters`` (JSON array: the names of its rows/columns).
 
     ``arrays/<aname>``: named numeric arrays (model curves, components,
-    residuals, solver time series and fields), each with a ``unit``.
+    residuals, solver time series and fields), each with a ``unit`` and any
+    further attributes of its :class:`NamedArray`.
+
+    Residuals: one convention everywhere (reports included). A fit's
+    ``residual`` array is ``(data - model) / sigma`` (dimensionless) with the
+    attributes ``definition`` (that formula), ``sign`` (``"data - model"``),
+    ``sigma`` (the name of the array holding sigma: ``"sigma"``, same shape,
+    in the data's unit ``sigma_unit``), ``data`` and ``model`` (the names of the
+    data and model arrays of the record) and ``sigma_source``; see
+    :func:`residual_arrays`.
+
+    Settings of a fit record (JSON, SI units): ``model``, ``fit_range``
+    (``[min, max]`` separation window that was applied [m], ``null`` for an
+    open end) and ``fitted_separation`` (``[min, max]`` of the separations of
+    the points actually fitted [m]), among the fit's own keys.
+
+Reading into pandas
+-------------------
+:func:`read_tables` (``ehd_pipeline.read_results``) returns the content as
+:class:`pandas.DataFrame` objects (:class:`ResultsTables`), and
+``ehd_pipeline.load(results.h5)`` returns the stored measurements like any
+instrument file. With h5py alone::
+
+    import h5py, json
+    with h5py.File("run.h5") as f:
+        for name, ds in f["analysis/fit-ehd/parameters"].items():
+            a = ds.attrs
+            print(name, ds[()], "+/-", a["stderr"], a["unit"], a["role"],
+                  a["min"], a["max"], a["init"])
+        res = f["analysis/fit-ehd/arrays/residual"]
+        print(res.attrs["definition"], f["analysis/fit-ehd/arrays/sigma"][:5])
+        settings = json.loads(f["analysis/fit-ehd"].attrs["settings"])
 
 Differences from afmformats' HDF5 export
 ----------------------------------------
@@ -124,17 +163,25 @@ import numpy as np
 from .._atomic import atomic_path
 from ..data import COLUMNS, METADATA, DynamicResponse, FilmProfiles, ForceCurve
 from ..errors import EhdError, FormatError, ResultsFileError
+from .registry import FormatDescription
 
 __all__ = [
     "SCHEMA_NAME",
     "SCHEMA_VERSION",
     "SCHEMA",
+    "ROLES",
+    "RESIDUAL_SIGN",
+    "RESIDUAL_DEFINITION",
     "Parameter",
     "NamedArray",
     "AnalysisRecord",
     "ResultsFile",
     "write_results",
     "read_results",
+    "read_tables",
+    "ResultsTables",
+    "residual_arrays",
+    "residual_attributes",
     "is_results_file",
     "canonical_json",
     "json_sha256",
@@ -217,9 +264,18 @@ def _check_name(name, what: str) -> str:
 
 
 # -- analysis records ------------------------------------------------------
-@dataclass(frozen=True)
+#: Where a parameter comes from: fitted (free), held fixed in the fit, or derived (an
+#: estimate that was not a fit parameter, e.g. a contact point).
+ROLES = ("fitted", "fixed", "derived")
+
+
+def _opt_float(x) -> float:
+    return math.nan if x is None else float(x)
+
+
+@dataclass(frozen=True, eq=False)
 class Parameter:
-    """A fitted or derived value with its standard error.
+    """A fitted, fixed or derived value with its standard error, bounds and start.
 
     Parameters
     ----------
@@ -229,11 +285,24 @@ class Parameter:
         One standard error, in ``unit``; None when not estimated.
     unit : str
         SI unit (``""`` for dimensionless).
+    vary : bool or None
+        True: a free parameter of the fit; False: held fixed at ``value``;
+        None: not a fit parameter (a derived estimate).
+    min, max : float
+        The bounds of a free parameter in ``unit`` (``-inf``/``inf`` when
+        open); NaN when not known or not applicable (fixed, derived).
+    init : float
+        The start value of the fit in ``unit`` (for a fixed parameter its
+        value); NaN when not known or not applicable.
     """
 
     value: float
     stderr: float | None = None
     unit: str = ""
+    vary: bool | None = None
+    min: float = math.nan
+    max: float = math.nan
+    init: float = math.nan
 
     def __post_init__(self):
         object.__setattr__(self, "value", float(self.value))
@@ -244,14 +313,56 @@ class Parameter:
                 err = None
         object.__setattr__(self, "stderr", err)
         object.__setattr__(self, "unit", str(self.unit))
+        if self.vary is not None:
+            object.__setattr__(self, "vary", bool(self.vary))
+        for k in ("min", "max", "init"):
+            object.__setattr__(self, k, _opt_float(getattr(self, k)))
+        if self.vary is None and not all(math.isnan(getattr(self, k))
+                                         for k in ("min", "max", "init")):
+            raise ValueError("bounds and start values belong to fit parameters: give vary=True "
+                             "or vary=False with them")
+
+    _FIELDS = ("value", "stderr", "unit", "vary", "min", "max", "init")
+
+    def __eq__(self, other):
+        if not isinstance(other, Parameter):
+            return NotImplemented
+        return all(a == b or (isinstance(a, float) and isinstance(b, float) and a != a
+                              and b != b)
+                   for a, b in ((getattr(self, k), getattr(other, k)) for k in self._FIELDS))
+
+    def __hash__(self):
+        return hash((self.value, self.unit, self.vary))
+
+    @property
+    def role(self) -> str:
+        """``"fitted"``, ``"fixed"`` or ``"derived"`` (see :data:`ROLES`)."""
+        return "derived" if self.vary is None else ("fitted" if self.vary else "fixed")
+
+
+def _attr_value(key, v):
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v)
+    if isinstance(v, str):
+        return v
+    raise ValueError(f"array attribute {key!r} must be a string or a number, got {v!r}")
 
 
 @dataclass(frozen=True, eq=False)
 class NamedArray:
-    """A numeric array with its unit; the array is a read-only copy."""
+    """A numeric array with its unit; the array is a read-only copy.
+
+    ``attributes`` (str -> str, int, float or bool) are stored as attributes
+    of the dataset, e.g. a residual's ``definition`` (see :func:`residual_arrays`).
+    """
 
     values: np.ndarray
     unit: str = ""
+    attributes: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
         arr = np.array(self.values, copy=True)
@@ -260,6 +371,63 @@ class NamedArray:
         arr.setflags(write=False)
         object.__setattr__(self, "values", arr)
         object.__setattr__(self, "unit", str(self.unit))
+        attrs = {}
+        for k, v in dict(self.attributes).items():
+            if not isinstance(k, str) or k in ("unit", "label"):
+                raise ValueError(f"array attribute name {k!r} is reserved or not a string")
+            attrs[k] = _attr_value(k, v)
+        object.__setattr__(self, "attributes", MappingProxyType(attrs))
+
+
+#: The one sign convention of residuals in results files and reports.
+RESIDUAL_SIGN = "data - model"
+#: The definition stored with every ``residual`` array (attribute ``definition``).
+RESIDUAL_DEFINITION = "(data - model) / sigma"
+
+
+def residual_arrays(data, model, sigma, unit: str, *, data_name: str, model_name: str,
+                    sigma_source: str = "") -> dict:
+    """The ``residual`` and ``sigma`` arrays of a fit, in the results file's one convention.
+
+    Parameters
+    ----------
+    data, model : array_like
+        The fitted data and the model at the same points, in ``unit``.
+    sigma : float or array_like
+        The standard deviation of each point used to weight the fit, in ``unit``
+        (broadcast to the shape of ``data``).
+    unit : str
+        Unit of ``data``, ``model`` and ``sigma`` (e.g. ``"N"``, ``"m"``).
+    data_name, model_name : str
+        The names of the arrays holding ``data`` and ``model`` in the same record.
+    sigma_source : str
+        Where sigma comes from (e.g. ``"baseline noise"``, ``"h_err"``).
+
+    Returns
+    -------
+    dict
+        ``{"residual": NamedArray((data - model) / sigma, ""), "sigma":
+        NamedArray(sigma, unit)}``; the residual carries the attributes
+        ``definition`` (:data:`RESIDUAL_DEFINITION`), ``sign``
+        (:data:`RESIDUAL_SIGN`), ``sigma`` (``"sigma"``: the array name),
+        ``sigma_unit``, ``data``, ``model`` and ``sigma_source``. NaN data
+        give NaN residuals.
+    """
+    data = np.asarray(data, dtype=float)
+    sig = np.broadcast_to(np.asarray(sigma, dtype=float), data.shape).copy()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = (data - np.asarray(model, dtype=float)) / sig
+    attrs = residual_attributes(unit, data_name=data_name, model_name=model_name,
+                                sigma_source=sigma_source)
+    return {"residual": NamedArray(r, "", attrs), "sigma": NamedArray(sig, unit)}
+
+
+def residual_attributes(unit: str, *, data_name: str, model_name: str,
+                        sigma_source: str = "") -> dict:
+    """The attributes of a ``residual`` array (see :func:`residual_arrays`)."""
+    return {"definition": RESIDUAL_DEFINITION, "sign": RESIDUAL_SIGN, "sigma": "sigma",
+            "sigma_unit": unit, "data": data_name, "model": model_name,
+            "sigma_source": sigma_source}
 
 
 def _as_parameter(name, p) -> Parameter:
@@ -270,7 +438,7 @@ def _as_parameter(name, p) -> Parameter:
     if isinstance(p, (tuple, list)) and len(p) == 3:
         return Parameter(*p)
     raise TypeError(f"parameter {name!r}: expected Parameter, (value, stderr, unit) or a "
-                    f"dict with value/stderr/unit, got {p!r}")
+                    f"dict with value/stderr/unit[/vary/min/max/init], got {p!r}")
 
 
 def _as_array(name, a) -> NamedArray:
@@ -492,12 +660,19 @@ def _write_analyses(h5, analyses):
             ds = pg.create_dataset(name, data=np.float64(p.value))
             ds.attrs["unit"] = p.unit
             ds.attrs["stderr"] = np.float64(np.nan if p.stderr is None else p.stderr)
+            ds.attrs["role"] = p.role
+            if p.vary is not None:
+                ds.attrs["vary"] = np.bool_(p.vary)
+            for key in ("min", "max", "init"):
+                ds.attrs[key] = np.float64(getattr(p, key))
         if rec.correlations is not None:
             ds = _dataset(g, "correlations", rec.correlations, "")
             ds.attrs["parameters"] = canonical_json(list(rec.correlated))
         ag = g.create_group("arrays", track_order=True)
         for name, a in rec.arrays.items():
-            _dataset(ag, name, a.values, a.unit)
+            ds = _dataset(ag, name, a.values, a.unit)
+            for key, value in a.attributes.items():
+                ds.attrs[key] = value
 
 
 def _package_version() -> str:
@@ -708,11 +883,25 @@ def _read_analysis(group, path, n_measurements) -> AnalysisRecord:
         unit = _attr_str(ds, "unit", path, ds.name)
         if "stderr" not in ds.attrs:
             raise ResultsFileError(f"{ds.name}: missing attribute 'stderr'", path)
-        params[name] = Parameter(float(ds[()]), float(ds.attrs["stderr"]), unit)
+        role = _py(ds.attrs.get("role", "derived"))
+        if role not in ROLES:
+            raise ResultsFileError(f"{ds.name}: attribute 'role' is {role!r}; expected one of "
+                                   f"{', '.join(ROLES)}", path)
+        vary = None if role == "derived" else role == "fitted"
+        if "vary" in ds.attrs and vary is not None and bool(ds.attrs["vary"]) != vary:
+            raise ResultsFileError(f"{ds.name}: attributes 'vary' and 'role' disagree", path)
+        bounds = {k: float(ds.attrs.get(k, np.nan)) for k in ("min", "max", "init")}
+        try:
+            params[name] = Parameter(float(ds[()]), float(ds.attrs["stderr"]), unit, vary,
+                                     **bounds)
+        except ValueError as exc:
+            raise ResultsFileError(f"{ds.name}: {exc}", path) from None
     arrays = {}
     for name in group["arrays"]:
         values, unit = _read_dataset(group["arrays"], name, path)
-        arrays[name] = NamedArray(values, unit)
+        ds = group["arrays"][name]
+        attrs = {k: _py(v) for k, v in ds.attrs.items() if k not in ("unit", "label")}
+        arrays[name] = NamedArray(values, unit, attrs)
     corr = correlated = None
     if "correlations" in group:
         corr, _ = _read_dataset(group, "correlations", path)
@@ -806,3 +995,149 @@ def read_results(path) -> ResultsFile:
         created=attrs["created"], configuration=MappingProxyType(config),
         configuration_sha256=attrs["configuration_sha256"], measurements=measurements,
         analyses=MappingProxyType(analyses), attributes=MappingProxyType(all_attrs))
+
+
+# -- pandas tables ---------------------------------------------------------
+def _col(name: str, unit: str) -> str:
+    """A table column name: ``"name [unit]"`` (``"name"`` when dimensionless)."""
+    return f"{name} [{unit}]" if unit else name
+
+
+@dataclass(frozen=True, eq=False)
+class ResultsTables:
+    """A results file as pandas DataFrames (see :func:`read_tables`).
+
+    Column names carry their unit as ``"name [unit]"`` (the convention of
+    every table the package writes); dimensionless columns have none.
+
+    Attributes
+    ----------
+    analyses : pandas.DataFrame
+        One row per analysis: ``analysis``, ``status``, ``message``, ``model``,
+        ``measurements`` (the ``/raw`` indices, space-separated), ``fit_range_min [m]``,
+        ``fit_range_max [m]`` (the separation window applied; NaN when open),
+        and one column per statistic (``chisqr``, ``redchi``, ``ndata``, ...).
+    parameters : pandas.DataFrame
+        One row per parameter of every analysis: ``analysis``, ``parameter``,
+        ``value``, ``stderr``, ``unit``, ``role`` (fitted/fixed/derived),
+        ``vary`` (True/False/None), ``min``, ``max``, ``init`` (in ``unit``).
+    measurements : pandas.DataFrame
+        One row per raw measurement: ``index``, ``kind`` and its metadata
+        (``spring_constant [N/m]``, ``path``, ``sha256``, ...).
+    arrays : dict of str to pandas.DataFrame
+        Per analysis, its 1-D arrays of the most common length (the point-wise
+        data, model, residual, sigma...) as columns.
+    curves : dict of int to pandas.DataFrame
+        The raw force curves (index into ``measurements``), one column per
+        stored or derived column (``height_piezo [m]``, ``force [N]``, ...).
+    file : ResultsFile
+        Everything else (film profiles, fields, correlations, settings).
+    """
+
+    analyses: Any
+    parameters: Any
+    measurements: Any
+    arrays: Mapping[str, Any]
+    curves: Mapping[int, Any]
+    file: ResultsFile
+
+
+def _analysis_row(name, rec) -> dict:
+    settings = dict(rec.settings)
+    fr = settings.get("fit_range") or [None, None]
+    row = {"analysis": name, "status": rec.status, "message": rec.message,
+           "model": settings.get("model", ""),
+           "measurements": " ".join(str(i) for i in rec.measurements),
+           "fit_range_min [m]": _opt_float(fr[0] if len(fr) > 0 else None),
+           "fit_range_max [m]": _opt_float(fr[1] if len(fr) > 1 else None)}
+    row.update(dict(rec.statistics))
+    return row
+
+
+def _arrays_frame(rec):
+    import pandas as pd
+
+    flat = {k: a for k, a in rec.arrays.items() if a.values.ndim == 1}
+    if not flat:
+        return pd.DataFrame()
+    sizes = [a.values.size for a in flat.values()]
+    n = max(set(sizes), key=lambda s: (sizes.count(s), s))
+    return pd.DataFrame({_col(k, a.unit): a.values for k, a in flat.items()
+                         if a.values.size == n})
+
+
+def read_tables(path) -> ResultsTables:
+    """Read a results file into pandas DataFrames (exported as ``ehd_pipeline.read_results``).
+
+    Parameters
+    ----------
+    path : str or Path
+        A results file (schema ``ehd-results/1``).
+
+    Returns
+    -------
+    ResultsTables
+        ``analyses``, ``parameters``, ``measurements`` (DataFrames), ``arrays``
+        and ``curves`` (dicts of DataFrames) and ``file`` (the
+        :class:`ResultsFile`).
+
+    Raises
+    ------
+    ResultsFileError
+        As :func:`read_results`.
+
+    Examples
+    --------
+    >>> import ehd_pipeline
+    >>> t = ehd_pipeline.read_results("results/afm_soft_pdms/runs/speeds.h5")  # doctest: +SKIP
+    >>> t.parameters.query("role == 'fitted'")[["analysis", "parameter", "value",
+    ...                                          "stderr", "unit"]]        # doctest: +SKIP
+    """
+    import pandas as pd
+
+    res = read_results(path)
+    prows, arows = [], []
+    for name, rec in res.analyses.items():
+        arows.append(_analysis_row(name, rec))
+        for pname, p in rec.parameters.items():
+            prows.append({"analysis": name, "parameter": pname, "value": p.value,
+                          "stderr": _opt_float(p.stderr), "unit": p.unit, "role": p.role,
+                          "vary": p.vary, "min": p.min, "max": p.max, "init": p.init})
+    pcols = ["analysis", "parameter", "value", "stderr", "unit", "role", "vary", "min", "max",
+             "init"]
+    mrows, curves = [], {}
+    for i, m in enumerate(res.measurements):
+        row = {"index": i, "kind": _KIND_CURVE if isinstance(m, ForceCurve) else _KIND_PROFILES}
+        for key, value in m.metadata.items():
+            if key == "extra":
+                continue
+            row[_col(key, METADATA[key].unit if key in METADATA else "")] = value
+        mrows.append(row)
+        if isinstance(m, ForceCurve):
+            cols = {}
+            for cname in COLUMNS:
+                try:
+                    values = getattr(m, cname)
+                except (EhdError, AttributeError):
+                    values = None
+                if values is not None:
+                    cols[_col(cname, COLUMNS[cname].unit)] = np.asarray(values)
+            curves[i] = pd.DataFrame(cols)
+    return ResultsTables(
+        analyses=pd.DataFrame(arows, columns=None if arows else ["analysis"]),
+        parameters=pd.DataFrame(prows, columns=pcols),
+        measurements=pd.DataFrame(mrows, columns=None if mrows else ["index", "kind"]),
+        arrays=MappingProxyType({n: _arrays_frame(r) for n, r in res.analyses.items()}),
+        curves=MappingProxyType(curves), file=res)
+
+
+def _load_measurements(path, **overrides) -> list:
+    """The registry's loader: the measurements stored in a results file."""
+    items = list(read_results(path).measurements)
+    return [m.with_metadata(**overrides) for m in items] if overrides else items
+
+
+#: The registry's entry: ``ehd_pipeline.load(results.h5)`` returns the stored measurements.
+FORMAT = FormatDescription(
+    name="ehd-results", label="ehd_pipeline results file (HDF5, schema ehd-results/1)",
+    suffixes=(".h5", ".hdf5"), detect=is_results_file, loader=_load_measurements)

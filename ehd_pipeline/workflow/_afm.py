@@ -49,7 +49,7 @@ import dataclasses
 import numpy as np
 
 from ..errors import ConfigError, EhdError
-from ..io.results import AnalysisRecord
+from ..io.results import AnalysisRecord, Parameter, residual_arrays
 
 #: The default model of AFM runs: every term the default preprocessing leaves in the force
 #: (the baseline stage keeps the cantilever drag offset, so the model has a drag term).
@@ -472,7 +472,15 @@ def _force_fit(exp, run, model_name, prepared, log):
         cat["segment"].append(np.full(n, 0 if cc.segment == "approach" else 1))
         cat["sigma"].append(np.full(n, cc.sigma))
     units = {"separation": "m", "velocity": "m/s", "curve_index": "", "segment": ""}
-    arrays = {k: (np.concatenate(v), units.get(k, "N")) for k, v in cat.items() if v}
+    arrays = {k: (np.concatenate(v), units.get(k, "N")) for k, v in cat.items()
+              if v and k != "residual"}
+    if cat["force"]:   # data - model in N over sigma in N: the results file's one convention
+        arrays.update(residual_arrays(arrays["force"][0], arrays["model_force"][0],
+                                      arrays["sigma"][0], "N", data_name="force",
+                                      model_name="model_force",
+                                      sigma_source="white deflection noise of the baseline"))
+        settings["fitted_separation"] = [float(np.min(arrays["separation"][0])),
+                                         float(np.max(arrays["separation"][0]))]
     cons = result.conservative
     if by_kind.get("conservative") and cons is not None and np.size(cons.force):
         arrays["fs_separation"] = (cons.separation, "m")
@@ -494,10 +502,11 @@ def _force_fit(exp, run, model_name, prepared, log):
     # per-curve parameters are named name__<position in the fitted list>: rename them to
     # the measurement index of the results file
     params = {}
+    lm = getattr(report.lmfit_result, "params", None) or {}
     for n, p in report.params.items():
         base, sep, idx = n.partition(dc.SEP)
         key = f"{base}{sep}{order[int(idx)]}" if sep else n
-        params[key] = (p.value, p.stderr, p.unit)
+        params[key] = _parameter(p, lm.get(n), md.scale_of(n))
     corr_names = []
     for n in report.free:
         base, sep, idx = n.partition(dc.SEP)
@@ -515,6 +524,19 @@ def _force_fit(exp, run, model_name, prepared, log):
         stages=list(curves[0].stages and [{"stage": s.name, "options": dict(s.options)}
                                           for s in curves[0].stages]),
         statistics=stats, status=status, message=message, measurements=used)
+
+
+def _parameter(est, lm_param, scale) -> Parameter:
+    """A results-file Parameter from a fit's estimate and its lmfit Parameter (bounds and
+    start value, scaled to SI by ``scale``); without the lmfit Parameter the bounds and
+    start are unknown (NaN)."""
+    bounds = {}
+    if lm_param is not None:
+        init = lm_param.init_value if est.vary else lm_param.value
+        bounds = {"init": None if init is None else init * scale}
+        if est.vary:
+            bounds.update(min=lm_param.min * scale, max=lm_param.max * scale)
+    return Parameter(est.value, est.stderr, est.unit, vary=bool(est.vary), **bounds)
 
 
 def analyse(exp, run, curves, log) -> list[AnalysisRecord]:
@@ -645,8 +667,21 @@ def _ehd_fit(exp, run, model_name, prepared, log) -> list[AnalysisRecord]:
             f"evaluations: {res.status}")
         rec = res.to_record(name, stages=[{"stage": s.name, "options": dict(s.options)}
                                           for s in prep.stages], measurements=(i,))
-        records.append(rec)
+        records.append(_with_fit_range(rec, fit_range, [data.separation]))
     return records
+
+
+def _with_fit_range(rec, fit_range, separations) -> AnalysisRecord:
+    """``rec`` with the separation window that was applied before the fit
+    (``settings["fit_range"]`` [m], None for an open end) and the range of the fitted
+    points (``settings["fitted_separation"]`` [m])."""
+    lo, hi = (float(x) if x is not None and np.isfinite(x) else None for x in fit_range)
+    settings = dict(rec.settings)
+    settings["fit_range"] = [lo, hi]
+    sep = np.concatenate([np.ravel(s) for s in separations]) if separations else np.array([])
+    if sep.size:
+        settings["fitted_separation"] = [float(np.min(sep)), float(np.max(sep))]
+    return dataclasses.replace(rec, settings=settings)
 
 
 def _ehd_global(exp, model_name, prepared, used, fit_range, wall, wall_model, values, free,
@@ -677,7 +712,7 @@ def _ehd_global(exp, model_name, prepared, used, fit_range, wall, wall_model, va
         base, sep, j = k.partition("__")
         return f"{base}__{used[int(j)]}" if sep else k
 
-    params = {renamed(k): (v.value, v.stderr, v.unit) for k, v in rec.parameters.items()}
+    params = {renamed(k): v for k, v in rec.parameters.items()}
     corr_names = None if rec.correlated is None else tuple(map(renamed, rec.correlated))
     rec = dataclasses.replace(rec, parameters=params, correlated=corr_names)
     # curve_index as measurement index of the results file; the common frame's reference
@@ -693,7 +728,8 @@ def _ehd_global(exp, model_name, prepared, used, fit_range, wall, wall_model, va
     settings = dict(rec.settings)
     settings["separation_reference"] = ref
     settings["separation_reference_curve"] = used[0]
-    return dataclasses.replace(rec, arrays=arrays, settings=settings)
+    rec = dataclasses.replace(rec, arrays=arrays, settings=settings)
+    return _with_fit_range(rec, fit_range, [d.separation for d in data])
 
 
 def _ehd_contacts(exp, records, fits, prepared, log) -> list[AnalysisRecord]:

@@ -361,3 +361,69 @@ def test_extra_metadata_that_json_cannot_hold_is_kept_as_text(tmp_path):
     assert back.metadata["extra"]["nested"] == {"1": 5, "arr": [0, 1, 2]}
     assert back.metadata["extra"]["('t', 1)"] == "odd-value"
     assert len(back.metadata["extra"]["big"]) == 200_000
+
+
+def test_parameter_roles_bounds_and_start_round_trip(tmp_path):
+    rec = AnalysisRecord("fit-x", parameters={
+        "E": Parameter(1.0e6, 2e4, "Pa", vary=True, min=1e3, max=np.inf, init=3e6),
+        "eta": Parameter(0.01, None, "Pa s", vary=False, init=0.01),
+        "contact": Parameter(2.5e-6, 1e-9, "m")})
+    path = write_results(tmp_path / "p.h5", analyses=[rec])
+    back = read_results(path).analyses["fit-x"].parameters
+    assert back["E"] == rec.parameters["E"] and back["E"].role == "fitted"
+    assert back["E"].max == np.inf and back["E"].init == 3e6
+    assert back["eta"].role == "fixed" and back["eta"].vary is False
+    assert np.isnan(back["eta"].min) and back["eta"].init == 0.01
+    assert back["contact"].role == "derived" and back["contact"].vary is None
+    with h5py.File(path) as h5:   # what an h5py user sees
+        a = h5["analysis/fit-x/parameters/E"].attrs
+        assert (a["unit"], a["role"], bool(a["vary"]), a["min"], a["init"]) == \
+            ("Pa", "fitted", True, 1e3, 3e6)
+        assert "vary" not in h5["analysis/fit-x/parameters/contact"].attrs
+    with pytest.raises(ValueError, match="vary"):
+        Parameter(1.0, None, "m", min=0.0)   # bounds without saying fitted or fixed
+
+
+def test_residual_convention_is_stored_with_the_array(tmp_path):
+    data, model = np.array([1.0, 2.0, 4.0]), np.array([1.5, 2.0, 3.0])
+    arrays = results.residual_arrays(data, model, 0.5, "N", data_name="force",
+                                     model_name="model_force", sigma_source="test")
+    np.testing.assert_array_equal(arrays["residual"].values, [-1.0, 0.0, 2.0])  # data - model
+    rec = AnalysisRecord("fit-r", arrays={"force": (data, "N"), "model_force": (model, "N"),
+                                          **arrays})
+    path = write_results(tmp_path / "r.h5", analyses=[rec])
+    back = read_results(path).analyses["fit-r"].arrays
+    assert back["residual"].attributes["definition"] == "(data - model) / sigma"
+    assert back["residual"].attributes["sign"] == "data - model"
+    assert back["residual"].attributes["sigma"] == "sigma" and back["sigma"].unit == "N"
+    np.testing.assert_array_equal(back["sigma"].values, [0.5, 0.5, 0.5])
+    with h5py.File(path) as h5:
+        assert h5["analysis/fit-r/arrays/residual"].attrs["model"] == "model_force"
+
+
+def test_read_results_gives_dataframes_and_load_gives_the_measurements(tmp_path):
+    pd = pytest.importorskip("pandas")
+    rec = AnalysisRecord(
+        "fit-x", parameters={"E": Parameter(1.0e6, 2e4, "Pa", vary=True, min=0, max=1e9,
+                                            init=3e6)},
+        arrays={"separation": (np.linspace(0, 1e-7, 5), "m"), "force": (np.ones(5), "N"),
+                "field": (np.zeros((2, 2)), "Pa")},
+        settings={"model": "ehd", "fit_range": [1e-9, None]}, statistics={"chisqr": 4.0},
+        measurements=[0])
+    path = write_results(tmp_path / "t.h5", measurements=[_curve(0)], analyses=[rec])
+    t = ehd_pipeline.read_results(path)
+    assert isinstance(t.parameters, pd.DataFrame)
+    row = t.parameters.iloc[0]
+    assert (row["analysis"], row["parameter"], row["value"], row["unit"], row["role"],
+            row["init"]) == ("fit-x", "E", 1.0e6, "Pa", "fitted", 3e6)
+    a = t.analyses.set_index("analysis").loc["fit-x"]
+    assert a["fit_range_min [m]"] == 1e-9 and np.isnan(a["fit_range_max [m]"])
+    assert a["chisqr"] == 4.0
+    assert list(t.arrays["fit-x"].columns) == ["separation [m]", "force [N]"]
+    assert t.measurements.loc[0, "spring_constant [N/m]"] == 0.0434937
+    np.testing.assert_array_equal(t.curves[0]["height_piezo [m]"], _curve(0).height_piezo)
+    assert "force [N]" in t.curves[0]
+    loaded = ehd_pipeline.load(path)
+    assert len(loaded) == 1 and isinstance(loaded[0], ForceCurve)
+    np.testing.assert_array_equal(loaded[0].deflection, _curve(0).deflection)
+    assert ehd_pipeline.load(path, spring_constant=0.1)[0].metadata["spring_constant"] == 0.1
