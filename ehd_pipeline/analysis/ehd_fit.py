@@ -197,6 +197,13 @@ def parameter_spec(name: str) -> ParameterSpec:
     raise FitError(f"unknown EHD parameter {name!r}; known: {', '.join(EHD_PARAMETER_NAMES)}")
 
 
+#: What the ``sigma`` setting of a fit means (the residual's ``sigma_source``).
+_SIGMA_SOURCES = {"given": "the noise given with the data",
+                  "nominal": "a nominal value (no noise given: the standard errors are scaled "
+                             "by the reduced chi-square)",
+                  "h_err": "the FECO thickness errors h_err"}
+
+
 # ----------------------------------------------------------------------------- result
 @dataclass(frozen=True, eq=False)
 class EhdFitResult:
@@ -274,20 +281,24 @@ class EhdFitResult:
 
         bounds = dict(self.settings.get("bounds") or {})
         start = dict(self.settings.get("start") or {})
+        terms = dict(getattr(self.fit, "uncertainty_terms", None) or {})
         params = {}
         for n, p in self.fit.params.items():
             lo, hi = bounds.get(n, (None, None)) if p.vary else (None, None)
             params[n] = Parameter(p.value, p.stderr, p.unit, vary=bool(p.vary),
                                   min=-np.inf if p.vary and lo is None else lo,
                                   max=np.inf if p.vary and hi is None else hi,
-                                  init=start.get(n, p.value if not p.vary else None))
+                                  init=start.get(n, p.value if not p.vary else None),
+                                  uncertainty_terms={t: v[n] for t, v in terms.items()
+                                                     if n in v})
         arrays = dict(self.arrays)
         if "residual" in arrays and "sigma" in arrays:
             data, unit = ("h", "m") if self.kind == "film_profiles" else ("force", "N")
             model = "model_h" if self.kind == "film_profiles" else "model_force"
             arrays["residual"] = NamedArray(arrays["residual"][0], "", residual_attributes(
                 unit, data_name=data, model_name=model,
-                sigma_source=str(self.settings.get("sigma", ""))))
+                sigma_source=_SIGMA_SOURCES.get(str(self.settings.get("sigma", "")),
+                                                str(self.settings.get("sigma", "")))))
         corr = np.asarray(self.fit.correlations, float)
         stats = dict(self.statistics)
         stats.update({k: float(v) for k, v in self.counters.items()})

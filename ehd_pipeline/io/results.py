@@ -70,7 +70,10 @@ dimensionless quantities and integer codes).
     ``parameters/<pname>``: one float64 scalar dataset per fitted, fixed or
     derived parameter (the value) with attributes ``unit``, ``stderr`` (one
     standard error in the unit of the value; NaN when not estimated, always
-    for a fixed parameter), ``role`` (``"fitted"``: free in the fit,
+    for a fixed parameter; the statistical error only), optionally
+    ``uncertainty_terms`` (JSON object: further one-sigma contributions in the
+    unit of the value, e.g. ``{"discretisation": ...}``, the EHD solver's own
+    error), ``role`` (``"fitted"``: free in the fit,
     ``"fixed"``: held at its value, ``"derived"``: an estimate that was no
     fit parameter, e.g. a contact point), ``vary`` (bool; fitted and fixed
     parameters only), ``min`` and ``max`` (bounds of a free parameter in its
@@ -294,6 +297,10 @@ class Parameter:
     init : float
         The start value of the fit in ``unit`` (for a fixed parameter its
         value); NaN when not known or not applicable.
+    uncertainty_terms : mapping of str to float
+        Further one-sigma uncertainty contributions in ``unit`` besides the
+        statistical ``stderr``, by name, e.g. ``{"discretisation": 1.2e3}``
+        (the solver's discretisation error of an EHD fit); shown separately.
     """
 
     value: float
@@ -303,6 +310,7 @@ class Parameter:
     min: float = math.nan
     max: float = math.nan
     init: float = math.nan
+    uncertainty_terms: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self):
         object.__setattr__(self, "value", float(self.value))
@@ -317,6 +325,9 @@ class Parameter:
             object.__setattr__(self, "vary", bool(self.vary))
         for k in ("min", "max", "init"):
             object.__setattr__(self, k, _opt_float(getattr(self, k)))
+        terms = {str(k): float(v) for k, v in dict(self.uncertainty_terms or {}).items()
+                 if v is not None}
+        object.__setattr__(self, "uncertainty_terms", MappingProxyType(terms))
         if self.vary is None and not all(math.isnan(getattr(self, k))
                                          for k in ("min", "max", "init")):
             raise ValueError("bounds and start values belong to fit parameters: give vary=True "
@@ -327,12 +338,19 @@ class Parameter:
     def __eq__(self, other):
         if not isinstance(other, Parameter):
             return NotImplemented
-        return all(a == b or (isinstance(a, float) and isinstance(b, float) and a != a
+        return dict(self.uncertainty_terms) == dict(other.uncertainty_terms) and all(a == b or (isinstance(a, float) and isinstance(b, float) and a != a
                               and b != b)
                    for a, b in ((getattr(self, k), getattr(other, k)) for k in self._FIELDS))
 
     def __hash__(self):
         return hash((self.value, self.unit, self.vary))
+
+    @property
+    def total_stderr(self) -> float | None:
+        """``stderr`` and the ``uncertainty_terms`` added in quadrature (None without stderr)."""
+        if self.stderr is None:
+            return None
+        return math.sqrt(self.stderr ** 2 + sum(v * v for v in self.uncertainty_terms.values()))
 
     @property
     def role(self) -> str:
@@ -665,6 +683,8 @@ def _write_analyses(h5, analyses):
                 ds.attrs["vary"] = np.bool_(p.vary)
             for key in ("min", "max", "init"):
                 ds.attrs[key] = np.float64(getattr(p, key))
+            if p.uncertainty_terms:
+                ds.attrs["uncertainty_terms"] = canonical_json(dict(p.uncertainty_terms))
         if rec.correlations is not None:
             ds = _dataset(g, "correlations", rec.correlations, "")
             ds.attrs["parameters"] = canonical_json(list(rec.correlated))
@@ -891,6 +911,8 @@ def _read_analysis(group, path, n_measurements) -> AnalysisRecord:
         if "vary" in ds.attrs and vary is not None and bool(ds.attrs["vary"]) != vary:
             raise ResultsFileError(f"{ds.name}: attributes 'vary' and 'role' disagree", path)
         bounds = {k: float(ds.attrs.get(k, np.nan)) for k in ("min", "max", "init")}
+        if "uncertainty_terms" in ds.attrs:
+            bounds["uncertainty_terms"] = _attr_json(ds, "uncertainty_terms", path, ds.name)
         try:
             params[name] = Parameter(float(ds[()]), float(ds.attrs["stderr"]), unit, vary,
                                      **bounds)
@@ -1020,7 +1042,9 @@ class ResultsTables:
     parameters : pandas.DataFrame
         One row per parameter of every analysis: ``analysis``, ``parameter``,
         ``value``, ``stderr``, ``unit``, ``role`` (fitted/fixed/derived),
-        ``vary`` (True/False/None), ``min``, ``max``, ``init`` (in ``unit``).
+        ``vary`` (True/False/None), ``min``, ``max``, ``init`` (in ``unit``) and
+        one ``stderr_<term>`` column per further uncertainty term (e.g.
+        ``stderr_discretisation``: the EHD solver's error), NaN elsewhere.
     measurements : pandas.DataFrame
         One row per raw measurement: ``index``, ``kind`` and its metadata
         (``spring_constant [N/m]``, ``path``, ``sha256``, ...).
@@ -1100,9 +1124,12 @@ def read_tables(path) -> ResultsTables:
     for name, rec in res.analyses.items():
         arows.append(_analysis_row(name, rec))
         for pname, p in rec.parameters.items():
-            prows.append({"analysis": name, "parameter": pname, "value": p.value,
-                          "stderr": _opt_float(p.stderr), "unit": p.unit, "role": p.role,
-                          "vary": p.vary, "min": p.min, "max": p.max, "init": p.init})
+            row = {"analysis": name, "parameter": pname, "value": p.value,
+                   "stderr": _opt_float(p.stderr), "unit": p.unit, "role": p.role,
+                   "vary": p.vary, "min": p.min, "max": p.max, "init": p.init}
+            for term, v in p.uncertainty_terms.items():
+                row[f"stderr_{term}"] = v
+            prows.append(row)
     pcols = ["analysis", "parameter", "value", "stderr", "unit", "role", "vary", "min", "max",
              "init"]
     mrows, curves = [], {}
@@ -1123,6 +1150,7 @@ def read_tables(path) -> ResultsTables:
                 if values is not None:
                     cols[_col(cname, COLUMNS[cname].unit)] = np.asarray(values)
             curves[i] = pd.DataFrame(cols)
+    pcols += sorted({k for r in prows for k in r if k not in pcols})
     return ResultsTables(
         analyses=pd.DataFrame(arows, columns=None if arows else ["analysis"]),
         parameters=pd.DataFrame(prows, columns=pcols),

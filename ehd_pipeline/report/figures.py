@@ -11,6 +11,7 @@ clouds are rasterised inside the (vector) PDF pages: small files, searchable tex
 from __future__ import annotations
 
 import textwrap
+from dataclasses import dataclass
 
 import matplotlib
 
@@ -19,6 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 __all__ = ["PAGE", "overview_lines", "overview_top", "overview_page", "fit_table_layout",
            "parameter_table_page", "curves_figure", "contact_figure",
@@ -42,11 +44,76 @@ def _page(title: str) -> Figure:
     return fig
 
 
+#: SI prefixes a page may use, by unit: the value is shown in the prefixed unit whose
+#: number lies in [1, 1000) where possible (1.4e-2 m -> "14 mm", not "1.4e+04 um").
+_PREFIXES = {"m": (("pm", 1e-12), ("nm", 1e-9), ("um", 1e-6), ("mm", 1e-3), ("m", 1.0)),
+             "Pa": (("Pa", 1.0), ("kPa", 1e3), ("MPa", 1e6), ("GPa", 1e9)),
+             "N": (("fN", 1e-15), ("pN", 1e-12), ("nN", 1e-9), ("uN", 1e-6), ("mN", 1e-3),
+                   ("N", 1.0)),
+             "s": (("us", 1e-6), ("ms", 1e-3), ("s", 1.0)),
+             "V": (("mV", 1e-3), ("V", 1.0)),
+             "m/s": (("nm/s", 1e-9), ("um/s", 1e-6), ("mm/s", 1e-3), ("m/s", 1.0))}
+
+
+def unit_scale(value, unit: str) -> tuple[float, str]:
+    """(factor, prefixed unit) for showing ``value`` [unit]: shown = value / factor.
+
+    Units without a prefix table (``N/m``, ``Pa s``, ``J``...) are returned unchanged
+    (factor 1).
+    """
+    table = _PREFIXES.get(unit)
+    if not table or value is None or not np.isfinite(value) or value == 0:
+        return 1.0, unit
+    a = abs(float(value))
+    best = table[0]
+    for name, f in table:
+        if a >= f * (1 - 1e-12):
+            best = (name, f)
+    return best[1], best[0]
+
+
+def _num(x, digits=4) -> str:
+    """``x`` to ``digits`` significant digits, without an exponent between 1e-3 and 1e6."""
+    if x is None or not np.isfinite(x):
+        return "—" if x is None or np.isnan(x) else ("inf" if x > 0 else "-inf")
+    if x != 0 and 1.0 <= abs(x) < 1e6:
+        return f"{x:.{max(digits, int(np.floor(np.log10(abs(x)))) + 1)}g}"
+    return f"{x:.{digits}g}"
+
+
+def _with_error(value, err) -> str:
+    """``value ± err`` with the value rounded to the error's second significant digit;
+    plain decimals where the numbers are between 1e-3 and 1e6, else exponents."""
+    if err is None or not np.isfinite(err) or err <= 0 or not np.isfinite(value):
+        return f"{_num(value)} ± " + ("—" if err is None or np.isnan(err) else _num(err, 2))
+    dec = int(1 - np.floor(np.log10(err)))
+    big = max(abs(value), err)
+    if 1e-3 <= big < 1e6 and dec <= 6:
+        d = max(dec, 0)
+        return f"{value:.{d}f} ± {err:.{d}f}" if dec >= 0 else \
+            f"{round(value, dec):.0f} ± {round(err, dec):.0f}"
+    return f"{value:.{_digits_for(value, err)}g} ± {err:.2g}"
+
+
+def _digits_for(value, err) -> int:
+    """Significant digits of ``value`` that reach the second digit of ``err``."""
+    if err is None or not np.isfinite(err) or err <= 0 or not np.isfinite(value) or value == 0:
+        return 4
+    return int(np.clip(np.floor(np.log10(abs(value))) - np.floor(np.log10(err)) + 2, 2, 8))
+
+
+def format_quantity(value, unit: str = "", digits: int = 4) -> str:
+    """``value`` in a sensible prefixed unit: ``format_quantity(0.014, "m") == "14 mm"``."""
+    f, u = unit_scale(value, unit)
+    return f"{_num(value / f, digits)} {u}".rstrip()
+
+
 def format_value(value, stderr=None, unit="") -> str:
-    """``value ± stderr unit`` with 4 significant digits (``-`` for no error)."""
-    v = f"{value:.4g}"
-    e = "—" if stderr is None or not np.isfinite(stderr) else f"{stderr:.2g}"
-    return f"{v} ± {e} {unit}".rstrip()
+    """``value ± stderr unit`` in one prefixed unit, the value to the error's 2nd digit
+    (``—`` for no error): ``format_value(9.9968e5, 1.4e3, "Pa") == "999.7 ± 1.4 kPa"``."""
+    f, u = unit_scale(value, unit)
+    err = None if stderr is None or not np.isfinite(stderr) else stderr / f
+    return f"{_with_error(value / f, err)} {u}".rstrip()
 
 
 def _arr(rec, name):
@@ -55,8 +122,36 @@ def _arr(rec, name):
 
 
 # ----------------------------------------------------------------------------- page 1
+_WALL_UNITS = {"youngs_modulus": "Pa", "thickness": "m", "retardation_time": "s"}
+_WALL_LABELS = {"youngs_modulus": "Young's modulus (nominal: the fit's start value)",
+                "thickness": "layer thickness (nominal: the fit's start value)",
+                "retardation_time": "retardation time (nominal: start value)",
+                "poisson_ratio": "Poisson ratio"}
+_WIDTH = 112   # characters of 7.5 pt Courier across the text width (0.06-0.94 of A4)
+
+
+def _wrap(label: str, text: str) -> list[str]:
+    """``label`` (17 columns) then ``text`` wrapped to the page width, continuation lines
+    indented under the text."""
+    return textwrap.wrap(text, _WIDTH, initial_indent=f"{label:<17s}",
+                         subsequent_indent=" " * 17, break_on_hyphens=False) or [label]
+
+
+def _wall_text(wall) -> str:
+    parts = []
+    for k, v in wall.items():
+        label = _WALL_LABELS.get(k, k.replace("_", " "))
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and k in _WALL_UNITS:
+            parts.append(f"{label} {format_quantity(v, _WALL_UNITS[k])}")
+        elif isinstance(v, float):
+            parts.append(f"{label} {v:g}")
+        else:
+            parts.append(f"{label} {v}")
+    return ", ".join(parts)
+
+
 def overview_lines(res) -> list[str]:
-    """The text block of page 1 (see :func:`overview_page`)."""
+    """The text block of page 1 (see :func:`overview_page`), wrapped to the page width."""
     conf = dict(res.configuration)
     lines = [f"experiment       {conf.get('experiment', '?')}",
              f"run              {conf.get('run', '?')}",
@@ -69,8 +164,8 @@ def overview_lines(res) -> list[str]:
         lines.append(f"instrument       {exp.get('instrument', '?')}")
         probe = exp.get("probe", {})
         if "radius" in probe:
-            lines.append(f"probe radius     {probe['radius'] * UM:.4g} um "
-                         f"{probe.get('material', '')}")
+            lines += _wrap("probe radius", f"{format_quantity(probe['radius'], 'm')} "
+                                           f"{probe.get('material', '')}".rstrip())
         fluid = exp.get("fluid", {})
         fl = [f"{fluid.get('name', '')}".strip()]
         if "viscosity" in fluid:
@@ -78,32 +173,39 @@ def overview_lines(res) -> list[str]:
         if "temperature" in fluid:
             fl.append(f"T {fluid['temperature']:.5g} K")
         if "electrolyte_concentration" in fluid:
-            fl.append(f"I {fluid['electrolyte_concentration']:.4g} mol/m^3")
-        lines.append("fluid            " + ", ".join(x for x in fl if x))
+            fl.append(f"ionic strength {fluid['electrolyte_concentration']:.4g} mol/m^3")
+        lines += _wrap("fluid", ", ".join(x for x in fl if x))
         wall = exp.get("wall", {})
         if wall:
-            lines.append("wall             " + ", ".join(f"{k} {v}" for k, v in wall.items()))
+            lines += _wrap("wall", _wall_text(wall))
         if exp.get("metadata"):
-            lines.append("overrides        " + ", ".join(f"{k} = {v:g}" if isinstance(v, float)
-                                                     else f"{k} = {v}"
-                                                     for k, v in exp["metadata"].items()))
+            lines += _wrap("overrides", ", ".join(
+                f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
+                for k, v in exp["metadata"].items()))
     lines += ["", "input files (sha256)"]
     for f in conf.get("inputs", []):
-        lines.append(f"  {f['path']}  [{f.get('format', '?')}, {f.get('n_measurements', '?')} "
-                     f"measurement(s)]")
+        lines += textwrap.wrap(f"{f['path']}  [{f.get('format', '?')}, "
+                               f"{f.get('n_measurements', '?')} measurement(s)]", _WIDTH - 2,
+                               initial_indent="  ", subsequent_indent="      ")
         lines.append(f"      {f['sha256']}")
     lines += ["", "analyses"]
     for name, rec in res.analyses.items():
         lines.append(f"  {name:<28s} {rec.status}")
         if rec.message and rec.status != "success":
-            for part in textwrap.wrap(rec.message, 86):
+            for part in textwrap.wrap(rec.message, _WIDTH - 6):
                 lines.append(f"      {part}")
     return lines
 
 
+_LINE = 7.5 * 1.2 / 72.0 / PAGE[1]   # height of a 7.5 pt text line, as a page fraction
+_ROW = 0.0150                        # height of a table row, as a page fraction
+_TOP = 0.955                         # top of the text below the page title
+_BOTTOM = 0.035                      # nothing is drawn below
+
+
 def overview_top(res) -> float:
     """Where the fit tables of page 1 start (below the text block), as a page fraction."""
-    return 0.955 - _LINE * (len(overview_lines(res)) + 1)
+    return _TOP - _LINE * (len(overview_lines(res)) + 1.5)
 
 
 def overview_page(res, title: str, fits=()) -> Figure:
@@ -111,75 +213,145 @@ def overview_page(res, title: str, fits=()) -> Figure:
     configuration hash, every analysis with its status), then the tables of ``fits``
     (parameters with standard errors and units, fit status)."""
     fig = _page(title)
-    fig.text(0.06, 0.955, "\n".join(overview_lines(res)), family="monospace", fontsize=7.5,
-             va="top")
+    fig.text(0.06, _TOP, "\n".join(overview_lines(res)), family="monospace", fontsize=7.5,
+             va="top", linespacing=1.2)
     if fits:
         _draw_fit_tables(fig, res, fits, overview_top(res))
     return fig
 
 
-def _parameter_rows(rec):
+_COLUMNS = ["parameter", "value ± std. error", "unit", "role", "start value", "bounds"]
+_COL_WIDTHS = [0.27, 0.21, 0.08, 0.08, 0.12, 0.24]
+
+
+def _has_terms(rec) -> list[str]:
+    return sorted({t for p in rec.parameters.values() for t in p.uncertainty_terms})
+
+
+def _parameter_rows(rec) -> list[list[str]]:
+    """One row per parameter: name, value ± statistical error, (prefixed) unit, role,
+    start value and bounds in the same unit, then one column per further uncertainty
+    term (the EHD solver's discretisation error) and the total."""
     rows = []
     vary = dict(rec.settings).get("vary", {})
-    free = set(dict(rec.settings).get("free", []))
+    terms = _has_terms(rec)
     for name, p in rec.parameters.items():
-        fixed = (p.stderr is None) if not vary else not vary.get(name, p.stderr is not None)
-        if name in free:
-            fixed = False
-        rows.append([name, f"{p.value:.5g}", "—" if p.stderr is None else f"{p.stderr:.2g}",
-                     p.unit or "—", "fixed" if fixed else "fitted"])
+        role = p.role
+        if role == "derived" and name in vary:   # files written before 'role' existed
+            role = "fitted" if vary[name] else "fixed"
+        f, u = unit_scale(p.value, p.unit)
+        err = None if p.stderr is None else p.stderr / f
+        val = _with_error(p.value / f, err) if role != "fixed" else _num(p.value / f)
+        start = _num(p.init / f) if np.isfinite(p.init) else "—"
+        if role == "fitted" and not (np.isnan(p.min) and np.isnan(p.max)):
+            bounds = f"[{_num(p.min / f, 3)}, {_num(p.max / f, 3)}]"
+        else:
+            bounds = "—"
+        row = [name, val, u or "—", role, start, bounds]
+        for t in terms:
+            v = p.uncertainty_terms.get(t)
+            row.append("—" if v is None else f"{v / f:.2g}")
+        if terms:
+            tot = p.total_stderr
+            row.append("—" if tot is None else f"{tot / f:.2g}")
+        rows.append(row)
     return rows
 
 
-_LINE = 7.5 * 1.25 / 72.0 / PAGE[1]   # height of a 7.5 pt text line, as a page fraction
-_ROW = 0.0165                        # height of a table row, as a page fraction
+def _fit_notes(rec) -> list[str]:
+    """The fit's status line items: statistics, the window applied, the residual."""
+    stats = dict(rec.statistics)
+    st = dict(rec.settings)
+    out = []
+    figs = ", ".join(f"{k} = {stats[k]:.4g}" for k in ("chisqr", "redchi", "ndata", "nfev")
+                     if k in stats)
+    if figs:
+        out.append(figs)
+    fr = st.get("fit_range")
+    if fr and any(x is not None for x in fr):
+        lo, hi = (None if x is None else x for x in list(fr) + [None] * (2 - len(fr)))
+        text = (f"fit range applied: D from {'-inf' if lo is None else format_quantity(lo, 'm')}"
+                f" to {'inf' if hi is None else format_quantity(hi, 'm')}")
+        fs = st.get("fitted_separation")
+        if fs:
+            text += (f"; points fitted span {format_quantity(fs[0], 'm')} to "
+                     f"{format_quantity(fs[1], 'm')}")
+        out.append(text)
+    r = rec.arrays.get("residual")
+    if r is not None and "definition" in r.attributes:
+        a = r.attributes
+        out.append(f"residual = {a['definition']}"
+                   + (f", sigma from {a['sigma_source']}" if a.get("sigma_source") else ""))
+    terms = _has_terms(rec)
+    if terms:
+        out.append("std. error: statistical (from the covariance); "
+                   + ", ".join(f"'{t}'" for t in terms)
+                   + ": the solver's own error, shown separately; total: both in quadrature")
+    return out
 
 
-def _fit_block_height(rec) -> float:
-    msg = textwrap.fill(rec.message or "", 110)
-    return 0.02 + _LINE * (2 + msg.count("\n")) + _ROW * (len(rec.parameters) + 1) + 0.025
+def _block_lines(rec) -> list[str]:
+    lines = []
+    for item in _fit_notes(rec):
+        lines += textwrap.wrap(item, 125)
+    lines += textwrap.wrap(rec.message or "", 125)
+    return lines
 
 
-def fit_table_layout(res, names, first_top: float) -> list[list[str]]:
-    """Which fit tables go on which page: the first page's space starts at ``first_top``."""
-    pages, current, y = [], [], first_top
+def fit_table_layout(res, names, first_top: float) -> list[list[tuple]]:
+    """Which fit tables go on which page: ``[(name, first_row, stop_row), ...]`` per page.
+
+    The first page's space starts at ``first_top``; a table that does not fit is
+    continued on the next page (whole rows: a value and its error are never split).
+    """
+    pages, y = [[]], first_top
     for name in names:
-        h = _fit_block_height(res.analyses[name])
-        if current and y - h < 0.04:
-            pages.append(current)
-            current, y = [], 0.95
-        current.append(name)
-        y -= h
-    if current:
-        pages.append(current)
+        rec = res.analyses[name]
+        n = max(len(rec.parameters), 1)
+        head = 0.022 + _LINE * len(_block_lines(rec))
+        k = 0
+        while k < n:
+            rows_fit = int((y - head - _BOTTOM) / _ROW) - 1   # one row for the header
+            if rows_fit < min(3, n - k):
+                pages.append([])
+                y = _TOP
+                continue
+            stop = min(n, k + rows_fit)
+            pages[-1].append((name, k, stop))
+            y -= head + _ROW * (stop - k + 1) + 0.02
+            k = stop
     return pages
 
 
-def _draw_fit_tables(fig, res, names, y):
-    for name in names:
+def _draw_fit_tables(fig, res, blocks, y):
+    for block in blocks:
+        name, k, stop = block if isinstance(block, tuple) else (block, 0, None)
         rec = res.analyses[name]
-        stats = dict(rec.statistics)
-        extra = ", ".join(f"{k} = {stats[k]:.4g}" for k in ("chisqr", "redchi", "ndata")
-                          if k in stats)
-        fig.text(0.06, y, f"{name}: fit status {rec.status}", fontsize=10, weight="bold",
-                 va="top")
-        y -= 0.02
-        msg = textwrap.fill(rec.message or "", 110)
-        fig.text(0.06, y, (extra + "\n" if extra else "") + msg, fontsize=7.5, va="top")
-        y -= _LINE * (2 + msg.count("\n"))
-        rows = _parameter_rows(rec)
+        cont = " (continued)" if k > 0 else ""
+        fig.text(0.06, y, f"{name}: fit status {rec.status}{cont}", fontsize=10,
+                 weight="bold", va="top")
+        y -= 0.022
+        lines = _block_lines(rec)
+        if lines:
+            fig.text(0.06, y, "\n".join(lines), fontsize=7, va="top", linespacing=1.2)
+            y -= _LINE * len(lines)
+        rows = _parameter_rows(rec)[k:stop]
         if rows:
+            terms = _has_terms(rec)
+            cols = _COLUMNS + terms + (["total"] if terms else [])
+            widths = list(_COL_WIDTHS)
+            if terms:   # make room for the extra error columns
+                widths = [0.22, 0.17, 0.07, 0.07, 0.1, 0.17] + [0.2 / (len(terms) + 1)] * (
+                    len(terms) + 1)
             h = _ROW * (len(rows) + 1)
-            ax = fig.add_axes([0.06, max(y - h, 0.01), 0.88, h])
+            ax = fig.add_axes([0.06, y - h, 0.88, h])
             ax.axis("off")
-            tab = ax.table(cellText=rows, colLabels=["parameter", "value", "std. error", "unit",
-                                                     ""],
-                           loc="upper left", cellLoc="left", colLoc="left",
-                           colWidths=[0.38, 0.18, 0.16, 0.14, 0.12], bbox=[0, 0, 1, 1])
+            tab = ax.table(cellText=rows, colLabels=cols, loc="upper left", cellLoc="left",
+                           colLoc="left", colWidths=widths, bbox=[0, 0, 1, 1])
             tab.auto_set_font_size(False)
-            tab.set_fontsize(7.5)
+            tab.set_fontsize(7)
             y -= h
-        y -= 0.025
+        y -= 0.02
     return y
 
 
@@ -261,8 +433,13 @@ def contact_figure(res, pre_names) -> Figure:
             if p.stderr:
                 ax.axvspan(xc - p.stderr * NM, xc + p.stderr * NM, alpha=0.15,
                            color=line.get_color())
-        ax.set_xlim(-30, 150)
-        sel = (x > -30) & (x < 150)
+        # the window shows every contact estimate (a marker outside it would appear only
+        # in the legend)
+        xcs = [(p.value - ref) * NM for p in contacts.values()]
+        lo_x = min([-30.0] + [v - 20.0 for v in xcs])
+        hi_x = max([150.0] + [v + 20.0 for v in xcs])
+        ax.set_xlim(lo_x, hi_x)
+        sel = (x > lo_x) & (x < hi_x)
         if np.any(sel):
             lo, hi = np.min(f[app][sel]) * NN, np.max(f[app][sel]) * NN
             ax.set_ylim(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo))
@@ -280,14 +457,56 @@ def contact_figure(res, pre_names) -> Figure:
     return fig
 
 
+#: The one residual axis label of every page (the results file's convention).
+RESIDUAL_LABEL = "(data - model) / sigma"
+
+
+def _residual(rec):
+    """The record's residual as (values, axis label) in the one convention data - model.
+
+    Files written before the residual carried its ``definition`` attribute held
+    data - model [N] (force fits) or (model - data)/sigma (EHD fits, no unit): those
+    are shown as they were defined, converted to data - model.
+    """
+    a = rec.arrays.get("residual")
+    if a is None:
+        return None, RESIDUAL_LABEL
+    v = np.asarray(a.values, float)
+    if "definition" in a.attributes:
+        return v, RESIDUAL_LABEL
+    if a.unit == "N":
+        return v * NN, "data - model [nN]"
+    return -v, RESIDUAL_LABEL
+
+
+def _style_legend(ax, curves, cols, label_of, fontsize=6, loc="best"):
+    """Legend: one colour per curve, then the marker/line key of approach and retract."""
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=cols[c], lw=2, label=label_of(c)) for c in curves]
+    handles += [Line2D([], [], color="k", marker="o", ms=3, ls="-", lw=0.9,
+                       label="approach: data (filled circles), model (solid line)"),
+                Line2D([], [], color="k", marker="^", mfc="none", ms=3, ls="--", lw=0.9,
+                       label="retract: data (open triangles), model (dashed line)")]
+    ax.legend(handles=handles, fontsize=fontsize, ncol=2, loc=loc)
+
+
+_SEGMENT_STYLE = {0: {"marker": "o", "ls": "-", "mfc": None},
+                  1: {"marker": "^", "ls": "--", "mfc": "none"}}
+
+
 def force_fit_figure(res, name) -> Figure:
-    """The global fit over the data, with residuals, per curve and segment."""
+    """The global fit over the data, with residuals, per curve and segment.
+
+    One colour per curve (speed); approach: filled circles and a solid model line,
+    retract: open triangles and a dashed model line; the legend names both.
+    """
     rec = res.analyses[name]
     fig = _page(f"Fit over the data: {name} ({rec.status})")
-    gs = fig.add_gridspec(4, 1, height_ratios=[3, 1, 3, 1], hspace=0.35)
+    gs = fig.add_gridspec(4, 1, height_ratios=[3, 1, 3, 1], hspace=0.4)
     sep, f, mf = _arr(rec, "separation"), _arr(rec, "force"), _arr(rec, "model_force")
     ci, seg = _arr(rec, "curve_index"), _arr(rec, "segment")
-    res_ = _arr(rec, "residual")
+    res_, rlabel = _residual(rec)
     ci = np.zeros(sep.size, int) if ci is None else ci.astype(int)
     seg = np.zeros(sep.size, int) if seg is None else seg.astype(int)
     curves = sorted(set(ci.tolist()))
@@ -297,29 +516,35 @@ def force_fit_figure(res, name) -> Figure:
     axl = fig.add_subplot(gs[2])
     axlr = fig.add_subplot(gs[3], sharex=axl)
     for c in curves:
-        for s, mk in ((0, "."), (1, "x")):
+        for s in (0, 1):
             m = (ci == c) & (seg == s)
             if not np.any(m):
                 continue
+            st = _SEGMENT_STYLE[s]
+            pts = {"marker": st["marker"], "ls": "none", "ms": 2.0, "color": cols[c],
+                   "rasterized": True, "alpha": 0.5, "mew": 0.5}
+            if st["mfc"]:
+                pts["mfc"] = st["mfc"]
             o = np.argsort(sep[m])
-            lab = _curve_label(res, c) + (" approach" if s == 0 else " retract")
-            ax.plot(sep[m] * NM, f[m] * NN, mk, ms=1.5, rasterized=True, color=cols[c],
-                    alpha=0.6, label=lab)
-            ax.plot(sep[m][o] * NM, mf[m][o] * NN, "-", lw=0.9, color=cols[c])
-            axr.plot(sep[m] * NM, res_[m] * NN, mk, ms=1.0, rasterized=True, color=cols[c])
+            ax.plot(sep[m] * NM, f[m] * NN, **pts)
+            ax.plot(sep[m][o] * NM, mf[m][o] * NN, ls=st["ls"], lw=1.0, color=cols[c])
+            if res_ is not None:
+                axr.plot(sep[m] * NM, res_[m], **{**pts, "ms": 1.2})
+                axlr.semilogx(sep[m] * NM, res_[m], **{**pts, "ms": 1.2})
             pos = m & (f > 0) & (mf > 0)
             o2 = np.argsort(sep[pos])
-            axl.loglog(sep[pos] * NM, f[pos] * NN, mk, ms=1.5, rasterized=True, color=cols[c],
-                       alpha=0.6)
-            axl.loglog(sep[pos][o2] * NM, mf[pos][o2] * NN, "-", lw=0.9, color=cols[c])
-            axlr.semilogx(sep[m] * NM, res_[m] * NN, mk, ms=1.0, rasterized=True, color=cols[c])
-    ax.set(ylabel="force [nN]", title="data (points) and global fit (lines)")
-    ax.legend(fontsize=6, ncol=2)
-    axr.set(xlabel="separation D [nm]", ylabel="data - fit [nN]")
-    axl.set(ylabel="force [nN]", title="log scale (where data and model are > 0)")
-    axlr.set(xlabel="separation D [nm]", ylabel="data - fit [nN]")
+            axl.loglog(sep[pos] * NM, f[pos] * NN, **pts)
+            axl.loglog(sep[pos][o2] * NM, mf[pos][o2] * NN, ls=st["ls"], lw=1.0, color=cols[c])
+    ax.set(xlabel="separation D [nm]", ylabel="force [nN]",
+           title="data (markers) and global fit (lines)")
+    _style_legend(ax, curves, cols, lambda c: _curve_label(res, c))
+    axr.set(xlabel="separation D [nm]", ylabel=rlabel)
+    axl.set(xlabel="separation D [nm]", ylabel="force [nN]",
+            title="log scale (where data and model are > 0)")
+    axlr.set(xlabel="separation D [nm]", ylabel=rlabel)
     for a in (axr, axlr):
         a.axhline(0, color="k", lw=0.5)
+    fig.subplots_adjust(left=0.1, right=0.95, top=0.93, bottom=0.05)
     return fig
 
 
@@ -345,11 +570,16 @@ def components_figure(res, name) -> Figure:
                     o = np.argsort(sep[m])
                     ax.plot(sep[m][o] * NM, comp[m][o] * NN, ls, lw=0.9, color=cols[c],
                             label=_curve_label(res, c) if s == 0 else None)
-        ax.set(ylabel=f"{kind} [nN]")
+        ax.set(ylabel=f"{kind} [nN]", xlabel="separation D [nm]")
         ax.axhline(0, color="k", lw=0.4)
         if kind in ("hydrodynamic", "conservative"):
             ax.set_xscale("log")
-    axes[0].legend(fontsize=6)
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=cols[c], lw=2, label=_curve_label(res, c)) for c in curves]
+    handles += [Line2D([], [], color="k", lw=0.9, label="approach"),
+                Line2D([], [], color="k", lw=0.9, ls="--", label="retract")]
+    axes[0].legend(handles=handles, fontsize=6, ncol=2)
     # the hydrodynamic part spans decades: |F| on log axes
     ax = axes[-1]
     if "component_hydrodynamic" in rec.arrays:
@@ -404,69 +634,99 @@ def conservative_figure(res, name) -> Figure:
     return fig
 
 
+def _uncertainty_note(rec) -> str:
+    """E (and the other free parameters) with the statistical and the solver's error apart."""
+    parts = []
+    for n, p in rec.parameters.items():
+        if p.role != "fitted" or n.startswith(("baseline_offset", "zero_offset")):
+            continue
+        text = f"{n} = {format_value(p.value, p.stderr, p.unit)} (statistical)"
+        for t, v in p.uncertainty_terms.items():
+            f, u = unit_scale(p.value, p.unit)
+            text += f" ± {v / f:.2g} {u} ({t})"
+        parts.append(text)
+    return "; ".join(parts)
+
+
 def ehd_curve_figure(res, name) -> Figure:
     """EHD fit of one approach: data, model, rigid prediction, residuals, deformation."""
     rec = res.analyses[name]
     fig = _page(f"EHD fit: {name} ({rec.status})")
     sep, f = _arr(rec, "separation"), _arr(rec, "force")
-    mf, rf, r = _arr(rec, "model_force"), _arr(rec, "rigid_force"), _arr(rec, "residual")
-    gs = fig.add_gridspec(4, 1, height_ratios=[3, 1, 3, 2], hspace=0.4)
-    ax = fig.add_subplot(gs[0])
+    mf, rf = _arr(rec, "model_force"), _arr(rec, "rigid_force")
+    r, rlabel = _residual(rec)
+    gs = fig.add_gridspec(4, 1, height_ratios=[3, 1, 3, 2], hspace=0.45)
+    note = _uncertainty_note(rec)
+    if note:
+        fig.text(0.06, 0.955, "\n".join(textwrap.wrap(note, 120)), fontsize=7, va="top")
     ci = _arr(rec, "curve_index")
     if ci is not None:
-        ax.remove()
         return _ehd_global_figure(res, name, fig, rec, gs, ci.astype(int))
+    ax = fig.add_subplot(gs[0])
     o = np.argsort(sep)
     ax.plot(sep * NM, f * NN, ".", ms=2, rasterized=True, color="0.4", label="data")
     if mf is not None:
         ax.plot(sep[o] * NM, mf[o] * NN, "C0-", label="EHD model (fit)")
     if rf is not None:
         ax.plot(sep[o] * NM, rf[o] * NN, "C3--", label="rigid wall, same fluid and drive")
-    ax.set(ylabel="force [nN]", title=_curve_label(res, rec.measurements[0])
-           if rec.measurements else "")
+    ax.set(xlabel="separation D [nm]", ylabel="force [nN]",
+           title=_curve_label(res, rec.measurements[0]) if rec.measurements else "")
     ax.legend(fontsize=7)
     axr = fig.add_subplot(gs[1], sharex=ax)
     if r is not None:
-        axr.plot(sep * NM, r, ".", ms=1.5, rasterized=True, color="C0")
+        axr.plot(sep * NM, r, ".", ms=1.5, rasterized=True, color="C0", label="data - model")
     axr.axhline(0, color="k", lw=0.4)
-    axr.set(xlabel="separation D [nm]", ylabel="(fit - data)/sigma")
+    axr.set(xlabel="separation D [nm]", ylabel=rlabel)
     axl = fig.add_subplot(gs[2])
     pos = f > 0
-    axl.loglog(sep[pos] * NM, f[pos] * NN, ".", ms=2, rasterized=True, color="0.4")
+    axl.loglog(sep[pos] * NM, f[pos] * NN, ".", ms=2, rasterized=True, color="0.4",
+               label="data")
     if mf is not None:
-        axl.loglog(sep[o] * NM, np.abs(mf[o]) * NN, "C0-")
+        axl.loglog(sep[o] * NM, np.abs(mf[o]) * NN, "C0-", label="EHD model (fit)")
     if rf is not None:
-        axl.loglog(sep[o] * NM, np.abs(rf[o]) * NN, "C3--")
+        axl.loglog(sep[o] * NM, np.abs(rf[o]) * NN, "C3--", label="rigid wall")
     axl.set(xlabel="separation D [nm]", ylabel="force [nN]", title="log scale")
+    axl.legend(fontsize=7)
     axd = fig.add_subplot(gs[3])
     md, w0 = _arr(rec, "model_separation"), _arr(rec, "model_central_deformation")
     if md is not None and w0 is not None:
-        axd.plot(md * NM, w0 * NM, "C2-")
-        axd.set(xlabel="separation D [nm] (best-fit run)", ylabel="central deformation w0 [nm]")
+        keep = (md >= np.min(sep)) & (md <= np.max(sep))   # the range of the data only
+        axd.plot(md[keep] * NM, w0[keep] * NM, "C2-", label="w0 of the best-fit run")
+        axd.set_xlim(np.min(sep) * NM, np.max(sep) * NM)
+        axd.legend(fontsize=7)
+    axd.set(xlabel="separation D [nm] (range of the data)",
+            ylabel="central deformation w0 [nm]")
+    fig.subplots_adjust(left=0.1, right=0.95, top=0.9, bottom=0.05)
     return fig
 
 
 def _ehd_global_figure(res, name, fig, rec, gs, ci) -> Figure:
     """The global EHD fit over several curves: one colour per curve (speed)."""
+    from matplotlib.lines import Line2D
+
     sep, f = _arr(rec, "separation"), _arr(rec, "force")
-    mf, rf, r = _arr(rec, "model_force"), _arr(rec, "rigid_force"), _arr(rec, "residual")
+    mf, rf = _arr(rec, "model_force"), _arr(rec, "rigid_force")
+    r, rlabel = _residual(rec)
     vel = _arr(rec, "velocity")
     curves = sorted(set(ci.tolist()))
     cols = _colors(len(curves))
     ax = fig.add_subplot(gs[0])
     axr = fig.add_subplot(gs[1], sharex=ax)
     axl = fig.add_subplot(gs[2])
-    axd = fig.add_subplot(gs[3])
+    axd = fig.add_subplot(gs[3], sharex=ax)
+    handles = []
     for c, i in zip(cols, curves):
         m = ci == i
         o = np.argsort(sep[m])
         s_, f_ = sep[m][o], f[m][o]
         v = f", {vel[m][0] * 1e6:.3g} um/s" if vel is not None else ""
         lab = f"curve {i}{v}"
+        handles.append(Line2D([], [], color=c, lw=2, label=lab))
         ax.plot(s_ * NM, f_ * NN, ".", ms=1.5, rasterized=True, color=c, alpha=0.5)
-        ax.plot(s_ * NM, mf[m][o] * NN, "-", color=c, label=f"{lab}: EHD fit")
+        ax.plot(s_ * NM, mf[m][o] * NN, "-", color=c)
         ax.plot(s_ * NM, rf[m][o] * NN, "--", color=c, lw=0.8)
-        axr.plot(sep[m] * NM, r[m], ".", ms=1, rasterized=True, color=c)
+        if r is not None:
+            axr.plot(sep[m] * NM, r[m], ".", ms=1, rasterized=True, color=c)
         pos = f_ > 0
         axl.loglog(s_[pos] * NM, f_[pos] * NN, ".", ms=1.5, rasterized=True, color=c,
                    alpha=0.5)
@@ -475,16 +735,25 @@ def _ehd_global_figure(res, name, fig, rec, gs, ci) -> Figure:
         md = _arr(rec, f"model_separation_{i}")
         w0 = _arr(rec, f"model_central_deformation_{i}")
         if md is not None and w0 is not None:
-            axd.plot(md * NM, w0 * NM, "-", color=c, label=lab)
-    ax.plot([], [], "k--", lw=0.8, label="rigid wall (dashed), same fluid and drives")
-    ax.set(ylabel="force [nN]", title=f"global fit over {len(curves)} curves: shared "
-           "modulus and zero of separation")
-    ax.legend(fontsize=6)
+            keep = (md >= np.min(s_)) & (md <= np.max(s_))   # the range of this curve's data
+            axd.plot(md[keep] * NM, w0[keep] * NM, "-", color=c, label=lab)
+    handles += [Line2D([], [], color="0.3", marker=".", ls="none", label="data (points)"),
+                Line2D([], [], color="0.3", ls="-", label="EHD fit (solid)"),
+                Line2D([], [], color="0.3", ls="--", lw=0.8,
+                       label="rigid wall, same fluid and drives (dashed)")]
+    ax.set(xlabel="separation D [nm] (common frame)", ylabel="force [nN]",
+           title=f"global fit over {len(curves)} curves: shared modulus and zero of "
+                 "separation")
+    ax.legend(handles=handles, fontsize=6, ncol=2)
+    axl.legend(handles=handles[len(curves):], fontsize=6)
     axr.axhline(0, color="k", lw=0.4)
-    axr.set(xlabel="separation D [nm] (common frame)", ylabel="(fit - data)/sigma")
+    axr.set(xlabel="separation D [nm] (common frame)", ylabel=rlabel)
     axl.set(xlabel="separation D [nm]", ylabel="force [nN]", title="log scale")
-    axd.set(xlabel="separation D [nm] (best-fit runs)", ylabel="central deformation w0 [nm]")
+    axd.set(xlabel="separation D [nm] (best-fit runs, over the range of the data)",
+            ylabel="central deformation w0 [nm]")
+    axd.set_xlim(np.min(sep) * NM, np.max(sep) * NM)
     axd.legend(fontsize=6)
+    fig.subplots_adjust(left=0.1, right=0.95, top=0.9, bottom=0.05)
     return fig
 
 
@@ -520,10 +789,69 @@ def profiles_figure(res, name) -> Figure:
             k = ok[-1]
             ax2.plot(r * UM, rh[k] * NM, "C3--",
                      label=f"rigid wall at t = {t[k]:.1f} s (its run ends there, at the stop gap)")
-    ax2.set(xlabel="r [um]", ylabel="h [nm]", title="last profile (dimple: minimum off the axis)")
+    dim = _dimple(rec, last)
+    ax2.set_ylim(dim.ylim)
+    ax2.set_xlim(dim.xlim)
+    ax2.set(xlabel="r [um]", ylabel="h [nm]",
+            title="last profile, zoomed to the gap: " + dim.text)
     ax2.legend(fontsize=7)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
+
+
+@dataclass(frozen=True)
+class _Dimple:
+    """What the dimple view of one profile shows (see :func:`_dimple`)."""
+
+    resolved: bool
+    depth: float      # h(r=0) - min h [m]
+    noise: float      # the profile's sigma [m]
+    r_min: float      # radius of the minimum [m]
+    ylim: tuple       # [nm]
+    xlim: tuple       # [um]
+    text: str
+
+
+def _noise(rec, i) -> float:
+    """Median sigma [m] of profile ``i``: the record's ``sigma`` or ``h_err``, else 1 nm."""
+    for key in ("sigma", "h_err"):
+        a = _arr(rec, key)
+        if a is not None and a.ndim == 2 and np.any(np.isfinite(a[i])):
+            return float(np.nanmedian(a[i]))
+    return 1e-9
+
+
+def _dimple(rec, i) -> _Dimple:
+    """Is profile ``i`` dimpled above its noise? And the window that shows the gap.
+
+    Resolved when the measured minimum lies off the axis and h(r=0) - min h exceeds
+    twice the noise (the median sigma of the profile). The window spans the gap region
+    (h below the centre value plus a few depths) so that a dimple is visible at its scale.
+    """
+    r, h = _arr(rec, "r"), _arr(rec, "h")
+    hi = h[i]
+    ok = np.isfinite(hi)
+    noise = _noise(rec, i)
+    if not np.any(ok):
+        return _Dimple(False, 0.0, noise, 0.0, (None, None), (None, None), "no data")
+    rr, hh = r[ok], hi[ok]
+    j0, jm = int(np.argmin(np.abs(rr))), int(np.argmin(hh))
+    depth = float(hh[j0] - hh[jm])
+    resolved = rr[jm] != rr[j0] and depth > 2.0 * noise
+    scale = max(depth, 3.0 * noise, 0.05 * hh[jm])
+    top = hh[j0] + 4.0 * scale
+    inside = np.flatnonzero(hh <= top)
+    r_hi = float(np.max(np.abs(rr[inside]))) if inside.size else float(np.max(np.abs(rr)))
+    r_hi = min(float(np.max(np.abs(rr))), 1.25 * r_hi + 1e-6)
+    ylim = ((hh[jm] - 2.0 * scale) * NM, top * NM)
+    xlim = (min(0.0, float(np.min(rr))) * UM, r_hi * UM)
+    if resolved:
+        text = (f"dimple resolved: depth {format_quantity(depth, 'm', 3)} at r = "
+                f"{format_quantity(abs(rr[jm]), 'm', 3)} (noise {format_quantity(noise, 'm', 2)})")
+    else:
+        text = (f"no dimple resolved (h(0) - min h = {format_quantity(depth, 'm', 2)}, "
+                f"noise {format_quantity(noise, 'm', 2)})")
+    return _Dimple(bool(resolved), depth, noise, float(abs(rr[jm])), ylim, xlim, text)
 
 
 def central_gap_figure(res, name) -> Figure:
@@ -551,14 +879,40 @@ def central_gap_figure(res, name) -> Figure:
         ax2.plot(t, w0 * NM, "C0-", label="central deformation w0 (EHD fit)")
     rmin = _arr(rec, "model_r_hmin")
     if rmin is not None:
+        show = _rmin_shown(rec, rmin)
         ax3 = ax2.twinx()
-        ax3.plot(t, rmin * UM, "C1:", label="radius of the minimum gap (fit)")
+        n_ok = int(np.sum(np.isfinite(show)))
+        ax3.plot(t, show * UM, "C1o-", ms=2.5, lw=0.8,
+                 label="radius of the minimum gap (fit), where the dimple is resolved"
+                 if n_ok else "radius of the minimum gap: no dimple resolved above noise")
         ax3.set_ylabel("r of minimum gap [um]")
+        r_max = float(np.nanmax(np.abs(r[np.any(np.isfinite(h), axis=0)]))) * UM
+        ax3.set_ylim(0, r_max)
         ax3.legend(fontsize=7, loc="lower right")
     ax2.set(xlabel="t [s]", ylabel="w0 [nm]")
     ax2.legend(fontsize=7, loc="upper left")
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
+
+
+def _rmin_shown(rec, rmin):
+    """The model's radius of the minimum gap, NaN where it means nothing: where the model
+    profile's dimple (h(r=0) - min h) is not above twice the noise of the measured profile,
+    and outside the measured r range (the slit)."""
+    r, h, mh = _arr(rec, "r"), _arr(rec, "h"), _arr(rec, "model_h")
+    out = np.full(np.shape(rmin), np.nan)
+    if mh is None:
+        return out
+    r_max = float(np.nanmax(np.abs(r[np.any(np.isfinite(h), axis=0)])))
+    j0 = int(np.argmin(np.abs(r)))
+    for i in range(min(len(rmin), mh.shape[0])):
+        prof = mh[i]
+        if not np.any(np.isfinite(prof)):
+            continue
+        depth = prof[j0] - np.nanmin(prof)
+        if depth > 2.0 * _noise(rec, i) and 0 < rmin[i] <= r_max:
+            out[i] = rmin[i]
+    return out
 
 
 def measured_profiles_figure(res, name) -> Figure:
@@ -603,14 +957,24 @@ def feco_figure(res, name) -> Figure:
             ok = np.isfinite(pos[:, j])
             if ok.any():
                 ax.plot(pos[ok, j], x[ok] * UM, ".", ms=1.0, color=cmap(int(n) % 10))
-                i0 = np.flatnonzero(ok)[0]
-                ax.text(pos[i0, j], x[i0] * UM, f" {n}", color=cmap(int(n) % 10), fontsize=7,
-                        va="top")
-        ticks = np.linspace(0, lam.size - 1, 6)
-        ax.set_xticks(ticks)
-        ax.set_xticklabels([f"{np.interp(t, np.arange(lam.size), lam) * NM:.1f}" for t in ticks])
+                # the order, readable, inside the image next to the fringe's first row
+                i0 = np.flatnonzero(ok)[len(np.flatnonzero(ok)) // 8]
+                ax.text(pos[i0, j] + 4, x[i0] * UM, f"n = {n}", color="k", fontsize=8,
+                        va="center", ha="left", weight="bold",
+                        bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": cmap(int(n) % 10),
+                              "alpha": 0.85})
+        # round wavelengths as ticks, placed at their pixel columns (the calibration is
+        # monotonic over the detector)
+        px = np.arange(lam.size, dtype=float)
+        lam_nm = lam * NM
+        order = np.argsort(lam_nm)
+        ticks_nm = MaxNLocator(nbins=7, steps=[1, 2, 2.5, 5, 10]).tick_values(
+            float(np.min(lam_nm)), float(np.max(lam_nm)))
+        ticks_nm = ticks_nm[(ticks_nm >= np.min(lam_nm)) & (ticks_nm <= np.max(lam_nm))]
+        ax.set_xticks(np.interp(ticks_nm, lam_nm[order], px[order]))
+        ax.set_xticklabels([f"{v:g}" for v in ticks_nm])
         ax.set(xlabel="wavelength [nm]", ylabel="x along the slit [um]",
-               title=f"{what} {frames[k]} (t = {times[k]:.4g} s); fringe orders labelled")
+               title=f"{what} {frames[k]} (t = {times[k]:.4g} s); fringe orders n labelled")
     ax = fig.add_subplot(3, 1, 3)
     ax.axis("off")
     st = rec.statistics
@@ -625,48 +989,120 @@ def feco_figure(res, name) -> Figure:
     flagged = (rec.settings or {}).get("flagged_frames") or {}
     for k, why in list(flagged.items())[:6]:
         lines.append(f"  frame {k}: {why}")
-    ax.text(0.0, 1.0, "\n".join(textwrap.fill(line, 110) for line in lines), va="top",
+    ax.text(0.0, 1.0, "\n".join(textwrap.fill(line, 88, subsequent_indent="    ")
+                                for line in lines), va="top",
             fontsize=8, family="monospace", transform=ax.transAxes)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
 
 
 # ----------------------------------------------------------------------------- summary
-def summary_table_pages(df, title="Experiment summary", rows_per_page=28) -> list[Figure]:
-    """The summary table over as many landscape pages as needed (parameters in columns)."""
+_SUMMARY_META = {"experiment", "run", "analysis", "model", "status", "source", "curve_index",
+                 "fit_range_min [m]", "fit_range_max [m]", "contact_method", "contact [m]",
+                 "contact_error [m]", "chisqr", "redchi", "ndata", "message", "sha256",
+                 "configuration_sha256", "package_version", "results"}
+_SUMMARY_COLUMNS = ["run", "analysis", "curve", "quantity", "value ± std. error", "unit"]
+_SUMMARY_ROWS = 52     # table rows per (portrait) page
+
+
+def _split_unit(col: str) -> tuple[str, str]:
+    name, sep, rest = col.partition(" [")
+    return (name, rest[:-1]) if sep and rest.endswith("]") else (col, "")
+
+
+def _summary_quantities(row, columns) -> list[tuple[str, str, str]]:
+    """(quantity, value ± error, unit) of one summary row: fit figures, then parameters."""
+    def val(c):
+        v = row.get(c)
+        return None if v is None or (isinstance(v, float) and not np.isfinite(v)) else v
+
+    out = [("status", str(row.get("status", "")), "")]
+    if val("model") is not None:
+        out.append(("model", str(row["model"]), ""))
+    lo, hi = val("fit_range_min [m]"), val("fit_range_max [m]")
+    if lo is not None or hi is not None:
+        f, u = unit_scale(hi if hi is not None else lo, "m")
+        out.append(("fit range (D)", f"{'-inf' if lo is None else _num(lo / f)} to "
+                                     f"{'inf' if hi is None else _num(hi / f)}", u))
+    if val("contact [m]") is not None:
+        f, u = unit_scale(row["contact [m]"], "m")
+        out.append((f"contact ({row.get('contact_method', '')})",
+                    format_value(row["contact [m]"], val("contact_error [m]"), "m").rsplit(" ", 1)[0],
+                    u))
+    for k in ("chisqr", "redchi", "ndata"):
+        if val(k) is not None:
+            out.append((k, _num(float(row[k])), ""))
+    for c in columns:
+        if c in _SUMMARY_META or c.startswith("contact_"):
+            continue
+        name, unit = _split_unit(c)
+        if name.endswith("_stderr") or val(c) is None:
+            continue
+        err = val(f"{name}_stderr" + (f" [{unit}]" if unit else ""))
+        text = format_value(float(row[c]), None if err is None else float(err), unit)
+        f, u = unit_scale(float(row[c]), unit)
+        number = text[:-len(u)].rstrip() if u and text.endswith(u) else text
+        out.append((name, number, u))
+    return out
+
+
+def _summary_rows(df) -> list[list[list[str]]]:
+    """Blocks of table rows, one block per row of ``df`` (a fitted curve)."""
+    blocks = []
+    for _, row in df.iterrows():
+        src = str(row.get("source", "")).split("/")[-1]
+        curve = f"{src} #{row.get('curve_index', '')}" if src else str(row.get("curve_index", ""))
+        block = []
+        for q, v, u in _summary_quantities(row.to_dict(), list(df.columns)):
+            first = not block
+            block.append([str(row.get("run", "")) if first else "",
+                          str(row.get("analysis", "")) if first else "",
+                          curve if first else "", q, v, u])
+        blocks.append(block)
+    return blocks
+
+
+def _column_widths(rows, header) -> list[float]:
+    """Column widths (fractions summing to 1) proportional to the longest text."""
+    n = [max([len(h)] + [len(r[i]) for r in rows]) + 2 for i, h in enumerate(header)]
+    total = float(sum(n))
+    return [k / total for k in n]
+
+
+def summary_table_pages(df, title="Experiment summary", rows_per_page=_SUMMARY_ROWS) -> list[
+        Figure]:
+    """The summary as a long table: per fitted curve its status, fit range, contact,
+    chi-square and every parameter as one row ``value ± std. error`` with its unit (a value
+    and its error share a cell, so they never part); as many pages as needed, a curve's
+    block kept on one page when it fits on one."""
+    label = (f"{title} ({', '.join(sorted(set(map(str, df['experiment']))))})"
+             if "experiment" in df else title)
     if df.empty:
-        fig = plt.figure(figsize=PAGE[::-1])
-        fig.suptitle(title)
+        fig = _page(title)
         fig.text(0.5, 0.5, "no fits in these results", ha="center")
         return [fig]
-    keep = [c for c in df.columns if c not in ("message", "sha256", "configuration_sha256",
-                                               "package_version", "results")]
-    fixed = {"experiment", "run", "analysis", "source", "curve_index", "status"}
-    params = [c for c in keep if c not in fixed and not c.startswith("contact_")]
-    pages = []
-    chunk = 8  # parameter columns per page
-    groups = [params[i:i + chunk] for i in range(0, len(params), chunk)] or [[]]
-    for g in groups:
-        cols = [c for c in ("run", "analysis", "source", "curve_index", "status") if c in df] + g
-        for start in range(0, len(df), rows_per_page):
-            part = df.iloc[start:start + rows_per_page]
-            fig = plt.figure(figsize=PAGE[::-1])
-            fig.suptitle(f"{title} ({', '.join(sorted(set(map(str, df['experiment']))))})",
-                         fontsize=11, x=0.04, ha="left")
-            ax = fig.add_axes([0.02, 0.03, 0.96, 0.88])
-            ax.axis("off")
-            cells = [[_cell(v) for v in row] for row in part[cols].itertuples(index=False)]
-            tab = ax.table(cellText=cells, colLabels=[c.replace(" [", "\n[") for c in cols],
-                           loc="upper left", cellLoc="left")
-            tab.auto_set_font_size(False)
-            tab.set_fontsize(6)
-            tab.scale(1.0, 1.6)
-            pages.append(fig)
-    return pages
-
-
-def _cell(v):
-    if isinstance(v, float):
-        return "" if not np.isfinite(v) else f"{v:.4g}"
-    s = str(v)
-    return s if len(s) <= 28 else "…" + s[-27:]
+    pages, current = [], []
+    for block in _summary_rows(df):
+        if current and len(current) + len(block) > rows_per_page:
+            pages.append(current)
+            current = []
+        while len(block) > rows_per_page:      # a block longer than a page: split by rows
+            pages.append(block[:rows_per_page])
+            block = block[rows_per_page:]
+        current += block
+    if current:
+        pages.append(current)
+    all_rows = [r for p in pages for r in p]
+    widths = _column_widths(all_rows, _SUMMARY_COLUMNS)
+    figs = []
+    for k, rows in enumerate(pages):
+        fig = _page(label + (f" - page {k + 1} of {len(pages)}" if len(pages) > 1 else ""))
+        h = _ROW * (len(rows) + 1)
+        ax = fig.add_axes([0.04, _TOP - 0.01 - h, 0.92, h])
+        ax.axis("off")
+        tab = ax.table(cellText=rows, colLabels=_SUMMARY_COLUMNS, loc="upper left",
+                       cellLoc="left", colLoc="left", colWidths=widths, bbox=[0, 0, 1, 1])
+        tab.auto_set_font_size(False)
+        tab.set_fontsize(6.5)
+        figs.append(fig)
+    return figs

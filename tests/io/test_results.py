@@ -427,3 +427,14 @@ def test_read_results_gives_dataframes_and_load_gives_the_measurements(tmp_path)
     assert len(loaded) == 1 and isinstance(loaded[0], ForceCurve)
     np.testing.assert_array_equal(loaded[0].deflection, _curve(0).deflection)
     assert ehd_pipeline.load(path, spring_constant=0.1)[0].metadata["spring_constant"] == 0.1
+
+
+def test_further_uncertainty_terms_are_kept_apart_from_the_statistical_error(tmp_path):
+    p = Parameter(1.0e6, 3e3, "Pa", vary=True, min=0, max=np.inf, init=3e6,
+                  uncertainty_terms={"discretisation": 4e3})
+    assert p.total_stderr == pytest.approx(5e3)
+    path = write_results(tmp_path / "u.h5", analyses=[AnalysisRecord("fit", parameters={"E": p})])
+    back = read_results(path).analyses["fit"].parameters["E"]
+    assert back.stderr == 3e3 and dict(back.uncertainty_terms) == {"discretisation": 4e3}
+    t = ehd_pipeline.read_results(path)
+    assert t.parameters.loc[0, "stderr_discretisation"] == 4e3
