@@ -40,8 +40,46 @@ def _colors(n):
 
 def _page(title: str) -> Figure:
     fig = plt.figure(figsize=PAGE)
-    fig.suptitle(title, fontsize=13, x=0.06, ha="left", y=0.985)
+    # a long title (experiment identifiers) is set smaller rather than running off the page
+    size = 13.0 if len(title) <= 80 else max(7.0, 13.0 * 80 / len(title))
+    fig.suptitle(title, fontsize=size, x=0.06, ha="left", y=0.985)
     return fig
+
+
+def _text_width(fig, text: str, fontsize: float) -> float:
+    """Width [pixels] of ``text`` as the figure's renderer sets it."""
+    from matplotlib.font_manager import FontProperties
+
+    r = fig.canvas.get_renderer()
+    w, _, _ = r.get_text_width_height_descent(text, FontProperties(size=fontsize), ismath=False)
+    return float(w)
+
+
+def _table(fig, rect, rows, header, fontsize=7.0, min_fontsize=4.5):
+    """A table in ``rect`` (figure fraction) whose columns are as wide as their longest
+    text (measured with the renderer) plus the cell padding; the font shrinks (down to
+    ``min_fontsize``) rather than letting a cell's text run into the next one."""
+    from matplotlib.table import Cell
+
+    ax = fig.add_axes(rect)
+    ax.axis("off")
+    avail = rect[2] * fig.bbox.width
+    cols = list(zip(*([header] + rows)))
+    fs = fontsize
+    while True:
+        need = [max(_text_width(fig, str(t), fs) for t in col) / (1 - 2.5 * Cell.PAD)
+                for col in cols]
+        if sum(need) <= avail or fs <= min_fontsize:
+            break
+        fs = max(min_fontsize, fs * avail / sum(need) * 0.98)
+    total = sum(need)
+    extra = max(avail - total, 0.0)
+    widths = [(n + extra * n / total) / avail for n in need]
+    tab = ax.table(cellText=rows, colLabels=header, loc="upper left", cellLoc="left",
+                   colLoc="left", colWidths=widths, bbox=[0, 0, 1, 1])
+    tab.auto_set_font_size(False)
+    tab.set_fontsize(fs)
+    return tab
 
 
 #: SI prefixes a page may use, by unit: the value is shown in the prefixed unit whose
@@ -221,7 +259,6 @@ def overview_page(res, title: str, fits=()) -> Figure:
 
 
 _COLUMNS = ["parameter", "value ± std. error", "unit", "role", "start value", "bounds"]
-_COL_WIDTHS = [0.27, 0.21, 0.08, 0.08, 0.12, 0.24]
 
 
 def _has_terms(rec) -> list[str]:
@@ -338,18 +375,9 @@ def _draw_fit_tables(fig, res, blocks, y):
         rows = _parameter_rows(rec)[k:stop]
         if rows:
             terms = _has_terms(rec)
-            cols = _COLUMNS + terms + (["total"] if terms else [])
-            widths = list(_COL_WIDTHS)
-            if terms:   # make room for the extra error columns
-                widths = [0.22, 0.17, 0.07, 0.07, 0.1, 0.17] + [0.2 / (len(terms) + 1)] * (
-                    len(terms) + 1)
+            cols = _COLUMNS + [f"± {t}" for t in terms] + (["± total"] if terms else [])
             h = _ROW * (len(rows) + 1)
-            ax = fig.add_axes([0.06, y - h, 0.88, h])
-            ax.axis("off")
-            tab = ax.table(cellText=rows, colLabels=cols, loc="upper left", cellLoc="left",
-                           colLoc="left", colWidths=widths, bbox=[0, 0, 1, 1])
-            tab.auto_set_font_size(False)
-            tab.set_fontsize(7)
+            _table(fig, [0.06, y - h, 0.88, h], rows, cols)
             y -= h
         y -= 0.02
     return y
@@ -444,9 +472,9 @@ def contact_figure(res, pre_names) -> Figure:
             lo, hi = np.min(f[app][sel]) * NN, np.max(f[app][sel]) * NN
             ax.set_ylim(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo))
         ax.set(xlabel=f"tip position - {next(iter(contacts), 'first point')} contact [nm]",
-               ylabel="force [nN]",
-               title=_curve_label(res, rec.measurements[0]))
-        ax.title.set_fontsize(8)
+               ylabel="force [nN]")
+        ax.set_title("\n".join(textwrap.wrap(_curve_label(res, rec.measurements[0]), 48)),
+                     fontsize=8)
         ax.legend(fontsize=6, loc="upper right")
         errs = dict(rec.settings).get("contact_errors", {})
         if errs:
@@ -1062,13 +1090,6 @@ def _summary_rows(df) -> list[list[list[str]]]:
     return blocks
 
 
-def _column_widths(rows, header) -> list[float]:
-    """Column widths (fractions summing to 1) proportional to the longest text."""
-    n = [max([len(h)] + [len(r[i]) for r in rows]) + 2 for i, h in enumerate(header)]
-    total = float(sum(n))
-    return [k / total for k in n]
-
-
 def summary_table_pages(df, title="Experiment summary", rows_per_page=_SUMMARY_ROWS) -> list[
         Figure]:
     """The summary as a long table: per fitted curve its status, fit range, contact,
@@ -1092,17 +1113,10 @@ def summary_table_pages(df, title="Experiment summary", rows_per_page=_SUMMARY_R
         current += block
     if current:
         pages.append(current)
-    all_rows = [r for p in pages for r in p]
-    widths = _column_widths(all_rows, _SUMMARY_COLUMNS)
     figs = []
     for k, rows in enumerate(pages):
         fig = _page(label + (f" - page {k + 1} of {len(pages)}" if len(pages) > 1 else ""))
         h = _ROW * (len(rows) + 1)
-        ax = fig.add_axes([0.04, _TOP - 0.01 - h, 0.92, h])
-        ax.axis("off")
-        tab = ax.table(cellText=rows, colLabels=_SUMMARY_COLUMNS, loc="upper left",
-                       cellLoc="left", colLoc="left", colWidths=widths, bbox=[0, 0, 1, 1])
-        tab.auto_set_font_size(False)
-        tab.set_fontsize(6.5)
+        _table(fig, [0.04, _TOP - 0.01 - h, 0.92, h], rows, _SUMMARY_COLUMNS, fontsize=6.5)
         figs.append(fig)
     return figs
