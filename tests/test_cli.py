@@ -390,3 +390,16 @@ def test_version_option_prints_the_installed_version(capsys):
     assert exc.value.code == 0
     assert capsys.readouterr().out == f"ehd_pipeline {ehd_pipeline.__version__}\n"
     assert ehd_pipeline.io.formats is registry.formats  # subpackages are attributes
+
+
+def test_convert_force_only_file_needs_no_spring_constant(shared_afm, tmp_path, capsys):
+    """The AFM Workshop CSV stores force in N (PROVENANCE.md): nothing to convert with k."""
+    path = shared_afm("fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv")
+    out = tmp_path / "aw.h5"
+    assert main(["convert", str(path), "-o", str(out)]) == 0
+    (back,) = read_results(out).measurements
+    orig = ehd_pipeline.load(path)[0]
+    assert "spring_constant" not in back.metadata and len(back) == 2030
+    np.testing.assert_array_equal(back.force, orig.force)
+    with pytest.raises(MissingMetadataError):   # a deflection still needs k, and says so
+        back.deflection

@@ -5,9 +5,12 @@ Every measurement of every file goes, in order, under ``/raw/0``,
 keeps its provenance (source path, SHA-256, format, index in its file); the
 configuration attribute records the command, the inputs with their SHA-256
 and the metadata overrides (``--spring-constant`` [N/m], ``--sensitivity``
-[m/V], ``--meta KEY=VALUE`` in SI units; they apply to every file). Force
-curves must have a spring constant (from the file or ``--spring-constant``). An existing output is an error unless
-``--force`` is given; the output is written atomically.
+[m/V], ``--meta KEY=VALUE`` in SI units; they apply to every file). A force
+curve that stores deflection must have a spring constant (from the file or
+``--spring-constant``); one that stores force in N (AFM Workshop force exports,
+afmformats files) converts without it, as the file holds no deflection to convert
+(analyses that need the deflection ask for it then). An existing output is an
+error unless ``--force`` is given; the output is written atomically.
 """
 from __future__ import annotations
 
@@ -38,7 +41,7 @@ def _format_name(path: Path) -> str:
 
 
 def run(args) -> int:
-    from ..data import file_sha256
+    from ..data import ForceCurve, file_sha256
     from ..io.results import write_results
 
     overrides = metadata_overrides(args)
@@ -52,7 +55,10 @@ def run(args) -> int:
         sha = file_sha256(path)
         fmt = _format_name(path)
         for i, m in enumerate(items):
-            missing = required_missing(m)
+            # storing a curve needs what converts its stored columns to SI: a force column
+            # is in N already, only a deflection column needs the spring constant
+            stores_force = isinstance(m, ForceCurve) and "force" in m.columns
+            missing = () if stores_force else required_missing(m)
             if missing:
                 raise MissingMetadataError(missing, path, hint=cli_hint(missing))
             fill = {"path": str(path), "sha256": sha, "format": fmt, "index": i}
