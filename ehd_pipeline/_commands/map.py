@@ -55,7 +55,7 @@ def run(args) -> int:
               f"{dmap.central_gap:g} m")
         print(f"{'v [m/s]':>9} {'E [Pa]':>9} {'w0/h0':>10} {'F/F_rigid':>10}  outcome")
         for row in dmap.rows():
-            print(f"{row['velocity_m_per_s']:9.3g} {row['youngs_modulus_Pa']:9.3g} "
+            print(f"{row['velocity [m/s]']:9.3g} {row['youngs_modulus [Pa]']:9.3g} "
                   f"{row['w0_over_h0']:10.4g} {row['force_ratio']:10.4g}  {row['outcome']}")
     n_bad = int((~dmap.reached).sum())
     print(f"{dmap.reached.sum()} of {dmap.reached.size} points reached h0 = "

@@ -275,22 +275,9 @@ class EhdFitResult:
     def to_record(self, name: str = "fit-ehd", *, stages: Sequence = (),
                   measurements: Sequence[int] = ()):
         """An :class:`~ehd_pipeline.io.results.AnalysisRecord` for the HDF5 results file."""
-        from ..io.results import AnalysisRecord
+        from ..io.results import AnalysisRecord, NamedArray, residual_attributes
 
-        from ..io.results import NamedArray, Parameter, residual_attributes
-
-        bounds = dict(self.settings.get("bounds") or {})
-        start = dict(self.settings.get("start") or {})
-        terms = dict(getattr(self.fit, "uncertainty_terms", None) or {})
-        params = {}
-        for n, p in self.fit.params.items():
-            lo, hi = bounds.get(n, (None, None)) if p.vary else (None, None)
-            params[n] = Parameter(p.value, p.stderr, p.unit, vary=bool(p.vary),
-                                  min=-np.inf if p.vary and lo is None else lo,
-                                  max=np.inf if p.vary and hi is None else hi,
-                                  init=start.get(n, p.value if not p.vary else None),
-                                  uncertainty_terms={t: v[n] for t, v in terms.items()
-                                                     if n in v})
+        params = {n: _models.parameter_record(p, self.fit) for n, p in self.fit.params.items()}
         arrays = dict(self.arrays)
         if "residual" in arrays and "sigma" in arrays:
             data, unit = ("h", "m") if self.kind == "film_profiles" else ("force", "N")
@@ -408,19 +395,6 @@ def _make_params(names, start, free, bounds, log_space):
         params.add(tr.internal, value=x, min=xlo, max=xhi)
         params.add(n, expr=tr.backward)
     return params, transforms
-
-
-def _start_of(params, transforms, names) -> dict:
-    """The start value [SI] of every canonical parameter as the minimiser got it (after
-    clipping into the bounds), from the lmfit Parameters before the fit."""
-    out = {}
-    for n in names:
-        tr = transforms.get(n)
-        if tr is not None and tr.internal != n:
-            out[n] = float(tr.inverse(params[tr.internal].value))
-        else:
-            out[n] = float(params[n].value)
-    return out
 
 
 def _bounds_for(names, free, given, problem_defaults):
@@ -854,7 +828,6 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
     settings = {"model": "ehd", "data": "force_curve", "wall": wall,
                 "poisson_ratio": poisson_ratio, "free": list(free),
                 "bounds": {k: list(v) for k, v in bounds.items()},
-                "start": _start_of(params, transforms, names),
                 "log_space": [n for n in log_space if n in free], "fit_range": (
                     None if fit_range is None else list(fit_range)),
                 "radius": radius, "spring_constant": spring_constant,
@@ -1117,7 +1090,6 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
                 "poisson_ratio": poisson_ratio, "free": list(free_all),
                 "zero_offset": zero_offset, "baseline_offset": bool(baseline_offset),
                 "bounds": {k: list(v) for k, v in bounds.items()},
-                "start": _start_of(params, transforms, names),
                 "log_space": [n for n in log_space if n in free], "fit_range": (
                     None if fit_range is None else list(fit_range)),
                 "radius": radius, "spring_constants": [c.spring_constant for c in curves],
@@ -1498,7 +1470,6 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
     settings = {"model": "ehd", "data": "film_profiles", "wall": wall,
                 "poisson_ratio": poisson_ratio, "free": list(free),
                 "bounds": {k: list(v) for k, v in bounds.items()},
-                "start": _start_of(params, transforms, names),
                 "log_space": [n for n in log_space if n in free], "coordinate": coord,
                 "radius": float(radius), "spring_constant": float(spring_constant),
                 "drive": "velocity" if linear else "table",

@@ -76,6 +76,7 @@ __all__ = [
     "ParameterEstimate",
     "FitReport",
     "summarize_fit",
+    "parameter_record",
     "check_parameter",
     "minimize",
     "MinimizerRun",
@@ -574,6 +575,23 @@ class FitReport:
             return None
         extra = [t.get(name, 0.0) for t in self.uncertainty_terms.values()]
         return float(np.sqrt(se ** 2 + sum(e ** 2 for e in extra)))
+
+
+def parameter_record(est, fit=None):
+    """A results-file :class:`~ehd_pipeline.io.results.Parameter` from a fit's
+    :class:`~ehd_pipeline.analysis.models.ParameterEstimate`: value, statistical error,
+    unit, vary, bounds (free parameters only), start value and, from ``fit`` (the
+    :class:`~ehd_pipeline.analysis.models.FitReport`), its further uncertainty terms."""
+    from ..io.results import Parameter
+
+    terms = dict(getattr(fit, "uncertainty_terms", None) or {})
+    return Parameter(est.value, est.stderr, est.unit, vary=bool(est.vary),
+                     min=est.minimum if est.vary else None,
+                     max=est.maximum if est.vary else None,
+                     init=est.initial if np.isfinite(est.initial) else
+                     (None if est.vary else est.value),
+                     uncertainty_terms={t: float(v[est.name]) for t, v in terms.items()
+                                        if est.name in v})
 
 
 #: |correlation| above which the covariance is called (nearly) singular.

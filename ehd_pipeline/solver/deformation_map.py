@@ -141,24 +141,25 @@ class DeformationMap:
         return np.isin(self.outcome, _REACHED)
 
     def rows(self):
-        """One dict per (velocity, modulus), SI units in the keys (CSV rows)."""
+        """One dict per (velocity, modulus), SI units in the keys as ``name [unit]`` (CSV rows;
+        the column naming of every table the package writes)."""
         out = []
         p = self.preset
         for i, v in enumerate(self.velocities):
             for j, E in enumerate(self.moduli):
                 out.append({
-                    "preset": p.name, "radius_m": p.radius, "stiffness_N_per_m": p.stiffness,
-                    "viscosity_Pa_s": self.viscosity, "central_gap_m": self.central_gap,
-                    "poisson_ratio": self.poisson_ratio, "velocity_m_per_s": float(v),
-                    "youngs_modulus_Pa": float(E), "outcome": str(self.outcome[i, j]),
+                    "preset": p.name, "radius [m]": p.radius, "stiffness [N/m]": p.stiffness,
+                    "viscosity [Pa s]": self.viscosity, "central_gap [m]": self.central_gap,
+                    "poisson_ratio": self.poisson_ratio, "velocity [m/s]": float(v),
+                    "youngs_modulus [Pa]": float(E), "outcome": str(self.outcome[i, j]),
                     "w0_over_h0": float(self.w0_over_h0[i, j]),
                     "force_ratio": float(self.force_ratio[i, j]),
                     "small_deformation_w0_over_h0": float(self.small_deformation[i, j]),
-                    "force_N": float(self.force[i, j]),
-                    "rigid_force_N": float(self.rigid_force[i]),
-                    "w0_m": float(self.w0[i, j]), "separation_m": float(self.separation[i, j]),
-                    "minimum_gap_m": float(self.minimum_gap[i, j]),
-                    "r_minimum_gap_m": float(self.r_minimum_gap[i, j]),
+                    "force [N]": float(self.force[i, j]),
+                    "rigid_force [N]": float(self.rigid_force[i]),
+                    "w0 [m]": float(self.w0[i, j]), "separation [m]": float(self.separation[i, j]),
+                    "minimum_gap [m]": float(self.minimum_gap[i, j]),
+                    "r_minimum_gap [m]": float(self.r_minimum_gap[i, j]),
                     "steps": int(self.steps[i, j]), "message": str(self.messages[i, j])})
         return out
 

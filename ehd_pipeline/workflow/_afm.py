@@ -49,7 +49,7 @@ import dataclasses
 import numpy as np
 
 from ..errors import ConfigError, EhdError
-from ..io.results import AnalysisRecord, Parameter, residual_arrays
+from ..io.results import AnalysisRecord, residual_arrays
 
 #: The default model of AFM runs: every term the default preprocessing leaves in the force
 #: (the baseline stage keeps the cantilever drag offset, so the model has a drag term).
@@ -502,11 +502,10 @@ def _force_fit(exp, run, model_name, prepared, log):
     # per-curve parameters are named name__<position in the fitted list>: rename them to
     # the measurement index of the results file
     params = {}
-    lm = getattr(report.lmfit_result, "params", None) or {}
     for n, p in report.params.items():
         base, sep, idx = n.partition(dc.SEP)
         key = f"{base}{sep}{order[int(idx)]}" if sep else n
-        params[key] = _parameter(p, lm.get(n), md.scale_of(n))
+        params[key] = md.parameter_record(p, report)
     corr_names = []
     for n in report.free:
         base, sep, idx = n.partition(dc.SEP)
@@ -524,19 +523,6 @@ def _force_fit(exp, run, model_name, prepared, log):
         stages=list(curves[0].stages and [{"stage": s.name, "options": dict(s.options)}
                                           for s in curves[0].stages]),
         statistics=stats, status=status, message=message, measurements=used)
-
-
-def _parameter(est, lm_param, scale) -> Parameter:
-    """A results-file Parameter from a fit's estimate and its lmfit Parameter (bounds and
-    start value, scaled to SI by ``scale``); without the lmfit Parameter the bounds and
-    start are unknown (NaN)."""
-    bounds = {}
-    if lm_param is not None:
-        init = lm_param.init_value if est.vary else lm_param.value
-        bounds = {"init": None if init is None else init * scale}
-        if est.vary:
-            bounds.update(min=lm_param.min * scale, max=lm_param.max * scale)
-    return Parameter(est.value, est.stderr, est.unit, vary=bool(est.vary), **bounds)
 
 
 def analyse(exp, run, curves, log) -> list[AnalysisRecord]:

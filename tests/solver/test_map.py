@@ -110,7 +110,7 @@ def test_cli_map(tmp_path, monkeypatch, capsys):
     assert out.stat().st_size > 1000
     with open(table, newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert [float(r["youngs_modulus_Pa"]) for r in rows] == [1e5, 1e9]
+    assert [float(r["youngs_modulus [Pa]"]) for r in rows] == [1e5, 1e9]
     err = capsys.readouterr().err
     assert "runs" in err and "2 of 2 points reached" in err
     # an existing output is not replaced without --force
