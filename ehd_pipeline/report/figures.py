@@ -254,8 +254,32 @@ def overview_page(res, title: str, fits=()) -> Figure:
     fig.text(0.06, _TOP, "\n".join(overview_lines(res)), family="monospace", fontsize=7.5,
              va="top", linespacing=1.2)
     if fits:
-        _draw_fit_tables(fig, res, fits, overview_top(res))
+        y = _draw_fit_tables(fig, res, fits, overview_top(res))
+        for name in dict.fromkeys(b[0] if isinstance(b, tuple) else b for b in fits):
+            y = _draw_correlations(fig, res.analyses[name], name, y)
     return fig
+
+
+def _draw_correlations(fig, rec, name, y, max_free=10):
+    """The correlation matrix of a fit's free parameters, where page 1 has room for it
+    (at most ``max_free`` parameters); returns the new top."""
+    corr, names = rec.correlations, rec.correlated
+    if corr is None or not names or not 1 < len(names) <= max_free:
+        return y
+    h = _ROW * (len(names) + 1)
+    if y - 0.03 - h < _BOTTOM:
+        return y
+    fig.text(0.06, y, f"{name}: correlations of the free parameters", fontsize=9,
+             weight="bold", va="top")
+    y -= 0.022
+    rows = [[n] + [f"{c:+.3f}" if np.isfinite(c) else "—" for c in row]
+            for n, row in zip(names, corr)]
+    _table(fig, [0.06, y - h, 0.88, h], rows, [""] + [str(i + 1) for i in range(len(names))])
+    # the columns are numbered in the order of the rows
+    rows_label = "columns: " + ", ".join(f"{i + 1} {n}" for i, n in enumerate(names))
+    lines = textwrap.wrap(rows_label, 125)
+    fig.text(0.06, y - h - 0.004, "\n".join(lines), fontsize=6.5, va="top")
+    return y - h - 0.01 - _LINE * len(lines) - 0.02
 
 
 _COLUMNS = ["parameter", "value ± std. error", "unit", "role", "start value", "bounds"]
@@ -319,6 +343,12 @@ def _fit_notes(rec) -> list[str]:
         a = r.attributes
         out.append(f"residual = {a['definition']}"
                    + (f", sigma from {a['sigma_source']}" if a.get("sigma_source") else ""))
+    corr, names = rec.correlations, rec.correlated
+    if corr is not None and names and len(names) > 1 and np.all(np.isfinite(corr)):
+        iu = np.triu_indices(len(names), 1)
+        order = np.argsort(-np.abs(corr[iu]))[:3]
+        out.append("strongest correlations of the free parameters: " + ", ".join(
+            f"{names[iu[0][k]]} / {names[iu[1][k]]} {corr[iu][k]:+.3f}" for k in order))
     terms = _has_terms(rec)
     if terms:
         out.append("std. error: statistical (from the covariance); "

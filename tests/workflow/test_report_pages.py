@@ -150,8 +150,11 @@ def _sfa_file(path, fit=True):
                   "model_h0": (mh[:, 0], "m"), "model_w0": (np.linspace(7e-8, 6e-7, t.size), "m"),
                   "model_r_hmin": (rmin, "m"), "model_dimpled": ((rmin > 0) * 1.0, ""),
                   **residual_arrays(h, mh, err, "m", data_name="h", model_name="model_h")}
+        free = ("youngs_modulus", "zero_offset", "surface_potential_product")
+        corr = np.array([[1.0, -0.93, 0.1], [-0.93, 1.0, 0.2], [0.1, 0.2, 1.0]])
         recs.append(AnalysisRecord("fit-ehd", measurements=(0,), parameters=_fit_params(0),
-                                   arrays=arrays, settings={"model": "ehd"}))
+                                   arrays=arrays, settings={"model": "ehd"},
+                                   correlations=corr, correlated=free))
         nx, npx = 60, 300
         img = np.random.default_rng(1).random((nx, npx)).astype(np.float32)
         recs.append(AnalysisRecord("feco-0", measurements=(0,), arrays={

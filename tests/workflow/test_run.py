@@ -244,3 +244,42 @@ def test_symlinked_run_file_to_data_outside_the_folder(tmp_path):
                        "n_measurements": len(measurements),
                        "target": str(target.resolve())}]
     assert measurements[0].metadata["path"] == "silica_v00500nm_s.txt"
+
+
+def test_results_file_describes_every_fit_parameter_and_the_residual(velocities):
+    """Roles, bounds and start values of every parameter as experiment.yaml set them, the
+    residual's definition with its sigma, and the fit range as applied."""
+    import numpy as np
+
+    _, res, _ = velocities
+    cfg = yaml.safe_load((RIGID / "experiment.yaml").read_text())["analysis"]
+    rec = res.analyses["fit-drainage+drag+dlvo"]
+    p = rec.parameters
+    assert p["hamaker_constant"].role == "fitted" and p["surface_potential_2"].role == "fixed"
+    assert p["hamaker_constant"].init == cfg["initial"]["hamaker_constant"]
+    assert p["surface_potential_2"].value == p["surface_potential_2"].init == \
+        cfg["fixed"]["surface_potential_2"]
+    for name, q in p.items():
+        assert q.role in ("fitted", "fixed"), name
+        if q.role == "fitted":
+            assert q.min < q.max and np.isfinite(q.init) and q.stderr is not None, name
+            assert q.min <= q.value <= q.max, name
+        else:
+            assert q.stderr is None and q.value == q.init, name
+    r = rec.arrays["residual"]
+    assert r.attributes["definition"] == "(data - model) / sigma"
+    assert r.attributes["sign"] == "data - model"
+    sigma = rec.arrays[r.attributes["sigma"]].values
+    assert rec.arrays["sigma"].unit == "N" and np.all(sigma > 0)
+    data = rec.arrays[r.attributes["data"]].values
+    model = rec.arrays[r.attributes["model"]].values
+    np.testing.assert_allclose(r.values, (data - model) / sigma, rtol=1e-12, atol=1e-12)
+    # chi-square is the sum of the squared stored residuals (the same residual)
+    assert np.sum(r.values ** 2) == pytest.approx(rec.statistics["chisqr"], rel=1e-6)
+    fr = cfg["fit_range"]
+    assert rec.settings["fit_range"] == [fr["min"], fr["max"]]
+    lo, hi = rec.settings["fitted_separation"]
+    assert fr["min"] <= lo < hi <= fr["max"]
+    df = summarise([velocities[0].path])
+    assert (df["fit_range_min [m]"] == fr["min"]).all()
+    assert (df["fit_range_max [m]"] == fr["max"]).all()
