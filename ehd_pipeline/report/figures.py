@@ -833,6 +833,10 @@ def profiles_figure(res, name) -> Figure:
             ax.plot(r * UM, rh[i] * NM, ":", lw=1.0, color=c)
     ax.set(xlabel="r [um]", ylabel="film thickness h [nm]",
            title="points: measured (FECO); lines: EHD fit; dotted: rigid wall")
+    if mh is not None:
+        ax.plot([], [], "-", color="0.3", lw=1.0, label="EHD fit (lines)")
+    if rh is not None:
+        ax.plot([], [], ":", color="0.3", lw=1.0, label="rigid wall (dotted)")
     ax.legend(fontsize=7, ncol=2)
     ax2 = fig.add_subplot(2, 1, 2)
     last = idx[-1]
