@@ -49,7 +49,7 @@ import dataclasses
 import numpy as np
 
 from ..errors import ConfigError, EhdError
-from ..io.results import AnalysisRecord, residual_arrays
+from ..io.results import AnalysisRecord, NamedArray, residual_arrays
 
 #: The default model of AFM runs: every term the default preprocessing leaves in the force
 #: (the baseline stage keeps the cantilever drag offset, so the model has a drag term).
@@ -474,11 +474,9 @@ def _force_fit(exp, run, model_name, prepared, log):
     units = {"separation": "m", "velocity": "m/s", "curve_index": "", "segment": ""}
     arrays = {k: (np.concatenate(v), units.get(k, "N")) for k, v in cat.items()
               if v and k != "residual"}
-    if cat["force"]:   # data - model in N over sigma in N: the results file's one convention
-        arrays.update(residual_arrays(arrays["force"][0], arrays["model_force"][0],
-                                      arrays["sigma"][0], "N", data_name="force",
-                                      model_name="model_force",
-                                      sigma_source="white deflection noise of the baseline"))
+    if cat["force"]:   # data - model over sigma: the results file's one convention
+        arrays.update(_fit_residual(report, arrays["force"][0], arrays["model_force"][0],
+                                    arrays["sigma"][0]))
         settings["fitted_separation"] = [float(np.min(arrays["separation"][0])),
                                          float(np.max(arrays["separation"][0]))]
     cons = result.conservative
@@ -523,6 +521,31 @@ def _force_fit(exp, run, model_name, prepared, log):
         stages=list(curves[0].stages and [{"stage": s.name, "options": dict(s.options)}
                                           for s in curves[0].stages]),
         statistics=stats, status=status, message=message, measurements=used)
+
+
+def _fit_residual(report, force, model, plain_sigma) -> dict:
+    """``residual`` and ``sigma`` as the fit weighted them: the minimiser's own residual
+    (sign turned to data - model) and the per-point sigma it divided by (with the
+    effective-variance weights, sigma_F (1 - F'/k) and the velocity noise, not the plain
+    baseline noise ``plain_sigma``), so that the squares of the stored residual sum to the
+    stored chi-square."""
+    resid = -np.asarray(report.residual, float)
+    diff = np.asarray(force, float) - np.asarray(model, float)
+    if resid.shape != diff.shape:   # a failed fit has no residual: the plain noise
+        return residual_arrays(force, model, plain_sigma, "N", data_name="force",
+                               model_name="model_force",
+                               sigma_source="baseline noise of the curve's segment")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = diff / resid
+    ok = np.isfinite(w) & (w > 0)
+    w = np.where(ok, w, plain_sigma)
+    src = str(getattr(report, "residual_definition", "") or "")
+    src = ("w = " + src.split(", w = ", 1)[1]) if ", w = " in src else \
+        "baseline noise of the curve's segment"
+    out = residual_arrays(force, model, w, "N", data_name="force", model_name="model_force",
+                          sigma_source=src)
+    return {"residual": NamedArray(resid, "", out["residual"].attributes),
+            "sigma": out["sigma"]}
 
 
 def analyse(exp, run, curves, log) -> list[AnalysisRecord]:
