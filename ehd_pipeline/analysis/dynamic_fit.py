@@ -277,17 +277,24 @@ def to_record(fit: DynamicFit, name: str = "fit-dynamic", *, measurements=()):
     Arrays: ``distance`` [m], ``storage``, ``loss`` (data), ``storage_err``,
     ``loss_err`` (the sigmas used), ``model_storage``, ``model_loss``,
     ``rigid_loss`` [N/m], ``residual`` (``(data - model)/sigma``, G' then
-    G''), ``model_deformation`` (|w0|/|delta|, a layer or half-space).
+    G'', with its definition attributes) and ``sigma`` [N/m] (the same order),
+    ``model_deformation`` (|w0|/|delta|, a layer or half-space).
     Statistics: ``crossover_distance`` [m], ``frequency`` [Hz], chi-square.
     """
-    from ..io.results import AnalysisRecord
+    from ..io.results import AnalysisRecord, NamedArray, residual_attributes
+
+    from .models import parameter_record
     rep = fit.report
     m = fit.model
     arrays = {"distance": (fit.data.distance, "m"), "storage": (fit.data.storage, "N/m"),
               "loss": (fit.data.loss, "N/m"), "storage_err": (fit.sigma_storage, "N/m"),
               "loss_err": (fit.sigma_loss, "N/m"), "model_storage": (m.storage, "N/m"),
               "model_loss": (m.loss, "N/m"), "rigid_loss": (fit.rigid_loss, "N/m"),
-              "residual": (-np.asarray(rep.residual), "")}
+              "residual": NamedArray(-np.asarray(rep.residual), "", residual_attributes(
+                  "N/m", data_name="storage, loss", model_name="model_storage, model_loss",
+                  sigma_source="storage_err, loss_err (G' points, then G'')")),
+              "sigma": (np.concatenate([np.asarray(fit.sigma_storage, float),
+                                        np.asarray(fit.sigma_loss, float)]), "N/m")}
     if m.deformation is not None:
         arrays["model_deformation"] = (np.abs(m.deformation), "")
     corr = np.asarray(rep.correlations, float)
@@ -295,7 +302,7 @@ def to_record(fit: DynamicFit, name: str = "fit-dynamic", *, measurements=()):
              "chisqr": rep.chisqr, "redchi": rep.redchi, "ndata": rep.ndata,
              "nfev": rep.nfev}
     return AnalysisRecord(
-        name, parameters={n: (p.value, p.stderr, p.unit) for n, p in rep.params.items()},
+        name, parameters={n: parameter_record(p, rep) for n, p in rep.params.items()},
         arrays=arrays, correlations=corr if corr.size else None,
         correlated=rep.free if corr.size else None,
         settings={"model": "dynamic", "wall": fit.wall, "free": list(rep.free),

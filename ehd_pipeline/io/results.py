@@ -1134,7 +1134,9 @@ def read_tables(path) -> ResultsTables:
              "init"]
     mrows, curves = [], {}
     for i, m in enumerate(res.measurements):
-        row = {"index": i, "kind": _KIND_CURVE if isinstance(m, ForceCurve) else _KIND_PROFILES}
+        kind = _KIND_CURVE if isinstance(m, ForceCurve) else (
+            _KIND_DYNAMIC if isinstance(m, DynamicResponse) else _KIND_PROFILES)
+        row = {"index": i, "kind": kind}
         for key, value in m.metadata.items():
             if key == "extra":
                 continue

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .figures import NM, _arr, _page, format_value
+from .figures import NM, RESIDUAL_LABEL, _arr, _page, format_value
 
 
 def dynamic_figure(res, name):
@@ -59,5 +59,5 @@ def dynamic_figure(res, name):
         ax2.plot(D, r[D.size:], "s", ms=3, color="C3", mfc="none", label="G''")
         ax2.axhline(0, color="0.5", lw=0.8)
         ax2.legend(fontsize=7, ncol=2, loc="upper right")
-    ax2.set(xscale="log", xlabel="mean distance D [nm]", ylabel="(data - fit)/sigma")
+    ax2.set(xscale="log", xlabel="mean distance D [nm]", ylabel=RESIDUAL_LABEL)
     return fig

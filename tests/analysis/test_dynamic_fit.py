@@ -115,3 +115,23 @@ def test_missing_radius_and_viscosity_named_at_once():
     resp = DynamicResponse(distance=D20, storage=T20.storage, loss=T20.loss, frequency=F)
     with pytest.raises(ConfigError, match="radius, viscosity"):
         fit_dynamic_response(resp)
+
+
+def test_record_is_self_describing(tmp_path):
+    """The results record: roles, bounds and start of every parameter; the residual's
+    definition with a sigma array whose squares-weighted sum is the chi-square."""
+    from ehd_pipeline.analysis.dynamic_fit import to_record
+    from ehd_pipeline.io.results import read_results, write_results
+
+    fit = fit_dynamic_response(data(D20, T20.G, 0.03, 3), values={"youngs_modulus": 3e6})
+    path = write_results(tmp_path / "d.h5", analyses=[to_record(fit)])
+    rec = read_results(path).analyses["fit-dynamic"]
+    E_ = rec.parameters["youngs_modulus"]
+    assert E_.role == "fitted" and E_.init == 3e6 and E_.min < E_.value < E_.max
+    r, s = rec.arrays["residual"], rec.arrays["sigma"]
+    assert r.attributes["sign"] == "data - model" and s.unit == "N/m"
+    data_ = np.concatenate([rec.arrays["storage"].values, rec.arrays["loss"].values])
+    model = np.concatenate([rec.arrays["model_storage"].values,
+                            rec.arrays["model_loss"].values])
+    np.testing.assert_allclose(r.values, (data_ - model) / s.values, rtol=1e-9, atol=1e-12)
+    assert np.sum(r.values ** 2) == pytest.approx(rec.statistics["chisqr"], rel=1e-9)

@@ -170,6 +170,18 @@ def _sfa_file(path, fit=True):
                                               "the centre row relative to the prediction from "
                                               "the last good frame (> max_shift 0.4)"}},
             message="4 fringe orders traced in 25 frames"))
+    else:   # a dynamic (oscillatory) fit page
+        D = np.geomspace(5e-9, 5e-7, 30)
+        g2 = 6 * np.pi * 0.1 * (0.01 ** 2) * 2 * np.pi * 10 / D
+        g1 = 0.2 * g2 * np.exp(-D / 5e-8)
+        resid = np.concatenate([np.sin(D * 1e8), np.cos(D * 1e8)])
+        recs.append(AnalysisRecord("fit-dynamic", parameters=_fit_params(0), arrays={
+            "distance": (D, "m"), "storage": (g1, "N/m"), "loss": (g2, "N/m"),
+            "storage_err": (0.05 * g1, "N/m"), "loss_err": (0.05 * g2, "N/m"),
+            "model_storage": (g1, "N/m"), "model_loss": (g2, "N/m"),
+            "rigid_loss": (g2, "N/m"), "residual": (resid, "")},
+            statistics={"crossover_distance": 4e-8, "frequency": 10.0, "redchi": 1.1},
+            settings={"model": "dynamic", "free": ["youngs_modulus"]}))
     conf = {"experiment": "sfa", "run": "approach",
             "experiment_yaml": {"instrument": "sfa", "probe": {"radius": 0.014},
                                 "fluid": {"viscosity": 0.194},
@@ -206,7 +218,7 @@ def test_every_page_type_is_rendered(pages):
     kinds = {label.split(":")[1].split("-")[0] if ":" in label else label.split("-")[0]
              for label, _ in pages}
     assert {"overview", "parameters", "curves", "contact", "fit", "components", "conservative",
-            "ehd", "profiles", "central_gap", "feco", "measured", "summary"} <= kinds
+            "ehd", "profiles", "central_gap", "feco", "measured", "dynamic", "summary"} <= kinds
 
 
 def _outside(bb, page, tol=1.0) -> bool:
