@@ -1,6 +1,6 @@
-"""Error against run time of the EHD solver (writes reports/solver_accuracy.md and a PNG).
+"""Error, error estimate and CPU time of the EHD solver (writes reports/solver_accuracy.md + PNGs).
 
-Run:  python benchmarks/solver_accuracy.py [--quick]   (--from-json: re-render only)
+Run:  python benchmarks/solver_accuracy.py [--quick] [--baseline COMMIT]   (--from-json: re-render)
 
 Two approaches with a spring (water, mu = 0.89e-3 Pa s, 25 C), each from rest to a stop at a
 central gap of 20 nm:
@@ -9,16 +9,21 @@ central gap of 20 nm:
 - SFA: R = 2 cm, k = 100 N/m, v = 100 nm/s, half-space E = 5 MPa, nu = 0.5, from 1 um.
 
 For each grid size N and time tolerance rtol: the relative error of the force F and of the
-central deformation w0 at the stop against a converged reference, and the wall time of one
-approach (median of repeats, influence matrix cached as in a fit loop, no profiles saved).
+central deformation w0 at the stop against a converged reference, the solver's own error
+estimate (``SolveResult.error_estimate``) and the CPU time of one approach (minimum of
+repeats, ``time.process_time``, influence matrix cached as in a fit loop, no profiles saved,
+no error estimate: ``solve(..., error_estimate=False)``, as fit loops call it). The same
+configurations are timed with the solver of a baseline commit (``--baseline``, default: the
+commit before the speed work of issue 12) in a subprocess of the same run: "today's path"
+side by side.
 
-Reference: N = 800 at rtol = 1e-7, Richardson-extrapolated in N from N = 200, 400, 800 (the
-observed order is reported); its uncertainty is estimated from the size of the Richardson
-correction and from the change of F between rtol = 1e-7 and 2e-8 (at N = 400; rtol <= 1e-8
-makes the solver fail at its first steps, a known solver limitation noted in the report).
+Reference: Richardson extrapolation in N (order 2) from N = 200, 400, 800 at rtol = 1e-7;
+checked by an independent extrapolation from another grid family (N = 151, 301, 601), by a
+run with twice the outer radius and by rtol 1e-7 -> 2e-8; its uncertainty is the largest of
+these differences (plus half the Richardson correction).
 
 The machine has 2 cores shared with other work: the 1-minute load average is recorded before and
-after each case; timings under load are upper bounds (rerun when the load is low).
+after each case; CPU times under load are still inflated (cache and memory contention).
 """
 from __future__ import annotations
 
@@ -27,7 +32,7 @@ import json
 import math
 import os
 import platform
-import statistics
+import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -41,6 +46,7 @@ from ehd_pipeline.solver.scene import Numerics, Scene
 ROOT = Path(__file__).resolve().parents[1]
 REPORT = ROOT / "reports" / "solver_accuracy.md"
 FIGURE = ROOT / "reports" / "solver_accuracy.png"
+FIGURE_EST = ROOT / "reports" / "solver_accuracy_estimate.png"
 DATA = ROOT / "reports" / "solver_accuracy.json"    # raw measurements (re-render: --from-json)
 
 MU_WATER = 0.89e-3   # Pa s, water at 25 C
@@ -50,27 +56,32 @@ CASES = {
     "SFA": dict(R=2e-2, k=100.0, v=1e-7, E=5e6, nu=0.5, start=1e-6, stop=20e-9),
 }
 #: (error, time budget [s]) targets for the colloid-probe case
-TARGETS = ((1e-3, 0.2), (1e-2, 0.05))
+TARGETS = ((1e-3, 0.02), (1e-2, 0.05))
 
-GRIDS = (30, 40, 60, 80, 120, 160, 240)
-RTOLS = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 1e-6)
+GRIDS = (31, 41, 61, 81, 120, 161, 241)
+RTOLS = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5)
 REF_GRIDS = (200, 400, 800)
+REF_GRIDS_2 = (151, 301, 601)     # independent family for the check of the reference
 REF_RTOL = 1e-7
+BASELINE = "7fb26a4"              # before the speed work (issue 12): today's path
 
 
-def scene(case, n, rtol):
+def scene(case, n, rtol, r_max=None):
     c = CASES[case]
+    num = {"grid_points": n, "rtol": rtol, "save_profiles": False}
+    if r_max is not None:
+        num["r_max"] = r_max
     return Scene.from_dict({
         "probe": {"radius": c["R"]}, "fluid": {"viscosity": MU_WATER},
         "wall": {"model": "half_space", "youngs_modulus": c["E"], "poisson_ratio": c["nu"]},
         "spring": {"stiffness": c["k"]},
         "drive": {"start_separation": c["start"], "velocity": c["v"],
                   "stop": {"central_gap": c["stop"]}},
-        "numerics": {"grid_points": n, "rtol": rtol, "save_profiles": False}})
+        "numerics": num})
 
 
-def run(case, n, rtol):
-    res = solve(scene(case, n, rtol))
+def run(case, n, rtol, estimate=False, r_max=None):
+    res = solve(scene(case, n, rtol, r_max), error_estimate=estimate)
     if not res.success:
         raise RuntimeError(f"{case} N={n} rtol={rtol:g}: {res.status}: {res.message}")
     return res
@@ -87,65 +98,146 @@ def tight_run(case, n):
 
 
 def timed(case, n, rtol, repeats):
-    """(result, median wall time [s], cold time [s] incl. the influence-matrix build)."""
+    """(result, min CPU time [s], cold CPU time [s] incl. the influence-matrix build)."""
     clear_influence_cache()
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     res = run(case, n, rtol)
-    cold = time.perf_counter() - t0
+    cold = time.process_time() - t0
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         res = run(case, n, rtol)
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
     timed.last_min = min(times) if times else cold
-    return res, (statistics.median(times) if times else cold), cold
+    return res, (min(times) if times else cold), cold
+
+
+_BASELINE_SCRIPT = r"""
+import json, sys, time
+from ehd_pipeline.solver import solve
+from ehd_pipeline.solver.scene import Scene
+cfg = json.loads(sys.argv[1])
+out = []
+for sc, reps in cfg:
+    scene = Scene.from_dict(sc)
+    res = solve(scene)
+    ts = []
+    for _ in range(reps):
+        t0 = time.process_time()
+        res = solve(scene)
+        ts.append(time.process_time() - t0)
+    out.append([min(ts), float(res.F[-1]), float(res.w0[-1]), res.counters.steps,
+                res.counters.rhs_evaluations])
+print(json.dumps(out))
+"""
+
+
+def baseline_times(case, configs, commit, reps):
+    """CPU time, F, w0 of (N, rtol) configurations with the solver of ``commit`` (a subprocess
+    on an exported tree of that commit: today's path side by side)."""
+    import subprocess
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        arch = subprocess.run(["git", "-C", str(ROOT), "archive", commit, "ehd_pipeline"],
+                              check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=arch, check=True)
+        cfg = []
+        for n, rtol in configs:
+            d = scene(case, n, rtol).to_dict()
+            d["numerics"].pop("error_estimate", None)        # unknown to older commits
+            d["numerics"].pop("target_error", None)
+            cfg.append([d, reps])
+        env = dict(os.environ, PYTHONPATH=tmp, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+        outp = subprocess.run([sys.executable, "-c", _BASELINE_SCRIPT, json.dumps(cfg)],
+                              check=True, capture_output=True, text=True, env=env, cwd=tmp)
+    return {tuple(k): v for k, v in zip(configs, json.loads(outp.stdout.splitlines()[-1]))}
+
+
+def _richardson(vals, grids):
+    """Richardson (order 2) from three grids; returns per quantity (value, order, correction)."""
+    out = {}
+    for j, name in enumerate(("F", "w0")):
+        a, b, c = (vals[n][j] for n in grids)
+        rho = (grids[2] - 1) / (grids[1] - 1)
+        order = (math.log(abs((a - b) / (b - c))) / math.log(rho)
+                 if c != b and a != b else float("nan"))
+        rich = c + (c - b) / (rho ** 2 - 1.0)
+        out[name] = (rich, order, abs(rich - c) / abs(rich))
+    return out
 
 
 def reference(case, quick):
-    grids = (100, 200, 400) if quick else REF_GRIDS
+    fams = ((100, 200, 400), (75, 151, 301)) if quick else (REF_GRIDS, REF_GRIDS_2)
     vals = {}
-    for n in grids:
+    for n in sorted(set(fams[0]) | set(fams[1])):
         r = run(case, n, REF_RTOL)
-        vals[n] = (r.F[-1], r.w0[-1])
+        vals[n] = (float(r.F[-1]), float(r.w0[-1]))
         print(f"  reference {case}: N = {n}: F = {r.F[-1]:.10g} N, w0 = {r.w0[-1]:.10g} m, "
               f"{r.counters.steps} steps", flush=True)
-    n1, n2, n3 = grids
-    out = {"grids": grids, "values": vals}
-    for j, name in enumerate(("F", "w0")):
-        a, b, c = (vals[n][j] for n in grids)
-        order = math.log2(abs((a - b) / (c - b))) if c != b and a != b else float("nan")
-        rich = c + (c - b) / 3.0                   # formal second order, ratio 2
-        out[name] = rich
-        out[name + "_order"] = order
-        out[name + "_richardson"] = abs(rich - c) / abs(rich)
+    grids = fams[0]
+    out = {"grids": grids, "grids2": fams[1], "values": vals}
+    r1, r2 = _richardson(vals, fams[0]), _richardson(vals, fams[1])
+    for name in ("F", "w0"):
+        out[name], out[name + "_order"], out[name + "_richardson"] = r1[name]
+        out[name + "_family2"] = r2[name][0]
+        out[name + "_order2"] = r2[name][1]
+    n2 = grids[1]
+    # domain: twice the default outer radius (12 sqrt(2 R D_start))
+    c = CASES[case]
+    rmax = 24.0 * math.sqrt(2.0 * c["R"] * c["start"])
+    big = run(case, n2, REF_RTOL, r_max=rmax)
+    out["domain_check"] = (abs(big.F[-1] / vals[n2][0] - 1), abs(big.w0[-1] / vals[n2][1] - 1))
     # time-integration part: rtol 1e-7 -> 2e-8 on the middle grid
     t7 = run(case, n2, REF_RTOL)
     t8, out["tight_rtol"] = tight_run(case, n2)
     out["time_check"] = (abs(t8.F[-1] / t7.F[-1] - 1), abs(t8.w0[-1] / t7.w0[-1] - 1),
                          t8.counters.steps)
-    # uncertainty: half the Richardson correction (order uncertain) + twice the change of the
-    # time integration (the remaining time error below rtol 2e-8 is smaller than that change)
+    # the solver's own estimate at the finest reference grid
+    est = run(case, grids[2], REF_RTOL, estimate=True).error_estimate
+    out["estimate_fine"] = (est.force / est.final_force,
+                            est.central_deformation / est.final_central_deformation)
+    # uncertainty: half the Richardson correction + the largest of the independent checks
     for j, name in enumerate(("F", "w0")):
-        out[name + "_uncertainty"] = 0.5 * out[name + "_richardson"] + 2 * out["time_check"][j]
+        fam = abs(out[name + "_family2"] / out[name] - 1)
+        out[name + "_family_diff"] = fam
+        out[name + "_uncertainty"] = (0.5 * out[name + "_richardson"]
+                                      + max(fam, out["domain_check"][j],
+                                            2 * out["time_check"][j]))
     return out
 
 
-def sweep(case, ref, quick):
+def sweep(case, ref, quick, baseline):
     grids = GRIDS[::2] if quick else GRIDS
     rtols = RTOLS[::2] if quick else RTOLS
     rows = []
+    reps = 1 if quick else 3
+    old = baseline_times(case, [(n, rt) for n in grids for rt in rtols], baseline, reps) \
+        if baseline else {}
     for n in grids:
         for rtol in rtols:
-            probe, _, _ = timed(case, n, rtol, 0)
-            reps = 7 if probe.wall_time < 0.3 else 3
-            res, med, cold = timed(case, n, rtol, 1 if quick else reps)
-            rows.append({"N": n, "rtol": rtol, "t": med, "cold": cold, "tmin": timed.last_min,
-                         "eF": abs(res.F[-1] / ref["F"] - 1),
-                         "ew": abs(res.w0[-1] / ref["w0"] - 1),
-                         "steps": res.counters.steps, "lu": res.counters.lu_decompositions,
-                         "load": os.getloadavg()[0]})
-            print(f"  {case}: N = {n:3d} rtol = {rtol:.0e}: eF = {rows[-1]['eF']:.2e} "
-                  f"ew = {rows[-1]['ew']:.2e} t = {med:.4f} s", flush=True)
+            est = run(case, n, rtol, estimate=True)
+            e = est.error_estimate
+            res, tmin, cold = timed(case, n, rtol, reps)
+            row = {"N": n, "rtol": rtol, "t": tmin, "cold": cold, "tmin": tmin,
+                   "eF": abs(res.F[-1] / ref["F"] - 1), "ew": abs(res.w0[-1] / ref["w0"] - 1),
+                   "sF": float(res.F[-1] / ref["F"] - 1), "sw": float(res.w0[-1] / ref["w0"] - 1),
+                   "estF": e.force / e.final_force,
+                   "estw": e.central_deformation / e.final_central_deformation,
+                   "estF_grid": e.force_grid / e.final_force,
+                   "estF_time": e.force_time / e.final_force,
+                   "t_est": est.wall_time,
+                   "steps": res.counters.steps, "lu": res.counters.lu_decompositions,
+                   "rhs": res.counters.rhs_evaluations, "load": os.getloadavg()[0]}
+            if (n, rtol) in old:
+                t_old, F_old, w_old, steps_old, rhs_old = old[(n, rtol)]
+                row.update(t_old=t_old, eF_old=abs(F_old / ref["F"] - 1),
+                           ew_old=abs(w_old / ref["w0"] - 1), steps_old=steps_old,
+                           rhs_old=rhs_old)
+            rows.append(row)
+            print(f"  {case}: N = {n:3d} rtol = {rtol:.0e}: eF = {row['eF']:.2e} "
+                  f"(est {row['estF']:+.2e}) t = {tmin:.4f} s"
+                  + (f" (baseline {row['t_old']:.4f} s, eF {row['eF_old']:.2e})"
+                     if "t_old" in row else ""), flush=True)
     # separate error components: grid error at tight rtol, time error on one grid
     comp_grid = {n: run(case, n, REF_RTOL).F[-1] / ref["F"] - 1 for n in grids}   # signed
     n_t = 120
@@ -199,13 +291,40 @@ def plot(results):
             ax.set_ylabel("relative error at the stop (h0 = 20 nm)")
             ax.grid(True, which="both", alpha=0.3)
             if i == 1:
-                ax.set_xlabel("wall time per approach [s] (median; lines: rtol 1e-2 ... 1e-6)")
+                ax.set_xlabel("CPU time per approach [s] (min of repeats; lines: rtol 1e-2 ... "
+                              "1e-5)")
             if i == 0 and j == 0:
                 ax.legend(fontsize=7, ncol=2)
     fig.suptitle("EHD solver work-precision (dotted: reference uncertainty; values clipped "
                  "at 1e-8)", fontsize=10)
     fig.tight_layout()
     fig.savefig(FIGURE, dpi=110)
+    plt.close(fig)
+    # estimated against true error
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.8))
+    for ax, (key, est_key, label) in zip(axes, (("sF", "estF", "force F"),
+                                              ("sw", "estw", "central deformation w0"))):
+        for case, data in results.items():
+            rows = data["rows"]
+            unc = data["ref"]["F_uncertainty" if key == "sF" else "w0_uncertainty"]
+            ax.loglog([max(abs(r[key]), 1e-8) for r in rows],
+                      [max(abs(r[est_key]), 1e-8) for r in rows],
+                      "o" if case == "SFA" else "s", ms=4, alpha=0.8, label=case)
+            ax.axvline(unc, color="grey", lw=0.6, ls=":")
+        xs = np.array([1e-7, 1e-1])
+        ax.plot(xs, xs, "k-", lw=0.8, label="estimate = true")
+        ax.plot(xs, 3 * xs, "k--", lw=0.6, label="factor 3")
+        ax.plot(xs, xs / 3, "k--", lw=0.6)
+        ax.set_xlim(1e-7, 1e-1)
+        ax.set_ylim(1e-7, 1e-1)
+        ax.set_xlabel(f"true relative error of {label} (against the reference)")
+        ax.set_ylabel("estimated relative error (SolveResult.error_estimate)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Error estimate against true error, all (N, rtol) of the sweep (dotted: "
+                 "reference uncertainty)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(FIGURE_EST, dpi=110)
     plt.close(fig)
 
 
@@ -228,9 +347,64 @@ def _decode(data):
             "comp_time": {float(x): v for x, v in data["comp_time"].items()}}
 
 
+BASELINE_USED = [BASELINE]
+
+
+def _speed_lines(case, data):
+    """Side-by-side CPU time against the baseline at equal error (markdown lines)."""
+    rows = [r for r in data["rows"] if "t_old" in r]
+    if not rows:
+        return ["(no baseline measured)\n"]
+    L = ["| force error target | fastest now (N, rtol) | CPU [s] | its error "
+         "| fastest baseline (N, rtol) | CPU [s] | its error | speed-up |",
+         "|---|---|---|---|---|---|---|---|"]
+    for tol in (1e-2, 3e-3, 1e-3, 3e-4):
+        new = fastest(rows, "eF", tol)
+        old = [r for r in rows if r["eF_old"] <= tol]
+        old = min(old, key=lambda r: r["t_old"]) if old else None
+        if new is None or old is None:
+            L.append(f"| {tol:.1%} | {'-' if new is None else 'found'} | | | "
+                     f"{'-' if old is None else 'found'} | | | - |")
+            continue
+        L.append(f"| {tol:.2%} | N = {new['N']}, rtol = {new['rtol']:.0e} | {new['t']:.4f} | "
+                 f"{new['eF']:.1e} | N = {old['N']}, rtol = {old['rtol']:.0e} | "
+                 f"{old['t_old']:.4f} | {old['eF_old']:.1e} | "
+                 f"**{old['t_old'] / new['t']:.1f}x** |")
+    same = [r["t_old"] / r["t"] for r in rows]
+    L.append("")
+    L.append(f"Same (N, rtol), both paths: CPU time ratio baseline / now {min(same):.1f} - "
+             f"{max(same):.1f} (median {sorted(same)[len(same) // 2]:.1f}); right-hand-side "
+             f"evaluations per approach at the default numerics: " + ", ".join(
+                 f"{r['rhs_old']} -> {r['rhs']}" for r in rows
+                 if r["N"] == Numerics().grid_points and r["rtol"] == Numerics().rtol) + ".\n")
+    return L
+
+
+def _estimate_lines(case, data):
+    rows = data["rows"]
+    ref = data["ref"]
+    L = []
+    for key, est_key, name, unc in (("sF", "estF", "F", ref["F_uncertainty"]),
+                                    ("sw", "estw", "w0", ref["w0_uncertainty"])):
+        judged = [r for r in rows if abs(r[key]) > 3 * unc]
+        ok = [r for r in judged if 1 / 3 <= r[est_key] / r[key] <= 3]
+        worst = max(judged, key=lambda r: max(abs(r[est_key] / r[key]),
+                                              abs(r[key] / r[est_key]) if r[est_key] else 1e9),
+                    default=None)
+        txt = (f"{name}: estimate within a factor 3 of the true error (same sign) in "
+               f"{len(ok)} of {len(judged)} configurations whose true error exceeds 3 x the "
+               "reference uncertainty")
+        if worst is not None:
+            txt += (f"; worst: N = {worst['N']}, rtol = {worst['rtol']:.0e}, true "
+                    f"{worst[key]:+.1e}, estimated {worst[est_key]:+.1e}")
+        L.append("- " + txt + ".")
+    L.append("")
+    return L
+
+
 def write_report(results, load_start, load_end, quick, elapsed, now):
     L = []
-    L.append("# Solver error against run time\n")
+    L.append("# Solver error, error estimate and CPU time\n")
     L.append(f"Written by `benchmarks/solver_accuracy.py`{' --quick' if quick else ''} ({now}, "
              f"Python {platform.python_version()}, numpy {np.__version__}, "
              f"{os.cpu_count()}-core machine shared with other work; run time "
@@ -238,16 +412,20 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
     L.append(f"Load average (1, 5, 15 min) at the start: {load_start[0]:.2f}, "
              f"{load_start[1]:.2f}, {load_start[2]:.2f}; at the end: {load_end[0]:.2f}, "
              f"{load_end[1]:.2f}, {load_end[2]:.2f}. With 2 cores a load above ~1 means other "
-             "processes competed for the CPU while timing: the times below are then upper "
-             "bounds (each is the median of 3-7 repeats, the target table also gives the "
-             "minimum; the load range during each sweep is given below its tables).\n")
+             "processes competed for the CPU while timing: the CPU times below (minimum of 3 "
+             "repeats, `time.process_time`) are then inflated by cache and memory contention "
+             "(both paths alike, they are measured in the same run).\n")
     L.append(f"Water, mu = {MU_WATER} Pa s (25 C); half-space, nu = 0.5; a spring; from rest to "
-             "a stop at a central gap h0 = 20 nm (located to 1e-3 rtol). Wall time = one "
+             "a stop at a central gap h0 = 20 nm (located to 1e-3 rtol). CPU time = one "
              "approach with the influence matrix already cached (as in a fit loop: it depends "
-             "only on the grid) and `save_profiles: false`; the column *cold* of the default "
-             "row includes the matrix build.\n")
+             "only on the grid), `save_profiles: false` and no error estimate (as fit loops "
+             "call the solver); the column *cold* of the default row includes the matrix "
+             "build. *Baseline* = the same configurations with the solver of commit "
+             f"`{BASELINE_USED[0]}` (before the speed work of issue 12), timed in a subprocess of "
+             "this run.\n")
     L.append(f"Default numerics: N = {Numerics().grid_points}, rtol = {Numerics().rtol:g}.\n")
     L.append("![work-precision diagram](solver_accuracy.png)\n")
+    L.append("![estimated against true error](solver_accuracy_estimate.png)\n")
     L.append("## Summary\n")
     for case, data in results.items():
         rows = data["rows"]
@@ -304,7 +482,16 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
                  f"{ref['w0_richardson']:.1e} (w0) relative; rtol 1e-7 -> "
                  f"{ref['tight_rtol']:g} at N = {g[1]} "
                  f"changes F by {ref['time_check'][0]:.1e} and w0 by {ref['time_check'][1]:.1e} "
-                 f"({ref['time_check'][2]} steps). Estimated reference uncertainty: "
+                 f"({ref['time_check'][2]} steps). Independent checks: Richardson from "
+                 f"another grid family (N = {', '.join(str(n) for n in ref['grids2'])}, order "
+                 f"{ref['F_order2']:.2f}) gives F = {ref['F_family2']:.9g} N, w0 = "
+                 f"{ref['w0_family2']:.9g} m (differences {ref['F_family_diff']:.1e}, "
+                 f"{ref['w0_family_diff']:.1e}); twice the outer radius changes F by "
+                 f"{ref['domain_check'][0]:.1e} and w0 by {ref['domain_check'][1]:.1e} (at "
+                 f"N = {g[1]}); the solver's own estimate at N = {g[2]}: "
+                 f"{ref['estimate_fine'][0]:+.1e} (F), {ref['estimate_fine'][1]:+.1e} (w0), "
+                 f"to compare with the Richardson correction. Estimated reference uncertainty "
+                 f"(half the correction + the largest check): "
                  f"{ref['F_uncertainty']:.1e} (F), {ref['w0_uncertainty']:.1e} (w0)"
                  + (": well below the 0.1 % and 1 % errors judged here.\n"
                     if max(ref['F_uncertainty'], ref['w0_uncertainty']) < 1e-4 else
@@ -314,20 +501,33 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
         grids = sorted({r["N"] for r in rows})
         by = {(r["N"], r["rtol"]): r for r in rows}
         for key, label in (("eF", "Relative force error"), ("ew", "Relative w0 error"),
-                           ("t", "Wall time per approach [s] (median)")):
+                           ("estF", "Estimated relative force error (signed; true: sign of "
+                            "F/F_ref - 1 in the next table)"),
+                           ("sF", "True signed force error F/F_ref - 1"),
+                           ("t", "CPU time per approach [s] (min of repeats)"),
+                           ("t_old", "Baseline CPU time per approach [s] (same configurations, "
+                            "solver before the speed work)")):
+            if not all(key in r for r in rows):
+                continue
             L.append(f"{label}:\n")
             L.append("| N \\ rtol | " + " | ".join(f"{x:.0e}" for x in rtols) + " |")
             L.append("|---" * (len(rtols) + 1) + "|")
             for n in grids:
                 vals = [by[(n, x)][key] for x in rtols]
                 L.append(f"| {n} | " + " | ".join(
-                    (f"{v:.3f}" if key == "t" else fmt_e(v)) for v in vals) + " |")
+                    (f"{v:.4f}" if key.startswith("t") else
+                     (f"{v:+.1e}" if key in ("estF", "sF") else fmt_e(v))) for v in vals) + " |")
             L.append("")
         L.append("Steps per approach (independent of N): " + ", ".join(
             f"rtol {x:.0e}: {by[(grids[0], x)]['steps']}" for x in rtols) + ". Load average "
             "during the sweep: " + f"{min(r['load'] for r in rows):.2f} - "
             f"{max(r['load'] for r in rows):.2f}.\n")
         cg, ct = data["comp_grid"], data["comp_time"]
+        L.append("Speed against the baseline at equal error (each path's fastest configuration "
+                 "of the sweep meeting the force error against the reference):\n")
+        L.extend(_speed_lines(case, data))
+        L.append("Error estimate against the true error (figure above):\n")
+        L.extend(_estimate_lines(case, data))
         L.append("Error components of F (signed, F/F_ref - 1): grid error at rtol = 1e-7: " +
                  ", ".join(f"N = {n}: {v:+.1e}" for n, v in cg.items()) +
                  "; time-integration error at N = 120 (against rtol = 2e-8 or the "
@@ -379,11 +579,12 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
              "rtol^0.7 (about x5 per decade of rtol).\n"
              "- The influence matrix is built once per grid (cached): the *cold* time of a "
              "first call adds the build (milliseconds for a half-space at N <= 240).\n"
-             "- Solver limitation found here: `numerics.rtol` <= 1e-8 (accepted by the scene "
-             "validation) ends the colloid-probe run with status `failure` (step size "
-             "collapse in the first steps: the Newton residual tolerance 1e-2 rtol is below "
-             "round-off; at some grids 2e-8 fails too); the reference therefore uses rtol = "
-             "1e-7 and checks it against 2e-8 (or 3e-8, 5e-8 when that fails).\n")
+             "- The tightest accepted tolerance, `numerics.rtol` = 1e-8, runs on these cases "
+             "(tests/solver/test_scene.py); the reference uses rtol = 1e-7 and checks it "
+             "against 2e-8.\n"
+             "- The error estimate replays the run's steps on a coarse grid (twice, once with "
+             "halved steps) and costs about 1-2x the run: column *t_est* of the JSON; fit loops "
+             "switch it off.\n")
     REPORT.parent.mkdir(exist_ok=True)
     REPORT.write_text("\n".join(L) + "\n", encoding="utf-8")
 
@@ -391,31 +592,36 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer configurations (smoke test)")
+    ap.add_argument("--baseline", default=BASELINE,
+                    help="commit whose solver is timed side by side ('' to skip)")
     ap.add_argument("--from-json", action="store_true",
                     help="re-render the report and plot from reports/solver_accuracy.json")
     args = ap.parse_args(argv)
     if args.from_json:
         saved = json.loads(DATA.read_text(encoding="utf-8"))
         results = {case: _decode(d) for case, d in saved["results"].items()}
+        BASELINE_USED[0] = saved.get("baseline", BASELINE)
         plot(results)
         write_report(results, saved["load_start"], saved["load_end"], saved["quick"],
                      saved["elapsed"], saved["written"])
         print(f"re-rendered {REPORT} and {FIGURE} from {DATA}")
         return
     t0 = time.perf_counter()
+    BASELINE_USED[0] = args.baseline
     load_start = os.getloadavg()
     results = {}
     for case in CASES:
         print(f"{case}: load {os.getloadavg()[0]:.2f}", flush=True)
         ref = reference(case, args.quick)
-        rows, cg, ct = sweep(case, ref, args.quick)
+        rows, cg, ct = sweep(case, ref, args.quick, args.baseline)
         results[case] = {"ref": ref, "rows": rows, "comp_grid": cg, "comp_time": ct}
     load_end = os.getloadavg()
     elapsed = time.perf_counter() - t0
     written = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     DATA.write_text(json.dumps({"results": {c: _encode(d) for c, d in results.items()},
                                 "load_start": load_start, "load_end": load_end,
-                                "quick": args.quick, "elapsed": elapsed, "written": written},
+                                "quick": args.quick, "elapsed": elapsed, "written": written,
+                                "baseline": args.baseline},
                                indent=1), encoding="utf-8")
     plot(results)
     write_report(results, load_start, load_end, args.quick, elapsed, written)

@@ -14,7 +14,7 @@ saved step:
   (:meth:`.lubrication.Reynolds.fluxes` divided by ``12 mu``); the residual is
   relative to the largest outflow of the run. The finite-volume operator
   conserves exactly, so the residual measures how well the saved states satisfy
-  the implicit equations (the Newton tolerance, ~1e-2 rtol or better). The
+  the implicit equations (the Newton tolerance, ~0.1 rtol or better). The
   saved times carry round-off ``eps |t|``, which for the tiny steps of a
   jump-in (``dt ~ 1e-14 s`` at ``t ~ 0.1 s``) is a sizeable part of ``dt``:
   the part of the residual explained by the round-off of ``t`` and of the

@@ -46,6 +46,8 @@ surfaces, ``m = (h + 4b)/(h + b)`` for one; the same formulas as
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["Reynolds", "slip_phi_psi"]
@@ -56,6 +58,22 @@ _NSER = 24
 _PHI_C = np.array([(-1.0) ** n / n for n in range(2, 2 + _NSER)])
 _PSI_C = np.array([(-1.0) ** k / ((k + 1) * (k + 2)) for k in range(_NSER)])
 _SER_X = 0.05    # series below (truncation 0.05^24 ~ 6e-32), closed form above
+_PHI_C_LIST = [float(c) for c in _PHI_C]
+_PSI_C_LIST = [float(c) for c in _PSI_C]
+
+
+def _phi_psi_scalar(x):
+    """:func:`slip_phi_psi` for one float."""
+    if x < _SER_X:
+        phi = psi = 0.0
+        for c in _PHI_C_LIST[::-1]:
+            phi = phi * x + c
+        for c in _PSI_C_LIST[::-1]:
+            psi = psi * x + c
+        return phi, psi
+    l1 = math.log1p(x)
+    phi = (x - l1) / (x * x)
+    return phi, l1 / x - phi
 
 
 def _series(c, x):
@@ -148,6 +166,23 @@ class Reynolds:
         lam = h * J_h / inv_h2I
         return gamma, gamma * gamma / K, lam, lam * gamma / K - 1.0
 
+    def far_field_scalar(self, h):
+        """:meth:`far_field` for one gap ``h`` [m] (floats, no array overhead)."""
+        h = float(h)
+        b = self.b
+        if b == 0.0:
+            return 2.0 * h * h, 4.0 * h, h, 1.0
+        if self.slip == "both":
+            phi, psi = _phi_psi_scalar(6.0 * b / h)
+            K = h * h * (h + 6.0 * b)
+        else:
+            phi, psi = _phi_psi_scalar(4.0 * b / h)
+            phi, psi = 0.125 + 0.75 * phi, 0.125 + 0.75 * psi
+            K = h * h * h * (h + 4.0 * b) / (h + b)
+        gamma = h * h / phi
+        lam = h * psi / phi
+        return gamma, gamma * gamma / K, lam, lam * gamma / K - 1.0
+
     def fluxes(self, h, p):
         """Face fluxes: inner faces (N-1,) and the outer flux [m^3 Pa / m ...].
 
@@ -160,7 +195,7 @@ class Reynolds:
 
     def fluxes_outer(self, hN, pN):
         """The outer (Robin) flux alone, from the outer node's gap and pressure."""
-        gamma = self.far_field(float(hN))[0]
+        gamma = self.far_field_scalar(hN)[0]
         return float(-self.rmax ** 2 * gamma * pN / self.R)
 
     def tail_length(self, hN):
@@ -190,7 +225,7 @@ class Reynolds:
         dp_diag = np.zeros(n)
         dp_diag[:-1] -= g
         dp_diag[1:] -= g
-        gam, dgam, _, _ = self.far_field(float(h[-1]))
+        gam, dgam, _, _ = self.far_field_scalar(h[-1])
         beta = self.rmax ** 2 / self.R
         dp_diag[-1] -= beta * gam
         Lp = (g.copy(), dp_diag, g.copy())

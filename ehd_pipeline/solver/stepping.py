@@ -34,13 +34,19 @@ shortened). Global errors measured on the colloid-probe and SFA cases are
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from scipy.linalg import lu_factor, lu_solve
+from scipy.linalg import get_lapack_funcs
+
+# LAPACK LU (getrf) and solve (getrs) for float64, called directly: no input checks,
+# no array-API wrapping (scipy.linalg.lu_solve costs ~100 us per call at N = 120)
+_GETRF, _GETRS = get_lapack_funcs(("getrf", "getrs"), (np.empty((2, 2)),))
 
 from .system import StepCoefficients
 
-__all__ = ["Event", "Integrator", "bdf_coefficients"]
+__all__ = ["Event", "Integrator", "StepEquations", "bdf_coefficients"]
 
 
 def bdf_coefficients(dts, order):
@@ -108,12 +114,45 @@ class _Point:
         self.t, self.w, self.D, self.q, self.F, self.st = st.t, st.w, st.D, st.q, st.F, st
 
 
+@runtime_checkable
+class StepEquations(Protocol):
+    """What the integrator needs from the discretised equations (:class:`.system.System`
+    implements it; a test double or another discretisation may too).
+
+    Attributes: sizes ``n`` (nodes) and ``nx`` (unknowns: n, + 1 with a spring),
+    flags ``deformable`` and ``spring``, the unknowns' scales ``Ps`` [Pa] and ``Hs``
+    [m], the surface-force pressure ``Pi_fn`` (None without surface forces) and the
+    ``drive`` (``turn(t)`` after a turn condition). Methods: the scaled residual and
+    state of one implicit step, its Jacobian, the conservation projection, the
+    Kelvin-Voigt coefficients and the disjoining pressure with its slope.
+    """
+
+    n: int
+    nx: int
+    deformable: bool
+    spring: bool
+    Ps: float
+    Hs: float
+    Pi_fn: Callable | None
+    drive: Any
+
+    def residual(self, x: np.ndarray, co: StepCoefficients) -> tuple: ...
+
+    def jacobian(self, st: Any, co: StepCoefficients) -> np.ndarray: ...
+
+    def conserve(self, x: np.ndarray, st: Any, co: StepCoefficients) -> tuple: ...
+
+    def kv_coefficients(self, alpha0: float, dt: float) -> tuple: ...
+
+    def Pi_and_slope(self, h: np.ndarray) -> tuple: ...
+
+
 class Integrator:
-    """Integrate a :class:`~.system.System` from rest.
+    """Integrate a :class:`StepEquations` system (:class:`~.system.System`) from rest.
 
     Parameters
     ----------
-    system : System
+    system : StepEquations
     rtol : float
     max_steps : int
     F_scale : float
@@ -122,7 +161,7 @@ class Integrator:
         Called with each accepted state (kind "step", "turn", "stop", ...).
     """
 
-    def __init__(self, system, rtol, max_steps, F_scale, on_step):
+    def __init__(self, system: StepEquations, rtol, max_steps, F_scale, on_step):
         self.sys = system
         self.rtol = float(rtol)
         self.max_steps = int(max_steps)
@@ -134,14 +173,17 @@ class Integrator:
         self.newton_iterations = 0
         self._lu = None
         self._lu_dt = None
+        self._eta = 1.0             # convergence-rate factor theta/(1-theta), kept across steps
         self.newton_tol = 0.01
         self.max_dt = None          # optional cap on the step [s] (oscillating drives)
         # the accepted step sequence (for replays: the error estimate)
         self.times = []
         self.restarts = set()       # indices of self.times after which BDF restarted
         self.turn_time = None
-        # floored: below ~1e-9 the scaled residual is at the round-off of the operator
-        self.residual_tol = max(1e-2 * self.rtol, 1e-9)
+        # floored: below ~1e-9 the scaled residual is at the round-off of the operator;
+        # 0.1 rtol (was 1e-2 rtol): the same errors on the colloid-probe and SFA cases
+        # (changes <= 3 % of the error at N = 121, rtol 1e-3 ... 1e-6), 15 % fewer iterations
+        self.residual_tol = max(1e-1 * self.rtol, 1e-9)
 
     # -- Newton --------------------------------------------------------
     def _weights(self, x, h0):
@@ -157,9 +199,11 @@ class Integrator:
         """Solve one step; returns (x, state) or (None, None).
 
         Converged when the estimated remaining change of the unknowns is below
-        ``newton_tol`` (in units of the error weights) and the scaled residual
-        (the error of dh/dt relative to the velocity scale) is below
-        ``residual_tol`` (``1e-2 rtol``); the converged step is then projected
+        ``newton_tol`` (in units of the error weights; the rate factor
+        theta/(1 - theta) is carried over from the previous iterations, so one
+        iteration can suffice) and the scaled residual (the error of dh/dt
+        relative to the velocity scale) is below ``residual_tol``
+        (``0.1 rtol``); the converged step is then projected
         onto the exact volume and spring balances (:meth:`.System.conserve`),
         so both hold to round-off at every accepted step.
         """
@@ -167,33 +211,37 @@ class Integrator:
         res0, st0 = s.residual(x0, co)
         if res0 is None:
             return None, None
-        wts = self._weights(x0, h0)
+        inv_wts = 1.0 / self._weights(x0, h0)
         for attempt in range(2):
             fresh = False
             x, res, st = x0, res0, st0
             if self._lu is None or attempt == 1 or abs(co.dt / self._lu_dt - 1) > 0.3:
                 J = s.jacobian(st, co)
-                try:
-                    self._lu = lu_factor(J, check_finite=False)
-                except (ValueError, np.linalg.LinAlgError):  # pragma: no cover
+                lu, piv, info = _GETRF(J, overwrite_a=True)
+                if info != 0:
                     self._lu = None
                     return None, None
+                self._lu = (lu, piv)
                 self.lu_decompositions += 1
                 self._lu_dt = co.dt
                 fresh = True
             prev = None
             dx_ok = False
             nrm = np.inf
+            if fresh:
+                self._eta = max(self._eta, 1e-16) ** 0.8
             for it in range(12):
                 if dx_ok and (np.abs(res).max() <= self.residual_tol
                               or nrm < 1e-6 * self.newton_tol):
                     return s.conserve(x, st, co)
-                dx = lu_solve(self._lu, -res, check_finite=False)
+                dx, info = _GETRS(self._lu[0], self._lu[1], res)
+                dx = -dx
                 self.newton_iterations += 1
-                nrm = float(np.sqrt(np.mean((dx / wts) ** 2)))
-                xn = x + dx
-                if not np.all(np.isfinite(xn)):
+                v = dx * inv_wts
+                nrm = math.sqrt(float(v @ v) / v.size)
+                if not math.isfinite(nrm):
                     break
+                xn = x + dx
                 rn, sn = s.residual(xn, co)
                 if rn is None:
                     break
@@ -202,9 +250,10 @@ class Integrator:
                     rate = nrm / prev if prev > 0 else 0.0
                     if rate >= (0.9 if fresh else 0.3):
                         break
-                    dx_ok = nrm * rate / (1 - rate) < self.newton_tol
-                else:
-                    dx_ok = nrm < 1e-3 * self.newton_tol
+                    self._eta = rate / (1 - rate)
+                    dx_ok = nrm * self._eta < self.newton_tol
+                else:       # first iteration: the rate factor of the previous steps
+                    dx_ok = nrm * self._eta < self.newton_tol
                 prev = nrm
             if fresh:
                 return None, None

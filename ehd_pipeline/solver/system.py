@@ -50,7 +50,7 @@ import math
 
 import numpy as np
 
-from .lubrication import Reynolds, tridiag_dense, tridiag_matmul, tridiag_matvec
+from .lubrication import Reynolds, tridiag_matvec
 
 __all__ = ["System", "StepCoefficients", "State"]
 
@@ -126,6 +126,14 @@ class System:
                                        [self.Hs] if self.spring else []])
         self.rhs_evaluations = 0
         self.jacobian_evaluations = 0
+        # fused residual: the Reynolds rows scaled are rate * T*/H* - L(h) p * cL
+        self._rate_scale = self.Ts / self.Hs
+        self._cL = self.row_scale[: self.n] / (12.0 * self.mu)
+        self._T = self.rey.T
+        self._face_shift = self.rey.face_shift
+        # flat indices of the three diagonals of the q-q block of the Jacobian
+        d = np.arange(self.n) * (self.nx + 1)
+        self._jd, self._ju, self._jl = d, d[:-1] + 1, d[1:] - 1
 
     # -- helpers -------------------------------------------------------
     def kv_coefficients(self, alpha0, dt):
@@ -149,7 +157,7 @@ class System:
         disjoining pressure (see :class:`~.grid.Grid`).
         """
         R = self.R
-        F = self.Wq @ q + R * self.rey.tail_length(h[-1]) * p[-1]
+        F = float(self.Wq @ q) + R * self.rey.far_field_scalar(h[-1])[2] * float(p[-1])
         if Pi is not None:
             F += self.dW @ Pi + R * float(self.W_fn(h[-1]))
         return 2.0 * math.pi * F
@@ -181,22 +189,72 @@ class System:
         return State(co.t, q, p, h, w, D, Z, F, Pi)
 
     def residual(self, x, co):
-        """Scaled residual and the state, or (None, None) for an impossible iterate."""
+        """Scaled residual and the state, or (None, None) for an impossible iterate.
+
+        State and residual in one pass (the fields of :meth:`state`, then the
+        Reynolds rows ``(Ddot + wdot) T*/H* - L(h) p / (12 mu V_i) T*/H*`` and the
+        spring row), with the far field evaluated on floats.
+        """
         self.rhs_evaluations += 1
-        st = self.state(x, co)
-        if st is None:
-            return None, None
-        Ddot = (co.alpha0 * st.D - co.hist_D) / co.dt
-        rate = np.full(self.n, Ddot)
+        n = self.n
+        q = x[:n] * self.Ps
+        Z = self.drive.position(co.t)
+        D = float(x[n]) * self.Hs if self.spring else Z
         if self.deformable:
-            rate += (co.alpha0 * st.w - co.hist_w) / co.dt
-        res = self.V * rate - self.rey.apply(st.h, st.p) / (12.0 * self.mu)
-        if self.spring:
-            res = np.concatenate([res, [st.D - st.Z - st.F / self.k]])
-        res = res * self.row_scale
-        if not np.all(np.isfinite(res)):
+            w = self.cG @ q
+            if co.a != 1.0:
+                w *= co.a
+            if co.bw != 0.0:
+                w += co.bw * co.hist_w
+            h = self.r2R + D
+            h += w
+        else:
+            w = None
+            h = self.r2R + D
+        hmin = h.min()
+        if not (hmin > 0.0) or not math.isfinite(h[-1]) or not math.isfinite(float(h.sum())):
             return None, None
-        return res, st
+        if self.Pi_fn is not None:
+            Pi = np.asarray(self.Pi_fn(h), float)
+            p = q - Pi
+        else:
+            Pi = None
+            p = q
+        rey = self.rey
+        hN, pN = float(h[-1]), float(p[-1])
+        gam, _, lam, _ = rey.far_field_scalar(hN)
+        F = float(self.Wq @ q) + self.R * lam * pN
+        if Pi is not None:
+            F += float(self.dW @ Pi) + self.R * float(self.W_fn(hN))
+        F *= 2.0 * math.pi
+        # Reynolds operator L(h) p (flux differences)
+        hf = h[1:] + h[:-1]
+        hf *= 0.5
+        hf -= self._face_shift
+        Kf = rey.mobility(hf)[0] if rey.b != 0.0 else hf * hf * hf
+        flux = p[1:] - p[:-1]
+        flux *= Kf
+        flux *= self._T
+        L = np.empty(n)
+        L[0] = flux[0]
+        np.subtract(flux[1:], flux[:-1], out=L[1:-1])
+        L[-1] = -self.beta * gam * pN - flux[-1]
+        L *= self._cL
+        Ddot = (co.alpha0 * D - co.hist_D) / co.dt
+        res = np.empty(self.nx)
+        rn = res[:n]
+        if self.deformable:
+            np.multiply(w, co.alpha0 / co.dt * self._rate_scale, out=rn)
+            rn -= co.hist_w * (self._rate_scale / co.dt)
+            rn += Ddot * self._rate_scale
+        else:
+            rn.fill(Ddot * self._rate_scale)
+        rn -= L
+        if self.spring:
+            res[n] = (D - Z - F / self.k) / self.Hs
+        if not math.isfinite(float(res.sum())):
+            return None, None
+        return res, State(co.t, q, p, h, w, D, Z, F, Pi)
 
     def balances(self, st, co):
         r"""Unscaled global balances of a state: volume ``S`` and spring ``P``.
@@ -214,7 +272,7 @@ class System:
             vol += dv
             mag += abs(dv)
         hN = float(st.h[-1])
-        gam = self.rey.far_field(hN)[0]
+        gam = self.rey.far_field_scalar(hN)[0]
         out = -self.beta * gam * float(st.p[-1]) / (12.0 * self.mu)
         S = vol - out
         mag += abs(out)
@@ -234,7 +292,7 @@ class System:
         error (it leaves a local residual of that size at the outer node) and
         what remains of the balances is quadratic in it: round-off after one
         iteration (``max_iter``; measured: volume balance 1e-13 of the terms of
-        the BDF rate, spring relation 1e-15 relative, instead of 1e-2 rtol).
+        the BDF rate, spring relation 1e-15 relative, instead of 0.1 rtol).
 
         Returns the corrected ``(x, state)`` (the inputs when a correction is
         impossible).
@@ -244,7 +302,7 @@ class System:
         for _ in range(max_iter):
             S, P, _ = self.balances(st, co)
             hN, pN = float(st.h[-1]), float(st.p[-1])
-            gam, dgam, lam, dlam = (float(v) for v in self.rey.far_field(hN))
+            gam, dgam, lam, dlam = self.rey.far_field_scalar(hN)
             dPhi_dh = -self.beta * pN * dgam
             dPhi_dp = -self.beta * gam
             if self.deformable:
@@ -318,10 +376,18 @@ class System:
         return State(st.t, q, p, h, w, D, st.Z, F, Pi)
 
     def jacobian(self, st, co):
-        """Scaled dense Jacobian d(res)/d(x) at a state."""
+        """Scaled dense Jacobian d(res)/d(x) at a state.
+
+        Assembled in place in the scaled form (rows by ``row_scale``, columns by
+        ``x_scale``): the elastic block ``(alpha0/dt V + M/12mu) a cG`` with the
+        tridiagonal ``M`` applied as three row-scaled copies of ``cG`` (no N x N
+        temporaries beyond two), the Reynolds tridiagonal added on the diagonals.
+        """
         self.jacobian_evaluations += 1
-        n = self.n
+        n, nx = self.n, self.nx
         mu12 = 12.0 * self.mu
+        Ps = self.Ps
+        rs = self.row_scale[:n]
         Lp, Lh = self.rey.jacobians(st.h, st.p)
         if self.Pi_fn is not None:
             _, dPi = self.Pi_and_slope(st.h)
@@ -331,21 +397,33 @@ class System:
         else:
             dPi = None
             M = (-Lh[0], -Lh[1], -Lh[2])
-        J = np.zeros((self.nx, self.nx))
-        Jqq = -tridiag_dense(*Lp) / mu12
+        J = np.empty((nx, nx))
+        Jqq = J[:n, :n]
         if self.deformable:
-            Hq = co.a * self.cG                                 # dh/dq
-            Jqq += (co.alpha0 / co.dt) * self.V[:, None] * Hq
-            Jqq += tridiag_matmul(*M, Hq) / mu12
-        J[:n, :n] = Jqq
+            cG = self.cG
+            a = co.a
+            f = (a * Ps / mu12) * rs                       # row factors of M a cG
+            diag = M[1] * f
+            diag += (co.alpha0 / co.dt) * a * Ps * self._rate_scale   # V rs = T*/H*
+            np.multiply(cG, diag[:, None], out=Jqq)
+            Jqq[:-1] += (M[2] * f[:-1])[:, None] * cG[1:]
+            Jqq[1:] += (M[0] * f[1:])[:, None] * cG[:-1]
+        else:
+            Jqq.fill(0.0)
+        Jf = J.reshape(-1)
+        c = Ps / mu12
+        Jf[self._jd] -= Lp[1] * rs * c
+        Jf[self._ju] -= Lp[2] * rs[:-1] * c
+        Jf[self._jl] -= Lp[0] * rs[1:] * c
         if self.spring:
             ones = np.ones(n)
-            J[:n, n] = self.V * co.alpha0 / co.dt + tridiag_matvec(*M, ones) / mu12
+            J[:n, n] = (self.V * co.alpha0 / co.dt + tridiag_matvec(*M, ones) / mu12) \
+                * rs * self.Hs
             R = self.R
             hm, pm = st.h[-1], st.p[-1]
             Pim = 0.0 if st.Pi is None else st.Pi[-1]
             dPim = 0.0 if dPi is None else dPi[-1]
-            _, _, lam, dlam = self.rey.far_field(float(hm))
+            _, _, lam, dlam = self.rey.far_field_scalar(hm)
             dF_dhm = 2 * math.pi * R * (pm * dlam - lam * dPim - Pim)
             # dF/dh_j of the smooth-weight disjoining term
             dF_dh = 2 * math.pi * self.dW * dPi if dPi is not None else None
@@ -355,9 +433,9 @@ class System:
             if dF_dh is not None:
                 dFdD += dF_dh.sum()
             if self.deformable:
-                dFdq += dF_dhm * Hq[-1]
+                dFdq += (dF_dhm * co.a) * self.cG[-1]
                 if dF_dh is not None:
-                    dFdq += dF_dh @ Hq
-            J[n, :n] = -dFdq / self.k
+                    dFdq += co.a * (dF_dh @ self.cG)
+            J[n, :n] = -dFdq / self.k * (Ps / self.Hs)
             J[n, n] = 1.0 - dFdD / self.k
-        return J * self.row_scale[:, None] * self.x_scale[None, :]
+        return J

@@ -96,3 +96,34 @@ def test_influence_matrix_is_built_once_per_grid():
     sc["numerics"]["grid_points"] = 25                   # another grid: another matrix
     solve(sc, save_profiles=False, error_estimate=False)
     assert influence_cache_info()["misses"] == 2
+
+
+def test_integrator_reads_only_the_step_equations_protocol():
+    """The Integrator uses the System only through the written StepEquations Protocol."""
+    from ehd_pipeline.solver.stepping import Event, Integrator, StepEquations
+    s, g = system_for({"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5},
+                      spring=True, forces=False)
+    assert isinstance(s, StepEquations)
+    allowed = {n for n in dir(StepEquations) if not n.startswith("_")} | set(
+        StepEquations.__annotations__)
+
+    class Guard:
+        def __init__(self, inner):
+            object.__setattr__(self, "_inner", inner)
+
+        def __getattr__(self, name):
+            if name not in allowed:
+                raise AssertionError(f"Integrator read System.{name}, not in StepEquations")
+            return getattr(object.__getattribute__(self, "_inner"), name)
+
+    n = g.n
+    x0 = np.zeros(s.nx)
+    x0[n] = 100e-9 / s.Hs
+    co0 = StepCoefficients(0.0, 1.0, 1.0, np.zeros(n), 0.0, 1.0, 0.0)
+    st0 = s.state(x0, co0)
+    states = []
+    integ = Integrator(Guard(s), 1e-3, 2000, 1e-9, lambda st, kind: states.append(st))
+    ev = [Event("stop.central_gap", "central_gap", 20e-9, "stop", 20e-9)]
+    status, _, st, _ = integ.run(x0, st0, 1e-4 * s.Ts, ev, [], None, 1e-10, 1e-13 * s.Ts)
+    assert status == "stop_condition" and st.h[0] == pytest.approx(20e-9, rel=1e-5)
+    assert integ.replay(x0, st0, integ.times[:5]) is not None
