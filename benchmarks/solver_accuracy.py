@@ -14,8 +14,7 @@ estimate (``SolveResult.error_estimate``) and the CPU time of one approach (mini
 repeats, ``time.process_time``, influence matrix cached as in a fit loop, no profiles saved,
 no error estimate: ``solve(..., error_estimate=False)``, as fit loops call it). The same
 configurations are timed with the solver of a baseline commit (``--baseline``, default: the
-commit before the speed work of issue 12) in a subprocess of the same run: "today's path"
-side by side.
+main before issue 12) in a subprocess of the same run: "today's path" side by side.
 
 Reference: Richardson extrapolation in N (order 2) from N = 200, 400, 800 at rtol = 1e-7;
 checked by an independent extrapolation from another grid family (N = 151, 301, 601), by a
@@ -63,7 +62,7 @@ RTOLS = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5)
 REF_GRIDS = (200, 400, 800)
 REF_GRIDS_2 = (151, 301, 601)     # independent family for the check of the reference
 REF_RTOL = 1e-7
-BASELINE = "7fb26a4"              # before the speed work (issue 12): today's path
+BASELINE = "e0b4b12"              # main before issue 12 (today's path, as audited)
 
 
 def scene(case, n, rtol, r_max=None):
@@ -113,18 +112,19 @@ def timed(case, n, rtol, repeats):
 
 
 _BASELINE_SCRIPT = r"""
-import json, sys, time
+import inspect, json, sys, time
 from ehd_pipeline.solver import solve
 from ehd_pipeline.solver.scene import Scene
 cfg = json.loads(sys.argv[1])
+kw = {"error_estimate": False} if "error_estimate" in inspect.signature(solve).parameters else {}
 out = []
 for sc, reps in cfg:
     scene = Scene.from_dict(sc)
-    res = solve(scene)
+    res = solve(scene, **kw)
     ts = []
     for _ in range(reps):
         t0 = time.process_time()
-        res = solve(scene)
+        res = solve(scene, **kw)
         ts.append(time.process_time() - t0)
     out.append([min(ts), float(res.F[-1]), float(res.w0[-1]), res.counters.steps,
                 res.counters.rhs_evaluations])
@@ -421,7 +421,7 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
              "only on the grid), `save_profiles: false` and no error estimate (as fit loops "
              "call the solver); the column *cold* of the default row includes the matrix "
              "build. *Baseline* = the same configurations with the solver of commit "
-             f"`{BASELINE_USED[0]}` (before the speed work of issue 12), timed in a subprocess of "
+             f"`{BASELINE_USED[0]}` (main before issue 12: today's path), timed in a subprocess of "
              "this run.\n")
     L.append(f"Default numerics: N = {Numerics().grid_points}, rtol = {Numerics().rtol:g}.\n")
     L.append("![work-precision diagram](solver_accuracy.png)\n")
@@ -506,7 +506,7 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
                            ("sF", "True signed force error F/F_ref - 1"),
                            ("t", "CPU time per approach [s] (min of repeats)"),
                            ("t_old", "Baseline CPU time per approach [s] (same configurations, "
-                            "solver before the speed work)")):
+                            "solver of the baseline commit)")):
             if not all(key in r for r in rows):
                 continue
             L.append(f"{label}:\n")
