@@ -283,3 +283,21 @@ def test_results_file_describes_every_fit_parameter_and_the_residual(velocities)
     df = summarise([velocities[0].path])
     assert (df["fit_range_min [m]"] == fr["min"]).all()
     assert (df["fit_range_max [m]"] == fr["max"]).all()
+
+
+@pytest.mark.parametrize("key, value, name", [
+    ("free", ["hamaker_konstant", "surface_potential_1", "drag_coefficient", "zero_offset"],
+     "hamaker_konstant"),
+    ("fixed", {"slip_lenght": 0.0, "surface_potential_2": -0.03}, "slip_lenght")])
+def test_misspelt_parameter_in_experiment_yaml_fails_the_run(tmp_path, key, value, name):
+    """Once a misspelt name gave exit 0 and status success with the parameter held fixed."""
+    from ehd_pipeline.errors import ConfigError
+
+    exp = _copy(tmp_path)
+    doc = yaml.safe_load((exp / "experiment.yaml").read_text())
+    doc["analysis"][key] = value
+    (exp / "experiment.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(ConfigError, match=name) as err:
+        run_analysis(exp, "slowest", tmp_path / "out.h5")
+    assert "hamaker_constant" in str(err.value) or "slip_length" in str(err.value)  # allowed
+    assert not (tmp_path / "out.h5").exists()
