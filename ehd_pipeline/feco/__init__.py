@@ -9,6 +9,11 @@ The chain, one module a step (data flow one way)::
     profiles.feco_profiles      -> FecoResult (FilmProfiles h(x, t) +- h_err, flags)
     figures                     one diagnostic figure per frame
 
+Entry points: :func:`trace_stack` (a stack on disk -> :class:`FecoResult`: profiles,
+trace, stack; nothing cached) and :func:`load_profiles` (-> ``[FilmProfiles]``), which
+``ehd_pipeline.load(stack.tif)`` calls through the ``feco-stack`` format of
+:mod:`ehd_pipeline.feco._format`. The pixels are read by :mod:`ehd_pipeline.io.feco_stack`
+(io reads pixels, feco traces; io imports nothing from feco).
 ``ehd feco STACK... -o PROFILES.h5`` runs the chain from the command line; its
 output loads with :func:`ehd_pipeline.load` as FilmProfiles and feeds ``ehd fit``.
 """
@@ -27,7 +32,8 @@ from .optics import (
                           israelachvili_thickness,
                           small_separation_thickness,
 )
-from .profiles import FecoResult, feco_profiles, interferometer_from_config
+from .profiles import (FecoResult, feco_profiles, interferometer_from_config, load_profiles,
+                       trace_stack)
 
 __all__ = [
                           "MERCURY_LINES",

@@ -407,7 +407,27 @@ def _weight_power(yhat: np.ndarray, lam: float) -> np.ndarray:
     return yhat ** (2.0 - 2.0 * lam)
 
 
-def _fit_lines(y, var, usable, yhat0, u, lam, n_iter=2):
+@dataclass(frozen=True)
+class _LineFits:
+    """Sub-pixel fits of many lines (arrays, one entry per line)."""
+
+    offset: np.ndarray        # vertex x0 relative to the window centre [px]
+    offset_err: np.ndarray    # its 1-sigma error [px]
+    amplitude: np.ndarray     # background-subtracted peak height [counts]
+    chi2: np.ndarray          # linear-space chi^2 of the fit
+    dof: np.ndarray           # its degrees of freedom
+    good: np.ndarray          # validity mask
+
+
+@dataclass(frozen=True)
+class _Detection:
+    """A frame's peaks and the line shape (Box-Cox exponent) they were fitted with."""
+
+    peaks: "Peaks"
+    shape: float | None
+
+
+def _fit_lines(y, var, usable, yhat0, u, lam, n_iter=2) -> _LineFits:
     """Sub-pixel vertex of each line: a parabola in Box-Cox-transformed space.
 
     A Pearson-VII line A (1 + x^2 / (m g^2))^(-m) is exactly a parabola after the
@@ -417,8 +437,7 @@ def _fit_lines(y, var, usable, yhat0, u, lam, n_iter=2):
     one) is a Gauss-Newton step of the least-squares fit in *linear* space (the working
     response z_fit + (y - y_fit) dz/dy, all unclipped samples, negative ones
     too), which removes the transform's low-SNR bias. ``usable``: samples not
-    clipped. Returns x0 (offset from the window centre), its 1-sigma error, the
-    amplitude, the linear-space chi^2 and dof of each fit, and a validity mask.
+    clipped. Returns the fits (:class:`_LineFits`).
     """
     valid = usable & (y > 0)
     z = _transform(np.where(valid, y, 1.0), lam)
@@ -453,7 +472,7 @@ def _fit_lines(y, var, usable, yhat0, u, lam, n_iter=2):
     # below 3 sigma of the row's own noise at its centre is no line
     centre = var[:, var.shape[1] // 2]
     good &= (dof >= 2) & (amp > 3.0 * np.sqrt(centre))
-    return x0, err, amp, res2, dof, good
+    return _LineFits(offset=x0, offset_err=err, amplitude=amp, chi2=res2, dof=dof, good=good)
 
 
 def _chi2_ratio(res2, dof, good) -> float:
@@ -501,10 +520,10 @@ def detect_peaks(frame, *, fringe_width=None, threshold=5.0, smooth_rows=1.0) ->
     left/right frame edge are not reported (the background window would be cut).
     """
     x, clip, integer = _as_frame(frame)
-    return _detect(x, clip, integer, fringe_width, threshold, smooth_rows)[0]
+    return _detect(x, clip, integer, fringe_width, threshold, smooth_rows).peaks
 
 
-def _detect(x, clip, integer, fringe_width, threshold, smooth_rows, shape=None):
+def _detect(x, clip, integer, fringe_width, threshold, smooth_rows, shape=None) -> _Detection:
     """:func:`detect_peaks` on a frame already converted by :func:`_as_frame`.
 
     ``shape``: the Box-Cox exponent of the line shape, chosen per frame if None.
@@ -512,10 +531,10 @@ def _detect(x, clip, integer, fringe_width, threshold, smooth_rows, shape=None):
     """
     n_slit, n_px = x.shape
     if not float(x.max()) > float(x.min()):
-        return _empty_peaks(), shape
+        return _Detection(_empty_peaks(), shape)
     fw = _estimate_width(x) if fringe_width is None else float(fringe_width)
     if not np.isfinite(fw):
-        return _empty_peaks(), shape
+        return _Detection(_empty_peaks(), shape)
     if not fw > 0:
         raise FringeError(f"fringe_width must be a positive FWHM in px, got {fringe_width!r}")
     fw = float(np.clip(fw, _MIN_WIDTH, _MAX_WIDTH))
@@ -553,7 +572,7 @@ def _detect(x, clip, integer, fringe_width, threshold, smooth_rows, shape=None):
     m &= f > threshold * math.sqrt(var_min * gain_r * gain_c)
     r, c = np.nonzero(m)
     if r.size == 0:
-        return _empty_peaks(), shape
+        return _Detection(_empty_peaks(), shape)
     lev = s[r, c]
     sig_s = np.sqrt(np.maximum(a + b * lev, var_min) * gain_rows[r] * gain_c)
     keep = f[r, c] > threshold * sig_s
@@ -575,7 +594,7 @@ def _detect(x, clip, integer, fringe_width, threshold, smooth_rows, shape=None):
         drop[i[~lower_left] + 1] = True
         r, c = r[~drop], c[~drop]
     if r.size == 0:
-        return _empty_peaks(), shape
+        return _Detection(_empty_peaks(), shape)
     if sr > 0:
         # a fringe tilted by more than its width per row leaves ghost copies of the
         # neighbouring rows' line in the slit-smoothed row: keep only peaks that the
@@ -587,7 +606,7 @@ def _detect(x, clip, integer, fringe_width, threshold, smooth_rows, shape=None):
         real = (j > 0) & (j < 2 * k)
         r, c = r[real], c[real]
         if r.size == 0:
-            return _empty_peaks(), shape
+            return _Detection(_empty_peaks(), shape)
 
     # sub-pixel: weighted LS parabola on log of the slit-smoothed, flattened samples
     u = np.arange(-h, h + 1, dtype=np.float64)
@@ -611,19 +630,20 @@ def _detect(x, clip, integer, fringe_width, threshold, smooth_rows, shape=None):
         best = None
         for lam_try in _SHAPES:
             fit = _fit_lines(y[sub], var[sub], usable[sub], yhat0[sub], u, lam_try)
-            q = _chi2_ratio(fit[3], fit[4], fit[5])
+            q = _chi2_ratio(fit.chi2, fit.dof, fit.good)
             if best is None or q < best[0]:
                 best = (q, lam_try)
         lam = best[1]
-    x0, err, amp, res2, dof, good = _fit_lines(y, var, usable, yhat0, u, lam)
+    fit = _fit_lines(y, var, usable, yhat0, u, lam)
+    x0, err, amp, good = fit.offset, fit.offset_err, fit.amplitude, fit.good
     # only a smaller scatter than modelled is corrected (see _chi2_ratio)
-    err = err * math.sqrt(float(np.clip(_chi2_ratio(res2, dof, good), 1.0 / 16.0, 1.0)))
+    err = err * math.sqrt(float(np.clip(_chi2_ratio(fit.chi2, fit.dof, good), 1.0 / 16.0, 1.0)))
     pos = c + x0
     r, pos, err, amp = r[good], pos[good], err[good], amp[good]
     if r.size > 1 and not np.all((np.diff(r) > 0) | (np.diff(pos) > 0)):
         o = np.lexsort((pos, r))
         r, pos, err, amp = r[o], pos[o], err[o], amp[o]
-    return Peaks(r.astype(np.int64), pos, err, amp), lam
+    return _Detection(Peaks(r.astype(np.int64), pos, err, amp), lam)
 
 
 # ----------------------------------------------------------------------------- tracing
@@ -1106,10 +1126,11 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
         if x.shape != (n_slit, n_px):
             raise FringeError(f"frame {i} has shape {x.shape}, frame 0 {(n_slit, n_px)}")
         sat = 0.0 if clip is None else float(np.count_nonzero(x >= clip)) / x.size
-        return _detect(x, clip, integer, fw, threshold, 1.0, shape)[0], sat
+        return _detect(x, clip, integer, fw, threshold, 1.0, shape).peaks, sat
 
     # the line shape is chosen once, in the reference frame
-    pk_ref, shape = _detect(xref, clip_ref, int_ref, fw, threshold, 1.0, None)
+    det = _detect(xref, clip_ref, int_ref, fw, threshold, 1.0, None)
+    pk_ref, shape = det.peaks, det.shape
     sat_ref = 0.0 if clip_ref is None else float(np.count_nonzero(xref >= clip_ref)) / xref.size
     if len(pk_ref) == 0:
         raise FringeError(f"no fringes found in the reference frame {ref} (threshold "

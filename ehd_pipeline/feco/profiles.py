@@ -85,6 +85,12 @@ class FecoResult:
         Bit mask of :data:`FLAGS` per point (0 = resolved).
     birge_ratio : ndarray, shape (n_t, n_slit)
         sqrt(chi^2 / dof) of the fringes' agreement (NaN with one fringe).
+    calibration : WavelengthCalibration
+    info : mapping
+        Warnings, the contact test (``reference_gap_m``, ...), the per-frame
+        order offsets (``order_offsets``), the calibration's residuals.
+    stack : FecoStack
+        The stack it was traced from (frames memory-mapped, not copied).
     """
 
     profiles: FilmProfiles
@@ -99,6 +105,17 @@ class FecoResult:
     birge_ratio: np.ndarray
     calibration: Any = None
     info: Mapping[str, Any] = field(default_factory=dict)
+    stack: Any = None
+
+    def film_profiles(self, **overrides) -> list:
+        """``[FilmProfiles]`` as the loader returns them (format ``feco-stack``).
+
+        ``overrides``: metadata in SI units (keys of :data:`ehd_pipeline.data.METADATA`).
+        """
+        _check_overrides(overrides, self.profiles.metadata.get("path"))
+        meta = {k: v for k, v in overrides.items() if v is not None}
+        meta.update({"format": "feco-stack", "index": 0})
+        return [self.profiles.with_metadata(**meta)]
 
     def summary(self) -> dict:
         """A JSON-able digest: sizes, orders, mica thickness, resolved fraction, flags."""
@@ -408,6 +425,10 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     warnings = [check.message] if check.verdict == "not in contact" else []
     info = {"interferometer": type(interf).__name__, "warnings": warnings, **check.to_dict(),
             "calibration_residual_rms_m": _finite_or_none(getattr(cal, "residual_rms", None)),
+            "calibration_held_out_rms_m": _finite_or_none(getattr(cal, "held_out_rms", None)),
+            "calibration_degree": int(getattr(cal, "degree", 0)) or None,
+            "calibration_degree_selection": getattr(cal, "degree_selection", None),
+            "order_offsets": {int(i): int(m) for i, m in enumerate(assignment.offsets) if m},
             "contact_wavelengths_m": [float(v) for v in contact.wavelengths],
             "contact_orders": [int(n) for n in contact.orders]}
     meta["extra"] = {"feco_sources": list(sources),
@@ -430,7 +451,53 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
                             series=series, metadata=meta)
     return FecoResult(profiles=profiles, trace=trace, contact=contact_all, orders=orders,
                       wavelength=lam, wavelength_err=lam_err, thickness=D, thickness_err=D_err,
-                      flags=flags, birge_ratio=birge, calibration=cal, info=info)
+                      flags=flags, birge_ratio=birge, calibration=cal, info=info, stack=stack)
+
+
+def trace_stack(path, *, sidecar=None, **options) -> FecoResult:
+    """The documented entry point from a stack on disk to its traced profiles.
+
+    Reads the frames (:func:`~ehd_pipeline.feco.images.load_feco_stack`) and runs
+    :func:`feco_profiles`; nothing is cached: the caller keeps the result (its
+    ``profiles``, ``trace`` and ``stack``) as long as it needs it.
+
+    Parameters
+    ----------
+    path : str, Path or sequence
+        The stack (multi-page TIFF, frame files or a folder).
+    sidecar : str, Path or mapping, optional
+        Default: found beside the stack.
+    **options
+        Keywords of :func:`feco_profiles`.
+    """
+    from .images import load_feco_stack
+
+    return feco_profiles(load_feco_stack(path, sidecar), **options)
+
+
+def load_profiles(path, **overrides) -> list:
+    """``[FilmProfiles]`` of a FECO stack: what ``ehd_pipeline.load(stack.tif)`` returns.
+
+    Parameters
+    ----------
+    path : str or Path
+        The multi-page TIFF; its sidecar is found beside it.
+    **overrides
+        Metadata in SI units replacing or supplying the sidecar's (keys of
+        :data:`ehd_pipeline.data.METADATA`).
+    """
+    _check_overrides(overrides, path)          # before the tracing, not after
+    return trace_stack(path).film_profiles(**overrides)
+
+
+def _check_overrides(overrides, source) -> None:
+    from ..data import METADATA
+    from ..errors import FormatError
+
+    unknown = [k for k in overrides if k not in METADATA]
+    if unknown:
+        raise FormatError(f"unknown metadata override(s) {unknown}; known keys: "
+                          f"{list(METADATA)}", source)
 
 
 def _finite_or_none(v):

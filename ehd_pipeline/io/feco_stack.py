@@ -1,106 +1,202 @@
-"""FECO spectrometer image stacks (TIFF) with their sidecar, read as film profiles.
+"""FECO spectrometer image stacks: the pixels (TIFF / PNG frames) and where the sidecar is.
 
-A multi-page TIFF of FECO frames whose sidecar (``<stem>.feco.yaml`` beside
-it, or ``feco.yaml`` in its folder; format in :mod:`ehd_pipeline.feco.images`)
-says what the pixels mean is one SFA measurement: :func:`load_feco` traces its
-fringes (:func:`ehd_pipeline.feco.feco_profiles`) and returns the film
-profiles h(x, t), so ``ehd_pipeline.load``, ``ehd info``, ``ehd fit`` and the
-workflow take the raw images wherever they take profile files. The traced
-fringes themselves (columns, orders, flags) and the per-frame figures come from
-``ehd feco``.
-
-The suffixes ``.tif``/``.tiff`` are this format's alone, so a TIFF without a
-sidecar (e.g. a mercury calibration exposure) fails with an error that says
-where the sidecar was looked for; content sniffing (unknown suffixes) claims
-a file only with the TIFF signature and a findable sidecar.
+io reads pixels, :mod:`ehd_pipeline.feco` traces: this module only finds and reads the
+frames of a stack (one multi-page TIFF, memory-mapped when uncompressed; several
+single-frame TIFF/PNG files, naturally sorted; a folder of them) and finds its sidecar
+(``<stem>.feco.yaml`` beside the first file, else ``feco.yaml`` in its folder). It
+imports nothing from :mod:`ehd_pipeline.feco`. The sidecar's meaning, the stack object
+and the tracing are :mod:`ehd_pipeline.feco` (``feco.images.load_feco_stack``,
+``feco.trace_stack``); ``ehd_pipeline.load(stack.tif)`` reaches the tracing through
+the format ``feco-stack`` that :mod:`ehd_pipeline.feco._format` registers
+(:data:`ehd_pipeline.io.registry.FORMAT_MODULES`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import re
 from pathlib import Path
-from typing import Any
 
-from ..data import METADATA
-from ..errors import FormatError
-from .registry import FormatDescription
+import numpy as np
 
-__all__ = ["load_feco", "detect_feco", "traced", "Traced", "FORMAT"]
+from ..errors import ConfigError, FormatError
 
-_TIFF_SIGNATURES = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
+__all__ = ["SIDECAR_NAME", "IMAGE_SUFFIXES", "TIFF_SIGNATURES", "find_sidecar",
+           "detect_feco", "read_image_file", "collect_image_paths", "read_frames"]
+
+#: Folder-wide sidecar name (the per-file one is ``<stem>.feco.yaml``).
+SIDECAR_NAME = "feco.yaml"
+#: File suffixes read as frames.
+IMAGE_SUFFIXES = (".tif", ".tiff", ".png")
+#: The four TIFF / BigTIFF signatures.
+TIFF_SIGNATURES = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
 
 
 def detect_feco(path) -> bool:
-    """True for a TIFF file with a findable FECO sidecar."""
+    """True for a TIFF file with a findable FECO sidecar (never raises)."""
     try:
         with open(path, "rb") as fh:
-            if fh.read(4) not in _TIFF_SIGNATURES:
+            if fh.read(4) not in TIFF_SIGNATURES:
                 return False
-        from ..feco.images import find_sidecar
-
         find_sidecar(path)
         return True
     except Exception:  # noqa: BLE001 - a detector must never raise
         return False
 
 
-@dataclass(frozen=True)
-class Traced:
-    """A FECO stack and what :func:`~ehd_pipeline.feco.feco_profiles` made of it."""
+def find_sidecar(first_file) -> Path:
+    """The sidecar of a stack whose first file is ``first_file``.
 
-    stack: Any
-    result: Any
+    ``<stem>.feco.yaml`` beside it, else ``feco.yaml`` in its folder.
 
-
-_TRACED: dict = {}   # (resolved path, size, mtime) -> Traced, the last two loads
-
-
-def traced(path) -> Traced:
-    """The stack and its :class:`~ehd_pipeline.feco.FecoResult` (cached for the last two).
-
-    The loader keeps what it read and traced, so that a caller that also wants
-    the frames and fringes (the workflow's report) neither reads nor traces twice.
+    Raises
+    ------
+    ConfigError
+        Neither exists (the message names both places and what the file needs).
     """
-    from ..feco import feco_profiles, load_feco_stack
+    first = Path(first_file)
+    candidates = (first.with_name(first.stem + ".feco.yaml"), first.parent / SIDECAR_NAME)
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise ConfigError(
+        f"no sidecar for {first}: looked for {candidates[0]} and {candidates[1]}; write one of "
+        "them (YAML) with at least pixel_size [m/px] and frame_interval [s] or frame_times [s], "
+        "e.g. 'pixel_size: 1.0e-6' and 'frame_interval: 0.02' (format: ehd_pipeline.feco.images "
+        "or the README), or pass the sidecar explicitly")
 
+
+def _natural_key(path: Path):
+    return [int(tok) if tok.isdigit() else tok.lower()
+            for tok in re.split(r"(\d+)", str(path))]
+
+
+def _grey_from_channels(data: np.ndarray, path: Path, hint: str = "") -> np.ndarray:
+    """(..., channels) -> (...) when all colour channels are equal, else FormatError."""
+    n_ch = data.shape[-1]
+    colour = data[..., : (1 if n_ch <= 2 else 3)]
+    alpha = data[..., -1] if n_ch in (2, 4) else None
+    if alpha is not None and alpha.size and np.any(alpha != alpha.flat[0]):
+        raise FormatError("image has a varying alpha (transparency) channel; FECO frames must be "
+                          f"plain greyscale images{hint}", path)
+    if not np.all(colour == colour[..., :1]):
+        raise FormatError(
+            "colour image (its red, green and blue channels differ); FECO frames must be the "
+            "camera's greyscale intensities: save the raw monochrome frames (a converted colour "
+            f"image mixes the channels' different spectral responses){hint}", path)
+    return np.ascontiguousarray(colour[..., 0])
+
+
+def _read_tiff(path: Path):
+    import tifffile
+
+    try:
+        with tifffile.TiffFile(path) as tif:
+            series = tif.series[0]
+            axes, dtype = series.axes, series.dtype
+            bits = int(tif.pages[0].bitspersample)
+            samples = (np.moveaxis(series.asarray(), axes.index("S"), -1)
+                       if "S" in axes else None)
+    except (tifffile.TiffFileError, ValueError, OSError, IndexError) as exc:
+        raise FormatError(f"not a readable TIFF ({exc})", path) from None
+    if samples is not None:
+        return _grey_from_channels(
+            samples, path, hint="; a stack of 3 or 4 frames written by tifffile without "
+            "photometric='minisblack' is stored as one RGB(A) image: rewrite it with "
+            "photometric='minisblack'"), bits
+    if np.dtype(dtype) not in (np.uint8, np.uint16):
+        return tifffile.imread(path, series=0), bits  # refused by the caller, naming the dtype
+    try:
+        data = tifffile.memmap(path, series=0, mode="r")
+    except (ValueError, OSError):  # compressed or scattered: read it
+        try:
+            data = tifffile.imread(path, series=0)
+        except (tifffile.TiffFileError, ValueError, OSError) as exc:
+            raise FormatError(f"could not decode the TIFF image data ({exc})", path) from None
+    return data, bits
+
+
+def _read_png(path: Path):
+    import imageio.v3 as iio
+
+    try:
+        data = iio.imread(path)
+    except Exception as exc:  # imageio/pillow raise many types for corrupt files
+        raise FormatError(f"not a readable PNG ({exc})", path) from None
+    if data.ndim == 3:
+        data = _grey_from_channels(data, path)
+    return data, int(data.dtype.itemsize * 8)
+
+
+def read_image_file(path) -> tuple[np.ndarray, int]:
+    """Frames ``(n, rows, cols)`` (uint8/uint16, memmap when possible) and the file's bits."""
     path = Path(path)
-    st = path.stat()
-    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
-    if key not in _TRACED:
-        stack = load_feco_stack(path)
-        entry = Traced(stack=stack, result=feco_profiles(stack))
-        while len(_TRACED) >= 2:
-            _TRACED.pop(next(iter(_TRACED)))
-        _TRACED[key] = entry
-    return _TRACED[key]
+    suffix = path.suffix.lower()
+    if suffix in (".tif", ".tiff"):
+        data, bits = _read_tiff(path)
+    elif suffix == ".png":
+        data, bits = _read_png(path)
+    else:
+        raise FormatError(f"unsupported image type {suffix!r}; FECO frames must be "
+                          f"{', '.join(IMAGE_SUFFIXES)} files", path)
+    if data.dtype not in (np.uint8, np.uint16):
+        raise FormatError(f"{data.dtype} pixels; FECO frames must be 8- or 16-bit unsigned "
+                          "integers (the camera's raw counts)", path)
+    if data.ndim < 2 or min(data.shape[-2:]) < 2:
+        raise FormatError(f"image of shape {data.shape} is not a 2-D frame", path)
+    data = data.reshape((-1,) + data.shape[-2:])
+    return data, bits
 
 
-def load_feco(path, **overrides) -> list:
-    """Film profiles from a FECO stack: ``[FilmProfiles]`` (lateral coordinate, SI units).
+def collect_image_paths(paths) -> tuple[list[Path], bool]:
+    """The image files, naturally sorted, and whether they came from a folder."""
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise FormatError("no FECO image files given")
+    if len(paths) == 1 and paths[0].is_dir():
+        folder = paths[0]
+        files = [p for p in folder.iterdir()
+                 if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")]
+        if not files:
+            raise FormatError(f"no {', '.join(IMAGE_SUFFIXES)} files in the folder", folder)
+        kinds = {"png" if p.suffix.lower() == ".png" else "tiff" for p in files}
+        if len(kinds) > 1:
+            raise FormatError("the folder holds both TIFF and PNG files; pass the files of the "
+                              "stack explicitly", folder)
+        return sorted(files, key=_natural_key), True
+    for p in paths:
+        if p.is_dir():
+            raise FormatError("a folder among several paths; give one folder or a list of "
+                              "image files", p)
+        if not p.is_file():
+            raise FormatError("file not found; check the path", p)
+        if p.suffix.lower() not in IMAGE_SUFFIXES:
+            raise FormatError(f"unsupported image type {p.suffix!r}; FECO frames must be "
+                              f"{', '.join(IMAGE_SUFFIXES)} files", p)
+    return sorted(paths, key=_natural_key), False
 
-    Parameters
-    ----------
-    path : str or Path
-        The multi-page TIFF; its sidecar is found beside it.
-    **overrides
-        Metadata in SI units replacing or supplying the sidecar's (keys of
-        :data:`ehd_pipeline.data.METADATA`).
-    """
-    path = Path(path)
-    unknown = [k for k in overrides if k not in METADATA]
-    if unknown:
-        raise FormatError(f"unknown metadata override(s) {unknown}; known keys: {list(METADATA)}",
-                          path)
-    profiles = traced(path).result.profiles
-    meta = {k: v for k, v in overrides.items() if v is not None}
-    meta.update({"format": "feco-stack", "index": 0})
-    return [profiles.with_metadata(**meta)]
 
-
-FORMAT = FormatDescription(
-    name="feco-stack",
-    label="FECO spectrometer image stack (TIFF + .feco.yaml sidecar), traced to film profiles",
-    suffixes=(".tif", ".tiff"),
-    detect=detect_feco,
-    loader=load_feco,
-    kind="sfa",
-)
+def read_frames(files: list[Path]) -> tuple[np.ndarray, int]:
+    first, bits = read_image_file(files[0])
+    if len(files) == 1:
+        return first, bits
+    shape, dtype = first.shape[1:], first.dtype
+    n0 = first.shape[0]
+    out = np.empty((n0 * len(files),) + shape, dtype=dtype)
+    out[:n0] = first
+    pos = n0
+    for path in files[1:]:
+        data, b = read_image_file(path)
+        if data.shape[1:] != shape or data.dtype != dtype:
+            raise FormatError(
+                f"frame of shape {data.shape[1:]} {data.dtype} differs from the first file's "
+                f"{shape} {dtype} ({files[0].name}); all frames of a stack must have one shape "
+                "and bit depth", path)
+        n = data.shape[0]
+        if pos + n > out.shape[0]:
+            out = np.concatenate([out[:pos], data])
+        else:
+            out[pos:pos + n] = data
+        pos += n
+        bits = max(bits, b)
+    return out[:pos], bits

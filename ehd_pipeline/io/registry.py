@@ -20,7 +20,7 @@ from ..errors import EhdError, FormatError, PlausibilityWarning, UnknownFormatEr
 
 __all__ = ["FormatDescription", "FORMAT_MODULES", "formats", "find_format", "load"]
 
-#: Modules (relative to ``ehd_pipeline.io``) that each define ``FORMAT``.
+#: Modules (relative to ``ehd_pipeline.io``, or a full name) that each define ``FORMAT``.
 FORMAT_MODULES = (
     "results",      # before the other .h5 formats: its detect checks the schema attribute
     "bruker",
@@ -36,7 +36,7 @@ FORMAT_MODULES = (
     "ntmdt",
     "afmformats_hdf5",
     "afmformats_tab",
-    "feco_stack",
+    "ehd_pipeline.feco._format",     # FECO stacks: pixels in io.feco_stack, tracing in feco
 )
 
 
@@ -90,10 +90,11 @@ def formats() -> dict[str, FormatDescription]:
     if _FORMATS is None:
         found = {}
         for modname in FORMAT_MODULES:
-            mod = importlib.import_module(f"ehd_pipeline.io.{modname}")
+            full = modname if modname.startswith("ehd_pipeline.") else f"ehd_pipeline.io.{modname}"
+            mod = importlib.import_module(full)
             desc = mod.FORMAT
             if not isinstance(desc, FormatDescription):
-                raise TypeError(f"ehd_pipeline.io.{modname}.FORMAT is not a FormatDescription")
+                raise TypeError(f"{full}.FORMAT is not a FormatDescription")
             if desc.name in found:
                 raise ValueError(f"format name {desc.name!r} registered twice")
             found[desc.name] = desc

@@ -58,24 +58,19 @@ def _fit(exp, run, model_name, i, fp, log) -> AnalysisRecord:
     return res.to_record(f"fit-{model_name}" + (f"-{i}" if i else ""), measurements=(i,))
 
 
-def _feco_record(i, fp, folder) -> AnalysisRecord | None:
+def _feco_record(i, fp, traced) -> AnalysisRecord | None:
     """The fringe tracing behind profiles read from a FECO stack (None otherwise).
 
     Two frames go to the report: the reference (contact) frame and the last
     other one, as images with their traced fringe columns, plus the stack's
     orders, mica thickness, calibration residual and flags.
     """
-    if fp.metadata.get("format") != "feco-stack":
+    if fp.metadata.get("format") != "feco-stack" or traced is None:
         return None
-    from pathlib import Path
-
     import numpy as np
 
-    from ..io.feco_stack import traced
-
-    # provenance paths are relative; the loader's cache gives the stack it read and traced
-    entry = traced(Path(folder) / fp.metadata["path"])
-    stack, res = entry.stack, entry.result
+    # the FecoResult the run's loading traced (ehd_pipeline.feco.trace_stack), not a cache
+    stack, res = traced.stack, traced
     ref = int(res.trace.reference_frame)
     other = ref - 1 if ref > 0 else (1 if stack.frames.shape[0] > 1 else 0)
     summary = res.summary()
@@ -107,11 +102,15 @@ def _feco_record(i, fp, folder) -> AnalysisRecord | None:
                           measurements=(i,))
 
 
-def analyse(exp, run, profiles, log) -> list[AnalysisRecord]:
-    """All analysis records of one SFA run (see the module docstring)."""
+def analyse(exp, run, profiles, log, traces=None) -> list[AnalysisRecord]:
+    """All analysis records of one SFA run (see the module docstring).
+
+    ``traces``: the :class:`~ehd_pipeline.feco.FecoResult` of each measurement read
+    from a FECO stack, by index (from :func:`~ehd_pipeline.workflow.run.load_run`).
+    """
     records = [_profile_record(i, fp) for i, fp in enumerate(profiles)]
     for i, fp in enumerate(profiles):
-        rec = _feco_record(i, fp, exp.folder)
+        rec = _feco_record(i, fp, (traces or {}).get(i))
         if rec is not None:
             log(f"FECO tracing of {fp.metadata['path']}: {rec.message}")
             records.append(rec)

@@ -84,8 +84,13 @@ def _overrides(exp: Experiment) -> dict:
     return meta
 
 
-def load_run(experiment, run: str, log: Callable[[str], None] | None = None):
+def load_run(experiment, run: str, log: Callable[[str], None] | None = None, *,
+             traces: dict | None = None):
     """The measurements of one run, with provenance metadata, and the input list.
+
+    ``traces``: a dict that receives, for each measurement read from a FECO stack,
+    its :class:`~ehd_pipeline.feco.FecoResult` (by measurement index), so that the
+    analysis reuses the tracing instead of tracing again.
 
     Returns
     -------
@@ -110,9 +115,16 @@ def load_run(experiment, run: str, log: Callable[[str], None] | None = None):
         rel = path.relative_to(exp.folder).as_posix()
         if log:
             log(f"loading {rel}")
+        traced = None
         try:
-            items = list(load(path, **overrides))
             fmt = find_format(path).name
+            if fmt == "feco-stack" and traces is not None:
+                from ..feco import trace_stack
+
+                traced = trace_stack(path)
+                items = traced.film_profiles(**overrides)
+            else:
+                items = list(load(path, **overrides))
         except MissingMetadataError as exc:
             raise MissingMetadataError(
                 exc.keys, path, hint="add them under 'metadata' in "
@@ -130,6 +142,8 @@ def load_run(experiment, run: str, log: Callable[[str], None] | None = None):
                 raise MissingMetadataError(m.missing_metadata(), path,
                                            hint=f"add them under 'metadata' in {exp.sidecar}")
             fill = {"path": rel, "sha256": sha, "format": fmt, "index": i}
+            if traced is not None:
+                traces[len(measurements)] = traced
             measurements.append(m.with_metadata(**fill))
         entry = {"path": rel, "sha256": sha, "bytes": path.stat().st_size, "format": fmt,
                  "n_measurements": len(items)}
@@ -153,7 +167,7 @@ def run_configuration(experiment, run: str, inputs) -> dict:
     }
 
 
-def _analyse(exp: Experiment, run: str, measurements, log) -> list[AnalysisRecord]:
+def _analyse(exp: Experiment, run: str, measurements, log, traces=None) -> list[AnalysisRecord]:
     if exp.instrument == "afm":
         from . import _afm
         return _afm.analyse(exp, exp.run(run), measurements, log)
@@ -165,7 +179,7 @@ def _analyse(exp: Experiment, run: str, measurements, log) -> list[AnalysisRecor
         from . import _dynamic
         return _dynamic.analyse(exp, exp.run(run), measurements, log)
     from . import _sfa
-    return _sfa.analyse(exp, exp.run(run), measurements, log)
+    return _sfa.analyse(exp, exp.run(run), measurements, log, traces=traces)
 
 
 def run_analysis(experiment, run: str, output, *, overwrite: bool = False,
@@ -206,9 +220,11 @@ def run_analysis(experiment, run: str, output, *, overwrite: bool = False,
     from ._afm import validate_run
 
     validate_run(exp, exp.run(run))      # every setting checked before a file is read
-    measurements, inputs = load_run(exp, run, log)
+    traces: dict = {}
+    measurements, inputs = load_run(exp, run, log, traces=traces)
     log(f"{len(measurements)} measurement(s) from {len(inputs)} file(s)")
-    analyses = _analyse(exp, run, measurements, log)
+    analyses = _analyse(exp, run, measurements, log, traces)
+    traces.clear()                          # the traced stacks are not kept beyond the run
     configuration = run_configuration(exp, run, inputs)
     log(f"writing {output}")
     write_results(output, measurements=measurements, analyses=analyses,
