@@ -122,6 +122,9 @@ def allowed_parameters(model: str) -> tuple[str, ...]:
     if is_ehd(model):
         from ..analysis.models import EHD_PARAMETER_NAMES
         return tuple(EHD_PARAMETER_NAMES) + ("baseline_offset",)
+    if model == "dynamic":
+        from ..analysis.dynamic_fit import DYNAMIC_PARAMETERS
+        return DYNAMIC_PARAMETERS
     if "ehd" in model.split("+"):
         raise ConfigError(f"model {model!r}: 'ehd' is a model of its own (the EHD solver); it "
                           "does not combine with other components")
@@ -190,9 +193,13 @@ def validate_run(exp, run) -> None:
             if wall not in ("half_space", "layer"):
                 raise ConfigError(f"{where}: the 'ehd' model needs wall.model half_space or "
                                   f"layer (--wall), got {wall!r}")
+        elif m == "dynamic":
+            if exp.instrument != "sfa":
+                raise ConfigError(f"{where}: analysis.models: the 'dynamic' model (G', G'' "
+                                  "against distance) is for SFA runs (instrument: sfa)")
         elif exp.instrument != "afm":
-            raise ConfigError(f"{where}: analysis.models: SFA runs support the model 'ehd' "
-                              f"only, got {m!r}")
+            raise ConfigError(f"{where}: analysis.models: SFA runs support the models 'ehd' "
+                              f"(film profiles) and 'dynamic' (G', G''), got {m!r}")
     for n in cfg.get("free") or ():
         if n.split("__")[0] not in allowed:
             raise ConfigError(f"{where}: analysis.free: unknown parameter {n!r} for model(s) "
@@ -226,7 +233,7 @@ def validate_run(exp, run) -> None:
                                       for c in m.split("+")):
         raise ConfigError(f"{where}: analysis.edl_model (--edl) needs a model with a double "
                           f"layer (dlvo or edl), got {', '.join(models)}")
-    force_models = [m for m in models if not is_ehd(m)]
+    force_models = [m for m in models if not is_ehd(m) and m != "dynamic"]
     for m in force_models:
         try:
             md.ForceModel(m.split("+"), model_options(md, m, cfg, fluid))

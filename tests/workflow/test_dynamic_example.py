@@ -38,3 +38,20 @@ def test_oscillation_to_modulus_and_report(tmp_path):
     outcome = build_report(out, tmp_path / "dyn.pdf", png_dir=tmp_path / "png")
     assert "dynamic:fit-dynamic" in outcome.sections
     assert (tmp_path / "dyn.pdf").stat().st_size > 10_000
+
+
+def test_misspelt_dynamic_parameter_is_refused_before_reading(tmp_path):
+    import shutil
+
+    import yaml
+
+    from ehd_pipeline.errors import ConfigError
+
+    d = tmp_path / "dyn"
+    shutil.copytree(DYN, d)
+    doc = yaml.safe_load((d / "experiment.yaml").read_text())
+    doc["analysis"]["free"] = ["youngs_modulus", "slip_lenght"]
+    (d / "experiment.yaml").write_text(yaml.safe_dump(doc))
+    (d / "oscillation_50Hz.csv").write_text("not read\n")    # validation comes first
+    with pytest.raises(ConfigError, match="slip_lenght"):
+        run_analysis(d, "oscillation_50Hz", tmp_path / "out.h5")
