@@ -24,7 +24,10 @@ Signs and zeros (written down once, here and in the README):
   of contact, zero at the contact point, negative when indenting. The
   contact point is found by the analysis stages, not by the loaders.
 * **Segments**: 0 approach (extend), 1 retract, 2 pause, 3 modulation;
-  further codes are format specific and documented in the loader.
+  further codes are format specific and documented in the loader. Codes are
+  int8 in 0 ... 127; a fractional, non-finite or out-of-range code is a
+  :class:`FormatError` (never cast), as is an integer metadata value that is
+  fractional, negative or not a number.
 
 Raw arrays are never mutated: the arrays a curve holds are read-only, and
 every "modifying" method returns a new object. A column that can be derived
@@ -143,6 +146,67 @@ def _unit_of(key: str, meta: Mapping[str, Any]) -> str | None:
     return stated.split()[0] if stated else None
 
 
+#: Segment codes are stored as int8: 0 ... 127 (negative codes are not used).
+_SEGMENT_MAX = int(np.iinfo(np.int8).max)
+
+
+def _segment_codes(values, source) -> np.ndarray:
+    """The ``segment`` column as read-only int8, or :class:`FormatError`.
+
+    Codes must be integers in 0 ... 127: a float code with a fractional part
+    (1.9), a non-finite one, a non-number or a code outside that range is an
+    error naming the first offending point, never truncated or wrapped
+    (numpy's cast would turn 1.9 into 1 and 200 into -56).
+    """
+    try:
+        a = np.asarray(values)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise FormatError(f"column 'segment' must hold integer codes: {exc}", source) from None
+    if a.dtype.kind not in "biuf":
+        raise FormatError(f"column 'segment' must hold integer codes 0-{_SEGMENT_MAX}, got "
+                          f"values of type {a.dtype}", source)
+    if a.dtype.kind == "f":
+        bad = ~np.isfinite(a) | (a != np.round(a))
+        if np.any(bad):
+            i = int(np.argmax(bad.ravel()))
+            raise FormatError(f"column 'segment' must hold integer codes; point {i} is "
+                              f"{a.ravel()[i].item()!r}", source)
+    if a.size:
+        bad = (a < 0) | (a > _SEGMENT_MAX)
+        if np.any(bad):
+            i = int(np.argmax(bad.ravel()))
+            raise FormatError(f"column 'segment' codes must lie in 0-{_SEGMENT_MAX} (stored as "
+                              f"int8); point {i} is {a.ravel()[i].item()!r}", source)
+    return _readonly(a, np.int8)
+
+
+def _integer(key: str, value, source) -> int:
+    """A non-negative integer metadata value (an index or a count), or :class:`FormatError`.
+
+    Accepts Python and numpy integers, floats with no fractional part and
+    decimal strings; a bool, a fractional or non-finite float, any other string
+    or a negative value is an error naming the key (never truncated).
+    """
+    number = value
+    if isinstance(value, str):
+        try:
+            number = int(value.strip())
+        except ValueError:
+            number = None
+    elif isinstance(value, (bool, np.bool_)):
+        number = None
+    elif isinstance(value, (float, np.floating)):
+        number = int(value) if math.isfinite(value) and float(value).is_integer() else None
+    elif not isinstance(value, (int, np.integer)):
+        number = None
+    if number is None:
+        raise FormatError(f"metadata {key!r} must be an integer, got {value!r}", source)
+    if number < 0:
+        raise FormatError(f"metadata {key!r} must be >= 0 (an index or a count), got {value!r}",
+                          source)
+    return int(number)
+
+
 def _check_metadata(meta: Mapping[str, Any], source) -> dict:
     out = {}
     unknown = [k for k in meta if k not in METADATA and k != "extra"]
@@ -168,7 +232,7 @@ def _check_metadata(meta: Mapping[str, Any], source) -> dict:
             if key in _calibration.KEYS:   # impossible calibrations, whichever loader read them
                 _calibration.check_calibration(key, value, path=source, unit=_unit_of(key, meta))
         elif q.dtype is int:
-            value = int(value)
+            value = _integer(key, value, source)
         else:
             value = str(value)
         out[key] = value
@@ -220,7 +284,14 @@ class ForceCurve:
         fixed = {}
         n = None
         for name, values in cols.items():
-            arr = _readonly(values, dtype=np.int8 if name == "segment" else np.float64)
+            if name == "segment":
+                arr = _segment_codes(values, source)
+            else:
+                try:
+                    arr = _readonly(values, dtype=np.float64)
+                except (TypeError, ValueError) as exc:
+                    raise FormatError(f"column {name!r} must hold numbers: {exc}",
+                                      source) from None
             if arr.ndim != 1:
                 raise FormatError(f"column {name!r} must be 1-D, got shape {arr.shape}", source)
             if n is None:
