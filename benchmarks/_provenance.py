@@ -1,6 +1,6 @@
 """The header every benchmark report starts with: what was measured, by which command, where.
 
-Every script in ``benchmarks/`` writes its report through :func:`write_report`,
+Every script in ``benchmarks/`` writes its report through :func:`save_report`,
 so that each file in ``reports/`` records
 
 * the commit it measured (``git describe``, with ``+dirty`` when the work tree
@@ -83,23 +83,38 @@ def machine() -> str:
             f"numpy {_version('numpy')}, scipy {_version('scipy')}")
 
 
-def header(title: str, argv: list[str] | None = None) -> list[str]:
-    """The first lines of a Markdown report: title, commit, command, machine, date."""
+def header_lines(argv: list[str] | None = None) -> list[str]:
+    """The provenance lines of a Markdown report: commit, command, machine, date."""
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    return [f"# {title}", "",
-            f"- Commit: `{commit()}`",
+    return [f"- Commit: `{commit()}`",
             f"- Command: `{command(argv)}` (from the repository root; "
             "`python benchmarks/run.py` regenerates every report)",
             f"- Machine: {machine()}",
             f"- Date: {now}", ""]
 
 
-def write_report(path: Path, title: str, lines: list[str], argv: list[str] | None = None) -> Path:
-    """Write ``header(title) + lines`` as UTF-8 Markdown to ``path`` and return it.
+def save_report(path: Path, lines: list[str], argv: list[str] | None = None) -> Path:
+    """Write a Markdown report with the provenance lines under its title; return the path.
 
-    ``lines`` is the body without a title.
+    Parameters
+    ----------
+    path : Path
+        The report file (UTF-8, LF line ends, one final newline).
+    lines : list of str
+        The report; ``lines[0]`` is its ``# title`` line. The lines of
+        :func:`header_lines` are inserted after it.
+    argv : list of str, optional
+        The command line to record (default: ``sys.argv`` of this process).
+
+    Raises
+    ------
+    ValueError
+        ``lines`` does not start with a ``# title`` line.
     """
+    if not lines or not lines[0].startswith("# "):
+        raise ValueError("a report starts with its '# title' line")
+    text = "\n".join([lines[0].rstrip("\n"), "", *header_lines(argv), *lines[1:]])
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join([*header(title, argv), *lines]) + "\n", encoding="utf-8")
+    path.write_text(text.rstrip("\n") + "\n", encoding="utf-8")
     return path

@@ -14,6 +14,8 @@ import platform
 import time
 from pathlib import Path
 
+from _provenance import save_report  # commit, command and machine above every report
+
 import numpy as np
 
 from ehd_pipeline.analysis import decouple as dc
@@ -81,8 +83,7 @@ def main():
         v = np.array(v)
         lines.append(f"| {n} | {v.mean():+.2f} | {np.sqrt(np.mean(v ** 2)):.2f} | "
                      f"{np.mean(np.abs(v) < 1):.0%} |")
-    REPORT.parent.mkdir(exist_ok=True)
-    REPORT.write_text("\n".join(lines) + "\n")
+    save_report(REPORT, lines)
     print("\n".join(lines))
 
 

@@ -25,6 +25,8 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from _provenance import save_report  # commit, command and machine above every report
+
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
@@ -174,7 +176,7 @@ def main():
               "-0.95 on these curves, which makes the marginal errors sensitive to the "
               "curvature of the chi-square valley; a scatter/stderr ratio above 1 means the "
               "linearised errors are optimistic by that factor.", ""]
-    REPORT.write_text("\n".join(lines), encoding="utf-8")
+    save_report(REPORT, lines)
     print("\n".join(lines[-8:]))
     print(f"wrote {REPORT}")
 

@@ -31,6 +31,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _provenance import save_report  # commit, command and machine above every report
+
 import numpy as np
 import yaml
 
@@ -147,7 +149,7 @@ def main(argv=None) -> int:
     text = "\n".join(lines) + "\n"
     print(text)
     if not a.no_report:
-        REPORT.write_text(text)
+        save_report(REPORT, lines)
         print(f"wrote {REPORT}")
     return 0
 

@@ -13,6 +13,8 @@ import platform
 import time
 from pathlib import Path
 
+from _provenance import save_report  # commit, command and machine above every report
+
 import numpy as np
 
 from ehd_pipeline.physics import reference as ref
@@ -240,8 +242,7 @@ def main():
         "the H = 0.1, nu = 0.5 column at coarse N.",
         "",
     ]
-    REPORT.parent.mkdir(exist_ok=True)
-    REPORT.write_text("\n".join(lines))
+    save_report(REPORT, lines)
     print("\n".join(lines))
 
 

@@ -27,6 +27,8 @@ import statistics
 import time
 from pathlib import Path
 
+from _provenance import save_report  # commit, command and machine above every report
+
 import afmformats
 import numpy as np
 
@@ -158,8 +160,7 @@ def main(argv=None) -> int:
         "from a stale handle; afmformats keeps it open between calls).",
         "",
     ]
-    REPORT.parent.mkdir(exist_ok=True)
-    REPORT.write_text("\n".join(lines))
+    save_report(REPORT, lines)
     print(f"wrote {REPORT}")
     return 0
 

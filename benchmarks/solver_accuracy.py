@@ -36,6 +36,8 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from _provenance import save_report  # commit, command and machine above every report
+
 import numpy as np
 
 from ehd_pipeline.solver import solve
@@ -585,8 +587,7 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
              "- The error estimate replays the run's steps on a coarse grid (twice, once with "
              "halved steps) and costs about 1-2x the run: column *t_est* of the JSON; fit loops "
              "switch it off.\n")
-    REPORT.parent.mkdir(exist_ok=True)
-    REPORT.write_text("\n".join(L) + "\n", encoding="utf-8")
+    save_report(REPORT, L)
 
 
 def main(argv=None):

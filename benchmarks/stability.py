@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
+from _provenance import save_report  # commit, command and machine above every report
+
 import numpy as np
 
 from ehd_pipeline.solver import solve
@@ -353,8 +355,7 @@ def write_report(rows, load_start, load_end, elapsed):
     L.append("A representative subset of these scenes runs in the test suite "
              "(`tests/solver/test_stability.py`, and with the conservation checks "
              "`tests/solver/test_stability_checks.py`).\n")
-    REPORT.parent.mkdir(exist_ok=True)
-    REPORT.write_text("\n".join(L) + "\n", encoding="utf-8")
+    save_report(REPORT, L)
 
 
 def main():

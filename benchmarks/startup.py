@@ -22,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from _provenance import ROOT, write_report
+from _provenance import ROOT, save_report
 
 REPORT = ROOT / "reports" / "startup.md"
 
@@ -66,7 +66,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=10, help="runs of each command (default 10)")
     args = ap.parse_args(argv)
     times = measure(args.repeat)
-    lines = [f"{args.repeat} fresh processes per command, round-robin after one warm-up round; "
+    lines = ["# Start-up cost of `ehd` and `import ehd_pipeline`", "",
+             f"{args.repeat} fresh processes per command, round-robin after one warm-up round; "
              "CPU time = user + system of the process.", "",
              "| command | CPU median [s] | CPU min [s] | wall median [s] | target |",
              "|---|---:|---:|---:|---|"]
@@ -74,7 +75,7 @@ def main(argv=None) -> int:
         target = f"<= {TARGET[label]:g} s" if label in TARGET else ""
         lines.append(f"| `{label}` | {statistics.median(t['cpu']):.3f} | {min(t['cpu']):.3f} | "
                      f"{statistics.median(t['wall']):.3f} | {target} |")
-    path = write_report(REPORT, "Start-up cost of `ehd` and `import ehd_pipeline`", lines)
+    path = save_report(REPORT, lines)
     print(Path(path).read_text())
     return 0
 
