@@ -1,6 +1,7 @@
 """The header every benchmark report starts with: what was measured, by which command, where.
 
-Every script in ``benchmarks/`` writes its report through :func:`save_report`,
+Every script in ``benchmarks/`` writes its report through :func:`save_report`
+(or :func:`write_report`, the same with the title given apart),
 so that each file in ``reports/`` records
 
 * the commit it measured (``git describe``, with ``+dirty`` when the work tree
@@ -118,3 +119,8 @@ def save_report(path: Path, lines: list[str], argv: list[str] | None = None) -> 
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text.rstrip("\n") + "\n", encoding="utf-8")
     return path
+
+
+def write_report(path: Path, title: str, lines: list[str], argv: list[str] | None = None) -> Path:
+    """:func:`save_report` for a report given as its title and its body ``lines``."""
+    return save_report(path, [f"# {title}", "", *lines], argv)

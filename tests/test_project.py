@@ -30,7 +30,8 @@ def test_every_benchmark_writes_its_report_with_the_provenance_header():
     assert not {n for n in names if n.startswith("_")} and "run" not in names
     for name, script in run.benchmarks().items():
         text = script.read_text(encoding="utf-8")
-        assert "save_report(REPORT" in text and "REPORT.write_text" not in text, name
+        assert "save_report(" in text or "write_report(" in text, name
+        assert "REPORT.write_text" not in text, name
         assert run.summary(script), f"{name} has no docstring"
 
 

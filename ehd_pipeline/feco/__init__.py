@@ -52,7 +52,9 @@ __all__ = [
                           "israelachvili_thickness",
                           "load_calibration",
                           "load_feco_stack",
+                          "load_profiles",
                           "read_sidecar",
                           "small_separation_thickness",
                           "trace_fringes",
+                          "trace_stack",
 ]
