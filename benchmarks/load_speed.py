@@ -53,6 +53,23 @@ FILES = {
         {"spring constant": 0.1, "sensitivity": 20.0}),
     "fmt-hdf5-fd_version_0.13.3.h5": ({}, {}),
     "fmt-tab-fd_version_0.13.3.tab": ({}, {}),
+    "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip": (
+        {"spring_constant": 0.1, "sensitivity": 50e-9}, {"spring constant": 0.1, "sensitivity": 50e-9}),
+    "fmt-afm-workshop-fd_single_2018-08-01_13.06.09.csv": (
+        {"spring_constant": 0.1, "sensitivity": 50e-9}, {"spring constant": 0.1, "sensitivity": 50e-9}),
+    # afmformats reads the unzipped .txt (timed on that file); ours reads the .zip given
+    "fmt-chiaro-txt_AEBP1_Indentation_002.zip": ({}, {}),
+    "fmt-jpk-cc_pr14-brain-2021.06.30.jpk-force": ({}, {}),
+    "fmt-jpk-sr_cell1-0008.jpk-force": ({}, {}),
+    "fmt-jpk-fd_map1d_2016-11-07.jpk-force-map": ({}, {}),
+    "fmt-jpk-fd_qi-data-2021.04.13.jpk-qi-series": ({}, {}),
+}
+
+#: Files afmformats cannot read: only ehd is timed (no ratio).
+EHD_ONLY = {
+    "map-data-2021.11.05-17.37.44.432.jpk-force-map": {},
+    "20200904_Egel4-Z1.0_00025.spm": {},
+    "20200903_Egel2.0_00023.spm": {},
 }
 
 
@@ -84,20 +101,37 @@ def _afm_columns(path, override):
     return total
 
 
+def _afm_path(path: Path, tmp: Path) -> Path:
+    """The file afmformats reads: the single member of a Chiaro zip, else the file itself."""
+    if path.suffix != ".zip" or "chiaro" not in path.name:
+        return path
+    import zipfile
+
+    with zipfile.ZipFile(path) as zf:
+        (member,) = zf.namelist()
+        return Path(zf.extract(member, tmp))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=15, help="timed repetitions per measurement")
     args = parser.parse_args(argv)
+    import tempfile
+    import warnings
+
+    warnings.simplefilter("ignore")  # plausibility warnings of the shared files: not timed here
+    tmp = Path(tempfile.mkdtemp(prefix="ehd-load-speed-"))
     rows = []
     for name, (ours, theirs) in FILES.items():
         path = SHARED / name
         if not path.is_file():
             print(f"skipping {name}: not in {SHARED}")
             continue
+        afm_path = _afm_path(path, tmp)
         cpu, wall = _round_robin({
             "ehd": lambda: ehd.load(path, **ours),
-            "lazy": lambda: _afm_lazy(path, theirs),
-            "cols": lambda: _afm_columns(path, theirs),
+            "lazy": lambda: _afm_lazy(afm_path, theirs),
+            "cols": lambda: _afm_columns(afm_path, theirs),
             "sha": lambda: file_sha256(path),
         }, args.repeat)
         med = {k: statistics.median(v) for k, v in cpu.items()}
@@ -106,6 +140,16 @@ def main(argv=None) -> int:
         rows.append((name, path.stat().st_size, len(ehd.load(path, **ours)), med, mins, wall_ratio))
         print(f"{name[:50]:50s} ehd {med['ehd'] * 1e3:7.2f} ms  afm+cols {med['cols'] * 1e3:7.2f} ms"
               f"  ratio {med['ehd'] / med['cols']:.2f} (wall {wall_ratio:.2f})")
+    only = []
+    for name, ours in EHD_ONLY.items():
+        path = SHARED / name
+        if not path.is_file():
+            continue
+        cpu, _ = _round_robin({"ehd": lambda: ehd.load(path, **ours),
+                               "sha": lambda: file_sha256(path)}, max(3, args.repeat // 3))
+        only.append((name, path.stat().st_size, len(ehd.load(path, **ours)),
+                     {k: statistics.median(v) for k, v in cpu.items()}))
+        print(f"{name[:50]:50s} ehd {only[-1][3]['ehd'] * 1e3:7.2f} ms (afmformats cannot read it)")
     if not rows:
         print("no shared files found")
         return 1
@@ -139,6 +183,16 @@ def main(argv=None) -> int:
                      f"{wall_ratio:.2f} |")
     lines += [
         "",
+        "Files afmformats cannot read (ehd only; median process CPU time, ms):",
+        "",
+        "| file | size [kB] | curves | ehd | sha256 |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for name, size, n, med in only:
+        lines.append(f"| `{name}` | {size / 1024:.0f} | {n} | {med['ehd'] * 1e3:.2f} | "
+                     f"{med['sha'] * 1e3:.2f} |")
+    lines += [
+        "",
         f"Sum over the files: ehd {total_ehd * 1e3:.1f} ms, afm + columns {total_cols * 1e3:.1f} ms, "
         f"ratio **{total_ehd / total_cols:.2f}**; largest per-file ratio "
         f"{worst[3]['ehd'] / worst[3]['cols']:.2f} (`{worst[0]}`).",
@@ -146,10 +200,15 @@ def main(argv=None) -> int:
         "Over the 1.20 target: " + (", ".join(
             f"`{r[0]}` ({r[3]['ehd'] / r[3]['cols']:.2f}: +{(r[3]['ehd'] - r[3]['cols']) * 1e3:.2f} ms)"
             for r in rows if r[3]["ehd"] / r[3]["cols"] > 1.2) or "none") + ". "
-        "A load has a fixed cost of about 0.1-0.2 ms (dispatch: on a shared suffix such as "
-        "`.csv` or `.txt` every candidate format sniffs the first kB; the sha256; building and "
-        "validating the ForceCurve), which is more than 20 % only where afmformats itself "
-        "needs well under a millisecond.",
+        "A load has a fixed cost of about 0.2-0.3 ms that afmformats does not pay: the sha256 of "
+        "the file (provenance), the format dispatch (formats with a signature header, such as AFM "
+        "Workshop, are sniffed first on a shared suffix: one read of the first kB), one float64 "
+        "copy and finiteness check of every column in `ForceCurve`, the load-time plausibility "
+        "checks (set-point, compliance; a few vectorised passes over the approach) and, where "
+        "`rate=` is given, a time column afmformats does not build. It is more than 20 % only "
+        "where afmformats itself needs well under a millisecond (the AFM Workshop and NT-MDT "
+        "exports: +0.2-0.4 ms); removing it would mean dropping the file hash or the checks, "
+        "which is not worth a fraction of a millisecond per file.",
         "",
         "Why ehd can be faster than afmformats on the same work: it calls afmformats' recipe "
         "loaders directly (afmformats' `load_data` first runs the recipe's `detect`, which for "

@@ -411,6 +411,10 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
         extra["height_measured_source"] = ("derived: the file's tip position - deflection (it "
                                            "has no height column)")
     meta.update(overrides)
+    ramp_from_header = "ramp_size" in meta
+    # before a time base is built from the rate (the rate check needs the file's own time column)
+    for finding in check_curve(cols, meta, ramp_from_header=ramp_from_header):
+        flag(extra, finding)
     if "time" not in cols:
         rates = _rates(meta, afm_meta, overrides)
         if rates is None:
@@ -421,11 +425,8 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
             extra["time_source"] = ("not in the file: built from the sampling rate "
                                     f"({', '.join(f'{r:g}' for r in sorted(set(rates.values())))} Hz), "
                                     "starting at 0")
-    ramp_from_header = "ramp_size" in meta
     if not ramp_from_header:
         meta["ramp_size"] = float(np.ptp(cols.get("height_piezo", cols.get("height_measured"))))
-    for finding in check_curve(cols, meta, ramp_from_header=ramp_from_header):
-        flag(extra, finding)
     meta.update(common)
     meta["index"] = index
     meta["extra"] = extra

@@ -48,7 +48,7 @@ The checks (the factors are stated here and nowhere else)
     stopped early by the trigger covers less, which is normal).
 ``rate``
     A file with a time column *and* a recorded sampling rate: the rate
-    must match 1 / (median time step of the approach) within
+    must match 1 / (mean time step of the approach) within
     :data:`RATE_TOLERANCE`. Otherwise the rate is re-derived from the time
     column and the warning says so (JPK approaches stopped by the trigger
     record points / programmed duration, e.g. 1301.7 Hz for 1500 Hz steps).
@@ -105,7 +105,7 @@ MAX_COMPLIANCE = 2.0
 #: Largest accepted height range / recorded ramp size.
 RAMP_FACTOR = 1.5
 #: Relative mismatch accepted between the recorded rate and the time column.
-RATE_TOLERANCE = 0.01
+RATE_TOLERANCE = 0.005
 #: The deflection rise must exceed this many baseline-noise standard deviations for a slope.
 _MIN_RISE_SNR = 10.0
 
@@ -225,11 +225,10 @@ def _check_compliance(defl: np.ndarray, height: np.ndarray) -> Finding | None:
 
 
 def _check_rate(time: np.ndarray, sel: np.ndarray, rate: float) -> tuple[float | None, Finding | None]:
-    dt = np.diff(time[sel])
-    dt = dt[dt > 0]
-    if dt.size < 2:
+    t = time[sel]
+    if t.size < 3 or not t[-1] > t[0]:
         return None, None
-    rate_t = 1.0 / float(np.median(dt))
+    rate_t = (t.size - 1) / float(t[-1] - t[0])  # mean step over the approach (evenly sampled)
     if abs(rate / rate_t - 1.0) <= RATE_TOLERANCE:
         return None, None
     return rate_t, Finding("rate", f"the recorded sampling rate {rate:.6g} Hz does not match the "

@@ -24,15 +24,17 @@ __all__ = ["FormatDescription", "FORMAT_MODULES", "formats", "find_format", "loa
 FORMAT_MODULES = (
     "results",      # before the other .h5 formats: its detect checks the schema attribute
     "bruker",
+    # formats with a signature header first: on a shared suffix (.csv, .txt, .zip) they
+    # are sniffed before the generic text formats, so their files are found with one read
+    "afm_workshop",
+    "afm_workshop_map",
+    "chiaro",
     "dynamic_csv",
     "text",
     "sfa_csv",
     "sfa_hdf5",
     "jpk",
     "igor",
-    "afm_workshop",
-    "afm_workshop_map",
-    "chiaro",
     "ntmdt",
     "afmformats_hdf5",
     "afmformats_tab",

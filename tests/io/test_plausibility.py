@@ -32,6 +32,7 @@ EXPECTED = {
     "fmt-jpk-fd_map1d_2016-11-07.jpk-force-map": {"rate"},
     "fmt-jpk-fd_map2x2_extracted.jpk-force-map": {"rate"},
     "fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force": {"rate"},
+    "fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data": {"rate"},  # curve 2: 297 of 300 points
 }
 
 
@@ -172,3 +173,20 @@ def test_flag_api_for_other_checks():
     pl.flag(extra, f)
     pl.flag(extra, f)
     assert extra[pl.EXTRA_KEY] == [f.text]
+
+
+@pytest.mark.slow
+def test_ehd_info_runs_clean_on_every_shared_file(capsys):
+    """``ehd info`` on all the shared instrument files in one call: exit 0, warnings shown."""
+    from ehd_pipeline.cli import main
+
+    names = [n for n in _shared_names() if n != "PROVENANCE.md"]
+    paths = [str(shared_file(n)) for n in names]
+    assert main(["info", *paths]) == 0
+    out, err = capsys.readouterr()
+    assert err == ""
+    for name in names:
+        assert f"{name}:" in out
+    for name, checks in EXPECTED.items():
+        for check in checks:
+            assert f"warning: {check}:" in out
