@@ -1062,6 +1062,7 @@ def feco_figure(res, name) -> Figure:
 _SUMMARY_META = {"experiment", "run", "analysis", "model", "status", "source", "curve_index",
                  "fit_range_min [m]", "fit_range_max [m]", "contact_method", "contact [m]",
                  "contact_error [m]", "chisqr", "redchi", "ndata", "message", "sha256",
+                 "fixed_parameters",
                  "configuration_sha256", "package_version", "results"}
 _SUMMARY_COLUMNS = ["run", "analysis", "curve", "quantity", "value ± std. error", "unit"]
 _SUMMARY_ROWS = 52     # table rows per (portrait) page
@@ -1094,15 +1095,19 @@ def _summary_quantities(row, columns) -> list[tuple[str, str, str]]:
     for k in ("chisqr", "redchi", "ndata"):
         if val(k) is not None:
             out.append((k, _num(float(row[k])), ""))
+    fixed = set(str(row.get("fixed_parameters") or "").split())
     for c in columns:
         if c in _SUMMARY_META or c.startswith("contact_"):
             continue
         name, unit = _split_unit(c)
         if name.endswith("_stderr") or val(c) is None:
             continue
+        f, u = unit_scale(float(row[c]), unit)
+        if name in fixed:
+            out.append((name, f"{_num(float(row[c]) / f)} (fixed)", u))
+            continue
         err = val(f"{name}_stderr" + (f" [{unit}]" if unit else ""))
         text = format_value(float(row[c]), None if err is None else float(err), unit)
-        f, u = unit_scale(float(row[c]), unit)
         number = text[:-len(u)].rstrip() if u and text.endswith(u) else text
         out.append((name, number, u))
     return out

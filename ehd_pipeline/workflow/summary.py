@@ -20,6 +20,8 @@ baseline). Columns:
 ``<parameter> [unit]``, ``<parameter>_stderr [unit]``
     Every parameter, canonical name and SI unit; per-curve parameters
     (``drag_coefficient__2``) under their canonical name on their curve's row.
+``fixed_parameters``
+    The parameters held fixed in the fit (space-separated; their ``_stderr`` is empty).
 ``configuration_sha256``, ``package_version``, ``results``
     Provenance: the configuration hash, the package version and the results file.
 """
@@ -79,15 +81,19 @@ def summary_rows(path) -> list[dict]:
             stats = dict(rec.statistics)
             for s in ("chisqr", "redchi", "ndata"):
                 row[s] = stats.get(s, math.nan)
+            fixed = []
             for pname, par in rec.parameters.items():
                 base, sep, idx = pname.partition(_SEP)
                 if sep:
                     if not idx.isdigit() or int(idx) != i:
                         continue
                     pname = base
+                if par.role == "fixed":
+                    fixed.append(pname)
                 unit = f" [{par.unit}]" if par.unit else ""
                 row[f"{pname}{unit}"] = par.value
                 row[f"{pname}_stderr{unit}"] = _num(par.stderr)
+            row["fixed_parameters"] = " ".join(fixed)
             row["configuration_sha256"] = res.configuration_sha256
             row["package_version"] = res.package_version
             row["results"] = str(path)
@@ -101,7 +107,8 @@ def summary_rows(path) -> list[dict]:
 _FIRST = ["experiment", "run", "analysis", "model", "status", "source", "curve_index",
           "fit_range_min [m]", "fit_range_max [m]", "contact_method", "contact [m]",
           "contact_error [m]", "chisqr", "redchi", "ndata"]
-_LAST = ["message", "sha256", "configuration_sha256", "package_version", "results"]
+_LAST = ["fixed_parameters", "message", "sha256", "configuration_sha256", "package_version",
+         "results"]
 
 
 def summarise(results_files) -> pd.DataFrame:

@@ -283,6 +283,8 @@ def test_results_file_describes_every_fit_parameter_and_the_residual(velocities)
     df = summarise([velocities[0].path])
     assert (df["fit_range_min [m]"] == fr["min"]).all()
     assert (df["fit_range_max [m]"] == fr["max"]).all()
+    assert all("surface_potential_2" in f.split() and "hamaker_constant" not in f.split()
+               for f in df["fixed_parameters"])
 
 
 @pytest.mark.parametrize("key, value, name", [
