@@ -425,6 +425,7 @@ class _Detection:
 
     peaks: "Peaks"
     shape: float | None
+    line_chi2: float = float("nan")   # median chi^2 / its expected median of the line fits
 
 
 def _fit_lines(y, var, usable, yhat0, u, lam, n_iter=2) -> _LineFits:
@@ -637,13 +638,14 @@ def _detect(x, clip, integer, fringe_width, threshold, smooth_rows, shape=None) 
     fit = _fit_lines(y, var, usable, yhat0, u, lam)
     x0, err, amp, good = fit.offset, fit.offset_err, fit.amplitude, fit.good
     # only a smaller scatter than modelled is corrected (see _chi2_ratio)
-    err = err * math.sqrt(float(np.clip(_chi2_ratio(fit.chi2, fit.dof, good), 1.0 / 16.0, 1.0)))
+    ratio = _chi2_ratio(fit.chi2, fit.dof, good)
+    err = err * math.sqrt(float(np.clip(ratio, 1.0 / 16.0, 1.0)))
     pos = c + x0
     r, pos, err, amp = r[good], pos[good], err[good], amp[good]
     if r.size > 1 and not np.all((np.diff(r) > 0) | (np.diff(pos) > 0)):
         o = np.lexsort((pos, r))
         r, pos, err, amp = r[o], pos[o], err[o], amp[o]
-    return _Detection(Peaks(r.astype(np.int64), pos, err, amp), lam)
+    return _Detection(Peaks(r.astype(np.int64), pos, err, amp), lam, float(ratio))
 
 
 # ----------------------------------------------------------------------------- tracing
@@ -678,6 +680,10 @@ class FringeTrace:
         ``follow_jumps`` a frame whose fringes moved further than ``max_shift`` keeps the
         best-fitting labels; they may be off by whole fringes, which the order assignment
         of :func:`~ehd_pipeline.feco.feco_profiles` decides).
+    line_chi2 : ndarray, shape (n_t,)
+        Per frame, the median chi^2 of the sub-pixel line fits over its expected
+        median (~1 for lines of the reference's shape; merged or split fringes fit
+        a single line worse).
     """
 
     labels: np.ndarray
@@ -688,6 +694,7 @@ class FringeTrace:
     frame_flags: tuple
     n_peaks: np.ndarray
     link_notes: tuple = ()
+    line_chi2: np.ndarray | None = None
 
 
 _TOL = 0.3            # acceptance of a predicted position [local fringe spacings]
@@ -1126,7 +1133,8 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
         if x.shape != (n_slit, n_px):
             raise FringeError(f"frame {i} has shape {x.shape}, frame 0 {(n_slit, n_px)}")
         sat = 0.0 if clip is None else float(np.count_nonzero(x >= clip)) / x.size
-        return _detect(x, clip, integer, fw, threshold, 1.0, shape).peaks, sat
+        det_ = _detect(x, clip, integer, fw, threshold, 1.0, shape)
+        return det_.peaks, sat, det_.line_chi2
 
     # the line shape is chosen once, in the reference frame
     det = _detect(xref, clip_ref, int_ref, fw, threshold, 1.0, None)
@@ -1172,6 +1180,7 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
     flags = [""] * n_t
     notes = [""] * n_t
     n_peaks = np.zeros(n_t, dtype=np.int64)
+    line_chi2 = np.full(n_t, np.nan)
     results = {}                # frame -> (x, e) float32 (n_slit, L)
     pending = []                # (frame, peaks, seed)
     spacing_ref = float(np.nanmedian(np.diff(Xc))) if np.isfinite(Xc).sum() > 1 else spacing0
@@ -1199,9 +1208,9 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
         it = iter(ex.map(work, order[1:]))
         for t in order:
             if t == ref:
-                pk, sat = pk_ref, sat_ref
+                pk, sat, line_chi2[t] = pk_ref, sat_ref, det.line_chi2
             else:
-                pk, sat = next(it)
+                pk, sat, line_chi2[t] = next(it)
             n_peaks[t] = len(pk)
             if t == ref:
                 X, flag = Xc, ""
@@ -1262,4 +1271,4 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
         progress(n_t, n_t)
     return FringeTrace(labels=labels, position=pos, position_err=perr, reference_frame=ref,
                        centre_row=int(c), frame_flags=tuple(flags), n_peaks=n_peaks,
-                       link_notes=tuple(notes))
+                       link_notes=tuple(notes), line_chi2=line_chi2)

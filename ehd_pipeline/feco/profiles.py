@@ -52,7 +52,7 @@ import numpy as np
 
 from ..data import FilmProfiles
 from ..errors import CalibrationError, ConfigError, FringeError
-from ._contact import check_contact
+from ._contact import check_contact, mica_profile, wavelength_shift_of_mica
 from ._orders import NEGATIVE_LIMIT, assign_orders, model_error
 from .optics import _real_index
 
@@ -354,6 +354,28 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     k_first = lab_present[0]
     orders = (int(contact.orders[0]) - (labels - k_first) * direction).astype(int)
 
+    # non-uniform mica, from the contact frame row by row: refer every fringe to the
+    # centre row's mica (orders here are the time link's hint; the shift hardly depends
+    # on the order, and is recomputed with the assigned orders below)
+    mica = mica_profile(interf, contact, orders, lam[ref], lam_err[ref], c)
+    lam_raw = lam
+    if mica.significant:
+        lam = lam_raw - wavelength_shift_of_mica(interf, contact, orders, lam_raw, mica.change)
+        # the contact wavelengths again, from the corrected reference frame (the wedge
+        # tilted its fringes, which moved the parabola's vertex)
+        lam0, lam0_err = _contact_wavelengths(lam[ref], lam_err[ref], c, contact_rows)
+        fin0 = present & np.isfinite(lam0)
+        if fin0.sum() == present.sum():
+            contact = interf.fit_contact(lam0[present][sort])
+            lam0_err_present = lam0_err[present][sort]
+
+    # double exposures (two states: about twice the peaks) and merged fringes (two close
+    # states: lines a single line fits badly) are flagged, not resolved as one of them
+    quality = list(quality)
+    for i, why in enumerate(_exposure_flags(trace)):
+        if why and not quality[i]:
+            quality[i] = why
+
     # orders of every other frame on its own: the offset that makes its fringes agree
     pre_flags = [bool(f) or bool(q) for f, q in zip(trace.frame_flags, quality)]
     mu_med = float(np.nanmax(_real_index(interf.medium, np.array([float(np.nanmin(lam)),
@@ -370,6 +392,8 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
         lam = cal(pos)
         lam_err = np.abs(cal.derivative(pos)) * pos_err
         orders = (int(contact.orders[0]) - (labels - k_first) * direction).astype(int)
+        if mica.significant:
+            lam = lam - wavelength_shift_of_mica(interf, contact, orders, lam, mica.change)
     contact_all = _extend_contact(contact, orders, interf)
 
     order_b = np.broadcast_to(orders, lam.shape)
@@ -384,6 +408,9 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     for n, e in zip(orders_present, lam0_err_present):
         l0_err[orders == n] = e
     D_stat = np.abs(dDdl) * np.hypot(lam_err, l0_err[None, None, :])
+    if mica.significant:          # the mica correction's own error, common to the frames
+        per_T = wavelength_shift_of_mica(interf, contact, orders, lam, np.ones(lam.shape[1]))
+        D_stat = np.hypot(D_stat, np.abs(dDdl * per_T) * mica.change_err[None, :, None])
     D_err = np.hypot(D_stat, model_error(D))
 
     h, h_err, birge, flags = _combine(D, D_stat, D_err, consistency, consistency_floor)
@@ -429,6 +456,8 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
             "calibration_degree": int(getattr(cal, "degree", 0)) or None,
             "calibration_degree_selection": getattr(cal, "degree_selection", None),
             "order_offsets": {int(i): int(m) for i, m in enumerate(assignment.offsets) if m},
+            "mica_non_uniform": mica.significant,
+            "mica_change_range_m": [float(mica.change.min()), float(mica.change.max())],
             "contact_wavelengths_m": [float(v) for v in contact.wavelengths],
             "contact_orders": [int(n) for n in contact.orders]}
     meta["extra"] = {"feco_sources": list(sources),
@@ -536,6 +565,34 @@ def _combine(D, D_stat, D_err, consistency, floor):
     mean = np.where(drop, np.nan, mean)
     err = np.where(drop, np.nan, err)
     return mean, err, birge, flags
+
+
+#: a frame with more than this times the stack's median number of peaks is a double exposure
+DOUBLE_EXPOSURE_PEAKS = 1.6
+#: a frame whose line fits' chi^2 ratio exceeds this times the stack's median (and 3) has
+#: merged (unresolved double) fringes
+MERGED_CHI2 = 5.0
+
+
+def _exposure_flags(trace) -> list:
+    """Per frame "" or why it shows two states at once (see the constants above)."""
+    n_t = len(trace.frame_flags)
+    out = [""] * n_t
+    npk = np.asarray(trace.n_peaks, dtype=float)
+    med = float(np.median(npk[npk > 0])) if np.any(npk > 0) else 0.0
+    chi = np.asarray(trace.line_chi2 if trace.line_chi2 is not None else np.full(n_t, np.nan))
+    med_chi = float(np.nanmedian(chi)) if np.isfinite(chi).any() else np.nan
+    for i in range(n_t):
+        if i == trace.reference_frame:
+            continue
+        if med > 0 and npk[i] > DOUBLE_EXPOSURE_PEAKS * med:
+            out[i] = (f"double exposure: {int(npk[i])} peaks, {npk[i] / med:.1f} times the "
+                      "stack's median (two states in one frame)")
+        elif np.isfinite(chi[i]) and chi[i] > max(3.0, MERGED_CHI2 * med_chi):
+            out[i] = (f"merged fringes: the line fits' chi^2 ratio is {chi[i]:.3g}, "
+                      f"{chi[i] / med_chi:.3g} times the stack's median (two close states "
+                      "blurred into one line)")
+    return out
 
 
 def _relabel(trace, offsets, direction):

@@ -191,3 +191,43 @@ def test_contact_test_tells_0_from_4_and_25_nm(tmp_path, medium, films):
         g, s, v = got[gap]
         assert v == "not in contact", got
         assert abs(g - gap) < max(3 * s, 0.05 * gap), got
+
+
+@pytest.mark.slow
+def test_mica_wedge_found_in_the_contact_frame_and_corrected(tmp_path):
+    """+-2.5 nm per sheet at the slit ends (the issue: errors up to 6.7 nm, no flag)."""
+    D = scenes.truth(scenes.D0_FIRST)
+    x = scenes.x_rows()
+    wedge = 2.5e-9 * x / np.abs(x).max()                 # per sheet
+    frames = scenes.render_stack(D, seed=1, mica_change=wedge)
+    res = _run(scenes.write_stack(tmp_path, frames, reference=0))
+    assert res.info["mica_non_uniform"] is True
+    lo, hi = res.info["mica_change_range_m"]
+    assert 9e-9 < hi - lo < 11e-9                        # total (both sheets): 10 nm end to end
+    _check_targets(res, D, 0.5e-9)
+    assert not (np.abs(res.profiles.h - D) > 5e-9).any()
+
+
+@pytest.mark.slow
+def test_uniform_mica_is_not_corrected(tmp_path, symmetric_frames):
+    D, frames = symmetric_frames
+    res = _run(scenes.write_stack(tmp_path, frames, reference=0))
+    assert res.info["mica_non_uniform"] is False
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("second, why", [(45e-9, "double exposure"), (8e-9, "merged fringes")],
+                         ids=["double-exposure", "merged"])
+def test_a_frame_showing_two_states_is_flagged(tmp_path, symmetric_frames, second, why):
+    """Frame 6 is the sum of two exposures 45 nm (separate fringes) or 8 nm (blurred into
+    one line) apart: flagged, never reported as one of its states (the issue: no flag)."""
+    D, frames = symmetric_frames
+    other = scenes.render_stack(D[6:7] + second, seed=2).astype(float)[0]
+    frames = frames.copy()
+    frames[6] = np.clip(0.5 * (frames[6].astype(float) + other), 0, 65535).astype(np.uint16)
+    res = _run(scenes.write_stack(tmp_path, frames, reference=0))
+    assert res.trace.frame_flags[6].startswith(why), res.trace.frame_flags[6]
+    assert np.isnan(res.profiles.h[6]).all()
+    keep = np.arange(D.shape[0]) != 6
+    assert not any(f for i, f in enumerate(res.trace.frame_flags) if i != 6)
+    assert np.nanmax(np.abs(res.profiles.h[keep] - D[keep])) < 0.5e-9
