@@ -232,6 +232,9 @@ def read_sidecar(path_or_mapping, *, base_dir=None) -> dict:
     out.setdefault("metadata", {})
     out.setdefault("frame_interval", None)
     out.setdefault("frame_times", None)
+    if out.get("reference_file"):
+        rp = Path(out["reference_file"]).expanduser()
+        out["reference_file"] = str((rp if rp.is_absolute() else folder / rp).resolve())
     cal = out["calibration"]
     if cal is not None:
         cal = dict(cal)

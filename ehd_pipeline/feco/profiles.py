@@ -252,7 +252,7 @@ def _extend_contact(contact, orders, interferometer):
 def feco_profiles(stack, *, calibration=None, interferometer=None, reference_frame=None,
                   centre_row=None, contact_rows: int = 6, consistency: float = 5.0,
                   consistency_floor: float = 1e-9, fringe_width=None, threshold: float = 5.0,
-                  max_thickness: float = 2e-6, reference_check=None,
+                  max_thickness: float = 2e-6, reference_check=None, reference=None,
                   progress=None) -> FecoResult:
     """Film-thickness profiles h(x, t) from a FECO image stack.
 
@@ -279,6 +279,13 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     max_thickness : float
         Largest D [m] the per-frame order search considers (see
         :mod:`ehd_pipeline.feco._orders`); frames beyond it are flagged.
+    reference : FecoStack or ndarray, optional
+        The contact (reference) frame from elsewhere: another stack (its frame
+        ``reference_file_frame`` of the sidecar, default 0) or a 2-D frame; default
+        the sidecar's ``reference_file`` (a TIFF/PNG beside it) if given, else the
+        frame ``reference_frame`` of this stack. An external reference is traced
+        first and dropped from the outputs (``trace.reference_frame`` is then -1,
+        ``info["reference"]`` names it).
     reference_check : {"flag", "warn"}, optional
         What a reference frame that fails the odd/even contact test
         (:mod:`ehd_pipeline.feco._contact`) does: ``"flag"`` (default; the
@@ -309,7 +316,13 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
                                "(--calibration CAL, or 'calibration' in the sidecar)")
     interf = interferometer or interferometer_from_config(side.get("interferometer"))
     ref = side.get("reference_frame", -1) if reference_frame is None else reference_frame
+    external = _external_reference(stack, side, reference)
     n_t = stack.frames.shape[0]
+    frames = stack.frames
+    if external is not None:              # the contact frame from elsewhere, traced first
+        frames = _Prepended(stack.frames, external["image"])
+        ref = 0
+        n_t += 1
     if not -n_t <= int(ref) < n_t:
         raise ConfigError(f"{_where(stack)}: reference_frame {ref} is outside the {n_t} frames")
     ref = int(ref) % n_t
@@ -320,11 +333,14 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
         raise ConfigError(f"reference_check must be 'flag' or 'warn', got {ref_check!r}")
 
     # saturated (clipped peaks) or blank frames: flagged; the reference must be good
-    quality = [stack.quality(i).reason if hasattr(stack, "quality") else "" for i in range(n_t)]
+    quality = [stack.quality(i).reason if hasattr(stack, "quality") else ""
+               for i in range(stack.frames.shape[0])]
+    if external is not None:
+        quality = [""] + quality
     if quality[ref]:
         raise FringeError(f"{_where(stack)}: the reference frame {ref} is unusable "
                           f"({quality[ref]}); choose another reference_frame (--reference)")
-    trace = trace_fringes(stack.frames, reference_frame=ref, centre_row=centre,
+    trace = trace_fringes(frames, reference_frame=ref, centre_row=centre,
                           fringe_width=fringe_width, threshold=threshold, follow_jumps=True,
                           progress=progress)
     pos, pos_err = trace.position, trace.position_err
@@ -435,6 +451,17 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
         raise FringeError(f"{_where(stack)}: {check.message}; no thickness is reported (set "
                           "reference_check: warn in the sidecar to keep thicknesses relative "
                           "to this frame)")
+    if external is not None:              # drop the borrowed reference frame again
+        h, h_err, flags, birge = h[1:], h_err[1:], flags[1:], birge[1:]
+        lam, lam_err, D, D_err = lam[1:], lam_err[1:], D[1:], D_err[1:]
+        lc = trace.line_chi2
+        trace = replace(trace, position=trace.position[1:], position_err=trace.position_err[1:],
+                        frame_flags=trace.frame_flags[1:], n_peaks=trace.n_peaks[1:],
+                        link_notes=tuple(trace.link_notes[1:]),
+                        line_chi2=None if lc is None else lc[1:], reference_frame=-1)
+        offsets = assignment.offsets[1:]
+    else:
+        offsets = assignment.offsets
     if not np.isfinite(h).any():
         raise FringeError(f"{_where(stack)}: no film thickness could be resolved in any frame"
                           + (f" ({check.message})" if check.message else ""))
@@ -455,7 +482,9 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
             "calibration_held_out_rms_m": _finite_or_none(getattr(cal, "held_out_rms", None)),
             "calibration_degree": int(getattr(cal, "degree", 0)) or None,
             "calibration_degree_selection": getattr(cal, "degree_selection", None),
-            "order_offsets": {int(i): int(m) for i, m in enumerate(assignment.offsets) if m},
+            "order_offsets": {int(i): int(m) for i, m in enumerate(offsets) if m},
+            "reference": ({"file": external["file"], "frame": external["frame"]}
+                          if external is not None else {"frame": ref}),
             "mica_non_uniform": mica.significant,
             "mica_change_range_m": [float(mica.change.min()), float(mica.change.max())],
             "contact_wavelengths_m": [float(v) for v in contact.wavelengths],
@@ -464,7 +493,8 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
                      "feco_sha256": list(getattr(stack, "sha256", ())),
                      "feco_mica_thickness_m": float(contact.mica_thickness),
                      "feco_orders": [int(n) for n in orders],
-                     "feco_reference_frame": ref, "feco_centre_row": c,
+                     "feco_reference_frame": -1 if external is not None else ref,
+                     "feco_centre_row": c,
                      "feco_calibration": cal.to_dict() if hasattr(cal, "to_dict") else None,
                      "feco_interferometer": side.get("interferometer") or
                      {"model": "symmetric", "medium": "water"}}
@@ -481,6 +511,53 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     return FecoResult(profiles=profiles, trace=trace, contact=contact_all, orders=orders,
                       wavelength=lam, wavelength_err=lam_err, thickness=D, thickness_err=D_err,
                       flags=flags, birge_ratio=birge, calibration=cal, info=info, stack=stack)
+
+
+class _Prepended:
+    """Frames ``[extra] + frames`` without copying ``frames`` (a memmap stays one)."""
+
+    def __init__(self, frames, extra):
+        self._frames, self._extra = frames, np.asarray(extra)
+
+    def __len__(self):
+        return len(self._frames) + 1
+
+    def __getitem__(self, i):
+        i = int(i) % len(self)
+        return self._extra if i == 0 else self._frames[i - 1]
+
+
+def _external_reference(stack, side, reference):
+    """The contact frame from another stack or file: {"image", "file", "frame"} or None.
+
+    ``reference``: a FecoStack (its frame ``side['reference_file_frame']`` or 0), a 2-D
+    array, or None (then the sidecar's ``reference_file``/``reference_file_frame``).
+    """
+    frame = int(side.get("reference_file_frame") or 0)
+    if reference is None:
+        path = side.get("reference_file")
+        if not path:
+            return None
+        from ..io.feco_stack import read_image_file
+
+        data, _bits = read_image_file(path)
+        if side.get("wavelength_axis") == "y":
+            data = data.transpose(0, 2, 1)
+        name = str(path)
+    elif hasattr(reference, "frames"):
+        data, name = reference.frames, str((getattr(reference, "sources", ()) or ("stack",))[0])
+    else:
+        data, name = np.asarray(reference)[None] if np.ndim(reference) == 2 else \
+            np.asarray(reference), "array"
+    if not 0 <= frame < data.shape[0]:
+        raise ConfigError(f"{_where(stack)}: reference_file_frame {frame} is outside the "
+                          f"{data.shape[0]} frame(s) of the reference {name}")
+    image = np.asarray(data[frame])
+    if image.shape != tuple(stack.frames.shape[1:]):
+        raise ConfigError(f"{_where(stack)}: the reference frame from {name} has shape "
+                          f"{image.shape}, the stack's frames {tuple(stack.frames.shape[1:])} "
+                          "(same camera, same region of interest needed)")
+    return {"image": image, "file": name, "frame": frame}
 
 
 def trace_stack(path, *, sidecar=None, **options) -> FecoResult:

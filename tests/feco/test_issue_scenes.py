@@ -231,3 +231,24 @@ def test_a_frame_showing_two_states_is_flagged(tmp_path, symmetric_frames, secon
     keep = np.arange(D.shape[0]) != 6
     assert not any(f for i, f in enumerate(res.trace.frame_flags) if i != 6)
     assert np.nanmax(np.abs(res.profiles.h[keep] - D[keep])) < 0.5e-9
+
+
+@pytest.mark.slow
+def test_reference_in_a_file_of_its_own(tmp_path, symmetric_frames):
+    import tifffile
+
+    D, frames = symmetric_frames
+    tifffile.imwrite(tmp_path / "contact.tif", frames[:1], photometric="minisblack")
+    path = scenes.write_stack(tmp_path, np.ascontiguousarray(frames[1:]), reference=None,
+                              extra={"reference_file": "contact.tif"})
+    res = _run(path)
+    assert res.profiles.h.shape == D[1:].shape and res.trace.reference_frame == -1
+    assert res.info["reference"]["file"].endswith("contact.tif")
+    # every frame of the stack is 180 nm or less away from the contact: the first is a jump
+    _check_targets(res, D[1:], 0.5e-9)
+    # the same from another stack in the Python API
+    from ehd_pipeline.feco import load_feco_stack
+
+    other = load_feco_stack(scenes.write_stack(tmp_path, frames[:2], name="ref"))
+    res2 = _run(path, reference=other)
+    np.testing.assert_allclose(res2.profiles.h, res.profiles.h, equal_nan=True)
