@@ -180,6 +180,7 @@ def test_constant_acceleration_drive():
         load_scene(changed("drive.acceleration", "1 m/s^2"))
 
 
+@pytest.mark.slow   # > 5 s on the shared 2-core machine
 def test_tightest_rtol_runs_and_tighter_is_refused():
     """rtol = 1e-8 (the floor) converges; below it the scene is refused, naming the key."""
     sc = {"probe": {"radius": 5e-6}, "fluid": {"viscosity": 0.89e-3},
@@ -188,7 +189,7 @@ def test_tightest_rtol_runs_and_tighter_is_refused():
           "drive": {"start_separation": 400e-9, "velocity": 1e-3, "stop": {"central_gap": 20e-9}},
           "numerics": {"grid_points": 48, "rtol": 1e-8}}
     from ehd_pipeline.solver import solve
-    assert solve(sc).success
+    assert solve(sc, error_estimate=False).success
     sc["numerics"]["rtol"] = 1e-9
     with pytest.raises(SceneError, match=r"numerics.rtol must be >= 1e-08"):
         Scene.from_dict(sc)

@@ -12,13 +12,18 @@ separately in test_rigid.py).
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 import pytest
 
 from ehd_pipeline.physics import reference as ref
-from ehd_pipeline.solver import solve
+from ehd_pipeline.solver import solve as _solve_with_estimate
+
+# physics against closed forms: the error estimate (tested in test_error_estimate.py) is not
+# needed here and would double the cost of each run
+solve = functools.partial(_solve_with_estimate, error_estimate=False)
 from ehd_pipeline.solver.core import grid_for
 from ehd_pipeline.solver.lubrication import Reynolds, tridiag_dense
 from ehd_pipeline.solver.stepping import bdf_coefficients
@@ -324,13 +329,12 @@ def test_dimple_formation():
     assert np.argmax(soft.w[-1]) == 0
 
 
+@pytest.mark.slow   # > 5 s on the shared 2-core machine
 def test_under_resolved_incompressible_thin_layer_is_flagged():
     """A 100 nm incompressible layer under an SFA sphere: w0 converges only once the grid
     spacing nears H; a coarse grid still succeeds but its message says why not to trust w0."""
-    from ehd_pipeline.solver import solve as _solve
-
     def run(H, n):
-        return _solve({"probe": {"radius": 0.02}, "fluid": {"viscosity": 0.89e-3},
+        return solve({"probe": {"radius": 0.02}, "fluid": {"viscosity": 0.89e-3},
                        "wall": {"model": "layer", "youngs_modulus": 1e6, "poisson_ratio": 0.5,
                                 "thickness": H},
                        "spring": {"stiffness": 100.0},
