@@ -200,15 +200,19 @@ def main(argv=None) -> int:
         "Over the 1.20 target: " + (", ".join(
             f"`{r[0]}` ({r[3]['ehd'] / r[3]['cols']:.2f}: +{(r[3]['ehd'] - r[3]['cols']) * 1e3:.2f} ms)"
             for r in rows if r[3]["ehd"] / r[3]["cols"] > 1.2) or "none") + ". "
-        "A load has a fixed cost of about 0.2-0.3 ms that afmformats does not pay: the sha256 of "
+        "A load has a fixed cost that afmformats does not pay (the excess listed here; it "
+        "grows with the machine's load): the sha256 of "
         "the file (provenance), the format dispatch (formats with a signature header, such as AFM "
         "Workshop, are sniffed first on a shared suffix: one read of the first kB), one float64 "
         "copy and finiteness check of every column in `ForceCurve`, the load-time plausibility "
         "checks (set-point, compliance; a few vectorised passes over the approach) and, where "
         "`rate=` is given, a time column afmformats does not build. It is more than 20 % only "
-        "where afmformats itself needs well under a millisecond (the AFM Workshop and NT-MDT "
-        "exports: +0.2-0.4 ms); removing it would mean dropping the file hash or the checks, "
-        "which is not worth a fraction of a millisecond per file.",
+        "where afmformats itself needs a millisecond or two (the AFM Workshop and NT-MDT "
+        "text exports, listed above with their absolute excess); removing it would mean "
+        "dropping the file hash or the checks, which is not worth a fraction of a millisecond "
+        "per file. (The AFM Workshop CSV ratio was 1.67 in the previous report; sniffing "
+        "signature formats first and a closed-form compliance slope instead of a polyfit cut "
+        "our own work, the rest is this fixed cost.)",
         "",
         "Why ehd can be faster than afmformats on the same work: it calls afmformats' recipe "
         "loaders directly (afmformats' `load_data` first runs the recipe's `detect`, which for "

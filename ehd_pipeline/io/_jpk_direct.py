@@ -98,6 +98,11 @@ def read_properties(text: str) -> dict[str, str]:
         i += 1
         if not line or line[0] in "#!":
             continue
+        if "\\" not in line:  # the common case: no escapes, split at the first '='
+            key, sep, value = line.partition("=")
+            if sep and ":" not in key:
+                out[key.strip()] = value.strip()
+                continue
         while line.endswith("\\") and not line.endswith("\\\\") and i < len(lines):
             line = line[:-1] + lines[i].lstrip()
             i += 1
@@ -120,6 +125,13 @@ class _Archive:
         self.names = set(self.zf.namelist())
         self.general = self._props("header.properties", required=True)
         self.shared = self._props("shared-data/header.properties", required=False)
+        # shared blocks by "<mediator>.<n>." -> [(key suffix, value)], built once
+        self.blocks: dict[str, list[tuple[str, str]]] = {}
+        for k2, v2 in self.shared.items():
+            parts = k2.split(".", 2)
+            if len(parts) == 3:
+                self.blocks.setdefault(f"{parts[0]}.{parts[1]}.", []).append((parts[2], v2))
+        self._cache: dict[str, dict[str, str]] = {}
         segs: dict[int, list[int]] = {}
         for name in self.names:
             m = _SEG_RE.match(name)
@@ -139,7 +151,12 @@ class _Archive:
             if required:
                 raise FormatError(f"the archive lacks {name!r}", self.path)
             return {}
-        return read_properties(self.zf.read(name).decode("latin-1"))
+        cached = getattr(self, "_cache", {}).get(name)
+        if cached is None:
+            cached = read_properties(self.zf.read(name).decode("latin-1"))
+            if hasattr(self, "_cache"):
+                self._cache[name] = cached
+        return dict(cached)
 
     def _prefix(self, index: int) -> str:
         return f"index/{index}/" if self.indexed else ""
@@ -151,10 +168,8 @@ class _Archive:
                                 required=True))
         for key in [k for k in prop if k.endswith(".*")]:
             head, mediator = key[:-2].rsplit(".", 1)
-            start = f"{mediator}.{prop[key]}."
-            for k2, v2 in self.shared.items():
-                if k2.startswith(start):
-                    prop.setdefault(f"{head}.{k2[len(start):]}", v2)
+            for suffix, v2 in self.blocks.get(f"{mediator}.{prop[key]}.", ()):
+                prop.setdefault(f"{head}.{suffix}", v2)
         for k, v in self.general.items():
             prop.setdefault(k, v)
         return prop

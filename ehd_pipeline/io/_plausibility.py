@@ -172,10 +172,13 @@ def _approach(columns: Mapping[str, Any]) -> np.ndarray | None:
 
 
 def _baseline(y: np.ndarray) -> tuple[float, float]:
-    """Median and noise (std of point-to-point differences / sqrt 2) of the first 20 %."""
+    """Mean and noise (rms of point-to-point differences / sqrt 2) of the first 20 %."""
     head = y[: max(len(y) // 5, 5)]
-    noise = float(np.std(np.diff(head))) / math.sqrt(2.0) if head.size > 2 else 0.0
-    return float(np.median(head)), noise
+    if head.size < 3:
+        return float(head.mean()), 0.0
+    d = head[1:] - head[:-1]
+    noise = math.sqrt(max(float(np.dot(d, d)) / d.size - (float(d.sum()) / d.size) ** 2, 0.0) / 2.0)
+    return float(head.sum()) / head.size, noise
 
 
 def _fmt(x: float, unit: str) -> str:
@@ -216,7 +219,9 @@ def _check_compliance(defl: np.ndarray, height: np.ndarray) -> Finding | None:
     h = height[sel]
     if np.ptp(h) <= 0:
         return None
-    slope = abs(float(np.polyfit(h - h.mean(), defl[sel], 1)[0]))
+    dh = h - h.mean()
+    d = defl[sel]
+    slope = abs(float(np.dot(dh, d - d.mean()) / np.dot(dh, dh)))  # least-squares slope
     if slope > MAX_COMPLIANCE:
         return Finding("compliance", f"in contact the deflection changes {slope:.3g} x as fast as "
                                      f"the height (at most 1 against a hard wall, accepted up to "
