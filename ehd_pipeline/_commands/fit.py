@@ -158,6 +158,11 @@ def add_arguments(parser) -> None:
                         help="contact methods (repeatable; the first sets the zero): "
                              "constant_compliance (default), baseline_deviation, drainage_fit, "
                              "ehd, ...")
+    parser.add_argument("--map", action="store_true",
+                        help="fit every curve of a force map / QI map / force volume on its "
+                             "own into parameter maps (default for files with a grid)")
+    parser.add_argument("--map-processes", type=int, metavar="P",
+                        help="worker processes for --map (default: the CPUs available)")
     parser.add_argument("--grid-points", type=_grid_points, metavar="N",
                         help="EHD fits: solver grid nodes (default 48)")
 
@@ -305,6 +310,12 @@ def build_document(args, paths) -> tuple[dict, str]:
         analysis["contact_methods"] = list(dict.fromkeys(args.contact_method))
     if args.grid_points:
         analysis["grid_points"] = args.grid_points
+    if args.map:
+        analysis["map"] = True
+    if args.map_processes:
+        if args.map_processes < 1:
+            raise ConfigError(f"--map-processes must be >= 1, got {args.map_processes}")
+        analysis["map_processes"] = args.map_processes
     if args.free:
         analysis["free"] = list(dict.fromkeys(args.free))
         fixed = analysis.get("fixed")
@@ -405,9 +416,9 @@ def fit_summary(rec) -> dict:
 
 def main_fit(analyses, models):
     """The run's main fit (see the module docstring): ``(record, model)`` or ``(None, None)``."""
-    fits = [n for n in analyses if n.startswith("fit-")]
+    fits = [n for n in analyses if n.startswith(("fit-", "map-"))]
     for m in models:
-        for name in (f"fit-{m}", f"fit-{m}-global"):
+        for name in (f"fit-{m}", f"fit-{m}-global", f"map-{m}"):
             if name in analyses:
                 return analyses[name], m
         own = [n for n in fits if n.startswith(f"fit-{m}-")]

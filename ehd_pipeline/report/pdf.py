@@ -61,6 +61,10 @@ def report_sections(res: ResultsFile) -> list[tuple[str, object]]:
         if any(p.startswith("contact_") for n in pre for p in res.analyses[n].parameters):
             sections.append(("contact", lambda: fg.contact_figure(res, pre)))
     for n in names:
+        if n.startswith("map-") and "contact" in res.analyses[n].arrays:
+            from .maps import map_figure
+            sections.append((f"map:{n}", lambda n=n: map_figure(res, n)))
+    for n in names:
         rec = res.analyses[n]
         a = rec.arrays
         if not n.startswith("fit-"):

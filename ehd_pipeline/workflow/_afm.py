@@ -455,7 +455,8 @@ def _force_fit(exp, run, model_name, prepared, log):
     result = dc.fit_global(
         curves, hydrodynamic=by_kind.get("hydrodynamic"), drag=by_kind.get("drag"),
         conservative=by_kind.get("conservative"), options=options, fixed=fixed, free=free,
-        values=values, segments=_segments(cfg), fit_range=fit_range)
+        values=values, segments=_segments(cfg), fit_range=fit_range,
+        max_nfev=cfg.get("max_nfev"))
     report = result.report
     log(f"global fit {model_name}: {report.ndata} points fitted, {report.nvarys} free "
         f"parameters, {report.nfev} evaluations: {report.status}")
@@ -556,7 +557,17 @@ def _fit_residual(report, force, model, plain_sigma) -> dict:
 
 
 def analyse(exp, run, curves, log) -> list[AnalysisRecord]:
-    """All analysis records of one AFM run (see the module docstring)."""
+    """All analysis records of one AFM run (see the module docstring); a map run
+    (:func:`ehd_pipeline.workflow._map.is_map`) is fitted curve by curve."""
+    from . import _map
+
+    if _map.is_map(curves, run.analysis):
+        return _map.analyse_map(exp, run, curves, models_of(run.analysis), log)
+    return analyse_curves(exp, run, curves, log)
+
+
+def analyse_curves(exp, run, curves, log) -> list[AnalysisRecord]:
+    """The records of a run whose curves are fitted together (one global fit per model)."""
     cfg = run.analysis
     models = models_of(cfg)
     try:
