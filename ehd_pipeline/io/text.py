@@ -30,8 +30,8 @@ A UTF-8 text file (suffix ``.csv``, ``.tsv`` or ``.txt``)::
    column             units                                 required
    =================  ====================================  =========
    ``time``           ns, us (µs), ms, s, min               yes
-   ``height_piezo``   pm, nm, um (µm), mm, cm, m, Å         yes
-   ``height_measured`` the same                             no
+   ``height_piezo``   pm, nm, um (µm), mm, cm, m, Å         yes (or
+   ``height_measured`` the same                             height_measured)
    ``deflection``     a length, or V/mV (times the          one of
                       ``sensitivity`` [m/V], from the        these
                       metadata or the ``sensitivity=``       two
@@ -148,12 +148,14 @@ def load_text(path, **overrides) -> list[ForceCurve]:
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise FormatError(f"line {hno}: column(s) {dup} named more than once", path)
-    missing = [n for n in ("time", "height_piezo") if n not in names]
+    missing = [n for n in ("time",) if n not in names]
+    if "height_piezo" not in names and "height_measured" not in names:
+        missing.append("height_piezo (or height_measured)")
     if ("deflection" in names) == ("force" in names):
         missing.append("deflection or force (exactly one)")
     if missing:
         raise FormatError(f"line {hno}: missing column(s) {missing}; the header must name "
-                          "time, height_piezo and deflection or force", path)
+                          "time, height_piezo (or height_measured) and deflection or force", path)
     if not tf.blocks:
         raise FormatError(f"the file has a header (line {hno}) but no data rows", path)
     meta, extra = tab.metadata_from_lines(tf.meta_lines, path)
@@ -341,7 +343,7 @@ def detect_text(path) -> bool:
     except ValueError:
         return False
     return (names is not None and all(n in TEXT_COLUMNS for n in names)
-            and "time" in names and "height_piezo" in names)
+            and "time" in names and ("height_piezo" in names or "height_measured" in names))
 
 
 FORMAT = FormatDescription(

@@ -452,3 +452,16 @@ def test_fmt__test_load_creep_compliance_modality():
     c = _load(CC)[0]
     assert c.metadata["extra"]["imaging mode"] == "creep-compliance"
     assert math.isclose(c.metadata["spring_constant"], 0.061, rel_tol=1e-12)
+
+
+def test_measured_height_only_round_trips_through_our_text_format(tmp_path):
+    """Not an afmformats test: a measured-height-only curve written by write_text reads back."""
+    from ehd_pipeline.io.text import write_text
+
+    c = _load(_generate_tab_file(tmp_path / "simple.tab"))[0].with_metadata(rate=2000.0)
+    c = c.replace_columns(time=np.arange(len(c)) / 2000.0)
+    out = write_text([c], tmp_path / "back.csv")
+    back = _load(out)[0]
+    assert back.height_piezo is None
+    np.testing.assert_allclose(back.height_measured, c.height_measured, rtol=1e-12)
+    np.testing.assert_allclose(back.deflection, c.deflection, rtol=1e-12)
