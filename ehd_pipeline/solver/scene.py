@@ -387,7 +387,9 @@ class Drive:
             if z[0] <= 0:
                 raise SceneError(f"{path}.table.position[0] must be > 0 m (the run starts "
                                  f"from rest out of contact), got {z[0]:g}")
-            t, z = _merge_collinear(t, z)   # the integrator restarts at every knot
+            if "oscillation" not in d:      # the integrator restarts at every knot; with
+                t, z = _merge_collinear(t, z)   # an oscillation a knot marks the analysed
+                #                                 window (oscillation.time_domain_response)
             stop = Conditions.from_dict(d["stop"], path + ".stop") if "stop" in d else None
             osc = cls._oscillation(d, path, min(z))
             return cls(z[0], table_time=t, table_position=z, stop=stop, oscillation=osc)
