@@ -425,7 +425,7 @@ def time_domain_response(scene, distances, *, frequency=None, amplitude=None, pe
         num = dict(d.get("numerics") or {})
         num.setdefault("rtol", 1e-6)
         d["numerics"] = num
-        res = solve(Scene.from_dict(d))
+        res = solve(Scene.from_dict(d), error_estimate=False)   # the series only
         steps += int(getattr(res.counters, "steps", 0) or 0)
         if res.status not in ("finished", "stop_condition"):
             status.append(f"solver_{res.status}: {res.message}")
