@@ -97,10 +97,11 @@ dimensionless quantities and integer codes).
     data and model arrays of the record) and ``sigma_source``; see
     :func:`residual_arrays`.
 
-    Settings of a fit record (JSON, SI units): ``model``, ``fit_range``
-    (``[min, max]`` separation window that was applied [m], ``null`` for an
-    open end) and ``fitted_separation`` (``[min, max]`` of the separations of
-    the points actually fitted [m]), among the fit's own keys.
+    Settings of a fit record (JSON, SI units): ``model`` and, for fits of force
+    curves, ``fit_range`` (``[min, max]`` separation window that was applied [m],
+    ``null`` for an open end) and ``fitted_separation`` (``[min, max]`` of the
+    separations of the points actually fitted [m]), among the fit's own keys
+    (film-profile fits record their ``time_range``).
 
 Reading into pandas
 -------------------
