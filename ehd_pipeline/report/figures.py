@@ -254,9 +254,8 @@ def overview_page(res, title: str, fits=()) -> Figure:
     fig.text(0.06, _TOP, "\n".join(overview_lines(res)), family="monospace", fontsize=7.5,
              va="top", linespacing=1.2)
     if fits:
-        y = _draw_fit_tables(fig, res, fits, overview_top(res))
-        for name in dict.fromkeys(b[0] if isinstance(b, tuple) else b for b in fits):
-            y = _draw_correlations(fig, res.analyses[name], name, y)
+        _draw_fit_correlations(fig, res, fits, _draw_fit_tables(fig, res, fits,
+                                                                overview_top(res)))
     return fig
 
 
@@ -416,8 +415,15 @@ def _draw_fit_tables(fig, res, blocks, y):
 def parameter_table_page(res, names) -> Figure:
     """Fitted parameters with standard errors and units, fit status (continuation pages)."""
     fig = _page("Fitted parameters (continued)")
-    _draw_fit_tables(fig, res, names, 0.95)
+    _draw_fit_correlations(fig, res, names, _draw_fit_tables(fig, res, names, 0.95))
     return fig
+
+
+def _draw_fit_correlations(fig, res, blocks, y):
+    """The correlation matrices of the fits of ``blocks`` where the page has room."""
+    for name in dict.fromkeys(b[0] if isinstance(b, tuple) else b for b in blocks):
+        y = _draw_correlations(fig, res.analyses[name], name, y)
+    return y
 
 
 # ----------------------------------------------------------------------------- AFM
