@@ -684,6 +684,9 @@ class FringeTrace:
         Per frame, the median chi^2 of the sub-pixel line fits over its expected
         median (~1 for lines of the reference's shape; merged or split fringes fit
         a single line worse).
+    doublets : float or None
+        The pair separation threshold [px] when beta/gamma doublets were found and
+        one member of each kept (see ``doublets`` of :func:`trace_fringes`).
     """
 
     labels: np.ndarray
@@ -695,6 +698,7 @@ class FringeTrace:
     n_peaks: np.ndarray
     link_notes: tuple = ()
     line_chi2: np.ndarray | None = None
+    doublets: float | None = None
 
 
 _TOL = 0.3            # acceptance of a predicted position [local fringe spacings]
@@ -963,6 +967,45 @@ def _link_slit(peaks_list, seeds, c, n_slit, n_px, gap0):
     return out_x, out_e
 
 
+def _doublet_split(P: np.ndarray) -> float | None:
+    """Largest separation [px] of a doublet member pair in the sorted row ``P``, or None.
+
+    Unpolarised light shows every order as a beta/gamma pair about 0.1 order spacings
+    apart. The row is a doublet row when its gaps alternate short/long with the short
+    ones below 0.4 times the long ones; the threshold is their geometric mean.
+    """
+    g = np.diff(P)
+    if g.size < 3:
+        return None
+    a, b = g[0::2], g[1::2]
+    short, long_ = (a, b) if np.median(a) < np.median(b) else (b, a)
+    if short.size == 0 or long_.size == 0 or np.max(short) > 0.4 * np.min(long_):
+        return None
+    return float(np.sqrt(np.max(short) * np.min(long_)))
+
+
+def _keep_member(pk: "Peaks", split: float, keep: str, n_px: int) -> "Peaks":
+    """Of every pair of peaks closer than ``split`` px in a row, keep the ``keep``
+    ("high": larger column, "low": smaller) member; single peaks stay, except within
+    ``split`` of the frame's edge on the kept side (their partner may be beyond it)."""
+    if len(pk) < 2:
+        return pk
+    same = pk.row[1:] == pk.row[:-1]
+    close = same & (np.diff(pk.position) < split)
+    drop = np.zeros(len(pk), bool)
+    paired = np.zeros(len(pk), bool)
+    paired[:-1] |= close
+    paired[1:] |= close
+    if keep == "high":
+        drop[:-1] |= close          # the lower member of a close pair
+        drop |= ~paired & (pk.position > n_px - 1 - split)
+    else:
+        drop[1:] |= close
+        drop |= ~paired & (pk.position < split)
+    k = ~drop
+    return Peaks(pk.row[k], pk.position[k], pk.position_err[k], pk.amplitude[k])
+
+
 def _drop_short_runs(x: np.ndarray, e: np.ndarray, min_run: int) -> None:
     """NaN (in place) runs of fewer than ``min_run`` consecutive finite rows (axis 1)."""
     F, R, L = x.shape
@@ -1017,7 +1060,7 @@ def _find_centre(pos: np.ndarray, start: int) -> int:
 
 
 def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=None,
-                  threshold=5.0, max_shift=None, follow_jumps=False,
+                  threshold=5.0, max_shift=None, follow_jumps=False, doublets=None,
                   progress=None) -> FringeTrace:
     """Detect and trace the fringes of a FECO stack with fixed relative labels.
 
@@ -1043,6 +1086,12 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
         False: a frame that moved further is flagged "lost" (NaN). True: it keeps the
         labels of the best-fitting shift, with a ``link_notes`` entry; its labels are then
         only a hint (consecutive within the frame, possibly off by whole fringes).
+    doublets : {"high", "low"}, optional
+        Unpolarised images show each order as a beta/gamma doublet. When the reference
+        frame's centre row is made of pairs (short/long gaps alternating, short < 0.4
+        long), keep the member at the higher (``"high"``) or lower column of every
+        pair closer than the geometric mean of the two gaps, in every frame and row
+        (``FringeTrace.doublets`` then records the threshold). None: no pairing.
     progress : callable(done, total), optional
         Called after each frame (the last call once everything is linked).
 
@@ -1134,7 +1183,8 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
             raise FringeError(f"frame {i} has shape {x.shape}, frame 0 {(n_slit, n_px)}")
         sat = 0.0 if clip is None else float(np.count_nonzero(x >= clip)) / x.size
         det_ = _detect(x, clip, integer, fw, threshold, 1.0, shape)
-        return det_.peaks, sat, det_.line_chi2
+        pk_ = det_.peaks if split is None else _keep_member(det_.peaks, split, doublets, n_px)
+        return pk_, sat, det_.line_chi2
 
     # the line shape is chosen once, in the reference frame
     det = _detect(xref, clip_ref, int_ref, fw, threshold, 1.0, None)
@@ -1146,6 +1196,15 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
     margin = _edge_margin(fw)
     # --- labels in the reference frame: provisional along-slit link, centre row
     start = n_slit // 2 if centre_row is None else int(centre_row)
+    split = None
+    if doublets is not None:
+        if doublets not in ("high", "low"):
+            raise FringeError(f"doublets must be 'high', 'low' or None, got {doublets!r}")
+        rows_with = pk_ref.row[pk_ref.row == start]
+        split = _doublet_split(np.sort(pk_ref.position[pk_ref.row == start])) \
+            if rows_with.size else None
+        if split is not None:
+            pk_ref = _keep_member(pk_ref, split, doublets, n_px)
     rows_ref = pk_ref.row
     P0 = pk_ref.position[rows_ref == start]
     if P0.size < 1:
@@ -1271,4 +1330,4 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
         progress(n_t, n_t)
     return FringeTrace(labels=labels, position=pos, position_err=perr, reference_frame=ref,
                        centre_row=int(c), frame_flags=tuple(flags), n_peaks=n_peaks,
-                       link_notes=tuple(notes), line_chi2=line_chi2)
+                       link_notes=tuple(notes), line_chi2=line_chi2, doublets=split)

@@ -340,9 +340,14 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     if quality[ref]:
         raise FringeError(f"{_where(stack)}: the reference frame {ref} is unusable "
                           f"({quality[ref]}); choose another reference_frame (--reference)")
+    # unpolarised images: of every beta/gamma doublet keep the polarisation the mica model
+    # is for (gamma, the higher index: the longer wavelength, unless the sidecar says beta)
+    pol = side.get("polarisation") or "gamma"
+    longer = "high" if float(cal.derivative(stack.frames.shape[2] / 2.0)) > 0 else "low"
+    keep = longer if pol == "gamma" else ("low" if longer == "high" else "high")
     trace = trace_fringes(frames, reference_frame=ref, centre_row=centre,
                           fringe_width=fringe_width, threshold=threshold, follow_jumps=True,
-                          progress=progress)
+                          doublets=keep, progress=progress)
     pos, pos_err = trace.position, trace.position_err
     lam = cal(pos)
     lam_err = np.abs(cal.derivative(pos)) * pos_err
@@ -483,6 +488,8 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
             "calibration_degree": int(getattr(cal, "degree", 0)) or None,
             "calibration_degree_selection": getattr(cal, "degree_selection", None),
             "order_offsets": {int(i): int(m) for i, m in enumerate(offsets) if m},
+            "doublets": (None if trace.doublets is None else
+                         {"kept": pol, "pair_threshold_px": float(trace.doublets)}),
             "reference": ({"file": external["file"], "frame": external["frame"]}
                           if external is not None else {"frame": ref}),
             "mica_non_uniform": mica.significant,

@@ -252,3 +252,21 @@ def test_reference_in_a_file_of_its_own(tmp_path, symmetric_frames):
     other = load_feco_stack(scenes.write_stack(tmp_path, frames[:2], name="ref"))
     res2 = _run(path, reference=other)
     np.testing.assert_allclose(res2.profiles.h, res.profiles.h, equal_nan=True)
+
+
+@pytest.mark.slow
+def test_unpolarised_doublets_one_polarisation_kept(tmp_path):
+    """beta/gamma doublets (both polarisations, mu_beta = mu_gamma - 0.0052): of every pair
+    the gamma member is traced (the issue: refused)."""
+    D = scenes.truth(scenes.D0_FIRST)
+    gamma = scenes.optics()
+    beta = render.Interferometer(mica_thickness=gamma.mica_thickness, medium="water",
+                                 mica=render.cauchy_mica(scenes.CAUCHY[0] - 0.0052,
+                                                         scenes.CAUCHY[1]),
+                                 silver=gamma.silver, silver_thickness=gamma.silver_thickness)
+    both = 0.5 * (scenes.render_stack(D, seed=1, optic=gamma).astype(float)
+                  + scenes.render_stack(D, seed=2, optic=beta).astype(float))
+    frames = np.clip(both, 0, 65535).astype(np.uint16)
+    res = _run(scenes.write_stack(tmp_path, frames, reference=0))
+    assert res.info["doublets"]["kept"] == "gamma"
+    _check_targets(res, D, 0.5e-9)
