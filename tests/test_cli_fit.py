@@ -51,6 +51,7 @@ def global_fit(tmp_path_factory):
     return rc, json.loads(buf.getvalue()), err.getvalue(), out
 
 
+@pytest.mark.slow
 def test_global_fit_over_several_velocities_recovers_the_truth(global_fit):
     rc, doc, err, out = global_fit
     assert rc == 0 and doc["success"] and doc["status"] == "success", doc["message"]
@@ -88,6 +89,7 @@ def test_json_schema(global_fit):
     assert doc["fits"]["fit-drainage+drag+dlvo"]["parameters"] == doc["parameters"]
 
 
+@pytest.mark.slow
 def test_the_results_file_is_the_one_ehd_run_writes(global_fit, tmp_path):
     """Options equal to the example's experiment.yaml give the same analysis as ``ehd run``."""
     _, doc, _, out = global_fit
@@ -129,6 +131,7 @@ def test_single_file_drainage_only(tmp_path, capsys):
     assert sep.min() >= 20e-9 and sep.max() <= 3e-7
 
 
+@pytest.mark.slow
 def test_a_fit_that_fails_says_so_with_exit_status_1(tmp_path, capsys):
     """Drainage alone on the slowest curve: slip length and zero offset are not identifiable."""
     out = tmp_path / "slowest.h5"
@@ -140,6 +143,7 @@ def test_a_fit_that_fails_says_so_with_exit_status_1(tmp_path, capsys):
     assert read_results(out).analyses["fit-drainage"].status == doc["status"]  # written
 
 
+@pytest.mark.slow
 def test_soft_wall_ehd_fit_of_one_curve(tmp_path, capsys):
     truth = json.loads((SOFT / "truth.json").read_text())
     out = tmp_path / "soft.h5"
@@ -192,6 +196,7 @@ def test_sfa_layer_fit_instrument_from_the_files(tmp_path, capsys):
         == "sfa"
 
 
+@pytest.mark.slow
 def test_config_round_trip(global_fit, tmp_path, capsys):
     """The description stored in a results file, given back as --config, fits the same."""
     _, doc, _, out = global_fit
@@ -294,6 +299,7 @@ def test_missing_input_file(tmp_path, capsys):
     assert rc == 2 and "nope.txt" in err and "no such file" in err
 
 
+@pytest.mark.slow
 def test_ehd_report_reads_the_output(global_fit, tmp_path, capsys):
     _, _, _, out = global_fit
     assert main(["report", str(out), "-o", str(tmp_path / "fit.pdf")]) == 0

@@ -43,6 +43,7 @@ def fitted():
     return curves, dc.fit_global(curves, fixed=FIXED)
 
 
+@pytest.mark.slow
 def test_recovers_every_parameter_within_three_standard_errors(fitted):
     curves, r = fitted
     assert r.status == "ok", r.message
@@ -99,6 +100,7 @@ def test_model_free_cross_check_agrees_with_the_fit(fitted):
     json.dumps(r.to_dict())
 
 
+@pytest.mark.slow
 def test_cross_check_and_chi_square_detect_wrong_models():
     curves = _curves(seed=2, velocities=(2e-6, 10e-6))
     pair = ((0, "approach"), (1, "approach"))
@@ -114,6 +116,7 @@ def test_cross_check_and_chi_square_detect_wrong_models():
     assert wrong.report.redchi > 2 * right.report.redchi
 
 
+@pytest.mark.slow
 def test_approach_only_drag_and_offset_are_not_identifiable():
     curves = _curves(seed=3, velocities=(2e-6, 10e-6))
     r = dc.fit_global(curves, fixed=FIXED, segments=("approach",), check=False)

@@ -83,6 +83,7 @@ def sfa_truth():
 
 
 # ----------------------------------------------------------------------------- AFM
+@pytest.mark.slow
 def test_afm_half_space_recovers_modulus_and_offset_with_matrix_built_once():
     noise = 5e-11
     D, F = afm_data(1e6, 2e-9, noise)
@@ -116,6 +117,7 @@ def test_afm_half_space_recovers_modulus_and_offset_with_matrix_built_once():
     assert rec.parameters["youngs_modulus"].unit == "Pa"
 
 
+@pytest.mark.slow
 def test_afm_stiff_wall_modulus_is_reported_unidentifiable():
     noise = 2e-10
     D, F = afm_data(1e10, 2e-9, noise, seed=3)
@@ -185,6 +187,7 @@ def test_afm_bad_inputs_are_named():
                            drive_velocity=1e-3)
 
 
+@pytest.mark.slow
 def test_afm_kelvin_voigt_recovers_retardation_time():
     noise = 3e-11
     tau = 1e-4
@@ -199,6 +202,7 @@ def test_afm_kelvin_voigt_recovers_retardation_time():
 
 
 # ----------------------------------------------------------------------------- SFA
+@pytest.mark.slow
 def test_sfa_layer_recovers_modulus_and_thickness(sfa_truth):
     fp = sfa_truth["profiles"]
     clear_influence_cache()
@@ -239,6 +243,7 @@ def test_sfa_layer_recovers_modulus_and_thickness(sfa_truth):
     assert out.statistics["deformation_signal"] > 10
 
 
+@pytest.mark.slow
 def test_sfa_fit_record_round_trips_through_the_results_file(sfa_truth, tmp_path):
     from ehd_pipeline.io.results import read_results, write_results
 
@@ -254,6 +259,7 @@ def test_sfa_fit_record_round_trips_through_the_results_file(sfa_truth, tmp_path
     assert back.status == ("success" if out.success else out.status)
 
 
+@pytest.mark.slow
 def test_sfa_measured_two_speed_drive_runs_as_a_table():
     """A motor series with a change of speed (not linear): the solver's table drive."""
     E, Z0, t1 = 5e6, 2.0e-6, 8.0
@@ -295,6 +301,7 @@ def _half_space_sfa_fit(fp, **kw):
                                 values={"youngs_modulus": 2e6}, max_nfev=40, **kw)
 
 
+@pytest.mark.slow
 def test_sfa_lateral_coordinate_uses_abs_x(sfa_truth):
     fp = sfa_truth["profiles"]
     r = fp.r
@@ -318,6 +325,7 @@ def test_sfa_lateral_coordinate_uses_abs_x(sfa_truth):
         _half_space_sfa_fit(unmarked)
 
 
+@pytest.mark.slow
 def test_sfa_constant_velocity_setting_matches_the_series(sfa_truth):
     fp = sfa_truth["profiles"]
     no_series = FilmProfiles(fp.r, fp.t, fp.h, fp.h_err, {}, fp.metadata)
@@ -347,6 +355,7 @@ def soft_wall_contact_input(E, v, x0=2e-6, noise=2e-12, k=0.5, seed=0):
                            source="synthetic soft wall")
 
 
+@pytest.mark.slow
 def test_ehd_contact_corrects_the_apparent_contact_on_a_soft_wall():
     E, x0 = 5e4, 2e-6
     data = soft_wall_contact_input(E, 50e-6, x0=x0)
@@ -374,6 +383,7 @@ def test_ehd_contact_corrects_the_apparent_contact_on_a_soft_wall():
     assert closed.position > est.position
 
 
+@pytest.mark.slow
 def test_ehd_contact_stiffer_wall_smaller_correction():
     data = soft_wall_contact_input(5e4, 50e-6)
     shifts = [ct.find_contact(data, "ehd", {"youngs_modulus": E, "viscosity": MU_AFM,
@@ -414,6 +424,7 @@ def test_afm_misfit_with_given_noise_is_a_poor_fit():
     assert "reduced chi-square" in out.message
 
 
+@pytest.mark.slow
 def test_afm_ehd_fit_on_a_real_quasi_static_curve_is_honest(shared_afm):
     """A slow indentation curve (JPK, 0.04 N/m): no measurable EHD deformation."""
     from ehd_pipeline.analysis import stages as st
@@ -430,6 +441,7 @@ def test_afm_ehd_fit_on_a_real_quasi_static_curve_is_honest(shared_afm):
     assert np.all(np.isfinite(out.arrays["model_force"][0]))
 
 
+@pytest.mark.slow
 def test_sfa_kelvin_voigt_half_space_recovers_modulus_and_retardation_time():
     E, tau, Z0, v = 3e6, 3.0, 3e-6, 50e-9
     sc = ehd.Scene.from_dict({
@@ -477,6 +489,7 @@ def multi_speed_curves(E, delta, noise, seed=0, n=120, offsets=(0.0, 0.0, 0.0)):
     return out
 
 
+@pytest.mark.slow
 def test_afm_single_curve_modulus_offset_degeneracy_is_reported_honestly():
     # slow curve, small deformation: E and the zero trade off on one curve
     noise = 5e-11
@@ -495,6 +508,7 @@ def test_afm_single_curve_modulus_offset_degeneracy_is_reported_honestly():
         assert "youngs_modulus" in out.message
 
 
+@pytest.mark.slow
 def test_afm_global_multi_speed_fit_recovers_modulus_and_shared_zero():
     noise = 5e-11
     offsets = (-2e-11, 3e-11, -6e-11)
@@ -529,6 +543,7 @@ def test_afm_global_multi_speed_fit_recovers_modulus_and_shared_zero():
     assert rec.parameters["zero_offset__1"].unit == "m"
 
 
+@pytest.mark.slow
 def test_afm_single_curve_baseline_offset_is_fitted():
     noise = 5e-11
     c = multi_speed_curves(1e6, 2e-9, noise, seed=7, offsets=(0.0, 0.0, -5e-11))[2]

@@ -76,7 +76,8 @@ DIM = render.Camera(wavelength_first=535e-9, dispersion=0.2e-9, n_px=400, peak_c
                     resolution=0.3e-9, read_noise=8.0)
 
 
-@pytest.mark.parametrize("engine, camera", [("tmm", CAMERA), ("fast", DIM)],
+@pytest.mark.parametrize("engine, camera",
+                         [pytest.param("tmm", CAMERA, marks=pytest.mark.slow), ("fast", DIM)],
                          ids=["tmm-bright", "fast-dim-broad"])
 def test_symmetric_mica_within_half_a_nanometre(tmp_path, engine, camera):
     from ehd_pipeline import load
@@ -327,6 +328,7 @@ def test_missing_calibration_is_an_error(tmp_path):
         feco_profiles(load_feco_stack(path))
 
 
+@pytest.mark.slow
 def test_cli_figures_and_json(tmp_path, capsys):
     from ehd_pipeline.cli import main
 

@@ -170,6 +170,7 @@ def test_saturated_samples_left_out():
 
 
 # ----------------------------------------------------------------------------- tracing
+@pytest.mark.slow
 def test_trace_moving_curved_stack_keeps_labels():
     """Fringes move by ~2 spacings over the stack, new ones enter from the left, the slit
     ends shift by more than a spacing (fringes cross their neighbours' centre columns and
@@ -194,6 +195,7 @@ def test_trace_moving_curved_stack_keeps_labels():
     assert k0 >= 0
 
 
+@pytest.mark.slow
 def test_trace_dimple_and_given_centre_row():
     """A dimple: in the earlier frames the centre is further apart than a ring around it."""
     n_t, c = 8, 120
@@ -212,6 +214,7 @@ def test_trace_dimple_and_given_centre_row():
     _check(tr2, X)
 
 
+@pytest.mark.slow
 def test_blank_frame_and_jump_are_flagged_and_linking_recovers():
     n_t, c = 9, 110
     shift = 5.0 * (n_t - 1 - np.arange(n_t))

@@ -114,6 +114,7 @@ def test_transmission_equals_tmm(films, side, medium, frac):
 
 
 # ----------------------------------------------------------------------------- symmetric case
+@pytest.mark.slow
 def test_symmetric_against_tmm_within_half_nm(symmetric_spectra):
     sym = SymmetricInterferometer("water")
     contact = sym.fit_contact(symmetric_spectra[0.0])
@@ -158,6 +159,7 @@ def test_parity_even_orders_have_the_node(symmetric_spectra):
 
 
 # ----------------------------------------------------------------------------- multilayer
+@pytest.mark.slow
 def test_multilayer_with_pdms_film_against_tmm(multilayer_spectra):
     mi = MultilayerInterferometer(medium="tetradecane", films=(("pdms", PDMS),))
     contact = mi.fit_contact(multilayer_spectra[0.0])

@@ -88,6 +88,7 @@ def test_stop_conditions_are_hit(key, value):
     assert np.all(got[:-1] < value) if key in ("time", "force") else np.all(got[:-1] > value)
 
 
+@pytest.mark.slow
 def test_vdw_jump_in_ends_with_a_clear_status():
     res = solve(scene(drive={"start_separation": 100e-9, "velocity": 1e-6,
                              "stop": {"central_gap": 0.01e-9}},

@@ -28,6 +28,7 @@ def afm():
     return dm.deformation_map("afm", moduli=MODULI, velocities=VELOCITIES)
 
 
+@pytest.mark.slow
 def test_stiff_wall_limit(afm):
     j = MODULI.index(1e10)
     assert np.all(afm.outcome[:, j] == "ok")
@@ -101,6 +102,7 @@ def test_bad_arguments():
         dm.deformation_map("afm", moduli=(1e6,), central_gap=1e-6)
 
 
+@pytest.mark.slow
 def test_cli_map(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(dm, "DEFAULT_MODULI", (1e5, 1e9))
     monkeypatch.setitem(dm.PRESETS, "afm", dm.MapPreset(

@@ -89,6 +89,7 @@ def rigid_force_per_speed(scene, D):
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_small_deformation_acceleration_coefficient():
     """F/F0 = 1 - eps [6.9853 + 3.0832 D dV/dt / V^2] with a prescribed constant acceleration
     (drive.acceleration: Z = Z0 - v t - a t^2/2, so V = v + a t and dV/dt = a exactly).

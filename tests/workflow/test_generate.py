@@ -29,6 +29,7 @@ def _tree(folder: Path) -> dict:
             if p.is_file()}
 
 
+@pytest.mark.slow
 def test_rigid_experiment_matches_the_committed_files(generate, tmp_path):
     # closed forms + scipy only: fixed by the seed. Text and metadata files are
     # byte-identical; the numbers agree to 1e-4 relative (a newer numpy or scipy moves
@@ -47,6 +48,7 @@ def test_rigid_experiment_matches_the_committed_files(generate, tmp_path):
             assert new[f] == old[f], f"{f} differs from the committed file"
 
 
+@pytest.mark.slow
 def test_another_seed_gives_other_noise(generate, tmp_path):
     generate.main(["--out", str(tmp_path), "--only", "afm_rigid_electrolyte", "--seed", "7"])
     a = (tmp_path / "afm_rigid_electrolyte" / "silica_v00500nm_s.txt").read_bytes()

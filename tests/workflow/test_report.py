@@ -53,6 +53,7 @@ def sfa_results(tmp_path_factory):
     return run_analysis(RAW / "sfa_soft_layer_oil", "approach", d / "approach.h5").path
 
 
+@pytest.mark.slow
 def test_afm_report_has_the_afm_sections(afm_results, tmp_path):
     out = build_report(afm_results, tmp_path / "r.pdf", png_dir=tmp_path / "png")
     assert out.sections == ("overview", "curves", "contact",
@@ -96,6 +97,7 @@ def test_long_parameter_tables_continue_on_the_next_page(afm_results, tmp_path):
     assert all(f"fit-copy{i}" in text for i in range(4))
 
 
+@pytest.mark.slow
 def test_a_run_without_fits_gets_no_fit_pages(afm_results, tmp_path):
     res = read_results(afm_results)
     unavailable = AnalysisRecord("fit-ehd", status="unavailable",

@@ -38,6 +38,7 @@ def _pull(p, truth):
     return (p.value - truth) / p.stderr
 
 
+@pytest.mark.slow
 def test_velocities_run_recovers_the_truth_within_3_sigma(fit):
     assert fit.status == "success", fit.message
     p = fit.parameters

@@ -29,6 +29,7 @@ def velocities(tmp_path_factory):
     return outcome, read_results(out), lines
 
 
+@pytest.mark.slow
 def test_results_hold_provenance(velocities):
     outcome, res, lines = velocities
     conf = res.configuration
@@ -164,6 +165,7 @@ def test_cli_run_list_and_errors(tmp_path, capsys):
     assert "not an experiment folder" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cli_run_report_summary(tmp_path, capsys):
     from ehd_pipeline.cli import main
 
