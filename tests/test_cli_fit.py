@@ -215,6 +215,7 @@ def test_config_round_trip(global_fit, tmp_path, capsys):
     assert not narrow["parameters"]["hamaker_constant"]["fixed"]     # the config's free list
 
 
+@pytest.mark.slow
 def test_the_experiment_yaml_itself_is_a_config(tmp_path, capsys):
     rc, doc, _ = _json([*RIGID_FILES[:2], "-o", tmp_path / "two.h5",
                         "--config", RIGID / "experiment.yaml"], capsys)   # 'runs' ignored
@@ -379,6 +380,7 @@ def test_experiment_yaml_is_validated_before_its_files_are_read(tmp_path):
         run_analysis(load_experiment(tmp_path), "r", tmp_path / "out.h5")
 
 
+@pytest.mark.slow
 def test_default_model_describes_data_with_drag(tmp_path, capsys):
     """The default model (drainage+drag+dlvo) on curves whose preprocessing keeps the drag:
     the drag per curve is recovered (generator 2e-6 N s/m) and chi-square ~ 1, not the

@@ -43,7 +43,6 @@ def fitted():
     return curves, dc.fit_global(curves, fixed=FIXED)
 
 
-@pytest.mark.slow
 def test_recovers_every_parameter_within_three_standard_errors(fitted):
     curves, r = fitted
     assert r.status == "ok", r.message

@@ -37,6 +37,7 @@ D20 = DC * np.logspace(-1, 1.5, 20)
 T20 = truth(D20)
 
 
+@pytest.mark.slow
 def test_noise_free_recovery_and_start_value():
     resp = data(D20, T20.G, 1e-12, 0)
     assert start_modulus(resp, R, MU) == pytest.approx(E, rel=0.05)   # far-field law
@@ -66,6 +67,7 @@ def test_error_coverage_over_noise_draws():
     assert np.mean(z < 2) >= 0.90, z
 
 
+@pytest.mark.slow
 def test_data_that_want_negative_slip_end_on_the_physical_bound_not_failed():
     """No-slip truth whose distances read 0.3 % long: the best slip would be negative."""
     D = DC * np.logspace(-1, 1, 12)
@@ -81,6 +83,7 @@ def test_data_that_want_negative_slip_end_on_the_physical_bound_not_failed():
     assert fit.report.params["youngs_modulus"].value == pytest.approx(E, rel=0.02)
 
 
+@pytest.mark.slow
 def test_bonded_layer_modulus():
     H = 10e-6        # lateral scale sqrt(2 R D) = 5-16 H: resolved by the fit's grid
     wall = {"model": "layer", "youngs_modulus": E, "poisson_ratio": 0.4, "thickness": H}
@@ -117,6 +120,7 @@ def test_missing_radius_and_viscosity_named_at_once():
         fit_dynamic_response(resp)
 
 
+@pytest.mark.slow
 def test_record_is_self_describing(tmp_path):
     """The results record: roles, bounds and start of every parameter; the residual's
     definition with a sigma array whose squares-weighted sum is the chi-square."""

@@ -136,6 +136,7 @@ def test_afm_stiff_wall_modulus_is_reported_unidentifiable():
     within(out.value("zero_offset"), 2e-9, out.stderr("zero_offset") or 1e-9, k=4)
 
 
+@pytest.mark.slow
 def test_afm_nfev_cap_is_honest():
     noise = 5e-11
     D, F = afm_data(1e6, 2e-9, noise)

@@ -209,6 +209,7 @@ def test_transmission_peaks_sit_on_the_phase_condition():
         assert abs(order - np.round(order)) < 2e-3
 
 
+@pytest.mark.slow
 def test_resonance_phase_is_smooth_and_monotonic_in_d():
     mi = MultilayerInterferometer(medium="air", films=(("pdms", 1.5e-6),))   # strongest contrast
     lam = np.linspace(400e-9, 800e-9, 2001)[:, None]

@@ -325,6 +325,7 @@ def test_each_detector_claims_its_own_files_only(shared_afm):
             assert detect(path) == (fmt_of.get(name) == fmt), (fmt, name)
 
 
+@pytest.mark.slow
 def test_content_sniffing_with_unknown_suffix(shared_afm, tmp_path):
     for c in CASES:
         copy = tmp_path / (c.name.replace(".", "_") + ".dat")

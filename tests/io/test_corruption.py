@@ -103,7 +103,13 @@ def check_outcome(path, overrides):
                 pass
 
 
-@pytest.fixture(params=FILES)
+#: The largest files: their fuzz cases take seconds each, so they run in the full suite only.
+_SLOW_FILES = {"map-data-2021.11.05-17.37.44.432.jpk-force-map",
+               "fmt-jpk-fd_map1d_2016-11-07.jpk-force-map", "20200903_Egel2.0_00023.spm"}
+
+
+@pytest.fixture(params=[pytest.param(f, marks=pytest.mark.slow) if f in _SLOW_FILES else f
+                        for f in FILES])
 def original(request, shared_afm):
     path = shared_afm(request.param)
     return path, path.read_bytes(), OVERRIDES.get(path.suffix.lower(), {})

@@ -63,6 +63,7 @@ def test_direct_reader_equals_afmformats(name):
 MAP9 = "map-data-2021.11.05-17.37.44.432.jpk-force-map"
 
 
+@pytest.mark.slow
 def test_nine_segment_map_is_read_and_labelled():
     path = shared_file(MAP9)
     with pytest.raises(BaseException, match="Could not determine|Unexpected number of segments"):

@@ -41,6 +41,7 @@ def test_double_layer_and_vdw_force_rigid(model):
     assert np.allclose(res.Pi[-1], sf.disjoining_pressure(h, **kw), rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_table_drive_equals_velocity_drive():
     vel = solve(scene(spring={"stiffness": 0.5}))
     t_end = vel.t[-1]
@@ -61,6 +62,7 @@ def test_table_drive_equals_velocity_drive():
         assert np.min(np.abs(tab.t - t)) < 1e-12 * t_end      # knots are hit exactly
 
 
+@pytest.mark.slow
 def test_approach_then_retract_and_negative_pressure():
     d = {"start_separation": 100e-9, "velocity": 1e-4, "turn": {"central_gap": 10e-9},
          "retract_velocity": 2e-4, "stop": {"separation": 50e-9}}

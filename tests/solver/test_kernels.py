@@ -299,6 +299,7 @@ def test_local_and_hankel_builds_agree(n, H, nu):
     assert np.max(np.abs(Gl[far])) <= 3e-8 * np.max(np.abs(Gh))   # Hankel-block rows: 1e-8
 
 
+@pytest.mark.slow
 def test_thin_layer_build_cost_does_not_grow_with_rmax_over_H():
     """The default build picks the local construction for thin layers; its estimated work
     (a cost counter of the model that chooses the method) is independent of r_max/H, while

@@ -57,6 +57,7 @@ def first_order_coefficient(scene, param, window=2.0):
 
 # -- 3. small deformation, half-space -------------------------------------------------
 
+@pytest.mark.slow
 def test_small_deformation_half_space():
     E, nu = 1e7, 0.5
     wall = {"model": "half_space", "youngs_modulus": E, "poisson_ratio": nu}
@@ -135,6 +136,7 @@ def test_small_deformation_acceleration_coefficient():
 
 # -- 4. layers -------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_thin_compressible_layer_winkler():
     H, E, nu = 20e-9, 1e6, 0.3          # H / sqrt(2 R D) < 0.05
     lam = ref.winkler_compliance(H, E, nu)
@@ -196,6 +198,7 @@ def colloid(wall, n=60, rtol=1e-4, **drive):
             "numerics": {"grid_points": n, "rtol": rtol}}
 
 
+@pytest.mark.slow
 def test_kelvin_voigt_limits_and_lag():
     wall = {"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5}
     elastic = solve(colloid(wall))
@@ -262,6 +265,7 @@ def volume_balance_residuals(res, sc, restarts):
     return err / np.array(scale), err / np.abs(outflow).max()
 
 
+@pytest.mark.slow
 def test_volume_balance_and_spring_relation():
     """The volume balance and F = k (D - Z) hold to round-off at every saved step: the
     integrator projects each converged step onto both balances (System.conserve); without
@@ -291,6 +295,7 @@ def test_volume_balance_and_spring_relation():
     assert np.median(rel_out) < 1e-10 and rel_out.max() < 1e-7
 
 
+@pytest.mark.slow
 def test_volume_balance_prescribed_table_with_surface_forces():
     """The same on a prescribed motion (table drive, BDF1 restarts at the knots) with a
     disjoining pressure that deforms the wall (the 1x1 projection with Pi(h))."""
@@ -312,6 +317,7 @@ def test_volume_balance_prescribed_table_with_surface_forces():
 
 # -- 7. dimple ----------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_dimple_formation():
     wall = {"model": "half_space", "youngs_modulus": 1e5, "poisson_ratio": 0.5}
     soft = solve(colloid(wall, n=80))

@@ -69,6 +69,7 @@ def test_fit_recovers_the_generator_truth(velocities):
         assert "contact_baseline_deviation" in pre
 
 
+@pytest.mark.slow
 def test_same_inputs_give_the_same_configuration_hash(velocities, tmp_path):
     outcome, _, _ = velocities
     again = run_analysis(RIGID, "velocities", tmp_path / "again.h5")
