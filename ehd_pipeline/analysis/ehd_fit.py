@@ -535,6 +535,72 @@ def _canonical_report(result, names, free, transforms, units, extra_messages,
                      sigma=sigma)
 
 
+#: The refined numerics of the discretisation check: grid nodes x 2, time tolerance / 4.
+REFINE_GRID, REFINE_RTOL = 2, 0.25
+
+
+def _refined(scene):
+    """``scene`` with the discretisation check's finer grid and tighter time tolerance."""
+    num = scene.numerics
+    return scene.replace(**{"numerics.grid_points": int(REFINE_GRID * num.grid_points),
+                            "numerics.rtol": float(REFINE_RTOL * num.rtol)})
+
+
+def _discretisation(result, free, transforms, d_residual):
+    """The parameter shift [SI] a finer discretisation would cause, per free parameter.
+
+    ``d_residual``: the weighted residual at the best fit with the refined numerics minus
+    the one with the fit's (:func:`_refined`). Linearised refit with the Jacobian of the
+    fit's last step: d theta = -(J^T J)^-1 J^T d r, in the internal variables, mapped to
+    SI. It estimates the discretisation error of the fitted values (for the solver's
+    second-order grid and time stepping the error of the fit's model is ~4/3 of this
+    difference); reported beside, not inside, the standard error.
+    """
+    jac = getattr(result, "jac", None)
+    if jac is None or d_residual is None:
+        return {}
+    J = np.asarray(jac, float)
+    dr = np.asarray(d_residual, float)
+    names = list(result.var_names)
+    if J.shape != (dr.size, len(names)) or not np.all(np.isfinite(dr)):
+        return {}
+    dtheta = np.linalg.lstsq(J, -dr, rcond=None)[0]
+    out = {}
+    for n in free:
+        internal = transforms[n].internal if n in transforms else n
+        if internal not in names:
+            continue
+        scale = transforms[n].scale(result.params[n].value) if n in transforms else 1.0
+        out[n] = float(abs(dtheta[names.index(internal)] * scale))
+    return out
+
+
+def _with_discretisation(report, term, stats, settings, scene):
+    """Attach the discretisation term to the report (``uncertainty_terms``), the
+    statistics (``discretisation_error_<name>``) and the settings; a finding in the
+    message when it exceeds a standard error."""
+    import dataclasses
+
+    if not term:
+        return report
+    for n, v in term.items():
+        stats[f"discretisation_error_{n}"] = v
+    settings["discretisation_check"] = {
+        "grid_points": int(REFINE_GRID * scene.numerics.grid_points),
+        "rtol": float(REFINE_RTOL * scene.numerics.rtol),
+        "method": "linearised refit of the best-fit model on the refined numerics"}
+    big = [n for n, v in term.items() if report.params[n].stderr is not None
+           and v > report.params[n].stderr]
+    msg = report.message
+    if big:
+        msg += ("; the discretisation error exceeds the standard error of "
+                + ", ".join(f"{n} ({term[n]:.3g} vs {report.params[n].stderr:.3g} "
+                            f"{report.params[n].unit})" for n in big)
+                + ": raise grid_points (and lower rtol) for this fit")
+    return dataclasses.replace(report, message=msg, uncertainty_terms=MappingProxyType(
+        {"discretisation": MappingProxyType(term)}))
+
+
 def _poor_fit(result, nominal, threshold):
     """A finding when, with a given noise, the reduced chi-square says the model misfits."""
     if nominal or not np.isfinite(result.redchi) or result.redchi <= threshold:
@@ -661,6 +727,32 @@ def force_curve_data(prep, fit_range=None, reference: float | None = None) -> Fo
                           prep.curve.metadata.get("probe_radius"), prep.source)
 
 
+def _zero_offset_bounds(d_min):
+    """Default bounds [m] of the AFM zero offset delta (D = separation - delta).
+
+    On a soft wall the undeformed separation D of the closest points is negative
+    (the apex is pressed into the wall while the film, the gap h = D + w, stays
+    positive: -38 nm at 100 um/s on 200 kPa with a 10 nm film), so the upper bound
+    is not held below the smallest separation ``d_min``: (-max(5 d_min, 50 nm),
+    d_min + max(5 d_min, 50 nm))."""
+    reach = max(5.0 * d_min, 50e-9)
+    return (-reach, d_min + reach)
+
+
+def _afm_stop(d_min, fixed_offset, f_big, sigma):
+    """Stop conditions of the AFM runs, the same for every trial parameter (so the grid
+    and the influence matrix are fixed): the central gap h0 at 0.2 ``d_min`` (with a
+    fixed offset below the smallest data point: 0.9 of the gap that leaves, at least
+    0.05 ``d_min``) or the force at twice the largest |force| plus 5 sigma, whichever
+    comes first. The gap, not the undeformed separation, ends the run: D may go
+    negative on a soft wall."""
+    if fixed_offset is None:
+        gap = 0.2 * d_min
+    else:
+        gap = max(0.9 * (d_min - fixed_offset), 0.05 * d_min)
+    return {"central_gap": float(gap), "force": float(2.0 * f_big + 5.0 * sigma)}
+
+
 def _monotone_approach(D, F):
     """The part of a run where D strictly decreases (running minimum)."""
     keep = np.zeros(D.size, bool)
@@ -683,6 +775,7 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
                     max_separation: float | None = None, grid_points: int = 48,
                     rtol: float = 1e-4, max_nfev: int = 60, diff_step: float = 1e-3,
                     ftol: float = 1e-6, xtol: float = 1e-6, max_time: float | None = None,
+                    discretisation_check: bool = True,
                     deformation_threshold: float = DEFORMATION_THRESHOLD,
                     poor_fit_redchi: float = POOR_FIT_REDCHI) -> EhdFitResult:
     """Fit the EHD solver to the approach of an AFM force curve.
@@ -713,7 +806,10 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
         ``values``) too.
     bounds : mapping, optional
         (min, max) per free parameter; the zero offset defaults to
-        (-max(5 D_min, 50 nm), 0.8 D_min), D_min the smallest fitted separation;
+        (-max(5 D_min, 50 nm), D_min + max(5 D_min, 50 nm)), D_min the smallest
+        fitted separation: on a soft wall the undeformed separation D = separation -
+        zero_offset of the closest points is negative while the gap stays positive
+        (the run ends at a central gap of 0.2 D_min or at twice the largest force);
         the baseline offset to +- the largest |force|.
     start_separation : float, optional
         Start of the run [m] (default 1.5 x the largest corrected separation).
@@ -725,6 +821,11 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
         Cap on residual evaluations (the solver calls are at most this many).
     max_time : float, optional
         Cap on wall time [s]. Either cap ends the fit with status ``stopped_at_cap``.
+    discretisation_check : bool
+        Re-evaluate the best fit with 2 x ``grid_points`` and ``rtol`` / 4 and state the
+        parameter shift that gives (linearised refit) as the discretisation error,
+        separately from the standard error: ``fit.uncertainty_terms["discretisation"]``,
+        ``statistics["discretisation_error_<name>"]`` (one more solve per curve).
     diff_step, ftol, xtol : least-squares settings (relative step of the
         Jacobian on the internal variables; tolerances).
     deformation_threshold, poor_fit_redchi : float
@@ -781,13 +882,11 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
     start = _start_values(names, values, defaults)
     f_big = float(np.max(np.abs(F)))
     bounds = _bounds_for(names, free, bounds,
-                         {"zero_offset": (-max(5 * d_min, 50e-9), 0.8 * d_min),
+                         {"zero_offset": _zero_offset_bounds(d_min),
                           "baseline_offset": (-f_big, f_big)})
     off_lo, off_hi = bounds.get("zero_offset", (start["zero_offset"],) * 2)
-    d_stop = d_min - off_hi if "zero_offset" in free else 0.9 * (d_min - start["zero_offset"])
-    if not d_stop > 0:
-        raise FitError(f"EHD fit: the zero offset ({off_hi:g} m) reaches the smallest fitted "
-                       f"separation ({d_min:g} m); lower its upper bound")
+    stop = _afm_stop(d_min, None if "zero_offset" in free else start["zero_offset"], f_big,
+                     float(np.max(sig)))
     S0 = start_separation or 1.5 * (d_max - min(off_lo, start["zero_offset"]))
     if S0 >= radius:
         S0 = 0.5 * radius
@@ -796,7 +895,7 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
         "wall": _wall_dict(wall, start, poisson_ratio),
         "spring": {"stiffness": float(spring_constant)},
         "drive": {"start_separation": float(S0), "velocity": float(drive_velocity),
-                  "stop": {"separation": float(d_stop)}},
+                  "stop": stop},
         "numerics": {"grid_points": int(grid_points), "rtol": float(rtol),
                      "save_profiles": False}})
     physical = [n for n in _PHYSICAL if n in names]
@@ -873,6 +972,11 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
     stats = {"chisqr": report.chisqr, "redchi": report.redchi, "ndata": float(report.ndata),
              "deformation_signal": signal,
              "central_deformation_at_closest": float(best_res.w0[-1])}
+    if discretisation_check and report.status not in ("failed", "stopped_at_cap"):
+        fine = problem.solve(best, scene=_refined(best_res.scene))
+        term = _discretisation(result, free, transforms, (model(best, fine) - model_f) / sig)
+        report = _with_discretisation(report, term, stats, settings, best_res.scene)
+        counters["solver_calls"] = problem.solver_calls
     settings["scene"] = best_res.scene.to_dict()
     arrays = {"separation": (D, "m"), "force": (F, "N"), "model_force": (model_f, "N"),
               "rigid_force": (rigid_f, "N"), "residual": ((F - model_f) / sig, ""),
@@ -896,6 +1000,7 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
                             max_separation: float | None = None, grid_points: int = 48,
                             rtol: float = 1e-4, max_nfev: int = 80, diff_step: float = 1e-3,
                             ftol: float = 1e-6, xtol: float = 1e-6, max_time: float | None = None,
+                            discretisation_check: bool = True,
                             deformation_threshold: float = DEFORMATION_THRESHOLD,
                             poor_fit_redchi: float = POOR_FIT_REDCHI) -> EhdFitResult:
     r"""One EHD fit over the approaches of several curves of a run (several speeds).
@@ -1027,21 +1132,16 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
     if per and "zero_offset" in given:
         b = given.pop("zero_offset")
         given.update({n: b for n in off_names})
-    off_default = (-max(5 * d_min, 50e-9), 0.8 * d_min)
+    off_default = _zero_offset_bounds(d_min)
     f_big = max(float(np.max(np.abs(d[1]))) for d in data)
     bl_default = {n: (-f_big, f_big) for n in bl_names}
     bounds = _bounds_for(names, free_all, given,
                          {**{n: off_default for n in off_names}, **bl_default})
     off_lo = min(bounds.get(n, (start[n],) * 2)[0] for n in off_names)
     off_lo = min(off_lo, min(start[n] for n in off_names))
-    if "zero_offset" in free:
-        off_hi = max(bounds[n][1] for n in off_names)
-        d_stop = d_min - off_hi
-    else:
-        d_stop = 0.9 * (d_min - max(start[n] for n in off_names))
-    if not d_stop > 0:
-        raise FitError(f"global EHD fit: the zero offset reaches the smallest fitted "
-                       f"separation ({d_min:g} m); lower its upper bound")
+    stop = _afm_stop(d_min, None if "zero_offset" in free else
+                     max(start[n] for n in off_names), f_big,
+                     max(float(np.max(d[2])) for d in data))
     S0 = 1.5 * (d_max - off_lo)
     if S0 >= radius:
         S0 = 0.5 * radius
@@ -1054,7 +1154,7 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
             "wall": _wall_dict(wall, start, poisson_ratio),
             "spring": {"stiffness": float(c.spring_constant)},
             "drive": {"start_separation": float(S0), "velocity": float(c.drive_velocity),
-                      "stop": {"separation": float(d_stop)}},
+                      "stop": stop},
             "numerics": {"grid_points": int(grid_points), "rtol": float(rtol),
                          "save_profiles": False}})
         problems.append(_Problem(sc, physical, save_profiles=False))
@@ -1095,7 +1195,7 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
                 "radius": radius, "spring_constants": [c.spring_constant for c in curves],
                 "drive_velocities": [c.drive_velocity for c in curves],
                 "sources": [c.source for c in curves], "sigma": "given",
-                "start_separation": S0, "stop_separation": d_stop,
+                "start_separation": S0, "stop": dict(stop),
                 "max_separation": d_cap, "dropped_far_points": n_far,
                 "max_nfev": max_nfev, "grid_points": grid_points, "rtol": rtol}
 
@@ -1143,6 +1243,12 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
                                residual_definition=_AFM_RESIDUAL)
     stats = {"chisqr": report.chisqr, "redchi": report.redchi, "ndata": float(report.ndata),
              "deformation_signal": signal, "n_curves": float(len(data))}
+    if discretisation_check and report.status not in ("failed", "stopped_at_cap"):
+        fine_f = np.concatenate([model_i(best, i, problems[i].solve(
+            best, scene=_refined(best_runs[i].scene))) for i in range(len(data))])
+        term = _discretisation(result, free_all, transforms, (fine_f - model_f) / S_all)
+        report = _with_discretisation(report, term, stats, settings, best_runs[0].scene)
+        counters["solver_calls"] = calls()
     arrays = {"separation": (np.concatenate([d[0] for d in data]), "m"),
               "force": (F_all, "N"), "model_force": (model_f, "N"),
               "rigid_force": (rigid_f, "N"), "residual": ((F_all - model_f) / S_all, ""),
@@ -1250,8 +1356,9 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
                       r_range=None, lead_in: float = 0.25, grid_points: int = 48,
                       rtol: float = 1e-4, max_nfev: int = 60, diff_step: float = 1e-3,
                       ftol: float = 1e-6, xtol: float = 1e-6, max_time: float | None = None,
+                      discretisation_check: bool = True,
                       deformation_threshold: float = DEFORMATION_THRESHOLD,
-                    poor_fit_redchi: float = POOR_FIT_REDCHI) -> EhdFitResult:
+                      poor_fit_redchi: float = POOR_FIT_REDCHI) -> EhdFitResult:
     """Fit the EHD solver to SFA film profiles h(r, t) (see the module docstring).
 
     Parameters
@@ -1545,6 +1652,11 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
              "deformation_signal": signal,
              "model_dimple_onset_time": onset(model_dimpled),
              "measured_dimple_onset_time": onset(measured_dimpled)}
+    if discretisation_check and report.status not in ("failed", "stopped_at_cap"):
+        fine_h = model_full(problem.solve(best, scene=_refined(best_res.scene)))[0]
+        term = _discretisation(result, free, transforms, (fine_h - model_h)[mask] / sm)
+        report = _with_discretisation(report, term, stats, settings, best_res.scene)
+        counters["solver_calls"] = problem.solver_calls
     res_full = np.full(h.shape, np.nan)
     res_full[mask] = (hm - model_h[mask]) / sm
     sig_full = np.full(h.shape, np.nan)
