@@ -13,16 +13,18 @@ Cases (synthetic data made by the solver, known truth, white noise):
    radii. Target <= 30 s.
 4. Honest standard errors: N noise draws of case 1 (48 nodes); the fraction of the
    estimates within 1 (2) standard errors of the truth should be about 68 % (95 %).
+5. The examples as ``ehd fit`` / ``ehd run`` runs them (``run_analysis``): the
+   3-velocity AFM run ``raw_examples/afm_soft_pdms`` (run ``speeds``: the global fit, the
+   three per-curve fits, the EHD contacts) and the SFA layer run
+   ``raw_examples/sfa_soft_layer_oil`` (280 grid nodes). Target <= 10 s each on 2 cores.
 
 Wall times are on a shared 2-core machine (upper bounds).
 """
 from __future__ import annotations
 
 import argparse
-import os
-import platform
+import tempfile
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 from _provenance import save_report  # commit, command and machine above every report
@@ -95,6 +97,37 @@ def sfa_profiles(n_t=50, n_r=31):
     return fp, {"youngs_modulus": E_s, "layer_thickness": H_s}, nu_s
 
 
+RAW = Path(__file__).resolve().parents[1] / "raw_examples"
+
+
+def example_runs():
+    """Case 5: the examples through run_analysis (what ``ehd fit``/``ehd run`` do)."""
+    from ehd_pipeline.io.results import read_results
+    from ehd_pipeline.workflow import run_analysis
+
+    lines = ["", "## The examples as `ehd run` / `ehd fit` run them", "",
+             "| run | wall time [s] | main fit | status | nfev | solver calls | E [Pa] "
+             "(stat.) (discretisation) |", "|---|---|---|---|---|---|---|"]
+    for folder, run, main in (("afm_soft_pdms", "speeds", "fit-ehd-global"),
+                              ("sfa_soft_layer_oil", "approach", "fit-ehd")):
+        clear_influence_cache()
+        with tempfile.TemporaryDirectory() as tmp:
+            t = time.perf_counter()
+            out = run_analysis(RAW / folder, run, Path(tmp) / "out.h5")
+            wt = time.perf_counter() - t
+            rec = read_results(out.path).analyses[main]
+        e = rec.parameters["youngs_modulus"]
+        st = rec.statistics
+        disc = st.get("discretisation_error_youngs_modulus", float("nan"))
+        lines.append(f"| {folder} / {run} | {wt:.1f} | {main} | {rec.status} | "
+                     f"{int(st.get('nfev', 0))} | {int(st.get('solver_calls', 0))} | "
+                     f"{e.value:.4g} +- {e.stderr or float('nan'):.2g} +- {disc:.2g} |")
+        print(lines[-1])
+    lines += ["", "Target (issue 10): each <= 10 s on 2 cores. The AFM run's time includes the "
+              "three per-curve fits and the EHD-corrected contacts besides the global fit.", ""]
+    return lines
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--draws", type=int, default=60)
@@ -102,9 +135,8 @@ def main():
     lines = [
         "# EHD fits: speed, cost counters, honest errors",
         "",
-        f"Written by `benchmarks/ehd_fit.py` ({datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, "
-        f"Python {platform.python_version()}, shared 2-core machine, load average "
-        f"{os.getloadavg()[0]:.1f} at the start: wall times are upper bounds). Synthetic data from the solver with known truth and white noise. "
+        "Shared 2-core machine: wall times are upper bounds. Synthetic data from the solver "
+        "with known truth and white noise. "
         "`nfev` = residual evaluations (capped by `max_nfev`), `solver calls` include the "
         "rigid-wall prediction (evaluations differing only in the zero offset reuse a solve), "
         "`builds` = influence matrices built during the fit (cache cleared before).",
@@ -136,7 +168,9 @@ def main():
     lines.append(row(f"SFA layer, E + H + drive zero, {fp.t.size} profiles x {fp.r.size} radii",
                      out, wt, sfa_truth))
     print(lines[-1])
-    lines += ["", "Targets: EHD fit of E to one approach curve <= 10 s; SFA fit of "
+    lines += ["", "The discretisation check (one refined solve per curve, 2 x nodes, rtol / 4) "
+              "is included in the wall times and counts.", "",
+              "Targets: EHD fit of E to one approach curve <= 10 s; SFA fit of "
               "E and H to 50 profiles <= 30 s.", ""]
     # honesty of the standard errors
     hits = {n: [0, 0] for n in truth}
@@ -176,6 +210,7 @@ def main():
               "-0.95 on these curves, which makes the marginal errors sensitive to the "
               "curvature of the chi-square valley; a scatter/stderr ratio above 1 means the "
               "linearised errors are optimistic by that factor.", ""]
+    lines += example_runs()
     save_report(REPORT, lines)
     print("\n".join(lines[-8:]))
     print(f"wrote {REPORT}")

@@ -325,6 +325,7 @@ class _Problem:
     def key(self, values):
         return tuple(float(values[n]) for n in self.key_names if n in values)
 
+
     def solve(self, values: Mapping[str, float], scene: Scene | None = None):
         key = ("scene", scene) if scene is not None else self.key(values)
         hit = self._memo.get(key)
@@ -951,7 +952,7 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
     rigid_f = model(best, rigid_res)
     counters["solver_calls"] = problem.solver_calls
     counters["influence_builds"], counters["influence_hits"] = _cache_delta(cache0)
-    counters["nfev"] = int(result.nfev)
+    counters["nfev"] = int(run.nfev)
     counters["incomplete_solves"] = int(incomplete["n"])
     scale = 1.0 if not nominal else math.sqrt(max(result.redchi, 1e-300))
     signal = float(np.sqrt(np.sum(((model_f - rigid_f) / sig) ** 2)) / scale)
@@ -977,6 +978,8 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
         term = _discretisation(result, free, transforms, (model(best, fine) - model_f) / sig)
         report = _with_discretisation(report, term, stats, settings, best_res.scene)
         counters["solver_calls"] = problem.solver_calls
+        counters["influence_builds"], counters["influence_hits"] = _cache_delta(cache0)
+        counters["discretisation_solves"] = 1
     settings["scene"] = best_res.scene.to_dict()
     arrays = {"separation": (D, "m"), "force": (F, "N"), "model_force": (model_f, "N"),
               "rigid_force": (rigid_f, "N"), "residual": ((F - model_f) / sig, ""),
@@ -1225,7 +1228,7 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
     model_f, rigid_f = np.concatenate(model_parts), np.concatenate(rigid_parts)
     builds, hits = _cache_delta(cache0)
     counters = {"solver_calls": calls(), "influence_builds": builds, "influence_hits": hits,
-                "nfev": int(result.nfev), "incomplete_solves": len(failed)}
+                "nfev": int(run.nfev), "incomplete_solves": len(failed)}
     signal = float(np.sqrt(np.sum(((model_f - rigid_f) / S_all) ** 2)))
     extra = []
     if failed:
@@ -1249,6 +1252,8 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
         term = _discretisation(result, free_all, transforms, (fine_f - model_f) / S_all)
         report = _with_discretisation(report, term, stats, settings, best_runs[0].scene)
         counters["solver_calls"] = calls()
+        counters["influence_builds"], counters["influence_hits"] = _cache_delta(cache0)
+        counters["discretisation_solves"] = len(data)
     arrays = {"separation": (np.concatenate([d[0] for d in data]), "m"),
               "force": (F_all, "N"), "model_force": (model_f, "N"),
               "rigid_force": (rigid_f, "N"), "residual": ((F_all - model_f) / S_all, ""),
@@ -1541,7 +1546,18 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
                        key_names=("zero_offset",))
     state = {"W": None, "incomplete": 0}
 
-    def model_full(res):
+    @dataclass(frozen=True)
+    class _Profiles:
+        """The model at the measured (t, r): h [m], whether the run ended before the last
+        profile, the run's unique times, their indices and the query times [s]."""
+
+        h: np.ndarray
+        incomplete: bool
+        times: np.ndarray
+        index: np.ndarray
+        query: np.ndarray
+
+    def model_full(res) -> _Profiles:
         grid_r = np.asarray(res.r)
         if state["W"] is None or state["W"].shape[0] != grid_r.size:
             state["W"] = _interp_weights(grid_r, r)
@@ -1554,13 +1570,13 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
             Ht = PchipInterpolator(ts, hp, axis=0)(tq)
         else:
             Ht = np.repeat(hp[:1], tq.size, axis=0)
-        return Ht @ state["W"], incomplete, ts, idx, tq
+        return _Profiles(Ht @ state["W"], bool(incomplete), ts, idx, tq)
 
     def model(vals):
-        Hm, incomplete, *_ = model_full(problem.solve(vals))
-        if incomplete:
+        m = model_full(problem.solve(vals))
+        if m.incomplete:
             state["incomplete"] += 1
-        return Hm
+        return m.h
 
     units = {n: parameter_spec(n).unit for n in names}
     params, transforms = _make_params(names, start, free, bounds, log_space)
@@ -1596,10 +1612,13 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
                             MappingProxyType(settings))
     best = {n: result.params[n].value for n in names}
     best_res = problem.solve(best)
-    model_h, best_incomplete, ts, idx, tq = model_full(best_res)
+    best_m = model_full(best_res)
+    model_h, best_incomplete, ts, idx, tq = (best_m.h, best_m.incomplete, best_m.times,
+                                             best_m.index, best_m.query)
     rigid_scene = best_res.scene.replace(wall={"model": "rigid"})
     rigid_res = problem.solve(best, scene=rigid_scene)
-    rigid_h, rigid_incomplete, ts_r, idx_r, tq_r = model_full(rigid_res)
+    rigid_m = model_full(rigid_res)
+    rigid_h, ts_r, idx_r, tq_r = rigid_m.h, rigid_m.times, rigid_m.index, rigid_m.query
     rigid_h0 = np.interp(tq_r, ts_r, np.asarray(rigid_res.h0)[idx_r])
     # the rigid run stops at the minimum-gap stop (a rigid film thins faster): NaN after
     # its end in the stored prediction, not its last profile repeated
@@ -1609,7 +1628,7 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
     rigid_h0 = np.where(rigid_over, np.nan, rigid_h0)
     counters["solver_calls"] = problem.solver_calls
     counters["influence_builds"], counters["influence_hits"] = _cache_delta(cache0)
-    counters["nfev"] = int(result.nfev)
+    counters["nfev"] = int(run.nfev)
     counters["incomplete_solves"] = int(state["incomplete"])
     scale = 1.0 if not nominal else math.sqrt(max(result.redchi, 1e-300))
     signal = float(np.sqrt(np.sum(((model_h - rigid_h)[mask] / sm) ** 2)) / scale)
@@ -1653,10 +1672,12 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
              "model_dimple_onset_time": onset(model_dimpled),
              "measured_dimple_onset_time": onset(measured_dimpled)}
     if discretisation_check and report.status not in ("failed", "stopped_at_cap"):
-        fine_h = model_full(problem.solve(best, scene=_refined(best_res.scene)))[0]
+        fine_h = model_full(problem.solve(best, scene=_refined(best_res.scene))).h
         term = _discretisation(result, free, transforms, (fine_h - model_h)[mask] / sm)
         report = _with_discretisation(report, term, stats, settings, best_res.scene)
         counters["solver_calls"] = problem.solver_calls
+        counters["influence_builds"], counters["influence_hits"] = _cache_delta(cache0)
+        counters["discretisation_solves"] = 1
     res_full = np.full(h.shape, np.nan)
     res_full[mask] = (hm - model_h[mask]) / sm
     sig_full = np.full(h.shape, np.nan)

@@ -542,7 +542,20 @@ def _robust_sigma(r):
     return float(s)
 
 
-def _fit_baseline(h, f, t, degree, href, robust):
+@dataclass(frozen=True)
+class _LineFit:
+    """One segment's far-field line: offset [N] at href, slope [N/m], white noise [N],
+    points kept, base speed [m/s] or None, robust scatter [N]."""
+
+    offset: float
+    slope: float
+    noise: float
+    n_points: int
+    speed: float | None
+    scatter: float
+
+
+def _fit_baseline(h, f, t, degree, href, robust) -> _LineFit:
     keep = np.ones(h.size, bool)
     for _ in range(5 if robust else 1):
         x = h[keep] - href
@@ -561,7 +574,8 @@ def _fit_baseline(h, f, t, degree, href, robust):
     speed = None
     if t is not None and np.ptp(t[keep]) > 0:
         speed = float(abs(np.polyfit(t[keep], h[keep], 1)[0]))
-    return float(offset), float(slope), sigma, int(np.count_nonzero(keep)), speed, scatter
+    return _LineFit(float(offset), float(slope), sigma, int(np.count_nonzero(keep)), speed,
+                    scatter)
 
 
 def _common_tilt(h, f, sels, href, robust):
@@ -624,12 +638,13 @@ def _stage_baseline(prep: PreparedCurve, region, fraction, degree, tilt, drag,
     for name, (sel, reg) in segments.items():
         tt = t[sel] if np.ptp(t) > 0 else None
         if common is None:
-            off, slope, sigma, npts, speed, scatter = _fit_baseline(h[sel], f[sel], tt, degree,
-                                                                    href, robust)
+            line = _fit_baseline(h[sel], f[sel], tt, degree, href, robust)
+            slope = line.slope
         else:
-            off, _, sigma, npts, speed, scatter = _fit_baseline(
-                h[sel], f[sel] - common * (h[sel] - href), tt, 0, href, robust)
+            line = _fit_baseline(h[sel], f[sel] - common * (h[sel] - href), tt, 0, href, robust)
             slope = common
+        off, sigma, npts, speed, scatter = (line.offset, line.noise, line.n_points, line.speed,
+                                            line.scatter)
         if speed is None:
             speed = prep.curve.metadata.get(f"speed_{name}")
         if not sigma > 0:

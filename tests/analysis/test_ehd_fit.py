@@ -99,12 +99,19 @@ def test_afm_half_space_recovers_modulus_and_offset_with_matrix_built_once():
     within(out.value("youngs_modulus"), 1e6, out.stderr("youngs_modulus"))
     within(out.value("zero_offset"), 2e-9, out.stderr("zero_offset"))
     assert 0.5 < out.fit.redchi < 1.6
-    # the half-space matrix is built exactly once for the whole fit over E
-    assert out.counters["influence_builds"] == 1
+    # the half-space matrix is built once for the fit's grid and once for the
+    # discretisation check's refined grid
+    assert out.counters["influence_builds"] == 2 and out.counters["discretisation_solves"] == 1
     assert out.counters["solver_calls"] > 3
     # every other elastic solve reused it (the last call is the rigid prediction)
-    assert out.counters["influence_hits"] == out.counters["solver_calls"] - 2
-    assert out.counters["solver_calls"] <= out.nfev + 2 <= 62
+    assert out.counters["influence_hits"] == out.counters["solver_calls"] - 3
+    assert out.counters["solver_calls"] <= out.nfev + 3 <= 63
+    # the discretisation error is stated beside the standard error
+    term = out.fit.uncertainty_terms["discretisation"]
+    assert set(term) == {"youngs_modulus", "zero_offset"} and term["youngs_modulus"] > 0
+    assert out.statistics["discretisation_error_youngs_modulus"] == term["youngs_modulus"]
+    total = out.fit.total_uncertainty("youngs_modulus")
+    assert total == pytest.approx(np.hypot(out.stderr("youngs_modulus"), term["youngs_modulus"]))
     # correlations under canonical names, rigid prediction above the soft one
     c = out.correlation("youngs_modulus", "zero_offset")
     assert -1 < c < 1 and out.fit.free == ("youngs_modulus", "zero_offset")
@@ -171,7 +178,8 @@ def test_afm_fixed_modulus_fits_only_the_offset():
     assert out.params["youngs_modulus"].stderr is None and not out.params["youngs_modulus"].vary
     within(out.value("zero_offset"), -3e-9, out.stderr("zero_offset"))
     # no E free: no solve per zero-offset step (only the one physical parameter set)
-    assert out.counters["solver_calls"] == 2          # the fit's solve + the rigid one
+    # the fit's solve, the rigid one, the discretisation check's
+    assert out.counters["solver_calls"] == 3
 
 
 def test_afm_bad_inputs_are_named():
@@ -290,7 +298,7 @@ def test_sfa_measured_two_speed_drive_runs_as_a_table():
                                max_nfev=40)
     assert out.settings["drive"] == "table"
     # the zero offset moves the drive, yet the grid (and the matrix) stays the same
-    assert out.counters["influence_builds"] == 1 < out.counters["solver_calls"]
+    assert out.counters["influence_builds"] == 2 < out.counters["solver_calls"]  # + refined
     assert out.settings["sigma"] == "nominal"
     assert out.status == "ok", out.message
     within(out.value("youngs_modulus"), E, out.stderr("youngs_modulus"))
@@ -436,9 +444,15 @@ def test_afm_ehd_fit_on_a_real_quasi_static_curve_is_honest(shared_afm):
     out = ef.fit_force_curve(d.separation, d.force, radius=d.radius or 5e-6,
                              spring_constant=d.spring_constant,
                              drive_velocity=d.drive_velocity, viscosity=1e-3, sigma=d.sigma)
-    assert out.status == "unidentifiable" and not out.success
-    assert out.statistics["deformation_signal"] < 1
-    assert out.counters["influence_builds"] <= 1
+    # an indentation of a gel is not EHD drainage: either the deformation is not measurable
+    # or (the zero offset may now pass the smallest separation, as on a soft wall) the
+    # best fit presses into the wall until the model's gap closes before the data end
+    assert out.status in ("unidentifiable", "solver_failed") and not out.success, out.message
+    if out.status == "unidentifiable":
+        assert out.statistics["deformation_signal"] < 1
+    else:
+        assert "does not cover the closest data" in out.message
+    assert out.counters["influence_builds"] <= 2      # the fit's grid, the refined check's
     assert np.all(np.isfinite(out.arrays["model_force"][0]))
 
 
@@ -523,8 +537,9 @@ def test_afm_global_multi_speed_fit_recovers_modulus_and_shared_zero():
     within(out.value("zero_offset"), 2e-9, out.stderr("zero_offset"))
     for i, off in enumerate(offsets):
         within(out.value(f"baseline_offset__{i}"), off, out.stderr(f"baseline_offset__{i}"))
-    # one grid for all curves and trial moduli: the matrix is built once
-    assert out.counters["influence_builds"] == 1
+    # one grid for all curves and trial moduli: the matrix is built once (and once more
+    # for the discretisation check's refined grid)
+    assert out.counters["influence_builds"] == 2
     assert 0.5 < out.fit.redchi < 1.6
     ci = out.arrays["curve_index"][0]
     assert sorted(set(ci.astype(int))) == [0, 1, 2]
