@@ -571,3 +571,44 @@ def test_afm_single_curve_baseline_offset_is_fitted():
     within(out.value("baseline_offset"), -5e-11, out.stderr("baseline_offset"))
     within(out.value("youngs_modulus"), 1e6, out.stderr("youngs_modulus"))
     assert out.params["baseline_offset"].unit == "N"
+
+
+@pytest.mark.slow
+def test_afm_soft_wall_undeformed_separation_goes_negative_and_modulus_is_recovered():
+    """The issue's soft wall: 200 kPa half-space, R 10 um, k 0.5 N/m, water, 20 and 100 um/s,
+    10 pN noise; truth from a 96-node run at rtol 1e-6, the fit on 32 nodes. The closest
+    points have a negative undeformed separation (the zero offset exceeds the smallest
+    separation), which a bound below the smallest separation forbade (E came out 25 % high).
+    E is within 2 of its total uncertainty (statistical and discretisation in quadrature)."""
+    R, K, MU, E = 10e-6, 0.5, 8.9e-4, 200e3
+    rng = np.random.default_rng(4)
+    runs = {}
+    for v in (20e-6, 100e-6):
+        runs[v] = ehd.solve(ehd.Scene.from_dict({
+            "probe": {"radius": R}, "fluid": {"viscosity": MU},
+            "wall": {"model": "half_space", "youngs_modulus": E, "poisson_ratio": 0.5},
+            "spring": {"stiffness": K},
+            "drive": {"start_separation": 2e-6, "velocity": v,
+                      "stop": {"force": 8e-9, "central_gap": 2e-9}},
+            "numerics": {"grid_points": 96, "rtol": 1e-6, "save_profiles": False,
+                         "error_estimate": False}}))
+    ref = float(runs[20e-6].D[-1])         # < 0: pressed into the wall at 8 nN
+    assert ref < -10e-9 and runs[20e-6].h0[-1] > 0
+    curves = []
+    for v, r in runs.items():
+        D, F = ef._monotone_approach(np.asarray(r.D), np.asarray(r.F))
+        Dq = np.linspace(D[-1] + 0.5e-9, 0.6e-6, 250)
+        Fq = PchipInterpolator(D[::-1], F[::-1])(Dq)
+        curves.append(ef.ForceCurveData(Dq - ref + 1e-9, Fq + rng.normal(0, 10e-12, Dq.size),
+                                        10e-12, K, v, R, f"v{v}"))
+    out = ef.fit_force_curves_global(curves, radius=R, viscosity=MU, grid_points=32,
+                                     values={"youngs_modulus": 1e6}, baseline_offset=True,
+                                     max_nfev=80)
+    assert out.success, out.message
+    d_min = min(float(c.separation.min()) for c in curves)
+    assert out.value("zero_offset") > d_min          # undeformed separation < 0 at the closest
+    within(out.value("zero_offset"), 1e-9 - ref, out.stderr("zero_offset"), k=4.0)
+    total = out.fit.total_uncertainty("youngs_modulus")
+    assert "discretisation" in out.fit.uncertainty_terms
+    assert abs(out.value("youngs_modulus") - E) <= 2.0 * total, (out.value("youngs_modulus"),
+                                                                  total)
