@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from ..errors import ConfigError
 from ..io.results import AnalysisRecord
-from ._afm import ehd_settings, unavailable
+from ._afm import ehd_settings, is_ehd, models_of, unavailable
 
 
 def _profile_record(i, fp) -> AnalysisRecord:
@@ -114,9 +114,8 @@ def analyse(exp, run, profiles, log, traces=None) -> list[AnalysisRecord]:
         if rec is not None:
             log(f"FECO tracing of {fp.metadata['path']}: {rec.message}")
             records.append(rec)
-    models = list(run.analysis.get("models") or ["ehd"])
-    for m in models:
-        if m != "ehd":
+    for m in models_of(run.analysis, "sfa"):
+        if not is_ehd(m):
             raise ConfigError(f"{exp.sidecar}: analysis.models: SFA runs support the model "
                               f"'ehd' only, got {m!r}")
         try:
