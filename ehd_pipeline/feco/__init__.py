@@ -32,11 +32,14 @@ from .optics import (
                           israelachvili_thickness,
                           small_separation_thickness,
 )
+from .dispersion import Cauchy, Tabulated
 from .profiles import (FecoResult, feco_profiles, interferometer_from_config, load_profiles,
                        trace_stack)
 
 __all__ = [
                           "MERCURY_LINES",
+                          "Cauchy",
+                          "Tabulated",
                           "FecoResult",
                           "FecoStack",
                           "FringeTrace",

@@ -78,15 +78,28 @@ Keys (defaults filled in by :func:`read_sidecar`)
     mercury calibration image) are transposed (a view, no copy).
 ``calibration`` (default: none; ``ehd feco --calibration`` can supply it)
     ``{pairs: [[px, m], ...], degree}``, ``{pairs_nm: [[px, nm], ...], degree}``
-    or ``{mercury_image: path, degree}``; ``degree`` defaults to 1. The
+    or ``{mercury_image: path, degree}``; ``degree`` defaults to 1 (``auto``: the
+    degree 1..3 with the smallest leave-one-line-out residual). The
     returned sidecar holds ``mercury_image`` as an absolute path.
 ``reference_frame`` (default -1)
     Index of the contact frame; must lie in the stack.
+``reference_file``, ``reference_file_frame`` (default none, 0)
+    The contact frame in a file of its own (TIFF/PNG of the same camera, relative to
+    the sidecar's folder; returned absolute); replaces ``reference_frame``.
+``reference_check`` (default ``flag``)
+    A reference that fails the odd/even contact test: ``flag`` (no thickness is
+    reported) or ``warn`` (kept, with a warning).
+``polarisation`` (default ``gamma``)
+    Which member of beta/gamma doublets an unpolarised image's fringes keep.
 ``centre_row`` (default null)
     Row of the contact centre; must lie in the frame.
 ``bits_per_sample`` (default: from the file, else the dtype's 8 or 16)
     Significant bits; sets the saturation level ``2**bits - 1``.
 ``interferometer`` (default ``{model: symmetric, medium: water, mica: mica}``)
+    Materials (``medium``, ``mica``, ``backing``, a film's ``material``): a name, a
+    constant index (finite, 1..3), ``{cauchy: [A, B, ...], wavelength_unit}`` or
+    ``{table: [[wavelength, index], ...], wavelength_unit}``
+    (:mod:`ehd_pipeline.feco.dispersion`); impossible values are errors naming the key.
     ``symmetric``: ``medium`` (default water), ``mica`` (default mica),
     ``silver_thickness`` (45e-9 m; ``null``: ideal mirrors, the textbook
     Israelachvili equation, whose neglect of the silver phase costs ~0.3 % of D),

@@ -2,35 +2,46 @@
 
 The one-way chain of :func:`feco_profiles`::
 
-    FecoStack --fringes.trace_fringes--> FringeTrace (sub-pixel columns, labels)
+    FecoStack --fringes.trace_fringes--> FringeTrace (sub-pixel columns, labels; the time
+              link between frames is only a hint; one member of beta/gamma doublets)
               --calibration--> fringe wavelengths lambda_k(t, x) and their errors
-              --contact frame--> lambda_n^0 per fringe, orders n, mica thickness
-              --interferometer.thickness--> D_k(t, x) per fringe
+              --contact frame--> lambda_n^0 per fringe, orders n, mica thickness; the
+                odd/even contact test (_contact.check_contact); the mica along the slit
+                (_contact.mica_profile, corrected row by row when non-uniform)
+              --_orders.assign_orders--> each frame's integer order offset from the
+                agreement of its odd and even fringes (flagged when none fits)
+              --interferometer.thickness--> D_k(t, x) per fringe, referenced to each
+                order's own contact wavelength
               --weighted mean over fringes--> h(t, x) +- h_err  -> FilmProfiles
 
 Assumptions, stated once:
 
 * The reference frame (``reference_frame``, by default the last one: an
-  approach ends in contact) has the surfaces in contact (D = 0) at the centre
-  row. ``lambda_n^0`` is the vertex of a parabola fitted to the fringe over
-  ``contact_rows`` rows either side of the centre row: on a rigid contact the
-  gap grows as x^2/2R off the centre, and on a flattened one the parabola is
-  flat; either way the vertex is the contact wavelength.
-* The mica sheets are uniform: ``lambda_n^0`` of the centre holds for every
-  slit position. Fringes that enter the window only later get their contact
-  wavelength from the fitted mica thickness (the local silver phase taken
-  from the nearest measured order).
-* Each fringe gives its own D; they are combined by inverse-variance weights.
-  Their scatter is checked against their errors (the Birge ratio): a point
-  whose fringes disagree by more than ``consistency`` standard deviations (and
-  more than ``consistency_floor``) is not averaged into a wrong number but
-  flagged ``inconsistent`` and left NaN: the usual cause is a wrong fringe
-  order (odd and even fringes respond differently to the gap). Where they
-  agree, ``h_err`` is the weighted-mean error, inflated by the Birge ratio
-  when that exceeds one.
-* ``h_err`` carries the peak-position errors (and the contact wavelengths'
-  errors); the wavelength calibration's own residual is a common systematic
-  (reported in the metadata, not in ``h_err``).
+  approach ends in contact; or ``reference_file`` / ``reference=``: a frame from
+  elsewhere) has the surfaces in contact (D = 0) at the centre row; the odd/even
+  test of :mod:`ehd_pipeline.feco._contact` checks it (a gap beyond 2 nm + 3 sigma
+  refuses the stack unless ``reference_check="warn"``). ``lambda_n^0`` is the
+  vertex of a parabola fitted to the fringe over ``contact_rows`` rows either side
+  of the centre row: on a rigid contact the gap grows as x^2/2R off the centre,
+  and on a flattened one the parabola is flat.
+* The mica thickness varies smoothly along the slit (uniform, wedge, bend): it
+  is measured in the contact frame row by row and, where significant, each
+  fringe is referred to the centre row's mica. Fringes that enter the window
+  only later get their contact wavelength from the fitted mica thickness (the
+  local silver phase and the model's contact mismatch taken from the nearest
+  measured order).
+* Each fringe gives its own D; they are combined by inverse-variance weights
+  (peak-position error and model error). Their scatter is checked against their
+  errors (the Birge ratio): a point whose fringes disagree by more than
+  ``consistency`` standard deviations (and more than ``consistency_floor``) is
+  not averaged into a wrong number but flagged ``inconsistent`` and left NaN. A
+  point below ``-NEGATIVE_LIMIT`` (3 nm) is flagged ``negative`` and left NaN.
+* ``h_err`` = sqrt((statistical error x max(1, Birge ratio))^2 + model_error(h)^2),
+  the model error ``sqrt((0.05 nm)^2 + (0.3 % h)^2)`` of :mod:`._orders` (common to
+  the fringes, not averaged down); the calibration's residuals are reported in
+  ``info`` (``calibration_residual_rms_m``, ``calibration_held_out_rms_m``).
+* Frames showing two states (a double exposure: > 1.6 x the median number of
+  peaks; merged fringes: line-fit chi^2 ratio > 5 x the median) are flagged.
 
 The SFA's own time series (motor position, force, ...) are read from
 ``<stem>.series.csv`` beside the stack's first file when it exists (the
