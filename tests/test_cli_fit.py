@@ -51,7 +51,6 @@ def global_fit(tmp_path_factory):
     return rc, json.loads(buf.getvalue()), err.getvalue(), out
 
 
-@pytest.mark.slow
 def test_global_fit_over_several_velocities_recovers_the_truth(global_fit):
     rc, doc, err, out = global_fit
     assert rc == 0 and doc["success"] and doc["status"] == "success", doc["message"]

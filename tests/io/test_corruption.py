@@ -103,13 +103,7 @@ def check_outcome(path, overrides):
                 pass
 
 
-#: The largest files: their fuzz cases take seconds each, so they run in the full suite only.
-_SLOW_FILES = {"map-data-2021.11.05-17.37.44.432.jpk-force-map",
-               "fmt-jpk-fd_map1d_2016-11-07.jpk-force-map", "20200903_Egel2.0_00023.spm"}
-
-
-@pytest.fixture(params=[pytest.param(f, marks=pytest.mark.slow) if f in _SLOW_FILES else f
-                        for f in FILES])
+@pytest.fixture(params=FILES)
 def original(request, shared_afm):
     path = shared_afm(request.param)
     return path, path.read_bytes(), OVERRIDES.get(path.suffix.lower(), {})
@@ -139,6 +133,7 @@ def test_truncated(original, tmp_path, cut):
     check_outcome(_copy(tmp_path, path, data[: int(cut * len(data))] or data[:1]), overrides)
 
 
+@pytest.mark.slow  # 11 s over the shared files (4 s for the largest map); the other cases stay fast
 @FUZZ
 @given(edits=st.lists(st.tuples(st.floats(0.0, 1.0, exclude_max=True),
                                 st.binary(min_size=1, max_size=64)), min_size=1, max_size=4))

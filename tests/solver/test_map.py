@@ -40,7 +40,6 @@ def test_stiff_wall_limit(afm):
     assert np.all(afm.approach_speed > 0.5 * np.asarray(VELOCITIES))
 
 
-@pytest.mark.slow
 def test_monotone_in_modulus_and_velocity(afm):
     reached = afm.reached
     w = afm.w0_over_h0

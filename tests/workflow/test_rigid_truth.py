@@ -38,7 +38,6 @@ def _pull(p, truth):
     return (p.value - truth) / p.stderr
 
 
-@pytest.mark.slow
 def test_velocities_run_recovers_the_truth_within_3_sigma(fit):
     assert fit.status == "success", fit.message
     p = fit.parameters
@@ -58,7 +57,6 @@ def test_velocities_run_recovers_the_truth_within_3_sigma(fit):
     assert 0.8 < fit.statistics["redchi"] < 1.2, fit.statistics
 
 
-@pytest.mark.slow
 def test_fast_curves_pin_the_drag_to_a_few_percent(fit):
     # the drag offset c v is 16 and 60 pN at 8 and 30 um/s: the fit gets it to < 5 %
     p = fit.parameters

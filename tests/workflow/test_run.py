@@ -29,7 +29,6 @@ def velocities(tmp_path_factory):
     return outcome, read_results(out), lines
 
 
-@pytest.mark.slow
 def test_results_hold_provenance(velocities):
     outcome, res, lines = velocities
     conf = res.configuration
