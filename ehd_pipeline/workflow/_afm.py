@@ -275,9 +275,10 @@ def _pipeline(cfg, methods, contact_options=None):
     from ..analysis import models as md
 
     force = [m for m in models_of(cfg) if not is_ehd(m)]
-    opts = {}
-    if force:
-        opts["tilt"] = "common"
+    # EHD fits too: with a tilt per segment the approach's tilt took up the far-field
+    # drainage tail (110 pN at 1.5 um, 100 um/s, R 10 um in water) and biased E by +60 %
+    # on a bonded layer (tests/analysis/test_fit_validation_ehd.py)
+    opts = {"tilt": "common"}
     if any(not _has_drag(md, m) for m in force):
         opts["drag"] = "subtract"
     base = {"stage": "baseline", "options": opts} if opts else "baseline"

@@ -370,3 +370,66 @@ def write_tab(curve: Curve, path, seed: int) -> Path:
 
 def with_(truth: Truth, **changes) -> Truth:
     return replace(truth, **changes)
+
+
+# ----------------------------------------------------------------------------- EHD truth
+@dataclass(frozen=True)
+class EhdTruth:
+    """A soft wall probed by a colloid on a cantilever (SI units; the issue's test case)."""
+
+    youngs_modulus: float = 200e3
+    poisson_ratio: float = 0.5
+    layer_thickness: float | None = None         # None: half-space; else bonded layer
+    radius: float = 10e-6
+    spring_constant: float = 0.5
+    viscosity: float = 8.9e-4
+    noise: float = 10e-12
+    baseline_offset: float = -50e-12
+    baseline_tilt: float = 1e-5                   # N per m of base height
+    height_offset: float = 7.5e-6
+    start_gap: float = 2.0e-6
+    turn_gap: float = 10e-9                       # the drive reverses at this central gap
+    points_per_segment: int = 2000
+    #: converged reference: finer than the fit (48 nodes, rtol 1e-4); on clean data the fit's
+    #: model at the true parameters differs from it by < 0.03 noise units rms
+    grid_points: int = 120
+    rtol: float = 1e-6
+
+
+@functools.lru_cache(maxsize=8)
+def ehd_truth_curve(truth: EhdTruth, speed: float) -> Curve:
+    """Approach and retract from the project's EHD solver on a fine grid (the reference)."""
+    from ehd_pipeline import solve
+    from ehd_pipeline.solver import Scene
+
+    wall = {"model": "half_space" if truth.layer_thickness is None else "layer",
+            "youngs_modulus": truth.youngs_modulus, "poisson_ratio": truth.poisson_ratio}
+    if truth.layer_thickness is not None:
+        wall["thickness"] = truth.layer_thickness
+    scene = {"probe": {"radius": truth.radius}, "fluid": {"viscosity": truth.viscosity},
+             "wall": wall, "spring": {"stiffness": truth.spring_constant},
+             "drive": {"start_separation": truth.start_gap, "velocity": speed,
+                       "turn": {"central_gap": truth.turn_gap},
+                       "stop": {"separation": truth.start_gap}},
+             "numerics": {"grid_points": truth.grid_points, "rtol": truth.rtol,
+                          "save_profiles": False}}
+    res = solve(Scene.from_dict(scene))
+    if not res.success:
+        raise RuntimeError(f"EHD truth solve failed at {speed} m/s: {res.status}: "
+                           f"{res.message}")
+    t_turn = float(res.t[int(np.argmin(res.Z))])
+    n = truth.points_per_segment
+    t = np.concatenate([np.linspace(res.t[0], t_turn, n, endpoint=False),
+                        np.linspace(t_turn, res.t[-1], n + 1)[1:]])
+    Z = np.interp(t, res.t, res.Z)           # base position relative to the undeformed wall
+    F = np.interp(t, res.t, res.F)
+    D = Z + F / truth.spring_constant         # apex relative to the undeformed wall
+    seg = (t > t_turn).astype(int)
+    return Curve(Truth(spring_constant=truth.spring_constant, noise=truth.noise,
+                       baseline_offset=truth.baseline_offset,
+                       baseline_tilt=truth.baseline_tilt, height_offset=truth.height_offset,
+                       start_gap=truth.start_gap),
+                 speed, t, Z, D, F, seg,
+                 {"solver_steps": int(res.t.size), "min_gap": float(np.min(D)),
+                  "central_deformation": float(np.max(res.w0)) if res.w0 is not None
+                  else None})

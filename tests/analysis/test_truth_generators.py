@@ -155,3 +155,33 @@ def test_tab_file_holds_what_was_written(tmp_path):
     resid = force - c.force - truth.baseline_offset - truth.baseline_tilt * (
         c.height - truth.start_gap)
     assert np.std(resid) == pytest.approx(truth.noise, rel=0.1)
+
+
+# ----------------------------------------------------------------------------- EHD truth
+@pytest.mark.slow
+def test_ehd_truth_is_converged_and_far_finer_than_the_fit():
+    """The EHD reference (120 nodes, rtol 1e-6) against a finer solve (160, 1e-7), and the
+    fit's model (48 nodes, rtol 1e-4) at the true parameters against the reference."""
+    from ehd_pipeline.analysis import ehd_fit as ef
+
+    speed = 100e-6
+    ref = T.EhdTruth(points_per_segment=400)
+    a = T.ehd_truth_curve(ref, speed)
+    b = T.ehd_truth_curve(T.EhdTruth(points_per_segment=400, grid_points=160, rtol=1e-7),
+                          speed)
+    app = a.segment == 0
+    diff = a.force[app] - b.force[app]
+    # rms 0.1 noise units; the largest difference (0.44 noise units measured) at the deepest
+    # point, where the force is 14.5 nN: 3e-4 relative
+    assert np.sqrt(np.mean(diff ** 2)) < 0.1 * ref.noise
+    assert np.max(np.abs(diff)) < 0.6 * ref.noise
+    assert np.max(np.abs(diff) / np.maximum(np.abs(b.force[app]), 1e-12)) < 1e-3
+    # the deformation is large: the undeformed separation ends far below zero
+    assert a.extra["min_gap"] < -20e-9 and a.extra["central_deformation"] > 30e-9
+    fit = ef.fit_force_curve(a.gap[app], a.force[app], radius=ref.radius,
+                             spring_constant=ref.spring_constant, drive_velocity=speed,
+                             viscosity=ref.viscosity, sigma=ref.noise,
+                             values={"youngs_modulus": ref.youngs_modulus, "zero_offset": 0.0},
+                             free=("baseline_offset",), fit_range=(1e-9, 1e-6))
+    assert fit.fit.ndata > 100
+    assert np.sqrt(fit.fit.redchi) < 0.1          # rms model - truth < 0.1 noise units
