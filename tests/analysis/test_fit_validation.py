@@ -8,30 +8,15 @@ the way a user would.
 """
 from __future__ import annotations
 
-import importlib.util
-import sys
 import warnings
-from pathlib import Path
 
+import _ehd_tests_truth as T  # registered by tests/analysis/conftest.py
 import numpy as np
 import pytest
 
 import ehd_pipeline as ehd
 from ehd_pipeline.analysis import decouple as dc
 from ehd_pipeline.analysis import stages as st
-
-
-def _load_truth():
-    name = "_ehd_tests_truth"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name("_truth.py"))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
-
-T = _load_truth()
 
 #: The coverage set: 10 mM (Debye length 3.0 nm), psi = -40 mV on both surfaces, slip 5 nm
 #: on both walls, A = 8e-21 J, drag 1.5e-6 N s/m, k = 0.12 N/m, 15 pN noise.

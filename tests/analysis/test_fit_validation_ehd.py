@@ -1,4 +1,4 @@
-"""Blind EHD fits of curves from the project's solver on a far finer grid (tests/analysis/_truth.py).
+"""Blind EHD fits of curves from the solver on a far finer grid (tests/analysis/_truth.py).
 
 The truth: approach and retract on a soft wall from the EHD solver at 120 grid nodes and
 rtol 1e-6 (the fits use 48 and 1e-4), with 10 pN white noise, a baseline offset and tilt
@@ -7,26 +7,10 @@ as a user would, knowing only the probe, the liquid and the wall model.
 """
 from __future__ import annotations
 
-import importlib.util
-import sys
 import warnings
-from pathlib import Path
 
+import _ehd_tests_truth as T  # registered by tests/analysis/conftest.py
 import pytest
-
-
-def _load_truth():
-    name = "_ehd_tests_truth"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name("_truth.py"))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
-
-T = _load_truth()
-
 
 # ----------------------------------------------------------------------------- EHD, blind
 #: the issue's soft wall: 200 kPa half-space, R 10 um, k 0.5 N/m, water, 10 pN noise; the

@@ -8,25 +8,10 @@ the cantilever ODE against its own force balance; the .tab files against what wa
 """
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
+import _ehd_tests_truth as T  # registered by tests/analysis/conftest.py
 import numpy as np
 import pytest
 
-
-def _load_truth():
-    name = "_ehd_tests_truth"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name("_truth.py"))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
-
-T = _load_truth()
 Y40 = -0.04 * T.E_CHARGE / (T.KB * 298.15)          # -40 mV, reduced
 
 
