@@ -100,7 +100,7 @@ def main(argv=None) -> int:
               f"({', '.join(f.name for f in folders)}), {n_runs} runs.", ""]
     if not args.skip_workflow:
         w = run_workflow(args.jobs)
-        jobs = w["jobs"]
+        jobs = {k: v for k, v in w["jobs"].items() if k != "total"}
         lines += [f"`snakemake -j {args.jobs} --forceall` (every job reruns): exit status "
                   f"{w['rc']}, {sum(jobs.values())} jobs ("
                   + ", ".join(f"{k} {v}" for k, v in jobs.items()) + ").", "",
