@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .figures import NM, RESIDUAL_LABEL, _arr, _page, format_value
+from .figures import NM, RESIDUAL_LABEL, _arr, _page, format_quantity, format_value
 
 
 def dynamic_figure(res, name):
@@ -36,7 +36,8 @@ def dynamic_figure(res, name):
     Dc = rec.statistics.get("crossover_distance")
     if Dc and np.isfinite(Dc):
         ax.axvline(Dc * NM, color="0.4", ls=":", lw=1)
-        ax.text(Dc * NM, 0.04, f" D_c = {Dc * NM:.3g} nm", transform=ax.get_xaxis_transform(),
+        ax.text(Dc * NM, 0.04, f" D_c = {format_quantity(Dc, 'm', 3)}",
+                transform=ax.get_xaxis_transform(),
                 fontsize=8, color="0.3")
     ax.set(xscale="log", yscale="log", ylabel="G', G'' [N/m]")
     ax.tick_params(labelbottom=False)
