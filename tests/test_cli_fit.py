@@ -51,6 +51,7 @@ def global_fit(tmp_path_factory):
     return rc, json.loads(buf.getvalue()), err.getvalue(), out
 
 
+@pytest.mark.slow
 def test_global_fit_over_several_velocities_recovers_the_truth(global_fit):
     rc, doc, err, out = global_fit
     assert rc == 0 and doc["success"] and doc["status"] == "success", doc["message"]
@@ -75,6 +76,7 @@ def test_global_fit_over_several_velocities_recovers_the_truth(global_fit):
     assert doc["chisqr"] > 0 and doc["ndata"] > 1000 and doc["output"] == str(out)
 
 
+@pytest.mark.slow
 def test_json_schema(global_fit):
     _, doc, _, _ = global_fit
     assert {"analysis", "model", "output", "parameters", "chisqr", "redchi", "ndata",

@@ -43,6 +43,7 @@ def fitted():
     return curves, dc.fit_global(curves, fixed=FIXED)
 
 
+@pytest.mark.slow
 def test_recovers_every_parameter_within_three_standard_errors(fitted):
     curves, r = fitted
     assert r.status == "ok", r.message
@@ -62,6 +63,7 @@ def test_recovers_every_parameter_within_three_standard_errors(fitted):
     assert -1 <= r.report.correlation("debye_length", "surface_potential_1") <= 1
 
 
+@pytest.mark.slow
 def test_components_add_up_and_conservative_force_has_a_band(fitted):
     curves, r = fitted
     assert {(c.curve, c.segment) for c in r.curves} == {
@@ -88,6 +90,7 @@ def test_components_add_up_and_conservative_force_has_a_band(fitted):
     assert np.all(np.abs(fs.force[near] - true[near]) < 4 * fs.stderr[near])
 
 
+@pytest.mark.slow
 def test_model_free_cross_check_agrees_with_the_fit(fitted):
     _, r = fitted
     cc = r.cross_check

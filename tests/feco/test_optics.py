@@ -129,6 +129,7 @@ def test_symmetric_against_tmm_within_half_nm(symmetric_spectra):
     assert worst < 0.5e-9
 
 
+@pytest.mark.slow
 def test_ideal_mirror_equation_orders_and_silver_phase(symmetric_spectra):
     """The textbook ideal-mirror fit gives the same integer orders and an optical mica
     thickness larger by the penetration into the silver (about 2 x 23 nm here)."""
@@ -141,6 +142,7 @@ def test_ideal_mirror_equation_orders_and_silver_phase(symmetric_spectra):
     assert np.all((eps > 0.15) & (eps < 0.4)) and np.all(np.diff(eps) < 0)
 
 
+@pytest.mark.slow
 def test_parity_even_orders_have_the_node(symmetric_spectra):
     """Swapping the parity convention would miss the tmm fringes by many nanometres."""
     contact = contact_orders(symmetric_spectra[0.0])
@@ -180,6 +182,7 @@ def test_multilayer_with_pdms_film_against_tmm(multilayer_spectra):
     assert worst < 1e-9
 
 
+@pytest.mark.slow
 def test_multilayer_without_films_reproduces_symmetric(symmetric_spectra):
     sym = SymmetricInterferometer("water")
     mi = MultilayerInterferometer(medium="water")
@@ -306,6 +309,7 @@ def test_small_separation_limit_is_third_order(order):
 
 
 # ----------------------------------------------------------------------------- derivatives
+@pytest.mark.slow
 def test_dthickness_dwavelength_matches_finite_difference(symmetric_spectra):
     h = 1e-12
     sym = SymmetricInterferometer("water")

@@ -40,6 +40,7 @@ def test_stiff_wall_limit(afm):
     assert np.all(afm.approach_speed > 0.5 * np.asarray(VELOCITIES))
 
 
+@pytest.mark.slow
 def test_monotone_in_modulus_and_velocity(afm):
     reached = afm.reached
     w = afm.w0_over_h0
@@ -53,6 +54,7 @@ def test_monotone_in_modulus_and_velocity(afm):
             assert np.all(np.diff(w[:, j][sel]) > 0)
 
 
+@pytest.mark.slow
 def test_small_deformation_closed_form(afm):
     sd = afm.small_deformation
     small = afm.reached & (sd < 0.01)
@@ -67,6 +69,7 @@ def test_small_deformation_closed_form(afm):
     assert sd[i, j] == pytest.approx(3 * math.sqrt(2) * math.pi ** 2 / 8 * eps, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_unreached_points_are_marked_not_dropped(afm, tmp_path):
     i, j = VELOCITIES.index(1e-3), MODULI.index(1e3)
     # 1 kPa at 1 mm/s: the wall wraps around the sphere, the rim closes first

@@ -38,6 +38,7 @@ def _pull(p, truth):
     return (p.value - truth) / p.stderr
 
 
+@pytest.mark.slow
 def test_velocities_run_recovers_the_truth_within_3_sigma(fit):
     assert fit.status == "success", fit.message
     p = fit.parameters
@@ -57,6 +58,7 @@ def test_velocities_run_recovers_the_truth_within_3_sigma(fit):
     assert 0.8 < fit.statistics["redchi"] < 1.2, fit.statistics
 
 
+@pytest.mark.slow
 def test_fast_curves_pin_the_drag_to_a_few_percent(fit):
     # the drag offset c v is 16 and 60 pN at 8 and 30 um/s: the fit gets it to < 5 %
     p = fit.parameters
@@ -65,6 +67,7 @@ def test_fast_curves_pin_the_drag_to_a_few_percent(fit):
         assert abs(d.value / TRUTH["drag_coefficient"] - 1) < 0.05, d
 
 
+@pytest.mark.slow
 def test_one_separation_frame_from_the_slowest_curve(fit):
     # the reference is the constant-compliance contact of the 0.5 um/s curve (index 0),
     # within 2 nm of the true wall; the 30 um/s curve's own contact is 5 nm off
