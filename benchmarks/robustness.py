@@ -358,7 +358,9 @@ def run_case(src: Source, kind: str, rng: random.Random, workdir: Path) -> Outco
             out = ("hang", f"> {HANG_S} s")
         except Exception as exc:  # noqa: BLE001 - a foreign exception is what we count
             out = ("foreign", f"{type(exc).__name__}: {str(exc)[:200]}")
-        return Outcome(src.path.name, kind, note, out[0], out[1], time.process_time() - t0)
+        label = (src.path.name if src.path.parent == SHARED_AFM
+                 else f"{src.path.parent.name}/{src.path.name}")
+        return Outcome(label, kind, note, out[0], out[1], time.process_time() - t0)
     finally:
         shutil.rmtree(case, ignore_errors=True)
 
