@@ -25,7 +25,9 @@ Each outcome is one of
   calibration outside :data:`ehd_pipeline._calibration.BOUNDS`;
 * ``foreign`` -- any other exception (a bug);
 * ``hang`` -- more than :data:`HANG_S` of CPU time (a SIGPROF timer
-  interrupts it; CPU time, so that a busy shared machine is not a hang).
+  interrupts it; CPU time, so that a busy shared machine is not a hang), or,
+  inside C code, killed by the CPU limit of its forked child or after
+  :data:`WALL_S` of wall time (every case runs in a child process).
 
 Run (niced, a few minutes on 2 cores)::
 
@@ -388,18 +390,87 @@ MIN_PER_SOURCE = 40
 def load_costs(srcs: list[Source]) -> list[float]:
     """CPU seconds of reading each unmutated source once (weights ~ 1 / cost)."""
     out = []
+    _warm_up()
     with tempfile.TemporaryDirectory(prefix="ehd-robustness-") as tmp:
         for src in srcs:
-            t0 = time.process_time()
-            run_case(src, "flip", random.Random(0), Path(tmp))
-            out.append(max(time.process_time() - t0, 1e-3))
+            out.append(max(run_case_isolated(src, "flip", 0.0, Path(tmp)).seconds, 1e-3))
     return out
+
+
+def _warm_up() -> None:
+    """Import what the readers import, once, before the children are forked."""
+    import importlib
+
+    from ehd_pipeline.io.registry import formats
+
+    formats()
+    for name in ("afmformats", "afmformats.formats", "h5py", "tifffile", "jsonschema", "yaml",
+                 "scipy.interpolate", "scipy.optimize", "ehd_pipeline.workflow.experiment",
+                 "ehd_pipeline.feco.images", "ehd_pipeline.feco.profiles"):
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            pass
+
+
+#: A case still running after this wall time [s] is killed and counted as a hang.
+WALL_S = 600.0
+
+
+def run_case_isolated(src: Source, kind: str, seed: float, workdir: Path) -> Outcome:
+    """:func:`run_case` in a forked child, so that a hang inside C code (which no Python
+    signal handler interrupts) is caught too: the child's CPU time is limited
+    (RLIMIT_CPU, just above :data:`HANG_S`) and it is killed after :data:`WALL_S`."""
+    import os
+    import resource
+    import select
+
+    label = src.path.name if src.path.parent == SHARED_AFM else \
+        f"{src.path.parent.name}/{src.path.name}"
+    rfd, wfd = os.pipe()
+    pid = os.fork()
+    if pid == 0:                                   # the child
+        os.close(rfd)
+        code = 0
+        try:
+            limit = int(HANG_S) + 2
+            resource.setrlimit(resource.RLIMIT_CPU, (limit, limit + 1))
+            out = run_case(src, kind, random.Random(seed), workdir)
+            data = json.dumps(out.__dict__).encode()
+        except BaseException as exc:  # noqa: BLE001 - reported to the parent
+            data = json.dumps(Outcome(label, kind, "", "foreign",
+                                      f"{type(exc).__name__}: {exc}"[:200]).__dict__).encode()
+            code = 1
+        os.write(wfd, data[:60000])
+        os._exit(code)
+    os.close(wfd)
+    chunks = []
+    deadline = time.monotonic() + WALL_S
+    try:
+        while True:
+            ready, _, _ = select.select([rfd], [], [], max(deadline - time.monotonic(), 0))
+            if not ready:
+                os.kill(pid, signal.SIGKILL)
+                break
+            chunk = os.read(rfd, 65536)
+            if not chunk:
+                break
+            chunks.append(chunk)
+    finally:
+        os.close(rfd)
+        _, status = os.waitpid(pid, 0)
+    if chunks:
+        return Outcome(**json.loads(b"".join(chunks)))
+    why = (f"killed by signal {os.WTERMSIG(status)} (CPU limit {int(HANG_S) + 2} s or wall "
+           f"{WALL_S:g} s)" if os.WIFSIGNALED(status) else f"exit status {status}")
+    return Outcome(label, kind, "", "hang", why, 0.0)
 
 
 def run_cases(n_cases: int, seed: int = 0, srcs: list[Source] | None = None,
               progress=None, weights=None) -> list[Outcome]:
     """``n_cases`` cases over the sources and the mutation kinds (see :func:`plan`)."""
     srcs = sources() if srcs is None else srcs
+    _warm_up()
     rng = random.Random(seed)
     out = []
     cases = plan(n_cases, srcs, weights)
@@ -408,7 +479,7 @@ def run_cases(n_cases: int, seed: int = 0, srcs: list[Source] | None = None,
     with tempfile.TemporaryDirectory(prefix="ehd-robustness-") as tmp:
         for i, k in enumerate(order):
             src, kind = cases[k]
-            out.append(run_case(src, kind, random.Random(rng.random()), Path(tmp)))
+            out.append(run_case_isolated(src, kind, rng.random(), Path(tmp)))
             if progress and (i + 1) % 500 == 0:
                 progress(i + 1, out)
     return out
