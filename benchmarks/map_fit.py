@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     met = "met" if t_pre + t_map <= 30 else "not met"
     lines = [
         f"File: `{FV.name}` ({len(curves)} curves, grid "
-        f"{rec.statistics['grid_shape_x']} x {rec.statistics['grid_shape_y']}).", "",
+        f"{int(rec.statistics['grid_shape_x'])} x {int(rec.statistics['grid_shape_y'])}).", "",
         "| step | wall [s] | CPU [s] (parent + workers) |", "|---|---|---|",
         f"| load | {t_load:.2f} | {c_load:.2f} |",
         f"| preprocessing + contact, 1 process ({ok_pre} of {len(curves)} curves) | "
