@@ -155,7 +155,10 @@ def test_target_error_is_met(name):
 def _stability_scene(name):
     import importlib.util
     from pathlib import Path
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "stability.py"
+    bench = Path(__file__).resolve().parents[2] / "benchmarks"
+    path = bench / "stability.py"
+    if str(bench) not in sys.path:     # the benchmark imports its sibling _provenance
+        sys.path.insert(0, str(bench))
     spec = importlib.util.spec_from_file_location("_stability_bench", path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules.setdefault("_stability_bench", mod)     # dataclasses look the module up

@@ -96,7 +96,7 @@ def test_errors_are_honest_over_noise_draws(tmp_path):
                                                   REPO / "raw_examples" / "generate.py")
     generate = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(generate)
-    allp = []
+    allp, worst = [], []
     for seed in (1, 2, 3, 4, 5):
         generate.main(["--out", str(tmp_path / str(seed)), "--only", "afm_rigid_electrolyte",
                        "--seed", str(seed)])
@@ -105,7 +105,13 @@ def test_errors_are_honest_over_noise_draws(tmp_path):
         rec = read_results(tmp_path / f"{seed}.h5").analyses[MODEL]
         assert rec.status == "success", rec.message
         pulls = _pulls(rec, json.loads((ex / "truth.json").read_text()))
-        assert all(abs(v) < 3 for v in pulls.values()), (seed, pulls)
+        worst.append((seed, pulls))
         allp.extend(pulls.values())
+    # every pull within the two-sided bound that n unit normals all respect with 99 %
+    # probability (Bonferroni: |z| < Phi^-1(1 - 0.005/n), 3.6 for the ~30 pulls here; a
+    # flat |z| < 3 fails a correct estimator in ~8 % of such seed sets)
+    from scipy.stats import norm
+    bound = float(norm.ppf(1 - 0.005 / len(allp)))
+    assert max(abs(v) for v in allp) < bound, (bound, worst)
     rms = float(np.sqrt(np.mean(np.square(allp))))
-    assert 0.5 < rms < 1.5, rms
+    assert 0.5 < rms < 1.5, (rms, worst)
