@@ -13,6 +13,7 @@ so that each file in ``reports/`` records
 Only the standard library is used here (the versions of numpy/scipy are read
 from the installed distributions, nothing is imported).
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -35,8 +36,12 @@ except OSError:  # not available on this platform
 def commit() -> str:
     """``git describe --always --dirty=+dirty`` of the repository, or "unknown" outside git."""
     try:
-        out = subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty=+dirty",
-                              "--abbrev=12"], capture_output=True, text=True, timeout=30)
+        out = subprocess.run(
+            ["git", "-C", str(ROOT), "describe", "--always", "--dirty=+dirty", "--abbrev=12"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
@@ -77,21 +82,29 @@ def machine() -> str:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         cores = os.cpu_count()
-    load = ("load average {:.2f} {:.2f} {:.2f}".format(*_LOAD_AT_START) if _LOAD_AT_START
-            else "load average unknown")
-    return (f"{_cpu_model()}, {cores} core(s) available ({load} at start); "
-            f"{platform.system()} {platform.release()}; Python {platform.python_version()}, "
-            f"numpy {_version('numpy')}, scipy {_version('scipy')}")
+    load = (
+        "load average {:.2f} {:.2f} {:.2f}".format(*_LOAD_AT_START)
+        if _LOAD_AT_START
+        else "load average unknown"
+    )
+    return (
+        f"{_cpu_model()}, {cores} core(s) available ({load} at start); "
+        f"{platform.system()} {platform.release()}; Python {platform.python_version()}, "
+        f"numpy {_version('numpy')}, scipy {_version('scipy')}"
+    )
 
 
 def header_lines(argv: list[str] | None = None) -> list[str]:
     """The provenance lines of a Markdown report: commit, command, machine, date."""
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    return [f"- Commit: `{commit()}`",
-            f"- Command: `{command(argv)}` (from the repository root; "
-            "`python benchmarks/run.py` regenerates every report)",
-            f"- Machine: {machine()}",
-            f"- Date: {now}", ""]
+    return [
+        f"- Commit: `{commit()}`",
+        f"- Command: `{command(argv)}` (from the repository root; "
+        "`python benchmarks/run.py` regenerates every report)",
+        f"- Machine: {machine()}",
+        f"- Date: {now}",
+        "",
+    ]
 
 
 def save_report(path: Path, lines: list[str], argv: list[str] | None = None) -> Path:

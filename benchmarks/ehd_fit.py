@@ -20,6 +20,7 @@ Cases (synthetic data made by the solver, known truth, white noise):
 
 Wall times are on a shared 2-core machine (upper bounds).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,11 +46,16 @@ def afm_curve(wall, n=2000, noise=5e-11, delta=2e-9, seed=0, grid=48):
     w = {"model": wall["model"], "youngs_modulus": wall["E"], "poisson_ratio": 0.5}
     if "H" in wall:
         w["thickness"] = wall["H"]
-    sc = ehd.Scene.from_dict({
-        "probe": {"radius": R}, "fluid": {"viscosity": MU}, "wall": w,
-        "spring": {"stiffness": K},
-        "drive": {"start_separation": 600e-9, "velocity": V, "stop": {"separation": 15e-9}},
-        "numerics": {"grid_points": grid, "rtol": 1e-4}})
+    sc = ehd.Scene.from_dict(
+        {
+            "probe": {"radius": R},
+            "fluid": {"viscosity": MU},
+            "wall": w,
+            "spring": {"stiffness": K},
+            "drive": {"start_separation": 600e-9, "velocity": V, "stop": {"separation": 15e-9}},
+            "numerics": {"grid_points": grid, "rtol": 1e-4},
+        }
+    )
     res = ehd.solve(sc)
     D = np.linspace(300e-9, 20e-9, n)
     F = PchipInterpolator(res.D[::-1], res.F[::-1])(D)
@@ -66,23 +72,35 @@ def timed(fn):
 def row(name, out, wall_time, truth):
     ps = ", ".join(
         f"{n} = {out.value(n):.4g} +- {out.stderr(n):.2g} (true {truth[n]:.4g})"
-        if out.stderr(n) is not None else f"{n} = {out.value(n):.4g} (true {truth[n]:.4g})"
-        for n in truth)
+        if out.stderr(n) is not None
+        else f"{n} = {out.value(n):.4g} (true {truth[n]:.4g})"
+        for n in truth
+    )
     c = out.counters
-    return (f"| {name} | {wall_time:.2f} | {out.status} | {c['nfev']} | {c['solver_calls']} | "
-            f"{c['influence_builds']} | {ps} |")
+    return (
+        f"| {name} | {wall_time:.2f} | {out.status} | {c['nfev']} | {c['solver_calls']} | "
+        f"{c['influence_builds']} | {ps} |"
+    )
 
 
 def sfa_profiles(n_t=50, n_r=31):
     R_s, k_s, v_s, mu_s, E_s, H_s, nu_s = 1.4e-2, 165.0, 137e-9, 0.194, 1e6, 40e-6, 0.49
     Z0 = 4e-6
-    sc = ehd.Scene.from_dict({
-        "probe": {"radius": R_s}, "fluid": {"viscosity": mu_s},
-        "wall": {"model": "layer", "youngs_modulus": E_s, "poisson_ratio": nu_s,
-                 "thickness": H_s},
-        "spring": {"stiffness": k_s},
-        "drive": {"start_separation": Z0, "velocity": v_s, "stop": {"central_gap": 60e-9}},
-        "numerics": {"grid_points": 48, "rtol": 1e-4}})
+    sc = ehd.Scene.from_dict(
+        {
+            "probe": {"radius": R_s},
+            "fluid": {"viscosity": mu_s},
+            "wall": {
+                "model": "layer",
+                "youngs_modulus": E_s,
+                "poisson_ratio": nu_s,
+                "thickness": H_s,
+            },
+            "spring": {"stiffness": k_s},
+            "drive": {"start_separation": Z0, "velocity": v_s, "stop": {"central_gap": 60e-9}},
+            "numerics": {"grid_points": 48, "rtol": 1e-4},
+        }
+    )
     res = ehd.solve(sc)
     times = np.interp(np.geomspace(400e-9, 62e-9, n_t), res.h0[::-1], res.t[::-1])
     r = np.linspace(0.0, 150e-6, n_r)
@@ -90,10 +108,15 @@ def sfa_profiles(n_t=50, n_r=31):
     h = np.array([np.interp(r, res.r, row) for row in Ht])
     h = h + np.random.default_rng(1).normal(0.0, 2e-9, h.shape)
     ts = np.linspace(0.0, res.t[-1], 200)
-    meta = {"radius_of_curvature": R_s, "spring_constant": k_s, "viscosity": mu_s,
-            "layer_thickness": 30e-6}
-    fp = FilmProfiles(r, times, h, np.full(h.shape, 2e-9),
-                      {"time": ts, "motor_position": Z0 - v_s * ts}, meta)
+    meta = {
+        "radius_of_curvature": R_s,
+        "spring_constant": k_s,
+        "viscosity": mu_s,
+        "layer_thickness": 30e-6,
+    }
+    fp = FilmProfiles(
+        r, times, h, np.full(h.shape, 2e-9), {"time": ts, "motor_position": Z0 - v_s * ts}, meta
+    )
     return fp, {"youngs_modulus": E_s, "layer_thickness": H_s}, nu_s
 
 
@@ -105,11 +128,18 @@ def example_runs():
     from ehd_pipeline.io.results import read_results
     from ehd_pipeline.workflow import run_analysis
 
-    lines = ["", "## The examples as `ehd run` / `ehd fit` run them", "",
-             "| run | wall time [s] | main fit | status | nfev | solver calls | E [Pa] "
-             "(stat.) (discretisation) |", "|---|---|---|---|---|---|---|"]
-    for folder, run, main in (("afm_soft_pdms", "speeds", "fit-ehd-global"),
-                              ("sfa_soft_layer_oil", "approach", "fit-ehd")):
+    lines = [
+        "",
+        "## The examples as `ehd run` / `ehd fit` run them",
+        "",
+        "| run | wall time [s] | main fit | status | nfev | solver calls | E [Pa] "
+        "(stat.) (discretisation) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for folder, run, main in (
+        ("afm_soft_pdms", "speeds", "fit-ehd-global"),
+        ("sfa_soft_layer_oil", "approach", "fit-ehd"),
+    ):
         clear_influence_cache()
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
@@ -119,12 +149,18 @@ def example_runs():
         e = rec.parameters["youngs_modulus"]
         st = rec.statistics
         disc = st.get("discretisation_error_youngs_modulus", float("nan"))
-        lines.append(f"| {folder} / {run} | {wt:.1f} | {main} | {rec.status} | "
-                     f"{int(st.get('nfev', 0))} | {int(st.get('solver_calls', 0))} | "
-                     f"{e.value:.4g} +- {e.stderr or float('nan'):.2g} +- {disc:.2g} |")
+        lines.append(
+            f"| {folder} / {run} | {wt:.1f} | {main} | {rec.status} | "
+            f"{int(st.get('nfev', 0))} | {int(st.get('solver_calls', 0))} | "
+            f"{e.value:.4g} +- {e.stderr or float('nan'):.2g} +- {disc:.2g} |"
+        )
         print(lines[-1])
-    lines += ["", "Target (issue 10): each <= 10 s on 2 cores. The AFM run's time includes the "
-              "three per-curve fits and the EHD-corrected contacts besides the global fit.", ""]
+    lines += [
+        "",
+        "Target (issue 10): each <= 10 s on 2 cores. The AFM run's time includes the "
+        "three per-curve fits and the EHD-corrected contacts besides the global fit.",
+        "",
+    ]
     return lines
 
 
@@ -147,31 +183,77 @@ def main():
     truth = {"youngs_modulus": 1e6, "zero_offset": 2e-9}
     for grid in (48, 120):
         D, F, noise = afm_curve({"model": "half_space", "E": 1e6}, grid=grid)
-        out, wt = timed(lambda: ef.fit_force_curve(
-            D, F, radius=R, spring_constant=K, drive_velocity=V, viscosity=MU, sigma=noise,
-            values={"youngs_modulus": 2e6}, grid_points=grid))
-        lines.append(row(f"AFM half-space, E + zero offset, 2000 points, {grid} nodes", out,
-                         wt, truth))
+        out, wt = timed(
+            lambda: ef.fit_force_curve(
+                D,
+                F,
+                radius=R,
+                spring_constant=K,
+                drive_velocity=V,
+                viscosity=MU,
+                sigma=noise,
+                values={"youngs_modulus": 2e6},
+                grid_points=grid,
+            )
+        )
+        lines.append(
+            row(f"AFM half-space, E + zero offset, 2000 points, {grid} nodes", out, wt, truth)
+        )
         print(lines[-1])
     D, F, noise = afm_curve({"model": "layer", "E": 1e6, "H": 1e-6})
-    out, wt = timed(lambda: ef.fit_force_curve(
-        D, F, radius=R, spring_constant=K, drive_velocity=V, viscosity=MU, sigma=noise,
-        wall="layer", values={"youngs_modulus": 2e6, "layer_thickness": 2e-6},
-        free=("youngs_modulus", "layer_thickness", "zero_offset"), max_nfev=80))
-    lines.append(row("AFM layer, E + H + zero offset, 2000 points", out, wt,
-                     {"youngs_modulus": 1e6, "layer_thickness": 1e-6, "zero_offset": 2e-9}))
+    out, wt = timed(
+        lambda: ef.fit_force_curve(
+            D,
+            F,
+            radius=R,
+            spring_constant=K,
+            drive_velocity=V,
+            viscosity=MU,
+            sigma=noise,
+            wall="layer",
+            values={"youngs_modulus": 2e6, "layer_thickness": 2e-6},
+            free=("youngs_modulus", "layer_thickness", "zero_offset"),
+            max_nfev=80,
+        )
+    )
+    lines.append(
+        row(
+            "AFM layer, E + H + zero offset, 2000 points",
+            out,
+            wt,
+            {"youngs_modulus": 1e6, "layer_thickness": 1e-6, "zero_offset": 2e-9},
+        )
+    )
     print(lines[-1])
     fp, sfa_truth, nu = sfa_profiles()
-    out, wt = timed(lambda: ef.fit_film_profiles(
-        fp, wall="layer", poisson_ratio=nu, values={"youngs_modulus": 1.5e6},
-        free=("youngs_modulus", "layer_thickness", "zero_offset"), max_nfev=80))
-    lines.append(row(f"SFA layer, E + H + drive zero, {fp.t.size} profiles x {fp.r.size} radii",
-                     out, wt, sfa_truth))
+    out, wt = timed(
+        lambda: ef.fit_film_profiles(
+            fp,
+            wall="layer",
+            poisson_ratio=nu,
+            values={"youngs_modulus": 1.5e6},
+            free=("youngs_modulus", "layer_thickness", "zero_offset"),
+            max_nfev=80,
+        )
+    )
+    lines.append(
+        row(
+            f"SFA layer, E + H + drive zero, {fp.t.size} profiles x {fp.r.size} radii",
+            out,
+            wt,
+            sfa_truth,
+        )
+    )
     print(lines[-1])
-    lines += ["", "The discretisation check (one refined solve per curve, 2 x nodes, rtol / 4) "
-              "is included in the wall times and counts.", "",
-              "Targets: EHD fit of E to one approach curve <= 10 s; SFA fit of "
-              "E and H to 50 profiles <= 30 s.", ""]
+    lines += [
+        "",
+        "The discretisation check (one refined solve per curve, 2 x nodes, rtol / 4) "
+        "is included in the wall times and counts.",
+        "",
+        "Targets: EHD fit of E to one approach curve <= 10 s; SFA fit of "
+        "E and H to 50 profiles <= 30 s.",
+        "",
+    ]
     # honesty of the standard errors
     hits = {n: [0, 0] for n in truth}
     est = {n: [] for n in truth}
@@ -180,8 +262,16 @@ def main():
     nfevs = []
     for seed in range(args.draws):
         D, F, noise = afm_curve({"model": "half_space", "E": 1e6}, n=300, seed=100 + seed)
-        out = ef.fit_force_curve(D, F, radius=R, spring_constant=K, drive_velocity=V,
-                                 viscosity=MU, sigma=noise, values={"youngs_modulus": 2e6})
+        out = ef.fit_force_curve(
+            D,
+            F,
+            radius=R,
+            spring_constant=K,
+            drive_velocity=V,
+            viscosity=MU,
+            sigma=noise,
+            values={"youngs_modulus": 2e6},
+        )
         nfevs.append(out.nfev)
         for n, tv in truth.items():
             se = out.stderr(n)
@@ -191,25 +281,31 @@ def main():
                 z = abs(out.value(n) - tv) / se
                 hits[n][0] += z <= 1
                 hits[n][1] += z <= 2
-    lines += [f"## Standard errors in {args.draws} noise draws (AFM, E + zero offset, 300 "
-              f"points, 48 nodes; {time.perf_counter() - t_all:.1f} s in all, nfev "
-              f"{min(nfevs)}-{max(nfevs)})", "",
-              "| parameter | within 1 stderr | within 2 stderr | scatter / mean stderr |",
-              "|---|---|---|---|"]
+    lines += [
+        f"## Standard errors in {args.draws} noise draws (AFM, E + zero offset, 300 "
+        f"points, 48 nodes; {time.perf_counter() - t_all:.1f} s in all, nfev "
+        f"{min(nfevs)}-{max(nfevs)})",
+        "",
+        "| parameter | within 1 stderr | within 2 stderr | scatter / mean stderr |",
+        "|---|---|---|---|",
+    ]
     for n, (one, two) in hits.items():
         ratio = np.std(est[n], ddof=1) / np.nanmean(ses[n])
-        lines.append(f"| {n} | {one / args.draws:.0%} | {two / args.draws:.0%} | "
-                     f"{ratio:.2f} |")
-    lines += ["", "Expected about 68 % and 95 % (binomial scatter with "
-              f"{args.draws} draws: +-{100 * np.sqrt(0.68 * 0.32 / args.draws):.0f} %). The "
-              "synthetic data are made on the fit's own grid, so the model error is zero here; "
-              "on real data the solver's discretisation error (reports/solver_accuracy.md) adds "
-              "to it. The standard errors are the linearised ones (inverse of J^T J, scaled by "
-              "the reduced chi-square); they agree to 1 % with a Fisher matrix from central "
-              "differences at the optimum. E and the zero offset are correlated at about "
-              "-0.95 on these curves, which makes the marginal errors sensitive to the "
-              "curvature of the chi-square valley; a scatter/stderr ratio above 1 means the "
-              "linearised errors are optimistic by that factor.", ""]
+        lines.append(f"| {n} | {one / args.draws:.0%} | {two / args.draws:.0%} | {ratio:.2f} |")
+    lines += [
+        "",
+        "Expected about 68 % and 95 % (binomial scatter with "
+        f"{args.draws} draws: +-{100 * np.sqrt(0.68 * 0.32 / args.draws):.0f} %). The "
+        "synthetic data are made on the fit's own grid, so the model error is zero here; "
+        "on real data the solver's discretisation error (reports/solver_accuracy.md) adds "
+        "to it. The standard errors are the linearised ones (inverse of J^T J, scaled by "
+        "the reduced chi-square); they agree to 1 % with a Fisher matrix from central "
+        "differences at the optimum. E and the zero offset are correlated at about "
+        "-0.95 on these curves, which makes the marginal errors sensitive to the "
+        "curvature of the chi-square valley; a scatter/stderr ratio above 1 means the "
+        "linearised errors are optimistic by that factor.",
+        "",
+    ]
     lines += example_runs()
     save_report(REPORT, lines)
     print("\n".join(lines[-8:]))

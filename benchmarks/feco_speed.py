@@ -20,6 +20,7 @@ accuracy against the rendered truth is reported too. Writes
 
 Run: ``python benchmarks/feco_speed.py [--frames 200] [--size 1024]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -78,8 +79,9 @@ def main(argv=None) -> int:
     grid = np.arange(0.0, D.max() + 2 * step, step)
     t0 = time.perf_counter()
     lam = cam.fine_wavelengths()
-    T_grid = np.concatenate([render.spectrum_fast(lam, grid[i:i + 128], optics)
-                             for i in range(0, grid.size, 128)])
+    T_grid = np.concatenate(
+        [render.spectrum_fast(lam, grid[i : i + 128], optics) for i in range(0, grid.size, 128)]
+    )
     rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -87,16 +89,24 @@ def main(argv=None) -> int:
         with tifffile.TiffWriter(path, bigtiff=True) as tw:
             for i in range(n_t):
                 idx = np.rint(D[i] / step).astype(int)
-                tw.write(render._expose(T_grid[idx], cam, rng), contiguous=True,
-                         photometric="minisblack")
+                tw.write(
+                    render._expose(T_grid[idx], cam, rng), contiguous=True, photometric="minisblack"
+                )
         D_true = np.rint(D / step) * step
         t_render = time.perf_counter() - t0
         px = [0, n // 4, n // 2, 3 * n // 4, n - 1]
         pix_lam = cam.pixel_wavelengths()
-        side = {"frame_interval": 0.05, "pixel_size": pixel, "reference_frame": -1,
-                "interferometer": {"model": "symmetric", "medium": "water",
-                                   "silver_thickness": optics.silver_thickness},
-                "calibration": {"pairs": [[p, float(pix_lam[p])] for p in px]}}
+        side = {
+            "frame_interval": 0.05,
+            "pixel_size": pixel,
+            "reference_frame": -1,
+            "interferometer": {
+                "model": "symmetric",
+                "medium": "water",
+                "silver_thickness": optics.silver_thickness,
+            },
+            "calibration": {"pairs": [[p, float(pix_lam[p])] for p in px]},
+        }
         (tmp / "stack.feco.yaml").write_text(yaml.safe_dump(side))
         size_mb = path.stat().st_size / 1e6
 
@@ -113,18 +123,24 @@ def main(argv=None) -> int:
     err = np.abs(h - D_true)[ok]
     wall = w_load + w_prof + w_write
     lines = [
-        "# FECO tracing speed: full-size stack", "",
+        "# FECO tracing speed: full-size stack",
+        "",
         f"`python benchmarks/feco_speed.py --frames {n_t} --size {n}` on {platform.machine()}, "
         f"{os.cpu_count()} cores, Python {platform.python_version()}; stack {n_t} x {n} x {n} "
-        f"uint16, {size_mb:.0f} MB multi-page TIFF (rendered in {t_render:.0f} s, not timed).", "",
-        "| step | CPU [s] | wall [s] |", "|---|---:|---:|",
+        f"uint16, {size_mb:.0f} MB multi-page TIFF (rendered in {t_render:.0f} s, not timed).",
+        "",
+        "| step | CPU [s] | wall [s] |",
+        "|---|---:|---:|",
         f"| load (sidecar, SHA-256, memory map) | {c_load:.2f} | {w_load:.2f} |",
         f"| trace fringes + thickness + combine | {c_prof:.2f} | {w_prof:.2f} |",
         f"| write profiles (HDF5) | {c_write:.2f} | {w_write:.2f} |",
-        f"| **total** | {c_load + c_prof + c_write:.2f} | **{wall:.2f}** |", "",
+        f"| **total** | {c_load + c_prof + c_write:.2f} | **{wall:.2f}** |",
+        "",
         f"Target: < 60 s wall on 2 cores: **{'met' if wall < 60 else 'MISSED'}** "
-        f"({wall / n_t * 1e3:.0f} ms per frame).", "",
-        "Accuracy against the rendered truth (thickness grid 0.02 nm):", "",
+        f"({wall / n_t * 1e3:.0f} ms per frame).",
+        "",
+        "Accuracy against the rendered truth (thickness grid 0.02 nm):",
+        "",
         f"- resolved points: {100 * ok.mean():.2f} % of {h.size}",
         f"- |h - D|: median {np.median(err) * 1e9:.3f} nm, 99th percentile "
         f"{np.percentile(err, 99) * 1e9:.3f} nm, max {err.max() * 1e9:.3f} nm",
@@ -137,15 +153,29 @@ def main(argv=None) -> int:
         e = h - D_true
         print("error by frame (median, max) [nm]:")
         for i in range(0, n_t, max(1, n_t // 10)):
-            print(f"  {i:4d} D0={D0[i] * 1e9:7.2f} {np.nanmedian(e[i]) * 1e9:+.3f} "
-                  f"{np.nanmax(np.abs(e[i])) * 1e9:.3f}")
-        print("error by row band (median) [nm]:",
-              [round(float(np.nanmedian(e[:, j:j + n // 8])) * 1e9, 3) for j in range(0, n, n // 8)])
+            print(
+                f"  {i:4d} D0={D0[i] * 1e9:7.2f} {np.nanmedian(e[i]) * 1e9:+.3f} "
+                f"{np.nanmax(np.abs(e[i])) * 1e9:.3f}"
+            )
+        print(
+            "error by row band (median) [nm]:",
+            [
+                round(float(np.nanmedian(e[:, j : j + n // 8])) * 1e9, 3)
+                for j in range(0, n, n // 8)
+            ],
+        )
         k = np.nanargmax(np.abs(e))
         print("worst point", np.unravel_index(k, e.shape), "D", D_true.flat[k] * 1e9)
         per = (res.thickness - D_true[:, :, None]) * 1e9
-        print("median error per fringe order:", dict(zip(res.orders.tolist(),
-              np.round(np.nanmedian(per.reshape(-1, per.shape[-1]), axis=0), 3).tolist())))
+        print(
+            "median error per fringe order:",
+            dict(
+                zip(
+                    res.orders.tolist(),
+                    np.round(np.nanmedian(per.reshape(-1, per.shape[-1]), axis=0), 3).tolist(),
+                )
+            ),
+        )
     text = "\n".join(lines) + "\n"
     print(text)
     if not a.no_report:

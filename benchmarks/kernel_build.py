@@ -6,6 +6,7 @@ Timings are the best of 3 builds with the cache cleared (on a shared 2-core mach
 as upper bounds).  Accuracy: maximum nodal error of G @ p against exact solutions, relative to the
 central value; the layer against a numerical inverse Hankel transform (adaptive quadrature).
 """
+
 from __future__ import annotations
 
 import math
@@ -67,7 +68,8 @@ def timings():
             if K.layer_method(r, H, nu) != "hankel":
                 # the Hankel-space sum alone (the only build before the local one existed)
                 row[("hankel", H, nu)] = best_of(
-                    lambda: K.layer_influence(r, H, nu, method="hankel"), repeat=1)
+                    lambda: K.layer_influence(r, H, nu, method="hankel"), repeat=1
+                )
         rows.append(row)
     return rows
 
@@ -76,23 +78,38 @@ def sfa_timings():
     """The SFA scene's grid (R = 2 cm, 1 um -> 20 nm, N = 200) with thin layers."""
     from ehd_pipeline.solver.core import grid_for
     from ehd_pipeline.solver.scene import load_scene
-    scene = load_scene(Path(__file__).resolve().parents[1] / "ehd_pipeline" / "solver"
-                       / "scenes" / "sfa_layer.yaml")
+
+    scene = load_scene(
+        Path(__file__).resolve().parents[1]
+        / "ehd_pipeline"
+        / "solver"
+        / "scenes"
+        / "sfa_layer.yaml"
+    )
     scene = scene.replace(**{"numerics.grid_points": 200})
     r = np.asarray(grid_for(scene).r)
     out = []
     for H, nu in ((10e-9, 0.49), (100e-9, 0.49), (1e-6, 0.49), (5e-6, 0.49)):
-        row = {"H": H, "nu": nu, "ratio": r[-1] / H, "method": K.layer_method(r, H, nu),
-               "auto": best_of(lambda: K.layer_influence(r, H, nu))}
+        row = {
+            "H": H,
+            "nu": nu,
+            "ratio": r[-1] / H,
+            "method": K.layer_method(r, H, nu),
+            "auto": best_of(lambda: K.layer_influence(r, H, nu)),
+        }
         # uniform pressure on a thin compressible layer: Winkler w = H (1-2nu)/(1-nu)^2 p
         w = K.layer_influence(r, H, nu) @ np.ones(r.size)
         row["winkler"] = float(np.max(np.abs(w[:-20] / (H * (1 - 2 * nu) / (1 - nu) ** 2) - 1)))
         if row["method"] != "hankel" and H >= 10e-9:
-            row["hankel"] = best_of(lambda: K.layer_influence(r, H, nu, method="hankel"),
-                                    repeat=1)
-            row["diff"] = float(np.max(np.abs(K.layer_influence(r, H, nu)
-                                              - K.layer_influence(r, H, nu, method="hankel")))
-                                / np.max(np.abs(K.layer_influence(r, H, nu, method="hankel"))))
+            row["hankel"] = best_of(lambda: K.layer_influence(r, H, nu, method="hankel"), repeat=1)
+            row["diff"] = float(
+                np.max(
+                    np.abs(
+                        K.layer_influence(r, H, nu) - K.layer_influence(r, H, nu, method="hankel")
+                    )
+                )
+                / np.max(np.abs(K.layer_influence(r, H, nu, method="hankel")))
+            )
         out.append(row)
     return out, r
 
@@ -105,7 +122,7 @@ def accuracy():
             r = grid(n, 6.0)
             G = K.half_space_influence(r)
             ex = ref.gaussian_pressure_displacement(r, 1.0, 1.0, 1.0, 0.0)
-            row[f"gauss_{kind}"] = np.max(np.abs(G @ np.exp(-r ** 2) - ex)) / ex[0]
+            row[f"gauss_{kind}"] = np.max(np.abs(G @ np.exp(-(r**2)) - ex)) / ex[0]
             # Hertz: node at a = 1, grid continued to 2
             inner = grid(n // 2, 1.0)
             h = inner[-1] - inner[-2]
@@ -115,25 +132,30 @@ def accuracy():
             row[f"hertz_{kind}"] = np.max(np.abs(wh - exh)) / exh[0]
             rd = grid(n, 1.0)
             exd = ref.uniform_disk_displacement(rd, 1.0, 1.0, 1.0, 0.0)
-            row[f"disk_{kind}"] = np.max(np.abs(K.half_space_influence(rd) @ np.ones(n) - exd)) / exd[0]
+            row[f"disk_{kind}"] = (
+                np.max(np.abs(K.half_space_influence(rd) @ np.ones(n) - exd)) / exd[0]
+            )
         out.append(row)
     return out
 
 
 def layer_accuracy():
-    phat = lambda k: 0.5 * np.exp(-k * k / 4)     # noqa: E731  p = exp(-r^2)
+    phat = lambda k: 0.5 * np.exp(-k * k / 4)  # noqa: E731  p = exp(-r^2)
     cases = ((1.0, 0.5), (0.1, 0.3), (0.1, 0.5))
     base = 60
     coarse = stretched(base + 1, 6.0)
     pick = np.array([0, 5, 10, 15])
-    exact = {c: ref.layer_displacement_hankel(coarse[pick], phat, c[0], 1.0, c[1], k_max=14.0)
-             / (1 - c[1] ** 2) for c in cases}
+    exact = {
+        c: ref.layer_displacement_hankel(coarse[pick], phat, c[0], 1.0, c[1], k_max=14.0)
+        / (1 - c[1] ** 2)
+        for c in cases
+    }
     rows = []
     for n in (60, 120, 240, 480):
         r = stretched(n + 1, 6.0)
         row = {"N": n + 1}
         for c in cases:
-            w = K.layer_influence(r, c[0], c[1]) @ np.exp(-r ** 2)
+            w = K.layer_influence(r, c[0], c[1]) @ np.exp(-(r**2))
             row[c] = np.max(np.abs(w[pick * (n // base)] - exact[c])) / exact[c][0]
         rows.append(row)
     return rows
@@ -147,7 +169,8 @@ def main():
     lines = [
         "# Elastic influence matrices: build time and accuracy",
         "",
-        "Written by `benchmarks/kernel_build.py` (" + time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+        "Written by `benchmarks/kernel_build.py` ("
+        + time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
         + f", Python {platform.python_version()}, numpy {np.__version__}, "
         "shared 2-core machine: timings are best of 3 (the Hankel-sum-alone column: 1 run) "
         "and upper bounds).",
@@ -189,11 +212,14 @@ def main():
         "|---|---|---|---|---|---|---|---|",
     ]
     for row in sfa:
-        lines.append(f"| {row['H'] * 1e9:.0f} nm | {row['nu']} | {row['ratio']:.2g} | "
-                     f"{row['method']} | {row['auto']:.3f} | "
-                     + (f"{row['hankel']:.1f}" if "hankel" in row else "-") + " | "
-                     + (f"{row['diff']:.1e}" if "diff" in row else "-")
-                     + f" | {row['winkler']:.1e} |")
+        lines.append(
+            f"| {row['H'] * 1e9:.0f} nm | {row['nu']} | {row['ratio']:.2g} | "
+            f"{row['method']} | {row['auto']:.3f} | "
+            + (f"{row['hankel']:.1f}" if "hankel" in row else "-")
+            + " | "
+            + (f"{row['diff']:.1e}" if "diff" in row else "-")
+            + f" | {row['winkler']:.1e} |"
+        )
     lines += [
         "",
         "The difference between the builds for the thinnest layers is the Hankel sum's error: "
@@ -214,13 +240,26 @@ def main():
         "|---|---|---|---|---|---|---|",
     ]
     for row in a:
-        lines.append(f"| {row['N']} | " + " | ".join(
-            f"{row[k]:.2e}" for k in ("gauss_uniform", "gauss_stretched", "hertz_uniform",
-                                      "hertz_stretched", "disk_uniform", "disk_stretched")) + " |")
+        lines.append(
+            f"| {row['N']} | "
+            + " | ".join(
+                f"{row[k]:.2e}"
+                for k in (
+                    "gauss_uniform",
+                    "gauss_stretched",
+                    "hertz_uniform",
+                    "hertz_stretched",
+                    "disk_uniform",
+                    "disk_stretched",
+                )
+            )
+            + " |"
+        )
     ng = [row["N"] for row in a]
 
     def order(key):
         return -np.polyfit(np.log(ng), np.log([row[key] for row in a]), 1)[0]
+
     lines += [
         "",
         f"Observed orders: Gaussian {order('gauss_uniform'):.2f} (uniform), "
@@ -233,8 +272,11 @@ def main():
         "|---|---|---|---|",
     ]
     for row in la:
-        lines.append(f"| {row['N']} | " + " | ".join(f"{row[c]:.2e}" for c in
-                                                     ((1.0, 0.5), (0.1, 0.3), (0.1, 0.5))) + " |")
+        lines.append(
+            f"| {row['N']} | "
+            + " | ".join(f"{row[c]:.2e}" for c in ((1.0, 0.5), (0.1, 0.3), (0.1, 0.5)))
+            + " |"
+        )
     lines += [
         "",
         "Thin incompressible layers need a grid spacing below H near the loaded region (the "

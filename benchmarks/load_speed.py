@@ -19,6 +19,7 @@ the medians, also for wall time. Writes ``reports/load_speed.md``.
 
 Run: ``python benchmarks/load_speed.py [--repeat N]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,19 +45,26 @@ FILES = {
     "fmt-jpk-fd_spot3-0192.jpk-force": ({}, {}),
     "fmt-jpk-fd_map2x2_extracted.jpk-force-map": ({}, {}),
     "fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data": ({}, {}),
-    "fmt-jpk-fd_single-modified_2023.jpk-force": ({"spring_constant": 0.05},
-                                                  {"spring constant": 0.05}),
+    "fmt-jpk-fd_single-modified_2023.jpk-force": (
+        {"spring_constant": 0.05},
+        {"spring constant": 0.05},
+    ),
     "fmt-igor-fd_SiN_FD_plot.ibw": ({}, {}),
     "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv": ({"rate": 1000.0}, {}),
     "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt": (
         {"spring_constant": 0.1, "sensitivity": 20.0, "rate": 500.0},
-        {"spring constant": 0.1, "sensitivity": 20.0}),
+        {"spring constant": 0.1, "sensitivity": 20.0},
+    ),
     "fmt-hdf5-fd_version_0.13.3.h5": ({}, {}),
     "fmt-tab-fd_version_0.13.3.tab": ({}, {}),
     "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip": (
-        {"spring_constant": 0.1, "sensitivity": 50e-9}, {"spring constant": 0.1, "sensitivity": 50e-9}),
+        {"spring_constant": 0.1, "sensitivity": 50e-9},
+        {"spring constant": 0.1, "sensitivity": 50e-9},
+    ),
     "fmt-afm-workshop-fd_single_2018-08-01_13.06.09.csv": (
-        {"spring_constant": 0.1, "sensitivity": 50e-9}, {"spring constant": 0.1, "sensitivity": 50e-9}),
+        {"spring_constant": 0.1, "sensitivity": 50e-9},
+        {"spring constant": 0.1, "sensitivity": 50e-9},
+    ),
     # afmformats reads the unzipped .txt (timed on that file); ours reads the .zip given
     "fmt-chiaro-txt_AEBP1_Indentation_002.zip": ({}, {}),
     "fmt-jpk-cc_pr14-brain-2021.06.30.jpk-force": ({}, {}),
@@ -128,27 +136,40 @@ def main(argv=None) -> int:
             print(f"skipping {name}: not in {SHARED}")
             continue
         afm_path = _afm_path(path, tmp)
-        cpu, wall = _round_robin({
-            "ehd": lambda: ehd.load(path, **ours),
-            "lazy": lambda: _afm_lazy(afm_path, theirs),
-            "cols": lambda: _afm_columns(afm_path, theirs),
-            "sha": lambda: file_sha256(path),
-        }, args.repeat)
+        cpu, wall = _round_robin(
+            {
+                "ehd": lambda: ehd.load(path, **ours),
+                "lazy": lambda: _afm_lazy(afm_path, theirs),
+                "cols": lambda: _afm_columns(afm_path, theirs),
+                "sha": lambda: file_sha256(path),
+            },
+            args.repeat,
+        )
         med = {k: statistics.median(v) for k, v in cpu.items()}
         mins = {k: min(v) for k, v in cpu.items()}
         wall_ratio = statistics.median(wall["ehd"]) / statistics.median(wall["cols"])
         rows.append((name, path.stat().st_size, len(ehd.load(path, **ours)), med, mins, wall_ratio))
-        print(f"{name[:50]:50s} ehd {med['ehd'] * 1e3:7.2f} ms  afm+cols {med['cols'] * 1e3:7.2f} ms"
-              f"  ratio {med['ehd'] / med['cols']:.2f} (wall {wall_ratio:.2f})")
+        print(
+            f"{name[:50]:50s} ehd {med['ehd'] * 1e3:7.2f} ms  afm+cols {med['cols'] * 1e3:7.2f} ms"
+            f"  ratio {med['ehd'] / med['cols']:.2f} (wall {wall_ratio:.2f})"
+        )
     only = []
     for name, ours in EHD_ONLY.items():
         path = SHARED / name
         if not path.is_file():
             continue
-        cpu, _ = _round_robin({"ehd": lambda: ehd.load(path, **ours),
-                               "sha": lambda: file_sha256(path)}, max(3, args.repeat // 3))
-        only.append((name, path.stat().st_size, len(ehd.load(path, **ours)),
-                     {k: statistics.median(v) for k, v in cpu.items()}))
+        cpu, _ = _round_robin(
+            {"ehd": lambda: ehd.load(path, **ours), "sha": lambda: file_sha256(path)},
+            max(3, args.repeat // 3),
+        )
+        only.append(
+            (
+                name,
+                path.stat().st_size,
+                len(ehd.load(path, **ours)),
+                {k: statistics.median(v) for k, v in cpu.items()},
+            )
+        )
         print(f"{name[:50]:50s} ehd {only[-1][3]['ehd'] * 1e3:7.2f} ms (afmformats cannot read it)")
     if not rows:
         print("no shared files found")
@@ -176,11 +197,15 @@ def main(argv=None) -> int:
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, size, n, med, mins, wall_ratio in rows:
+
         def cell(k):
             return f"{med[k] * 1e3:.2f} [{mins[k] * 1e3:.2f}]"
-        lines.append(f"| `{name}` | {size / 1024:.0f} | {n} | {cell('ehd')} | {cell('lazy')} | "
-                     f"{cell('cols')} | {cell('sha')} | {med['ehd'] / med['cols']:.2f} | "
-                     f"{wall_ratio:.2f} |")
+
+        lines.append(
+            f"| `{name}` | {size / 1024:.0f} | {n} | {cell('ehd')} | {cell('lazy')} | "
+            f"{cell('cols')} | {cell('sha')} | {med['ehd'] / med['cols']:.2f} | "
+            f"{wall_ratio:.2f} |"
+        )
     lines += [
         "",
         "Files afmformats cannot read (ehd only; median process CPU time, ms):",
@@ -189,17 +214,26 @@ def main(argv=None) -> int:
         "|---|---:|---:|---:|---:|",
     ]
     for name, size, n, med in only:
-        lines.append(f"| `{name}` | {size / 1024:.0f} | {n} | {med['ehd'] * 1e3:.2f} | "
-                     f"{med['sha'] * 1e3:.2f} |")
+        lines.append(
+            f"| `{name}` | {size / 1024:.0f} | {n} | {med['ehd'] * 1e3:.2f} | "
+            f"{med['sha'] * 1e3:.2f} |"
+        )
     lines += [
         "",
         f"Sum over the files: ehd {total_ehd * 1e3:.1f} ms, afm + columns {total_cols * 1e3:.1f} ms, "
         f"ratio **{total_ehd / total_cols:.2f}**; largest per-file ratio "
         f"{worst[3]['ehd'] / worst[3]['cols']:.2f} (`{worst[0]}`).",
         "",
-        "Over the 1.20 target: " + (", ".join(
-            f"`{r[0]}` ({r[3]['ehd'] / r[3]['cols']:.2f}: +{(r[3]['ehd'] - r[3]['cols']) * 1e3:.2f} ms)"
-            for r in rows if r[3]["ehd"] / r[3]["cols"] > 1.2) or "none") + ". "
+        "Over the 1.20 target: "
+        + (
+            ", ".join(
+                f"`{r[0]}` ({r[3]['ehd'] / r[3]['cols']:.2f}: +{(r[3]['ehd'] - r[3]['cols']) * 1e3:.2f} ms)"
+                for r in rows
+                if r[3]["ehd"] / r[3]["cols"] > 1.2
+            )
+            or "none"
+        )
+        + ". "
         "A load has a fixed cost that afmformats does not pay (the excess listed here; it "
         "grows with the machine's load): the sha256 of "
         "the file (provenance), the format dispatch (formats with a signature header, such as AFM "

@@ -10,6 +10,7 @@ the CPU time of a fresh interpreter importing what each kind of job imports (med
 
     python benchmarks/main_job.py [--repeat 5] [--jobs 2] [--skip-workflow]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -27,13 +28,10 @@ from _provenance import ROOT, save_report
 #: What each kind of job imports before it does anything (the modules its command uses).
 IMPORTS = {
     "python -c pass (interpreter alone)": "pass",
-    "analyse (ehd run: loaders, workflow, fits)":
-        "import ehd_pipeline.workflow.run, ehd_pipeline.analysis.decouple, "
-        "ehd_pipeline.analysis.ehd_fit, ehd_pipeline.io; ehd_pipeline.io.formats()",
-    "report (ehd report: results file, matplotlib, PDF backend)":
-        "import ehd_pipeline.report.pdf, matplotlib.backends.backend_pdf",
-    "summary (ehd summary: pandas, matplotlib)":
-        "import ehd_pipeline.workflow.summary, ehd_pipeline.report.pdf",
+    "analyse (ehd run: loaders, workflow, fits)": "import ehd_pipeline.workflow.run, ehd_pipeline.analysis.decouple, "
+    "ehd_pipeline.analysis.ehd_fit, ehd_pipeline.io; ehd_pipeline.io.formats()",
+    "report (ehd report: results file, matplotlib, PDF backend)": "import ehd_pipeline.report.pdf, matplotlib.backends.backend_pdf",
+    "summary (ehd summary: pandas, matplotlib)": "import ehd_pipeline.workflow.summary, ehd_pipeline.report.pdf",
 }
 
 
@@ -44,8 +42,9 @@ def _children_cpu() -> float:
 
 def _env() -> dict:
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH")
-                                     else "")
+    env["PYTHONPATH"] = str(ROOT) + (
+        os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else ""
+    )
     env.setdefault("OMP_NUM_THREADS", "1")
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     return env
@@ -76,12 +75,22 @@ def job_table(log: str) -> dict[str, int]:
 def run_workflow(jobs: int) -> dict:
     snakemake = Path(sys.executable).with_name("snakemake")
     c0, t0 = _children_cpu(), time.perf_counter()
-    proc = subprocess.run([str(snakemake), "-j", str(jobs), "--forceall"], cwd=ROOT,
-                          env=_env(), capture_output=True, text=True)
+    proc = subprocess.run(
+        [str(snakemake), "-j", str(jobs), "--forceall"],
+        cwd=ROOT,
+        env=_env(),
+        capture_output=True,
+        text=True,
+    )
     wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
     log = proc.stdout + proc.stderr
-    return {"rc": proc.returncode, "wall": wall, "cpu": cpu, "jobs": job_table(log),
-            "done": re.findall(r"(\d+) of (\d+) steps \(100%\) done", log)}
+    return {
+        "rc": proc.returncode,
+        "wall": wall,
+        "cpu": cpu,
+        "jobs": job_table(log),
+        "done": re.findall(r"(\d+) of (\d+) steps \(100%\) done", log),
+    }
 
 
 def main(argv=None) -> int:
@@ -96,22 +105,36 @@ def main(argv=None) -> int:
     folders = discover_experiments(ROOT / "raw_examples")
     n_runs = sum(len(load_experiment(f, root=ROOT / "raw_examples").runs) for f in folders)
     lines = ["# Main job: counts, run time and import cost", ""]
-    lines += [f"raw_examples/: {len(folders)} experiments "
-              f"({', '.join(f.name for f in folders)}), {n_runs} runs.", ""]
+    lines += [
+        f"raw_examples/: {len(folders)} experiments "
+        f"({', '.join(f.name for f in folders)}), {n_runs} runs.",
+        "",
+    ]
     if not args.skip_workflow:
         w = run_workflow(args.jobs)
         jobs = {k: v for k, v in w["jobs"].items() if k != "total"}
-        lines += [f"`snakemake -j {args.jobs} --forceall` (every job reruns): exit status "
-                  f"{w['rc']}, {sum(jobs.values())} jobs ("
-                  + ", ".join(f"{k} {v}" for k, v in jobs.items()) + ").", "",
-                  "| quantity | value |", "|---|---:|",
-                  f"| CPU time, Snakemake and all its jobs (user + system) [s] | {w['cpu']:.0f} |",
-                  f"| wall time [s] | {w['wall']:.0f} |", "",
-                  "The wall time depends on what else the machine runs (see the load average "
-                  "above); the CPU time is the cost of the job.", ""]
-    lines += [f"Import cost: CPU time of a fresh `python -c` importing what each kind of job "
-              f"imports before it works ({args.repeat} processes, median and minimum).", "",
-              "| job kind | CPU median [s] | CPU min [s] |", "|---|---:|---:|"]
+        lines += [
+            f"`snakemake -j {args.jobs} --forceall` (every job reruns): exit status "
+            f"{w['rc']}, {sum(jobs.values())} jobs ("
+            + ", ".join(f"{k} {v}" for k, v in jobs.items())
+            + ").",
+            "",
+            "| quantity | value |",
+            "|---|---:|",
+            f"| CPU time, Snakemake and all its jobs (user + system) [s] | {w['cpu']:.0f} |",
+            f"| wall time [s] | {w['wall']:.0f} |",
+            "",
+            "The wall time depends on what else the machine runs (see the load average "
+            "above); the CPU time is the cost of the job.",
+            "",
+        ]
+    lines += [
+        f"Import cost: CPU time of a fresh `python -c` importing what each kind of job "
+        f"imports before it works ({args.repeat} processes, median and minimum).",
+        "",
+        "| job kind | CPU median [s] | CPU min [s] |",
+        "|---|---:|---:|",
+    ]
     for label, code in IMPORTS.items():
         med, lo = import_cost(code, args.repeat)
         lines.append(f"| {label} | {med:.2f} | {lo:.2f} |")

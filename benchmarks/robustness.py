@@ -35,6 +35,7 @@ Run (niced, a few minutes on 2 cores)::
 
 ``tests/test_robustness.py`` runs a small, fixed subset of the same cases.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -67,14 +68,22 @@ OUTCOMES = ("loaded", "clean error", "silent-wrong", "foreign", "hang")
 
 #: Metadata the formats without calibration need, so that their parsers are exercised.
 OVERRIDES = {
-    "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt":
-        {"spring_constant": 0.1, "sensitivity": 20.0, "rate": 500.0},
+    "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt": {
+        "spring_constant": 0.1,
+        "sensitivity": 20.0,
+        "rate": 500.0,
+    },
     "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv": {"rate": 1000.0},
     "fmt-afm-workshop-fd_single_2018-08-01_13.06.09.csv": {"rate": 1000.0},
-    "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip":
-        {"spring_constant": 0.1, "sensitivity": 50e-9, "rate": 1000.0},
-    "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force":
-        {"spring_constant": 0.05, "sensitivity": 50e-9},
+    "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip": {
+        "spring_constant": 0.1,
+        "sensitivity": 50e-9,
+        "rate": 1000.0,
+    },
+    "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force": {
+        "spring_constant": 0.05,
+        "sensitivity": 50e-9,
+    },
     "fmt-jpk-fd_single-modified_2023.jpk-force": {"spring_constant": 0.05},
 }
 
@@ -84,9 +93,9 @@ class Source:
     """One file to mutate: how it is read and which files go with it."""
 
     path: Path
-    read: str                       # "load", "experiment" or "sidecar"
+    read: str  # "load", "experiment" or "sidecar"
     overrides: dict = field(default_factory=dict)
-    companions: tuple = ()          # copied unchanged beside the mutated file
+    companions: tuple = ()  # copied unchanged beside the mutated file
 
 
 def sources() -> list[Source]:
@@ -105,7 +114,7 @@ def sources() -> list[Source]:
             elif p.name.endswith(".feco.yaml"):
                 out.append(Source(p, "sidecar", companions=others))
             elif p.name.endswith(".series.csv") or p.name.startswith("hg_"):
-                continue          # read with their main file (mutated through it below)
+                continue  # read with their main file (mutated through it below)
             else:
                 md = {}
                 if folder.name.startswith("afm"):
@@ -126,7 +135,9 @@ def _edit_number(data: bytes, rng: random.Random, limit: int = 8192) -> tuple[by
         return _flip(data, rng)
     m = rng.choice(hits)
     new = rng.choice(EXTREMES)
-    return data[:m.start()] + new + data[m.end():], f"number {m.group().decode()!r} -> {new.decode()}"
+    return data[: m.start()] + new + data[
+        m.end() :
+    ], f"number {m.group().decode()!r} -> {new.decode()}"
 
 
 def _flip(data: bytes, rng: random.Random) -> tuple[bytes, str]:
@@ -150,8 +161,10 @@ def _is_zip(data: bytes) -> bool:
 
 def _rezip(data: bytes, edit) -> bytes:
     out = io.BytesIO()
-    with zipfile.ZipFile(io.BytesIO(data)) as zin, zipfile.ZipFile(out, "w",
-                                                                   zipfile.ZIP_DEFLATED) as zout:
+    with (
+        zipfile.ZipFile(io.BytesIO(data)) as zin,
+        zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout,
+    ):
         for info in zin.infolist():
             member = edit(info.filename, zin.read(info))
             if member is not None:
@@ -177,6 +190,7 @@ def _zip_member(data: bytes, rng: random.Random, kind: str) -> tuple[bytes, str]
                 member, what = _edit_number(member, rng, limit=len(member))
                 note.append(what)
             return member
+
         return _rezip(data, edit), f"member {target}: {note[0] if note else 'unchanged'}"
     target = rng.choice(names)
     action = rng.choice(("drop", "cut", "bomb") if rng.random() < 0.2 else ("drop", "cut"))
@@ -187,8 +201,9 @@ def _zip_member(data: bytes, rng: random.Random, kind: str) -> tuple[bytes, str]
         if action == "drop":
             return None
         if action == "cut":
-            return member[:rng.randrange(max(len(member), 1))]
+            return member[: rng.randrange(max(len(member), 1))]
         return bytes(64 * 2**20)
+
     return _rezip(data, edit), f"member {target}: {action}"
 
 
@@ -200,9 +215,13 @@ def _h5_attribute(path: Path, rng: random.Random) -> str:
         found = []
         h5.visititems(lambda name, obj: found.extend((obj, k) for k in obj.attrs))
         found.extend((h5, k) for k in h5.attrs)
-        numeric = [(o, k) for o, k in found if np.ndim(o.attrs[k]) == 0
-                   and isinstance(o.attrs[k], (int, float, np.number))
-                   and not isinstance(o.attrs[k], (bool, np.bool_))]
+        numeric = [
+            (o, k)
+            for o, k in found
+            if np.ndim(o.attrs[k]) == 0
+            and isinstance(o.attrs[k], (int, float, np.number))
+            and not isinstance(o.attrs[k], (bool, np.bool_))
+        ]
         if not numeric:
             return "no numeric attribute"
         obj, key = rng.choice(numeric)
@@ -251,8 +270,9 @@ def _declared_points(path: Path) -> list[int] | None:
             with zipfile.ZipFile(io.BytesIO(data)) as z:
                 counts: dict[int, int] = {}
                 for info in z.infolist():
-                    m = re.match(r"^(?:index/(\d+)/)?segments/\d+/segment-header\.properties$",
-                                 info.filename)
+                    m = re.match(
+                        r"^(?:index/(\d+)/)?segments/\d+/segment-header\.properties$", info.filename
+                    )
                     if not m:
                         continue
                     text = z.read(info).decode("latin-1")
@@ -276,8 +296,12 @@ def check_loaded(path: Path, items) -> str | None:
     for c in curves:
         for key in _calibration.KEYS:
             if key in c.metadata:
-                unit = "m/A" if key == "sensitivity" and "m/A" in str(
-                    c.metadata["extra"].get("sensitivity_unit", "")) else None
+                unit = (
+                    "m/A"
+                    if key == "sensitivity"
+                    and "m/A" in str(c.metadata["extra"].get("sensitivity_unit", ""))
+                    else None
+                )
                 why = _calibration.calibration_problem(key, c.metadata[key], unit)
                 if why:
                     return f"{key}: {why}"
@@ -299,6 +323,7 @@ class Hang(KeyboardInterrupt):
 @contextmanager
 def _alarm(seconds: float):
     """Interrupt after ``seconds`` of CPU time (SIGPROF: a busy shared machine is no hang)."""
+
     def on_alarm(signum, frame):
         raise Hang(f"longer than {seconds} s of CPU")
 
@@ -338,7 +363,7 @@ def run_case(src: Source, kind: str, rng: random.Random, workdir: Path) -> Outco
                 warnings.simplefilter("ignore")
                 if src.read == "load":
                     items = ehd.load(target, **src.overrides)
-                    for c in items:                  # derived columns raise only our errors
+                    for c in items:  # derived columns raise only our errors
                         if hasattr(c, "tip_position"):
                             try:
                                 c.force, c.tip_position()
@@ -347,10 +372,12 @@ def run_case(src: Source, kind: str, rng: random.Random, workdir: Path) -> Outco
                     why = check_loaded(target, items)
                 elif src.read == "experiment":
                     from ehd_pipeline.workflow.experiment import load_experiment
+
                     load_experiment(case)
                     why = None
                 else:
                     from ehd_pipeline.feco.images import read_sidecar
+
                     read_sidecar(target)
                     why = None
             out = ("silent-wrong", why) if why else ("loaded", "")
@@ -360,8 +387,11 @@ def run_case(src: Source, kind: str, rng: random.Random, workdir: Path) -> Outco
             out = ("hang", f"> {HANG_S} s")
         except Exception as exc:  # noqa: BLE001 - a foreign exception is what we count
             out = ("foreign", f"{type(exc).__name__}: {str(exc)[:200]}")
-        label = (src.path.name if src.path.parent == SHARED_AFM
-                 else f"{src.path.parent.name}/{src.path.name}")
+        label = (
+            src.path.name
+            if src.path.parent == SHARED_AFM
+            else f"{src.path.parent.name}/{src.path.name}"
+        )
         return Outcome(label, kind, note, out[0], out[1], time.process_time() - t0)
     finally:
         shutil.rmtree(case, ignore_errors=True)
@@ -404,9 +434,19 @@ def _warm_up() -> None:
     from ehd_pipeline.io.registry import formats
 
     formats()
-    for name in ("afmformats", "afmformats.formats", "h5py", "tifffile", "jsonschema", "yaml",
-                 "scipy.interpolate", "scipy.optimize", "ehd_pipeline.workflow.experiment",
-                 "ehd_pipeline.feco.images", "ehd_pipeline.feco.profiles"):
+    for name in (
+        "afmformats",
+        "afmformats.formats",
+        "h5py",
+        "tifffile",
+        "jsonschema",
+        "yaml",
+        "scipy.interpolate",
+        "scipy.optimize",
+        "ehd_pipeline.workflow.experiment",
+        "ehd_pipeline.feco.images",
+        "ehd_pipeline.feco.profiles",
+    ):
         try:
             importlib.import_module(name)
         except ImportError:
@@ -425,11 +465,14 @@ def run_case_isolated(src: Source, kind: str, seed: float, workdir: Path) -> Out
     import resource
     import select
 
-    label = src.path.name if src.path.parent == SHARED_AFM else \
-        f"{src.path.parent.name}/{src.path.name}"
+    label = (
+        src.path.name
+        if src.path.parent == SHARED_AFM
+        else f"{src.path.parent.name}/{src.path.name}"
+    )
     rfd, wfd = os.pipe()
     pid = os.fork()
-    if pid == 0:                                   # the child
+    if pid == 0:  # the child
         os.close(rfd)
         code = 0
         try:
@@ -438,8 +481,9 @@ def run_case_isolated(src: Source, kind: str, seed: float, workdir: Path) -> Out
             out = run_case(src, kind, random.Random(seed), workdir)
             data = json.dumps(out.__dict__).encode()
         except BaseException as exc:  # noqa: BLE001 - reported to the parent
-            data = json.dumps(Outcome(label, kind, "", "foreign",
-                                      f"{type(exc).__name__}: {exc}"[:200]).__dict__).encode()
+            data = json.dumps(
+                Outcome(label, kind, "", "foreign", f"{type(exc).__name__}: {exc}"[:200]).__dict__
+            ).encode()
             code = 1
         os.write(wfd, data[:60000])
         os._exit(code)
@@ -461,13 +505,18 @@ def run_case_isolated(src: Source, kind: str, seed: float, workdir: Path) -> Out
         _, status = os.waitpid(pid, 0)
     if chunks:
         return Outcome(**json.loads(b"".join(chunks)))
-    why = (f"killed by signal {os.WTERMSIG(status)} (CPU limit {int(HANG_S) + 2} s or wall "
-           f"{WALL_S:g} s)" if os.WIFSIGNALED(status) else f"exit status {status}")
+    why = (
+        f"killed by signal {os.WTERMSIG(status)} (CPU limit {int(HANG_S) + 2} s or wall "
+        f"{WALL_S:g} s)"
+        if os.WIFSIGNALED(status)
+        else f"exit status {status}"
+    )
     return Outcome(label, kind, "", "hang", why, 0.0)
 
 
-def run_cases(n_cases: int, seed: int = 0, srcs: list[Source] | None = None,
-              progress=None, weights=None) -> list[Outcome]:
+def run_cases(
+    n_cases: int, seed: int = 0, srcs: list[Source] | None = None, progress=None, weights=None
+) -> list[Outcome]:
     """``n_cases`` cases over the sources and the mutation kinds (see :func:`plan`)."""
     srcs = sources() if srcs is None else srcs
     _warm_up()
@@ -493,36 +542,59 @@ def tally(outcomes: list[Outcome]) -> dict:
 def report(outcomes: list[Outcome], seconds: float, seed: int) -> list[str]:
     t = tally(outcomes)
     cpu = sum(o.seconds for o in outcomes)
-    lines = [f"{len(outcomes)} cases (seed {seed}) over {len({o.source for o in outcomes})} "
-             f"source files, {seconds:.0f} s wall, {cpu:.0f} s CPU in the cases (a case using "
-             f"more than {HANG_S:g} s of CPU is a hang). Cases per file ~ 1 / its load cost, at "
-             f"least {MIN_PER_SOURCE}.", "",
-             "| outcome | cases |", "|---|---|"]
+    lines = [
+        f"{len(outcomes)} cases (seed {seed}) over {len({o.source for o in outcomes})} "
+        f"source files, {seconds:.0f} s wall, {cpu:.0f} s CPU in the cases (a case using "
+        f"more than {HANG_S:g} s of CPU is a hang). Cases per file ~ 1 / its load cost, at "
+        f"least {MIN_PER_SOURCE}.",
+        "",
+        "| outcome | cases |",
+        "|---|---|",
+    ]
     lines += [f"| {k} | {t[k]} |" for k in OUTCOMES]
-    lines += ["", "By mutation:", "", "| mutation | " + " | ".join(OUTCOMES) + " |",
-              "|---" * (len(OUTCOMES) + 1) + "|"]
+    lines += [
+        "",
+        "By mutation:",
+        "",
+        "| mutation | " + " | ".join(OUTCOMES) + " |",
+        "|---" * (len(OUTCOMES) + 1) + "|",
+    ]
     for kind in KINDS:
         sub = tally([o for o in outcomes if o.kind == kind])
         if sum(sub.values()):
             lines.append(f"| {kind} | " + " | ".join(str(sub[k]) for k in OUTCOMES) + " |")
-    lines += ["", "By source file:", "", "| file | cases | " + " | ".join(OUTCOMES) + " |",
-              "|---" * (len(OUTCOMES) + 2) + "|"]
+    lines += [
+        "",
+        "By source file:",
+        "",
+        "| file | cases | " + " | ".join(OUTCOMES) + " |",
+        "|---" * (len(OUTCOMES) + 2) + "|",
+    ]
     for name in sorted({o.source for o in outcomes}):
         sub_o = [o for o in outcomes if o.source == name]
         sub = tally(sub_o)
-        lines.append(f"| `{name}` | {len(sub_o)} | " + " | ".join(str(sub[k]) for k in OUTCOMES)
-                     + " |")
+        lines.append(
+            f"| `{name}` | {len(sub_o)} | " + " | ".join(str(sub[k]) for k in OUTCOMES) + " |"
+        )
     bad = [o for o in outcomes if o.outcome in ("silent-wrong", "foreign", "hang")]
-    lines += ["", f"Cases that are not a clean load or a clean error: {len(bad)}"
-              + (" (the first 40):" if len(bad) > 40 else ":" if bad else "."), ""]
+    lines += [
+        "",
+        f"Cases that are not a clean load or a clean error: {len(bad)}"
+        + (" (the first 40):" if len(bad) > 40 else ":" if bad else "."),
+        "",
+    ]
     for o in bad[:40]:
         lines.append(f"- {o.outcome}: `{o.source}` {o.kind} ({o.note}): {o.detail}")
     slow = sorted(outcomes, key=lambda o: -o.seconds)[:5]
-    lines += ["", "Slowest cases (CPU): " + "; ".join(f"`{o.source}` {o.kind} {o.seconds:.1f} s"
-                                               for o in slow), "",
-              "Silent-wrong is judged from the mutated file's own header, read independently "
-              "of the loaders (afmformats' `point count`; the `num-points` of every JPK segment), "
-              "and from the calibration bounds of `ehd_pipeline/_calibration.py`."]
+    lines += [
+        "",
+        "Slowest cases (CPU): "
+        + "; ".join(f"`{o.source}` {o.kind} {o.seconds:.1f} s" for o in slow),
+        "",
+        "Silent-wrong is judged from the mutated file's own header, read independently "
+        "of the loaders (afmformats' `point count`; the `num-points` of every JPK segment), "
+        "and from the calibration bounds of `ehd_pipeline/_calibration.py`.",
+    ]
     return lines
 
 
@@ -534,6 +606,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         import resource
+
         resource.setrlimit(resource.RLIMIT_AS, (6 * 2**30, resource.RLIM_INFINITY))
     except (ImportError, ValueError, OSError):
         pass
@@ -544,20 +617,33 @@ def main(argv=None) -> int:
         print(f"{i} cases, {tally(out)}", file=sys.stderr, flush=True)
 
     import logging
+
     logging.getLogger("tifffile").setLevel(logging.CRITICAL)
     srcs = sources()
-    costs = load_costs(srcs)          # cheap files get more cases, every file at least 40
-    outcomes = run_cases(args.cases, args.seed, srcs, progress=progress,
-                         weights=[1.0 / c for c in costs])
+    costs = load_costs(srcs)  # cheap files get more cases, every file at least 40
+    outcomes = run_cases(
+        args.cases, args.seed, srcs, progress=progress, weights=[1.0 / c for c in costs]
+    )
     seconds = time.perf_counter() - t0
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from _provenance import write_report
 
-    path = write_report(Path(args.out), "Robustness: mutated instrument files and examples",
-                        report(outcomes, seconds, args.seed))
-    (Path(args.out).with_suffix(".json")).write_text(json.dumps(
-        {"tally": tally(outcomes), "cases": len(outcomes), "seed": args.seed,
-         "seconds": round(seconds, 1)}, indent=1))
+    path = write_report(
+        Path(args.out),
+        "Robustness: mutated instrument files and examples",
+        report(outcomes, seconds, args.seed),
+    )
+    (Path(args.out).with_suffix(".json")).write_text(
+        json.dumps(
+            {
+                "tally": tally(outcomes),
+                "cases": len(outcomes),
+                "seed": args.seed,
+                "seconds": round(seconds, 1),
+            },
+            indent=1,
+        )
+    )
     print(f"wrote {path}: {tally(outcomes)}")
     return 0 if not math.isnan(seconds) else 1
 

@@ -16,6 +16,7 @@ installed or not. Several take minutes (``solver_accuracy`` and ``stability``
 tens of minutes on 2 cores); the machine should be otherwise idle for speed
 figures. The exit status is 1 when any benchmark failed (the others still run).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,8 +33,11 @@ ROOT = HERE.parent
 
 def benchmarks() -> dict[str, Path]:
     """name -> script, sorted by name."""
-    return {p.stem: p for p in sorted(HERE.glob("*.py"))
-            if not p.name.startswith("_") and p.name != Path(__file__).name}
+    return {
+        p.stem: p
+        for p in sorted(HERE.glob("*.py"))
+        if not p.name.startswith("_") and p.name != Path(__file__).name
+    }
 
 
 def summary(script: Path) -> str:
@@ -51,11 +55,16 @@ def main(argv=None) -> int:
     extra: list[str] = []
     if "--" in argv:
         i = argv.index("--")
-        argv, extra = argv[:i], argv[i + 1:]
+        argv, extra = argv[:i], argv[i + 1 :]
     known = benchmarks()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", action="append", metavar="NAME", choices=sorted(known),
-                    help="run only this benchmark (repeatable); default: all")
+    ap.add_argument(
+        "--only",
+        action="append",
+        metavar="NAME",
+        choices=sorted(known),
+        help="run only this benchmark (repeatable); default: all",
+    )
     ap.add_argument("--list", action="store_true", help="list the benchmarks and exit")
     ap.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     args = ap.parse_args(argv)
@@ -76,8 +85,11 @@ def main(argv=None) -> int:
             continue
         t0 = time.perf_counter()
         rc = subprocess.run(cmd, cwd=ROOT, env=env).returncode
-        print(f"== {name}: {'ok' if rc == 0 else f'FAILED (exit status {rc})'} after "
-              f"{time.perf_counter() - t0:.1f} s", flush=True)
+        print(
+            f"== {name}: {'ok' if rc == 0 else f'FAILED (exit status {rc})'} after "
+            f"{time.perf_counter() - t0:.1f} s",
+            flush=True,
+        )
         if rc != 0:
             failed.append(name)
     if failed:

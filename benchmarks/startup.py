@@ -12,6 +12,7 @@ matplotlib, pandas is ``tests/test_cli.py``.
 
 Run: ``python benchmarks/startup.py [--repeat N]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,11 +33,11 @@ COMMANDS = {
     "import ehd_pipeline": "import ehd_pipeline",
     "ehd --help": "import sys; from ehd_pipeline.cli import main; sys.exit(main(['--help']))",
     "ehd fit --help": "import sys; from ehd_pipeline.cli import main; "
-                      "sys.exit(main(['fit', '--help']))",
+    "sys.exit(main(['fit', '--help']))",
     "ehd run --help": "import sys; from ehd_pipeline.cli import main; "
-                      "sys.exit(main(['run', '--help']))",
+    "sys.exit(main(['run', '--help']))",
     "ehd info --help": "import sys; from ehd_pipeline.cli import main; "
-                       "sys.exit(main(['info', '--help']))",
+    "sys.exit(main(['info', '--help']))",
 }
 TARGET = {label: 0.5 for label in COMMANDS if label.startswith("ehd ")}
 
@@ -52,8 +53,9 @@ def measure(repeat: int) -> dict[str, dict[str, list[float]]]:
     for i in range(repeat + 1):
         for label, code in COMMANDS.items():
             c0, t0 = _children_cpu(), time.perf_counter()
-            subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True,
-                           stdout=subprocess.DEVNULL)
+            subprocess.run(
+                [sys.executable, "-c", code], cwd=ROOT, check=True, stdout=subprocess.DEVNULL
+            )
             wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
             if i:  # the first round warms the file cache
                 times[label]["cpu"].append(cpu)
@@ -66,15 +68,21 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=10, help="runs of each command (default 10)")
     args = ap.parse_args(argv)
     times = measure(args.repeat)
-    lines = ["# Start-up cost of `ehd` and `import ehd_pipeline`", "",
-             f"{args.repeat} fresh processes per command, round-robin after one warm-up round; "
-             "CPU time = user + system of the process.", "",
-             "| command | CPU median [s] | CPU min [s] | wall median [s] | target |",
-             "|---|---:|---:|---:|---|"]
+    lines = [
+        "# Start-up cost of `ehd` and `import ehd_pipeline`",
+        "",
+        f"{args.repeat} fresh processes per command, round-robin after one warm-up round; "
+        "CPU time = user + system of the process.",
+        "",
+        "| command | CPU median [s] | CPU min [s] | wall median [s] | target |",
+        "|---|---:|---:|---:|---|",
+    ]
     for label, t in times.items():
         target = f"<= {TARGET[label]:g} s" if label in TARGET else ""
-        lines.append(f"| `{label}` | {statistics.median(t['cpu']):.3f} | {min(t['cpu']):.3f} | "
-                     f"{statistics.median(t['wall']):.3f} | {target} |")
+        lines.append(
+            f"| `{label}` | {statistics.median(t['cpu']):.3f} | {min(t['cpu']):.3f} | "
+            f"{statistics.median(t['wall']):.3f} | {target} |"
+        )
     path = save_report(REPORT, lines)
     print(Path(path).read_text())
     return 0

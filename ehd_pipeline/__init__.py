@@ -13,6 +13,7 @@ The public API is small:
 
 See the README for the layout of the package and its conventions.
 """
+
 from typing import TYPE_CHECKING
 
 from ._lazy import lazy_exports
@@ -20,12 +21,33 @@ from .errors import EhdError, FormatError, MissingMetadataError
 
 # The loaders, the solver and the data model pull in numpy, scipy and h5py; they
 # are imported on first use so that ``import ehd_pipeline`` and ``ehd --help`` are fast.
-__getattr__, __dir__ = lazy_exports(__name__, globals(), {
-    "load": ".io", "read_results": "._read", "solve": ".solver", "Scene": ".solver",
-    "ForceCurve": ".data", "FilmProfiles": ".data", "__version__": "._version",
-    # the subpackages, as attributes of the package (``ehd_pipeline.io.formats()``)
-    **{name: f".{name}" for name in ("data", "io", "solver", "physics", "analysis", "feco",
-                                      "workflow", "report")}})
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    globals(),
+    {
+        "load": ".io",
+        "read_results": "._read",
+        "solve": ".solver",
+        "Scene": ".solver",
+        "ForceCurve": ".data",
+        "FilmProfiles": ".data",
+        "__version__": "._version",
+        # the subpackages, as attributes of the package (``ehd_pipeline.io.formats()``)
+        **{
+            name: f".{name}"
+            for name in (
+                "data",
+                "io",
+                "solver",
+                "physics",
+                "analysis",
+                "feco",
+                "workflow",
+                "report",
+            )
+        },
+    },
+)
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from ._version import __version__

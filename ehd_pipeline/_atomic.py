@@ -9,6 +9,7 @@ untouched. A write killed outright (SIGKILL) cannot clean up: its temporary
 file (named after the host and the writer's process id) is removed by the
 next write of the same file (:func:`remove_stale_temporaries`).
 """
+
 from __future__ import annotations
 
 import glob
@@ -52,7 +53,7 @@ def remove_stale_temporaries(path) -> list[Path]:
     removed = []
     now = time.time()
     for tmp in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
-        middle = tmp.name[len(path.name) + 2:-len(".tmp")]
+        middle = tmp.name[len(path.name) + 2 : -len(".tmp")]
         host, _, rest = middle.rpartition(".")[0].rpartition(".")
         pid = rest if host else ""
         try:
@@ -69,9 +70,12 @@ def remove_stale_temporaries(path) -> list[Path]:
 
 
 @contextmanager
-def atomic_path(path, *, overwrite: bool = False,
-                hint: str = "pass overwrite=True (command line: --force) to replace it"
-                ) -> Iterator[Path]:
+def atomic_path(
+    path,
+    *,
+    overwrite: bool = False,
+    hint: str = "pass overwrite=True (command line: --force) to replace it",
+) -> Iterator[Path]:
     """Context manager yielding a temporary path that becomes ``path`` on success.
 
     Parameters

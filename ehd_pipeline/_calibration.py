@@ -34,6 +34,7 @@ probe_radius       m           1e-10 .. 1             --
 This module depends on nothing but :mod:`ehd_pipeline.errors`, so the data
 model, the loaders and the command line can all use it.
 """
+
 from __future__ import annotations
 
 import math
@@ -85,14 +86,32 @@ class Bound:
 #: (key, unit) -> Bound; ``unit`` None is the key's usual SI unit.
 BOUNDS = {
     ("spring_constant", None): Bound(
-        "spring constant", "N/m", 1e-7, 1e7, (1e-3, 1e3), "0.001-1000 N/m",
-        ((1e3, 1e6, 1e-3, "mN/m"),)),
+        "spring constant",
+        "N/m",
+        1e-7,
+        1e7,
+        (1e-3, 1e3),
+        "0.001-1000 N/m",
+        ((1e3, 1e6, 1e-3, "mN/m"),),
+    ),
     ("sensitivity", None): Bound(
-        "deflection sensitivity", "m/V", 1e-15, 1e4, (1e-9, 1e-6), "1-1000 nm/V",
-        ((1.0, 1e4, 1e-9, "nm/V"), (1e-3, 1.0, 1e-6, "um/V"), (1e-12, 1e-9, 1e3, "m/mV"))),
+        "deflection sensitivity",
+        "m/V",
+        1e-15,
+        1e4,
+        (1e-9, 1e-6),
+        "1-1000 nm/V",
+        ((1.0, 1e4, 1e-9, "nm/V"), (1e-3, 1.0, 1e-6, "um/V"), (1e-12, 1e-9, 1e3, "m/mV")),
+    ),
     ("sensitivity", "m/A"): Bound(
-        "deflection sensitivity", "m/A", 1e-12, 1e9, (1.0, 1e3), "1-1000 nm/nA (= m/A)",
-        ((1e-9, 1e-6, 1e9, "m/nA written as m/V, or nm/V"), (1e3, 1e9, 1e-3, "nm/uA"))),
+        "deflection sensitivity",
+        "m/A",
+        1e-12,
+        1e9,
+        (1.0, 1e3),
+        "1-1000 nm/nA (= m/A)",
+        ((1e-9, 1e-6, 1e9, "m/nA written as m/V, or nm/V"), (1e3, 1e9, 1e-3, "nm/uA")),
+    ),
     ("rate", None): Bound("sampling rate", "Hz", 1e-3, 1e10, (10.0, 1e8), "10 Hz - 100 MHz"),
     ("speed_approach", None): Bound("approach speed", "m/s", 1e-15, 1e3),
     ("speed_retract", None): Bound("retract speed", "m/s", 1e-15, 1e3),
@@ -131,8 +150,10 @@ def calibration_problem(key: str, value, unit: str | None = None) -> str | None:
     if x <= 0:
         return f"{x:g} {b.unit} is not positive"
     if not (b.lowest <= x <= b.highest):
-        return (f"{x:g} {b.unit} is not a possible {b.label} (possible: "
-                f"{b.lowest:g} to {b.highest:g} {b.unit}; plausible: {b.plausible_text or 'n/a'})")
+        return (
+            f"{x:g} {b.unit} is not a possible {b.label} (possible: "
+            f"{b.lowest:g} to {b.highest:g} {b.unit}; plausible: {b.plausible_text or 'n/a'})"
+        )
     return None
 
 
@@ -146,12 +167,21 @@ def override_fix(key: str, unit: str | None = None) -> str:
     b = _bound(key, unit)
     u = b.unit if b else ""
     flag = _FLAGS.get(key, f"--meta {key}=VALUE")
-    return (f"supply the right value in {u}: ehd_pipeline.load(path, {key}=...), "
-            f"`ehd ... {flag}`, or 'metadata: {{{key}: ...}}' in experiment.yaml")
+    return (
+        f"supply the right value in {u}: ehd_pipeline.load(path, {key}=...), "
+        f"`ehd ... {flag}`, or 'metadata: {{{key}: ...}}' in experiment.yaml"
+    )
 
 
-def check_calibration(key: str, value, *, path=None, field: str | None = None,
-                      source: str = "file", unit: str | None = None) -> float:
+def check_calibration(
+    key: str,
+    value,
+    *,
+    path=None,
+    field: str | None = None,
+    source: str = "file",
+    unit: str | None = None,
+) -> float:
     """``value`` as a float [SI] if it is a possible ``key``; else raise.
 
     Parameters
@@ -181,16 +211,20 @@ def check_calibration(key: str, value, *, path=None, field: str | None = None,
         b = _bound(key, unit)
         return float(value) if b is not None else value
     if source == "file":
-        msg = (f"the file's {field or key!r} ({key}) is impossible: {why}; the file's "
-               f"calibration is corrupt or was edited: correct it, or {override_fix(key, unit)}")
+        msg = (
+            f"the file's {field or key!r} ({key}) is impossible: {why}; the file's "
+            f"calibration is corrupt or was edited: correct it, or {override_fix(key, unit)}"
+        )
     else:
-        msg = f"metadata override {key}={_show(value)} is impossible: {why}; " + \
-              override_fix(key, unit)
+        msg = f"metadata override {key}={_show(value)} is impossible: {why}; " + override_fix(
+            key, unit
+        )
     raise FormatError(msg, path)
 
 
-def implausibility(key: str, value, *, field: str | None = None, source: str = "file",
-                   unit: str | None = None) -> str | None:
+def implausibility(
+    key: str, value, *, field: str | None = None, source: str = "file", unit: str | None = None
+) -> str | None:
     """A warning text when a possible ``value`` of ``key`` is implausible, else None.
 
     The text names the value, where it came from, the plausible range and
@@ -204,11 +238,12 @@ def implausibility(key: str, value, *, field: str | None = None, source: str = "
     if lo <= x <= hi:
         return None
     where = f"the file's {field or key!r}" if source == "file" else f"the override {key}"
-    text = (f"{where} = {x:g} {b.unit} is an implausible {b.label} "
-            f"(usual: {b.plausible_text})")
+    text = f"{where} = {x:g} {b.unit} is an implausible {b.label} (usual: {b.plausible_text})"
     for s_lo, s_hi, factor, slip in b.slips:
         if s_lo <= x < s_hi:
-            text += (f"; was it given in {slip}? Then the value in {b.unit} is "
-                     f"{x * factor:.4g} ({key}={x * factor:.4g})")
+            text += (
+                f"; was it given in {slip}? Then the value in {b.unit} is "
+                f"{x * factor:.4g} ({key}={x * factor:.4g})"
+            )
             break
     return text

@@ -6,14 +6,16 @@ pandas behind them) lists them here instead of importing them, so that
 on first access of one of its names and the value is then cached in the
 package namespace. ``from package import name`` works unchanged.
 """
+
 from __future__ import annotations
 
 import importlib
 from collections.abc import Callable, Mapping
 
 
-def lazy_exports(package: str, namespace: dict,
-                 names: Mapping[str, str]) -> tuple[Callable[[str], object], Callable[[], list]]:
+def lazy_exports(
+    package: str, namespace: dict, names: Mapping[str, str]
+) -> tuple[Callable[[str], object], Callable[[], list]]:
     """Build ``__getattr__`` and ``__dir__`` for a package with lazily imported names.
 
     Parameters
@@ -33,6 +35,7 @@ def lazy_exports(package: str, namespace: dict,
     (__getattr__, __dir__)
         To be bound at module level of the package.
     """
+
     def __getattr__(name: str):
         try:
             module = names[name]

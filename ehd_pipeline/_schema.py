@@ -7,6 +7,7 @@ allowed ones, missing required keys, a schema's ``x-message`` for
 alternatives, the schema's ``description``), the most specific first, in one
 :class:`~ehd_pipeline.errors.ConfigError` naming the source.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -22,8 +23,9 @@ def _key_path(error) -> str:
     return ".".join(parts) if parts else "(top level)"
 
 
-def describe_error(error, *, quoted_number: str,
-                   special: Callable[[Any, str], str | None] | None = None) -> str:
+def describe_error(
+    error, *, quoted_number: str, special: Callable[[Any, str], str | None] | None = None
+) -> str:
     """One line naming the key and the rule it breaks.
 
     Parameters
@@ -41,8 +43,9 @@ def describe_error(error, *, quoted_number: str,
     schema = error.schema if isinstance(error.schema, dict) else {}
     if error.validator == "additionalProperties":
         allowed = sorted(schema.get("properties", {}))
-        extra = (sorted(set(error.instance) - set(allowed))
-                 if isinstance(error.instance, dict) else [])
+        extra = (
+            sorted(set(error.instance) - set(allowed)) if isinstance(error.instance, dict) else []
+        )
         keys = ", ".join(f"{prefix}{k}" for k in extra)
         if not allowed:
             return f"{where}: unknown key(s) {keys}"
@@ -58,7 +61,7 @@ def describe_error(error, *, quoted_number: str,
         given = sorted(error.instance) if isinstance(error.instance, dict) else []
         return f"{where}: {schema['x-message']} (given: {', '.join(given) or 'none'})"
     desc = schema.get("description")
-    text = error.message   # jsonschema quotes the value: never more than a line of it
+    text = error.message  # jsonschema quotes the value: never more than a line of it
     msg = f"{where}: {text if len(text) <= 200 else text[:200] + '...'}"
     if error.validator == "type" and isinstance(error.instance, str):
         try:
@@ -78,8 +81,9 @@ def validate_document(doc: Any, schema: dict, source, **describe) -> None:
     import jsonschema
 
     validator = jsonschema.Draft202012Validator(schema)
-    errors = sorted(validator.iter_errors(doc),
-                    key=lambda e: (list(map(str, e.absolute_path)), e.validator))
+    errors = sorted(
+        validator.iter_errors(doc), key=lambda e: (list(map(str, e.absolute_path)), e.validator)
+    )
     if errors:
         lines = [describe_error(e, **describe) for e in errors]
         more = f" (and {len(lines) - 1} more: {'; '.join(lines[1:])})" if len(lines) > 1 else ""

@@ -1,4 +1,5 @@
 """The installed package version (``importlib.metadata`` costs ~0.1 s, so it is read on demand)."""
+
 from importlib.metadata import PackageNotFoundError, version
 
 try:

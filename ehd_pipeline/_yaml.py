@@ -25,6 +25,7 @@ Errors are the caller's class of the project's hierarchy (``error=``,
 default :class:`~ehd_pipeline.errors.ConfigError`), start with the source
 and never quote more than a line of the document.
 """
+
 from __future__ import annotations
 
 import math
@@ -41,8 +42,10 @@ MAX_DEPTH = 64
 #: Largest document accepted [bytes].
 MAX_BYTES = 16 * 2**20
 
-_FLOAT = re.compile(r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*|\.[0-9_]+|[0-9][0-9_]*)"
-                    r"(?:[eE][-+]?[0-9]+)?$")
+_FLOAT = re.compile(
+    r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*|\.[0-9_]+|[0-9][0-9_]*)"
+    r"(?:[eE][-+]?[0-9]+)?$"
+)
 
 
 class _Refused(Exception):
@@ -63,13 +66,17 @@ def _loader_class(finite: bool):
         def compose_node(self, parent, index):
             if self.check_event(yaml.AliasEvent):
                 event = self.peek_event()
-                raise _Refused(f"the alias *{event.anchor} is not allowed (aliases are refused: "
-                               "write the value out)", event.start_mark)
+                raise _Refused(
+                    f"the alias *{event.anchor} is not allowed (aliases are refused: "
+                    "write the value out)",
+                    event.start_mark,
+                )
             self._depth += 1
             try:
                 if self._depth > MAX_DEPTH:
-                    raise _Refused(f"nested deeper than {MAX_DEPTH} levels",
-                                   self.peek_event().start_mark)
+                    raise _Refused(
+                        f"nested deeper than {MAX_DEPTH} levels", self.peek_event().start_mark
+                    )
                 return super().compose_node(parent, index)
             finally:
                 self._depth -= 1
@@ -82,24 +89,29 @@ def _loader_class(finite: bool):
                         key = self.construct_object(key_node, deep=True)
                         hash(key)
                     except TypeError:
-                        continue   # PyYAML reports unhashable keys itself
+                        continue  # PyYAML reports unhashable keys itself
                     if key in seen:
                         raise _Refused(
                             f"duplicate key {_short(key)!s} (first on line {seen[key] + 1}); "
                             "a key may appear once in a mapping: delete one",
-                            key_node.start_mark)
+                            key_node.start_mark,
+                        )
                     seen[key] = key_node.start_mark.line
             return super().construct_mapping(node, deep=deep)
 
         def construct_yaml_float(self, node):
             value = super().construct_yaml_float(node)
             if finite and not math.isfinite(value):
-                raise _Refused(f"{node.value} is not a finite number (NaN and infinity are "
-                               "refused: write a number)", node.start_mark)
+                raise _Refused(
+                    f"{node.value} is not a finite number (NaN and infinity are "
+                    "refused: write a number)",
+                    node.start_mark,
+                )
             return value
 
-    Loader.yaml_implicit_resolvers = {k: list(v) for k, v in
-                                      yaml.SafeLoader.yaml_implicit_resolvers.items()}
+    Loader.yaml_implicit_resolvers = {
+        k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()
+    }
     Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
     Loader.add_constructor("tag:yaml.org,2002:float", Loader.construct_yaml_float)
     return Loader
@@ -120,13 +132,16 @@ def _decode(data: bytes, source: str, error) -> str:
         line = data.count(b"\n", 0, exc.start) + 1
         column = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
         byte = data[exc.start]
-        hint = (f" (Latin-1 {bytes([byte]).decode('latin-1')!r})" if 0xa0 <= byte <= 0xff else "")
-        raise error(f"{source}: byte 0x{byte:02x}{hint} at line {line}, column {column} is not "
-                    "UTF-8; save the file as UTF-8 text") from None
+        hint = f" (Latin-1 {bytes([byte]).decode('latin-1')!r})" if 0xA0 <= byte <= 0xFF else ""
+        raise error(
+            f"{source}: byte 0x{byte:02x}{hint} at line {line}, column {column} is not "
+            "UTF-8; save the file as UTF-8 text"
+        ) from None
 
 
-def read_yaml(source, *, error: type = ConfigError, finite: bool = False,
-              name: str | None = None) -> Any:
+def read_yaml(
+    source, *, error: type = ConfigError, finite: bool = False, name: str | None = None
+) -> Any:
     """Parse one YAML document safely (see the module docstring).
 
     Parameters
@@ -160,8 +175,9 @@ def read_yaml(source, *, error: type = ConfigError, finite: bool = False,
         try:
             size = source.stat().st_size
             if size > MAX_BYTES:
-                raise error(f"{label}: {size} bytes, more than the {MAX_BYTES} a YAML document "
-                            "may have")
+                raise error(
+                    f"{label}: {size} bytes, more than the {MAX_BYTES} a YAML document may have"
+                )
             data = source.read_bytes()
         except OSError as exc:
             raise error(f"{label}: cannot read the file ({exc.strerror or exc})") from None
@@ -170,14 +186,14 @@ def read_yaml(source, *, error: type = ConfigError, finite: bool = False,
         data = source
     if isinstance(data, bytes):
         if len(data) > MAX_BYTES:
-            raise error(f"{label}: {len(data)} bytes, more than the {MAX_BYTES} a YAML "
-                        "document may have")
+            raise error(
+                f"{label}: {len(data)} bytes, more than the {MAX_BYTES} a YAML document may have"
+            )
         text = _decode(data, label, error)
     else:
         text = str(data)
         if len(text) > MAX_BYTES:
-            raise error(f"{label}: longer than the {MAX_BYTES} characters a YAML document "
-                        "may have")
+            raise error(f"{label}: longer than the {MAX_BYTES} characters a YAML document may have")
     _check_flow_depth(text, label, error)
     if finite not in _LOADERS:
         _LOADERS[finite] = _loader_class(finite)
@@ -205,8 +221,7 @@ def _check_flow_depth(text: str, label: str, error) -> None:
             depth += 1
             if depth > MAX_DEPTH:
                 line = text.count("\n", 0, m.start()) + 1
-                raise error(f"{label}: line {line}: brackets nested deeper than {MAX_DEPTH} "
-                            "levels")
+                raise error(f"{label}: line {line}: brackets nested deeper than {MAX_DEPTH} levels")
         elif c in "]}":
             depth = max(depth - 1, 0)
 

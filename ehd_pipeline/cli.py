@@ -11,6 +11,7 @@ package's heavy parts (numpy, scipy, h5py, lmfit, matplotlib, pandas) inside
 their ``run``; ``ehd --help`` and ``ehd COMMAND --help`` therefore stay fast
 (``tests/test_cli.py`` checks which modules the parser build imports).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,8 +27,13 @@ SUBCOMMANDS = ("info", "convert", "solve", "map", "run", "fit", "report", "summa
 class _VersionAction(argparse.Action):
     """``--version``: reads the installed version only when asked (importlib.metadata is slow)."""
 
-    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,
-                 help="show the program's version and exit"):
+    def __init__(
+        self,
+        option_strings,
+        dest=argparse.SUPPRESS,
+        default=argparse.SUPPRESS,
+        help="show the program's version and exit",
+    ):
         super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
 
     def __call__(self, parser, namespace, values, option_string=None):
@@ -40,7 +46,8 @@ class _VersionAction(argparse.Action):
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ehd",
-        description="Elastohydrodynamic analysis of SFA and colloid-probe AFM measurements.")
+        description="Elastohydrodynamic analysis of SFA and colloid-probe AFM measurements.",
+    )
     parser.add_argument("--version", action=_VersionAction)
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -53,8 +60,12 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
-        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                       help="show tracebacks on errors")
+        p.add_argument(
+            "--debug",
+            action="store_true",
+            default=argparse.SUPPRESS,
+            help="show tracebacks on errors",
+        )
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser

@@ -34,6 +34,7 @@ every "modifying" method returns a new object. A column that can be derived
 from another (force from deflection, or the other way round) is stored once
 and computed on access.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -74,52 +75,56 @@ class Quantity:
 
 
 #: Columns of a force curve: name -> (label, SI unit).
-COLUMNS = MappingProxyType({
-    "time": Quantity("Time", "s"),
-    "height_piezo": Quantity("Piezo height", "m"),
-    "height_measured": Quantity("Measured height", "m"),
-    "deflection": Quantity("Cantilever deflection", "m"),
-    "force": Quantity("Force", "N"),
-    "segment": Quantity("Segment", "", int),
-})
+COLUMNS = MappingProxyType(
+    {
+        "time": Quantity("Time", "s"),
+        "height_piezo": Quantity("Piezo height", "m"),
+        "height_measured": Quantity("Measured height", "m"),
+        "deflection": Quantity("Cantilever deflection", "m"),
+        "force": Quantity("Force", "N"),
+        "segment": Quantity("Segment", "", int),
+    }
+)
 
 #: Metadata keys of a force curve or film-profile set: key -> (label, SI unit, type).
 #: Loaders map their file's keys onto these; unknown keys are kept under
 #: ``extra`` (a dict of the file's own key -> value) and never lost.
-METADATA = MappingProxyType({
-    "spring_constant": Quantity("Spring constant", "N/m"),
-    "sensitivity": Quantity("Deflection sensitivity", "m/V"),
-    "speed_approach": Quantity("Approach speed", "m/s"),
-    "speed_retract": Quantity("Retract speed", "m/s"),
-    "rate": Quantity("Sampling rate", "Hz"),
-    "ramp_size": Quantity("Ramp size (z range)", "m"),
-    "probe_radius": Quantity("Probe radius", "m"),
-    "instrument": Quantity("Instrument", "", str),
-    "software": Quantity("Acquisition software", "", str),
-    "format": Quantity("File format", "", str),
-    "date": Quantity("Acquisition date", "", str),
-    "time_of_day": Quantity("Acquisition time", "", str),
-    "path": Quantity("Source file", "", str),
-    "sha256": Quantity("SHA-256 of the source file", "", str),
-    "index": Quantity("Index of the curve in its file", "", int),
-    "grid_index_x": Quantity("Grid column (maps)", "", int),
-    "grid_index_y": Quantity("Grid row (maps)", "", int),
-    "position_x": Quantity("Stage x position", "m"),
-    "position_y": Quantity("Stage y position", "m"),
-    "grid_size_x": Quantity("Grid width (maps)", "m"),
-    "grid_size_y": Quantity("Grid height (maps)", "m"),
-    "grid_shape_x": Quantity("Grid points in x (maps)", "", int),
-    "grid_shape_y": Quantity("Grid points in y (maps)", "", int),
-    "setpoint": Quantity("Setpoint", "N"),
-    # SFA
-    "radius_of_curvature": Quantity("Radius of curvature of the surfaces", "m"),
-    "viscosity": Quantity("Fluid viscosity", "Pa s"),
-    "temperature": Quantity("Temperature", "K"),
-    "fluid": Quantity("Fluid", "", str),
-    "materials": Quantity("Surface materials", "", str),
-    "layer_thickness": Quantity("Soft layer thickness", "m"),
-    "coordinate": Quantity("Profile coordinate (radial or lateral)", "", str),
-})
+METADATA = MappingProxyType(
+    {
+        "spring_constant": Quantity("Spring constant", "N/m"),
+        "sensitivity": Quantity("Deflection sensitivity", "m/V"),
+        "speed_approach": Quantity("Approach speed", "m/s"),
+        "speed_retract": Quantity("Retract speed", "m/s"),
+        "rate": Quantity("Sampling rate", "Hz"),
+        "ramp_size": Quantity("Ramp size (z range)", "m"),
+        "probe_radius": Quantity("Probe radius", "m"),
+        "instrument": Quantity("Instrument", "", str),
+        "software": Quantity("Acquisition software", "", str),
+        "format": Quantity("File format", "", str),
+        "date": Quantity("Acquisition date", "", str),
+        "time_of_day": Quantity("Acquisition time", "", str),
+        "path": Quantity("Source file", "", str),
+        "sha256": Quantity("SHA-256 of the source file", "", str),
+        "index": Quantity("Index of the curve in its file", "", int),
+        "grid_index_x": Quantity("Grid column (maps)", "", int),
+        "grid_index_y": Quantity("Grid row (maps)", "", int),
+        "position_x": Quantity("Stage x position", "m"),
+        "position_y": Quantity("Stage y position", "m"),
+        "grid_size_x": Quantity("Grid width (maps)", "m"),
+        "grid_size_y": Quantity("Grid height (maps)", "m"),
+        "grid_shape_x": Quantity("Grid points in x (maps)", "", int),
+        "grid_shape_y": Quantity("Grid points in y (maps)", "", int),
+        "setpoint": Quantity("Setpoint", "N"),
+        # SFA
+        "radius_of_curvature": Quantity("Radius of curvature of the surfaces", "m"),
+        "viscosity": Quantity("Fluid viscosity", "Pa s"),
+        "temperature": Quantity("Temperature", "K"),
+        "fluid": Quantity("Fluid", "", str),
+        "materials": Quantity("Surface materials", "", str),
+        "layer_thickness": Quantity("Soft layer thickness", "m"),
+        "coordinate": Quantity("Profile coordinate (radial or lateral)", "", str),
+    }
+)
 
 #: Metadata each kind of measurement needs before forces can be computed.
 REQUIRED_FORCE_METADATA = ("spring_constant",)
@@ -163,20 +168,28 @@ def _segment_codes(values, source) -> np.ndarray:
     except (TypeError, ValueError, OverflowError) as exc:
         raise FormatError(f"column 'segment' must hold integer codes: {exc}", source) from None
     if a.dtype.kind not in "biuf":
-        raise FormatError(f"column 'segment' must hold integer codes 0-{_SEGMENT_MAX}, got "
-                          f"values of type {a.dtype}", source)
+        raise FormatError(
+            f"column 'segment' must hold integer codes 0-{_SEGMENT_MAX}, got "
+            f"values of type {a.dtype}",
+            source,
+        )
     if a.dtype.kind == "f":
         bad = ~np.isfinite(a) | (a != np.round(a))
         if np.any(bad):
             i = int(np.argmax(bad.ravel()))
-            raise FormatError(f"column 'segment' must hold integer codes; point {i} is "
-                              f"{a.ravel()[i].item()!r}", source)
+            raise FormatError(
+                f"column 'segment' must hold integer codes; point {i} is {a.ravel()[i].item()!r}",
+                source,
+            )
     if a.size:
         bad = (a < 0) | (a > _SEGMENT_MAX)
         if np.any(bad):
             i = int(np.argmax(bad.ravel()))
-            raise FormatError(f"column 'segment' codes must lie in 0-{_SEGMENT_MAX} (stored as "
-                              f"int8); point {i} is {a.ravel()[i].item()!r}", source)
+            raise FormatError(
+                f"column 'segment' codes must lie in 0-{_SEGMENT_MAX} (stored as "
+                f"int8); point {i} is {a.ravel()[i].item()!r}",
+                source,
+            )
     return _readonly(a, np.int8)
 
 
@@ -202,8 +215,9 @@ def _integer(key: str, value, source) -> int:
     if number is None:
         raise FormatError(f"metadata {key!r} must be an integer, got {value!r}", source)
     if number < 0:
-        raise FormatError(f"metadata {key!r} must be >= 0 (an index or a count), got {value!r}",
-                          source)
+        raise FormatError(
+            f"metadata {key!r} must be >= 0 (an index or a count), got {value!r}", source
+        )
     return int(number)
 
 
@@ -213,7 +227,9 @@ def _check_metadata(meta: Mapping[str, Any], source) -> dict:
     if unknown:
         raise FormatError(
             f"unknown metadata key(s) {', '.join(map(repr, unknown))}; "
-            f"known keys are listed in ehd_pipeline.data.METADATA", source)
+            f"known keys are listed in ehd_pipeline.data.METADATA",
+            source,
+        )
     for key, value in meta.items():
         if key == "extra":
             out[key] = MappingProxyType(dict(value))
@@ -225,11 +241,12 @@ def _check_metadata(meta: Mapping[str, Any], source) -> dict:
             try:
                 value = float(value)
             except (TypeError, ValueError):
-                raise FormatError(f"metadata {key!r} must be a number [{q.unit}], got {value!r}",
-                                  source) from None
+                raise FormatError(
+                    f"metadata {key!r} must be a number [{q.unit}], got {value!r}", source
+                ) from None
             if not math.isfinite(value):
                 raise FormatError(f"metadata {key!r} is not finite ({value!r})", source)
-            if key in _calibration.KEYS:   # impossible calibrations, whichever loader read them
+            if key in _calibration.KEYS:  # impossible calibrations, whichever loader read them
                 _calibration.check_calibration(key, value, path=source, unit=_unit_of(key, meta))
         elif q.dtype is int:
             value = _integer(key, value, source)
@@ -278,7 +295,9 @@ class ForceCurve:
             missing_or_both = "both" if "deflection" in cols else "neither"
             raise FormatError(
                 f"a force curve stores exactly one of 'deflection' or 'force' "
-                f"(the other is derived), got {missing_or_both}", source)
+                f"(the other is derived), got {missing_or_both}",
+                source,
+            )
         if missing:
             raise FormatError(f"missing column(s) {missing}", source)
         fixed = {}
@@ -290,8 +309,7 @@ class ForceCurve:
                 try:
                     arr = _readonly(values, dtype=np.float64)
                 except (TypeError, ValueError) as exc:
-                    raise FormatError(f"column {name!r} must hold numbers: {exc}",
-                                      source) from None
+                    raise FormatError(f"column {name!r} must hold numbers: {exc}", source) from None
             if arr.ndim != 1:
                 raise FormatError(f"column {name!r} must be 1-D, got shape {arr.shape}", source)
             if n is None:
@@ -300,7 +318,9 @@ class ForceCurve:
                 raise FormatError(f"column {name!r} has {arr.size} points, expected {n}", source)
             if name != "segment" and not np.all(np.isfinite(arr)):
                 bad = int(np.count_nonzero(~np.isfinite(arr)))
-                raise FormatError(f"column {name!r} has {bad} non-finite value(s) (NaN/inf)", source)
+                raise FormatError(
+                    f"column {name!r} has {bad} non-finite value(s) (NaN/inf)", source
+                )
             fixed[name] = arr
         if n == 0:
             raise FormatError("the curve has no data points", source)
@@ -309,7 +329,9 @@ class ForceCurve:
             i = int(np.argmax(np.diff(t) < 0))
             raise FormatError(f"column 'time' is not monotonic (decreases after index {i})", source)
         object.__setattr__(self, "columns", MappingProxyType(fixed))
-        object.__setattr__(self, "metadata", MappingProxyType(_check_metadata(self.metadata, source)))
+        object.__setattr__(
+            self, "metadata", MappingProxyType(_check_metadata(self.metadata, source))
+        )
 
     # -- access -------------------------------------------------------------
     def __getitem__(self, name: str) -> np.ndarray:
@@ -330,8 +352,10 @@ class ForceCurve:
 
     def __repr__(self) -> str:
         name = Path(self.metadata.get("path", "?")).name
-        return (f"ForceCurve({name!r}, index={self.metadata.get('index', 0)}, "
-                f"n_points={len(self)}, segments={self.segment_counts})")
+        return (
+            f"ForceCurve({name!r}, index={self.metadata.get('index', 0)}, "
+            f"n_points={len(self)}, segments={self.segment_counts})"
+        )
 
     def _k(self) -> float:
         k = self.metadata.get("spring_constant")
@@ -362,10 +386,12 @@ class ForceCurve:
         rate = self.metadata.get("rate")
         if rate is None or rate <= 0:
             raise MissingMetadataError(
-                ["rate"], self.metadata.get("path"),
+                ["rate"],
+                self.metadata.get("path"),
                 hint="the file has no time base; supply the sampling rate [Hz] as "
-                     "load(path, rate=...), ehd ... --meta rate=..., or in experiment.yaml "
-                     "under 'metadata'")
+                "load(path, rate=...), ehd ... --meta rate=..., or in experiment.yaml "
+                "under 'metadata'",
+            )
         return _readonly(np.arange(len(self), dtype=np.float64) / rate)
 
     @property
@@ -472,10 +498,15 @@ class FilmProfiles:
     series: Mapping[str, np.ndarray] = field(default_factory=dict)
     metadata: Mapping[str, Any] = field(default_factory=dict)
 
-    SERIES_UNITS = MappingProxyType({
-        "time": "s", "motor_position": "m", "force": "N",
-        "spring_deflection": "m", "central_separation": "m",
-    })
+    SERIES_UNITS = MappingProxyType(
+        {
+            "time": "s",
+            "motor_position": "m",
+            "force": "N",
+            "spring_deflection": "m",
+            "central_separation": "m",
+        }
+    )
 
     def __post_init__(self):
         source = self.metadata.get("path")
@@ -484,13 +515,17 @@ class FilmProfiles:
         h = _readonly(self.h, np.float64)
         for name, a in (("r", r), ("t", t)):
             if a.ndim != 1 or a.size == 0:
-                raise FormatError(f"{name!r} must be a non-empty 1-D array, got shape {a.shape}", source)
+                raise FormatError(
+                    f"{name!r} must be a non-empty 1-D array, got shape {a.shape}", source
+                )
             if not np.all(np.isfinite(a)):
                 raise FormatError(f"{name!r} has non-finite values", source)
             if a.size > 1 and np.any(np.diff(a) <= 0):
                 raise FormatError(f"{name!r} must be strictly increasing", source)
         if h.shape != (t.size, r.size):
-            raise FormatError(f"'h' must have shape (n_t, n_r) = {(t.size, r.size)}, got {h.shape}", source)
+            raise FormatError(
+                f"'h' must have shape (n_t, n_r) = {(t.size, r.size)}, got {h.shape}", source
+            )
         if np.any(np.isinf(h)):
             raise FormatError("'h' has infinite values (use NaN for missing points)", source)
         if np.all(np.isnan(h)):
@@ -499,14 +534,18 @@ class FilmProfiles:
         if self.h_err is not None:
             h_err = _readonly(self.h_err, np.float64)
             if h_err.shape != h.shape:
-                raise FormatError(f"'h_err' must have the shape of 'h' {h.shape}, got {h_err.shape}", source)
+                raise FormatError(
+                    f"'h_err' must have the shape of 'h' {h.shape}, got {h_err.shape}", source
+                )
             if np.any(h_err[np.isfinite(h_err)] < 0):
                 raise FormatError("'h_err' has negative uncertainties", source)
         series = {}
         if self.series:
             unknown = [k for k in self.series if k not in self.SERIES_UNITS]
             if unknown:
-                raise FormatError(f"unknown time series {unknown}; allowed: {list(self.SERIES_UNITS)}", source)
+                raise FormatError(
+                    f"unknown time series {unknown}; allowed: {list(self.SERIES_UNITS)}", source
+                )
             if "time" not in self.series:
                 raise FormatError("time series given without their 'time' base", source)
             n = None
@@ -527,7 +566,9 @@ class FilmProfiles:
         object.__setattr__(self, "h", h)
         object.__setattr__(self, "h_err", h_err)
         object.__setattr__(self, "series", MappingProxyType(series))
-        object.__setattr__(self, "metadata", MappingProxyType(_check_metadata(self.metadata, source)))
+        object.__setattr__(
+            self, "metadata", MappingProxyType(_check_metadata(self.metadata, source))
+        )
 
     def __repr__(self) -> str:
         name = Path(self.metadata.get("path", "?")).name
@@ -584,8 +625,9 @@ class DynamicResponse:
         source = self.metadata.get("path")
         D = _readonly(self.distance, np.float64)
         if D.ndim != 1 or D.size == 0:
-            raise FormatError(f"'distance' must be a non-empty 1-D array, got shape {D.shape}",
-                              source)
+            raise FormatError(
+                f"'distance' must be a non-empty 1-D array, got shape {D.shape}", source
+            )
         if not np.all(np.isfinite(D)):
             raise FormatError("'distance' has non-finite values", source)
         arrays = {"distance": D}
@@ -596,25 +638,32 @@ class DynamicResponse:
                 continue
             a = _readonly(v, np.float64)
             if a.shape != D.shape:
-                raise FormatError(f"{name!r} must have the shape of 'distance' {D.shape}, got "
-                                  f"{a.shape}", source)
+                raise FormatError(
+                    f"{name!r} must have the shape of 'distance' {D.shape}, got {a.shape}", source
+                )
             if not np.all(np.isfinite(a)):
                 raise FormatError(f"{name!r} has non-finite values", source)
             if name.endswith("_err") and np.any(a <= 0):
                 raise FormatError(f"{name!r} must be > 0 N/m (one-sigma uncertainties)", source)
             arrays[name] = a
         f = self.frequency
-        if isinstance(f, bool) or not isinstance(f, (int, float, np.floating)) or \
-                not math.isfinite(f) or f <= 0:
+        if (
+            isinstance(f, bool)
+            or not isinstance(f, (int, float, np.floating))
+            or not math.isfinite(f)
+            or f <= 0
+        ):
             raise FormatError(f"'frequency' must be a finite number > 0 Hz, got {f!r}", source)
-        if self.amplitude is not None and not (math.isfinite(self.amplitude)
-                                               and self.amplitude > 0):
+        if self.amplitude is not None and not (
+            math.isfinite(self.amplitude) and self.amplitude > 0
+        ):
             raise FormatError(f"'amplitude' must be > 0 m, got {self.amplitude!r}", source)
         for k, a in arrays.items():
             object.__setattr__(self, k, a)
         object.__setattr__(self, "frequency", float(f))
-        object.__setattr__(self, "metadata", MappingProxyType(_check_metadata(self.metadata,
-                                                                               source)))
+        object.__setattr__(
+            self, "metadata", MappingProxyType(_check_metadata(self.metadata, source))
+        )
 
     def __repr__(self) -> str:
         name = Path(self.metadata.get("path", "?")).name

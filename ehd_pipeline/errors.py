@@ -7,6 +7,7 @@ either ``EhdError`` (everything of ours) or the builtin they already know
 
 Messages name the file (where there is one), the field and the fix.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable
@@ -67,9 +68,11 @@ class MissingMetadataError(KeyError, EhdError):
         msg = f"{where}missing metadata {names}"
         if hint is None:
             kw = ", ".join(f"{k.replace(' ', '_')}=..." for k in self.keys)
-            hint = (f"supply it as a keyword override, e.g. ehd_pipeline.load(path, {kw}), "
-                    "on the command line (ehd ... --spring-constant K --sensitivity S), "
-                    "or in the experiment's experiment.yaml under 'metadata'")
+            hint = (
+                f"supply it as a keyword override, e.g. ehd_pipeline.load(path, {kw}), "
+                "on the command line (ehd ... --spring-constant K --sensitivity S), "
+                "or in the experiment's experiment.yaml under 'metadata'"
+            )
         self.message = f"{msg}; {hint}"
         super().__init__(self.message)
 

@@ -55,6 +55,7 @@ Experiments
 The closed forms come from :mod:`ehd_pipeline.physics` (nothing is
 re-implemented here except the force balance of the cantilever).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -77,9 +78,11 @@ SEED = 20261213
 
 # ----------------------------------------------------------------------------- writing helpers
 def _g(x, digits=7):
-    return np.format_float_positional(x, precision=digits, unique=True, fractional=False,
-                                      trim="-") if abs(x) >= 1e-3 or x == 0 else \
-        np.format_float_scientific(x, precision=digits - 1, unique=False, trim="-")
+    return (
+        np.format_float_positional(x, precision=digits, unique=True, fractional=False, trim="-")
+        if abs(x) >= 1e-3 or x == 0
+        else np.format_float_scientific(x, precision=digits - 1, unique=False, trim="-")
+    )
 
 
 def _write_yaml(path: Path, doc: dict, header: str):
@@ -93,37 +96,44 @@ def _write_json(path: Path, doc: dict):
 
 # ----------------------------------------------------------------------------- AFM, rigid wall
 RIGID = {
-    "radius": 5.0e-6,            # m
-    "viscosity": 8.9e-4,         # Pa s (water, 25 C)
-    "temperature": 298.15,       # K
-    "ionic_strength": 1.0,       # mol/m^3 (1 mM NaCl)
+    "radius": 5.0e-6,  # m
+    "viscosity": 8.9e-4,  # Pa s (water, 25 C)
+    "temperature": 298.15,  # K
+    "ionic_strength": 1.0,  # mol/m^3 (1 mM NaCl)
     "hamaker_constant": 0.8e-20,  # J
     "surface_potential": -0.030,  # V, both surfaces
-    "spring_constant": 0.12,     # N/m
-    "sensitivity": 45.0e-9,      # m/V
+    "spring_constant": 0.12,  # N/m
+    "sensitivity": 45.0e-9,  # m/V
     "drag_coefficient": 2.0e-6,  # N s/m
-    "hard_wall_force": 1.0e-6,   # N, at D = 0
-    "hard_wall_decay": 0.2e-9,   # m
-    "vdw_core": 0.2e-9,          # m: vdW taken at sqrt(D^2 + core^2) (finite at contact)
+    "hard_wall_force": 1.0e-6,  # N, at D = 0
+    "hard_wall_decay": 0.2e-9,  # m
+    "vdw_core": 0.2e-9,  # m: vdW taken at sqrt(D^2 + core^2) (finite at contact)
     "speeds": [0.5e-6, 2.0e-6, 8.0e-6, 30.0e-6],  # m/s
-    "z_far": 1.0e-6,             # base height above contact at the start [m]
-    "z_near": -40.0e-9,          # turning point (inside contact) [m]
-    "n_points": 4000,            # per curve (approach + retract)
-    "noise": 15e-12,             # N
-    "tilt": 0.2e-3,              # N/m (0.2 pN/nm)
-    "offset": 40e-12,            # N
-    "contact_height": 2.5e-6,    # absolute piezo height of the contact [m]
+    "z_far": 1.0e-6,  # base height above contact at the start [m]
+    "z_near": -40.0e-9,  # turning point (inside contact) [m]
+    "n_points": 4000,  # per curve (approach + retract)
+    "noise": 15e-12,  # N
+    "tilt": 0.2e-3,  # N/m (0.2 pN/nm)
+    "offset": 40e-12,  # N
+    "contact_height": 2.5e-6,  # absolute piezo height of the contact [m]
 }
 
 
 def _dlvo(D, p, core=0.0):
     """DLVO force [N]; van der Waals at sqrt(D^2 + core^2) (a finite contact, see below)."""
     lam = sf.debye_length(p["ionic_strength"], p["temperature"])
-    edl = sf.edl_force_sphere_plane(D, p["radius"], lam, p["surface_potential"],
-                                    p["surface_potential"], model="constant_potential",
-                                    temperature=p["temperature"])
-    vdw = sf.vdw_force_sphere_plane(np.sqrt(D * D + core * core), p["radius"],
-                                    p["hamaker_constant"])
+    edl = sf.edl_force_sphere_plane(
+        D,
+        p["radius"],
+        lam,
+        p["surface_potential"],
+        p["surface_potential"],
+        model="constant_potential",
+        temperature=p["temperature"],
+    )
+    vdw = sf.vdw_force_sphere_plane(
+        np.sqrt(D * D + core * core), p["radius"], p["hamaker_constant"]
+    )
     return edl + vdw
 
 
@@ -142,8 +152,9 @@ def rigid_curve(speed, p, rng):
     c6 = 6.0 * np.pi * p["viscosity"] * p["radius"] ** 2
 
     def surface(D):
-        return (float(_dlvo(D, p, p["vdw_core"]))
-                + p["hard_wall_force"] * np.exp(-D / p["hard_wall_decay"]))
+        return float(_dlvo(D, p, p["vdw_core"])) + p["hard_wall_force"] * np.exp(
+            -D / p["hard_wall_decay"]
+        )
 
     def rhs(tt, y):
         # y = ln(D / 1 nm); the force balance k (D - z) = F_s(D) + c (-dz/dt) + c6 (-dD/dt) / D
@@ -165,14 +176,23 @@ def rigid_curve(speed, p, rng):
     pieces, y0 = [], [np.log(D0 / 1e-9)]
     for lo, hi, mask in ((0.0, t_half, t <= t_half), (t_half, t[-1], t > t_half)):
         te = t[mask]
-        sol = solve_ivp(rhs, (min(lo, te[0]), hi), y0, method="Radau", jac=jac, t_eval=te,
-                        rtol=1e-8, atol=1e-8, max_step=(hi - lo) / 100)
+        sol = solve_ivp(
+            rhs,
+            (min(lo, te[0]), hi),
+            y0,
+            method="Radau",
+            jac=jac,
+            t_eval=te,
+            rtol=1e-8,
+            atol=1e-8,
+            max_step=(hi - lo) / 100,
+        )
         if not sol.success:
             raise RuntimeError(f"force balance failed at v = {speed} m/s: {sol.message}")
         pieces.append(sol.y[0])
         y0 = [sol.y[0, -1]]
     D = np.exp(np.concatenate(pieces)) * 1e-9
-    deflection = D - z                               # tip = height + deflection
+    deflection = D - z  # tip = height + deflection
     artefact = p["offset"] + p["tilt"] * z + rng.normal(0.0, p["noise"], t.size)
     return t, z, deflection + artefact / k, seg, rate
 
@@ -184,8 +204,9 @@ def _write_afm_text(path: Path, t, height, deflection_volts, seg, meta: dict):
     lines.append("time [s], height_piezo [um], deflection [V], segment")
     names = {0: "approach", 1: "retract"}
     for i in range(t.size):
-        lines.append(f"{t[i]:.6e}, {height[i] * 1e6:.7f}, {deflection_volts[i]:.6e}, "
-                     f"{names[int(seg[i])]}")
+        lines.append(
+            f"{t[i]:.6e}, {height[i] * 1e6:.7f}, {deflection_volts[i]:.6e}, {names[int(seg[i])]}"
+        )
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
@@ -200,11 +221,17 @@ def make_afm_rigid(out: Path, seed: int = SEED) -> list[Path]:
         t, z, d, seg, rate = rigid_curve(speed, p, rng)
         height = p["contact_height"] + z
         name = f"silica_v{round(speed * 1e9):05d}nm_s.txt"
-        meta = {"instrument": ("home-built colloid-probe AFM (synthetic, raw_examples/generate.py)",
-                               ""),
-                "sensitivity": (_g(p["sensitivity"] * 1e9), "nm/V"),
-                "speed_approach": (_g(speed), "m/s"), "speed_retract": (_g(speed), "m/s"),
-                "rate": (_g(rate), "Hz"), "date": ("2026-12-13", "")}
+        meta = {
+            "instrument": (
+                "home-built colloid-probe AFM (synthetic, raw_examples/generate.py)",
+                "",
+            ),
+            "sensitivity": (_g(p["sensitivity"] * 1e9), "nm/V"),
+            "speed_approach": (_g(speed), "m/s"),
+            "speed_retract": (_g(speed), "m/s"),
+            "rate": (_g(rate), "Hz"),
+            "date": ("2026-12-13", ""),
+        }
         path = folder / name
         _write_afm_text(path, t, height, d / p["sensitivity"], seg, meta)
         written.append(path)
@@ -214,67 +241,92 @@ def make_afm_rigid(out: Path, seed: int = SEED) -> list[Path]:
         "description": "four approach speeds; the file exports lack the spring constant",
         "instrument": "afm",
         "probe": {"radius": p["radius"], "material": "silica sphere"},
-        "fluid": {"name": "1 mM NaCl in water", "viscosity": p["viscosity"],
-                  "temperature": p["temperature"],
-                  "electrolyte_concentration": p["ionic_strength"]},
+        "fluid": {
+            "name": "1 mM NaCl in water",
+            "viscosity": p["viscosity"],
+            "temperature": p["temperature"],
+            "electrolyte_concentration": p["ionic_strength"],
+        },
         "wall": {"material": "silica wafer", "model": "rigid"},
         "metadata": {"spring_constant": p["spring_constant"]},
         "analysis": {
             "models": ["drainage+drag+dlvo"],
-            "free": ["hamaker_constant", "surface_potential_1", "drag_coefficient",
-                     "zero_offset"],
+            "free": ["hamaker_constant", "surface_potential_1", "drag_coefficient", "zero_offset"],
             "fixed": {"slip_length": 0.0, "surface_potential_2": p["surface_potential"]},
             "initial": {"hamaker_constant": 1.0e-20, "surface_potential_1": -0.02},
             "fit_range": {"min": 3.0e-9, "max": 300.0e-9},
             "edl_model": "constant_potential",
             "contact_methods": ["constant_compliance", "baseline_deviation"],
         },
-        "runs": {"velocities": {"files": ["silica_v*.txt"],
-                                "description": "all four speeds, fitted globally"},
-                 "slowest": {"files": ["silica_v00500nm_s.txt"],
-                             "description": "the slowest curve alone (conservative force "
-                                            "dominates)"}},
+        "runs": {
+            "velocities": {
+                "files": ["silica_v*.txt"],
+                "description": "all four speeds, fitted globally",
+            },
+            "slowest": {
+                "files": ["silica_v00500nm_s.txt"],
+                "description": "the slowest curve alone (conservative force dominates)",
+            },
+        },
     }
-    _write_yaml(folder / "experiment.yaml", experiment,
-                "# generated by raw_examples/generate.py (do not edit; regenerate)\n")
-    truth = {"hamaker_constant": p["hamaker_constant"],
-             "surface_potential_1": p["surface_potential"],
-             "surface_potential_2": p["surface_potential"], "debye_length": lam,
-             "drag_coefficient": p["drag_coefficient"], "spring_constant": p["spring_constant"],
-             "radius": p["radius"], "viscosity": p["viscosity"],
-             "contact_height": p["contact_height"], "seed": seed}
+    _write_yaml(
+        folder / "experiment.yaml",
+        experiment,
+        "# generated by raw_examples/generate.py (do not edit; regenerate)\n",
+    )
+    truth = {
+        "hamaker_constant": p["hamaker_constant"],
+        "surface_potential_1": p["surface_potential"],
+        "surface_potential_2": p["surface_potential"],
+        "debye_length": lam,
+        "drag_coefficient": p["drag_coefficient"],
+        "spring_constant": p["spring_constant"],
+        "radius": p["radius"],
+        "viscosity": p["viscosity"],
+        "contact_height": p["contact_height"],
+        "seed": seed,
+    }
     _write_json(folder / "truth.json", truth)
     return written + [folder / "experiment.yaml", folder / "truth.json"]
 
 
 # ----------------------------------------------------------------------------- AFM, soft wall
 SOFT = {
-    "radius": 10.0e-6,           # m (glass sphere)
-    "viscosity": 0.010,          # Pa s (about 60 wt% glycerol in water, 25 C)
-    "youngs_modulus": 1.0e6,     # Pa (PDMS-like)
+    "radius": 10.0e-6,  # m (glass sphere)
+    "viscosity": 0.010,  # Pa s (about 60 wt% glycerol in water, 25 C)
+    "youngs_modulus": 1.0e6,  # Pa (PDMS-like)
     "poisson_ratio": 0.5,
-    "spring_constant": 1.0,      # N/m
+    "spring_constant": 1.0,  # N/m
     "speeds": [2.0e-6, 5.0e-6, 10.0e-6],  # m/s
-    "z_far": 5.0e-6,             # drive start, above the undeformed wall [m]: far enough
-                                 # that the drainage force there (~20 pN) is small
-    "turn_gap": 10.0e-9,         # the drive reverses when the central gap reaches this [m]
-    "n_points": 8000,            # per curve (approach + retract)
-    "noise": 50e-12,             # N
-    "tilt": 0.5e-3,              # N/m
-    "offset": -80e-12,           # N
-    "contact_height": 4.0e-6,    # absolute piezo height at the undeformed wall [m]
+    "z_far": 5.0e-6,  # drive start, above the undeformed wall [m]: far enough
+    # that the drainage force there (~20 pN) is small
+    "turn_gap": 10.0e-9,  # the drive reverses when the central gap reaches this [m]
+    "n_points": 8000,  # per curve (approach + retract)
+    "noise": 50e-12,  # N
+    "tilt": 0.5e-3,  # N/m
+    "offset": -80e-12,  # N
+    "contact_height": 4.0e-6,  # absolute piezo height at the undeformed wall [m]
 }
 
 
 def _soft_scene(speed, p):
-    return {"probe": {"radius": p["radius"]}, "fluid": {"viscosity": p["viscosity"]},
-            "wall": {"model": "half_space", "youngs_modulus": p["youngs_modulus"],
-                     "poisson_ratio": p["poisson_ratio"]},
-            "spring": {"stiffness": p["spring_constant"]},
-            "drive": {"start_separation": p["z_far"], "velocity": speed,
-                      "turn": {"central_gap": p["turn_gap"]},
-                      "stop": {"separation": p["z_far"]}},
-            "numerics": {"grid_points": 120, "rtol": 1e-5, "save_profiles": False}}
+    return {
+        "probe": {"radius": p["radius"]},
+        "fluid": {"viscosity": p["viscosity"]},
+        "wall": {
+            "model": "half_space",
+            "youngs_modulus": p["youngs_modulus"],
+            "poisson_ratio": p["poisson_ratio"],
+        },
+        "spring": {"stiffness": p["spring_constant"]},
+        "drive": {
+            "start_separation": p["z_far"],
+            "velocity": speed,
+            "turn": {"central_gap": p["turn_gap"]},
+            "stop": {"separation": p["z_far"]},
+        },
+        "numerics": {"grid_points": 120, "rtol": 1e-5, "save_profiles": False},
+    }
 
 
 def soft_curve(speed, p, rng):
@@ -293,7 +345,7 @@ def soft_curve(speed, p, rng):
     Z = np.interp(t, res.t, res.Z)
     F = np.interp(t, res.t, res.F)
     seg = (t > t_turn).astype(int)
-    deflection = F / p["spring_constant"]            # D = Z + F/k: tip = height + deflection
+    deflection = F / p["spring_constant"]  # D = Z + F/k: tip = height + deflection
     artefact = p["offset"] + p["tilt"] * Z + rng.normal(0.0, p["noise"], t.size)
     return t, Z, deflection + artefact / p["spring_constant"], seg, p["n_points"] / t_end, res
 
@@ -308,11 +360,15 @@ def make_afm_soft(out: Path, seed: int = SEED) -> list[Path]:
     for speed in p["speeds"]:
         t, Z, d, seg, rate, res = soft_curve(speed, p, rng)
         w0[f"{speed:g}"] = float(np.max(res.w0))
-        meta = {"instrument": ("colloid-probe AFM (synthetic, raw_examples/generate.py)", ""),
-                "spring_constant": (_g(p["spring_constant"]), "N/m"),
-                "probe_radius": (_g(p["radius"] * 1e6), "um"),
-                "speed_approach": (_g(speed), "m/s"), "speed_retract": (_g(speed), "m/s"),
-                "rate": (_g(rate), "Hz"), "date": ("2026-12-13", "")}
+        meta = {
+            "instrument": ("colloid-probe AFM (synthetic, raw_examples/generate.py)", ""),
+            "spring_constant": (_g(p["spring_constant"]), "N/m"),
+            "probe_radius": (_g(p["radius"] * 1e6), "um"),
+            "speed_approach": (_g(speed), "m/s"),
+            "speed_retract": (_g(speed), "m/s"),
+            "rate": (_g(rate), "Hz"),
+            "date": ("2026-12-13", ""),
+        }
         path = folder / f"pdms_v{round(speed * 1e9):05d}nm_s.txt"
         lines = ["# ehd_pipeline generic text format (see ehd_pipeline.io.text)"]
         lines += [f"# {k}: {v}" + (f" [{u}]" if u else "") for k, (v, u) in meta.items()]
@@ -326,13 +382,20 @@ def make_afm_soft(out: Path, seed: int = SEED) -> list[Path]:
     experiment = {
         "name": "glass sphere on PDMS in 60 % glycerol (soft wall, EHD)",
         "description": "three approach speeds; the drive turns at a 10 nm central gap "
-                       "(no solid contact)",
+        "(no solid contact)",
         "instrument": "afm",
         "probe": {"radius": p["radius"], "material": "glass sphere"},
-        "fluid": {"name": "60 wt% glycerol in water", "viscosity": p["viscosity"],
-                  "temperature": 298.15},
-        "wall": {"material": "PDMS 10:1, thick film", "model": "half_space",
-                 "youngs_modulus": 3.0e6, "poisson_ratio": p["poisson_ratio"]},
+        "fluid": {
+            "name": "60 wt% glycerol in water",
+            "viscosity": p["viscosity"],
+            "temperature": 298.15,
+        },
+        "wall": {
+            "material": "PDMS 10:1, thick film",
+            "model": "half_space",
+            "youngs_modulus": 3.0e6,
+            "poisson_ratio": p["poisson_ratio"],
+        },
         "analysis": {
             "models": ["ehd"],
             "free": ["youngs_modulus", "zero_offset"],
@@ -340,43 +403,58 @@ def make_afm_soft(out: Path, seed: int = SEED) -> list[Path]:
             "contact_methods": ["drainage_fit", "baseline_deviation", "ehd"],
             "segment": "approach",
         },
-        "runs": {"speeds": {"files": ["pdms_v*.tsv"],
-                            "description": "all three speeds: one global EHD fit (shared "
-                                           "modulus and zero) besides the per-curve fits"},
-                 **{f"v{round(v * 1e9):05d}nm_s": {"files": [f"pdms_v{round(v * 1e9):05d}nm_s.tsv"]}
-                    for v in p["speeds"]}},
+        "runs": {
+            "speeds": {
+                "files": ["pdms_v*.tsv"],
+                "description": "all three speeds: one global EHD fit (shared "
+                "modulus and zero) besides the per-curve fits",
+            },
+            **{
+                f"v{round(v * 1e9):05d}nm_s": {"files": [f"pdms_v{round(v * 1e9):05d}nm_s.tsv"]}
+                for v in p["speeds"]
+            },
+        },
     }
-    _write_yaml(folder / "experiment.yaml", experiment,
-                "# generated by raw_examples/generate.py (do not edit; regenerate)\n")
-    truth = {"youngs_modulus": p["youngs_modulus"], "poisson_ratio": p["poisson_ratio"],
-             "viscosity": p["viscosity"], "radius": p["radius"],
-             "spring_constant": p["spring_constant"], "contact_height": p["contact_height"],
-             "max_central_deformation": w0, "seed": seed}
+    _write_yaml(
+        folder / "experiment.yaml",
+        experiment,
+        "# generated by raw_examples/generate.py (do not edit; regenerate)\n",
+    )
+    truth = {
+        "youngs_modulus": p["youngs_modulus"],
+        "poisson_ratio": p["poisson_ratio"],
+        "viscosity": p["viscosity"],
+        "radius": p["radius"],
+        "spring_constant": p["spring_constant"],
+        "contact_height": p["contact_height"],
+        "max_central_deformation": w0,
+        "seed": seed,
+    }
     _write_json(folder / "truth.json", truth)
     return written + [folder / "experiment.yaml", folder / "truth.json"]
 
 
 # ----------------------------------------------------------------------------- SFA, soft layer
 SFA = {
-    "radius": 1.4e-2,            # m, radius of curvature of the crossed cylinders
-    "spring_constant": 165.0,    # N/m
-    "speed": 137e-9,             # m/s drive
-    "viscosity": 0.194,          # Pa s (a viscous oil)
-    "youngs_modulus": 1.0e6,     # Pa
-    "layer_thickness": 40e-6,    # m, bonded to the rigid substrate
+    "radius": 1.4e-2,  # m, radius of curvature of the crossed cylinders
+    "spring_constant": 165.0,  # N/m
+    "speed": 137e-9,  # m/s drive
+    "viscosity": 0.194,  # Pa s (a viscous oil)
+    "youngs_modulus": 1.0e6,  # Pa
+    "layer_thickness": 40e-6,  # m, bonded to the rigid substrate
     "poisson_ratio": 0.49,
-    "start": 10.0e-6,            # drive start [m], from rest: far enough out that the
-                                 # start-from-rest transient has decayed by the first profile
-                                 # (a perturbation decays like exp(-k (D^2 - h^2) / (12 pi mu
-                                 # R^2 v)), e^-10 from 3.5 um in; from 1 um it had not, and
-                                 # the approach seen in the profiles still carried the start)
-    "stop_gap": 30e-9,           # central gap at the last profile [m]
+    "start": 10.0e-6,  # drive start [m], from rest: far enough out that the
+    # start-from-rest transient has decayed by the first profile
+    # (a perturbation decays like exp(-k (D^2 - h^2) / (12 pi mu
+    # R^2 v)), e^-10 from 3.5 um in; from 1 um it had not, and
+    # the approach seen in the profiles still carried the start)
+    "stop_gap": 30e-9,  # central gap at the last profile [m]
     "first_profile_gap": 300e-9,  # profiles recorded from this central gap on [m]
     "n_profiles": 24,
-    "r_max": 200e-6,             # m
-    "dr": 5e-6,                  # m, spacing of the FECO positions
-    "noise": 0.4e-9,             # m, FECO thickness resolution (1 sigma)
-    "missing": 0.02,             # fraction of unresolved points (NaN)
+    "r_max": 200e-6,  # m
+    "dr": 5e-6,  # m, spacing of the FECO positions
+    "noise": 0.4e-9,  # m, FECO thickness resolution (1 sigma)
+    "missing": 0.02,  # fraction of unresolved points (NaN)
 }
 
 
@@ -385,13 +463,23 @@ def _sfa_solution(p):
     from ehd_pipeline import solve
     from ehd_pipeline.solver import Scene
 
-    scene = {"probe": {"radius": p["radius"]}, "fluid": {"viscosity": p["viscosity"]},
-             "wall": {"model": "layer", "youngs_modulus": p["youngs_modulus"],
-                      "poisson_ratio": p["poisson_ratio"], "thickness": p["layer_thickness"]},
-             "spring": {"stiffness": p["spring_constant"]},
-             "drive": {"start_separation": p["start"], "velocity": p["speed"],
-                       "stop": {"central_gap": p["stop_gap"]}},
-             "numerics": {"grid_points": 160, "rtol": 1e-5, "r_max": 3 * p["r_max"]}}
+    scene = {
+        "probe": {"radius": p["radius"]},
+        "fluid": {"viscosity": p["viscosity"]},
+        "wall": {
+            "model": "layer",
+            "youngs_modulus": p["youngs_modulus"],
+            "poisson_ratio": p["poisson_ratio"],
+            "thickness": p["layer_thickness"],
+        },
+        "spring": {"stiffness": p["spring_constant"]},
+        "drive": {
+            "start_separation": p["start"],
+            "velocity": p["speed"],
+            "stop": {"central_gap": p["stop_gap"]},
+        },
+        "numerics": {"grid_points": 160, "rtol": 1e-5, "r_max": 3 * p["r_max"]},
+    }
     res = solve(Scene.from_dict(scene))
     if not res.success:
         raise RuntimeError(f"the SFA solve failed: {res.status}: {res.message}")
@@ -416,11 +504,14 @@ def _sfa_series(res, rng, noise):
     """The SFA's time series every 0.5 s (covering every profile), rounded like a file."""
     t_end = float(res.t[-1])
     ts = np.append(np.arange(0.0, t_end, 0.5), t_end)
-    return {"time": ts,
-            "motor_position": np.round(np.interp(ts, res.t, res.Z), 12),
-            "force": np.round(np.interp(ts, res.t, res.F), 9),
-            "central_separation": np.round(np.interp(ts, res.t, res.h0) +
-                                           rng.normal(0.0, noise, ts.size), 11)}
+    return {
+        "time": ts,
+        "motor_position": np.round(np.interp(ts, res.t, res.Z), 12),
+        "force": np.round(np.interp(ts, res.t, res.F), 9),
+        "central_separation": np.round(
+            np.interp(ts, res.t, res.h0) + rng.normal(0.0, noise, ts.size), 11
+        ),
+    }
 
 
 def make_sfa(out: Path, seed: int = SEED) -> list[Path]:
@@ -440,13 +531,22 @@ def make_sfa(out: Path, seed: int = SEED) -> list[Path]:
     h = np.round(h, 11)
     h_err = np.full(h.shape, p["noise"])
     series = _sfa_series(res, rng, p["noise"])
-    fp = FilmProfiles(r=r, t=times, h=h, h_err=h_err, series=series,
-                      metadata={"spring_constant": p["spring_constant"],
-                                "radius_of_curvature": p["radius"], "fluid": "viscous oil",
-                                "viscosity": p["viscosity"],
-                                "materials": "mica / soft elastomer layer on glass",
-                                "layer_thickness": p["layer_thickness"],
-                                "coordinate": "radial"})
+    fp = FilmProfiles(
+        r=r,
+        t=times,
+        h=h,
+        h_err=h_err,
+        series=series,
+        metadata={
+            "spring_constant": p["spring_constant"],
+            "radius_of_curvature": p["radius"],
+            "fluid": "viscous oil",
+            "viscosity": p["viscosity"],
+            "materials": "mica / soft elastomer layer on glass",
+            "layer_thickness": p["layer_thickness"],
+            "coordinate": "radial",
+        },
+    )
     written = write_sfa_csv(fp, folder / "approach_profiles.csv", layout="long")
     experiment = {
         "name": "soft elastomer layer approaching mica in viscous oil (SFA, FECO profiles)",
@@ -454,34 +554,49 @@ def make_sfa(out: Path, seed: int = SEED) -> list[Path]:
         "instrument": "sfa",
         "probe": {"radius": p["radius"], "material": "mica on a cylindrical lens"},
         "fluid": {"name": "viscous oil", "viscosity": p["viscosity"], "temperature": 298.15},
-        "wall": {"material": "elastomer layer bonded to glass", "model": "layer",
-                 "youngs_modulus": 2.0e6, "poisson_ratio": p["poisson_ratio"],
-                 "thickness": 30e-6},      # nominal values: the starts of the fit
+        "wall": {
+            "material": "elastomer layer bonded to glass",
+            "model": "layer",
+            "youngs_modulus": 2.0e6,
+            "poisson_ratio": p["poisson_ratio"],
+            "thickness": 30e-6,
+        },  # nominal values: the starts of the fit
         # 280 grid nodes: at 48 the rim of the dimple of this thin (H << contact radius)
         # layer is not resolved and closes early; E and H converge to 0.1 % near 280
-        "analysis": {"models": ["ehd"],
-                     "free": ["youngs_modulus", "layer_thickness", "zero_offset"],
-                     "grid_points": 280},
+        "analysis": {
+            "models": ["ehd"],
+            "free": ["youngs_modulus", "layer_thickness", "zero_offset"],
+            "grid_points": 280,
+        },
         "runs": {"approach": {"files": ["approach_profiles.csv"]}},
     }
-    _write_yaml(folder / "experiment.yaml", experiment,
-                "# generated by raw_examples/generate.py (do not edit; regenerate)\n")
-    truth = {"youngs_modulus": p["youngs_modulus"], "layer_thickness": p["layer_thickness"],
-             "poisson_ratio": p["poisson_ratio"], "viscosity": p["viscosity"],
-             "radius_of_curvature": p["radius"], "spring_constant": p["spring_constant"],
-             "speed": p["speed"], "seed": seed}
+    _write_yaml(
+        folder / "experiment.yaml",
+        experiment,
+        "# generated by raw_examples/generate.py (do not edit; regenerate)\n",
+    )
+    truth = {
+        "youngs_modulus": p["youngs_modulus"],
+        "layer_thickness": p["layer_thickness"],
+        "poisson_ratio": p["poisson_ratio"],
+        "viscosity": p["viscosity"],
+        "radius_of_curvature": p["radius"],
+        "spring_constant": p["spring_constant"],
+        "speed": p["speed"],
+        "seed": seed,
+    }
     _write_json(folder / "truth.json", truth)
     return list(written) + [folder / "experiment.yaml", folder / "truth.json"]
 
 
 # ----------------------------------------------------------------------------- SFA, FECO images
 SFA_FECO = {
-    "half_width": 100e-6,        # m, slit half-length imaged (at the sample)
-    "pixel": 2e-6,               # m per image row at the sample
-    "mica": 4.0e-6,              # m, both mica sheets together
-    "medium_index": 1.47,        # the viscous oil (constant index)
-    "silver": 42e-9,             # m, each mirror
-    "contact_after": 30.0,       # s after the last profile: the contact (reference) frame
+    "half_width": 100e-6,  # m, slit half-length imaged (at the sample)
+    "pixel": 2e-6,  # m per image row at the sample
+    "mica": 4.0e-6,  # m, both mica sheets together
+    "medium_index": 1.47,  # the viscous oil (constant index)
+    "silver": 42e-9,  # m, each mirror
+    "contact_after": 30.0,  # s after the last profile: the contact (reference) frame
 }
 
 
@@ -509,76 +624,126 @@ def make_sfa_feco(out: Path, seed: int = SEED) -> list[Path]:
     res, times = _sfa_solution(p)
     n = int(round(2 * q["half_width"] / q["pixel"])) + 1
     x = (np.arange(n) - n // 2) * q["pixel"]
-    D = np.vstack([_sfa_profiles(res, times, x), np.zeros(n)])   # + flattened contact
-    optics = render.Interferometer(mica_thickness=q["mica"], medium=q["medium_index"],
-                                   silver_thickness=q["silver"])
+    D = np.vstack([_sfa_profiles(res, times, x), np.zeros(n)])  # + flattened contact
+    optics = render.Interferometer(
+        mica_thickness=q["mica"], medium=q["medium_index"], silver_thickness=q["silver"]
+    )
     # a dim exposure and a 0.3 nm instrument width: FECO resolution ~0.1 nm, as in practice
-    camera = render.Camera(wavelength_first=538e-9, dispersion=0.25e-9, n_px=320,
-                           peak_counts=2000.0, resolution=0.3e-9, read_noise=8.0)
+    camera = render.Camera(
+        wavelength_first=538e-9,
+        dispersion=0.25e-9,
+        n_px=320,
+        peak_counts=2000.0,
+        resolution=0.3e-9,
+        read_noise=8.0,
+    )
     frames = render.render(D, optics, camera, engine="fast", seed=seed + 4)
     stack = folder / "approach.tif"
     tifffile.imwrite(stack, frames, photometric="minisblack", compression="zlib")
     hg = folder / "hg_lamp.tif"
-    tifffile.imwrite(hg, render.mercury_frame(camera, n_slit=16, seed=seed + 5),
-                     photometric="minisblack", compression="zlib")
+    tifffile.imwrite(
+        hg,
+        render.mercury_frame(camera, n_slit=16, seed=seed + 5),
+        photometric="minisblack",
+        compression="zlib",
+    )
     frame_times = [float(t) for t in times] + [float(times[-1]) + q["contact_after"]]
     sidecar = {
         "description": "FECO spectrometer frames of the approach, then the flattened contact",
-        "frame_times": frame_times, "pixel_size": q["pixel"], "wavelength_axis": "x",
+        "frame_times": frame_times,
+        "pixel_size": q["pixel"],
+        "wavelength_axis": "x",
         "calibration": {"mercury_image": hg.name, "degree": 1},
         "reference_frame": -1,
-        "interferometer": {"model": "symmetric", "medium": q["medium_index"],
-                           "silver_thickness": q["silver"]},
-        "metadata": {"radius_of_curvature": p["radius"], "viscosity": p["viscosity"],
-                     "spring_constant": p["spring_constant"], "fluid": "viscous oil",
-                     "materials": "mica on a soft elastomer layer (behind the silver)",
-                     "layer_thickness": p["layer_thickness"]},
+        "interferometer": {
+            "model": "symmetric",
+            "medium": q["medium_index"],
+            "silver_thickness": q["silver"],
+        },
+        "metadata": {
+            "radius_of_curvature": p["radius"],
+            "viscosity": p["viscosity"],
+            "spring_constant": p["spring_constant"],
+            "fluid": "viscous oil",
+            "materials": "mica on a soft elastomer layer (behind the silver)",
+            "layer_thickness": p["layer_thickness"],
+        },
     }
-    _write_yaml(folder / "approach.feco.yaml", sidecar,
-                "# generated by raw_examples/generate.py (do not edit; regenerate)\n")
+    _write_yaml(
+        folder / "approach.feco.yaml",
+        sidecar,
+        "# generated by raw_examples/generate.py (do not edit; regenerate)\n",
+    )
     series = _sfa_series(res, rng, 0.4e-9)
     lines = ["time [s], motor_position [um], force [mN], central_separation [nm]"]
-    lines += [f"{t:.2f}, {z * 1e6:.6f}, {f * 1e3:.6f}, {c * 1e9:.2f}"
-              for t, z, f, c in zip(series["time"], series["motor_position"], series["force"],
-                                    series["central_separation"])]
+    lines += [
+        f"{t:.2f}, {z * 1e6:.6f}, {f * 1e3:.6f}, {c * 1e9:.2f}"
+        for t, z, f, c in zip(
+            series["time"], series["motor_position"], series["force"], series["central_separation"]
+        )
+    ]
     (folder / "approach.series.csv").write_text("\n".join(lines) + "\n")
     experiment = {
         "name": "soft elastomer under mica approaching mica in viscous oil (SFA, raw FECO images)",
         "description": "FECO spectrometer frames of one approach at 137 nm/s, traced to h(x, t) "
-                       "on loading",
+        "on loading",
         "instrument": "sfa",
         "probe": {"radius": p["radius"], "material": "mica on a cylindrical lens"},
         "fluid": {"name": "viscous oil", "viscosity": p["viscosity"], "temperature": 298.15},
-        "wall": {"material": "elastomer layer bonded to glass, under the mica", "model": "layer",
-                 "youngs_modulus": 2.0e6, "poisson_ratio": p["poisson_ratio"],
-                 "thickness": p["layer_thickness"]},
+        "wall": {
+            "material": "elastomer layer bonded to glass, under the mica",
+            "model": "layer",
+            "youngs_modulus": 2.0e6,
+            "poisson_ratio": p["poisson_ratio"],
+            "thickness": p["layer_thickness"],
+        },
         # the contact frame (D = 0 by definition) is the reference, not data: fit the approach
-        "analysis": {"models": ["ehd"], "free": ["youngs_modulus", "zero_offset"],
-                     "grid_points": 280, "times": [frame_times[0], frame_times[-2]]},
+        "analysis": {
+            "models": ["ehd"],
+            "free": ["youngs_modulus", "zero_offset"],
+            "grid_points": 280,
+            "times": [frame_times[0], frame_times[-2]],
+        },
         "runs": {"approach": {"files": [stack.name]}},
     }
-    _write_yaml(folder / "experiment.yaml", experiment,
-                "# generated by raw_examples/generate.py (do not edit; regenerate)\n")
-    truth = {"youngs_modulus": p["youngs_modulus"], "layer_thickness": p["layer_thickness"],
-             "poisson_ratio": p["poisson_ratio"], "viscosity": p["viscosity"],
-             "radius_of_curvature": p["radius"], "spring_constant": p["spring_constant"],
-             "speed": p["speed"], "mica_thickness": q["mica"], "seed": seed}
+    _write_yaml(
+        folder / "experiment.yaml",
+        experiment,
+        "# generated by raw_examples/generate.py (do not edit; regenerate)\n",
+    )
+    truth = {
+        "youngs_modulus": p["youngs_modulus"],
+        "layer_thickness": p["layer_thickness"],
+        "poisson_ratio": p["poisson_ratio"],
+        "viscosity": p["viscosity"],
+        "radius_of_curvature": p["radius"],
+        "spring_constant": p["spring_constant"],
+        "speed": p["speed"],
+        "mica_thickness": q["mica"],
+        "seed": seed,
+    }
     _write_json(folder / "truth.json", truth)
-    return [stack, hg, folder / "approach.feco.yaml", folder / "approach.series.csv",
-            folder / "experiment.yaml", folder / "truth.json"]
+    return [
+        stack,
+        hg,
+        folder / "approach.feco.yaml",
+        folder / "approach.series.csv",
+        folder / "experiment.yaml",
+        folder / "truth.json",
+    ]
 
 
 # ----------------------------------------------------------------------------- dynamic SFA
 SFA_DYN = {
-    "radius": 3.0e-3,            # m (glass sphere of a dynamic SFA)
-    "viscosity": 0.050,          # Pa s (glycerol-water)
-    "frequency": 50.0,           # Hz
-    "amplitude": 0.5e-9,         # m, drive (separation) amplitude
-    "youngs_modulus": 1.5e6,     # Pa, elastomer film
+    "radius": 3.0e-3,  # m (glass sphere of a dynamic SFA)
+    "viscosity": 0.050,  # Pa s (glycerol-water)
+    "frequency": 50.0,  # Hz
+    "amplitude": 0.5e-9,  # m, drive (separation) amplitude
+    "youngs_modulus": 1.5e6,  # Pa, elastomer film
     "poisson_ratio": 0.49,
-    "layer_thickness": 20e-6,    # m, bonded to glass
-    "distances": (50e-9, 20e-6, 16),   # m, log-spaced mean distances
-    "noise": 0.01,               # relative noise of G', G'' (of |G|)
+    "layer_thickness": 20e-6,  # m, bonded to glass
+    "distances": (50e-9, 20e-6, 16),  # m, log-spaced mean distances
+    "noise": 0.01,  # relative noise of G', G'' (of |G|)
 }
 
 
@@ -601,48 +766,87 @@ def make_sfa_dynamic(out: Path, seed: int = SEED) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed + 5)
     D = np.geomspace(*p["distances"][:2], p["distances"][2])
-    sc = Scene.from_dict({
-        "probe": {"radius": p["radius"]}, "fluid": {"viscosity": p["viscosity"]},
-        "wall": {"model": "layer", "youngs_modulus": p["youngs_modulus"],
-                 "poisson_ratio": p["poisson_ratio"], "thickness": p["layer_thickness"]},
-        "drive": {"start_separation": float(D.max()), "velocity": 1e-9,
-                  "stop": {"separation": float(D.min())}},
-        "numerics": {"grid_points": 100, "rtol": 1e-6, "save_profiles": False}})
-    td = time_domain_response(sc, D, frequency=p["frequency"], amplitude=p["amplitude"],
-                              periods=4, discard=2)
+    sc = Scene.from_dict(
+        {
+            "probe": {"radius": p["radius"]},
+            "fluid": {"viscosity": p["viscosity"]},
+            "wall": {
+                "model": "layer",
+                "youngs_modulus": p["youngs_modulus"],
+                "poisson_ratio": p["poisson_ratio"],
+                "thickness": p["layer_thickness"],
+            },
+            "drive": {
+                "start_separation": float(D.max()),
+                "velocity": 1e-9,
+                "stop": {"separation": float(D.min())},
+            },
+            "numerics": {"grid_points": 100, "rtol": 1e-6, "save_profiles": False},
+        }
+    )
+    td = time_domain_response(
+        sc, D, frequency=p["frequency"], amplitude=p["amplitude"], periods=4, discard=2
+    )
     if not td.success:
         raise RuntimeError(f"time-domain truth failed: {td.status}")
     sig = p["noise"] * np.abs(td.G)
     sig = np.array([float(_g(x, 3)) for x in sig])
     G1 = np.array([float(_g(x)) for x in td.storage + sig * rng.standard_normal(D.size)])
     G2 = np.array([float(_g(x)) for x in td.loss + sig * rng.standard_normal(D.size)])
-    resp = DynamicResponse(distance=np.array([float(_g(x)) for x in D]), storage=G1, loss=G2,
-                           frequency=p["frequency"], storage_err=sig, loss_err=sig,
-                           amplitude=p["amplitude"],
-                           metadata={"radius_of_curvature": p["radius"],
-                                     "viscosity": p["viscosity"], "fluid": "glycerol-water",
-                                     "materials": "glass sphere / elastomer film on glass",
-                                     "layer_thickness": p["layer_thickness"]})
+    resp = DynamicResponse(
+        distance=np.array([float(_g(x)) for x in D]),
+        storage=G1,
+        loss=G2,
+        frequency=p["frequency"],
+        storage_err=sig,
+        loss_err=sig,
+        amplitude=p["amplitude"],
+        metadata={
+            "radius_of_curvature": p["radius"],
+            "viscosity": p["viscosity"],
+            "fluid": "glycerol-water",
+            "materials": "glass sphere / elastomer film on glass",
+            "layer_thickness": p["layer_thickness"],
+        },
+    )
     data = write_dynamic_csv(resp, folder / "oscillation_50Hz.csv")
     experiment = {
         "name": "dynamic SFA on a soft elastomer film (G', G'' before contact)",
         "description": "0.5 nm oscillation at 50 Hz about mean distances 50 nm - 20 um",
         "instrument": "sfa",
         "probe": {"radius": p["radius"], "material": "glass sphere"},
-        "fluid": {"name": "glycerol-water", "viscosity": p["viscosity"],
-                  "temperature": 298.15},
-        "wall": {"material": "elastomer film bonded to glass", "model": "layer",
-                 "youngs_modulus": 3.0e6, "poisson_ratio": p["poisson_ratio"],
-                 "thickness": p["layer_thickness"]},    # nominal: the start of the fit
+        "fluid": {"name": "glycerol-water", "viscosity": p["viscosity"], "temperature": 298.15},
+        "wall": {
+            "material": "elastomer film bonded to glass",
+            "model": "layer",
+            "youngs_modulus": 3.0e6,
+            "poisson_ratio": p["poisson_ratio"],
+            "thickness": p["layer_thickness"],
+        },  # nominal: the start of the fit
         "analysis": {"models": ["dynamic"], "free": ["youngs_modulus", "slip_length"]},
         "runs": {"oscillation_50Hz": {"files": ["oscillation_50Hz.csv"]}},
     }
-    _write_yaml(folder / "experiment.yaml", experiment,
-                "# generated by raw_examples/generate.py (do not edit; regenerate)\n")
-    truth = {k: p[k] for k in ("youngs_modulus", "poisson_ratio", "layer_thickness",
-                               "viscosity", "radius", "frequency", "amplitude", "noise")}
-    truth.update({"slip_length": 0.0, "seed": seed,
-                  "truth_route": "time-domain solver, harmonic extraction"})
+    _write_yaml(
+        folder / "experiment.yaml",
+        experiment,
+        "# generated by raw_examples/generate.py (do not edit; regenerate)\n",
+    )
+    truth = {
+        k: p[k]
+        for k in (
+            "youngs_modulus",
+            "poisson_ratio",
+            "layer_thickness",
+            "viscosity",
+            "radius",
+            "frequency",
+            "amplitude",
+            "noise",
+        )
+    }
+    truth.update(
+        {"slip_length": 0.0, "seed": seed, "truth_route": "time-domain solver, harmonic extraction"}
+    )
     _write_json(folder / "truth.json", truth)
     return [data, folder / "experiment.yaml", folder / "truth.json"]
 
@@ -659,8 +863,12 @@ GENERATORS = {
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=HERE, help="target folder (default: raw_examples/)")
-    ap.add_argument("--only", action="append", choices=sorted(GENERATORS),
-                    help="generate only this experiment (repeatable)")
+    ap.add_argument(
+        "--only",
+        action="append",
+        choices=sorted(GENERATORS),
+        help="generate only this experiment (repeatable)",
+    )
     ap.add_argument("--seed", type=int, default=SEED)
     args = ap.parse_args(argv)
     for name in args.only or GENERATORS:

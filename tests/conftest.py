@@ -3,6 +3,7 @@
 Tests that need them skip with a clear reason when the folder is absent,
 except under CI (``CI=true``), where their absence is a failure.
 """
+
 from __future__ import annotations
 
 import os
@@ -22,8 +23,10 @@ def shared_file(name: str) -> Path:
     """Path of a shared real file; skip (locally) or fail (CI) when absent."""
     path = SHARED_AFM / name
     if not path.is_file():
-        msg = (f"real instrument file {name} not found in {SHARED_AFM} "
-               "(the shared data folder beside the repository)")
+        msg = (
+            f"real instrument file {name} not found in {SHARED_AFM} "
+            "(the shared data folder beside the repository)"
+        )
         if _under_ci():
             pytest.fail(msg + "; under CI the shared data must be present")
         pytest.skip(msg)

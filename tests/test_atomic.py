@@ -1,4 +1,5 @@
 """Temporary files of killed writes are removed by the next write of the same output."""
+
 from __future__ import annotations
 
 import os
@@ -22,8 +23,8 @@ def test_next_write_removes_the_temporaries_of_dead_writers_only(tmp_path):
     out = tmp_path / "run.h5"
     host = _atomic._HOST
     killed = tmp_path / f".run.h5.{host}.{_dead_pid()}.0badc0de.tmp"
-    live = tmp_path / f".run.h5.{host}.{os.getpid()}.0000beef.tmp"       # a writer still running
-    other_host = tmp_path / ".run.h5.elsewhere.1.00000001.tmp"           # cannot be checked: kept
+    live = tmp_path / f".run.h5.{host}.{os.getpid()}.0000beef.tmp"  # a writer still running
+    other_host = tmp_path / ".run.h5.elsewhere.1.00000001.tmp"  # cannot be checked: kept
     old_format = tmp_path / ".run.h5.0123456789ab.tmp"
     unrelated = tmp_path / ".other.h5.x.1.00000002.tmp"
     for f in (killed, live, other_host, old_format, unrelated):

@@ -1,4 +1,5 @@
 """The ``ehd info`` and ``ehd convert`` subcommands: output, JSON schema, errors, exit status."""
+
 import json
 import subprocess
 import sys
@@ -31,18 +32,27 @@ def _fake_load(path, **overrides):
     out = []
     for i, (na, nr) in enumerate(spec["curves"]):
         n = na + nr
-        out.append(ForceCurve({"time": np.arange(n) * 1e-3,
-                               "height_piezo": np.r_[np.linspace(2e-6, 1e-6, na),
-                                                     np.linspace(1e-6, 2e-6, nr)],
-                               "deflection": np.linspace(0, 1e-8, n),
-                               "segment": np.repeat([0, 1], [na, nr])},
-                              {**meta, "index": i}))
+        out.append(
+            ForceCurve(
+                {
+                    "time": np.arange(n) * 1e-3,
+                    "height_piezo": np.r_[np.linspace(2e-6, 1e-6, na), np.linspace(1e-6, 2e-6, nr)],
+                    "deflection": np.linspace(0, 1e-8, n),
+                    "segment": np.repeat([0, 1], [na, nr]),
+                },
+                {**meta, "index": i},
+            )
+        )
     return out
 
 
 FAKE = registry.FormatDescription(
-    name="fake-json", label="test double", suffixes=(".fake",),
-    detect=lambda p: False, loader=_fake_load)
+    name="fake-json",
+    label="test double",
+    suffixes=(".fake",),
+    detect=lambda p: False,
+    loader=_fake_load,
+)
 
 
 @pytest.fixture
@@ -56,6 +66,7 @@ def fake(tmp_path, monkeypatch):
         path = tmp_path / name
         path.write_text(json.dumps(spec))
         return path
+
     return make
 
 
@@ -201,12 +212,16 @@ def test_results_file_is_described_by_info(fake, tmp_path, capsys):
 
 def test_installed_entry_point_one_line_error(tmp_path):
     """Through a real process: exit status 2, one line, no traceback."""
-    proc = subprocess.run([sys.executable, "-m", "ehd_pipeline.cli", "info",
-                           str(tmp_path / "gone.jpk-force")],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "ehd_pipeline.cli", "info", str(tmp_path / "gone.jpk-force")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        f"ehd info: error: {tmp_path / 'gone.jpk-force'}: file not found; check the path"]
+        f"ehd info: error: {tmp_path / 'gone.jpk-force'}: file not found; check the path"
+    ]
 
 
 # -- real instrument files ----------------------------------------------------
@@ -250,9 +265,13 @@ def test_info_and_convert_on_results_files_with_film_profiles(fake, tmp_path, ca
     from ehd_pipeline import FilmProfiles
     from ehd_pipeline.io.results import write_results
 
-    fp = FilmProfiles(np.linspace(0, 1e-5, 5), np.array([0.0, 1.0, 2.0]), np.full((3, 5), 1e-7),
-                      series={"time": [0.0, 1.0], "force": [0.0, 1e-6]},
-                      metadata={"radius_of_curvature": 0.014})
+    fp = FilmProfiles(
+        np.linspace(0, 1e-5, 5),
+        np.array([0.0, 1.0, 2.0]),
+        np.full((3, 5), 1e-7),
+        series={"time": [0.0, 1.0], "force": [0.0, 1e-6]},
+        metadata={"radius_of_curvature": 0.014},
+    )
     sfa = write_results(tmp_path / "sfa.h5", measurements=[fp])
     assert main(["info", "--json", str(sfa)]) == 0
     (d,) = _json_lines(capsys.readouterr().out)
@@ -275,11 +294,13 @@ def test_info_and_convert_on_results_files_with_film_profiles(fake, tmp_path, ca
 def test_generic_text_file_lacking_metadata(tmp_path, capsys):
     """With the registered text loader: deflection in volts, no k and no sensitivity in the file."""
     path = tmp_path / "curve.txt"
-    path.write_text("# instrument: home-built\n"
-                    "time [s], height_piezo [nm], deflection [V], segment\n"
-                    "0.0, 1500.0, 0.00, approach\n0.1, 1400.0, 0.10, approach\n"
-                    "0.2, 1300.0, 0.50, approach\n0.3, 1400.0, 0.20, retract\n"
-                    "0.4, 1500.0, 0.00, retract\n")
+    path.write_text(
+        "# instrument: home-built\n"
+        "time [s], height_piezo [nm], deflection [V], segment\n"
+        "0.0, 1500.0, 0.00, approach\n0.1, 1400.0, 0.10, approach\n"
+        "0.2, 1300.0, 0.50, approach\n0.3, 1400.0, 0.20, retract\n"
+        "0.4, 1500.0, 0.00, retract\n"
+    )
     assert main(["info", "--json", str(path)]) == 0
     (d,) = _json_lines(capsys.readouterr().out)
     (c,) = d["curves"]
@@ -290,11 +311,25 @@ def test_generic_text_file_lacking_metadata(tmp_path, capsys):
     assert main(["convert", str(path), "-o", str(out), "--spring-constant", "0.1"]) == 2
     err = capsys.readouterr().err
     assert "'sensitivity'" in err and "--sensitivity S [m/V]" in err
-    assert main(["convert", str(path), "-o", str(out), "--spring-constant", "0.1",
-                 "--sensitivity", "2e-8"]) == 0
+    assert (
+        main(
+            [
+                "convert",
+                str(path),
+                "-o",
+                str(out),
+                "--spring-constant",
+                "0.1",
+                "--sensitivity",
+                "2e-8",
+            ]
+        )
+        == 0
+    )
     (curve,) = read_results(out).measurements
-    np.testing.assert_allclose(curve.deflection, np.array([0, 0.1, 0.5, 0.2, 0]) * 2e-8,
-                               rtol=1e-12, atol=1e-30)
+    np.testing.assert_allclose(
+        curve.deflection, np.array([0, 0.1, 0.5, 0.2, 0]) * 2e-8, rtol=1e-12, atol=1e-30
+    )
     np.testing.assert_allclose(curve.force, 0.1 * curve.deflection, rtol=1e-12)
     assert curve.metadata["sha256"] == file_sha256(path)
 
@@ -307,14 +342,30 @@ def test_other_missing_metadata_via_meta_option(fake, tmp_path, capsys):
     out = tmp_path / "out.h5"
     assert main(["convert", str(a), "-o", str(out)]) == 2
     assert "--meta rate=VALUE [Hz]" in capsys.readouterr().err
-    assert main(["convert", str(a), "-o", str(out), "--meta", "rate=2000",
-                 "--meta", "instrument=home-built", "--meta", "grid-index-x=3"]) == 0
+    assert (
+        main(
+            [
+                "convert",
+                str(a),
+                "-o",
+                str(out),
+                "--meta",
+                "rate=2000",
+                "--meta",
+                "instrument=home-built",
+                "--meta",
+                "grid-index-x=3",
+            ]
+        )
+        == 0
+    )
     meta = read_results(out).measurements[0].metadata
     assert (meta["rate"], meta["instrument"], meta["grid_index_x"]) == (2000.0, "home-built", 3)
 
 
-@pytest.mark.parametrize("bad", ["colour=red", "rate", "rate=fast", "rate=inf", "index=1.5",
-                                 "spring_constant=-1"])
+@pytest.mark.parametrize(
+    "bad", ["colour=red", "rate", "rate=fast", "rate=inf", "index=1.5", "spring_constant=-1"]
+)
 def test_bad_meta_options_are_usage_errors(bad, capsys):
     with pytest.raises(SystemExit) as info:
         main(["convert", "x.fake", "-o", "y.h5", "--meta", bad])
@@ -340,10 +391,13 @@ HEAVY = ("numpy", "scipy", "h5py", "lmfit", "matplotlib", "pandas")
 
 def _imported_heavy(code: str) -> dict:
     """Run ``code`` in a fresh interpreter; the heavy top-level packages it imported."""
-    probe = (code + "\nimport json, sys\n"
-             f"print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)))")
-    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                          timeout=120)
+    probe = (
+        code + "\nimport json, sys\n"
+        f"print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
@@ -353,14 +407,16 @@ def test_help_of_every_subcommand_imports_no_heavy_package():
     help text without importing numpy, scipy, h5py, lmfit, matplotlib or pandas (those
     load inside a command's ``run``); a top-level heavy import in any ``_commands``
     module fails this test."""
-    code = ("import argparse\n"
-            "from ehd_pipeline.cli import SUBCOMMANDS, build_parser\n"
-            "parser = build_parser()\n"
-            "text = parser.format_help()\n"
-            "sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))\n"
-            "assert set(sub.choices) == set(SUBCOMMANDS), sorted(sub.choices)\n"
-            "for p in sub.choices.values():\n"
-            "    text += p.format_help()\n")
+    code = (
+        "import argparse\n"
+        "from ehd_pipeline.cli import SUBCOMMANDS, build_parser\n"
+        "parser = build_parser()\n"
+        "text = parser.format_help()\n"
+        "sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))\n"
+        "assert set(sub.choices) == set(SUBCOMMANDS), sorted(sub.choices)\n"
+        "for p in sub.choices.values():\n"
+        "    text += p.format_help()\n"
+    )
     assert _imported_heavy(code) == []
     # the probe does see a heavy import when there is one
     assert _imported_heavy(code + "import ehd_pipeline.io.results\n") == ["h5py", "numpy"]
@@ -368,8 +424,10 @@ def test_help_of_every_subcommand_imports_no_heavy_package():
 
 def test_import_package_is_light_and_public_names_resolve():
     assert _imported_heavy("import ehd_pipeline") == []
-    assert _imported_heavy("from ehd_pipeline import EhdError, FormatError, "
-                           "MissingMetadataError") == []
+    assert (
+        _imported_heavy("from ehd_pipeline import EhdError, FormatError, MissingMetadataError")
+        == []
+    )
     # the lazily exported names are the real objects, importable and listed
     from ehd_pipeline.data import FilmProfiles, ForceCurve as FC
     from ehd_pipeline.io.registry import load
@@ -401,5 +459,5 @@ def test_convert_force_only_file_needs_no_spring_constant(shared_afm, tmp_path, 
     orig = ehd_pipeline.load(path)[0]
     assert "spring_constant" not in back.metadata and len(back) == 2030
     np.testing.assert_array_equal(back.force, orig.force)
-    with pytest.raises(MissingMetadataError):   # a deflection still needs k, and says so
+    with pytest.raises(MissingMetadataError):  # a deflection still needs k, and says so
         back.deflection

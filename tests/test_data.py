@@ -1,4 +1,5 @@
 """The data model: validation, immutability, derived columns, sign convention."""
+
 import numpy as np
 import pytest
 
@@ -32,9 +33,15 @@ def test_tip_position_is_height_plus_deflection():
 
 def test_missing_spring_constant_names_the_key():
     n = 4
-    curve = ForceCurve({"time": np.arange(n), "height_piezo": np.ones(n),
-                        "deflection": np.zeros(n), "segment": np.zeros(n)},
-                       {"path": "x.jpk-force"})
+    curve = ForceCurve(
+        {
+            "time": np.arange(n),
+            "height_piezo": np.ones(n),
+            "deflection": np.zeros(n),
+            "segment": np.zeros(n),
+        },
+        {"path": "x.jpk-force"},
+    )
     with pytest.raises(MissingMetadataError) as info:
         curve.force
     assert info.value.keys == ("spring_constant",)
@@ -45,8 +52,12 @@ def test_missing_spring_constant_names_the_key():
 @pytest.mark.parametrize("bad", ["nan", "length", "time", "both"])
 def test_bad_columns_are_format_errors(bad):
     n = 5
-    cols = {"time": np.arange(n, dtype=float), "height_piezo": np.ones(n),
-            "deflection": np.zeros(n), "segment": np.zeros(n)}
+    cols = {
+        "time": np.arange(n, dtype=float),
+        "height_piezo": np.ones(n),
+        "deflection": np.zeros(n),
+        "segment": np.zeros(n),
+    }
     if bad == "nan":
         cols["deflection"][2] = np.nan
     elif bad == "length":
@@ -83,19 +94,29 @@ def test_film_profiles_shape_checks():
 # -- validating converters: out-of-range or non-integral values are errors, never cast ------
 def _columns(segment):
     n = len(segment)
-    return {"time": np.arange(n) * 1e-3, "height_piezo": np.linspace(2e-6, 1e-6, n),
-            "deflection": np.zeros(n), "segment": segment}
+    return {
+        "time": np.arange(n) * 1e-3,
+        "height_piezo": np.linspace(2e-6, 1e-6, n),
+        "deflection": np.zeros(n),
+        "segment": segment,
+    }
 
 
-@pytest.mark.parametrize("segment,message", [
-    (np.array([0, 0, 200, 1]), r"0-127 \(stored as int8\); point 2 is 200"),  # int8 would wrap to -56
-    ([0, 200, 1], r"0-127 \(stored as int8\); point 1 is 200"),  # a list: no bare OverflowError
-    (np.array([0.0, 1.9, 1.0]), "integer codes; point 1 is 1.9"),  # a cast would truncate to 1
-    (np.array([0.0, np.nan]), "integer codes; point 1 is nan"),
-    (np.array([0, -1, 1]), "point 1 is -1"),
-    (np.array(["approach", "retract"]), "integer codes 0-127"),
-    ([0, None, 1], "integer codes 0-127"),
-])
+@pytest.mark.parametrize(
+    "segment,message",
+    [
+        (
+            np.array([0, 0, 200, 1]),
+            r"0-127 \(stored as int8\); point 2 is 200",
+        ),  # int8 would wrap to -56
+        ([0, 200, 1], r"0-127 \(stored as int8\); point 1 is 200"),  # a list: no bare OverflowError
+        (np.array([0.0, 1.9, 1.0]), "integer codes; point 1 is 1.9"),  # a cast would truncate to 1
+        (np.array([0.0, np.nan]), "integer codes; point 1 is nan"),
+        (np.array([0, -1, 1]), "point 1 is -1"),
+        (np.array(["approach", "retract"]), "integer codes 0-127"),
+        ([0, None, 1], "integer codes 0-127"),
+    ],
+)
 def test_segment_codes_are_validated_not_cast(segment, message):
     with pytest.raises(FormatError, match=message) as info:
         ForceCurve(_columns(segment), {"path": "s.txt"})
@@ -103,8 +124,12 @@ def test_segment_codes_are_validated_not_cast(segment, message):
 
 
 def test_integral_segment_codes_of_any_numeric_type_are_kept():
-    for seg in ([0, 1, 127], np.array([0.0, 1.0, 127.0]), np.array([0, 1, 127], np.uint8),
-                np.array([False, True, True])):
+    for seg in (
+        [0, 1, 127],
+        np.array([0.0, 1.0, 127.0]),
+        np.array([0, 1, 127], np.uint8),
+        np.array([False, True, True]),
+    ):
         curve = ForceCurve(_columns(seg))
         assert curve.segment.dtype == np.int8
         np.testing.assert_array_equal(curve.segment, np.asarray(seg, dtype=np.int64))
@@ -117,14 +142,17 @@ def test_a_non_numeric_column_is_a_format_error_naming_it():
         ForceCurve(cols)
 
 
-@pytest.mark.parametrize("value,message", [
-    (2.7, "must be an integer, got 2.7"),  # int() would truncate to 2
-    ("x", "must be an integer, got 'x'"),  # int() would raise a bare ValueError
-    (float("nan"), "must be an integer, got nan"),
-    (True, "must be an integer, got True"),
-    ([1], r"must be an integer, got \[1\]"),
-    (-1, "must be >= 0"),
-])
+@pytest.mark.parametrize(
+    "value,message",
+    [
+        (2.7, "must be an integer, got 2.7"),  # int() would truncate to 2
+        ("x", "must be an integer, got 'x'"),  # int() would raise a bare ValueError
+        (float("nan"), "must be an integer, got nan"),
+        (True, "must be an integer, got True"),
+        ([1], r"must be an integer, got \[1\]"),
+        (-1, "must be >= 0"),
+    ],
+)
 def test_integer_metadata_are_validated_not_truncated(value, message):
     with pytest.raises(FormatError, match=message) as info:
         ForceCurve(_columns([0, 0]), {"path": "m.txt", "index": value})

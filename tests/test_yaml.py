@@ -4,6 +4,7 @@ Each hostile document (alias bomb, duplicate key, Latin-1 byte, 5000 nested
 brackets, .nan) must give the document's own error class of the project's
 hierarchy, quickly, with a short message naming the source and the line.
 """
+
 from __future__ import annotations
 
 import time
@@ -16,9 +17,9 @@ from ehd_pipeline.errors import ConfigError, EhdError, FormatError, SceneError
 
 REPO = Path(__file__).resolve().parents[1]
 
-BOMB = ("a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n"
-        + "".join(f"{c}: &{c} [{', '.join([f'*{p}'] * 9)}]\n"
-                  for p, c in zip("abcdefgh", "bcdefghi")))
+BOMB = "a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n" + "".join(
+    f"{c}: &{c} [{', '.join([f'*{p}'] * 9)}]\n" for p, c in zip("abcdefgh", "bcdefghi")
+)
 
 
 def test_alias_bomb_is_refused_at_once():
@@ -37,13 +38,22 @@ def test_duplicate_key_names_both_lines():
 
 
 def test_latin1_byte_is_named():
-    with pytest.raises(ConfigError, match=r"byte 0xe9 \(Latin-1 'é'\) at line 2, column 11 is "
-                                          r"not UTF-8"):
+    with pytest.raises(
+        ConfigError,
+        match=r"byte 0xe9 \(Latin-1 'é'\) at line 2, column 11 is "
+        r"not UTF-8",
+    ):
         read_yaml("a: 1\nfluid: caf\xe9\n".encode("latin-1"))
 
 
-@pytest.mark.parametrize("doc", ["[" * 5000 + "]" * 5000, "{a: " * 5000 + "}" * 5000,
-                                 "".join("  " * i + "k:\n" for i in range(MAX_DEPTH + 5))])
+@pytest.mark.parametrize(
+    "doc",
+    [
+        "[" * 5000 + "]" * 5000,
+        "{a: " * 5000 + "}" * 5000,
+        "".join("  " * i + "k:\n" for i in range(MAX_DEPTH + 5)),
+    ],
+)
 def test_deep_nesting_is_refused(doc):
     t0 = time.process_time()
     with pytest.raises(ConfigError, match=f"deeper than {MAX_DEPTH}"):
@@ -52,14 +62,13 @@ def test_deep_nesting_is_refused(doc):
 
 
 def test_brackets_inside_strings_do_not_count():
-    doc = "a: '" + "[" * 200 + "'\nb: \"{{{\"  # [[[[\nc: [[1, 2]]\n"
+    doc = "a: '" + "[" * 200 + '\'\nb: "{{{"  # [[[[\nc: [[1, 2]]\n'
     assert read_yaml(doc) == {"a": "[" * 200, "b": "{{{", "c": [[1, 2]]}
 
 
 def test_numbers_nan_and_python_tags():
-    assert read_yaml("a: 1e-6\nb: 1.0e6\nc: 5\nd: .5\n") == {"a": 1e-6, "b": 1e6, "c": 5,
-                                                               "d": 0.5}
-    assert read_yaml("a: .nan\n")["a"] != read_yaml("a: .nan\n")["a"]   # allowed by default
+    assert read_yaml("a: 1e-6\nb: 1.0e6\nc: 5\nd: .5\n") == {"a": 1e-6, "b": 1e6, "c": 5, "d": 0.5}
+    assert read_yaml("a: .nan\n")["a"] != read_yaml("a: .nan\n")["a"]  # allowed by default
     for text in ("a: .nan\n", "a: [1, -.inf]\n", "a: {b: .Inf}\n"):
         with pytest.raises(ConfigError, match="not a finite number"):
             read_yaml(text, finite=True)
@@ -75,8 +84,12 @@ def test_error_class_is_the_callers():
 
 
 # -- every document kind -----------------------------------------------------
-HOSTILE = {"bomb": BOMB.encode(), "dup": b"a: 1\na: 2\n", "latin1": "a: caf\xe9\n".encode("latin-1"),
-           "deep": b"[" * 5000 + b"]" * 5000}
+HOSTILE = {
+    "bomb": BOMB.encode(),
+    "dup": b"a: 1\na: 2\n",
+    "latin1": "a: caf\xe9\n".encode("latin-1"),
+    "deep": b"[" * 5000 + b"]" * 5000,
+}
 
 
 def _experiment(tmp_path, body: bytes) -> Path:
@@ -96,10 +109,12 @@ def test_every_reader_refuses_hostile_yaml(tmp_path, kind):
     body = HOSTILE[kind]
     p = tmp_path / "doc.yaml"
     p.write_bytes(body)
-    readers = [(lambda: load_experiment(_experiment(tmp_path, body)), ConfigError),
-               (lambda: _read_config(p), ConfigError),
-               (lambda: load_scene(p), SceneError),
-               (lambda: read_sidecar(p), ConfigError)]
+    readers = [
+        (lambda: load_experiment(_experiment(tmp_path, body)), ConfigError),
+        (lambda: _read_config(p), ConfigError),
+        (lambda: load_scene(p), SceneError),
+        (lambda: read_sidecar(p), ConfigError),
+    ]
     for read, cls in readers:
         t0 = time.process_time()
         with pytest.raises(cls) as err:
@@ -119,5 +134,10 @@ def test_experiment_nan_is_refused_by_key(tmp_path):
         load_experiment(folder)
     # a mapping built in Python (fit --config merges) is checked too, naming the key
     with pytest.raises(ConfigError, match=r"fluid\.viscosity: nan is not a finite number"):
-        validate_experiment({"instrument": "afm", "fluid": {"viscosity": float("nan")},
-                             "runs": {"r": {"files": ["a.txt"]}}})
+        validate_experiment(
+            {
+                "instrument": "afm",
+                "fluid": {"viscosity": float("nan")},
+                "runs": {"r": {"files": ["a.txt"]}},
+            }
+        )

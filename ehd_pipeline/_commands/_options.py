@@ -1,4 +1,5 @@
 """Options and helpers shared by several subcommands (metadata overrides, reading inputs)."""
+
 from __future__ import annotations
 
 import argparse
@@ -35,7 +36,8 @@ def _key_value(text: str) -> tuple[str, Any]:
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
     if key not in METADATA:
         raise argparse.ArgumentTypeError(
-            f"unknown metadata key {key!r}; known keys: {', '.join(METADATA)}")
+            f"unknown metadata key {key!r}; known keys: {', '.join(METADATA)}"
+        )
     q = METADATA[key]
     if q.dtype is float:
         number = _positive_float(value) if key in METADATA_FLAGS else _finite_float(value)
@@ -60,15 +62,28 @@ def _finite_float(text: str) -> float:
 
 def add_metadata_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``--spring-constant K`` [N/m], ``--sensitivity S`` [m/V] and ``--meta KEY=VALUE``."""
-    parser.add_argument("--spring-constant", type=_positive_float, metavar="K",
-                        help="cantilever spring constant [N/m]; replaces or supplies the file's")
-    parser.add_argument("--sensitivity", type=_positive_float, metavar="S",
-                        help="deflection sensitivity [m/V] (e.g. 2.739e-8 for 27.39 nm/V); "
-                             "replaces or supplies the file's")
-    parser.add_argument("--meta", type=_key_value, action="append", default=[],
-                        metavar="KEY=VALUE",
-                        help="any other metadata key of ehd_pipeline.data.METADATA, in SI "
-                             "units (e.g. --meta rate=2000 for 2 kHz); repeatable")
+    parser.add_argument(
+        "--spring-constant",
+        type=_positive_float,
+        metavar="K",
+        help="cantilever spring constant [N/m]; replaces or supplies the file's",
+    )
+    parser.add_argument(
+        "--sensitivity",
+        type=_positive_float,
+        metavar="S",
+        help="deflection sensitivity [m/V] (e.g. 2.739e-8 for 27.39 nm/V); "
+        "replaces or supplies the file's",
+    )
+    parser.add_argument(
+        "--meta",
+        type=_key_value,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any other metadata key of ehd_pipeline.data.METADATA, in SI "
+        "units (e.g. --meta rate=2000 for 2 kHz); repeatable",
+    )
 
 
 def metadata_overrides(args) -> dict:
@@ -85,8 +100,11 @@ def cli_hint(keys) -> str:
     """How to supply missing metadata keys on the command line."""
     from ..data import METADATA
 
-    flags = [f"{METADATA_FLAGS[k][0]} {METADATA_FLAGS[k][1]} [{METADATA_FLAGS[k][2]}]"
-             for k in keys if k in METADATA_FLAGS]
+    flags = [
+        f"{METADATA_FLAGS[k][0]} {METADATA_FLAGS[k][1]} [{METADATA_FLAGS[k][2]}]"
+        for k in keys
+        if k in METADATA_FLAGS
+    ]
     for k in keys:
         if k not in METADATA_FLAGS:
             unit = METADATA[k].unit if k in METADATA else ""
@@ -135,5 +153,4 @@ def refuse_existing(paths, force: bool) -> None:
 
     for p in paths:
         if p and Path(p).exists() and not force:
-            raise ResultsFileError("the output file exists already; give --force to replace it",
-                                   p)
+            raise ResultsFileError("the output file exists already; give --force to replace it", p)

@@ -12,22 +12,29 @@ afmformats files) converts without it, as the file holds no deflection to conver
 (analyses that need the deflection ask for it then). An existing output is an
 error unless ``--force`` is given; the output is written atomically.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
 
 from ..errors import MissingMetadataError, ResultsFileError
 from ..io import find_format
-from ._options import add_metadata_arguments, cli_hint, metadata_overrides, read_measurements, \
-    required_missing
+from ._options import (
+    add_metadata_arguments,
+    cli_hint,
+    metadata_overrides,
+    read_measurements,
+    required_missing,
+)
 
 HELP = "convert instrument files into one HDF5 results file (raw curves with provenance)"
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("files", nargs="+", metavar="FILE", help="instrument (or results) files")
-    parser.add_argument("-o", "--output", required=True, metavar="OUT.h5",
-                        help="the HDF5 results file to write")
+    parser.add_argument(
+        "-o", "--output", required=True, metavar="OUT.h5", help="the HDF5 results file to write"
+    )
     parser.add_argument("--force", action="store_true", help="replace OUT.h5 if it exists")
     add_metadata_arguments(parser)
 
@@ -46,8 +53,9 @@ def run(args) -> int:
 
     overrides = metadata_overrides(args)
     if Path(args.output).exists() and not args.force:  # fail before reading the inputs
-        raise ResultsFileError("the output file exists already; give --force to replace it",
-                               args.output)
+        raise ResultsFileError(
+            "the output file exists already; give --force to replace it", args.output
+        )
     measurements, inputs = [], []
     for name in args.files:
         path = Path(name)
@@ -64,10 +72,12 @@ def run(args) -> int:
             fill = {"path": str(path), "sha256": sha, "format": fmt, "index": i}
             fill = {k: v for k, v in fill.items() if k not in m.metadata}
             measurements.append(m.with_metadata(**fill) if fill else m)
-        inputs.append({"path": str(path), "sha256": sha, "format": fmt,
-                       "n_measurements": len(items)})
+        inputs.append(
+            {"path": str(path), "sha256": sha, "format": fmt, "n_measurements": len(items)}
+        )
     configuration = {"command": "ehd convert", "inputs": inputs, "metadata_overrides": overrides}
-    out = write_results(args.output, measurements=measurements, configuration=configuration,
-                        overwrite=args.force)
+    out = write_results(
+        args.output, measurements=measurements, configuration=configuration, overwrite=args.force
+    )
     print(f"wrote {out}: {len(measurements)} measurement(s) from {len(inputs)} file(s)")
     return 0

@@ -12,6 +12,7 @@ the traced fringes under ``/feco`` (columns, wavelengths, per-fringe
 thickness, orders, flags) and the provenance (sources with SHA-256,
 calibration, orders, mica thickness) as root attributes.
 """
+
 from __future__ import annotations
 
 import json
@@ -24,26 +25,53 @@ HELP = "trace FECO fringes in spectrometer images into film-thickness profiles h
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("stack", nargs="+", metavar="STACK",
-                        help="multi-page TIFF, single-frame TIFF/PNG files, or a folder of them")
-    parser.add_argument("-o", "--output", required=True, metavar="PROFILES.h5",
-                        help="the SFA profiles file to write (HDF5)")
-    parser.add_argument("--sidecar", metavar="SIDECAR.yaml",
-                        help="the stack's sidecar (default: <stem>.feco.yaml or feco.yaml beside it)")
-    parser.add_argument("--calibration", metavar="CAL",
-                        help="wavelength calibration: a mercury-lamp image or a pixel/wavelength "
-                             "table (.yaml, .json, .csv); replaces the sidecar's")
-    parser.add_argument("--reference", type=int, metavar="FRAME",
-                        help="the contact (reference) frame, D = 0 at the centre (default: the "
-                             "sidecar's reference_frame, else the last frame); negative counts "
-                             "from the end")
-    parser.add_argument("--centre-row", type=int, metavar="ROW",
-                        help="row of the contact centre on the slit (default: found)")
-    parser.add_argument("--figures", metavar="DIR",
-                        help="write one diagnostic PNG per frame (image, fringes, orders, h(x))")
+    parser.add_argument(
+        "stack",
+        nargs="+",
+        metavar="STACK",
+        help="multi-page TIFF, single-frame TIFF/PNG files, or a folder of them",
+    )
+    parser.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="PROFILES.h5",
+        help="the SFA profiles file to write (HDF5)",
+    )
+    parser.add_argument(
+        "--sidecar",
+        metavar="SIDECAR.yaml",
+        help="the stack's sidecar (default: <stem>.feco.yaml or feco.yaml beside it)",
+    )
+    parser.add_argument(
+        "--calibration",
+        metavar="CAL",
+        help="wavelength calibration: a mercury-lamp image or a pixel/wavelength "
+        "table (.yaml, .json, .csv); replaces the sidecar's",
+    )
+    parser.add_argument(
+        "--reference",
+        type=int,
+        metavar="FRAME",
+        help="the contact (reference) frame, D = 0 at the centre (default: the "
+        "sidecar's reference_frame, else the last frame); negative counts "
+        "from the end",
+    )
+    parser.add_argument(
+        "--centre-row",
+        type=int,
+        metavar="ROW",
+        help="row of the contact centre on the slit (default: found)",
+    )
+    parser.add_argument(
+        "--figures",
+        metavar="DIR",
+        help="write one diagnostic PNG per frame (image, fringes, orders, h(x))",
+    )
     parser.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    parser.add_argument("--force", action="store_true",
-                        help="replace an existing output file and figures")
+    parser.add_argument(
+        "--force", action="store_true", help="replace an existing output file and figures"
+    )
 
 
 class _Bar:
@@ -59,7 +87,7 @@ class _Bar:
             n = int(w * done / total)
             cols = shutil.get_terminal_size((100, 20)).columns
             line = f"[{'#' * n}{'.' * (w - n)}] {self.what} {done}/{total}"
-            sys.stderr.write("\r" + line[:cols - 1])
+            sys.stderr.write("\r" + line[: cols - 1])
             if done >= total:
                 sys.stderr.write("\n")
             sys.stderr.flush()
@@ -77,12 +105,21 @@ def run(args) -> int:
     from ..io.sfa_hdf5 import write_sfa_hdf5
 
     refuse_existing((args.output,), args.force)
-    stack = load_feco_stack(args.stack if len(args.stack) > 1 else args.stack[0],
-                            sidecar=args.sidecar)
-    cal = (load_calibration(args.calibration, wavelength_axis=stack.sidecar["wavelength_axis"])
-           if args.calibration else None)
-    result = feco_profiles(stack, calibration=cal, reference_frame=args.reference,
-                           centre_row=args.centre_row, progress=_Bar("tracing frames"))
+    stack = load_feco_stack(
+        args.stack if len(args.stack) > 1 else args.stack[0], sidecar=args.sidecar
+    )
+    cal = (
+        load_calibration(args.calibration, wavelength_axis=stack.sidecar["wavelength_axis"])
+        if args.calibration
+        else None
+    )
+    result = feco_profiles(
+        stack,
+        calibration=cal,
+        reference_frame=args.reference,
+        centre_row=args.centre_row,
+        progress=_Bar("tracing frames"),
+    )
     datasets = {
         "feco/position": (result.trace.position, "px"),
         "feco/position_err": (result.trace.position_err, "px"),
@@ -98,20 +135,29 @@ def run(args) -> int:
     if args.figures:
         from ..feco.figures import write_frame_figures
 
-        figures = write_frame_figures(stack.frames, result, args.figures, overwrite=args.force,
-                                      progress=_Bar("drawing figures"))
+        figures = write_frame_figures(
+            stack.frames,
+            result,
+            args.figures,
+            overwrite=args.force,
+            progress=_Bar("drawing figures"),
+        )
     summary = result.summary()
     if args.json:
         summary.update({"output": str(out), "figures": [str(p) for p in figures]})
         print(json.dumps(summary))
     else:
-        print(f"wrote {out}: {summary['frames']} frames x {summary['positions']} positions, "
-              f"{100 * summary['resolved_fraction']:.1f} % resolved, orders "
-              f"{summary['orders']}, mica {summary['mica_thickness_m'] * 1e6:.4f} um")
+        print(
+            f"wrote {out}: {summary['frames']} frames x {summary['positions']} positions, "
+            f"{100 * summary['resolved_fraction']:.1f} % resolved, orders "
+            f"{summary['orders']}, mica {summary['mica_thickness_m'] * 1e6:.4f} um"
+        )
         rms = summary.get("calibration_residual_rms_m")
-        print(f"  wavelength calibration residual (rms): "
-              f"{'n/a (no redundant points)' if rms is None else f'{rms * 1e12:.1f} pm'}; "
-              f"median h_err {(summary['median_h_err_m'] or float('nan')) * 1e9:.3f} nm")
+        print(
+            f"  wavelength calibration residual (rms): "
+            f"{'n/a (no redundant points)' if rms is None else f'{rms * 1e12:.1f} pm'}; "
+            f"median h_err {(summary['median_h_err_m'] or float('nan')) * 1e9:.3f} nm"
+        )
         for w in summary.get("warnings", ()):
             print(f"  warning: {w}")
         for i, why in summary["flagged_frames"].items():

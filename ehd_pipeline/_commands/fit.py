@@ -38,6 +38,7 @@ several speeds, or the only fit). Exit status 0 when that fit succeeded, 1
 when it ended otherwise (the results file is written either way), 2 for a
 usage, configuration or input error.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,8 +52,14 @@ from types import MappingProxyType
 
 from ..errors import ConfigError, FormatError, MissingMetadataError
 from ..workflow.experiment import Experiment, Run, validate_experiment
-from ._options import _finite_float, _positive_float, add_metadata_arguments, cli_hint, \
-    metadata_overrides, refuse_existing
+from ._options import (
+    _finite_float,
+    _positive_float,
+    add_metadata_arguments,
+    cli_hint,
+    metadata_overrides,
+    refuse_existing,
+)
 
 HELP = "fit one run of files (AFM curves fitted globally, or SFA profiles) into a results file"
 
@@ -77,8 +84,7 @@ def _fit_range(text: str):
         if part.strip():
             out[key] = _finite_float(part)
     if not out:
-        raise argparse.ArgumentTypeError(f"expected MIN:MAX with at least one number, got "
-                                         f"{text!r}")
+        raise argparse.ArgumentTypeError(f"expected MIN:MAX with at least one number, got {text!r}")
     if "max" in out and out["max"] <= 0:
         raise argparse.ArgumentTypeError(f"MAX must be > 0 m, got {text!r}")
     if "min" in out and "max" in out and out["min"] >= out["max"]:
@@ -104,67 +110,140 @@ def _grid_points(text: str) -> int:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("paths", nargs="+", metavar="PATH",
-                        help="instrument files of one experiment (fitted together as one run)")
-    parser.add_argument("-o", "--output", required=True, metavar="RESULTS.h5",
-                        help="the HDF5 results file to write")
-    parser.add_argument("--config", metavar="FIT.yaml",
-                        help="the keys of experiment.yaml (same schema; 'runs' is ignored); "
-                             "the options below override it")
-    parser.add_argument("--json", action="store_true",
-                        help="print the main fit as one JSON object (the log goes to stderr)")
+    parser.add_argument(
+        "paths",
+        nargs="+",
+        metavar="PATH",
+        help="instrument files of one experiment (fitted together as one run)",
+    )
+    parser.add_argument(
+        "-o", "--output", required=True, metavar="RESULTS.h5", help="the HDF5 results file to write"
+    )
+    parser.add_argument(
+        "--config",
+        metavar="FIT.yaml",
+        help="the keys of experiment.yaml (same schema; 'runs' is ignored); "
+        "the options below override it",
+    )
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help="print the main fit as one JSON object (the log goes to stderr)",
+    )
     parser.add_argument("--force", action="store_true", help="replace RESULTS.h5 if it exists")
-    parser.add_argument("--instrument", choices=("afm", "sfa"),
-                        help="default: the kind of the files' format")
-    parser.add_argument("--radius", type=_positive_float, metavar="R",
-                        help="probe radius (SFA: radius of curvature) [m]")
-    parser.add_argument("--viscosity", type=_positive_float, metavar="MU",
-                        help="liquid viscosity [Pa s]")
+    parser.add_argument(
+        "--instrument", choices=("afm", "sfa"), help="default: the kind of the files' format"
+    )
+    parser.add_argument(
+        "--radius",
+        type=_positive_float,
+        metavar="R",
+        help="probe radius (SFA: radius of curvature) [m]",
+    )
+    parser.add_argument(
+        "--viscosity", type=_positive_float, metavar="MU", help="liquid viscosity [Pa s]"
+    )
     parser.add_argument("--temperature", type=_positive_float, metavar="T", help="[K]")
-    parser.add_argument("--electrolyte-concentration", type=_positive_float, metavar="C",
-                        help="ionic strength of a 1:1 electrolyte [mol/m^3] (1 mM = 1); the "
-                             "Debye length follows from it unless debye_length is free")
+    parser.add_argument(
+        "--electrolyte-concentration",
+        type=_positive_float,
+        metavar="C",
+        help="ionic strength of a 1:1 electrolyte [mol/m^3] (1 mM = 1); the "
+        "Debye length follows from it unless debye_length is free",
+    )
     add_metadata_arguments(parser)
-    parser.add_argument("--model", metavar="MODEL",
-                        help="a sum of registered components (drainage, drag, dlvo, vdw, edl, "
-                             "...: e.g. drainage+drag+dlvo) or ehd; default: the config's, else "
-                             "drainage+drag+dlvo (AFM: the baseline stage keeps the cantilever "
-                             "drag in the force) / ehd (SFA)")
-    parser.add_argument("--edl", choices=("linear_superposition", "constant_potential",
-                                          "constant_charge"),
-                        help="double-layer form of dlvo/edl (default linear_superposition, "
-                             "fitted by the potential product surface_potential_product; the "
-                             "other forms by both potentials: fix one)")
-    parser.add_argument("--wall", choices=("rigid", "half_space", "layer"),
-                        help="wall model of the ehd model (half_space or layer; default "
-                             "half_space)")
-    parser.add_argument("--youngs-modulus", type=_positive_float, metavar="E",
-                        help="start value of the wall's Young's modulus [Pa]")
-    parser.add_argument("--poisson-ratio", type=_poisson, metavar="NU",
-                        help="the wall's Poisson ratio (default 0.5)")
-    parser.add_argument("--layer-thickness", type=_positive_float, metavar="H",
-                        help="start value of the layer thickness [m] (--wall layer)")
-    parser.add_argument("--fix", type=_name_value, action="append", default=[],
-                        metavar="NAME=VALUE",
-                        help="hold a parameter (canonical name, SI units); repeatable")
-    parser.add_argument("--free", action="append", default=[], metavar="NAME",
-                        help="fit this parameter (repeatable; given, it replaces the "
-                             "config's list: every other shared parameter is held)")
-    parser.add_argument("--fit-range", type=_fit_range, metavar="MIN:MAX",
-                        help="separations fitted [m], e.g. 3e-9:3e-7 (either side may be empty)")
-    parser.add_argument("--segment", choices=("approach", "retract", "both"),
-                        help="AFM segments fitted (default both; EHD fits use the approach)")
-    parser.add_argument("--contact-method", action="append", default=[], metavar="METHOD",
-                        help="contact methods (repeatable; the first sets the zero): "
-                             "constant_compliance (default), baseline_deviation, drainage_fit, "
-                             "ehd, ...")
-    parser.add_argument("--map", action="store_true",
-                        help="fit every curve of a force map / QI map / force volume on its "
-                             "own into parameter maps (default for files with a grid)")
-    parser.add_argument("--map-processes", type=int, metavar="P",
-                        help="worker processes for --map (default: the CPUs available)")
-    parser.add_argument("--grid-points", type=_grid_points, metavar="N",
-                        help="EHD fits: solver grid nodes (default 48)")
+    parser.add_argument(
+        "--model",
+        metavar="MODEL",
+        help="a sum of registered components (drainage, drag, dlvo, vdw, edl, "
+        "...: e.g. drainage+drag+dlvo) or ehd; default: the config's, else "
+        "drainage+drag+dlvo (AFM: the baseline stage keeps the cantilever "
+        "drag in the force) / ehd (SFA)",
+    )
+    parser.add_argument(
+        "--edl",
+        choices=("linear_superposition", "constant_potential", "constant_charge"),
+        help="double-layer form of dlvo/edl (default linear_superposition, "
+        "fitted by the potential product surface_potential_product; the "
+        "other forms by both potentials: fix one)",
+    )
+    parser.add_argument(
+        "--wall",
+        choices=("rigid", "half_space", "layer"),
+        help="wall model of the ehd model (half_space or layer; default half_space)",
+    )
+    parser.add_argument(
+        "--youngs-modulus",
+        type=_positive_float,
+        metavar="E",
+        help="start value of the wall's Young's modulus [Pa]",
+    )
+    parser.add_argument(
+        "--poisson-ratio",
+        type=_poisson,
+        metavar="NU",
+        help="the wall's Poisson ratio (default 0.5)",
+    )
+    parser.add_argument(
+        "--layer-thickness",
+        type=_positive_float,
+        metavar="H",
+        help="start value of the layer thickness [m] (--wall layer)",
+    )
+    parser.add_argument(
+        "--fix",
+        type=_name_value,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="hold a parameter (canonical name, SI units); repeatable",
+    )
+    parser.add_argument(
+        "--free",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="fit this parameter (repeatable; given, it replaces the "
+        "config's list: every other shared parameter is held)",
+    )
+    parser.add_argument(
+        "--fit-range",
+        type=_fit_range,
+        metavar="MIN:MAX",
+        help="separations fitted [m], e.g. 3e-9:3e-7 (either side may be empty)",
+    )
+    parser.add_argument(
+        "--segment",
+        choices=("approach", "retract", "both"),
+        help="AFM segments fitted (default both; EHD fits use the approach)",
+    )
+    parser.add_argument(
+        "--contact-method",
+        action="append",
+        default=[],
+        metavar="METHOD",
+        help="contact methods (repeatable; the first sets the zero): "
+        "constant_compliance (default), baseline_deviation, drainage_fit, "
+        "ehd, ...",
+    )
+    parser.add_argument(
+        "--map",
+        action="store_true",
+        help="fit every curve of a force map / QI map / force volume on its "
+        "own into parameter maps (default for files with a grid)",
+    )
+    parser.add_argument(
+        "--map-processes",
+        type=int,
+        metavar="P",
+        help="worker processes for --map (default: the CPUs available)",
+    )
+    parser.add_argument(
+        "--grid-points",
+        type=_grid_points,
+        metavar="N",
+        help="EHD fits: solver grid nodes (default 48)",
+    )
 
 
 # ----------------------------------------------------------------------------- the experiment
@@ -175,8 +254,11 @@ def _instrument_of(paths) -> str:
     for p in paths:
         kinds.setdefault(find_format(p).kind, p)
     if len(kinds) > 1:
-        raise ConfigError("the files are of different kinds (" + ", ".join(
-            f"{k}: {p}" for k, p in kinds.items()) + "); fit AFM and SFA files separately")
+        raise ConfigError(
+            "the files are of different kinds ("
+            + ", ".join(f"{k}: {p}" for k, p in kinds.items())
+            + "); fit AFM and SFA files separately"
+        )
     return next(iter(kinds))
 
 
@@ -188,8 +270,9 @@ def _read_config(path) -> dict:
     doc = read_yaml(Path(path), finite=True)
     doc = {} if doc is None else doc
     if not isinstance(doc, dict):
-        raise ConfigError(f"{path}: expected a mapping of experiment.yaml keys, got "
-                          f"{type(doc).__name__}")
+        raise ConfigError(
+            f"{path}: expected a mapping of experiment.yaml keys, got {type(doc).__name__}"
+        )
     return doc
 
 
@@ -201,8 +284,10 @@ def _check_names(names, models, instrument, flag):
         allowed.extend(n for n in allowed_parameters(m) if n not in allowed)
     bad = [n for n in names if n.split("__")[0] not in allowed]
     if bad:
-        raise ConfigError(f"{flag}: unknown parameter(s) {', '.join(bad)} for model(s) "
-                          f"{', '.join(models)}; allowed: {', '.join(allowed)}")
+        raise ConfigError(
+            f"{flag}: unknown parameter(s) {', '.join(bad)} for model(s) "
+            f"{', '.join(models)}; allowed: {', '.join(allowed)}"
+        )
 
 
 def check_options(args) -> None:
@@ -226,19 +311,29 @@ def check_options(args) -> None:
             raise ConfigError(f"--model: {exc}") from None
         ehd = is_ehd(model)
         if not ehd:
-            wall_only = [f for f, v in (("--wall", args.wall),
-                                        ("--youngs-modulus", args.youngs_modulus),
-                                        ("--layer-thickness", args.layer_thickness),
-                                        ("--grid-points", args.grid_points)) if v is not None]
+            wall_only = [
+                f
+                for f, v in (
+                    ("--wall", args.wall),
+                    ("--youngs-modulus", args.youngs_modulus),
+                    ("--layer-thickness", args.layer_thickness),
+                    ("--grid-points", args.grid_points),
+                )
+                if v is not None
+            ]
             if wall_only:
-                raise ConfigError(f"{', '.join(wall_only)} apply to --model ehd only (the EHD "
-                                  f"solver), not to --model {model}")
+                raise ConfigError(
+                    f"{', '.join(wall_only)} apply to --model ehd only (the EHD "
+                    f"solver), not to --model {model}"
+                )
         if args.edl and not any(c in ("dlvo", "edl") for c in model.split("+")):
-            raise ConfigError(f"--edl chooses the double-layer form of dlvo or edl; --model "
-                              f"{model} has neither")
+            raise ConfigError(
+                f"--edl chooses the double-layer form of dlvo or edl; --model {model} has neither"
+            )
     if args.wall == "rigid" and model is not None and is_ehd(model):
-        raise ConfigError("--wall rigid cannot deform: --model ehd needs --wall half_space or "
-                          "layer")
+        raise ConfigError(
+            "--wall rigid cannot deform: --model ehd needs --wall half_space or layer"
+        )
     if args.layer_thickness is not None and args.wall not in (None, "layer"):
         raise ConfigError(f"--layer-thickness needs --wall layer, got --wall {args.wall}")
     if model:
@@ -247,18 +342,22 @@ def check_options(args) -> None:
     for name, value in args.fix:
         md.check_parameter(name, value, "--fix")
     fixed = dict(args.fix)
-    for name, flag, value in (("radius", "--radius", args.radius),
-                              ("viscosity", "--viscosity", args.viscosity),
-                              ("temperature", "--temperature", args.temperature),
-                              ("ionic_strength", "--electrolyte-concentration",
-                               args.electrolyte_concentration)):
+    for name, flag, value in (
+        ("radius", "--radius", args.radius),
+        ("viscosity", "--viscosity", args.viscosity),
+        ("temperature", "--temperature", args.temperature),
+        ("ionic_strength", "--electrolyte-concentration", args.electrolyte_concentration),
+    ):
         if value is not None and name in fixed and float(fixed[name]) != float(value):
-            raise ConfigError(f"{name} given twice: {flag} {value!r} and --fix {name}="
-                              f"{fixed[name]!r}; give it once")
+            raise ConfigError(
+                f"{name} given twice: {flag} {value!r} and --fix {name}="
+                f"{fixed[name]!r}; give it once"
+            )
     both = set(fixed) & set(args.free)
     if both:
-        raise ConfigError(f"parameter(s) {', '.join(sorted(both))} given both in --fix and "
-                          "--free; give one")
+        raise ConfigError(
+            f"parameter(s) {', '.join(sorted(both))} given both in --fix and --free; give one"
+        )
 
 
 def build_document(args, paths) -> tuple[dict, str]:
@@ -284,16 +383,23 @@ def build_document(args, paths) -> tuple[dict, str]:
         doc["instrument"] = _instrument_of(paths)
     if args.radius is not None:
         section("probe")["radius"] = args.radius
-    fluid_opts = {"viscosity": args.viscosity, "temperature": args.temperature,
-                  "electrolyte_concentration": args.electrolyte_concentration}
+    fluid_opts = {
+        "viscosity": args.viscosity,
+        "temperature": args.temperature,
+        "electrolyte_concentration": args.electrolyte_concentration,
+    }
     for key, value in fluid_opts.items():
         if value is not None:
             section("fluid")[key] = value
     meta = metadata_overrides(args)
     if meta:
         section("metadata").update(meta)
-    wall_opts = {"model": args.wall, "youngs_modulus": args.youngs_modulus,
-                 "poisson_ratio": args.poisson_ratio, "thickness": args.layer_thickness}
+    wall_opts = {
+        "model": args.wall,
+        "youngs_modulus": args.youngs_modulus,
+        "poisson_ratio": args.poisson_ratio,
+        "thickness": args.layer_thickness,
+    }
     for key, value in wall_opts.items():
         if value is not None:
             section("wall")[key] = value
@@ -332,9 +438,10 @@ def build_document(args, paths) -> tuple[dict, str]:
         doc.pop("analysis")
     # essentials first, naming the option (the schema would name only the key)
     also = " (or {} in " + str(args.config) + ")" if args.config else ""
-    for key, field_, what, option in (("probe", "radius", "probe radius", "--radius R [m]"),
-                                      ("fluid", "viscosity", "viscosity",
-                                       "--viscosity MU [Pa s]")):
+    for key, field_, what, option in (
+        ("probe", "radius", "probe radius", "--radius R [m]"),
+        ("fluid", "viscosity", "viscosity", "--viscosity MU [Pa s]"),
+    ):
         block = doc.get(key)
         if block is None or (isinstance(block, dict) and field_ not in block):
             raise ConfigError(f"no {what}: give {option}" + also.format(f"{key}.{field_}"))
@@ -364,11 +471,20 @@ def build_experiment(args):
     rel = [p.relative_to(folder).as_posix() for p in paths]
     doc["runs"] = {RUN_NAME: {"files": rel}}
     analysis = MappingProxyType(dict(doc.get("analysis", {})))
-    run = Run(name=RUN_NAME, files=tuple(paths), patterns=tuple(rel), analysis=analysis,
-              description="ehd fit " + " ".join(rel))
-    return _FitExperiment(folder=folder, config=MappingProxyType(doc),
-                          runs=MappingProxyType({RUN_NAME: run}), ident=folder.name,
-                          source=source)
+    run = Run(
+        name=RUN_NAME,
+        files=tuple(paths),
+        patterns=tuple(rel),
+        analysis=analysis,
+        description="ehd fit " + " ".join(rel),
+    )
+    return _FitExperiment(
+        folder=folder,
+        config=MappingProxyType(doc),
+        runs=MappingProxyType({RUN_NAME: run}),
+        ident=folder.name,
+        source=source,
+    )
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -407,10 +523,21 @@ def fit_summary(rec) -> dict:
     out = {"analysis": rec.name, "model": rec.settings.get("model"), "parameters": params}
     for key in ("chisqr", "redchi", "ndata", "nfev"):
         if key in stats:
-            out[key] = _number(stats[key]) if key in ("chisqr", "redchi") else \
-                int(stats[key]) if math.isfinite(stats[key]) else None
-    out.update({"success": rec.success, "status": rec.status,
-                "message": rec.message, "measurements": [int(i) for i in rec.measurements]})
+            out[key] = (
+                _number(stats[key])
+                if key in ("chisqr", "redchi")
+                else int(stats[key])
+                if math.isfinite(stats[key])
+                else None
+            )
+    out.update(
+        {
+            "success": rec.success,
+            "status": rec.status,
+            "message": rec.message,
+            "measurements": [int(i) for i in rec.measurements],
+        }
+    )
     return out
 
 
@@ -428,8 +555,11 @@ def main_fit(analyses, models):
 
 
 def _print_table(summary, out) -> None:
-    print(f"{summary['analysis']}: {summary['status']}"
-          + (f" ({summary['message']})" if summary["message"] else ""), file=out)
+    print(
+        f"{summary['analysis']}: {summary['status']}"
+        + (f" ({summary['message']})" if summary["message"] else ""),
+        file=out,
+    )
     for name, p in summary["parameters"].items():
         err = "" if p["stderr"] is None else f" +- {p['stderr']:.3g}"
         tag = " (fixed)" if p.get("fixed") else ""
@@ -438,8 +568,10 @@ def _print_table(summary, out) -> None:
     if summary.get("chisqr") is not None:
         redchi = summary.get("redchi")
         redchi = "nan" if redchi is None else f"{redchi:.4g}"
-        print(f"  chisqr {summary['chisqr']:.6g}, redchi {redchi}, ndata {summary.get('ndata')}",
-              file=out)
+        print(
+            f"  chisqr {summary['chisqr']:.6g}, redchi {redchi}, ndata {summary.get('ndata')}",
+            file=out,
+        )
 
 
 def run(args) -> int:
@@ -467,8 +599,9 @@ def run(args) -> int:
     models = models_of(exp.config.get("analysis", {}), exp.instrument)
     rec, model = main_fit(res.analyses, models)
     if rec is None:
-        raise ConfigError(f"{exp.sidecar}: the run produced no fit (analyses: "
-                          f"{', '.join(res.analyses)})")
+        raise ConfigError(
+            f"{exp.sidecar}: the run produced no fit (analyses: {', '.join(res.analyses)})"
+        )
     summary = fit_summary(rec)
     summary["model"] = model or summary["model"]
     summary["output"] = str(outcome.path)

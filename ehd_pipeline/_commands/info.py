@@ -29,6 +29,7 @@ Film profiles have ``"kind": "film_profiles"``, ``n_t``, ``n_r`` and
 ``{"path": ..., "error": "..."}`` (and the message on stderr); the exit
 status is then 2, otherwise 0.
 """
+
 from __future__ import annotations
 
 import json
@@ -54,8 +55,9 @@ _PLACEHOLDER = {"float": 1.0, "int": 0, "str": "unknown"}
 
 def add_arguments(parser) -> None:
     parser.add_argument("files", nargs="+", metavar="FILE", help="instrument or results files")
-    parser.add_argument("--json", action="store_true",
-                        help="print one JSON object per file (one per line)")
+    parser.add_argument(
+        "--json", action="store_true", help="print one JSON object per file (one per line)"
+    )
     add_metadata_arguments(parser)
 
 
@@ -84,21 +86,35 @@ def _describe_measurement(i, m, unset, hidden=frozenset()) -> dict:
     from ..data import ForceCurve
     from ..io._plausibility import findings_of
 
-    meta = {k: v for k, v in m.metadata.items()
-            if k != "extra" and k not in unset and k not in hidden}
+    meta = {
+        k: v for k, v in m.metadata.items() if k != "extra" and k not in unset and k not in hidden
+    }
     missing = sorted(set(unset) | set(required_missing(m)))
     entry = {"index": meta.get("index", i)}
     if isinstance(m, ForceCurve):
-        entry.update(kind="force_curve", n_points=len(m),
-                     segments={str(c): n for c, n in sorted(m.segment_counts.items())},
-                     columns=list(m.columns))
-    elif hasattr(m, "storage"):           # DynamicResponse
-        entry.update(kind="dynamic_response", n_points=int(m.distance.size),
-                     frequency=m.frequency, amplitude=m.amplitude,
-                     has_errors=m.storage_err is not None)
+        entry.update(
+            kind="force_curve",
+            n_points=len(m),
+            segments={str(c): n for c, n in sorted(m.segment_counts.items())},
+            columns=list(m.columns),
+        )
+    elif hasattr(m, "storage"):  # DynamicResponse
+        entry.update(
+            kind="dynamic_response",
+            n_points=int(m.distance.size),
+            frequency=m.frequency,
+            amplitude=m.amplitude,
+            has_errors=m.storage_err is not None,
+        )
     else:
-        entry.update(kind="film_profiles", n_points=int(m.h.size), n_t=int(m.t.size),
-                     n_r=int(m.r.size), series=list(m.series), has_h_err=m.h_err is not None)
+        entry.update(
+            kind="film_profiles",
+            n_points=int(m.h.size),
+            n_t=int(m.t.size),
+            n_r=int(m.r.size),
+            series=list(m.series),
+            has_h_err=m.h_err is not None,
+        )
     for key in METADATA_FLAGS:
         entry[key] = meta.get(key)
     entry["metadata"] = meta
@@ -149,8 +165,12 @@ def describe(path, overrides=None) -> dict:
             hidden = _placeholder_dependent(items, again)
         except EhdError:
             items = []
-    out = {"path": str(path), "format": fmt.name, "label": fmt.label,
-           "curves": [_describe_measurement(i, m, unset, hidden) for i, m in enumerate(items)]}
+    out = {
+        "path": str(path),
+        "format": fmt.name,
+        "label": fmt.label,
+        "curves": [_describe_measurement(i, m, unset, hidden) for i, m in enumerate(items)],
+    }
     if unset and not items:
         out["missing"] = sorted(unset)
     return out
@@ -174,18 +194,28 @@ def _print_text(d) -> None:
         print(f"  analyses: {', '.join(d['analyses']) or 'none'}")
     for c in curves:
         if c["kind"] == "force_curve":
-            segs = ", ".join(f"{SEGMENT_CODES.get(int(s), 'segment ' + s)} {n}"
-                             for s, n in c["segments"].items())
-            print(f"  curve {c['index']}: {c['n_points']} points ({segs}); "
-                  f"columns {', '.join(c['columns'])}")
+            segs = ", ".join(
+                f"{SEGMENT_CODES.get(int(s), 'segment ' + s)} {n}" for s, n in c["segments"].items()
+            )
+            print(
+                f"  curve {c['index']}: {c['n_points']} points ({segs}); "
+                f"columns {', '.join(c['columns'])}"
+            )
         elif c["kind"] == "dynamic_response":
-            print(f"  dynamic response {c['index']}: G', G'' at {c['n_points']} distances, "
-                  f"{c['frequency']:g} Hz" + ("" if c["has_errors"] else ", no errors"))
+            print(
+                f"  dynamic response {c['index']}: G', G'' at {c['n_points']} distances, "
+                f"{c['frequency']:g} Hz" + ("" if c["has_errors"] else ", no errors")
+            )
         else:
-            print(f"  profiles {c['index']}: {c['n_t']} times x {c['n_r']} positions; "
-                  f"series {', '.join(c['series']) or 'none'}")
-        meta = ", ".join(f"{k} {_fmt_value(k, v)}" for k, v in c["metadata"].items()
-                         if k not in ("path", "sha256"))
+            print(
+                f"  profiles {c['index']}: {c['n_t']} times x {c['n_r']} positions; "
+                f"series {', '.join(c['series']) or 'none'}"
+            )
+        meta = ", ".join(
+            f"{k} {_fmt_value(k, v)}"
+            for k, v in c["metadata"].items()
+            if k not in ("path", "sha256")
+        )
         if meta:
             print(f"    {meta}")
         if c["missing"]:

@@ -3,6 +3,7 @@
 The report has only the sections the run's results hold (see
 :mod:`ehd_pipeline.report.pdf`); ``--png DIR`` also saves every page as a PNG.
 """
+
 from __future__ import annotations
 
 from ._options import refuse_existing

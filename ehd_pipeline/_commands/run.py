@@ -9,6 +9,7 @@ per step goes to standard output; an unreadable file or an invalid
 (exit status 2). ``--list`` prints the runs instead. On a terminal the steps
 over several curves (preprocessing, EHD fits) show as a progress bar.
 """
+
 from __future__ import annotations
 
 import re
@@ -36,7 +37,7 @@ class _Progress:
         done = int(self.width * (i - 1) / n)
         text = f"[{'#' * done}{'.' * (self.width - done)}] {line}"
         cols = shutil.get_terminal_size((100, 20)).columns
-        sys.stdout.write("\r" + text[:cols - 1].ljust(cols - 1))
+        sys.stdout.write("\r" + text[: cols - 1].ljust(cols - 1))
         sys.stdout.flush()
         self.open = True
 
@@ -45,17 +46,25 @@ class _Progress:
             sys.stdout.write("\n")
             self.open = False
 
+
 HELP = "analyse one run of an experiment folder (experiment.yaml) into an HDF5 results file"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("experiment", metavar="EXPERIMENT_DIR",
-                        help="folder holding experiment.yaml and the raw files")
-    parser.add_argument("run", metavar="RUN", nargs="?",
-                        help="a run name under 'runs' in experiment.yaml")
+    parser.add_argument(
+        "experiment",
+        metavar="EXPERIMENT_DIR",
+        help="folder holding experiment.yaml and the raw files",
+    )
+    parser.add_argument(
+        "run", metavar="RUN", nargs="?", help="a run name under 'runs' in experiment.yaml"
+    )
     parser.add_argument("-o", "--output", metavar="OUT.h5", help="the results file to write")
-    parser.add_argument("--root", metavar="ROOT",
-                        help="folder the experiment is named relative to (default: its parent)")
+    parser.add_argument(
+        "--root",
+        metavar="ROOT",
+        help="folder the experiment is named relative to (default: its parent)",
+    )
     parser.add_argument("--force", action="store_true", help="replace OUT.h5 if it exists")
     parser.add_argument("--list", action="store_true", help="list the runs and their files")
 
@@ -85,6 +94,8 @@ def run(args) -> int:
     out = run_analysis(exp, args.run, args.output, overwrite=args.force, log=log)
     if bar is not None:
         bar.close()
-    log(f"done in {out.seconds:.1f} s: {out.path} (configuration sha256 "
-        f"{out.configuration_sha256[:12]})")
+    log(
+        f"done in {out.seconds:.1f} s: {out.path} (configuration sha256 "
+        f"{out.configuration_sha256[:12]})"
+    )
     return 0

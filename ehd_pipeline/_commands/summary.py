@@ -5,6 +5,7 @@ One row per fitted measurement of every fit in the given results files
 every parameter with its standard error; see
 :mod:`ehd_pipeline.workflow.summary`), as CSV and optionally as PDF pages.
 """
+
 from __future__ import annotations
 
 from ._options import refuse_existing
@@ -24,6 +25,9 @@ def run(args) -> int:
 
     refuse_existing((args.output, args.pdf), args.force)
     df = write_summary(args.results, args.output, args.pdf)
-    print(f"wrote {args.output}" + (f" and {args.pdf}" if args.pdf else "")
-          + f": {len(df)} row(s) from {len(args.results)} results file(s)")
+    print(
+        f"wrote {args.output}"
+        + (f" and {args.pdf}" if args.pdf else "")
+        + f": {len(df)} row(s) from {len(args.results)} results file(s)"
+    )
     return 0

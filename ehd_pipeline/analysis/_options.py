@@ -5,6 +5,7 @@ allowed values and a one-line description; :func:`resolve_options` checks a
 user mapping against a table and returns the full, coerced option set (so the
 resolved set, defaults included, can be hashed and stored with the results).
 """
+
 from __future__ import annotations
 
 import math
@@ -80,14 +81,19 @@ class Option:
             if not isinstance(value, str):
                 raise ConfigError(f"{where} must be a string, got {value!r}")
             if self.choices is not None and value not in self.choices:
-                raise ConfigError(f"{where} must be one of {', '.join(map(repr, self.choices))}, "
-                                  f"got {value!r}")
+                raise ConfigError(
+                    f"{where} must be one of {', '.join(map(repr, self.choices))}, got {value!r}"
+                )
             return value
         if self.kind == "range":
-            if (isinstance(value, (str, bytes)) or not isinstance(value, Sequence)
-                    or len(value) != 2):
-                raise ConfigError(f"{where} must be a pair [low, high] [{self.unit}], "
-                                  f"got {value!r}")
+            if (
+                isinstance(value, (str, bytes))
+                or not isinstance(value, Sequence)
+                or len(value) != 2
+            ):
+                raise ConfigError(
+                    f"{where} must be a pair [low, high] [{self.unit}], got {value!r}"
+                )
             lo, hi = (self._number(v, where) for v in value)
             if not lo < hi:
                 raise ConfigError(f"{where} needs low < high, got [{lo!r}, {hi!r}]")
@@ -124,8 +130,9 @@ class Option:
             raise ConfigError(f"{where} must be <= {self.maximum}{unit}, got {v!r}")
 
 
-def resolve_options(table: Sequence[Option], given: Mapping[str, Any] | None,
-                    owner: str) -> dict[str, Any]:
+def resolve_options(
+    table: Sequence[Option], given: Mapping[str, Any] | None, owner: str
+) -> dict[str, Any]:
     """The full option set: ``given`` checked against ``table``, defaults filled in.
 
     Raises
@@ -139,6 +146,7 @@ def resolve_options(table: Sequence[Option], given: Mapping[str, Any] | None,
     unknown = sorted(k for k in given if k not in known)
     if unknown:
         names = ", ".join(known) if known else "none"
-        raise ConfigError(f"{owner}: unknown option(s) {', '.join(map(repr, unknown))}; "
-                          f"known options: {names}")
+        raise ConfigError(
+            f"{owner}: unknown option(s) {', '.join(map(repr, unknown))}; known options: {names}"
+        )
     return {name: opt.validate(given.get(name, opt.default), owner) for name, opt in known.items()}

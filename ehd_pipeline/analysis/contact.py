@@ -68,6 +68,7 @@ Methods (:data:`CONTACT_METHODS`; options in each method's table):
     (imported at the end of this module), documented in
     :func:`ehd_pipeline.analysis.ehd_fit.ehd_contact`.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -175,17 +176,25 @@ class ContactEstimate:
     flags: tuple[str, ...] = ()
 
     def __post_init__(self):
-        if not (np.isfinite(self.position) and np.isfinite(self.uncertainty)
-                and self.uncertainty > 0):
-            raise FitError(f"contact method {self.method!r} produced an invalid estimate "
-                           f"(position {self.position!r} m, uncertainty {self.uncertainty!r} m)")
+        if not (
+            np.isfinite(self.position) and np.isfinite(self.uncertainty) and self.uncertainty > 0
+        ):
+            raise FitError(
+                f"contact method {self.method!r} produced an invalid estimate "
+                f"(position {self.position!r} m, uncertainty {self.uncertainty!r} m)"
+            )
         object.__setattr__(self, "details", MappingProxyType(dict(self.details)))
 
     def to_dict(self) -> dict:
-        return {"method": self.method, "position": float(self.position),
-                "uncertainty": float(self.uncertainty), "index": int(self.index),
-                "segment": self.segment, "details": dict(self.details),
-                "flags": list(self.flags)}
+        return {
+            "method": self.method,
+            "position": float(self.position),
+            "uncertainty": float(self.uncertainty),
+            "index": int(self.index),
+            "segment": self.segment,
+            "details": dict(self.details),
+            "flags": list(self.flags),
+        }
 
 
 @dataclass(frozen=True)
@@ -215,8 +224,10 @@ CONTACT_METHODS: dict[str, ContactMethod] = {}
 #: Method names registered by another module on import -> why they are not selectable
 #: before it (registering the method releases the name).
 RESERVED_METHODS: dict[str, str] = {
-    "ehd": ("the EHD-based contact correction for soft surfaces is registered by "
-            "ehd_pipeline.analysis.ehd_fit (it needs the EHD solver); import that module first"),
+    "ehd": (
+        "the EHD-based contact correction for soft surfaces is registered by "
+        "ehd_pipeline.analysis.ehd_fit (it needs the EHD solver); import that module first"
+    ),
 }
 
 
@@ -239,14 +250,20 @@ def get_contact_method(name: str) -> ContactMethod:
     if name in CONTACT_METHODS:
         return CONTACT_METHODS[name]
     if name in RESERVED_METHODS:
-        raise ConfigError(f"contact method {name!r} is not available: {RESERVED_METHODS[name]}; "
-                          f"choose one of {', '.join(available_methods())}")
-    raise ConfigError(f"unknown contact method {name!r}; choose one of "
-                      f"{', '.join(available_methods())}")
+        raise ConfigError(
+            f"contact method {name!r} is not available: {RESERVED_METHODS[name]}; "
+            f"choose one of {', '.join(available_methods())}"
+        )
+    raise ConfigError(
+        f"unknown contact method {name!r}; choose one of {', '.join(available_methods())}"
+    )
 
 
-def find_contact(data: ContactInput, method: str = "constant_compliance",
-                 options: Mapping[str, Any] | None = None) -> ContactEstimate:
+def find_contact(
+    data: ContactInput,
+    method: str = "constant_compliance",
+    options: Mapping[str, Any] | None = None,
+) -> ContactEstimate:
     """Run contact method ``method`` with ``options`` (checked against its table)."""
     m = get_contact_method(method)
     return m.function(data, **resolve_method_options(method, options))
@@ -256,11 +273,15 @@ def find_contact(data: ContactInput, method: str = "constant_compliance",
 def _check_input(data: ContactInput, method: str, min_points: int = 10):
     n = data.force.size
     if n < min_points:
-        raise FitError(f"{data.source}: contact method {method!r} needs at least {min_points} "
-                       f"points on the {data.segment} segment, it has {n}")
+        raise FitError(
+            f"{data.source}: contact method {method!r} needs at least {min_points} "
+            f"points on the {data.segment} segment, it has {n}"
+        )
     if not (data.noise > 0 and np.isfinite(data.noise)):
-        raise FitError(f"{data.source}: contact method {method!r} needs a baseline noise > 0 "
-                       f"(got {data.noise!r} N); run the baseline stage first")
+        raise FitError(
+            f"{data.source}: contact method {method!r} needs a baseline noise > 0 "
+            f"(got {data.noise!r} N); run the baseline stage first"
+        )
 
 
 def _sampling_step(x: np.ndarray) -> float:
@@ -307,73 +328,129 @@ def _compliance_zero(h, f, lo, hi, imax):
     if not b < 0:
         return None
     hc = -a / b
-    g = np.array([-1.0 / b, a / b ** 2])          # d hc / d(a, b)
+    g = np.array([-1.0 / b, a / b**2])  # d hc / d(a, b)
     return hc, b, float(np.sqrt(max(g @ cov @ g, 0.0))), idx.size
 
 
-def _constant_compliance(data: ContactInput, low: float, high: float, min_force: float,
-                         hard_wall_ratio: float):
+def _constant_compliance(
+    data: ContactInput, low: float, high: float, min_force: float, hard_wall_ratio: float
+):
     _check_input(data, "constant_compliance")
     if not low < high:
-        raise ConfigError(f"contact method 'constant_compliance': option 'low' ({low}) must be "
-                          f"smaller than 'high' ({high})")
+        raise ConfigError(
+            f"contact method 'constant_compliance': option 'low' ({low}) must be "
+            f"smaller than 'high' ({high})"
+        )
     f = data.force
     h = data.height
     imax = int(np.argmax(f))
     fmax = float(f[imax])
     if not fmax > min_force * data.noise:
-        raise FitError(f"{data.source}: no contact region on the {data.segment} segment: the "
-                       f"force never exceeds {min_force:g} x the baseline noise "
-                       f"({fmax:.3g} N vs noise {data.noise:.3g} N); use another contact method")
+        raise FitError(
+            f"{data.source}: no contact region on the {data.segment} segment: the "
+            f"force never exceeds {min_force:g} x the baseline noise "
+            f"({fmax:.3g} N vs noise {data.noise:.3g} N); use another contact method"
+        )
     main = _compliance_zero(h, f, low, high, imax)
     if main is None:
-        raise FitError(f"{data.source}: constant-compliance fit failed on the {data.segment} "
-                       f"segment (fewer than 4 points between {low:g} and {high:g} of the maximum "
-                       f"force, or the force does not rise towards the sample)")
+        raise FitError(
+            f"{data.source}: constant-compliance fit failed on the {data.segment} "
+            f"segment (fewer than 4 points between {low:g} and {high:g} of the maximum "
+            f"force, or the force does not rise towards the sample)"
+        )
     hc, slope, se, npts = main
     hc_height = hc
     hc = hc + data.deflection_offset
     width = high - low
     alternatives = []
-    for lo_a, hi_a in ((low, low + 0.6 * width), (low + 0.4 * width, high),
-                       (max(low - 0.2 * width, 0.05), high)):
+    for lo_a, hi_a in (
+        (low, low + 0.6 * width),
+        (low + 0.4 * width, high),
+        (max(low - 0.2 * width, 0.05), high),
+    ):
         alt = _compliance_zero(h, f, lo_a, hi_a, imax)
         if alt is not None:
             alternatives.append(alt[0])
     spread = 0.5 * (max(alternatives + [hc_height]) - min(alternatives + [hc_height]))
     noise_term = data.noise / abs(slope)
-    u = float(np.sqrt(se ** 2 + noise_term ** 2 + spread ** 2))
+    u = float(np.sqrt(se**2 + noise_term**2 + spread**2))
     index = int(np.argmin(np.abs(data.tip_position - hc)))
     ratio = float(-slope / data.spring_constant)
     hard = ratio >= hard_wall_ratio
     flags = ()
     if not hard:
         flags = ("not_hard_wall",)
-        warnings.warn(f"{data.source}: constant_compliance on the {data.segment} segment: the "
-                      f"contact slope is {ratio:.3g} x the spring constant (a hard wall gives "
-                      f"about 1; limit {hard_wall_ratio:g}): the sample is compliant and the "
-                      "extrapolated zero lies inside the onset of the force, not at the "
-                      "contact; use contact method 'consensus', 'onset_fit' or 'ehd'",
-                      ContactWarning, stacklevel=3)
+        warnings.warn(
+            f"{data.source}: constant_compliance on the {data.segment} segment: the "
+            f"contact slope is {ratio:.3g} x the spring constant (a hard wall gives "
+            f"about 1; limit {hard_wall_ratio:g}): the sample is compliant and the "
+            "extrapolated zero lies inside the onset of the force, not at the "
+            "contact; use contact method 'consensus', 'onset_fit' or 'ehd'",
+            ContactWarning,
+            stacklevel=3,
+        )
     return ContactEstimate(
-        "constant_compliance", float(hc), u, index, data.segment,
-        {"slope": float(slope), "compliance_ratio": ratio, "hard_wall": hard,
-         "fit_points": int(npts), "standard_error": se, "noise_term": noise_term,
-         "window_spread": spread, "max_force": fmax}, flags)
+        "constant_compliance",
+        float(hc),
+        u,
+        index,
+        data.segment,
+        {
+            "slope": float(slope),
+            "compliance_ratio": ratio,
+            "hard_wall": hard,
+            "fit_points": int(npts),
+            "standard_error": se,
+            "noise_term": noise_term,
+            "window_spread": spread,
+            "max_force": fmax,
+        },
+        flags,
+    )
 
 
-register_contact_method(ContactMethod(
-    "constant_compliance", _constant_compliance,
-    (Option("low", 0.5, "", "lower end of the fitted window, as a fraction of the maximum force",
-            minimum=0.0, maximum=1.0),
-     Option("high", 0.95, "", "upper end of the fitted window, as a fraction of the maximum force",
-            minimum=0.0, maximum=1.0),
-     Option("min_force", 10.0, "", "the maximum force must exceed this many baseline-noise "
-            "standard deviations", exclusive_minimum=True, minimum=0.0),
-     Option("hard_wall_ratio", 0.8, "", "a contact slope below this fraction of the spring "
-            "constant is a compliant sample: flagged 'not_hard_wall' with a ContactWarning",
-            exclusive_minimum=True, minimum=0.0)),
-    doc="hard-wall (constant-compliance) line fit extrapolated to zero force"))
+register_contact_method(
+    ContactMethod(
+        "constant_compliance",
+        _constant_compliance,
+        (
+            Option(
+                "low",
+                0.5,
+                "",
+                "lower end of the fitted window, as a fraction of the maximum force",
+                minimum=0.0,
+                maximum=1.0,
+            ),
+            Option(
+                "high",
+                0.95,
+                "",
+                "upper end of the fitted window, as a fraction of the maximum force",
+                minimum=0.0,
+                maximum=1.0,
+            ),
+            Option(
+                "min_force",
+                10.0,
+                "",
+                "the maximum force must exceed this many baseline-noise standard deviations",
+                exclusive_minimum=True,
+                minimum=0.0,
+            ),
+            Option(
+                "hard_wall_ratio",
+                0.8,
+                "",
+                "a contact slope below this fraction of the spring "
+                "constant is a compliant sample: flagged 'not_hard_wall' with a ContactWarning",
+                exclusive_minimum=True,
+                minimum=0.0,
+            ),
+        ),
+        doc="hard-wall (constant-compliance) line fit extrapolated to zero force",
+    )
+)
 
 
 # ----------------------------------------------------------------------------- onset geometry
@@ -386,7 +463,7 @@ def _far_to_max(data: ContactInput) -> np.ndarray:
     if data.segment == "retract":
         order = order[::-1]
     imax = int(np.argmax(data.force[order]))
-    return order[:imax + 1]
+    return order[: imax + 1]
 
 
 @dataclass(frozen=True)
@@ -400,8 +477,9 @@ class _Window:
     stop: int
 
 
-def _onset_window(f: np.ndarray, low: float, high: float, min_baseline: int = 50,
-                  baseline_factor: int = 3) -> _Window:
+def _onset_window(
+    f: np.ndarray, low: float, high: float, min_baseline: int = 50, baseline_factor: int = 3
+) -> _Window:
     fmax = f[-1]
     below = np.flatnonzero(f < low * fmax)
     guess = int(below[-1]) + 1 if below.size else 0
@@ -414,10 +492,12 @@ def _onset_window(f: np.ndarray, low: float, high: float, min_baseline: int = 50
 
 
 def _no_contact(data: ContactInput, method: str, fmax: float, min_force: float):
-    return FitError(f"{data.source}: no contact region on the {data.segment} segment: the "
-                    f"force never exceeds {min_force:g} x the baseline noise above its local "
-                    f"baseline ({fmax:.3g} N vs noise {data.noise:.3g} N); contact method "
-                    f"{method!r} finds no contact on this curve")
+    return FitError(
+        f"{data.source}: no contact region on the {data.segment} segment: the "
+        f"force never exceeds {min_force:g} x the baseline noise above its local "
+        f"baseline ({fmax:.3g} N vs noise {data.noise:.3g} N); contact method "
+        f"{method!r} finds no contact on this curve"
+    )
 
 
 # ----------------------------------------------------------------------------- onset fit
@@ -446,7 +526,7 @@ def _power_profile(h, y, p, scale):
     n = h.size
     x = (h - h.mean()) / scale
     cand = np.arange(5, n - 3)
-    if cand.size > 1500:                       # a few thousand candidates at most
+    if cand.size > 1500:  # a few thousand candidates at most
         cand = cand[np.unique(np.linspace(0, cand.size - 1, 1500).astype(int))]
     hc = x[cand][:, None]
     d = np.clip(hc - x[None, :], 0.0, None) ** p
@@ -476,7 +556,7 @@ def _profile_onset(h, y, p, step) -> _Profile:
         return None
     k = int(np.argmin(rss))
     dof = max(h.size - 4, 1)
-    s2 = max(1.0, rss[k] / dof)               # misfit inflates the scatter, never deflates it
+    s2 = max(1.0, rss[k] / dof)  # misfit inflates the scatter, never deflates it
     inside = cand[(rss - rss[k]) / s2 <= 1.0]
     stat = max(float(np.max(np.abs(h[inside] - h[cand[k]]))), 0.5 * step)
     return _Profile(p, int(cand[k]), float(h[cand[k]]), float(coef[k, 0]), float(rss[k]), stat)
@@ -485,8 +565,9 @@ def _profile_onset(h, y, p, step) -> _Profile:
 def _onset_fit(data: ContactInput, exponent, low, high, min_force):
     _check_input(data, "onset_fit")
     if not low < high:
-        raise ConfigError(f"contact method 'onset_fit': option 'low' ({low}) must be smaller "
-                          f"than 'high' ({high})")
+        raise ConfigError(
+            f"contact method 'onset_fit': option 'low' ({low}) must be smaller than 'high' ({high})"
+        )
     order = _far_to_max(data)
     f = data.force[order]
     h = data.height[order]
@@ -494,15 +575,19 @@ def _onset_fit(data: ContactInput, exponent, low, high, min_force):
     sl = slice(win.start, win.stop + 1)
     hw, yw = h[sl], f[sl] / data.noise
     if hw.size < 12:
-        raise FitError(f"{data.source}: contact method 'onset_fit': only {hw.size} points "
-                       f"between the baseline and {high:g} x the maximum force on the "
-                       f"{data.segment} segment (needs 12)")
+        raise FitError(
+            f"{data.source}: contact method 'onset_fit': only {hw.size} points "
+            f"between the baseline and {high:g} x the maximum force on the "
+            f"{data.segment} segment (needs 12)"
+        )
     step = _sampling_step(hw)
     exps = ONSET_EXPONENTS if exponent is None else (float(exponent),)
     profiles = [pr for pr in (_profile_onset(hw, yw, p, step) for p in exps) if pr is not None]
     if not profiles:
-        raise FitError(f"{data.source}: contact method 'onset_fit': no onset with a rising "
-                       f"force was found on the {data.segment} segment")
+        raise FitError(
+            f"{data.source}: contact method 'onset_fit': no onset with a rising "
+            f"force was found on the {data.segment} segment"
+        )
     best = min(profiles, key=lambda pr: pr.rss)
     # the maximum force above the local baseline (line a + b (h - h_c) before the joint)
     pre = slice(0, best.joint + 1)
@@ -522,29 +607,76 @@ def _onset_fit(data: ContactInput, exponent, low, high, min_force):
     u = float(np.hypot(best.stat, spread))
     index = int(order[win.start + best.joint])
     return ContactEstimate(
-        "onset_fit", float(position), u, index, data.segment,
-        {"exponent": best.exponent, "statistical_uncertainty": best.stat,
-         "definition_spread": float(spread),
-         "alike_exponents": tuple(pr.exponent for pr in alike),
-         "positions": {f"{pr.exponent:g}": float(tip_at(pr)) for pr in profiles},
-         "reduced_chisqr": {f"{pr.exponent:g}": float(pr.rss / max(hw.size - 4, 1))
-                            for pr in profiles},
-         "joint_height": best.height, "fit_points": int(hw.size), "noise": data.noise,
-         "rise_over_noise": rise, "sampling_step": step})
+        "onset_fit",
+        float(position),
+        u,
+        index,
+        data.segment,
+        {
+            "exponent": best.exponent,
+            "statistical_uncertainty": best.stat,
+            "definition_spread": float(spread),
+            "alike_exponents": tuple(pr.exponent for pr in alike),
+            "positions": {f"{pr.exponent:g}": float(tip_at(pr)) for pr in profiles},
+            "reduced_chisqr": {
+                f"{pr.exponent:g}": float(pr.rss / max(hw.size - 4, 1)) for pr in profiles
+            },
+            "joint_height": best.height,
+            "fit_points": int(hw.size),
+            "noise": data.noise,
+            "rise_over_noise": rise,
+            "sampling_step": step,
+        },
+    )
 
 
-register_contact_method(ContactMethod(
-    "onset_fit", _onset_fit,
-    (Option("exponent", None, "", "onset exponent p (default: the best-fitting of 1, 1.5 and "
-            "2; the others give the definition spread)", exclusive_minimum=True, minimum=0.0,
-            allow_none=True),
-     Option("low", 0.1, "", "the onset is searched before the force last rises through this "
-            "fraction of its maximum", exclusive_minimum=True, minimum=0.0, maximum=1.0),
-     Option("high", 0.5, "", "the fit ends where the force reaches this fraction of its maximum",
-            exclusive_minimum=True, minimum=0.0, maximum=1.0),
-     Option("min_force", 10.0, "", "the force must rise this many baseline-noise standard "
-            "deviations above its local baseline", exclusive_minimum=True, minimum=0.0)),
-    doc="joint of a local tilted baseline and a power-law rise (p = 1, 1.5, 2)"))
+register_contact_method(
+    ContactMethod(
+        "onset_fit",
+        _onset_fit,
+        (
+            Option(
+                "exponent",
+                None,
+                "",
+                "onset exponent p (default: the best-fitting of 1, 1.5 and "
+                "2; the others give the definition spread)",
+                exclusive_minimum=True,
+                minimum=0.0,
+                allow_none=True,
+            ),
+            Option(
+                "low",
+                0.1,
+                "",
+                "the onset is searched before the force last rises through this "
+                "fraction of its maximum",
+                exclusive_minimum=True,
+                minimum=0.0,
+                maximum=1.0,
+            ),
+            Option(
+                "high",
+                0.5,
+                "",
+                "the fit ends where the force reaches this fraction of its maximum",
+                exclusive_minimum=True,
+                minimum=0.0,
+                maximum=1.0,
+            ),
+            Option(
+                "min_force",
+                10.0,
+                "",
+                "the force must rise this many baseline-noise standard "
+                "deviations above its local baseline",
+                exclusive_minimum=True,
+                minimum=0.0,
+            ),
+        ),
+        doc="joint of a local tilted baseline and a power-law rise (p = 1, 1.5, 2)",
+    )
+)
 
 
 # ----------------------------------------------------------------------------- baseline deviation
@@ -558,8 +690,11 @@ def _onset_from_max(z, imax, threshold, consecutive, direction):
         nxt = i + direction
         if nxt < 0 or nxt >= n:
             return None
-        window = z[nxt: nxt + direction * consecutive: direction] if direction > 0 else \
-            z[max(nxt - consecutive + 1, 0): nxt + 1]
+        window = (
+            z[nxt : nxt + direction * consecutive : direction]
+            if direction > 0
+            else z[max(nxt - consecutive + 1, 0) : nxt + 1]
+        )
         if np.all(window <= threshold):
             return i
         i = nxt
@@ -604,50 +739,85 @@ def _baseline_deviation(data: ContactInput, threshold: float, consecutive: int):
             onsets[th] = i
     rise = float((f[-1] - (line[0] + line[1] * h[-1])) / data.noise)
     if threshold not in onsets or rise <= 2.0 * threshold:
-        raise FitError(f"{data.source}: the force on the {data.segment} segment never departs "
-                       f"from its local baseline by a sustained {threshold:g} x its scatter "
-                       f"(maximum {rise:.3g} x {data.noise:.3g} N; confirmation needs "
-                       f"{2 * threshold:g} x); use another contact method")
+        raise FitError(
+            f"{data.source}: the force on the {data.segment} segment never departs "
+            f"from its local baseline by a sustained {threshold:g} x its scatter "
+            f"(maximum {rise:.3g} x {data.noise:.3g} N; confirmation needs "
+            f"{2 * threshold:g} x); use another contact method"
+        )
     idx = onsets[threshold]
     if f.size - idx < consecutive:
-        raise FitError(f"{data.source}: baseline_deviation: the departure on the "
-                       f"{data.segment} segment starts only {f.size - idx} point(s) before the "
-                       f"maximum force (needs {consecutive}): no confirmed contact")
+        raise FitError(
+            f"{data.source}: baseline_deviation: the departure on the "
+            f"{data.segment} segment starts only {f.size - idx} point(s) before the "
+            f"maximum force (needs {consecutive}): no confirmed contact"
+        )
     positions = [tip[i] for i in onsets.values()]
     step = _sampling_step(tip)
     u = max(0.5 * (max(positions) - min(positions)), step)
     if not u > 0:
         u = max(abs(float(tip[idx])) * 1e-9, 1e-12)
-    return ContactEstimate("baseline_deviation", float(tip[idx]), float(u), int(order[idx]),
-                           data.segment,
-                           {"threshold": threshold, "noise": data.noise, "sampling_step": step,
-                            "baseline_slope": float(line[1]), "rise_over_noise": rise})
+    return ContactEstimate(
+        "baseline_deviation",
+        float(tip[idx]),
+        float(u),
+        int(order[idx]),
+        data.segment,
+        {
+            "threshold": threshold,
+            "noise": data.noise,
+            "sampling_step": step,
+            "baseline_slope": float(line[1]),
+            "rise_over_noise": rise,
+        },
+    )
 
 
-register_contact_method(ContactMethod(
-    "baseline_deviation", _baseline_deviation,
-    (Option("threshold", 5.0, "", "deviation from the baseline, in units of the baseline noise",
-            exclusive_minimum=True, minimum=0.0),
-     Option("consecutive", 5, "", "number of consecutive points that must all deviate",
-            kind="int", minimum=1)),
-    doc="first sustained departure of the force from its local tilted baseline"))
+register_contact_method(
+    ContactMethod(
+        "baseline_deviation",
+        _baseline_deviation,
+        (
+            Option(
+                "threshold",
+                5.0,
+                "",
+                "deviation from the baseline, in units of the baseline noise",
+                exclusive_minimum=True,
+                minimum=0.0,
+            ),
+            Option(
+                "consecutive",
+                5,
+                "",
+                "number of consecutive points that must all deviate",
+                kind="int",
+                minimum=1,
+            ),
+        ),
+        doc="first sustained departure of the force from its local tilted baseline",
+    )
+)
 
 
 # ----------------------------------------------------------------------------- drainage fit
-def _drainage_fit(data: ContactInput, radius, viscosity, slip_length, walls, max_force,
-                  min_points):
+def _drainage_fit(data: ContactInput, radius, viscosity, slip_length, walls, max_force, min_points):
     from . import models  # local import: models imports nothing of this module
 
     _check_input(data, "drainage_fit")
     if data.velocity is None:
-        raise FitError(f"{data.source}: contact method 'drainage_fit' needs the sphere velocity; "
-                       "add the 'velocity' stage before 'contact'")
+        raise FitError(
+            f"{data.source}: contact method 'drainage_fit' needs the sphere velocity; "
+            "add the 'velocity' stage before 'contact'"
+        )
     if data.segment != "approach":
         raise ConfigError("contact method 'drainage_fit' works on the approach segment")
     radius = data.probe_radius if radius is None else radius
     if radius is None:
-        raise FitError(f"{data.source}: contact method 'drainage_fit' needs the probe radius: "
-                       "set its option 'radius' [m] or the metadata 'probe_radius'")
+        raise FitError(
+            f"{data.source}: contact method 'drainage_fit' needs the probe radius: "
+            "set its option 'radius' [m] or the metadata 'probe_radius'"
+        )
     f = data.force
     tip = data.tip_position
     fmax = float(np.max(f))
@@ -657,44 +827,90 @@ def _drainage_fit(data: ContactInput, radius, viscosity, slip_length, walls, max
     sel = np.arange(stop)
     sel = sel[data.velocity[sel] < 0]
     if sel.size < min_points:
-        raise FitError(f"{data.source}: contact method 'drainage_fit' has only {sel.size} "
-                       f"approach points below {max_force:g} x the maximum force "
-                       f"(needs {min_points})")
+        raise FitError(
+            f"{data.source}: contact method 'drainage_fit' has only {sel.size} "
+            f"approach points below {max_force:g} x the maximum force "
+            f"(needs {min_points})"
+        )
     ref = float(np.min(tip[sel]))
     sep = tip[sel] - ref
     model = models.ForceModel(("drainage", "baseline"), options={"drainage": {"walls": walls}})
     fixed = {"radius": radius, "viscosity": viscosity, "slip_length": slip_length}
     span = float(np.ptp(sep)) + 1e-9
-    res = model.fit(f[sel], {"separation": sep, "velocity": data.velocity[sel]},
-                    fixed=fixed, free=("zero_offset", "baseline_offset"),
-                    bounds={"zero_offset": (-10.0 * span, -1e-6 * span)}, sigma=data.noise)
+    res = model.fit(
+        f[sel],
+        {"separation": sep, "velocity": data.velocity[sel]},
+        fixed=fixed,
+        free=("zero_offset", "baseline_offset"),
+        bounds={"zero_offset": (-10.0 * span, -1e-6 * span)},
+        sigma=data.noise,
+    )
     p = res.params["zero_offset"]
     if p.stderr is None or not np.isfinite(p.stderr) or not p.stderr > 0:
-        raise FitError(f"{data.source}: contact method 'drainage_fit': the fit gave no finite "
-                       f"standard error for the zero offset ({res.message})")
+        raise FitError(
+            f"{data.source}: contact method 'drainage_fit': the fit gave no finite "
+            f"standard error for the zero offset ({res.message})"
+        )
     if not res.success:
-        raise FitError(f"{data.source}: contact method 'drainage_fit' did not converge: "
-                       f"{res.message}")
+        raise FitError(
+            f"{data.source}: contact method 'drainage_fit' did not converge: {res.message}"
+        )
     position = ref + p.value
     index = int(np.argmin(np.abs(tip - position)))
-    return ContactEstimate("drainage_fit", float(position), float(p.stderr), index, data.segment,
-                           {"fit_points": int(sel.size), "redchi": float(res.redchi),
-                            "radius": float(radius), "viscosity": float(viscosity)})
+    return ContactEstimate(
+        "drainage_fit",
+        float(position),
+        float(p.stderr),
+        index,
+        data.segment,
+        {
+            "fit_points": int(sel.size),
+            "redchi": float(res.redchi),
+            "radius": float(radius),
+            "viscosity": float(viscosity),
+        },
+    )
 
 
-register_contact_method(ContactMethod(
-    "drainage_fit", _drainage_fit,
-    (Option("radius", None, "m", "sphere radius (default: the file's probe_radius)",
-            exclusive_minimum=True, minimum=0.0, allow_none=True),
-     Option("viscosity", 8.9e-4, "Pa s", "liquid viscosity (default water at 25 degC)",
-            exclusive_minimum=True, minimum=0.0),
-     Option("slip_length", 0.0, "m", "slip length (fixed)", minimum=0.0),
-     Option("walls", "both", "", "walls with slip", kind="str", choices=("both", "one")),
-     Option("max_force", 0.5, "", "fit only the approach before the force first exceeds this "
-            "fraction of its maximum", exclusive_minimum=True, minimum=0.0, maximum=1.0),
-     Option("min_points", 20, "", "minimum number of fitted points", kind="int", minimum=3)),
-    requires=("velocity",),
-    doc="zero offset of the Reynolds drainage force fitted to the approach"))
+register_contact_method(
+    ContactMethod(
+        "drainage_fit",
+        _drainage_fit,
+        (
+            Option(
+                "radius",
+                None,
+                "m",
+                "sphere radius (default: the file's probe_radius)",
+                exclusive_minimum=True,
+                minimum=0.0,
+                allow_none=True,
+            ),
+            Option(
+                "viscosity",
+                8.9e-4,
+                "Pa s",
+                "liquid viscosity (default water at 25 degC)",
+                exclusive_minimum=True,
+                minimum=0.0,
+            ),
+            Option("slip_length", 0.0, "m", "slip length (fixed)", minimum=0.0),
+            Option("walls", "both", "", "walls with slip", kind="str", choices=("both", "one")),
+            Option(
+                "max_force",
+                0.5,
+                "",
+                "fit only the approach before the force first exceeds this fraction of its maximum",
+                exclusive_minimum=True,
+                minimum=0.0,
+                maximum=1.0,
+            ),
+            Option("min_points", 20, "", "minimum number of fitted points", kind="int", minimum=3),
+        ),
+        requires=("velocity",),
+        doc="zero offset of the Reynolds drainage force fitted to the approach",
+    )
+)
 
 
 # ----------------------------------------------------------------------------- consensus
@@ -711,7 +927,7 @@ def _consensus(data: ContactInput, methods: str, prefer: str, agreement: float):
     runs: dict[str, ContactEstimate] = {}
     failed: dict[str, str] = {}
     excluded: dict[str, str] = {}
-    with warnings.catch_warnings(record=True) as caught:   # reported once, below
+    with warnings.catch_warnings(record=True) as caught:  # reported once, below
         warnings.simplefilter("always", ContactWarning)
         for name in names:
             try:
@@ -723,12 +939,16 @@ def _consensus(data: ContactInput, methods: str, prefer: str, agreement: float):
     hard = cc is not None and "not_hard_wall" not in cc.flags
     for name, est in runs.items():
         if name == "constant_compliance" and not hard:
-            excluded[name] = (f"not a contact definition on this compliant sample (contact "
-                              f"slope {est.details['compliance_ratio']:.3g} x k)")
+            excluded[name] = (
+                f"not a contact definition on this compliant sample (contact "
+                f"slope {est.details['compliance_ratio']:.3g} x k)"
+            )
         elif hard and name in ("onset_fit", "baseline_deviation"):
-            excluded[name] = ("a hard wall: the compliance line defines the contact; the onset "
-                              "of the force marks where a long-range (surface or hydrodynamic) "
-                              "force becomes measurable, at or outside the contact")
+            excluded[name] = (
+                "a hard wall: the compliance line defines the contact; the onset "
+                "of the force marks where a long-range (surface or hydrodynamic) "
+                "force becomes measurable, at or outside the contact"
+            )
     usable = {n: e for n, e in runs.items() if n not in excluded}
     flags: list[str] = []
     if prefer == "auto":
@@ -736,52 +956,100 @@ def _consensus(data: ContactInput, methods: str, prefer: str, agreement: float):
     chosen = prefer if prefer in usable else next(iter(usable), None)
     if chosen is None:
         why = "; ".join(f"{n}: {m}" for n, m in {**failed, **excluded}.items())
-        raise FitError(f"{data.source}: contact method 'consensus': no method found a contact "
-                       f"on the {data.segment} segment ({why})")
+        raise FitError(
+            f"{data.source}: contact method 'consensus': no method found a contact "
+            f"on the {data.segment} segment ({why})"
+        )
     if chosen != prefer:
         flags.append("preferred_failed")
     best = usable[chosen]
     offsets = {n: float(e.position - best.position) for n, e in usable.items()}
     spread = max((abs(d) for n, d in offsets.items() if n != chosen), default=0.0)
     u = float(np.hypot(best.uncertainty, spread))
-    disagree = sorted(n for n, e in usable.items() if n != chosen and abs(offsets[n]) >
-                      agreement * np.hypot(e.uncertainty, best.uncertainty))
+    disagree = sorted(
+        n
+        for n, e in usable.items()
+        if n != chosen and abs(offsets[n]) > agreement * np.hypot(e.uncertainty, best.uncertainty)
+    )
     if disagree:
         flags.append("methods_disagree")
-        parts = ", ".join(f"{n} {offsets[n] * 1e9:+.4g} nm (+/- {usable[n].uncertainty * 1e9:.3g})"
-                          for n in disagree)
-        warnings.warn(f"{data.source}: contact points on the {data.segment} segment disagree "
-                      f"beyond their uncertainties: relative to {chosen} "
-                      f"(+/- {best.uncertainty * 1e9:.3g} nm): {parts}; the reported "
-                      f"uncertainty {u * 1e9:.3g} nm includes the spread",
-                      ContactWarning, stacklevel=3)
+        parts = ", ".join(
+            f"{n} {offsets[n] * 1e9:+.4g} nm (+/- {usable[n].uncertainty * 1e9:.3g})"
+            for n in disagree
+        )
+        warnings.warn(
+            f"{data.source}: contact points on the {data.segment} segment disagree "
+            f"beyond their uncertainties: relative to {chosen} "
+            f"(+/- {best.uncertainty * 1e9:.3g} nm): {parts}; the reported "
+            f"uncertainty {u * 1e9:.3g} nm includes the spread",
+            ContactWarning,
+            stacklevel=3,
+        )
     if "preferred_failed" in flags:
-        warnings.warn(f"{data.source}: contact method 'consensus': the preferred method "
-                      f"{prefer!r} gave no contact ({failed.get(prefer) or excluded.get(prefer)})"
-                      f"; {chosen!r} is used", ContactWarning, stacklevel=3)
+        warnings.warn(
+            f"{data.source}: contact method 'consensus': the preferred method "
+            f"{prefer!r} gave no contact ({failed.get(prefer) or excluded.get(prefer)})"
+            f"; {chosen!r} is used",
+            ContactWarning,
+            stacklevel=3,
+        )
     return ContactEstimate(
-        "consensus", float(best.position), u, best.index, data.segment,
-        {"chosen": chosen, "own_uncertainty": float(best.uncertainty),
-         "method_spread": float(spread),
-         "positions": {n: float(e.position) for n, e in runs.items()},
-         "uncertainties": {n: float(e.uncertainty) for n, e in runs.items()},
-         "excluded": excluded, "failed": failed, "disagreeing": disagree},
-        tuple(flags))
+        "consensus",
+        float(best.position),
+        u,
+        best.index,
+        data.segment,
+        {
+            "chosen": chosen,
+            "own_uncertainty": float(best.uncertainty),
+            "method_spread": float(spread),
+            "positions": {n: float(e.position) for n, e in runs.items()},
+            "uncertainties": {n: float(e.uncertainty) for n, e in runs.items()},
+            "excluded": excluded,
+            "failed": failed,
+            "disagreeing": disagree,
+        },
+        tuple(flags),
+    )
 
 
-register_contact_method(ContactMethod(
-    "consensus", _consensus,
-    (Option("methods", "onset_fit,baseline_deviation,constant_compliance", "",
-            "comma-separated contact definitions to compare (of " +
-            ", ".join(CONSENSUS_METHODS) + "), each with its defaults", kind="str"),
-     Option("prefer", "auto", "", "the definition whose position is reported (auto: "
-            "constant_compliance on a hard wall, else onset_fit)", kind="str",
-            choices=("auto",) + CONSENSUS_METHODS),
-     Option("agreement", 2.0, "", "definitions differing by more than this many combined "
-            "uncertainties are flagged 'methods_disagree'", exclusive_minimum=True,
-            minimum=0.0)),
-    doc="the preferred contact definition, with an uncertainty covering the spread of the "
-        "others and a flag when they disagree"))
+register_contact_method(
+    ContactMethod(
+        "consensus",
+        _consensus,
+        (
+            Option(
+                "methods",
+                "onset_fit,baseline_deviation,constant_compliance",
+                "",
+                "comma-separated contact definitions to compare (of "
+                + ", ".join(CONSENSUS_METHODS)
+                + "), each with its defaults",
+                kind="str",
+            ),
+            Option(
+                "prefer",
+                "auto",
+                "",
+                "the definition whose position is reported (auto: "
+                "constant_compliance on a hard wall, else onset_fit)",
+                kind="str",
+                choices=("auto",) + CONSENSUS_METHODS,
+            ),
+            Option(
+                "agreement",
+                2.0,
+                "",
+                "definitions differing by more than this many combined "
+                "uncertainties are flagged 'methods_disagree'",
+                exclusive_minimum=True,
+                minimum=0.0,
+            ),
+        ),
+        doc="the preferred contact definition, with an uncertainty covering the spread of the "
+        "others and a flag when they disagree",
+    )
+)
 
 
 # ----------------------------------------------------------------------------- manual
@@ -790,12 +1058,25 @@ def _manual(data: ContactInput, position, uncertainty):
     return ContactEstimate("manual", float(position), float(uncertainty), index, data.segment, {})
 
 
-register_contact_method(ContactMethod(
-    "manual", _manual,
-    (Option("position", None, "m", "tip position at contact (required)", allow_none=True),
-     Option("uncertainty", None, "m", "its uncertainty (required)", exclusive_minimum=True,
-            minimum=0.0, allow_none=True)),
-    doc="user-given tip position at contact"))
+register_contact_method(
+    ContactMethod(
+        "manual",
+        _manual,
+        (
+            Option("position", None, "m", "tip position at contact (required)", allow_none=True),
+            Option(
+                "uncertainty",
+                None,
+                "m",
+                "its uncertainty (required)",
+                exclusive_minimum=True,
+                minimum=0.0,
+                allow_none=True,
+            ),
+        ),
+        doc="user-given tip position at contact",
+    )
+)
 
 
 def _check_manual(opts: dict):
@@ -808,17 +1089,22 @@ def _check_consensus(opts: dict):
     names = _method_list(opts["methods"])
     bad = [n for n in names if n not in CONSENSUS_METHODS]
     if bad or not names:
-        raise ConfigError(f"contact method 'consensus': option 'methods' "
-                          f"({opts['methods']!r}) must list methods of "
-                          f"{', '.join(CONSENSUS_METHODS)}" +
-                          (f"; unknown: {', '.join(bad)}" if bad else ""))
+        raise ConfigError(
+            f"contact method 'consensus': option 'methods' "
+            f"({opts['methods']!r}) must list methods of "
+            f"{', '.join(CONSENSUS_METHODS)}" + (f"; unknown: {', '.join(bad)}" if bad else "")
+        )
     if opts["prefer"] != "auto" and opts["prefer"] not in names:
-        raise ConfigError(f"contact method 'consensus': the preferred method "
-                          f"{opts['prefer']!r} is not in 'methods' ({opts['methods']!r})")
+        raise ConfigError(
+            f"contact method 'consensus': the preferred method "
+            f"{opts['prefer']!r} is not in 'methods' ({opts['methods']!r})"
+        )
 
 
-_VALIDATORS: dict[str, Callable[[dict], None]] = {"manual": _check_manual,
-                                                   "consensus": _check_consensus}
+_VALIDATORS: dict[str, Callable[[dict], None]] = {
+    "manual": _check_manual,
+    "consensus": _check_consensus,
+}
 
 
 def resolve_method_options(method: str, options: Mapping[str, Any] | None) -> dict[str, Any]:

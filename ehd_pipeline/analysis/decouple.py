@@ -36,6 +36,7 @@ p-value (:class:`CrossCheck`). The default pair is the one with the smallest
 noise amplification :math:`\sqrt{v_a^2+v_b^2}/|v_a-v_b|` (an approach and a
 retract at the same speed give 0.71).
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
@@ -46,12 +47,28 @@ import numpy as np
 from scipy import stats
 
 from ..errors import ConfigError, FitError
-from .models import (MODELS, PARAMETERS, FitReport, ForceModel, ParameterEstimate,
-                     failed_report, minimize, physical_limits, scale_of, summarize_fit)
+from .models import (
+    MODELS,
+    PARAMETERS,
+    FitReport,
+    ForceModel,
+    ParameterEstimate,
+    failed_report,
+    minimize,
+    physical_limits,
+    scale_of,
+    summarize_fit,
+)
 from .stages import PreparedCurve
 
-__all__ = ["CurveComponents", "ConservativeForce", "CrossCheck", "DecouplingResult",
-           "fit_global", "cross_check"]
+__all__ = [
+    "CurveComponents",
+    "ConservativeForce",
+    "CrossCheck",
+    "DecouplingResult",
+    "fit_global",
+    "cross_check",
+]
 
 SEP = "__"
 
@@ -151,10 +168,16 @@ class CrossCheck:
     message: str
 
     def to_dict(self) -> dict:
-        return {"pair": [list(p) for p in self.pair], "velocities": list(self.velocities),
-                "chi2": self.chi2, "ndof": self.ndof, "p_value": self.p_value,
-                "max_abs_z": float(np.max(np.abs(self.z))) if self.z.size else None,
-                "agrees": self.agrees, "message": self.message}
+        return {
+            "pair": [list(p) for p in self.pair],
+            "velocities": list(self.velocities),
+            "chi2": self.chi2,
+            "ndof": self.ndof,
+            "p_value": self.p_value,
+            "max_abs_z": float(np.max(np.abs(self.z))) if self.z.size else None,
+            "agrees": self.agrees,
+            "message": self.message,
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,13 +233,19 @@ class DecouplingResult:
 
     def to_dict(self) -> dict:
         """JSON-ready summary: parameters under canonical names with value and stderr."""
-        return {"model": self.model,
-                "params": {n: p.to_dict() for n, p in self.report.params.items()},
-                "chisqr": self.report.chisqr, "redchi": self.report.redchi,
-                "ndata": self.report.ndata, "nvarys": self.report.nvarys,
-                "success": self.success, "status": self.status, "message": self.message,
-                "pipeline_hashes": list(self.pipeline_hashes),
-                "cross_check": None if self.cross_check is None else self.cross_check.to_dict()}
+        return {
+            "model": self.model,
+            "params": {n: p.to_dict() for n, p in self.report.params.items()},
+            "chisqr": self.report.chisqr,
+            "redchi": self.report.redchi,
+            "ndata": self.report.ndata,
+            "nvarys": self.report.nvarys,
+            "success": self.success,
+            "status": self.status,
+            "message": self.message,
+            "pipeline_hashes": list(self.pipeline_hashes),
+            "cross_check": None if self.cross_check is None else self.cross_check.to_dict(),
+        }
 
 
 @dataclass
@@ -262,7 +291,7 @@ def _velocity_noise(prep: PreparedCurve, sigma_force: float) -> float:
     if not dt > 0:
         return 0.0
     c = savgol_coeffs(int(info["window"]), int(info["polyorder"]), deriv=1, delta=dt)
-    return float(sigma_force / prep.spring_constant * np.sqrt(np.sum(c ** 2)))
+    return float(sigma_force / prep.spring_constant * np.sqrt(np.sum(c**2)))
 
 
 def _near_turn(mask, segment, n):
@@ -357,45 +386,79 @@ def _near_contact(mask, separation, tip, n, polyorder, sigma_tip, contact=None):
     return out
 
 
-def _blocks(curves, segments, fit_range, exclude_turning, velocity_noise,
-            contact_gap=HARD_CONTACT_GAP):
+def _blocks(
+    curves, segments, fit_range, exclude_turning, velocity_noise, contact_gap=HARD_CONTACT_GAP
+):
     lo, hi = fit_range
     blocks = []
     for i, prep in enumerate(curves):
         if not isinstance(prep, PreparedCurve):
-            raise FitError(f"curve {i}: expected a PreparedCurve (run the preprocessing "
-                           f"stages first), got {type(prep).__name__}")
+            raise FitError(
+                f"curve {i}: expected a PreparedCurve (run the preprocessing "
+                f"stages first), got {type(prep).__name__}"
+            )
         missing = [s for s in ("baseline", "velocity", "separation") if s not in prep.done]
         if missing:
-            raise FitError(f"{prep.source}: the global fit needs the stage(s) "
-                           f"{', '.join(missing)} (run them in the pipeline)")
+            raise FitError(
+                f"{prep.source}: the global fit needs the stage(s) "
+                f"{', '.join(missing)} (run them in the pipeline)"
+            )
         n_turn = int(prep.info["velocity"]["window"]) if exclude_turning else 0
         tip = prep.tip_position
         for seg in segments:
             sigma_tip = prep.baseline.noise(seg) / prep.spring_constant
-            contact = hard_contact(prep.mask(seg), prep.separation, prep.height, tip,
-                                   prep.force - prep.baseline.kept_offset(seg),
-                                   prep.baseline.noise(seg), contact_gap)
-            m = (_near_turn(prep.mask(seg), seg, n_turn) & (prep.separation > 0) & ~contact
-                 & _near_contact(prep.mask(seg), prep.separation, tip, n_turn,
-                                 int(prep.info["velocity"]["polyorder"]), sigma_tip,
-                                 contact))
+            contact = hard_contact(
+                prep.mask(seg),
+                prep.separation,
+                prep.height,
+                tip,
+                prep.force - prep.baseline.kept_offset(seg),
+                prep.baseline.noise(seg),
+                contact_gap,
+            )
+            m = (
+                _near_turn(prep.mask(seg), seg, n_turn)
+                & (prep.separation > 0)
+                & ~contact
+                & _near_contact(
+                    prep.mask(seg),
+                    prep.separation,
+                    tip,
+                    n_turn,
+                    int(prep.info["velocity"]["polyorder"]),
+                    sigma_tip,
+                    contact,
+                )
+            )
             if lo is not None:
                 m &= prep.separation >= lo
             if hi is not None:
                 m &= prep.separation <= hi
             if np.count_nonzero(m) == 0:
                 continue
-            inputs = {"separation": prep.separation[m], "velocity": prep.velocity[m],
-                      "piezo_velocity": prep.piezo_velocity[m]}
+            inputs = {
+                "separation": prep.separation[m],
+                "velocity": prep.velocity[m],
+                "piezo_velocity": prep.piezo_velocity[m],
+            }
             sigma = prep.baseline.noise(seg)
             sv = _velocity_noise(prep, sigma) if velocity_noise else 0.0
             unit = dict(inputs, velocity=np.ones(np.count_nonzero(m)))
             step = 1e-3 * np.maximum(inputs["separation"], 1e-10)
             shifted = dict(inputs, separation=inputs["separation"] + step)
-            blocks.append(_Block(i, seg, inputs, np.asarray(prep.force[m], float), sigma, sv,
-                                 unit, prep.spring_constant, {"inputs": shifted,
-                                                              "step": step}))
+            blocks.append(
+                _Block(
+                    i,
+                    seg,
+                    inputs,
+                    np.asarray(prep.force[m], float),
+                    sigma,
+                    sv,
+                    unit,
+                    prep.spring_constant,
+                    {"inputs": shifted, "step": step},
+                )
+            )
     if not blocks:
         raise FitError("no data points in the fit range on the chosen segments")
     return blocks
@@ -406,28 +469,39 @@ def _radius(curves, fixed):
         return fixed
     radii = {c.curve.metadata.get("probe_radius") for c in curves}
     if None in radii or len(radii) != 1:
-        raise FitError("the global fit needs the probe radius: give fixed={'radius': R} [m] "
-                       f"(the curves' probe_radius metadata are {sorted(map(str, radii))})")
+        raise FitError(
+            "the global fit needs the probe radius: give fixed={'radius': R} [m] "
+            f"(the curves' probe_radius metadata are {sorted(map(str, radii))})"
+        )
     return {**fixed, "radius": radii.pop()}
 
 
-def fit_global(curves: Sequence[PreparedCurve], *, hydrodynamic: str = "drainage",
-               drag: str | None = "drag", conservative: str | None = "dlvo",
-               options: Mapping[str, Mapping] | None = None,
-               fixed: Mapping[str, float] | None = None, free: Sequence[str] = (),
-               values: Mapping[str, float] | None = None,
-               bounds: Mapping[str, tuple] | None = None,
-               ties: Mapping[str, str] | None = None,
-               per_curve: Sequence[str] | None = None,
-               tilt: bool = True,
-               segments: Sequence[str] = ("approach", "retract"),
-               fit_range: tuple = (None, None), exclude_turning: bool = True,
-               velocity_noise: bool = True,
-               grid=None, check: bool = True,
-               check_pair=None, check_bins: int = 25,
-               max_nfev: int | None = None,
-               max_time: float | None = None,
-               contact_gap: float = HARD_CONTACT_GAP) -> DecouplingResult:
+def fit_global(
+    curves: Sequence[PreparedCurve],
+    *,
+    hydrodynamic: str = "drainage",
+    drag: str | None = "drag",
+    conservative: str | None = "dlvo",
+    options: Mapping[str, Mapping] | None = None,
+    fixed: Mapping[str, float] | None = None,
+    free: Sequence[str] = (),
+    values: Mapping[str, float] | None = None,
+    bounds: Mapping[str, tuple] | None = None,
+    ties: Mapping[str, str] | None = None,
+    per_curve: Sequence[str] | None = None,
+    tilt: bool = True,
+    segments: Sequence[str] = ("approach", "retract"),
+    fit_range: tuple = (None, None),
+    exclude_turning: bool = True,
+    velocity_noise: bool = True,
+    grid=None,
+    check: bool = True,
+    check_pair=None,
+    check_bins: int = 25,
+    max_nfev: int | None = None,
+    max_time: float | None = None,
+    contact_gap: float = HARD_CONTACT_GAP,
+) -> DecouplingResult:
     """Global fit of curves at several velocities (see the module docstring).
 
     Parameters
@@ -492,13 +566,16 @@ def fit_global(curves: Sequence[PreparedCurve], *, hydrodynamic: str = "drainage
     """
     for i, prep in enumerate(curves):
         if not isinstance(prep, PreparedCurve):
-            raise FitError(f"curve {i}: expected a PreparedCurve (run the preprocessing "
-                           f"stages first), got {type(prep).__name__}")
+            raise FitError(
+                f"curve {i}: expected a PreparedCurve (run the preprocessing "
+                f"stages first), got {type(prep).__name__}"
+            )
     fixed = _radius(curves, dict(fixed or {}))
     names = [c for c in (hydrodynamic, drag, conservative) if c is not None] + ["baseline"]
     if per_curve is None:
-        per_curve = ("baseline_offset",) if drag is None else ("drag_coefficient",
-                                                               "baseline_offset")
+        per_curve = (
+            ("baseline_offset",) if drag is None else ("drag_coefficient", "baseline_offset")
+        )
     if tilt:
         names.append("tilt")
         if "baseline_slope" not in per_curve and "baseline_slope" not in (fixed or {}):
@@ -507,13 +584,19 @@ def fit_global(curves: Sequence[PreparedCurve], *, hydrodynamic: str = "drainage
     per_curve = tuple(per_curve)
     bad = [n for n in per_curve if n not in model.param_names]
     if bad:
-        raise ConfigError(f"per-curve parameter(s) {bad} are not in the model {model.name} "
-                          f"({', '.join(model.param_names)})")
-    blocks = _blocks(curves, tuple(segments), fit_range, exclude_turning, velocity_noise,
-                     contact_gap)
+        raise ConfigError(
+            f"per-curve parameter(s) {bad} are not in the model {model.name} "
+            f"({', '.join(model.param_names)})"
+        )
+    blocks = _blocks(
+        curves, tuple(segments), fit_range, exclude_turning, velocity_noise, contact_gap
+    )
     hyd_names = [c for c in model.components if MODELS[c].kind == "hydrodynamic"]
-    hyd_model = (ForceModel(hyd_names, {c: model.options[c] for c in hyd_names})
-                 if hyd_names and velocity_noise else None)
+    hyd_model = (
+        ForceModel(hyd_names, {c: model.options[c] for c in hyd_names})
+        if hyd_names and velocity_noise
+        else None
+    )
     n_curves = len(curves)
     base = model.make_params(values, fixed=fixed, free=free, bounds=bounds, ties=ties)
     if base["zero_offset"].vary:
@@ -574,22 +657,45 @@ def fit_global(curves: Sequence[PreparedCurve], *, hydrodynamic: str = "drainage
         return np.concatenate(out)
 
     units = {n: PARAMETERS[n.split(SEP)[0]].unit for n in params}
-    run = minimize(residual, params, method="leastsq", nan_policy="raise", max_nfev=max_nfev,
-                   max_time=max_time, physical=physical_limits(params, scales))
+    run = minimize(
+        residual,
+        params,
+        method="leastsq",
+        nan_policy="raise",
+        max_nfev=max_nfev,
+        max_time=max_time,
+        physical=physical_limits(params, scales),
+    )
     res = run.result
     sigmas = np.concatenate([np.full(b.force.size, b.sigma) for b in blocks])
-    definition = ("(model - data) / w, w = sqrt(sigma^2 (1 - dF/dD / k)^2 + (dF/dv sigma_v)^2) "
-                  "(effective variance; sigma = baseline noise of the curve's segment)"
-                  if velocity_noise else "(model - data) / sigma (baseline noise of the "
-                  "curve's segment)")
+    definition = (
+        "(model - data) / w, w = sqrt(sigma^2 (1 - dF/dD / k)^2 + (dF/dv sigma_v)^2) "
+        "(effective variance; sigma = baseline noise of the curve's segment)"
+        if velocity_noise
+        else "(model - data) / sigma (baseline noise of the curve's segment)"
+    )
     if res is None:
-        report = failed_report(params, units, scales, f"global {run.error}",
-                               sum(b.force.size for b in blocks), sigma=sigmas,
-                               residual_definition=definition)
+        report = failed_report(
+            params,
+            units,
+            scales,
+            f"global {run.error}",
+            sum(b.force.size for b in blocks),
+            sigma=sigmas,
+            residual_definition=definition,
+        )
     else:
-        report = summarize_fit(res, units, scales, initial=run.initial, held=run.held,
-                               cap=run.cap, sigma=sigmas, nfev=run.nfev,
-                               residual_definition=definition)
+        report = summarize_fit(
+            res,
+            units,
+            scales,
+            initial=run.initial,
+            held=run.held,
+            cap=run.cap,
+            sigma=sigmas,
+            nfev=run.nfev,
+            residual_definition=definition,
+        )
     final = {n: p.value for n, p in report.params.items()}
     kinds = {c: MODELS[c].kind for c in model.components}
     comps = []
@@ -600,19 +706,36 @@ def fit_global(curves: Sequence[PreparedCurve], *, hydrodynamic: str = "drainage
             arrs = [parts[c] for c, k in kinds.items() if k == kind]
             return np.sum(arrs, axis=0) if arrs else np.zeros(b.force.size)
 
-        comps.append(CurveComponents(
-            b.curve, b.segment, b.inputs["separation"], b.inputs["velocity"],
-            b.inputs["piezo_velocity"], b.force, b.sigma, parts["total"],
-            kind_sum("hydrodynamic"), kind_sum("drag"), kind_sum("conservative"),
-            kind_sum("baseline"), b.force - parts["total"]))
+        comps.append(
+            CurveComponents(
+                b.curve,
+                b.segment,
+                b.inputs["separation"],
+                b.inputs["velocity"],
+                b.inputs["piezo_velocity"],
+                b.force,
+                b.sigma,
+                parts["total"],
+                kind_sum("hydrodynamic"),
+                kind_sum("drag"),
+                kind_sum("conservative"),
+                kind_sum("baseline"),
+                b.force - parts["total"],
+            )
+        )
     if grid is None:
         smin = min(float(c.separation.min()) for c in comps)
         smax = max(float(c.separation.max()) for c in comps)
         grid = np.geomspace(smin, smax, 200)
     grid = np.asarray(grid, float)
-    cons_model = ForceModel([c for c in model.components if kinds[c] == "conservative"],
-                            {c: model.options[c] for c in model.components
-                             if kinds[c] == "conservative"}) if conservative else None
+    cons_model = (
+        ForceModel(
+            [c for c in model.components if kinds[c] == "conservative"],
+            {c: model.options[c] for c in model.components if kinds[c] == "conservative"},
+        )
+        if conservative
+        else None
+    )
     conservative_force = _conservative(cons_model, res, report, grid)
     check_result = None
     notes = []
@@ -621,9 +744,17 @@ def fit_global(curves: Sequence[PreparedCurve], *, hydrodynamic: str = "drainage
             check_result = cross_check(comps, cons_model, res, report, check_pair, check_bins)
         except FitError as exc:
             notes.append(f"cross-check not done: {exc}")
-    return DecouplingResult(report, model.name, tuple(comps), conservative_force, check_result,
-                            per_curve, n_curves, tuple(c.pipeline_hash for c in curves),
-                            tuple(notes))
+    return DecouplingResult(
+        report,
+        model.name,
+        tuple(comps),
+        conservative_force,
+        check_result,
+        per_curve,
+        n_curves,
+        tuple(c.pipeline_hash for c in curves),
+        tuple(notes),
+    )
 
 
 def _si_values(params) -> dict:
@@ -632,8 +763,9 @@ def _si_values(params) -> dict:
 
 
 def _fs(cons_model, si_values, separation):
-    return cons_model.evaluate({"separation": separation},
-                               {n: si_values[n] for n in cons_model.param_names})
+    return cons_model.evaluate(
+        {"separation": separation}, {n: si_values[n] for n in cons_model.param_names}
+    )
 
 
 def _band(cons_model, res, report, separation):
@@ -642,10 +774,10 @@ def _band(cons_model, res, report, separation):
     if res is None or report.covariance is None or report.status == "singular_covariance":
         return nan
     free = list(report.free)
-    cov = report.covariance                       # SI
+    cov = report.covariance  # SI
     J = np.zeros((np.size(separation), len(free)))
     for k, name in enumerate(free):
-        if SEP in name:          # per-curve nuisance parameters do not enter F_s
+        if SEP in name:  # per-curve nuisance parameters do not enter F_s
             continue
         sc = scale_of(name)
         sd = np.sqrt(cov[k, k]) / sc
@@ -686,15 +818,21 @@ def _bin_means(sep, y_list, edges):
     return counts, out
 
 
-def cross_check(components: Sequence[CurveComponents], cons_model: ForceModel, res,
-                report: FitReport, pair=None, n_bins: int = 25) -> CrossCheck:
+def cross_check(
+    components: Sequence[CurveComponents],
+    cons_model: ForceModel,
+    res,
+    report: FitReport,
+    pair=None,
+    n_bins: int = 25,
+) -> CrossCheck:
     """The model-free cross-check of :func:`fit_global` (see the module docstring)."""
     by_key = {(c.curve, c.segment): c for c in components}
     if pair is None:
         best = None
         keys = list(by_key)
         for i, ka in enumerate(keys):
-            for kb in keys[i + 1:]:
+            for kb in keys[i + 1 :]:
                 va, vb = by_key[ka].mean_velocity, by_key[kb].mean_velocity
                 if va == vb:
                     continue
@@ -716,33 +854,55 @@ def cross_check(components: Sequence[CurveComponents], cons_model: ForceModel, r
     edges = np.geomspace(lo, hi, n_bins + 1)
     g_a = a.force - a.drag - a.baseline
     g_b = b.force - b.drag - b.baseline
-    na, (ga, va, sa, fa) = _bin_means(a.separation, [g_a, a.velocity, a.separation,
-                                                     a.conservative], edges)
-    nb, (gb, vb, sb, fb) = _bin_means(b.separation, [g_b, b.velocity, b.separation,
-                                                     b.conservative], edges)
+    na, (ga, va, sa, fa) = _bin_means(
+        a.separation, [g_a, a.velocity, a.separation, a.conservative], edges
+    )
+    nb, (gb, vb, sb, fb) = _bin_means(
+        b.separation, [g_b, b.velocity, b.separation, b.conservative], edges
+    )
     dv = vb - va
     with np.errstate(invalid="ignore", divide="ignore"):
         ok = (na >= 3) & (nb >= 3) & (np.abs(dv) > 0.1 * np.maximum(np.abs(va), np.abs(vb)))
     if np.count_nonzero(ok) < 3:
-        raise FitError(f"cross-check pair {pair}: fewer than 3 separation bins with enough "
-                       "points on both segments and different velocities")
+        raise FitError(
+            f"cross-check pair {pair}: fewer than 3 separation bins with enough "
+            "points on both segments and different velocities"
+        )
     va, vb, ga, gb, fa, fb, dv = (x[ok] for x in (va, vb, ga, gb, fa, fb, dv))
     na, nb = na[ok], nb[ok]
     sep = 0.5 * (sa[ok] + sb[ok])
     f_mf = (vb * ga - va * gb) / dv
-    s_mf = np.sqrt(vb ** 2 * a.sigma ** 2 / na + va ** 2 * b.sigma ** 2 / nb) / np.abs(dv)
+    s_mf = np.sqrt(vb**2 * a.sigma**2 / na + va**2 * b.sigma**2 / nb) / np.abs(dv)
     f_fit = (vb * fa - va * fb) / dv
     s_fit = _band(cons_model, res, report, sep)
     s_fit_ok = np.where(np.isfinite(s_fit), s_fit, 0.0)
-    z = (f_mf - f_fit) / np.sqrt(s_mf ** 2 + s_fit_ok ** 2)
-    chi2 = float(np.sum(z ** 2))
+    z = (f_mf - f_fit) / np.sqrt(s_mf**2 + s_fit_ok**2)
+    chi2 = float(np.sum(z**2))
     ndof = int(z.size)
     p = float(stats.chi2.sf(chi2, ndof))
     agrees = p > 1e-3
-    msg = (f"model-free F_s from {pair[0]} (v = {np.median(a.velocity):.3g} m/s) and "
-           f"{pair[1]} (v = {np.median(b.velocity):.3g} m/s): chi2 = {chi2:.1f} for {ndof} "
-           f"bins (p = {p:.3g}), max |z| = {np.max(np.abs(z)):.2f}; "
-           + ("consistent with the global fit" if agrees else
-              "NOT consistent with the global fit (model or nuisance terms inadequate)"))
-    return CrossCheck(pair, (float(np.median(a.velocity)), float(np.median(b.velocity))),
-                      sep, f_mf, s_mf, f_fit, s_fit, z, chi2, ndof, p, agrees, msg)
+    msg = (
+        f"model-free F_s from {pair[0]} (v = {np.median(a.velocity):.3g} m/s) and "
+        f"{pair[1]} (v = {np.median(b.velocity):.3g} m/s): chi2 = {chi2:.1f} for {ndof} "
+        f"bins (p = {p:.3g}), max |z| = {np.max(np.abs(z)):.2f}; "
+        + (
+            "consistent with the global fit"
+            if agrees
+            else "NOT consistent with the global fit (model or nuisance terms inadequate)"
+        )
+    )
+    return CrossCheck(
+        pair,
+        (float(np.median(a.velocity)), float(np.median(b.velocity))),
+        sep,
+        f_mf,
+        s_mf,
+        f_fit,
+        s_fit,
+        z,
+        chi2,
+        ndof,
+        p,
+        agrees,
+        msg,
+    )

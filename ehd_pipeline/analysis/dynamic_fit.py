@@ -26,6 +26,7 @@ covariance is scaled by the reduced chi-square (stated in the message).
 A parameter ending on a physical bound (slip 0) is reported with status
 ``at_physical_bound`` (not a failed fit; its error is not given).
 """
+
 from __future__ import annotations
 
 import math
@@ -37,15 +38,28 @@ import numpy as np
 
 from ..data import DynamicResponse
 from ..errors import ConfigError, FitError
-from .models import (PARAMETERS, FitReport, check_parameter, failed_report, minimize,
-                     physical_limits, summarize_fit)
+from .models import (
+    PARAMETERS,
+    FitReport,
+    check_parameter,
+    failed_report,
+    minimize,
+    physical_limits,
+    summarize_fit,
+)
 
-__all__ = ["DYNAMIC_PARAMETERS", "DynamicFit", "fit_dynamic_response", "start_modulus",
-           "to_record"]
+__all__ = ["DYNAMIC_PARAMETERS", "DynamicFit", "fit_dynamic_response", "start_modulus", "to_record"]
 
 #: Parameters of the dynamic model.
-DYNAMIC_PARAMETERS = ("youngs_modulus", "slip_length", "layer_thickness", "retardation_time",
-                      "zero_offset", "radius", "viscosity")
+DYNAMIC_PARAMETERS = (
+    "youngs_modulus",
+    "slip_length",
+    "layer_thickness",
+    "retardation_time",
+    "zero_offset",
+    "radius",
+    "viscosity",
+)
 WALLS = ("half_space", "layer")
 
 
@@ -87,23 +101,40 @@ def start_modulus(resp: DynamicResponse, radius, viscosity, poisson_ratio=0.5) -
     if not np.any(sel):
         return 1e6
     D = resp.distance[sel]
-    Es = 27 * math.sqrt(2) * math.pi ** 3 / 16 * viscosity ** 2 * w ** 2 * radius ** 3.5 / (
-        resp.storage[sel] * D ** 2.5)
-    return float(np.median(Es) * (1 - poisson_ratio ** 2))
+    Es = (
+        27
+        * math.sqrt(2)
+        * math.pi**3
+        / 16
+        * viscosity**2
+        * w**2
+        * radius**3.5
+        / (resp.storage[sel] * D**2.5)
+    )
+    return float(np.median(Es) * (1 - poisson_ratio**2))
 
 
 def _check_names(names, what):
     unknown = [n for n in names if n not in DYNAMIC_PARAMETERS]
     if unknown:
-        raise ConfigError(f"unknown {what} parameter(s) {', '.join(map(repr, unknown))}; "
-                          f"the dynamic model has: {', '.join(DYNAMIC_PARAMETERS)}")
+        raise ConfigError(
+            f"unknown {what} parameter(s) {', '.join(map(repr, unknown))}; "
+            f"the dynamic model has: {', '.join(DYNAMIC_PARAMETERS)}"
+        )
 
 
-def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
-                         poisson_ratio: float = 0.5, slip: str = "both",
-                         free: Sequence[str] | None = None,
-                         values: Mapping[str, float] | None = None, grid_points: int = 120,
-                         max_nfev: int = 200, max_time: float | None = 600.0) -> DynamicFit:
+def fit_dynamic_response(
+    resp: DynamicResponse,
+    *,
+    wall: str = "half_space",
+    poisson_ratio: float = 0.5,
+    slip: str = "both",
+    free: Sequence[str] | None = None,
+    values: Mapping[str, float] | None = None,
+    grid_points: int = 120,
+    max_nfev: int = 200,
+    max_time: float | None = 600.0,
+) -> DynamicFit:
     """Fit G', G'' against distance (see the module docstring).
 
     Parameters
@@ -132,9 +163,11 @@ def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
     """
     from ..solver.oscillation import crossover_distance, frequency_response
     from ..solver.scene import Scene, SceneError
+
     if not isinstance(resp, DynamicResponse):
-        raise ConfigError(f"fit_dynamic_response needs a DynamicResponse, got "
-                          f"{type(resp).__name__}")
+        raise ConfigError(
+            f"fit_dynamic_response needs a DynamicResponse, got {type(resp).__name__}"
+        )
     if wall not in WALLS:
         raise ConfigError(f"wall must be one of {', '.join(WALLS)}, got {wall!r}")
     if slip not in ("both", "one"):
@@ -148,21 +181,30 @@ def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
     if "layer_thickness" in free and wall != "layer":
         raise ConfigError("layer_thickness can only be free with wall='layer'")
     meta = resp.metadata
-    defaults = {"radius": meta.get("radius_of_curvature", meta.get("probe_radius")),
-                "viscosity": meta.get("viscosity"),
-                "layer_thickness": meta.get("layer_thickness"),
-                "slip_length": 0.0, "zero_offset": 0.0, "retardation_time": 0.0}
-    missing = [k for k in ("radius", "viscosity") + (("layer_thickness",)
-                                                     if wall == "layer" else ())
-               if values.get(k, defaults[k]) is None]
+    defaults = {
+        "radius": meta.get("radius_of_curvature", meta.get("probe_radius")),
+        "viscosity": meta.get("viscosity"),
+        "layer_thickness": meta.get("layer_thickness"),
+        "slip_length": 0.0,
+        "zero_offset": 0.0,
+        "retardation_time": 0.0,
+    }
+    missing = [
+        k
+        for k in ("radius", "viscosity") + (("layer_thickness",) if wall == "layer" else ())
+        if values.get(k, defaults[k]) is None
+    ]
     if missing:
-        raise ConfigError(f"{meta.get('path', 'the data')}: missing {', '.join(missing)}; "
-                          "give them in values= (SI) or in the file's metadata "
-                          "(radius_of_curvature [m], viscosity [Pa s], layer_thickness [m])")
+        raise ConfigError(
+            f"{meta.get('path', 'the data')}: missing {', '.join(missing)}; "
+            "give them in values= (SI) or in the file's metadata "
+            "(radius_of_curvature [m], viscosity [Pa s], layer_thickness [m])"
+        )
     v = {k: values.get(k, defaults[k]) for k in DYNAMIC_PARAMETERS if k != "youngs_modulus"}
-    v = {k: (None if x is None else check_parameter(k, x, "dynamic fit",
-                                                     allowed=DYNAMIC_PARAMETERS))
-         for k, x in v.items()}
+    v = {
+        k: (None if x is None else check_parameter(k, x, "dynamic fit", allowed=DYNAMIC_PARAMETERS))
+        for k, x in v.items()
+    }
     E0 = values.get("youngs_modulus")
     if E0 is None:
         E0 = start_modulus(resp, v["radius"], v["viscosity"], poisson_ratio)
@@ -177,8 +219,10 @@ def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
         mag = np.abs(resp.G)
         s1 = s2 = 0.01 * mag
         scale_covar = True
-        weight_note = ("no errors in the data: sigma = 1 % of |G| per point, covariance "
-                       "scaled by the reduced chi-square")
+        weight_note = (
+            "no errors in the data: sigma = 1 % of |G| per point, covariance "
+            "scaled by the reduced chi-square"
+        )
     # lmfit parameters in scaled units (value / scale)
     params = lmfit.Parameters()
     scales = {}
@@ -189,36 +233,44 @@ def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
         sc = spec.scale if name != "youngs_modulus" else v["youngs_modulus"]
         scales[name] = sc
         lo, hi = spec.minimum, spec.maximum
-        if name == "youngs_modulus":          # six decades around the start
+        if name == "youngs_modulus":  # six decades around the start
             lo, hi = max(lo, 1e-3 * v[name]), min(hi, 1e3 * v[name])
         params.add(name, value=v[name] / sc, vary=name in free, min=lo / sc, max=hi / sc)
     for name in free:
         if name not in params:
             raise ConfigError(f"{name} cannot be free here (no value: give one in values=)")
     # one grid for the whole fit: the data's range and the start modulus
-    base = {"probe": {"radius": v["radius"]},
-            "fluid": {"viscosity": v["viscosity"], "slip_length": 0.0, "slip": slip},
-            "drive": {"start_separation": float(resp.distance.max()) * 2, "velocity": 1e-9,
-                      "stop": {"separation": float(resp.distance.min()) / 2}}}
+    base = {
+        "probe": {"radius": v["radius"]},
+        "fluid": {"viscosity": v["viscosity"], "slip_length": 0.0, "slip": slip},
+        "drive": {
+            "start_separation": float(resp.distance.max()) * 2,
+            "velocity": 1e-9,
+            "stop": {"separation": float(resp.distance.min()) / 2},
+        },
+    }
 
     def scene_of(p):
         x = {k: p[k].value * scales[k] for k in p}
-        wall_d = {"model": wall, "youngs_modulus": x["youngs_modulus"],
-                  "poisson_ratio": poisson_ratio}
+        wall_d = {
+            "model": wall,
+            "youngs_modulus": x["youngs_modulus"],
+            "poisson_ratio": poisson_ratio,
+        }
         if wall == "layer":
             wall_d["thickness"] = x["layer_thickness"]
         if x.get("retardation_time", 0.0) > 0:
             wall_d["retardation_time"] = x["retardation_time"]
         d = dict(base)
         d["probe"] = {"radius": x["radius"]}
-        d["fluid"] = {"viscosity": x["viscosity"], "slip_length": x["slip_length"],
-                      "slip": slip}
+        d["fluid"] = {"viscosity": x["viscosity"], "slip_length": x["slip_length"], "slip": slip}
         d["wall"] = wall_d
         return Scene.from_dict(d), x
 
     D = resp.distance
-    Dc0 = crossover_distance(v["radius"], v["viscosity"], resp.frequency,
-                             v["youngs_modulus"], poisson_ratio)
+    Dc0 = crossover_distance(
+        v["radius"], v["viscosity"], resp.frequency, v["youngs_modulus"], poisson_ratio
+    )
     span = (max(float(D.min()) * 0.5, 1e-12), max(float(D.max()), 3 * Dc0))
     evals = {"n": 0}
 
@@ -228,8 +280,9 @@ def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
         if np.any(Dm <= 0):
             return None, x
         evals["n"] += 1
-        return frequency_response(sc, Dm, frequency=resp.frequency, grid_points=grid_points,
-                                  distance_span=span), x
+        return frequency_response(
+            sc, Dm, frequency=resp.frequency, grid_points=grid_points, distance_span=span
+        ), x
 
     big = 1e6
 
@@ -242,33 +295,67 @@ def fit_dynamic_response(resp: DynamicResponse, *, wall: str = "half_space",
             return np.full(2 * D.size, big)
         return np.concatenate([(m.storage - resp.storage) / s1, (m.loss - resp.loss) / s2])
 
-    run = minimize(residual, params, method="least_squares", max_nfev=max_nfev,
-                   max_time=max_time, physical=physical_limits(params, scales),
-                   x_scale="jac", scale_covar=scale_covar)
+    run = minimize(
+        residual,
+        params,
+        method="least_squares",
+        max_nfev=max_nfev,
+        max_time=max_time,
+        physical=physical_limits(params, scales),
+        x_scale="jac",
+        scale_covar=scale_covar,
+    )
     units = {k: PARAMETERS[k].unit for k in params}
     sigma = np.concatenate([s1, s2])
     definition = "(model - data) / sigma; G' points, then G''"
-    convention = ("G = -F_hat/delta [N/m]: G' > 0 pushes back as the gap closes, G'' > 0 "
-                  "dissipates; D positive out of contact")
+    convention = (
+        "G = -F_hat/delta [N/m]: G' > 0 pushes back as the gap closes, G'' > 0 "
+        "dissipates; D positive out of contact"
+    )
     if run.result is None:
-        rep = failed_report(params, units, scales, run.error, 2 * D.size, sigma=sigma,
-                            residual_definition=definition, sign_convention=convention)
+        rep = failed_report(
+            params,
+            units,
+            scales,
+            run.error,
+            2 * D.size,
+            sigma=sigma,
+            residual_definition=definition,
+            sign_convention=convention,
+        )
         raise FitError(f"the dynamic fit failed: {rep.message}")
     best, x = model(run.result.params)
     if best is None:
-        raise FitError("the best fit puts a distance at or below the wall (zero_offset too "
-                       "large)")
+        raise FitError("the best fit puts a distance at or below the wall (zero_offset too large)")
     note = "; ".join(n for n in (weight_note,) + tuple(best.warnings) if n)
-    rep = summarize_fit(run.result, units, scales, note, initial=run.initial, held=run.held,
-                        cap=run.cap, sigma=sigma, nfev=run.nfev,
-                        residual_definition=definition, sign_convention=convention)
+    rep = summarize_fit(
+        run.result,
+        units,
+        scales,
+        note,
+        initial=run.initial,
+        held=run.held,
+        cap=run.cap,
+        sigma=sigma,
+        nfev=run.nfev,
+        residual_definition=definition,
+        sign_convention=convention,
+    )
     w = 2 * math.pi * resp.frequency
     rigid = 6 * math.pi * x["viscosity"] * x["radius"] ** 2 * w / (D - x["zero_offset"])
-    Dc = crossover_distance(x["radius"], x["viscosity"], resp.frequency,
-                            x["youngs_modulus"], poisson_ratio)
-    return DynamicFit(report=rep, data=resp, model=best, rigid_loss=rigid,
-                      crossover_distance=Dc, sigma_storage=np.asarray(s1),
-                      sigma_loss=np.asarray(s2), wall=wall)
+    Dc = crossover_distance(
+        x["radius"], x["viscosity"], resp.frequency, x["youngs_modulus"], poisson_ratio
+    )
+    return DynamicFit(
+        report=rep,
+        data=resp,
+        model=best,
+        rigid_loss=rigid,
+        crossover_distance=Dc,
+        sigma_storage=np.asarray(s1),
+        sigma_loss=np.asarray(s2),
+        wall=wall,
+    )
 
 
 def to_record(fit: DynamicFit, name: str = "fit-dynamic", *, measurements=()):
@@ -284,28 +371,60 @@ def to_record(fit: DynamicFit, name: str = "fit-dynamic", *, measurements=()):
     from ..io.results import AnalysisRecord, NamedArray, residual_attributes
 
     from .models import parameter_record
+
     rep = fit.report
     m = fit.model
-    arrays = {"distance": (fit.data.distance, "m"), "storage": (fit.data.storage, "N/m"),
-              "loss": (fit.data.loss, "N/m"), "storage_err": (fit.sigma_storage, "N/m"),
-              "loss_err": (fit.sigma_loss, "N/m"), "model_storage": (m.storage, "N/m"),
-              "model_loss": (m.loss, "N/m"), "rigid_loss": (fit.rigid_loss, "N/m"),
-              "residual": NamedArray(-np.asarray(rep.residual), "", residual_attributes(
-                  "N/m", data_name="storage, loss", model_name="model_storage, model_loss",
-                  sigma_source="storage_err, loss_err (G' points, then G'')")),
-              "sigma": (np.concatenate([np.asarray(fit.sigma_storage, float),
-                                        np.asarray(fit.sigma_loss, float)]), "N/m")}
+    arrays = {
+        "distance": (fit.data.distance, "m"),
+        "storage": (fit.data.storage, "N/m"),
+        "loss": (fit.data.loss, "N/m"),
+        "storage_err": (fit.sigma_storage, "N/m"),
+        "loss_err": (fit.sigma_loss, "N/m"),
+        "model_storage": (m.storage, "N/m"),
+        "model_loss": (m.loss, "N/m"),
+        "rigid_loss": (fit.rigid_loss, "N/m"),
+        "residual": NamedArray(
+            -np.asarray(rep.residual),
+            "",
+            residual_attributes(
+                "N/m",
+                data_name="storage, loss",
+                model_name="model_storage, model_loss",
+                sigma_source="storage_err, loss_err (G' points, then G'')",
+            ),
+        ),
+        "sigma": (
+            np.concatenate(
+                [np.asarray(fit.sigma_storage, float), np.asarray(fit.sigma_loss, float)]
+            ),
+            "N/m",
+        ),
+    }
     if m.deformation is not None:
         arrays["model_deformation"] = (np.abs(m.deformation), "")
     corr = np.asarray(rep.correlations, float)
-    stats = {"crossover_distance": fit.crossover_distance, "frequency": fit.data.frequency,
-             "chisqr": rep.chisqr, "redchi": rep.redchi, "ndata": rep.ndata,
-             "nfev": rep.nfev}
+    stats = {
+        "crossover_distance": fit.crossover_distance,
+        "frequency": fit.data.frequency,
+        "chisqr": rep.chisqr,
+        "redchi": rep.redchi,
+        "ndata": rep.ndata,
+        "nfev": rep.nfev,
+    }
     return AnalysisRecord(
-        name, parameters={n: parameter_record(p, rep) for n, p in rep.params.items()},
-        arrays=arrays, correlations=corr if corr.size else None,
+        name,
+        parameters={n: parameter_record(p, rep) for n, p in rep.params.items()},
+        arrays=arrays,
+        correlations=corr if corr.size else None,
         correlated=rep.free if corr.size else None,
-        settings={"model": "dynamic", "wall": fit.wall, "free": list(rep.free),
-                  "residual": "(data - model)/sigma; G' points, then G''"},
-        statistics=stats, status="success" if rep.success else rep.status,
-        message=rep.message, measurements=tuple(measurements))
+        settings={
+            "model": "dynamic",
+            "wall": fit.wall,
+            "free": list(rep.free),
+            "residual": "(data - model)/sigma; G' points, then G''",
+        },
+        statistics=stats,
+        status="success" if rep.success else rep.status,
+        message=rep.message,
+        measurements=tuple(measurements),
+    )

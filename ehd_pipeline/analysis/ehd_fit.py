@@ -125,6 +125,7 @@ error > 100 %, or no standard error); ``solver_failed`` (the best-fit solve
 ended early, e.g. in contact, so the model does not cover all the data).
 Several findings are all named in ``message``.
 """
+
 from __future__ import annotations
 
 import math
@@ -166,8 +167,12 @@ EHD_PARAMETER_NAMES = _models.EHD_PARAMETER_NAMES
 LOG_SPACE_DEFAULT = ("youngs_modulus", "layer_thickness", "retardation_time", "viscosity")
 
 #: Scene key of each physical parameter.
-_SCENE_KEYS = {"youngs_modulus": "wall.youngs_modulus", "layer_thickness": "wall.thickness",
-               "retardation_time": "wall.retardation_time", "viscosity": "fluid.viscosity"}
+_SCENE_KEYS = {
+    "youngs_modulus": "wall.youngs_modulus",
+    "layer_thickness": "wall.thickness",
+    "retardation_time": "wall.retardation_time",
+    "viscosity": "fluid.viscosity",
+}
 _PHYSICAL = ("youngs_modulus", "layer_thickness", "retardation_time", "viscosity")
 
 #: deformation_signal below which a free modulus is called unidentifiable.
@@ -177,11 +182,15 @@ POOR_FIT_REDCHI = 3.0
 
 
 #: The residuals of the EHD fits.
-_AFM_RESIDUAL = ("(model - data) / sigma; model = the solver's F at D = separation - "
-                 "zero_offset (PCHIP in D) [+ baseline_offset], sigma = the baseline noise [N]")
-_SFA_RESIDUAL = ("(model - data) / sigma over the finite points h(r, t); model = the solver's "
-                 "h (PCHIP in t, linear in r), sigma = h_err [m] (its median where not finite; "
-                 "1 nm when absent)")
+_AFM_RESIDUAL = (
+    "(model - data) / sigma; model = the solver's F at D = separation - "
+    "zero_offset (PCHIP in D) [+ baseline_offset], sigma = the baseline noise [N]"
+)
+_SFA_RESIDUAL = (
+    "(model - data) / sigma over the finite points h(r, t); model = the solver's "
+    "h (PCHIP in t, linear in r), sigma = h_err [m] (its median where not finite; "
+    "1 nm when absent)"
+)
 
 #: Separator of per-curve parameter names in a global fit (``zero_offset__2``).
 _SEP = "__"
@@ -198,10 +207,12 @@ def parameter_spec(name: str) -> ParameterSpec:
 
 
 #: What the ``sigma`` setting of a fit means (the residual's ``sigma_source``).
-_SIGMA_SOURCES = {"given": "the noise given with the data",
-                  "nominal": "a nominal value (no noise given: the standard errors are scaled "
-                             "by the reduced chi-square)",
-                  "h_err": "the FECO thickness errors h_err"}
+_SIGMA_SOURCES = {
+    "given": "the noise given with the data",
+    "nominal": "a nominal value (no noise given: the standard errors are scaled "
+    "by the reduced chi-square)",
+    "h_err": "the FECO thickness errors h_err",
+}
 
 
 # ----------------------------------------------------------------------------- result
@@ -272,8 +283,9 @@ class EhdFitResult:
     def correlation(self, a: str, b: str) -> float:
         return self.fit.correlation(a, b)
 
-    def to_record(self, name: str = "fit-ehd", *, stages: Sequence = (),
-                  measurements: Sequence[int] = ()):
+    def to_record(
+        self, name: str = "fit-ehd", *, stages: Sequence = (), measurements: Sequence[int] = ()
+    ):
         """An :class:`~ehd_pipeline.io.results.AnalysisRecord` for the HDF5 results file."""
         from ..io.results import AnalysisRecord, NamedArray, residual_attributes
 
@@ -282,28 +294,48 @@ class EhdFitResult:
         if "residual" in arrays and "sigma" in arrays:
             data, unit = ("h", "m") if self.kind == "film_profiles" else ("force", "N")
             model = "model_h" if self.kind == "film_profiles" else "model_force"
-            arrays["residual"] = NamedArray(arrays["residual"][0], "", residual_attributes(
-                unit, data_name=data, model_name=model,
-                sigma_source=_SIGMA_SOURCES.get(str(self.settings.get("sigma", "")),
-                                                str(self.settings.get("sigma", "")))))
+            arrays["residual"] = NamedArray(
+                arrays["residual"][0],
+                "",
+                residual_attributes(
+                    unit,
+                    data_name=data,
+                    model_name=model,
+                    sigma_source=_SIGMA_SOURCES.get(
+                        str(self.settings.get("sigma", "")), str(self.settings.get("sigma", ""))
+                    ),
+                ),
+            )
         corr = np.asarray(self.fit.correlations, float)
         stats = dict(self.statistics)
         stats.update({k: float(v) for k, v in self.counters.items()})
         return AnalysisRecord(
-            name, parameters=params, arrays=arrays,
+            name,
+            parameters=params,
+            arrays=arrays,
             correlations=corr if corr.size else None,
             correlated=self.fit.free if corr.size else None,
-            settings=dict(self.settings), stages=tuple(stages), statistics=stats,
-            status="success" if self.status == "ok" else self.status, message=self.message,
-            measurements=tuple(measurements))
+            settings=dict(self.settings),
+            stages=tuple(stages),
+            statistics=stats,
+            status="success" if self.status == "ok" else self.status,
+            message=self.message,
+            measurements=tuple(measurements),
+        )
 
 
 # ----------------------------------------------------------------------------- the problem
 class _Problem:
     """A base scene with a fixed grid, and memoised solves keyed by the physical parameters."""
 
-    def __init__(self, scene: Scene, physical: Sequence[str], save_profiles: bool,
-                 scene_for=None, key_names: Sequence[str] = ()):
+    def __init__(
+        self,
+        scene: Scene,
+        physical: Sequence[str],
+        save_profiles: bool,
+        scene_for=None,
+        key_names: Sequence[str] = (),
+    ):
         self.scene = scene
         self.physical = tuple(physical)
         self.save_profiles = save_profiles
@@ -325,7 +357,6 @@ class _Problem:
     def key(self, values):
         return tuple(float(values[n]) for n in self.key_names if n in values)
 
-
     def solve(self, values: Mapping[str, float], scene: Scene | None = None):
         key = ("scene", scene) if scene is not None else self.key(values)
         hit = self._memo.get(key)
@@ -333,7 +364,7 @@ class _Problem:
             self._memo.move_to_end(key)
             return hit
         sc = scene if scene is not None else self.scene_for(values)
-        res = solve(sc, save_profiles=self.save_profiles, error_estimate=False)   # fit loop
+        res = solve(sc, save_profiles=self.save_profiles, error_estimate=False)  # fit loop
         self.solver_calls += 1
         self._memo[key] = res
         while len(self._memo) > 8:
@@ -344,22 +375,33 @@ class _Problem:
 @dataclass
 class _Transform:
     internal: str
-    forward: Any      # SI -> internal
-    backward: str     # lmfit expression of the canonical parameter
-    scale: Any        # d(SI)/d(internal) at a value
-    inverse: Any      # internal -> SI
+    forward: Any  # SI -> internal
+    backward: str  # lmfit expression of the canonical parameter
+    scale: Any  # d(SI)/d(internal) at a value
+    inverse: Any  # internal -> SI
 
 
 def _transform(name, log_space):
     if name in log_space:
-        return _Transform(f"log10_{name}", lambda v: math.log10(v), f"10**log10_{name}",
-                          lambda v: v * math.log(10.0), lambda x: 10.0 ** x)
+        return _Transform(
+            f"log10_{name}",
+            lambda v: math.log10(v),
+            f"10**log10_{name}",
+            lambda v: v * math.log(10.0),
+            lambda x: 10.0**x,
+        )
     if name == "zero_offset" or name.startswith("zero_offset" + _SEP):
-        return _Transform(f"{name}_nm", lambda v: v * 1e9, f"{name}_nm*1e-9",
-                          lambda v: 1e-9, lambda x: x * 1e-9)
+        return _Transform(
+            f"{name}_nm", lambda v: v * 1e9, f"{name}_nm*1e-9", lambda v: 1e-9, lambda x: x * 1e-9
+        )
     if name.startswith("baseline_offset"):
-        return _Transform(f"{name}_pN", lambda v: v * 1e12, f"{name}_pN*1e-12",
-                          lambda v: 1e-12, lambda x: x * 1e-12)
+        return _Transform(
+            f"{name}_pN",
+            lambda v: v * 1e12,
+            f"{name}_pN*1e-12",
+            lambda v: 1e-12,
+            lambda x: x * 1e-12,
+        )
     return _Transform(name, lambda v: v, "", lambda v: 1.0, lambda x: x)
 
 
@@ -375,14 +417,16 @@ def _make_params(names, start, free, bounds, log_space):
         lo, hi = bounds[n]
         if n in log_space:
             if not v > 0:
-                raise FitError(f"{n} is fitted in log space: its start value must be > 0, "
-                               f"got {v!r}")
+                raise FitError(
+                    f"{n} is fitted in log space: its start value must be > 0, got {v!r}"
+                )
             # open or non-positive bounds: three decades either side of the start
             lo = lo if lo > 0 else v * 1e-3
             hi = hi if np.isfinite(hi) else v * 1e3
             if not lo < v < hi:
-                raise FitError(f"the start value of {n} ({v!r}) is outside its bounds "
-                               f"({lo!r}, {hi!r})")
+                raise FitError(
+                    f"the start value of {n} ({v!r}) is outside its bounds ({lo!r}, {hi!r})"
+                )
             bounds[n] = (lo, hi)
         tr = _transform(n, log_space)
         transforms[n] = tr
@@ -403,8 +447,9 @@ def _bounds_for(names, free, given, problem_defaults):
     given = dict(given or {})
     bad = [k for k in given if k not in names]
     if bad:
-        raise FitError(f"bounds given for {bad}, which are not parameters of this fit "
-                       f"({', '.join(names)})")
+        raise FitError(
+            f"bounds given for {bad}, which are not parameters of this fit ({', '.join(names)})"
+        )
     for n in names:
         if n not in free:
             continue
@@ -421,20 +466,43 @@ def _bounds_for(names, free, given, problem_defaults):
 def _check_names(names, values, free):
     unknown = [k for k in list(values) + list(free) if k not in names]
     if unknown:
-        raise FitError(f"parameter(s) {sorted(set(unknown))} are not parameters of this fit; "
-                       f"its parameters: {', '.join(names)}")
+        raise FitError(
+            f"parameter(s) {sorted(set(unknown))} are not parameters of this fit; "
+            f"its parameters: {', '.join(names)}"
+        )
 
 
 def _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol, max_time=None):
     """The fit through the package's one minimiser (:func:`ehd_pipeline.analysis.models.minimize`)."""
-    return _models.minimize(residual, params, method="least_squares", max_nfev=int(max_nfev),
-                            max_time=max_time, raises=(SceneError,), diff_step=diff_step,
-                            ftol=ftol, xtol=xtol, gtol=1e-10)
+    return _models.minimize(
+        residual,
+        params,
+        method="least_squares",
+        max_nfev=int(max_nfev),
+        max_time=max_time,
+        raises=(SceneError,),
+        diff_step=diff_step,
+        ftol=ftol,
+        xtol=xtol,
+        gtol=1e-10,
+    )
 
 
-def _canonical_report(result, names, free, transforms, units, extra_messages,
-                      status_override=None, *, run=None, start=None, bounds=None, sigma=None,
-                      residual_definition=_models.RESIDUAL_DEFINITION) -> FitReport:
+def _canonical_report(
+    result,
+    names,
+    free,
+    transforms,
+    units,
+    extra_messages,
+    status_override=None,
+    *,
+    run=None,
+    start=None,
+    bounds=None,
+    sigma=None,
+    residual_definition=_models.RESIDUAL_DEFINITION,
+) -> FitReport:
     """A FitReport under the canonical names, with an honest status (``start``,
     ``bounds``: canonical SI start values and bounds of the free parameters)."""
     internal_of = {n: transforms[n].internal if n in transforms else n for n in free}
@@ -449,8 +517,9 @@ def _canonical_report(result, names, free, transforms, units, extra_messages,
     cov_c = None
     if covar is not None and k:
         covar = np.asarray(covar)[np.ix_(order, order)]
-        J = np.array([transforms[n].scale(result.params[n].value) if n in transforms else 1.0
-                      for n in free])
+        J = np.array(
+            [transforms[n].scale(result.params[n].value) if n in transforms else 1.0 for n in free]
+        )
         cov_c = covar * np.outer(J, J)
         c = np.asarray(base.correlations)[np.ix_(order, order)]
         if np.all(np.isfinite(c)):
@@ -459,17 +528,20 @@ def _canonical_report(result, names, free, transforms, units, extra_messages,
     messages, statuses = [], []
     if cap is not None:
         statuses.append("stopped_at_cap")
-        what = ("residual evaluations (max_nfev)" if cap == "evaluations"
-                else "wall time (max_time)")
-        messages.append(f"the cap on {what} was reached after {run.nfev} evaluations, before "
-                        "convergence: the values are the last ones tried, not an optimum")
+        what = "residual evaluations (max_nfev)" if cap == "evaluations" else "wall time (max_time)"
+        messages.append(
+            f"the cap on {what} was reached after {run.nfev} evaluations, before "
+            "convergence: the values are the last ones tried, not an optimum"
+        )
     elif not result.success:
         statuses.append("no_convergence")
         messages.append(f"the minimiser did not converge: {result.message}")
     if singular and k:
         statuses.append("singular_covariance")
-        msg = next((m for m in base.message.split("; ") if "singular" in m),
-                   "the covariance matrix is singular; no standard errors")
+        msg = next(
+            (m for m in base.message.split("; ") if "singular" in m),
+            "the covariance matrix is singular; no standard errors",
+        )
         for n, i in internal_of.items():
             msg = msg.replace(i, n)
         messages.append(msg)
@@ -487,8 +559,11 @@ def _canonical_report(result, names, free, transforms, units, extra_messages,
             if n in transforms:
                 b = float(transforms[n].inverse(b))
             parts.append(f"{n} ({side} {b:g} {units[n]})")
-        messages.append("parameter(s) at a bound: " + ", ".join(parts)
-                        + "; their standard errors are not reliable")
+        messages.append(
+            "parameter(s) at a bound: "
+            + ", ".join(parts)
+            + "; their standard errors are not reliable"
+        )
     params = {}
     for n in names:
         p = result.params[n]
@@ -499,41 +574,69 @@ def _canonical_report(result, names, free, transforms, units, extra_messages,
                 se = None
         lo, hi = bounds.get(n, (-np.inf, np.inf)) if n in free else (-np.inf, np.inf)
         params[n] = ParameterEstimate(
-            name=n, unit=units[n], value=float(p.value),
-            stderr=None if se is None else float(se), vary=n in free,
-            at_bound=at_bounds.get(n), minimum=float(lo), maximum=float(hi),
-            initial=float(start.get(n, p.value)))
+            name=n,
+            unit=units[n],
+            value=float(p.value),
+            stderr=None if se is None else float(se),
+            vary=n in free,
+            at_bound=at_bounds.get(n),
+            minimum=float(lo),
+            maximum=float(hi),
+            initial=float(start.get(n, p.value)),
+        )
     poor = []
     for n in free:
         if n in at_bounds or singular:
             continue
         se = params[n].stderr
-        if se is None or (n in transforms and transforms[n].internal != n
-                          and not n.startswith(("zero_offset", "baseline_offset"))
-                          and se > abs(params[n].value)):
+        if se is None or (
+            n in transforms
+            and transforms[n].internal != n
+            and not n.startswith(("zero_offset", "baseline_offset"))
+            and se > abs(params[n].value)
+        ):
             poor.append(n)
     if poor:
         statuses.append("poorly_determined")
-        messages.append("poorly determined (relative standard error > 100 % or none): "
-                        + ", ".join(poor))
+        messages.append(
+            "poorly determined (relative standard error > 100 % or none): " + ", ".join(poor)
+        )
     for st, msg in extra_messages:
         statuses.append(st)
         messages.append(msg)
-    priority = ("failed", "stopped_at_cap", "no_convergence", "solver_failed", "singular_covariance",
-                "unidentifiable", "at_bounds", "poor_fit", "poorly_determined")
+    priority = (
+        "failed",
+        "stopped_at_cap",
+        "no_convergence",
+        "solver_failed",
+        "singular_covariance",
+        "unidentifiable",
+        "at_bounds",
+        "poor_fit",
+        "poorly_determined",
+    )
     status = next((s for s in priority if s in statuses), "ok")
     if status_override:
         status = status_override
     message = "; ".join(messages) if messages else "fit converged; covariance well defined"
-    return FitReport(params=MappingProxyType(params), correlations=corr, free=tuple(free),
-                     covariance=cov_c, chisqr=float(result.chisqr),
-                     redchi=float(result.redchi), ndata=int(result.ndata),
-                     nvarys=int(result.nvarys),
-                     nfev=int(result.nfev if run is None else run.nfev),
-                     residual=np.asarray(result.residual), status=status,
-                     success=status in _models.SUCCESS_STATUSES, message=message,
-                     lmfit_result=result, residual_definition=residual_definition,
-                     sigma=sigma)
+    return FitReport(
+        params=MappingProxyType(params),
+        correlations=corr,
+        free=tuple(free),
+        covariance=cov_c,
+        chisqr=float(result.chisqr),
+        redchi=float(result.redchi),
+        ndata=int(result.ndata),
+        nvarys=int(result.nvarys),
+        nfev=int(result.nfev if run is None else run.nfev),
+        residual=np.asarray(result.residual),
+        status=status,
+        success=status in _models.SUCCESS_STATUSES,
+        message=message,
+        lmfit_result=result,
+        residual_definition=residual_definition,
+        sigma=sigma,
+    )
 
 
 #: The refined numerics of the discretisation check: grid nodes x 2, time tolerance / 4.
@@ -543,8 +646,12 @@ REFINE_GRID, REFINE_RTOL = 2, 0.25
 def _refined(scene):
     """``scene`` with the discretisation check's finer grid and tighter time tolerance."""
     num = scene.numerics
-    return scene.replace(**{"numerics.grid_points": int(REFINE_GRID * num.grid_points),
-                            "numerics.rtol": float(REFINE_RTOL * num.rtol)})
+    return scene.replace(
+        **{
+            "numerics.grid_points": int(REFINE_GRID * num.grid_points),
+            "numerics.rtol": float(REFINE_RTOL * num.rtol),
+        }
+    )
 
 
 def _discretisation(result, free, transforms, d_residual):
@@ -589,36 +696,73 @@ def _with_discretisation(report, term, stats, settings, scene):
     settings["discretisation_check"] = {
         "grid_points": int(REFINE_GRID * scene.numerics.grid_points),
         "rtol": float(REFINE_RTOL * scene.numerics.rtol),
-        "method": "linearised refit of the best-fit model on the refined numerics"}
-    big = [n for n, v in term.items() if report.params[n].stderr is not None
-           and v > report.params[n].stderr]
+        "method": "linearised refit of the best-fit model on the refined numerics",
+    }
+    big = [
+        n
+        for n, v in term.items()
+        if report.params[n].stderr is not None and v > report.params[n].stderr
+    ]
     msg = report.message
     if big:
-        msg += ("; the discretisation error exceeds the standard error of "
-                + ", ".join(f"{n} ({term[n]:.3g} vs {report.params[n].stderr:.3g} "
-                            f"{report.params[n].unit})" for n in big)
-                + ": raise grid_points (and lower rtol) for this fit")
-    return dataclasses.replace(report, message=msg, uncertainty_terms=MappingProxyType(
-        {"discretisation": MappingProxyType(term)}))
+        msg += (
+            "; the discretisation error exceeds the standard error of "
+            + ", ".join(
+                f"{n} ({term[n]:.3g} vs {report.params[n].stderr:.3g} {report.params[n].unit})"
+                for n in big
+            )
+            + ": raise grid_points (and lower rtol) for this fit"
+        )
+    return dataclasses.replace(
+        report,
+        message=msg,
+        uncertainty_terms=MappingProxyType({"discretisation": MappingProxyType(term)}),
+    )
 
 
 def _poor_fit(result, nominal, threshold):
     """A finding when, with a given noise, the reduced chi-square says the model misfits."""
     if nominal or not np.isfinite(result.redchi) or result.redchi <= threshold:
         return []
-    return [("poor_fit", f"the reduced chi-square is {result.redchi:.3g} with the given noise "
-             f"(> {threshold:g}): the model does not describe these data (other forces, a "
-             "wrong drive speed, contact or fit range?); the standard errors are scaled by it")]
+    return [
+        (
+            "poor_fit",
+            f"the reduced chi-square is {result.redchi:.3g} with the given noise "
+            f"(> {threshold:g}): the model does not describe these data (other forces, a "
+            "wrong drive speed, contact or fit range?); the standard errors are scaled by it",
+        )
+    ]
 
 
 def _failed(names, start, free, units, message, ndata, sigma=None) -> FitReport:
-    params = {n: ParameterEstimate(name=n, unit=units[n], value=float(start[n]), stderr=None,
-                                   vary=n in free, initial=float(start[n])) for n in names}
+    params = {
+        n: ParameterEstimate(
+            name=n,
+            unit=units[n],
+            value=float(start[n]),
+            stderr=None,
+            vary=n in free,
+            initial=float(start[n]),
+        )
+        for n in names
+    }
     k = len(free)
-    return FitReport(params=MappingProxyType(params), correlations=np.full((k, k), np.nan),
-                     free=tuple(free), covariance=None, chisqr=np.nan, redchi=np.nan,
-                     ndata=ndata, nvarys=k, nfev=0, residual=np.array([]), status="failed",
-                     success=False, message=message, sigma=sigma)
+    return FitReport(
+        params=MappingProxyType(params),
+        correlations=np.full((k, k), np.nan),
+        free=tuple(free),
+        covariance=None,
+        chisqr=np.nan,
+        redchi=np.nan,
+        ndata=ndata,
+        nvarys=k,
+        nfev=0,
+        residual=np.array([]),
+        status="failed",
+        success=False,
+        message=message,
+        sigma=sigma,
+    )
 
 
 def _start_values(names, values, defaults):
@@ -631,8 +775,10 @@ def _start_values(names, values, defaults):
         else:
             spec = parameter_spec(n)
             if spec.default is None:
-                raise FitError(f"EHD fit: give a value for {n} [{spec.unit}] (start value if "
-                               f"free, the fixed value otherwise)")
+                raise FitError(
+                    f"EHD fit: give a value for {n} [{spec.unit}] (start value if "
+                    f"free, the fixed value otherwise)"
+                )
             start[n] = float(spec.default)
     return start
 
@@ -651,8 +797,11 @@ def _check_wall(wall):
 
 
 def _wall_dict(wall, start, poisson_ratio):
-    d = {"model": wall, "youngs_modulus": start["youngs_modulus"],
-         "poisson_ratio": float(poisson_ratio)}
+    d = {
+        "model": wall,
+        "youngs_modulus": start["youngs_modulus"],
+        "poisson_ratio": float(poisson_ratio),
+    }
     if wall == "layer":
         d["thickness"] = start["layer_thickness"]
     if start.get("retardation_time", 0.0) > 0:
@@ -717,15 +866,23 @@ def force_curve_data(prep, fit_range=None, reference: float | None = None) -> Fo
     else:
         v = prep.curve.metadata.get("speed_approach")
     if v is None or not v > 0:
-        raise FitError(f"{prep.source}: EHD fit needs the approach speed: run the 'velocity' "
-                       "stage or give the metadata 'speed_approach' [m/s]")
+        raise FitError(
+            f"{prep.source}: EHD fit needs the approach speed: run the 'velocity' "
+            "stage or give the metadata 'speed_approach' [m/s]"
+        )
     keep = sep > 0
     if fit_range is not None:
         lo, hi = fit_range
         keep &= (sep >= lo) & (sep <= hi)
-    return ForceCurveData(sep[keep], f[keep], float(prep.baseline.noise("approach")),
-                          float(prep.spring_constant), float(v),
-                          prep.curve.metadata.get("probe_radius"), prep.source)
+    return ForceCurveData(
+        sep[keep],
+        f[keep],
+        float(prep.baseline.noise("approach")),
+        float(prep.spring_constant),
+        float(v),
+        prep.curve.metadata.get("probe_radius"),
+        prep.source,
+    )
 
 
 def _zero_offset_bounds(d_min):
@@ -765,20 +922,35 @@ def _monotone_approach(D, F):
     return D[keep], F[keep]
 
 
-def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
-                    drive_velocity: float, viscosity: float | None = None, sigma=None,
-                    wall: str = "half_space", poisson_ratio: float = 0.5,
-                    values: Mapping[str, float] | None = None,
-                    free: Sequence[str] = ("youngs_modulus", "zero_offset"),
-                    bounds: Mapping[str, tuple] | None = None,
-                    log_space: Sequence[str] = LOG_SPACE_DEFAULT, fit_range=None,
-                    start_separation: float | None = None,
-                    max_separation: float | None = None, grid_points: int = 48,
-                    rtol: float = 1e-4, max_nfev: int = 60, diff_step: float = 1e-3,
-                    ftol: float = 1e-6, xtol: float = 1e-6, max_time: float | None = None,
-                    discretisation_check: bool = True,
-                    deformation_threshold: float = DEFORMATION_THRESHOLD,
-                    poor_fit_redchi: float = POOR_FIT_REDCHI) -> EhdFitResult:
+def fit_force_curve(
+    separation,
+    force,
+    *,
+    radius: float,
+    spring_constant: float,
+    drive_velocity: float,
+    viscosity: float | None = None,
+    sigma=None,
+    wall: str = "half_space",
+    poisson_ratio: float = 0.5,
+    values: Mapping[str, float] | None = None,
+    free: Sequence[str] = ("youngs_modulus", "zero_offset"),
+    bounds: Mapping[str, tuple] | None = None,
+    log_space: Sequence[str] = LOG_SPACE_DEFAULT,
+    fit_range=None,
+    start_separation: float | None = None,
+    max_separation: float | None = None,
+    grid_points: int = 48,
+    rtol: float = 1e-4,
+    max_nfev: int = 60,
+    diff_step: float = 1e-3,
+    ftol: float = 1e-6,
+    xtol: float = 1e-6,
+    max_time: float | None = None,
+    discretisation_check: bool = True,
+    deformation_threshold: float = DEFORMATION_THRESHOLD,
+    poor_fit_redchi: float = POOR_FIT_REDCHI,
+) -> EhdFitResult:
     """Fit the EHD solver to the approach of an AFM force curve.
 
     Parameters
@@ -854,8 +1026,10 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
     if D.shape != F.shape:
         raise FitError(f"separation and force differ in length ({D.size} vs {F.size})")
     if not (radius > 0 and spring_constant > 0 and drive_velocity > 0):
-        raise FitError("EHD fit: radius [m], spring_constant [N/m] and drive_velocity [m/s] "
-                       f"must be > 0, got {radius!r}, {spring_constant!r}, {drive_velocity!r}")
+        raise FitError(
+            "EHD fit: radius [m], spring_constant [N/m] and drive_velocity [m/s] "
+            f"must be > 0, got {radius!r}, {spring_constant!r}, {drive_velocity!r}"
+        )
     keep = np.isfinite(D) & np.isfinite(F) & (D > 0)
     if fit_range is not None:
         lo, hi = fit_range
@@ -867,8 +1041,10 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
     D, F = D[keep], F[keep]
     sig = None if sig is None else sig[keep]
     if D.size < len(free) + 3:
-        raise FitError(f"EHD fit: only {D.size} data points with 0 < separation <= "
-                       f"{d_cap:g} m in the fit range; need at least {len(free) + 3}")
+        raise FitError(
+            f"EHD fit: only {D.size} data points with 0 < separation <= "
+            f"{d_cap:g} m in the fit range; need at least {len(free) + 3}"
+        )
     nominal = sig is None
     if nominal:
         sig = np.full(D.shape, 1e-3 * float(np.max(np.abs(F))) or 1.0)
@@ -876,29 +1052,47 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
         raise FitError("sigma must be > 0 everywhere")
     d_min, d_max = float(D.min()), float(D.max())
     t_approach = d_max / drive_velocity
-    defaults = {"youngs_modulus": 1e6, "retardation_time": 0.0, "zero_offset": 0.0,
-                "viscosity": viscosity}
+    defaults = {
+        "youngs_modulus": 1e6,
+        "retardation_time": 0.0,
+        "zero_offset": 0.0,
+        "viscosity": viscosity,
+    }
     if "retardation_time" in free and "retardation_time" not in values:
         defaults["retardation_time"] = 0.1 * t_approach
     start = _start_values(names, values, defaults)
     f_big = float(np.max(np.abs(F)))
-    bounds = _bounds_for(names, free, bounds,
-                         {"zero_offset": _zero_offset_bounds(d_min),
-                          "baseline_offset": (-f_big, f_big)})
+    bounds = _bounds_for(
+        names,
+        free,
+        bounds,
+        {"zero_offset": _zero_offset_bounds(d_min), "baseline_offset": (-f_big, f_big)},
+    )
     off_lo, off_hi = bounds.get("zero_offset", (start["zero_offset"],) * 2)
-    stop = _afm_stop(d_min, None if "zero_offset" in free else start["zero_offset"], f_big,
-                     float(np.max(sig)))
+    stop = _afm_stop(
+        d_min, None if "zero_offset" in free else start["zero_offset"], f_big, float(np.max(sig))
+    )
     S0 = start_separation or 1.5 * (d_max - min(off_lo, start["zero_offset"]))
     if S0 >= radius:
         S0 = 0.5 * radius
-    scene = Scene.from_dict({
-        "probe": {"radius": float(radius)}, "fluid": {"viscosity": start["viscosity"]},
-        "wall": _wall_dict(wall, start, poisson_ratio),
-        "spring": {"stiffness": float(spring_constant)},
-        "drive": {"start_separation": float(S0), "velocity": float(drive_velocity),
-                  "stop": stop},
-        "numerics": {"grid_points": int(grid_points), "rtol": float(rtol),
-                     "save_profiles": False}})
+    scene = Scene.from_dict(
+        {
+            "probe": {"radius": float(radius)},
+            "fluid": {"viscosity": start["viscosity"]},
+            "wall": _wall_dict(wall, start, poisson_ratio),
+            "spring": {"stiffness": float(spring_constant)},
+            "drive": {
+                "start_separation": float(S0),
+                "velocity": float(drive_velocity),
+                "stop": stop,
+            },
+            "numerics": {
+                "grid_points": int(grid_points),
+                "rtol": float(rtol),
+                "save_profiles": False,
+            },
+        }
+    )
     physical = [n for n in _PHYSICAL if n in names]
     problem = _Problem(scene, physical, save_profiles=False)
     incomplete = {"n": 0}
@@ -925,23 +1119,42 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
     run = _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol, max_time)
     result, err = run.result, run.error
     builds, hits = _cache_delta(cache0)
-    settings = {"model": "ehd", "data": "force_curve", "wall": wall,
-                "poisson_ratio": poisson_ratio, "free": list(free),
-                "bounds": {k: list(v) for k, v in bounds.items()},
-                "log_space": [n for n in log_space if n in free], "fit_range": (
-                    None if fit_range is None else list(fit_range)),
-                "radius": radius, "spring_constant": spring_constant,
-                "drive_velocity": drive_velocity, "sigma": "nominal" if nominal else "given",
-                "max_separation": d_cap, "dropped_far_points": n_far,
-                "max_nfev": max_nfev, "grid_points": grid_points, "rtol": rtol}
-    counters = {"solver_calls": problem.solver_calls, "influence_builds": builds,
-                "influence_hits": hits}
+    settings = {
+        "model": "ehd",
+        "data": "force_curve",
+        "wall": wall,
+        "poisson_ratio": poisson_ratio,
+        "free": list(free),
+        "bounds": {k: list(v) for k, v in bounds.items()},
+        "log_space": [n for n in log_space if n in free],
+        "fit_range": (None if fit_range is None else list(fit_range)),
+        "radius": radius,
+        "spring_constant": spring_constant,
+        "drive_velocity": drive_velocity,
+        "sigma": "nominal" if nominal else "given",
+        "max_separation": d_cap,
+        "dropped_far_points": n_far,
+        "max_nfev": max_nfev,
+        "grid_points": grid_points,
+        "rtol": rtol,
+    }
+    counters = {
+        "solver_calls": problem.solver_calls,
+        "influence_builds": builds,
+        "influence_hits": hits,
+    }
     if result is None:
         report = _failed(names, start, free, units, err, D.size)
         counters.update(nfev=0, incomplete_solves=incomplete["n"])
-        return EhdFitResult("force_curve", wall, report, MappingProxyType({}),
-                            MappingProxyType(counters), MappingProxyType({}),
-                            MappingProxyType(settings))
+        return EhdFitResult(
+            "force_curve",
+            wall,
+            report,
+            MappingProxyType({}),
+            MappingProxyType(counters),
+            MappingProxyType({}),
+            MappingProxyType(settings),
+        )
     best = {n: result.params[n].value for n in names}
     best_res = problem.solve(best)
     incomplete["n"] = 0
@@ -958,21 +1171,46 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
     signal = float(np.sqrt(np.sum(((model_f - rigid_f) / sig) ** 2)) / scale)
     extra = []
     if best_incomplete or not best_res.success:
-        extra.append(("solver_failed", f"the best-fit solve ended early ({best_res.status}: "
-                      f"{best_res.message}); the model does not cover the closest data"))
+        extra.append(
+            (
+                "solver_failed",
+                f"the best-fit solve ended early ({best_res.status}: "
+                f"{best_res.message}); the model does not cover the closest data",
+            )
+        )
     if "youngs_modulus" in free and signal < deformation_threshold:
-        extra.append(("unidentifiable", (
-            f"the predicted deformation changes the model by only {signal:.3g} noise units "
-            f"(sqrt of the chi-square distance from the rigid-wall prediction, threshold "
-            f"{deformation_threshold:g}): youngs_modulus is not identifiable from these data "
-            f"(at most a lower bound)")))
+        extra.append(
+            (
+                "unidentifiable",
+                (
+                    f"the predicted deformation changes the model by only {signal:.3g} noise units "
+                    f"(sqrt of the chi-square distance from the rigid-wall prediction, threshold "
+                    f"{deformation_threshold:g}): youngs_modulus is not identifiable from these data "
+                    f"(at most a lower bound)"
+                ),
+            )
+        )
     extra += _poor_fit(result, nominal, poor_fit_redchi)
-    report = _canonical_report(result, names, free, transforms, units, extra, run=run,
-                               start=start, bounds=bounds, sigma=np.array(sig),
-                               residual_definition=_AFM_RESIDUAL)
-    stats = {"chisqr": report.chisqr, "redchi": report.redchi, "ndata": float(report.ndata),
-             "deformation_signal": signal,
-             "central_deformation_at_closest": float(best_res.w0[-1])}
+    report = _canonical_report(
+        result,
+        names,
+        free,
+        transforms,
+        units,
+        extra,
+        run=run,
+        start=start,
+        bounds=bounds,
+        sigma=np.array(sig),
+        residual_definition=_AFM_RESIDUAL,
+    )
+    stats = {
+        "chisqr": report.chisqr,
+        "redchi": report.redchi,
+        "ndata": float(report.ndata),
+        "deformation_signal": signal,
+        "central_deformation_at_closest": float(best_res.w0[-1]),
+    }
     if discretisation_check and report.status not in ("failed", "stopped_at_cap"):
         fine = problem.solve(best, scene=_refined(best_res.scene))
         term = _discretisation(result, free, transforms, (model(best, fine) - model_f) / sig)
@@ -981,31 +1219,55 @@ def fit_force_curve(separation, force, *, radius: float, spring_constant: float,
         counters["influence_builds"], counters["influence_hits"] = _cache_delta(cache0)
         counters["discretisation_solves"] = 1
     settings["scene"] = best_res.scene.to_dict()
-    arrays = {"separation": (D, "m"), "force": (F, "N"), "model_force": (model_f, "N"),
-              "rigid_force": (rigid_f, "N"), "residual": ((F - model_f) / sig, ""),
-              "sigma": (np.asarray(sig, float), "N"),
-              "model_separation": (np.asarray(best_res.D), "m"),
-              "model_series_force": (np.asarray(best_res.F), "N"),
-              "model_central_deformation": (np.asarray(best_res.w0), "m")}
-    return EhdFitResult("force_curve", wall, report, MappingProxyType(arrays),
-                        MappingProxyType(counters), MappingProxyType(stats),
-                        MappingProxyType(settings), best_res)
+    arrays = {
+        "separation": (D, "m"),
+        "force": (F, "N"),
+        "model_force": (model_f, "N"),
+        "rigid_force": (rigid_f, "N"),
+        "residual": ((F - model_f) / sig, ""),
+        "sigma": (np.asarray(sig, float), "N"),
+        "model_separation": (np.asarray(best_res.D), "m"),
+        "model_series_force": (np.asarray(best_res.F), "N"),
+        "model_central_deformation": (np.asarray(best_res.w0), "m"),
+    }
+    return EhdFitResult(
+        "force_curve",
+        wall,
+        report,
+        MappingProxyType(arrays),
+        MappingProxyType(counters),
+        MappingProxyType(stats),
+        MappingProxyType(settings),
+        best_res,
+    )
 
 
-def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
-                            viscosity: float | None = None, wall: str = "half_space",
-                            poisson_ratio: float = 0.5,
-                            values: Mapping[str, float] | None = None,
-                            free: Sequence[str] = ("youngs_modulus", "zero_offset"),
-                            zero_offset: str = "shared", baseline_offset: bool = False,
-                            bounds: Mapping[str, tuple] | None = None,
-                            log_space: Sequence[str] = LOG_SPACE_DEFAULT, fit_range=None,
-                            max_separation: float | None = None, grid_points: int = 48,
-                            rtol: float = 1e-4, max_nfev: int = 80, diff_step: float = 1e-3,
-                            ftol: float = 1e-6, xtol: float = 1e-6, max_time: float | None = None,
-                            discretisation_check: bool = True,
-                            deformation_threshold: float = DEFORMATION_THRESHOLD,
-                            poor_fit_redchi: float = POOR_FIT_REDCHI) -> EhdFitResult:
+def fit_force_curves_global(
+    curves: Sequence[ForceCurveData],
+    *,
+    radius: float,
+    viscosity: float | None = None,
+    wall: str = "half_space",
+    poisson_ratio: float = 0.5,
+    values: Mapping[str, float] | None = None,
+    free: Sequence[str] = ("youngs_modulus", "zero_offset"),
+    zero_offset: str = "shared",
+    baseline_offset: bool = False,
+    bounds: Mapping[str, tuple] | None = None,
+    log_space: Sequence[str] = LOG_SPACE_DEFAULT,
+    fit_range=None,
+    max_separation: float | None = None,
+    grid_points: int = 48,
+    rtol: float = 1e-4,
+    max_nfev: int = 80,
+    diff_step: float = 1e-3,
+    ftol: float = 1e-6,
+    xtol: float = 1e-6,
+    max_time: float | None = None,
+    discretisation_check: bool = True,
+    deformation_threshold: float = DEFORMATION_THRESHOLD,
+    poor_fit_redchi: float = POOR_FIT_REDCHI,
+) -> EhdFitResult:
     r"""One EHD fit over the approaches of several curves of a run (several speeds).
 
     Why a global fit: on one curve the modulus and the zero of separation are
@@ -1092,8 +1354,10 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
     data, n_far = [], 0
     for i, c in enumerate(curves):
         if not (c.spring_constant > 0 and c.drive_velocity > 0):
-            raise FitError(f"{c.source}: spring_constant [N/m] and drive_velocity [m/s] must "
-                           f"be > 0, got {c.spring_constant!r}, {c.drive_velocity!r}")
+            raise FitError(
+                f"{c.source}: spring_constant [N/m] and drive_velocity [m/s] must "
+                f"be > 0, got {c.spring_constant!r}, {c.drive_velocity!r}"
+            )
         D = np.asarray(c.separation, float).ravel()
         F = np.asarray(c.force, float).ravel()
         sg = np.broadcast_to(np.asarray(c.sigma, float), D.shape)
@@ -1104,25 +1368,31 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
         n_far += int(np.count_nonzero(keep & (D > d_cap)))
         keep &= D <= d_cap
         if np.count_nonzero(keep) < 3:
-            raise FitError(f"{c.source}: only {np.count_nonzero(keep)} points with 0 < "
-                           f"separation <= {d_cap:g} m in the fit range (curve {i})")
+            raise FitError(
+                f"{c.source}: only {np.count_nonzero(keep)} points with 0 < "
+                f"separation <= {d_cap:g} m in the fit range (curve {i})"
+            )
         if np.any(~(sg[keep] > 0)):
             raise FitError(f"{c.source}: sigma must be > 0 everywhere")
         data.append((D[keep], F[keep], np.array(sg[keep])))
     per = zero_offset == "per_curve" and "zero_offset" in free
-    off_names = [f"zero_offset{_SEP}{i}" for i in range(len(curves))] if per else \
-        ["zero_offset"]
-    bl_names = [f"baseline_offset{_SEP}{i}" for i in range(len(curves))] if baseline_offset \
-        else []
-    names = tuple(n for n in base_names if n != "zero_offset") + tuple(off_names) + \
-        tuple(bl_names)
-    free_all = tuple(n for n in free if n != "zero_offset") + \
-        (tuple(off_names) if "zero_offset" in free else ()) + tuple(bl_names)
+    off_names = [f"zero_offset{_SEP}{i}" for i in range(len(curves))] if per else ["zero_offset"]
+    bl_names = [f"baseline_offset{_SEP}{i}" for i in range(len(curves))] if baseline_offset else []
+    names = tuple(n for n in base_names if n != "zero_offset") + tuple(off_names) + tuple(bl_names)
+    free_all = (
+        tuple(n for n in free if n != "zero_offset")
+        + (tuple(off_names) if "zero_offset" in free else ())
+        + tuple(bl_names)
+    )
     d_min = min(float(d[0].min()) for d in data)
     d_max = max(float(d[0].max()) for d in data)
     t_approach = d_max / min(c.drive_velocity for c in curves)
-    defaults = {"youngs_modulus": 1e6, "retardation_time": 0.0, "zero_offset": 0.0,
-                "viscosity": viscosity}
+    defaults = {
+        "youngs_modulus": 1e6,
+        "retardation_time": 0.0,
+        "zero_offset": 0.0,
+        "viscosity": viscosity,
+    }
     if "retardation_time" in free and "retardation_time" not in values:
         defaults["retardation_time"] = 0.1 * t_approach
     start0 = _start_values(base_names, values, defaults)
@@ -1138,13 +1408,17 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
     off_default = _zero_offset_bounds(d_min)
     f_big = max(float(np.max(np.abs(d[1]))) for d in data)
     bl_default = {n: (-f_big, f_big) for n in bl_names}
-    bounds = _bounds_for(names, free_all, given,
-                         {**{n: off_default for n in off_names}, **bl_default})
+    bounds = _bounds_for(
+        names, free_all, given, {**{n: off_default for n in off_names}, **bl_default}
+    )
     off_lo = min(bounds.get(n, (start[n],) * 2)[0] for n in off_names)
     off_lo = min(off_lo, min(start[n] for n in off_names))
-    stop = _afm_stop(d_min, None if "zero_offset" in free else
-                     max(start[n] for n in off_names), f_big,
-                     max(float(np.max(d[2])) for d in data))
+    stop = _afm_stop(
+        d_min,
+        None if "zero_offset" in free else max(start[n] for n in off_names),
+        f_big,
+        max(float(np.max(d[2])) for d in data),
+    )
     S0 = 1.5 * (d_max - off_lo)
     if S0 >= radius:
         S0 = 0.5 * radius
@@ -1152,14 +1426,24 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
     problems = []
     for c in curves:
         # the same start and stop for every curve: one grid, one influence matrix
-        sc = Scene.from_dict({
-            "probe": {"radius": float(radius)}, "fluid": {"viscosity": start["viscosity"]},
-            "wall": _wall_dict(wall, start, poisson_ratio),
-            "spring": {"stiffness": float(c.spring_constant)},
-            "drive": {"start_separation": float(S0), "velocity": float(c.drive_velocity),
-                      "stop": stop},
-            "numerics": {"grid_points": int(grid_points), "rtol": float(rtol),
-                         "save_profiles": False}})
+        sc = Scene.from_dict(
+            {
+                "probe": {"radius": float(radius)},
+                "fluid": {"viscosity": start["viscosity"]},
+                "wall": _wall_dict(wall, start, poisson_ratio),
+                "spring": {"stiffness": float(c.spring_constant)},
+                "drive": {
+                    "start_separation": float(S0),
+                    "velocity": float(c.drive_velocity),
+                    "stop": stop,
+                },
+                "numerics": {
+                    "grid_points": int(grid_points),
+                    "rtol": float(rtol),
+                    "save_profiles": False,
+                },
+            }
+        )
         problems.append(_Problem(sc, physical, save_profiles=False))
     incomplete = {"n": 0}
 
@@ -1189,18 +1473,30 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
     cache0 = influence_cache_info()
     run = _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol, max_time)
     result, err = run.result, run.error
-    settings = {"model": "ehd", "data": "force_curves", "wall": wall,
-                "poisson_ratio": poisson_ratio, "free": list(free_all),
-                "zero_offset": zero_offset, "baseline_offset": bool(baseline_offset),
-                "bounds": {k: list(v) for k, v in bounds.items()},
-                "log_space": [n for n in log_space if n in free], "fit_range": (
-                    None if fit_range is None else list(fit_range)),
-                "radius": radius, "spring_constants": [c.spring_constant for c in curves],
-                "drive_velocities": [c.drive_velocity for c in curves],
-                "sources": [c.source for c in curves], "sigma": "given",
-                "start_separation": S0, "stop": dict(stop),
-                "max_separation": d_cap, "dropped_far_points": n_far,
-                "max_nfev": max_nfev, "grid_points": grid_points, "rtol": rtol}
+    settings = {
+        "model": "ehd",
+        "data": "force_curves",
+        "wall": wall,
+        "poisson_ratio": poisson_ratio,
+        "free": list(free_all),
+        "zero_offset": zero_offset,
+        "baseline_offset": bool(baseline_offset),
+        "bounds": {k: list(v) for k, v in bounds.items()},
+        "log_space": [n for n in log_space if n in free],
+        "fit_range": (None if fit_range is None else list(fit_range)),
+        "radius": radius,
+        "spring_constants": [c.spring_constant for c in curves],
+        "drive_velocities": [c.drive_velocity for c in curves],
+        "sources": [c.source for c in curves],
+        "sigma": "given",
+        "start_separation": S0,
+        "stop": dict(stop),
+        "max_separation": d_cap,
+        "dropped_far_points": n_far,
+        "max_nfev": max_nfev,
+        "grid_points": grid_points,
+        "rtol": rtol,
+    }
 
     def calls():
         return sum(p.solver_calls for p in problems)
@@ -1208,11 +1504,22 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
     if result is None:
         builds, hits = _cache_delta(cache0)
         report = _failed(names, start, free_all, units, err, int(F_all.size))
-        counters = {"solver_calls": calls(), "influence_builds": builds,
-                    "influence_hits": hits, "nfev": 0, "incomplete_solves": incomplete["n"]}
-        return EhdFitResult("force_curves", wall, report, MappingProxyType({}),
-                            MappingProxyType(counters), MappingProxyType({}),
-                            MappingProxyType(settings))
+        counters = {
+            "solver_calls": calls(),
+            "influence_builds": builds,
+            "influence_hits": hits,
+            "nfev": 0,
+            "incomplete_solves": incomplete["n"],
+        }
+        return EhdFitResult(
+            "force_curves",
+            wall,
+            report,
+            MappingProxyType({}),
+            MappingProxyType(counters),
+            MappingProxyType({}),
+            MappingProxyType(settings),
+        )
     best = {n: result.params[n].value for n in names}
     incomplete["n"] = 0
     best_runs, model_parts, rigid_parts, failed = [], [], [], []
@@ -1227,50 +1534,97 @@ def fit_force_curves_global(curves: Sequence[ForceCurveData], *, radius: float,
         best_runs.append(br)
     model_f, rigid_f = np.concatenate(model_parts), np.concatenate(rigid_parts)
     builds, hits = _cache_delta(cache0)
-    counters = {"solver_calls": calls(), "influence_builds": builds, "influence_hits": hits,
-                "nfev": int(run.nfev), "incomplete_solves": len(failed)}
+    counters = {
+        "solver_calls": calls(),
+        "influence_builds": builds,
+        "influence_hits": hits,
+        "nfev": int(run.nfev),
+        "incomplete_solves": len(failed),
+    }
     signal = float(np.sqrt(np.sum(((model_f - rigid_f) / S_all) ** 2)))
     extra = []
     if failed:
-        extra.append(("solver_failed", "the best-fit solve of curve(s) "
-                      f"{', '.join(map(str, failed))} ended early; the model does not cover "
-                      "their closest data"))
+        extra.append(
+            (
+                "solver_failed",
+                "the best-fit solve of curve(s) "
+                f"{', '.join(map(str, failed))} ended early; the model does not cover "
+                "their closest data",
+            )
+        )
     if "youngs_modulus" in free and signal < deformation_threshold:
-        extra.append(("unidentifiable", (
-            f"the predicted deformation changes the model by only {signal:.3g} noise units "
-            f"(threshold {deformation_threshold:g}): youngs_modulus is not identifiable from "
-            f"these data (at most a lower bound)")))
+        extra.append(
+            (
+                "unidentifiable",
+                (
+                    f"the predicted deformation changes the model by only {signal:.3g} noise units "
+                    f"(threshold {deformation_threshold:g}): youngs_modulus is not identifiable from "
+                    f"these data (at most a lower bound)"
+                ),
+            )
+        )
     extra += _poor_fit(result, False, poor_fit_redchi)
-    report = _canonical_report(result, names, free_all, transforms, units, extra, run=run,
-                               start=start, bounds=bounds, sigma=S_all,
-                               residual_definition=_AFM_RESIDUAL)
-    stats = {"chisqr": report.chisqr, "redchi": report.redchi, "ndata": float(report.ndata),
-             "deformation_signal": signal, "n_curves": float(len(data))}
+    report = _canonical_report(
+        result,
+        names,
+        free_all,
+        transforms,
+        units,
+        extra,
+        run=run,
+        start=start,
+        bounds=bounds,
+        sigma=S_all,
+        residual_definition=_AFM_RESIDUAL,
+    )
+    stats = {
+        "chisqr": report.chisqr,
+        "redchi": report.redchi,
+        "ndata": float(report.ndata),
+        "deformation_signal": signal,
+        "n_curves": float(len(data)),
+    }
     if discretisation_check and report.status not in ("failed", "stopped_at_cap"):
-        fine_f = np.concatenate([model_i(best, i, problems[i].solve(
-            best, scene=_refined(best_runs[i].scene))) for i in range(len(data))])
+        fine_f = np.concatenate(
+            [
+                model_i(best, i, problems[i].solve(best, scene=_refined(best_runs[i].scene)))
+                for i in range(len(data))
+            ]
+        )
         term = _discretisation(result, free_all, transforms, (fine_f - model_f) / S_all)
         report = _with_discretisation(report, term, stats, settings, best_runs[0].scene)
         counters["solver_calls"] = calls()
         counters["influence_builds"], counters["influence_hits"] = _cache_delta(cache0)
         counters["discretisation_solves"] = len(data)
-    arrays = {"separation": (np.concatenate([d[0] for d in data]), "m"),
-              "force": (F_all, "N"), "model_force": (model_f, "N"),
-              "rigid_force": (rigid_f, "N"), "residual": ((F_all - model_f) / S_all, ""),
-              "sigma": (np.asarray(S_all, float), "N"),
-              "curve_index": (np.concatenate([np.full(d[0].size, i)
-                                              for i, d in enumerate(data)]), ""),
-              "velocity": (np.concatenate([np.full(d[0].size, c.drive_velocity)
-                                           for d, c in zip(data, curves)]), "m/s")}
+    arrays = {
+        "separation": (np.concatenate([d[0] for d in data]), "m"),
+        "force": (F_all, "N"),
+        "model_force": (model_f, "N"),
+        "rigid_force": (rigid_f, "N"),
+        "residual": ((F_all - model_f) / S_all, ""),
+        "sigma": (np.asarray(S_all, float), "N"),
+        "curve_index": (np.concatenate([np.full(d[0].size, i) for i, d in enumerate(data)]), ""),
+        "velocity": (
+            np.concatenate([np.full(d[0].size, c.drive_velocity) for d, c in zip(data, curves)]),
+            "m/s",
+        ),
+    }
     for i, br in enumerate(best_runs):
         arrays[f"model_separation_{i}"] = (np.asarray(br.D), "m")
         arrays[f"model_series_force_{i}"] = (np.asarray(br.F), "N")
         arrays[f"model_central_deformation_{i}"] = (np.asarray(br.w0), "m")
         stats[f"central_deformation_at_closest_{i}"] = float(br.w0[-1])
     settings["scene"] = best_runs[0].scene.to_dict()
-    return EhdFitResult("force_curves", wall, report, MappingProxyType(arrays),
-                        MappingProxyType(counters), MappingProxyType(stats),
-                        MappingProxyType(settings), best_runs[0])
+    return EhdFitResult(
+        "force_curves",
+        wall,
+        report,
+        MappingProxyType(arrays),
+        MappingProxyType(counters),
+        MappingProxyType(stats),
+        MappingProxyType(settings),
+        best_runs[0],
+    )
 
 
 # ----------------------------------------------------------------------------- SFA
@@ -1279,12 +1633,16 @@ def _profile_coordinates(profiles):
     r = np.asarray(profiles.r, float)
     coord = profiles.metadata.get("coordinate", "radial")
     if coord not in ("radial", "lateral"):
-        raise FitError(f"{profiles.metadata.get('path', '?')}: metadata 'coordinate' must be "
-                       f"'radial' or 'lateral', got {coord!r}")
+        raise FitError(
+            f"{profiles.metadata.get('path', '?')}: metadata 'coordinate' must be "
+            f"'radial' or 'lateral', got {coord!r}"
+        )
     if coord == "radial" and np.any(r < 0):
-        raise FitError(f"{profiles.metadata.get('path', '?')}: negative r positions with "
-                       "coordinate 'radial'; set metadata coordinate='lateral' for signed "
-                       "positions along the slit")
+        raise FitError(
+            f"{profiles.metadata.get('path', '?')}: negative r positions with "
+            "coordinate 'radial'; set metadata coordinate='lateral' for signed "
+            "positions along the slit"
+        )
     return np.abs(r), coord
 
 
@@ -1302,14 +1660,18 @@ def _interp_weights(grid_r, r):
 def _drive_from_series(profiles, t0, t_last, motor_sign):
     s = profiles.series
     if "motor_position" not in s or "time" not in s:
-        raise FitError(f"{profiles.metadata.get('path', '?')}: the SFA fit needs the drive: the "
-                       "series 'motor_position' vs 'time', or a constant drive_velocity [m/s] "
-                       "in the fit settings")
+        raise FitError(
+            f"{profiles.metadata.get('path', '?')}: the SFA fit needs the drive: the "
+            "series 'motor_position' vs 'time', or a constant drive_velocity [m/s] "
+            "in the fit settings"
+        )
     ts = np.asarray(s["time"], float)
     m = motor_sign * np.asarray(s["motor_position"], float)
     if ts[0] > t0 or ts[-1] < t_last:
-        raise FitError(f"{profiles.metadata.get('path', '?')}: the motor series covers "
-                       f"{ts[0]:g}-{ts[-1]:g} s but the fitted profiles span {t0:g}-{t_last:g} s")
+        raise FitError(
+            f"{profiles.metadata.get('path', '?')}: the motor series covers "
+            f"{ts[0]:g}-{ts[-1]:g} s but the fitted profiles span {t0:g}-{t_last:g} s"
+        )
     inside = (ts > t0) & (ts < t_last)
     tt = np.concatenate([[t0], ts[inside], [t_last]])
     zz = np.interp(tt, ts, m) - float(np.interp(t0, ts, m))
@@ -1323,12 +1685,12 @@ def _rigid_offset_estimate(h_c, tt, zz, v_init, lead_in, radius, mu, k):
     from scipy.integrate import solve_ivp
     from scipy.optimize import brentq
 
-    c6 = 6.0 * math.pi * mu * radius ** 2
+    c6 = 6.0 * math.pi * mu * radius**2
     if not v_init > 0:
         return 0.0
 
     def D_at_t0(delta):
-        L = max(lead_in * h_c, math.sqrt(h_c ** 2 + 20.0 * c6 * v_init / k) - h_c)
+        L = max(lead_in * h_c, math.sqrt(h_c**2 + 20.0 * c6 * v_init / k) - h_c)
         L += max(delta, 0.0)
         T = L / v_init
         Zs = h_c - delta + L
@@ -1351,19 +1713,34 @@ def _rigid_offset_estimate(h_c, tt, zz, v_init, lead_in, radius, mu, k):
         return 0.0
 
 
-def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | None = None,
-                      spring_constant: float | None = None, viscosity: float | None = None,
-                      drive_velocity: float | None = None, motor_sign: float = 1.0,
-                      poisson_ratio: float = 0.5, values: Mapping[str, float] | None = None,
-                      free: Sequence[str] = ("youngs_modulus", "zero_offset"),
-                      bounds: Mapping[str, tuple] | None = None,
-                      log_space: Sequence[str] = LOG_SPACE_DEFAULT, time_range=None,
-                      r_range=None, lead_in: float = 0.25, grid_points: int = 48,
-                      rtol: float = 1e-4, max_nfev: int = 60, diff_step: float = 1e-3,
-                      ftol: float = 1e-6, xtol: float = 1e-6, max_time: float | None = None,
-                      discretisation_check: bool = True,
-                      deformation_threshold: float = DEFORMATION_THRESHOLD,
-                      poor_fit_redchi: float = POOR_FIT_REDCHI) -> EhdFitResult:
+def fit_film_profiles(
+    profiles,
+    *,
+    wall: str = "half_space",
+    radius: float | None = None,
+    spring_constant: float | None = None,
+    viscosity: float | None = None,
+    drive_velocity: float | None = None,
+    motor_sign: float = 1.0,
+    poisson_ratio: float = 0.5,
+    values: Mapping[str, float] | None = None,
+    free: Sequence[str] = ("youngs_modulus", "zero_offset"),
+    bounds: Mapping[str, tuple] | None = None,
+    log_space: Sequence[str] = LOG_SPACE_DEFAULT,
+    time_range=None,
+    r_range=None,
+    lead_in: float = 0.25,
+    grid_points: int = 48,
+    rtol: float = 1e-4,
+    max_nfev: int = 60,
+    diff_step: float = 1e-3,
+    ftol: float = 1e-6,
+    xtol: float = 1e-6,
+    max_time: float | None = None,
+    discretisation_check: bool = True,
+    deformation_threshold: float = DEFORMATION_THRESHOLD,
+    poor_fit_redchi: float = POOR_FIT_REDCHI,
+) -> EhdFitResult:
     """Fit the EHD solver to SFA film profiles h(r, t) (see the module docstring).
 
     Parameters
@@ -1420,14 +1797,20 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
     meta = profiles.metadata
     source = meta.get("path", "?")
     radius = radius if radius is not None else meta.get("radius_of_curvature")
-    spring_constant = spring_constant if spring_constant is not None else meta.get(
-        "spring_constant")
+    spring_constant = (
+        spring_constant if spring_constant is not None else meta.get("spring_constant")
+    )
     viscosity = viscosity if viscosity is not None else meta.get("viscosity")
-    missing = [n for n, v in (("radius_of_curvature", radius),
-                              ("spring_constant", spring_constant)) if v is None]
+    missing = [
+        n
+        for n, v in (("radius_of_curvature", radius), ("spring_constant", spring_constant))
+        if v is None
+    ]
     if missing:
-        raise FitError(f"{source}: the SFA fit needs {', '.join(missing)}: give it as an "
-                       "argument or in the profiles' metadata")
+        raise FitError(
+            f"{source}: the SFA fit needs {', '.join(missing)}: give it as an "
+            "argument or in the profiles' metadata"
+        )
     if wall == "layer" and "layer_thickness" not in values and meta.get("layer_thickness"):
         values["layer_thickness"] = float(meta["layer_thickness"])
     r_abs, coord = _profile_coordinates(profiles)
@@ -1454,8 +1837,10 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
     sig = np.full(h.shape, 1e-9) if nominal else he
     mask = np.isfinite(h)
     if t.size < 1 or np.count_nonzero(mask) < len(free) + 3:
-        raise FitError(f"{source}: the SFA fit has {np.count_nonzero(mask)} finite points in "
-                       f"the selected range; need at least {len(free) + 3}")
+        raise FitError(
+            f"{source}: the SFA fit has {np.count_nonzero(mask)} finite points in "
+            f"the selected range; need at least {len(free) + 3}"
+        )
     # the first fitted profile: central thickness (apex) h_c(t0)
     rows = np.flatnonzero(mask.any(axis=1))
     t, h, sig, mask = t[rows], h[rows], sig[rows], mask[rows]
@@ -1474,8 +1859,9 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
     else:
         tt, zz = _drive_from_series(profiles, t0, max(t_last, t0), motor_sign)
         if tt.size < 2 or tt[-1] <= tt[0]:
-            raise FitError(f"{source}: one profile time only and no drive_velocity: the drive "
-                           "speed is unknown")
+            raise FitError(
+                f"{source}: one profile time only and no drive_velocity: the drive speed is unknown"
+            )
         slope, icpt = np.polyfit(tt, zz, 1)
         span = max(float(np.ptp(zz)), 1e-30)
         linear = float(np.max(np.abs(zz - (slope * tt + icpt)))) <= 1e-3 * span
@@ -1484,7 +1870,8 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
     defaults = {"youngs_modulus": 1e6, "retardation_time": 0.0, "viscosity": mu0}
     if "zero_offset" not in values:
         defaults["zero_offset"] = _rigid_offset_estimate(
-            h_c, tt, zz, v_init, lead_in, radius, mu_start, spring_constant)
+            h_c, tt, zz, v_init, lead_in, radius, mu_start, spring_constant
+        )
     if "retardation_time" in free and "retardation_time" not in values:
         defaults["retardation_time"] = 0.1 * max(t_last - t0, 1e-6)
     start = _start_values(names, values, defaults)
@@ -1496,8 +1883,8 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
     if v_init > 0:
         # the start-from-rest transient decays like exp(-int k D dD / (6 pi mu R^2 v)):
         # start where that integral up to h_c is >= 10 (and >= lead_in x h_c out)
-        c6v = 6.0 * math.pi * mu_start * radius ** 2 * v_init
-        L = max(lead_in * h_c, math.sqrt(h_c ** 2 + 20.0 * c6v / spring_constant) - h_c)
+        c6v = 6.0 * math.pi * mu_start * radius**2 * v_init
+        L = max(lead_in * h_c, math.sqrt(h_c**2 + 20.0 * c6v / spring_constant) - h_c)
         L += max(off_hi, d0, 0.0)
     t_start = t0 - (L / v_init if v_init > 0 else 0.0)
     Z_ref = h_c
@@ -1515,12 +1902,16 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
     if r_max >= radius:
         r_max = 0.5 * radius
     if float(r.max()) >= r_max:
-        raise FitError(f"{source}: profile positions up to {r.max():g} m exceed the model "
-                       f"domain ({r_max:g} m); limit r_range")
+        raise FitError(
+            f"{source}: profile positions up to {r.max():g} m exceed the model "
+            f"domain ({r_max:g} m); limit r_range"
+        )
     if linear:
-        drive = {"start_separation": float(Z_start - start["zero_offset"]),
-                 "velocity": float(v_init),
-                 "stop": {"time": float(t_data[-1]), "minimum_gap": float(fine)}}
+        drive = {
+            "start_separation": float(Z_start - start["zero_offset"]),
+            "velocity": float(v_init),
+            "stop": {"time": float(t_data[-1]), "minimum_gap": float(fine)},
+        }
 
         def scene_for(vals):
             return {"drive.start_separation": float(Z_start - vals["zero_offset"])}
@@ -1536,14 +1927,21 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
 
         def scene_for(vals):
             return {"drive.table": table(vals["zero_offset"])}
-    scene = Scene.from_dict({
-        "probe": {"radius": float(radius)}, "fluid": {"viscosity": start["viscosity"]},
-        "wall": _wall_dict(wall, start, poisson_ratio),
-        "spring": {"stiffness": float(spring_constant)}, "drive": drive,
-        "numerics": {"grid_points": int(grid_points), "rtol": float(rtol), "r_max": r_max}})
+
+    scene = Scene.from_dict(
+        {
+            "probe": {"radius": float(radius)},
+            "fluid": {"viscosity": start["viscosity"]},
+            "wall": _wall_dict(wall, start, poisson_ratio),
+            "spring": {"stiffness": float(spring_constant)},
+            "drive": drive,
+            "numerics": {"grid_points": int(grid_points), "rtol": float(rtol), "r_max": r_max},
+        }
+    )
     physical = [n for n in _PHYSICAL if n in names]
-    problem = _Problem(scene, physical, save_profiles=True, scene_for=scene_for,
-                       key_names=("zero_offset",))
+    problem = _Problem(
+        scene, physical, save_profiles=True, scene_for=scene_for, key_names=("zero_offset",)
+    )
     state = {"W": None, "incomplete": 0}
 
     @dataclass(frozen=True)
@@ -1590,31 +1988,57 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
     run = _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol, max_time)
     result, err = run.result, run.error
     builds, hits = _cache_delta(cache0)
-    settings = {"model": "ehd", "data": "film_profiles", "wall": wall,
-                "poisson_ratio": poisson_ratio, "free": list(free),
-                "bounds": {k: list(v) for k, v in bounds.items()},
-                "log_space": [n for n in log_space if n in free], "coordinate": coord,
-                "radius": float(radius), "spring_constant": float(spring_constant),
-                "drive": "velocity" if linear else "table",
-                "drive_velocity": float(v_init), "motor_sign": float(motor_sign),
-                "lead_in": lead_in, "t_start": t_start, "nominal_drive_at_t0": Z_ref,
-                "time_range": None if time_range is None else list(time_range),
-                "r_range": None if r_range is None else list(r_range),
-                "sigma": "nominal" if nominal else "h_err", "max_nfev": max_nfev,
-                "grid_points": grid_points, "rtol": rtol}
-    counters = {"solver_calls": problem.solver_calls, "influence_builds": builds,
-                "influence_hits": hits}
+    settings = {
+        "model": "ehd",
+        "data": "film_profiles",
+        "wall": wall,
+        "poisson_ratio": poisson_ratio,
+        "free": list(free),
+        "bounds": {k: list(v) for k, v in bounds.items()},
+        "log_space": [n for n in log_space if n in free],
+        "coordinate": coord,
+        "radius": float(radius),
+        "spring_constant": float(spring_constant),
+        "drive": "velocity" if linear else "table",
+        "drive_velocity": float(v_init),
+        "motor_sign": float(motor_sign),
+        "lead_in": lead_in,
+        "t_start": t_start,
+        "nominal_drive_at_t0": Z_ref,
+        "time_range": None if time_range is None else list(time_range),
+        "r_range": None if r_range is None else list(r_range),
+        "sigma": "nominal" if nominal else "h_err",
+        "max_nfev": max_nfev,
+        "grid_points": grid_points,
+        "rtol": rtol,
+    }
+    counters = {
+        "solver_calls": problem.solver_calls,
+        "influence_builds": builds,
+        "influence_hits": hits,
+    }
     if result is None:
         report = _failed(names, start, free, units, err, int(mask.sum()))
         counters.update(nfev=0, incomplete_solves=state["incomplete"])
-        return EhdFitResult("film_profiles", wall, report, MappingProxyType({}),
-                            MappingProxyType(counters), MappingProxyType({}),
-                            MappingProxyType(settings))
+        return EhdFitResult(
+            "film_profiles",
+            wall,
+            report,
+            MappingProxyType({}),
+            MappingProxyType(counters),
+            MappingProxyType({}),
+            MappingProxyType(settings),
+        )
     best = {n: result.params[n].value for n in names}
     best_res = problem.solve(best)
     best_m = model_full(best_res)
-    model_h, best_incomplete, ts, idx, tq = (best_m.h, best_m.incomplete, best_m.times,
-                                             best_m.index, best_m.query)
+    model_h, best_incomplete, ts, idx, tq = (
+        best_m.h,
+        best_m.incomplete,
+        best_m.times,
+        best_m.index,
+        best_m.query,
+    )
     rigid_scene = best_res.scene.replace(wall={"model": "rigid"})
     rigid_res = problem.solve(best, scene=rigid_scene)
     rigid_m = model_full(rigid_res)
@@ -1634,17 +2058,38 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
     signal = float(np.sqrt(np.sum(((model_h - rigid_h)[mask] / sm) ** 2)) / scale)
     extra = []
     if best_incomplete or not best_res.success:
-        extra.append(("solver_failed", f"the best-fit solve ended early ({best_res.status}: "
-                      f"{best_res.message}); the model does not cover the last profiles"))
+        extra.append(
+            (
+                "solver_failed",
+                f"the best-fit solve ended early ({best_res.status}: "
+                f"{best_res.message}); the model does not cover the last profiles",
+            )
+        )
     if "youngs_modulus" in free and signal < deformation_threshold:
-        extra.append(("unidentifiable", (
-            f"the predicted deformation changes the model by only {signal:.3g} noise units "
-            f"(threshold {deformation_threshold:g}): youngs_modulus is not identifiable from "
-            f"these data (at most a lower bound)")))
+        extra.append(
+            (
+                "unidentifiable",
+                (
+                    f"the predicted deformation changes the model by only {signal:.3g} noise units "
+                    f"(threshold {deformation_threshold:g}): youngs_modulus is not identifiable from "
+                    f"these data (at most a lower bound)"
+                ),
+            )
+        )
     extra += _poor_fit(result, nominal, poor_fit_redchi)
-    report = _canonical_report(result, names, free, transforms, units, extra, run=run,
-                               start=start, bounds=bounds, sigma=sm,
-                               residual_definition=_SFA_RESIDUAL)
+    report = _canonical_report(
+        result,
+        names,
+        free,
+        transforms,
+        units,
+        extra,
+        run=run,
+        start=start,
+        bounds=bounds,
+        sigma=sm,
+        residual_definition=_SFA_RESIDUAL,
+    )
 
     def series_at(name):
         return np.interp(tq, ts, np.asarray(getattr(best_res, name))[idx])
@@ -1667,10 +2112,14 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
         hit = np.flatnonzero(flags > 0)
         return float(t[hit[0]]) if hit.size else float("nan")
 
-    stats = {"chisqr": report.chisqr, "redchi": report.redchi, "ndata": float(report.ndata),
-             "deformation_signal": signal,
-             "model_dimple_onset_time": onset(model_dimpled),
-             "measured_dimple_onset_time": onset(measured_dimpled)}
+    stats = {
+        "chisqr": report.chisqr,
+        "redchi": report.redchi,
+        "ndata": float(report.ndata),
+        "deformation_signal": signal,
+        "model_dimple_onset_time": onset(model_dimpled),
+        "measured_dimple_onset_time": onset(measured_dimpled),
+    }
     if discretisation_check and report.status not in ("failed", "stopped_at_cap"):
         fine_h = model_full(problem.solve(best, scene=_refined(best_res.scene))).h
         term = _discretisation(result, free, transforms, (fine_h - model_h)[mask] / sm)
@@ -1683,23 +2132,53 @@ def fit_film_profiles(profiles, *, wall: str = "half_space", radius: float | Non
     sig_full = np.full(h.shape, np.nan)
     sig_full[mask] = sm
     settings["scene"] = best_res.scene.to_dict()
-    arrays = {"t": (t, "s"), "r": (r, "m"), "h": (h, "m"), "model_h": (model_h, "m"),
-              "rigid_h": (rigid_show, "m"), "rigid_h0": (rigid_h0, "m"),
-              "residual": (res_full, ""), "sigma": (sig_full, "m"),
-              "model_h0": (series_at("h0"), "m"), "model_w0": (series_at("w0"), "m"),
-              "model_r_hmin": (model_r_hmin, "m"), "model_dimpled": (model_dimpled, ""),
-              "measured_dimpled": (measured_dimpled, "")}
-    return EhdFitResult("film_profiles", wall, report, MappingProxyType(arrays),
-                        MappingProxyType(counters), MappingProxyType(stats),
-                        MappingProxyType(settings), best_res)
+    arrays = {
+        "t": (t, "s"),
+        "r": (r, "m"),
+        "h": (h, "m"),
+        "model_h": (model_h, "m"),
+        "rigid_h": (rigid_show, "m"),
+        "rigid_h0": (rigid_h0, "m"),
+        "residual": (res_full, ""),
+        "sigma": (sig_full, "m"),
+        "model_h0": (series_at("h0"), "m"),
+        "model_w0": (series_at("w0"), "m"),
+        "model_r_hmin": (model_r_hmin, "m"),
+        "model_dimpled": (model_dimpled, ""),
+        "measured_dimpled": (measured_dimpled, ""),
+    }
+    return EhdFitResult(
+        "film_profiles",
+        wall,
+        report,
+        MappingProxyType(arrays),
+        MappingProxyType(counters),
+        MappingProxyType(stats),
+        MappingProxyType(settings),
+        best_res,
+    )
 
 
 # ----------------------------------------------------------------------------- contact point
-def ehd_contact(data, *, youngs_modulus, youngs_modulus_stderr=0.0, poisson_ratio=0.5,
-                wall="half_space", layer_thickness=None, retardation_time=0.0,
-                viscosity=8.9e-4, radius=None, velocity=None,
-                base_method="constant_compliance", shift="separation", contact_force=None,
-                contact_gap=1e-9, grid_points=48, rtol=1e-4):
+def ehd_contact(
+    data,
+    *,
+    youngs_modulus,
+    youngs_modulus_stderr=0.0,
+    poisson_ratio=0.5,
+    wall="half_space",
+    layer_thickness=None,
+    retardation_time=0.0,
+    viscosity=8.9e-4,
+    radius=None,
+    velocity=None,
+    base_method="constant_compliance",
+    shift="separation",
+    contact_force=None,
+    contact_gap=1e-9,
+    grid_points=48,
+    rtol=1e-4,
+):
     r"""EHD-corrected contact point of a curve on a soft wall (contact method ``"ehd"``).
 
     The base method (``base_method``, default constant compliance) gives the
@@ -1735,19 +2214,21 @@ def ehd_contact(data, *, youngs_modulus, youngs_modulus_stderr=0.0, poisson_rati
         solver status.
     """
     if shift not in ("deformation", "separation"):
-        raise ConfigError(f"contact method 'ehd': shift must be 'deformation' or 'separation', "
-                          f"got {shift!r}")
+        raise ConfigError(
+            f"contact method 'ehd': shift must be 'deformation' or 'separation', got {shift!r}"
+        )
     if base_method == "ehd":
         raise ConfigError("contact method 'ehd': base_method cannot be 'ehd' itself")
     _check_wall(wall)
     if wall == "layer" and layer_thickness is None:
-        raise ConfigError("contact method 'ehd': wall 'layer' needs the option "
-                          "layer_thickness [m]")
+        raise ConfigError("contact method 'ehd': wall 'layer' needs the option layer_thickness [m]")
     apparent = _contact.find_contact(data, base_method)
     radius = data.probe_radius if radius is None else radius
     if radius is None:
-        raise FitError(f"{data.source}: contact method 'ehd' needs the probe radius: set its "
-                       "option 'radius' [m] or the metadata 'probe_radius'")
+        raise FitError(
+            f"{data.source}: contact method 'ehd' needs the probe radius: set its "
+            "option 'radius' [m] or the metadata 'probe_radius'"
+        )
     if velocity is None:
         t = np.asarray(data.time, float)
         hgt = np.asarray(data.height, float)
@@ -1755,30 +2236,48 @@ def ehd_contact(data, *, youngs_modulus, youngs_modulus_stderr=0.0, poisson_rati
         speeds = -np.diff(hgt)[ok] / np.diff(t)[ok]
         velocity = float(np.median(speeds)) if speeds.size else float("nan")
     if not (velocity > 0):
-        raise FitError(f"{data.source}: contact method 'ehd' needs an approaching base speed "
-                       f"(> 0 m/s), got {velocity!r}; set the option 'velocity'")
+        raise FitError(
+            f"{data.source}: contact method 'ehd' needs an approaching base speed "
+            f"(> 0 m/s), got {velocity!r}; set the option 'velocity'"
+        )
     f_meas = float(np.asarray(data.force)[apparent.index])
     F_c = float(contact_force) if contact_force is not None else max(f_meas, 3.0 * data.noise)
     start = min(0.2 * radius, 2e-6)
-    w = {"model": wall, "youngs_modulus": float(youngs_modulus),
-         "poisson_ratio": float(poisson_ratio)}
+    w = {
+        "model": wall,
+        "youngs_modulus": float(youngs_modulus),
+        "poisson_ratio": float(poisson_ratio),
+    }
     if wall == "layer":
         w["thickness"] = float(layer_thickness)
     if retardation_time:
         w["retardation_time"] = float(retardation_time)
-    scene = Scene.from_dict({
-        "probe": {"radius": float(radius)}, "fluid": {"viscosity": float(viscosity)},
-        "wall": w, "spring": {"stiffness": float(data.spring_constant)},
-        "drive": {"start_separation": start, "velocity": float(velocity),
-                  "stop": {"force": F_c, "central_gap": float(contact_gap)}},
-        "numerics": {"grid_points": int(grid_points), "rtol": float(rtol),
-                     "save_profiles": False}})
+    scene = Scene.from_dict(
+        {
+            "probe": {"radius": float(radius)},
+            "fluid": {"viscosity": float(viscosity)},
+            "wall": w,
+            "spring": {"stiffness": float(data.spring_constant)},
+            "drive": {
+                "start_separation": start,
+                "velocity": float(velocity),
+                "stop": {"force": F_c, "central_gap": float(contact_gap)},
+            },
+            "numerics": {
+                "grid_points": int(grid_points),
+                "rtol": float(rtol),
+                "save_profiles": False,
+            },
+        }
+    )
 
     def run(E):
         res = solve(scene.replace(**{"wall.youngs_modulus": float(E)}), save_profiles=False)
         if not res.success:
-            raise FitError(f"{data.source}: contact method 'ehd': the solver run ended with "
-                           f"{res.status}: {res.message}")
+            raise FitError(
+                f"{data.source}: contact method 'ehd': the solver run ended with "
+                f"{res.status}: {res.message}"
+            )
         s = float(res.w0[-1]) if shift == "deformation" else -float(res.D[-1])
         return s, res
 
@@ -1787,76 +2286,152 @@ def ehd_contact(data, *, youngs_modulus, youngs_modulus_stderr=0.0, poisson_rati
     if youngs_modulus_stderr and youngs_modulus_stderr > 0:
         s2, _ = run(youngs_modulus + youngs_modulus_stderr)
         u_E = abs(s2 - s)
-    u = math.sqrt(apparent.uncertainty ** 2 + u_E ** 2 + (rtol * abs(s)) ** 2)
+    u = math.sqrt(apparent.uncertainty**2 + u_E**2 + (rtol * abs(s)) ** 2)
     position = apparent.position + s
     index = int(np.argmin(np.abs(np.asarray(data.tip_position) - position)))
     reached = "force" if abs(float(res.F[-1]) - F_c) <= 1e-3 * F_c else "central_gap"
     # the noise of the contact force moves the point along the model curve
     Dm, Fm = _monotone_approach(np.asarray(res.D), np.asarray(res.F))
     F_lo = max(F_c - data.noise, float(Fm[0]))
-    u_F = abs(float(np.interp(F_lo, Fm, Dm)) - float(Dm[-1])) if np.all(np.diff(Fm) > 0) \
-        else 0.0
+    u_F = abs(float(np.interp(F_lo, Fm, Dm)) - float(Dm[-1])) if np.all(np.diff(Fm) > 0) else 0.0
     u = math.hypot(u, u_F) if shift == "separation" else u
     return _contact.ContactEstimate(
-        "ehd", float(position), float(u), index, data.segment,
-        {"apparent_position": float(apparent.position), "apparent_method": base_method,
-         "apparent_uncertainty": float(apparent.uncertainty), "shift": float(s),
-         "shift_uncertainty_from_modulus": float(u_E), "contact_force": F_c,
-         "stop_reached": reached, "model_central_gap": float(res.h0[-1]),
-         "model_separation": float(res.D[-1]), "model_central_deformation": float(res.w0[-1]),
-         "youngs_modulus": float(youngs_modulus), "velocity": float(velocity),
-         "solver_status": res.status})
+        "ehd",
+        float(position),
+        float(u),
+        index,
+        data.segment,
+        {
+            "apparent_position": float(apparent.position),
+            "apparent_method": base_method,
+            "apparent_uncertainty": float(apparent.uncertainty),
+            "shift": float(s),
+            "shift_uncertainty_from_modulus": float(u_E),
+            "contact_force": F_c,
+            "stop_reached": reached,
+            "model_central_gap": float(res.h0[-1]),
+            "model_separation": float(res.D[-1]),
+            "model_central_deformation": float(res.w0[-1]),
+            "youngs_modulus": float(youngs_modulus),
+            "velocity": float(velocity),
+            "solver_status": res.status,
+        },
+    )
 
 
 def _ehd_contact_method(data, **options):
     if options.get("youngs_modulus") is None:
-        raise ConfigError("contact method 'ehd' needs the option youngs_modulus [Pa] (the "
-                          "fitted modulus, e.g. from fit_force_curve)")
+        raise ConfigError(
+            "contact method 'ehd' needs the option youngs_modulus [Pa] (the "
+            "fitted modulus, e.g. from fit_force_curve)"
+        )
     return ehd_contact(data, **options)
 
 
 _EHD_CONTACT_OPTIONS = (
-    Option("youngs_modulus", None, "Pa", "fitted Young's modulus of the wall (required)",
-           exclusive_minimum=True, minimum=0.0, allow_none=True),
+    Option(
+        "youngs_modulus",
+        None,
+        "Pa",
+        "fitted Young's modulus of the wall (required)",
+        exclusive_minimum=True,
+        minimum=0.0,
+        allow_none=True,
+    ),
     Option("youngs_modulus_stderr", 0.0, "Pa", "its standard error (propagated)", minimum=0.0),
     Option("poisson_ratio", 0.5, "", "Poisson ratio of the wall", minimum=-1.0, maximum=0.5),
     Option("wall", "half_space", "", "wall model", kind="str", choices=("half_space", "layer")),
-    Option("layer_thickness", None, "m", "layer thickness (wall 'layer')",
-           exclusive_minimum=True, minimum=0.0, allow_none=True),
-    Option("retardation_time", 0.0, "s", "Kelvin-Voigt retardation time (0 = elastic)",
-           minimum=0.0),
-    Option("viscosity", 8.9e-4, "Pa s", "liquid viscosity", exclusive_minimum=True,
-           minimum=0.0),
-    Option("radius", None, "m", "probe radius (default: the file's probe_radius)",
-           exclusive_minimum=True, minimum=0.0, allow_none=True),
-    Option("velocity", None, "m/s", "base approach speed (default: median -dh/dt)",
-           exclusive_minimum=True, minimum=0.0, allow_none=True),
-    Option("base_method", "constant_compliance", "", "method giving the apparent contact",
-           kind="str", choices=("constant_compliance", "baseline_deviation", "drainage_fit")),
-    Option("shift", "separation", "", "correction: - predicted separation D = h0 - w0 at the "
-           "contact force, or + predicted deformation w0 (closed film)", kind="str",
-           choices=("separation", "deformation")),
-    Option("contact_force", None, "N", "force at the apparent contact (default: measured)",
-           exclusive_minimum=True, minimum=0.0, allow_none=True),
-    Option("contact_gap", 1e-9, "m", "central gap at which the model run stops at the latest",
-           exclusive_minimum=True, minimum=0.0),
+    Option(
+        "layer_thickness",
+        None,
+        "m",
+        "layer thickness (wall 'layer')",
+        exclusive_minimum=True,
+        minimum=0.0,
+        allow_none=True,
+    ),
+    Option(
+        "retardation_time", 0.0, "s", "Kelvin-Voigt retardation time (0 = elastic)", minimum=0.0
+    ),
+    Option("viscosity", 8.9e-4, "Pa s", "liquid viscosity", exclusive_minimum=True, minimum=0.0),
+    Option(
+        "radius",
+        None,
+        "m",
+        "probe radius (default: the file's probe_radius)",
+        exclusive_minimum=True,
+        minimum=0.0,
+        allow_none=True,
+    ),
+    Option(
+        "velocity",
+        None,
+        "m/s",
+        "base approach speed (default: median -dh/dt)",
+        exclusive_minimum=True,
+        minimum=0.0,
+        allow_none=True,
+    ),
+    Option(
+        "base_method",
+        "constant_compliance",
+        "",
+        "method giving the apparent contact",
+        kind="str",
+        choices=("constant_compliance", "baseline_deviation", "drainage_fit"),
+    ),
+    Option(
+        "shift",
+        "separation",
+        "",
+        "correction: - predicted separation D = h0 - w0 at the "
+        "contact force, or + predicted deformation w0 (closed film)",
+        kind="str",
+        choices=("separation", "deformation"),
+    ),
+    Option(
+        "contact_force",
+        None,
+        "N",
+        "force at the apparent contact (default: measured)",
+        exclusive_minimum=True,
+        minimum=0.0,
+        allow_none=True,
+    ),
+    Option(
+        "contact_gap",
+        1e-9,
+        "m",
+        "central gap at which the model run stops at the latest",
+        exclusive_minimum=True,
+        minimum=0.0,
+    ),
     Option("grid_points", 48, "", "solver grid points", kind="int", minimum=16),
-    Option("rtol", 1e-4, "", "solver time tolerance", exclusive_minimum=True, minimum=0.0,
-           maximum=0.1),
+    Option(
+        "rtol", 1e-4, "", "solver time tolerance", exclusive_minimum=True, minimum=0.0, maximum=0.1
+    ),
 )
+
 
 def _check_ehd_contact_options(opts: dict):
     if opts.get("youngs_modulus") is None:
-        raise ConfigError("contact method 'ehd' needs the option youngs_modulus [Pa] (the "
-                          "fitted modulus, e.g. from fit_force_curve)")
+        raise ConfigError(
+            "contact method 'ehd' needs the option youngs_modulus [Pa] (the "
+            "fitted modulus, e.g. from fit_force_curve)"
+        )
     if opts.get("wall") == "layer" and opts.get("layer_thickness") is None:
-        raise ConfigError("contact method 'ehd': wall 'layer' needs the option "
-                          "layer_thickness [m]")
+        raise ConfigError("contact method 'ehd': wall 'layer' needs the option layer_thickness [m]")
 
 
 # checked when a pipeline is validated, before anything runs
 _contact._VALIDATORS["ehd"] = _check_ehd_contact_options
 if "ehd" not in _contact.CONTACT_METHODS:
-    _contact.register_contact_method(_contact.ContactMethod(
-        "ehd", _ehd_contact_method, _EHD_CONTACT_OPTIONS, requires=(),
-        doc="apparent contact shifted by the wall deformation the EHD solver predicts"))
+    _contact.register_contact_method(
+        _contact.ContactMethod(
+            "ehd",
+            _ehd_contact_method,
+            _EHD_CONTACT_OPTIONS,
+            requires=(),
+            doc="apparent contact shifted by the wall deformation the EHD solver predicts",
+        )
+    )

@@ -20,6 +20,7 @@ periods, each locked-in on both signals, ``G = -F_hat/delta_hat`` and the
 window's mean separation (the fitted offset of D at the mean time of the
 window's samples).
 """
+
 from __future__ import annotations
 
 import math
@@ -82,8 +83,9 @@ def lock_in(time, signal, frequency) -> LockInResult:
     t = np.asarray(time, dtype=float)
     y = np.asarray(signal, dtype=float)
     if t.ndim != 1 or t.shape != y.shape or t.size < 5:
-        raise FitError(f"lock-in needs 1-D time and signal of equal length >= 5, got "
-                       f"{t.shape} and {y.shape}")
+        raise FitError(
+            f"lock-in needs 1-D time and signal of equal length >= 5, got {t.shape} and {y.shape}"
+        )
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
         raise FitError("lock-in: time or signal has non-finite values")
     f = float(frequency)
@@ -93,8 +95,10 @@ def lock_in(time, signal, frequency) -> LockInResult:
     if span * f < 0.999:
         raise FitError(f"lock-in window covers {span * f:.3g} periods; at least one is needed")
     if t.size < 4 * span * f:
-        raise FitError(f"lock-in: {t.size / (span * f):.3g} samples per period; at least 4 "
-                       "are needed (sampling below Nyquist)")
+        raise FitError(
+            f"lock-in: {t.size / (span * f):.3g} samples per period; at least 4 "
+            "are needed (sampling below Nyquist)"
+        )
     w = 2.0 * math.pi * f
     tc = t - t.mean()
     A = np.column_stack([np.ones_like(t), tc, np.cos(w * t), np.sin(w * t)])
@@ -105,12 +109,19 @@ def lock_in(time, signal, frequency) -> LockInResult:
     cov = s2 * np.linalg.inv(A.T @ A)
     c, s = coef[2], coef[3]
     X_err = math.sqrt(max(0.5 * (cov[2, 2] + cov[3, 3]), 0.0))
-    return LockInResult(X=complex(c, -s), X_err=X_err, offset=float(coef[0]),
-                        drift=float(coef[1]), residual_rms=math.sqrt(s2), n=int(t.size))
+    return LockInResult(
+        X=complex(c, -s),
+        X_err=X_err,
+        offset=float(coef[0]),
+        drift=float(coef[1]),
+        residual_rms=math.sqrt(s2),
+        n=int(t.size),
+    )
 
 
-def dynamic_response_from_series(time, separation, force, frequency, *, periods=4,
-                                 metadata=None) -> DynamicResponse:
+def dynamic_response_from_series(
+    time, separation, force, frequency, *, periods=4, metadata=None
+) -> DynamicResponse:
     """G', G'' against mean separation from an oscillated approach (time series, SI).
 
     Parameters
@@ -145,8 +156,9 @@ def dynamic_response_from_series(time, separation, force, frequency, *, periods=
     T = periods / float(frequency)
     n_win = int(math.floor((t[-1] - t[0]) / T * (1 + 1e-9)))
     if n_win < 1:
-        raise FitError(f"the series covers {(t[-1] - t[0]) * frequency:.3g} periods; a window "
-                       f"needs {periods}")
+        raise FitError(
+            f"the series covers {(t[-1] - t[0]) * frequency:.3g} periods; a window needs {periods}"
+        )
     dist, Gs, Gerr_s, Gerr_l, amps = [], [], [], [], []
     for k in range(n_win):
         t0 = t[0] + k * T
@@ -156,8 +168,10 @@ def dynamic_response_from_series(time, separation, force, frequency, *, periods=
         dl = lock_in(t[sel], D[sel], frequency)
         fl = lock_in(t[sel], F[sel], frequency)
         if dl.amplitude <= 3 * dl.X_err:
-            raise FitError(f"window {k}: the separation oscillation ({dl.amplitude:.3g} m) is "
-                           f"not above its noise ({dl.X_err:.3g} m); check the frequency")
+            raise FitError(
+                f"window {k}: the separation oscillation ({dl.amplitude:.3g} m) is "
+                f"not above its noise ({dl.X_err:.3g} m); check the frequency"
+            )
         G = -fl.X / dl.X
         # first-order propagation of independent errors on the parts of X_F and X_D
         err = math.hypot(fl.X_err, abs(G) * dl.X_err) / abs(dl.X)
@@ -168,8 +182,13 @@ def dynamic_response_from_series(time, separation, force, frequency, *, periods=
         amps.append(dl.amplitude)
     order = np.argsort(dist)
     Gs = np.asarray(Gs)[order]
-    return DynamicResponse(distance=np.asarray(dist)[order], storage=Gs.real, loss=Gs.imag,
-                           frequency=float(frequency),
-                           storage_err=np.asarray(Gerr_s)[order],
-                           loss_err=np.asarray(Gerr_l)[order],
-                           amplitude=float(np.median(amps)), metadata=dict(metadata or {}))
+    return DynamicResponse(
+        distance=np.asarray(dist)[order],
+        storage=Gs.real,
+        loss=Gs.imag,
+        frequency=float(frequency),
+        storage_err=np.asarray(Gerr_s)[order],
+        loss_err=np.asarray(Gerr_l)[order],
+        amplitude=float(np.median(amps)),
+        metadata=dict(metadata or {}),
+    )

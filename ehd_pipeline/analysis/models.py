@@ -48,6 +48,7 @@ Formulas are imported from :mod:`ehd_pipeline.physics` (never re-implemented
 here). Further models plug in by :func:`register_model`; a model for the EHD
 solver does so with kind ``"hydrodynamic"``.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
@@ -61,8 +62,12 @@ import numpy as np
 from ..errors import ConfigError, FitError
 from ..physics import hydrodynamics as hyd
 from ..physics import surface_forces as sf
-from ..physics.constants import (BOLTZMANN, ELEMENTARY_CHARGE, ROOM_TEMPERATURE,
-                                 WATER_RELATIVE_PERMITTIVITY)
+from ..physics.constants import (
+    BOLTZMANN,
+    ELEMENTARY_CHARGE,
+    ROOM_TEMPERATURE,
+    WATER_RELATIVE_PERMITTIVITY,
+)
 from ._options import Option, resolve_options
 
 __all__ = [
@@ -137,20 +142,24 @@ class ParameterSpec:
         outside the domain are refused)."""
         label = f"{where}: " if where else ""
         if isinstance(value, bool):
-            raise ConfigError(f"{label}parameter {self.name} must be a number [{self.unit}], "
-                              f"got {value!r}")
+            raise ConfigError(
+                f"{label}parameter {self.name} must be a number [{self.unit}], got {value!r}"
+            )
         try:
             v = float(value)
         except (TypeError, ValueError):
-            raise ConfigError(f"{label}parameter {self.name} must be a number [{self.unit}], "
-                              f"got {value!r}") from None
+            raise ConfigError(
+                f"{label}parameter {self.name} must be a number [{self.unit}], got {value!r}"
+            ) from None
         if not np.isfinite(v):
             raise ConfigError(f"{label}parameter {self.name} must be finite, got {value!r}")
         lo, hi = self.physical_minimum, self.physical_maximum
         bad = (v <= lo or v >= hi) if self.exclusive else (v < lo or v > hi)
         if bad:
-            raise ConfigError(f"{label}parameter {self.name} = {v!r} {self.unit} is outside "
-                              f"its physical domain ({self.domain()}); give a value in it")
+            raise ConfigError(
+                f"{label}parameter {self.name} = {v!r} {self.unit} is outside "
+                f"its physical domain ({self.domain()}); give a value in it"
+            )
         return v
 
     def domain(self) -> str:
@@ -167,10 +176,21 @@ class ParameterSpec:
         return "".join(parts) + (f" {self.unit}" if self.unit else "")
 
 
-def _p(name, unit, default, minimum=-np.inf, maximum=np.inf, vary=True, doc="", scale=1.0,
-       physical=(-np.inf, np.inf), exclusive=False):
-    return ParameterSpec(name, unit, default, minimum, maximum, vary, doc, scale,
-                         physical[0], physical[1], exclusive)
+def _p(
+    name,
+    unit,
+    default,
+    minimum=-np.inf,
+    maximum=np.inf,
+    vary=True,
+    doc="",
+    scale=1.0,
+    physical=(-np.inf, np.inf),
+    exclusive=False,
+):
+    return ParameterSpec(
+        name, unit, default, minimum, maximum, vary, doc, scale, physical[0], physical[1], exclusive
+    )
 
 
 _POS = (0.0, np.inf)
@@ -179,48 +199,199 @@ _POS = (0.0, np.inf)
 _GAMMA_V2_MAX = (4.0 * BOLTZMANN * 400.0 / ELEMENTARY_CHARGE) ** 2
 
 #: The canonical parameters (names used in outputs, configs and the CLI).
-PARAMETERS = MappingProxyType({p.name: p for p in (
-    _p("radius", "m", None, 0.0, np.inf, False, "sphere (probe) radius", 1e-6, _POS, True),
-    _p("viscosity", "Pa s", 8.9e-4, 0.0, np.inf, False, "liquid viscosity (default water, 25 C)",
-       1e-3, _POS, True),
-    _p("slip_length", "m", 0.0, 0.0, 1e-6, True, "Navier slip length", 1e-9, _POS),
-    _p("zero_offset", "m", 0.0, -1e-6, 1e-6, True, "shift of the zero of separation", 1e-9),
-    _p("drag_coefficient", "N s/m", 0.0, 0.0, 1e-3, True, "cantilever drag coefficient", 1e-6,
-       _POS),
-    _p("cantilever_effective_length", "m", 1e-4, 1e-7, 1e-2, True,
-       "effective radius of the beam (distance-dependent drag)", 1e-6, _POS, True),
-    _p("cantilever_effective_height", "m", 1e-5, 1e-8, 1e-2, True,
-       "effective height of the beam above the probe apex", 1e-6, _POS, True),
-    _p("hamaker_constant", "J", 1e-20, -1e-18, 1e-18, True, "Hamaker constant (> 0 attracts)",
-       1e-20),
-    _p("debye_length", "m", 1e-8, 1e-10, 1e-6, True, "Debye screening length", 1e-9, _POS,
-       True),
-    _p("ionic_strength", "mol/m^3", 1.0, 1e-5, 1e4, True, "ionic strength (1 mM = 1 mol/m^3)",
-       physical=_POS, exclusive=True),
-    _p("temperature", "K", ROOM_TEMPERATURE, 200.0, 400.0, False, "temperature",
-       physical=_POS, exclusive=True),
-    _p("relative_permittivity", "", WATER_RELATIVE_PERMITTIVITY, 1.0, 200.0, False,
-       "relative permittivity of the liquid", physical=(1.0, np.inf)),
-    _p("surface_potential_1", "V", -0.05, -0.5, 0.5, True, "potential of the probe", 1e-2),
-    _p("surface_potential_2", "V", -0.05, -0.5, 0.5, True, "potential of the sample", 1e-2),
-    _p("surface_potential_product", "V^2", 2.5e-3, -0.999 * _GAMMA_V2_MAX,
-       0.999 * _GAMMA_V2_MAX, True,
-       "weak-overlap double layer: (4kT/e)^2 tanh(e psi_1/4kT) tanh(e psi_2/4kT), = psi_1 "
-       "psi_2 for |psi| << 4kT/e (103 mV at 25 C)", 1e-3,
-       (-_GAMMA_V2_MAX, _GAMMA_V2_MAX), True),
-    _p("surface_charge_1", "C/m^2", -0.005, -1.0, 1.0, True, "surface charge of the probe", 1e-3),
-    _p("surface_charge_2", "C/m^2", -0.005, -1.0, 1.0, True, "surface charge of the sample", 1e-3),
-    _p("baseline_offset", "N", 0.0, -np.inf, np.inf, True, "constant force offset", 1e-12),
-    _p("baseline_slope", "N/m", 0.0, -np.inf, np.inf, True,
-       "residual baseline tilt, force per metre of separation", 1e-6),
-    # EHD wall parameters (ehd_fit.py fits them, in log10 space)
-    _p("youngs_modulus", "Pa", None, 1e2, 1e12, True, "Young's modulus of the wall", 1e6,
-       _POS, True),
-    _p("layer_thickness", "m", None, 1e-9, 1e-2, False, "soft layer thickness", 1e-6, _POS,
-       True),
-    _p("retardation_time", "s", 0.0, 0.0, 1e4, False, "Kelvin-Voigt retardation time", 1e-3,
-       _POS),
-)})
+PARAMETERS = MappingProxyType(
+    {
+        p.name: p
+        for p in (
+            _p("radius", "m", None, 0.0, np.inf, False, "sphere (probe) radius", 1e-6, _POS, True),
+            _p(
+                "viscosity",
+                "Pa s",
+                8.9e-4,
+                0.0,
+                np.inf,
+                False,
+                "liquid viscosity (default water, 25 C)",
+                1e-3,
+                _POS,
+                True,
+            ),
+            _p("slip_length", "m", 0.0, 0.0, 1e-6, True, "Navier slip length", 1e-9, _POS),
+            _p("zero_offset", "m", 0.0, -1e-6, 1e-6, True, "shift of the zero of separation", 1e-9),
+            _p(
+                "drag_coefficient",
+                "N s/m",
+                0.0,
+                0.0,
+                1e-3,
+                True,
+                "cantilever drag coefficient",
+                1e-6,
+                _POS,
+            ),
+            _p(
+                "cantilever_effective_length",
+                "m",
+                1e-4,
+                1e-7,
+                1e-2,
+                True,
+                "effective radius of the beam (distance-dependent drag)",
+                1e-6,
+                _POS,
+                True,
+            ),
+            _p(
+                "cantilever_effective_height",
+                "m",
+                1e-5,
+                1e-8,
+                1e-2,
+                True,
+                "effective height of the beam above the probe apex",
+                1e-6,
+                _POS,
+                True,
+            ),
+            _p(
+                "hamaker_constant",
+                "J",
+                1e-20,
+                -1e-18,
+                1e-18,
+                True,
+                "Hamaker constant (> 0 attracts)",
+                1e-20,
+            ),
+            _p(
+                "debye_length",
+                "m",
+                1e-8,
+                1e-10,
+                1e-6,
+                True,
+                "Debye screening length",
+                1e-9,
+                _POS,
+                True,
+            ),
+            _p(
+                "ionic_strength",
+                "mol/m^3",
+                1.0,
+                1e-5,
+                1e4,
+                True,
+                "ionic strength (1 mM = 1 mol/m^3)",
+                physical=_POS,
+                exclusive=True,
+            ),
+            _p(
+                "temperature",
+                "K",
+                ROOM_TEMPERATURE,
+                200.0,
+                400.0,
+                False,
+                "temperature",
+                physical=_POS,
+                exclusive=True,
+            ),
+            _p(
+                "relative_permittivity",
+                "",
+                WATER_RELATIVE_PERMITTIVITY,
+                1.0,
+                200.0,
+                False,
+                "relative permittivity of the liquid",
+                physical=(1.0, np.inf),
+            ),
+            _p("surface_potential_1", "V", -0.05, -0.5, 0.5, True, "potential of the probe", 1e-2),
+            _p("surface_potential_2", "V", -0.05, -0.5, 0.5, True, "potential of the sample", 1e-2),
+            _p(
+                "surface_potential_product",
+                "V^2",
+                2.5e-3,
+                -0.999 * _GAMMA_V2_MAX,
+                0.999 * _GAMMA_V2_MAX,
+                True,
+                "weak-overlap double layer: (4kT/e)^2 tanh(e psi_1/4kT) tanh(e psi_2/4kT), = psi_1 "
+                "psi_2 for |psi| << 4kT/e (103 mV at 25 C)",
+                1e-3,
+                (-_GAMMA_V2_MAX, _GAMMA_V2_MAX),
+                True,
+            ),
+            _p(
+                "surface_charge_1",
+                "C/m^2",
+                -0.005,
+                -1.0,
+                1.0,
+                True,
+                "surface charge of the probe",
+                1e-3,
+            ),
+            _p(
+                "surface_charge_2",
+                "C/m^2",
+                -0.005,
+                -1.0,
+                1.0,
+                True,
+                "surface charge of the sample",
+                1e-3,
+            ),
+            _p("baseline_offset", "N", 0.0, -np.inf, np.inf, True, "constant force offset", 1e-12),
+            _p(
+                "baseline_slope",
+                "N/m",
+                0.0,
+                -np.inf,
+                np.inf,
+                True,
+                "residual baseline tilt, force per metre of separation",
+                1e-6,
+            ),
+            # EHD wall parameters (ehd_fit.py fits them, in log10 space)
+            _p(
+                "youngs_modulus",
+                "Pa",
+                None,
+                1e2,
+                1e12,
+                True,
+                "Young's modulus of the wall",
+                1e6,
+                _POS,
+                True,
+            ),
+            _p(
+                "layer_thickness",
+                "m",
+                None,
+                1e-9,
+                1e-2,
+                False,
+                "soft layer thickness",
+                1e-6,
+                _POS,
+                True,
+            ),
+            _p(
+                "retardation_time",
+                "s",
+                0.0,
+                0.0,
+                1e4,
+                False,
+                "Kelvin-Voigt retardation time",
+                1e-3,
+                _POS,
+            ),
+        )
+    }
+)
 
 
 def check_parameter(name: str, value, where: str = "", allowed=None) -> float:
@@ -251,8 +422,7 @@ def check_parameter(name: str, value, where: str = "", allowed=None) -> float:
     """
     base = str(name).split("__")[0]
     names = tuple(PARAMETERS) if allowed is None else tuple(allowed)
-    if base not in PARAMETERS or (allowed is not None and base not in names
-                                  and name not in names):
+    if base not in PARAMETERS or (allowed is not None and base not in names and name not in names):
         label = f"{where}: " if where else ""
         raise ConfigError(f"{label}unknown parameter {name!r}; allowed: {', '.join(names)}")
     return PARAMETERS[base].check(value, where)
@@ -261,8 +431,13 @@ def check_parameter(name: str, value, where: str = "", allowed=None) -> float:
 #: Parameters of the EHD solver model (:mod:`ehd_pipeline.analysis.ehd_fit`; a free
 #: ``baseline_offset`` may be added), kept in the registry so that settings are checked
 #: without importing the solver.
-EHD_PARAMETER_NAMES = ("youngs_modulus", "layer_thickness", "retardation_time", "zero_offset",
-                       "viscosity")
+EHD_PARAMETER_NAMES = (
+    "youngs_modulus",
+    "layer_thickness",
+    "retardation_time",
+    "zero_offset",
+    "viscosity",
+)
 
 KINDS = ("hydrodynamic", "drag", "conservative", "baseline")
 
@@ -304,8 +479,11 @@ class ModelComponent:
 MODELS: dict[str, ModelComponent] = {}
 
 #: Components that must not be combined (they contain each other).
-_CONFLICTS = {frozenset(("dlvo", "vdw")), frozenset(("dlvo", "edl")),
-              frozenset(("drag", "drag_near_wall"))}
+_CONFLICTS = {
+    frozenset(("dlvo", "vdw")),
+    frozenset(("dlvo", "edl")),
+    frozenset(("drag", "drag_near_wall")),
+}
 
 
 def register_model(component: ModelComponent) -> ModelComponent:
@@ -332,62 +510,114 @@ def _drainage(inputs, p, walls):
     return f0 if b == 0 else f0 * hyd.slip_factor(D, b, walls)
 
 
-register_model(ModelComponent(
-    "drainage", "hydrodynamic", _drainage,
-    lambda walls: ("radius", "viscosity", "slip_length"), ("separation", "velocity"),
-    (Option("walls", "both", "", "slipping walls", kind="str", choices=hyd.SLIP_WALLS),),
-    "Reynolds/Taylor drainage with Vinogradova's slip factor, measured sphere velocity"))
+register_model(
+    ModelComponent(
+        "drainage",
+        "hydrodynamic",
+        _drainage,
+        lambda walls: ("radius", "viscosity", "slip_length"),
+        ("separation", "velocity"),
+        (Option("walls", "both", "", "slipping walls", kind="str", choices=hyd.SLIP_WALLS),),
+        "Reynolds/Taylor drainage with Vinogradova's slip factor, measured sphere velocity",
+    )
+)
 
-register_model(ModelComponent(
-    "drag", "drag",
-    lambda inputs, p: hyd.cantilever_drag_force(_approach_speed(inputs, "piezo_velocity"),
-                                                p["drag_coefficient"]),
-    lambda: ("drag_coefficient",), ("piezo_velocity",), (),
-    "cantilever-body drag, constant coefficient"))
+register_model(
+    ModelComponent(
+        "drag",
+        "drag",
+        lambda inputs, p: hyd.cantilever_drag_force(
+            _approach_speed(inputs, "piezo_velocity"), p["drag_coefficient"]
+        ),
+        lambda: ("drag_coefficient",),
+        ("piezo_velocity",),
+        (),
+        "cantilever-body drag, constant coefficient",
+    )
+)
 
-register_model(ModelComponent(
-    "drag_near_wall", "drag",
-    lambda inputs, p: hyd.cantilever_drag_force_near_wall(
-        inputs["separation"], _approach_speed(inputs, "piezo_velocity"), p["viscosity"],
-        p["cantilever_effective_length"], p["cantilever_effective_height"]),
-    lambda: ("viscosity", "cantilever_effective_length", "cantilever_effective_height"),
-    ("separation", "piezo_velocity"), (),
-    "distance-dependent cantilever drag (Zhu, Attard & Neto 2011)"))
+register_model(
+    ModelComponent(
+        "drag_near_wall",
+        "drag",
+        lambda inputs, p: hyd.cantilever_drag_force_near_wall(
+            inputs["separation"],
+            _approach_speed(inputs, "piezo_velocity"),
+            p["viscosity"],
+            p["cantilever_effective_length"],
+            p["cantilever_effective_height"],
+        ),
+        lambda: ("viscosity", "cantilever_effective_length", "cantilever_effective_height"),
+        ("separation", "piezo_velocity"),
+        (),
+        "distance-dependent cantilever drag (Zhu, Attard & Neto 2011)",
+    )
+)
 
-register_model(ModelComponent(
-    "vdw", "conservative",
-    lambda inputs, p: sf.vdw_force_sphere_plane(inputs["separation"], p["radius"],
-                                                p["hamaker_constant"]),
-    lambda: ("radius", "hamaker_constant"), ("separation",), (),
-    "non-retarded van der Waals, sphere-plane"))
+register_model(
+    ModelComponent(
+        "vdw",
+        "conservative",
+        lambda inputs, p: sf.vdw_force_sphere_plane(
+            inputs["separation"], p["radius"], p["hamaker_constant"]
+        ),
+        lambda: ("radius", "hamaker_constant"),
+        ("separation",),
+        (),
+        "non-retarded van der Waals, sphere-plane",
+    )
+)
 
 _EDL_OPTIONS = (
-    Option("model", "constant_potential", "", "double-layer boundary condition", kind="str",
-           choices=sf.EDL_MODELS),
-    Option("debye", "free", "", "Debye length free, or from ionic strength and temperature",
-           kind="str", choices=("free", "ionic_strength")),
-    Option("charge", "potential", "", "parametrise by the two surface potentials, (constant_charge "
-           "only) the two surface charges, or (linear_superposition only) their one "
-           "identifiable combination surface_potential_product", kind="str",
-           choices=("potential", "charge", "product")),
+    Option(
+        "model",
+        "constant_potential",
+        "",
+        "double-layer boundary condition",
+        kind="str",
+        choices=sf.EDL_MODELS,
+    ),
+    Option(
+        "debye",
+        "free",
+        "",
+        "Debye length free, or from ionic strength and temperature",
+        kind="str",
+        choices=("free", "ionic_strength"),
+    ),
+    Option(
+        "charge",
+        "potential",
+        "",
+        "parametrise by the two surface potentials, (constant_charge "
+        "only) the two surface charges, or (linear_superposition only) their one "
+        "identifiable combination surface_potential_product",
+        kind="str",
+        choices=("potential", "charge", "product"),
+    ),
 )
 
 
 def _edl_parameters(model, debye, charge):
     if charge == "charge" and model != "constant_charge":
-        raise ConfigError(f"model 'edl': option charge='charge' needs model='constant_charge', "
-                          f"got model={model!r}")
+        raise ConfigError(
+            f"model 'edl': option charge='charge' needs model='constant_charge', "
+            f"got model={model!r}"
+        )
     if charge == "product" and model != "linear_superposition":
-        raise ConfigError(f"model 'edl': option charge='product' needs "
-                          f"model='linear_superposition' (the weak-overlap force depends on "
-                          f"the potentials through their product only), got model={model!r}")
+        raise ConfigError(
+            f"model 'edl': option charge='product' needs "
+            f"model='linear_superposition' (the weak-overlap force depends on "
+            f"the potentials through their product only), got model={model!r}"
+        )
     names = ["radius", "relative_permittivity"]
     names += ["debye_length"] if debye == "free" else ["ionic_strength", "temperature"]
     if model == "linear_superposition" and "temperature" not in names:
         names.append("temperature")
-    names += {"charge": ["surface_charge_1", "surface_charge_2"],
-              "product": ["surface_potential_product"]}.get(
-        charge, ["surface_potential_1", "surface_potential_2"])
+    names += {
+        "charge": ["surface_charge_1", "surface_charge_2"],
+        "product": ["surface_potential_product"],
+    }.get(charge, ["surface_potential_1", "surface_potential_2"])
     return tuple(names)
 
 
@@ -403,8 +633,11 @@ def _product_potentials(product, temperature):
 def _edl(inputs, p, model, debye, charge):
     eps_r = p["relative_permittivity"]
     temperature = p.get("temperature", ROOM_TEMPERATURE)
-    lam = (p["debye_length"] if debye == "free"
-           else sf.debye_length(p["ionic_strength"], temperature, eps_r))
+    lam = (
+        p["debye_length"]
+        if debye == "free"
+        else sf.debye_length(p["ionic_strength"], temperature, eps_r)
+    )
     if charge == "charge":
         kw = {"charge_1": p["surface_charge_1"], "charge_2": p["surface_charge_2"]}
     elif charge == "product":
@@ -412,13 +645,28 @@ def _edl(inputs, p, model, debye, charge):
         kw = {"potential_1": psi1, "potential_2": psi2}
     else:
         kw = {"potential_1": p["surface_potential_1"], "potential_2": p["surface_potential_2"]}
-    return sf.edl_force_sphere_plane(inputs["separation"], p["radius"], lam, model=model,
-                                     permittivity=eps_r, temperature=temperature, **kw)
+    return sf.edl_force_sphere_plane(
+        inputs["separation"],
+        p["radius"],
+        lam,
+        model=model,
+        permittivity=eps_r,
+        temperature=temperature,
+        **kw,
+    )
 
 
-register_model(ModelComponent(
-    "edl", "conservative", _edl, _edl_parameters, ("separation",), _EDL_OPTIONS,
-    "electric double layer, sphere-plane (Derjaguin)"))
+register_model(
+    ModelComponent(
+        "edl",
+        "conservative",
+        _edl,
+        _edl_parameters,
+        ("separation",),
+        _EDL_OPTIONS,
+        "electric double layer, sphere-plane (Derjaguin)",
+    )
+)
 
 
 def _dlvo_parameters(model, debye, charge):
@@ -427,29 +675,51 @@ def _dlvo_parameters(model, debye, charge):
     return tuple(names)
 
 
-register_model(ModelComponent(
-    "dlvo", "conservative",
-    lambda inputs, p, **o: (MODELS["vdw"].function(inputs, p) + _edl(inputs, p, **o)),
-    _dlvo_parameters, ("separation",), _EDL_OPTIONS, "van der Waals + double layer"))
+register_model(
+    ModelComponent(
+        "dlvo",
+        "conservative",
+        lambda inputs, p, **o: MODELS["vdw"].function(inputs, p) + _edl(inputs, p, **o),
+        _dlvo_parameters,
+        ("separation",),
+        _EDL_OPTIONS,
+        "van der Waals + double layer",
+    )
+)
 
-register_model(ModelComponent(
-    "baseline", "baseline",
-    lambda inputs, p: np.full(np.shape(inputs["separation"]), float(p["baseline_offset"])),
-    lambda: ("baseline_offset",), ("separation",), (), "constant force offset"))
+register_model(
+    ModelComponent(
+        "baseline",
+        "baseline",
+        lambda inputs, p: np.full(np.shape(inputs["separation"]), float(p["baseline_offset"])),
+        lambda: ("baseline_offset",),
+        ("separation",),
+        (),
+        "constant force offset",
+    )
+)
 
-register_model(ModelComponent(
-    "tilt", "baseline",
-    lambda inputs, p: float(p["baseline_slope"]) * (inputs["separation"] + p["zero_offset"]),
-    lambda: ("baseline_slope",), ("separation",), (),
-    "residual linear baseline, baseline_slope x separation of the data"))
+register_model(
+    ModelComponent(
+        "tilt",
+        "baseline",
+        lambda inputs, p: float(p["baseline_slope"]) * (inputs["separation"] + p["zero_offset"]),
+        lambda: ("baseline_slope",),
+        ("separation",),
+        (),
+        "residual linear baseline, baseline_slope x separation of the data",
+    )
+)
 
 
 # ----------------------------------------------------------------------------- fit reports
 #: What the residual of every fit is (stored with each :class:`FitReport`).
 RESIDUAL_DEFINITION = "(model - data) / sigma"
 #: The sign conventions of the data every force fit sees.
-SIGN_CONVENTION = ("force positive = repulsive; separation positive out of contact (D = tip "
-                   "position - contact); velocity dD/dt negative on approach")
+SIGN_CONVENTION = (
+    "force positive = repulsive; separation positive out of contact (D = tip "
+    "position - contact); velocity dD/dt negative on approach"
+)
 
 #: Statuses of a fit whose parameters and standard errors can be used.
 SUCCESS_STATUSES = ("ok", "at_physical_bound")
@@ -494,9 +764,16 @@ class ParameterEstimate:
     initial: float = np.nan
 
     def to_dict(self) -> dict:
-        return {"value": self.value, "stderr": self.stderr, "unit": self.unit,
-                "vary": self.vary, "at_bound": self.at_bound, "minimum": self.minimum,
-                "maximum": self.maximum, "initial": self.initial}
+        return {
+            "value": self.value,
+            "stderr": self.stderr,
+            "unit": self.unit,
+            "vary": self.vary,
+            "at_bound": self.at_bound,
+            "minimum": self.minimum,
+            "maximum": self.maximum,
+            "initial": self.initial,
+        }
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -557,7 +834,8 @@ class FitReport:
     sigma: Any = None
     sign_convention: str = SIGN_CONVENTION
     uncertainty_terms: Mapping[str, Mapping[str, float]] = field(
-        default_factory=lambda: MappingProxyType({}))
+        default_factory=lambda: MappingProxyType({})
+    )
 
     def value(self, name: str) -> float:
         return self.params[name].value
@@ -574,7 +852,7 @@ class FitReport:
         if se is None:
             return None
         extra = [t.get(name, 0.0) for t in self.uncertainty_terms.values()]
-        return float(np.sqrt(se ** 2 + sum(e ** 2 for e in extra)))
+        return float(np.sqrt(se**2 + sum(e**2 for e in extra)))
 
 
 def parameter_record(est, fit=None):
@@ -585,25 +863,36 @@ def parameter_record(est, fit=None):
     from ..io.results import Parameter
 
     terms = dict(getattr(fit, "uncertainty_terms", None) or {})
-    return Parameter(est.value, est.stderr, est.unit, vary=bool(est.vary),
-                     min=est.minimum if est.vary else None,
-                     max=est.maximum if est.vary else None,
-                     init=est.initial if np.isfinite(est.initial) else
-                     (None if est.vary else est.value),
-                     uncertainty_terms={t: float(v[est.name]) for t, v in terms.items()
-                                        if est.name in v})
+    return Parameter(
+        est.value,
+        est.stderr,
+        est.unit,
+        vary=bool(est.vary),
+        min=est.minimum if est.vary else None,
+        max=est.maximum if est.vary else None,
+        init=est.initial if np.isfinite(est.initial) else (None if est.vary else est.value),
+        uncertainty_terms={t: float(v[est.name]) for t, v in terms.items() if est.name in v},
+    )
 
 
 #: |correlation| above which the covariance is called (nearly) singular.
 SINGULAR_CORRELATION = 0.9999
 
 
-def summarize_fit(result, units: Mapping[str, str], scales: Mapping[str, float] | None = None,
-                  extra_message: str = "", *, initial: Mapping[str, float] | None = None,
-                  held: Mapping[str, str] | None = None, cap: str | None = None, sigma=None,
-                  nfev: int | None = None,
-                  residual_definition: str = RESIDUAL_DEFINITION,
-                  sign_convention: str = SIGN_CONVENTION) -> FitReport:
+def summarize_fit(
+    result,
+    units: Mapping[str, str],
+    scales: Mapping[str, float] | None = None,
+    extra_message: str = "",
+    *,
+    initial: Mapping[str, float] | None = None,
+    held: Mapping[str, str] | None = None,
+    cap: str | None = None,
+    sigma=None,
+    nfev: int | None = None,
+    residual_definition: str = RESIDUAL_DEFINITION,
+    sign_convention: str = SIGN_CONVENTION,
+) -> FitReport:
     """A :class:`FitReport` from an lmfit ``MinimizerResult``, with an honest status.
 
     ``scales`` maps each lmfit parameter name to the factor that turns its
@@ -630,8 +919,10 @@ def summarize_fit(result, units: Mapping[str, str], scales: Mapping[str, float] 
             corr = covar / np.outer(d, d)
     if cap is not None:
         status = "stopped_at_cap"
-        messages.append(f"stopped at the {cap} cap before convergence ({result.message}); the "
-                        "values are the last ones tried, not an optimum")
+        messages.append(
+            f"stopped at the {cap} cap before convergence ({result.message}); the "
+            "values are the last ones tried, not an optimum"
+        )
     elif not result.success:
         status = "no_convergence"
         messages.append(f"the minimiser did not converge: {result.message}")
@@ -656,27 +947,38 @@ def summarize_fit(result, units: Mapping[str, str], scales: Mapping[str, float] 
         if status == "ok":
             status = "singular_covariance"
         if worst is not None:
-            messages.append(f"the covariance is (nearly) singular: {worst[0]} and {worst[1]} "
-                            f"are correlated at {worst[2]:+.6f}; they cannot be determined "
-                            f"separately (fix one or add data that separates them)")
+            messages.append(
+                f"the covariance is (nearly) singular: {worst[0]} and {worst[1]} "
+                f"are correlated at {worst[2]:+.6f}; they cannot be determined "
+                f"separately (fix one or add data that separates them)"
+            )
         else:
-            messages.append("the covariance matrix is singular (some parameter is not "
-                            "identifiable from these data); no standard errors")
+            messages.append(
+                "the covariance matrix is singular (some parameter is not "
+                "identifiable from these data); no standard errors"
+            )
     if at_bounds:
         if status == "ok":
             status = "at_bounds"
-        messages.append("parameter(s) at a bound: " + ", ".join(
-            f"{k} ({v} {(params[k].min if v == 'minimum' else params[k].max) * scales[k]:g} "
-            f"{units.get(k, '')})" for k, v in at_bounds.items())
-            + "; their standard errors are not reliable")
+        messages.append(
+            "parameter(s) at a bound: "
+            + ", ".join(
+                f"{k} ({v} {(params[k].min if v == 'minimum' else params[k].max) * scales[k]:g} "
+                f"{units.get(k, '')})"
+                for k, v in at_bounds.items()
+            )
+            + "; their standard errors are not reliable"
+        )
     held_side = {name: f"physical_{side}" for name, side in held.items()}
     if held:
         if status == "ok":
             status = "at_physical_bound"
-        messages.append("parameter(s) resting on a physical limit: " + ", ".join(
-            f"{k} = {params[k].value * scales[k]:g} {units.get(k, '')}" for k in held)
+        messages.append(
+            "parameter(s) resting on a physical limit: "
+            + ", ".join(f"{k} = {params[k].value * scales[k]:g} {units.get(k, '')}" for k in held)
             + " (the data prefer a value at or beyond it); the other parameters were fitted "
-            "with it held there, so their standard errors are conditional on it; none for it")
+            "with it held there, so their standard errors are conditional on it; none for it"
+        )
     estimates = {}
     for name, p in params.items():
         stderr = p.stderr if (p.vary or p.expr) and not singular and name not in held else None
@@ -688,48 +990,95 @@ def summarize_fit(result, units: Mapping[str, str], scales: Mapping[str, float] 
         hi = p.max * sc if vary else np.inf
         init = initial.get(name, p.init_value if p.init_value is not None else p.value)
         estimates[name] = ParameterEstimate(
-            name=name, unit=units.get(name, ""), value=float(p.value) * sc,
-            stderr=None if stderr is None else float(stderr) * sc, vary=vary,
-            at_bound=held_side.get(name, at_bounds.get(name)), expr=p.expr,
-            minimum=float(lo), maximum=float(hi), initial=float(init) * sc)
+            name=name,
+            unit=units.get(name, ""),
+            value=float(p.value) * sc,
+            stderr=None if stderr is None else float(stderr) * sc,
+            vary=vary,
+            at_bound=held_side.get(name, at_bounds.get(name)),
+            expr=p.expr,
+            minimum=float(lo),
+            maximum=float(hi),
+            initial=float(init) * sc,
+        )
     if extra_message:
         messages.append(extra_message)
     message = "; ".join(messages) if messages else "fit converged; covariance well defined"
-    resid = np.asarray(getattr(result, "residual", None) if getattr(result, "residual", None)
-                       is not None else [], float)
+    resid = np.asarray(
+        getattr(result, "residual", None) if getattr(result, "residual", None) is not None else [],
+        float,
+    )
     ndata = int(getattr(result, "ndata", resid.size))
-    chisqr = float(getattr(result, "chisqr", np.sum(resid ** 2) if resid.size else np.nan))
+    chisqr = float(getattr(result, "chisqr", np.sum(resid**2) if resid.size else np.nan))
     redchi = float(getattr(result, "redchi", chisqr / max(ndata - n, 1)))
-    return FitReport(params=MappingProxyType(estimates), correlations=corr, free=free,
-                     covariance=covar, chisqr=chisqr, redchi=redchi,
-                     ndata=ndata, nvarys=int(n),
-                     nfev=int(result.nfev if nfev is None else nfev),
-                     residual=resid, status=status,
-                     success=status in SUCCESS_STATUSES, message=message, lmfit_result=result,
-                     residual_definition=residual_definition, sigma=sigma,
-                     sign_convention=sign_convention)
+    return FitReport(
+        params=MappingProxyType(estimates),
+        correlations=corr,
+        free=free,
+        covariance=covar,
+        chisqr=chisqr,
+        redchi=redchi,
+        ndata=ndata,
+        nvarys=int(n),
+        nfev=int(result.nfev if nfev is None else nfev),
+        residual=resid,
+        status=status,
+        success=status in SUCCESS_STATUSES,
+        message=message,
+        lmfit_result=result,
+        residual_definition=residual_definition,
+        sigma=sigma,
+        sign_convention=sign_convention,
+    )
 
 
-def failed_report(params: lmfit.Parameters, units, scales, message, ndata, *,
-                  sigma=None, residual_definition: str = RESIDUAL_DEFINITION,
-                  sign_convention: str = SIGN_CONVENTION) -> FitReport:
+def failed_report(
+    params: lmfit.Parameters,
+    units,
+    scales,
+    message,
+    ndata,
+    *,
+    sigma=None,
+    residual_definition: str = RESIDUAL_DEFINITION,
+    sign_convention: str = SIGN_CONVENTION,
+) -> FitReport:
     """A :class:`FitReport` with status "failed" (the minimiser raised)."""
     scales = scales or {}
     estimates = {}
     for n, p in params.items():
         sc = scales.get(n, 1.0)
         estimates[n] = ParameterEstimate(
-            name=n, unit=units.get(n, ""), value=float(p.value) * sc, stderr=None,
-            vary=bool(p.vary), expr=p.expr,
+            name=n,
+            unit=units.get(n, ""),
+            value=float(p.value) * sc,
+            stderr=None,
+            vary=bool(p.vary),
+            expr=p.expr,
             minimum=float(p.min * sc) if p.vary else -np.inf,
-            maximum=float(p.max * sc) if p.vary else np.inf, initial=float(p.value) * sc)
+            maximum=float(p.max * sc) if p.vary else np.inf,
+            initial=float(p.value) * sc,
+        )
     free = tuple(n for n, p in params.items() if p.vary)
     k = len(free)
-    return FitReport(params=MappingProxyType(estimates), correlations=np.full((k, k), np.nan),
-                     free=free, covariance=None, chisqr=np.nan, redchi=np.nan, ndata=ndata,
-                     nvarys=k, nfev=0, residual=np.array([]), status="failed", success=False,
-                     message=message, residual_definition=residual_definition, sigma=sigma,
-                     sign_convention=sign_convention)
+    return FitReport(
+        params=MappingProxyType(estimates),
+        correlations=np.full((k, k), np.nan),
+        free=free,
+        covariance=None,
+        chisqr=np.nan,
+        redchi=np.nan,
+        ndata=ndata,
+        nvarys=k,
+        nfev=0,
+        residual=np.array([]),
+        status="failed",
+        success=False,
+        message=message,
+        residual_definition=residual_definition,
+        sigma=sigma,
+        sign_convention=sign_convention,
+    )
 
 
 # ----------------------------------------------------------------------------- the minimiser
@@ -764,8 +1113,9 @@ class MinimizerRun:
     seconds: float
 
 
-def physical_limits(params: lmfit.Parameters,
-                    scales: Mapping[str, float] | None = None) -> dict[str, tuple]:
+def physical_limits(
+    params: lmfit.Parameters, scales: Mapping[str, float] | None = None
+) -> dict[str, tuple]:
     """The physical limits of canonical (or ``name__i``) lmfit parameters, in their units."""
     out = {}
     for n in params:
@@ -777,9 +1127,17 @@ def physical_limits(params: lmfit.Parameters,
     return out
 
 
-def minimize(residual, params: lmfit.Parameters, *, method: str = "leastsq",
-             max_nfev: int | None = None, max_time: float | None = None,
-             physical: Mapping[str, tuple] | None = None, raises=(), **kws) -> MinimizerRun:
+def minimize(
+    residual,
+    params: lmfit.Parameters,
+    *,
+    method: str = "leastsq",
+    max_nfev: int | None = None,
+    max_time: float | None = None,
+    physical: Mapping[str, tuple] | None = None,
+    raises=(),
+    **kws,
+) -> MinimizerRun:
     """The one lmfit minimisation of the package (force models and EHD fits).
 
     Parameters
@@ -812,7 +1170,7 @@ def minimize(residual, params: lmfit.Parameters, *, method: str = "leastsq",
     state = {"n": 0, "cap": None}
 
     def stop(pars, it, resid, *args, **kw):
-        if state["cap"] is not None:      # lmfit's re-evaluation after the abort
+        if state["cap"] is not None:  # lmfit's re-evaluation after the abort
             return True
         state["n"] += 1
         if max_nfev is not None and state["n"] >= max_nfev:
@@ -824,13 +1182,14 @@ def minimize(residual, params: lmfit.Parameters, *, method: str = "leastsq",
         return False
 
     catch = (ValueError, FloatingPointError, np.linalg.LinAlgError) + tuple(raises)
-    big = 10 ** 9
+    big = 10**9
 
     def one(pars):
         try:
             with np.errstate(all="ignore"):
-                return lmfit.minimize(residual, pars, method=method, iter_cb=stop,
-                                      max_nfev=big, **kws), None
+                return lmfit.minimize(
+                    residual, pars, method=method, iter_cb=stop, max_nfev=big, **kws
+                ), None
         except catch as exc:
             return None, f"fit failed: {exc}"
 
@@ -856,10 +1215,15 @@ def minimize(residual, params: lmfit.Parameters, *, method: str = "leastsq",
                 res = res2
             else:
                 held = []
-    return MinimizerRun(result=res, error=err, cap=state["cap"],
-                        held=MappingProxyType({n: side for n, side, _ in held}),
-                        initial=MappingProxyType(initial),
-                        nfev=state["n"], seconds=time.perf_counter() - t0)
+    return MinimizerRun(
+        result=res,
+        error=err,
+        cap=state["cap"],
+        held=MappingProxyType({n: side for n, side, _ in held}),
+        initial=MappingProxyType(initial),
+        nfev=state["n"],
+        seconds=time.perf_counter() - t0,
+    )
 
 
 def scale_of(name: str) -> float:
@@ -873,18 +1237,20 @@ def _parse_components(components) -> tuple[str, ...]:
         components = tuple(c.strip() for c in components.split("+") if c.strip())
     components = tuple(components)
     if not components:
-        raise ConfigError("a force model needs at least one component; known: "
-                          + ", ".join(MODELS))
+        raise ConfigError("a force model needs at least one component; known: " + ", ".join(MODELS))
     unknown = [c for c in components if c not in MODELS]
     if unknown:
-        raise ConfigError(f"unknown model component(s) {', '.join(map(repr, unknown))}; "
-                          f"known: {', '.join(MODELS)}")
+        raise ConfigError(
+            f"unknown model component(s) {', '.join(map(repr, unknown))}; "
+            f"known: {', '.join(MODELS)}"
+        )
     if len(set(components)) != len(components):
         raise ConfigError(f"a model component is listed twice in {'+'.join(components)}")
     for pair in _CONFLICTS:
         if pair <= set(components):
-            raise ConfigError(f"model components {' and '.join(sorted(pair))} overlap; "
-                              "use only one of them")
+            raise ConfigError(
+                f"model components {' and '.join(sorted(pair))} overlap; use only one of them"
+            )
     return components
 
 
@@ -904,10 +1270,14 @@ class ForceModel:
         options = dict(options or {})
         stray = [k for k in options if k not in self.components]
         if stray:
-            raise ConfigError(f"options given for component(s) {stray} not in the model "
-                              f"{'+'.join(self.components)}")
-        self.options = {c: resolve_options(MODELS[c].options, options.get(c),
-                                           f"model {c!r}") for c in self.components}
+            raise ConfigError(
+                f"options given for component(s) {stray} not in the model "
+                f"{'+'.join(self.components)}"
+            )
+        self.options = {
+            c: resolve_options(MODELS[c].options, options.get(c), f"model {c!r}")
+            for c in self.components
+        }
         names: list[str] = []
         for c in self.components:
             for p in MODELS[c].parameters(**self.options[c]):
@@ -935,20 +1305,24 @@ class ForceModel:
         if missing_p or missing_i:
             parts = []
             if missing_p:
-                parts.append("parameter(s) " + ", ".join(
-                    f"{n} [{PARAMETERS[n].unit}]" for n in missing_p))
+                parts.append(
+                    "parameter(s) " + ", ".join(f"{n} [{PARAMETERS[n].unit}]" for n in missing_p)
+                )
             if missing_i:
                 parts.append("input(s) " + ", ".join(f"{n} [{INPUTS[n]}]" for n in missing_i))
             raise FitError(f"model {self.name!r} is missing {' and '.join(parts)}")
         arrays = {k: np.array(inputs[k], dtype=float, copy=True) for k in self.inputs}
         shapes = {a.shape for a in arrays.values()}
         if len(shapes) > 1:
-            raise FitError(f"model {self.name!r}: inputs have different shapes "
-                           f"{ {k: a.shape for k, a in arrays.items()} }")
+            raise FitError(
+                f"model {self.name!r}: inputs have different shapes "
+                f"{ {k: a.shape for k, a in arrays.items()} }"
+            )
         return arrays
 
-    def evaluate(self, inputs: Mapping[str, Any], params: Mapping[str, float],
-                 by_component: bool = False):
+    def evaluate(
+        self, inputs: Mapping[str, Any], params: Mapping[str, float], by_component: bool = False
+    ):
         """Force [N] (or a dict component -> force, plus ``"total"``).
 
         Parameters
@@ -962,8 +1336,9 @@ class ForceModel:
         arrays = self._check(inputs, params)
         p = {n: float(params[n]) for n in self.param_names}
         if "separation" in arrays:
-            arrays["separation"] = np.maximum(arrays["separation"] - p["zero_offset"],
-                                              MIN_SEPARATION)
+            arrays["separation"] = np.maximum(
+                arrays["separation"] - p["zero_offset"], MIN_SEPARATION
+            )
         out = {}
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             for c in self.components:
@@ -978,17 +1353,24 @@ class ForceModel:
         """Default values of every parameter, updated with ``given``."""
         unknown = [k for k in given if k not in self.param_names]
         if unknown:
-            raise FitError(f"model {self.name!r} has no parameter(s) {unknown}; its "
-                           f"parameters: {', '.join(self.param_names)}")
+            raise FitError(
+                f"model {self.name!r} has no parameter(s) {unknown}; its "
+                f"parameters: {', '.join(self.param_names)}"
+            )
         vals = {n: PARAMETERS[n].default for n in self.param_names}
         vals.update(given)
         return vals
 
     # -- lmfit --------------------------------------------------------------
-    def make_params(self, values: Mapping[str, float] | None = None, *,
-                    fixed: Mapping[str, float] | None = None, free: Sequence[str] = (),
-                    bounds: Mapping[str, tuple] | None = None,
-                    ties: Mapping[str, str] | None = None) -> lmfit.Parameters:
+    def make_params(
+        self,
+        values: Mapping[str, float] | None = None,
+        *,
+        fixed: Mapping[str, float] | None = None,
+        free: Sequence[str] = (),
+        bounds: Mapping[str, tuple] | None = None,
+        ties: Mapping[str, str] | None = None,
+    ) -> lmfit.Parameters:
         """lmfit Parameters **in scaled units** (value / :attr:`ParameterSpec.scale`).
 
         Defaults, then start ``values``, ``fixed`` values (SI), extra ``free``
@@ -999,12 +1381,19 @@ class ForceModel:
         fixed = dict(fixed or {})
         bounds = dict(bounds or {})
         ties = dict(ties or {})
-        for what, names in (("values", values), ("fixed", fixed), ("free", free),
-                            ("bounds", bounds), ("ties", ties)):
+        for what, names in (
+            ("values", values),
+            ("fixed", fixed),
+            ("free", free),
+            ("bounds", bounds),
+            ("ties", ties),
+        ):
             bad = [n for n in names if n not in self.param_names]
             if bad:
-                raise FitError(f"model {self.name!r}: {what} name(s) {bad} are not parameters "
-                               f"of the model ({', '.join(self.param_names)})")
+                raise FitError(
+                    f"model {self.name!r}: {what} name(s) {bad} are not parameters "
+                    f"of the model ({', '.join(self.param_names)})"
+                )
         both = set(fixed) & (set(free) | set(ties))
         if both:
             raise FitError(f"parameter(s) {sorted(both)} are both fixed and free/tied")
@@ -1013,8 +1402,11 @@ class ForceModel:
         start.update(fixed)
         missing = [n for n in self.param_names if start[n] is None and n not in ties]
         if missing:
-            raise FitError(f"model {self.name!r}: give value(s) for " + ", ".join(
-                f"{n} [{PARAMETERS[n].unit}]" for n in missing) + " (no default)")
+            raise FitError(
+                f"model {self.name!r}: give value(s) for "
+                + ", ".join(f"{n} [{PARAMETERS[n].unit}]" for n in missing)
+                + " (no default)"
+            )
         params = lmfit.Parameters()
         for n in self.param_names:
             spec = PARAMETERS[n]
@@ -1024,13 +1416,20 @@ class ForceModel:
             lo = -np.inf if lo is None else float(lo) / sc
             hi = np.inf if hi is None else float(hi) / sc
             if not lo < hi:
-                raise FitError(f"parameter {n}: the lower bound must be below the upper bound "
-                               f"(got {lo * sc:g}, {hi * sc:g} {spec.unit})")
+                raise FitError(
+                    f"parameter {n}: the lower bound must be below the upper bound "
+                    f"(got {lo * sc:g}, {hi * sc:g} {spec.unit})"
+                )
             v = (start[n] if start[n] is not None else 0.0) / sc
             if vary:
                 v = _inside(float(v), lo, hi)
-            params.add(n, value=float(v), vary=vary, min=lo if vary else -np.inf,
-                       max=hi if vary else np.inf)
+            params.add(
+                n,
+                value=float(v),
+                vary=vary,
+                min=lo if vary else -np.inf,
+                max=hi if vary else np.inf,
+            )
         for n, expr in ties.items():
             params[n].set(expr=expr)
         return params
@@ -1038,9 +1437,20 @@ class ForceModel:
     def scales(self) -> dict[str, float]:
         return {n: PARAMETERS[n].scale for n in self.param_names}
 
-    def fit(self, data, inputs: Mapping[str, Any], *, values=None, fixed=None, free=(),
-            bounds=None, ties=None, sigma=None, max_nfev: int | None = None,
-            max_time: float | None = None) -> FitReport:
+    def fit(
+        self,
+        data,
+        inputs: Mapping[str, Any],
+        *,
+        values=None,
+        fixed=None,
+        free=(),
+        bounds=None,
+        ties=None,
+        sigma=None,
+        max_nfev: int | None = None,
+        max_time: float | None = None,
+    ) -> FitReport:
         """Weighted least-squares fit of ``data`` [N] (residual (model - data)/sigma).
 
         ``max_nfev`` / ``max_time`` [s] cap the residual evaluations and the wall
@@ -1060,14 +1470,28 @@ class ForceModel:
             v = {n: val * scales[n] for n, val in pars.valuesdict().items()}
             return (self.evaluate(arrays, v) - y) / s
 
-        run = minimize(residual, params, method="leastsq", nan_policy="raise",
-                       max_nfev=max_nfev, max_time=max_time,
-                       physical=physical_limits(params, scales))
+        run = minimize(
+            residual,
+            params,
+            method="leastsq",
+            nan_policy="raise",
+            max_nfev=max_nfev,
+            max_time=max_time,
+            physical=physical_limits(params, scales),
+        )
         sig = None if sigma is None else np.array(s)
         if run.result is None:
             return failed_report(params, self.units(), scales, run.error, y.size, sigma=sig)
-        return summarize_fit(run.result, self.units(), scales, initial=run.initial,
-                             held=run.held, cap=run.cap, sigma=sig, nfev=run.nfev)
+        return summarize_fit(
+            run.result,
+            self.units(),
+            scales,
+            initial=run.initial,
+            held=run.held,
+            cap=run.cap,
+            sigma=sig,
+            nfev=run.nfev,
+        )
 
 
 def _inside(v, lo, hi):

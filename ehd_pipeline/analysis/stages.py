@@ -68,6 +68,7 @@ Stages
     D = tip position - tip position at contact [m] (the sign convention of
     :mod:`ehd_pipeline.data`: positive out of contact).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -185,8 +186,7 @@ class BaselineResult:
         """The drag offset left in the corrected force of ``segment`` [N] (0 if subtracted)."""
         if self.drag != "keep" or self.drag_coefficient is None:
             return 0.0
-        return float(self.drag_force_approach if segment == "approach"
-                     else self.drag_force_retract)
+        return float(self.drag_force_approach if segment == "approach" else self.drag_force_retract)
 
 
 @dataclass(frozen=True)
@@ -288,8 +288,10 @@ class PreparedCurve:
 
     def _need(self, stage: str):
         if stage not in self.done:
-            raise FitError(f"{self.source}: this needs the {stage!r} stage, which has not run "
-                           f"(stages run: {', '.join(self.done) or 'none'})")
+            raise FitError(
+                f"{self.source}: this needs the {stage!r} stage, which has not run "
+                f"(stages run: {', '.join(self.done) or 'none'})"
+            )
 
     def evolve(self, stage: str, info=None, **changes) -> "PreparedCurve":
         """A copy with ``changes`` and ``stage`` appended to :attr:`done`."""
@@ -350,15 +352,20 @@ def _parse_entry(entry, position: int) -> tuple[str, dict]:
     if isinstance(entry, Mapping):
         unknown = sorted(set(entry) - {"stage", "options"})
         if "stage" not in entry or unknown:
-            raise ConfigError(f"pipeline entry {position + 1}: expected {{'stage': NAME, "
-                              f"'options': {{...}}}}, got {dict(entry)!r}")
+            raise ConfigError(
+                f"pipeline entry {position + 1}: expected {{'stage': NAME, "
+                f"'options': {{...}}}}, got {dict(entry)!r}"
+            )
         opts = entry.get("options") or {}
         if not isinstance(opts, Mapping):
-            raise ConfigError(f"pipeline entry {position + 1} ({entry['stage']!r}): 'options' "
-                              f"must be a mapping, got {opts!r}")
+            raise ConfigError(
+                f"pipeline entry {position + 1} ({entry['stage']!r}): 'options' "
+                f"must be a mapping, got {opts!r}"
+            )
         return str(entry["stage"]), dict(opts)
-    raise ConfigError(f"pipeline entry {position + 1}: expected a stage name or a mapping, "
-                      f"got {entry!r}")
+    raise ConfigError(
+        f"pipeline entry {position + 1}: expected a stage name or a mapping, got {entry!r}"
+    )
 
 
 def validate_pipeline(pipeline: Sequence) -> tuple[StageSpec, ...]:
@@ -380,19 +387,26 @@ def validate_pipeline(pipeline: Sequence) -> tuple[StageSpec, ...]:
     for i, entry in enumerate(pipeline):
         name, given = _parse_entry(entry, i)
         if name not in STAGES:
-            raise ConfigError(f"pipeline entry {i + 1}: unknown stage {name!r}; "
-                              f"known stages: {', '.join(STAGES)}")
+            raise ConfigError(
+                f"pipeline entry {i + 1}: unknown stage {name!r}; known stages: {', '.join(STAGES)}"
+            )
         if name in seen:
             raise ConfigError(f"pipeline entry {i + 1}: stage {name!r} is listed twice")
         opts, requires = STAGES[name].resolve(given)
         missing = [r for r in requires if r not in seen]
         if missing:
-            later = [r for r in missing if r in [_parse_entry(e, j)[0]
-                                                 for j, e in enumerate(pipeline)]]
-            how = (f"move {', '.join(map(repr, later))} before it" if later
-                   else f"add {', '.join(map(repr, missing))} before it")
-            raise ConfigError(f"pipeline entry {i + 1}: stage {name!r} requires "
-                              f"{', '.join(map(repr, missing))} to run earlier; {how}")
+            later = [
+                r for r in missing if r in [_parse_entry(e, j)[0] for j, e in enumerate(pipeline)]
+            ]
+            how = (
+                f"move {', '.join(map(repr, later))} before it"
+                if later
+                else f"add {', '.join(map(repr, missing))} before it"
+            )
+            raise ConfigError(
+                f"pipeline entry {i + 1}: stage {name!r} requires "
+                f"{', '.join(map(repr, missing))} to run earlier; {how}"
+            )
         seen.append(name)
         resolved.append(StageSpec(name, opts))
     return tuple(resolved)
@@ -416,8 +430,9 @@ def run_pipeline(curve: ForceCurve, pipeline: Sequence | None = None) -> Prepare
     """Validate ``pipeline`` (default :data:`DEFAULT_PIPELINE`), then run it on ``curve``."""
     stages = validate_pipeline(DEFAULT_PIPELINE if pipeline is None else pipeline)
     h = pipeline_hash(stages)
-    prep = PreparedCurve(curve=curve, height=_choose_height(curve, "auto"), stages=stages,
-                         pipeline_hash=h)
+    prep = PreparedCurve(
+        curve=curve, height=_choose_height(curve, "auto"), stages=stages, pipeline_hash=h
+    )
     for spec in stages:
         prep = STAGES[spec.name].function(prep, **spec.options)
     return prep
@@ -429,8 +444,10 @@ def _choose_height(curve: ForceCurve, which: str) -> np.ndarray:
         which = "measured" if curve.height_measured is not None else "piezo"
     h = curve.columns.get(f"height_{which}")
     if h is None:
-        raise ConfigError(f"{curve.metadata.get('path', '?')}: stage 'force': the curve has no "
-                          f"height_{which} column; use height 'auto' or 'piezo'")
+        raise ConfigError(
+            f"{curve.metadata.get('path', '?')}: stage 'force': the curve has no "
+            f"height_{which} column; use height 'auto' or 'piezo'"
+        )
     return h
 
 
@@ -440,17 +457,22 @@ def _stage_force(prep: PreparedCurve, spring_constant, sensitivity, height) -> P
     k_file = meta.get("spring_constant")
     k = spring_constant if spring_constant is not None else k_file
     if k is None:
-        raise MissingMetadataError(["spring_constant"], meta.get("path"),
-                                   hint="give it to the loader (spring_constant=...) or as the "
-                                        "'force' stage option spring_constant [N/m]")
+        raise MissingMetadataError(
+            ["spring_constant"],
+            meta.get("path"),
+            hint="give it to the loader (spring_constant=...) or as the "
+            "'force' stage option spring_constant [N/m]",
+        )
     factor = 1.0
     if sensitivity is not None:
         s_file = meta.get("sensitivity")
         if s_file is None:
             raise MissingMetadataError(
-                ["sensitivity"], meta.get("path"),
+                ["sensitivity"],
+                meta.get("path"),
                 hint="a sensitivity recalibration needs the sensitivity the loader used; "
-                     "reload with ehd_pipeline.load(path, sensitivity=S) instead")
+                "reload with ehd_pipeline.load(path, sensitivity=S) instead",
+            )
         factor = sensitivity / s_file
     if "deflection" in c.columns:
         force = c.columns["deflection"] * factor * k
@@ -463,19 +485,50 @@ def _stage_force(prep: PreparedCurve, spring_constant, sensitivity, height) -> P
             force = stored * factor
         else:
             force = stored
-    return prep.evolve("force", {"spring_constant": k, "sensitivity_factor": factor},
-                       force=force, spring_constant=float(k), height=_choose_height(c, height))
+    return prep.evolve(
+        "force",
+        {"spring_constant": k, "sensitivity_factor": factor},
+        force=force,
+        spring_constant=float(k),
+        height=_choose_height(c, height),
+    )
 
 
-register_stage(Stage(
-    "force", _stage_force,
-    (Option("spring_constant", None, "N/m", "override of the file's spring constant",
-            exclusive_minimum=True, minimum=0.0, allow_none=True),
-     Option("sensitivity", None, "m/V", "recalibrated deflection sensitivity",
-            exclusive_minimum=True, minimum=0.0, allow_none=True),
-     Option("height", "auto", "", "base height: measured z sensor (auto: when present) or piezo",
-            kind="str", choices=("auto", "measured", "piezo"))),
-    doc="deflection -> force"))
+register_stage(
+    Stage(
+        "force",
+        _stage_force,
+        (
+            Option(
+                "spring_constant",
+                None,
+                "N/m",
+                "override of the file's spring constant",
+                exclusive_minimum=True,
+                minimum=0.0,
+                allow_none=True,
+            ),
+            Option(
+                "sensitivity",
+                None,
+                "m/V",
+                "recalibrated deflection sensitivity",
+                exclusive_minimum=True,
+                minimum=0.0,
+                allow_none=True,
+            ),
+            Option(
+                "height",
+                "auto",
+                "",
+                "base height: measured z sensor (auto: when present) or piezo",
+                kind="str",
+                choices=("auto", "measured", "piezo"),
+            ),
+        ),
+        doc="deflection -> force",
+    )
+)
 
 
 # ----------------------------------------------------------------------------- split
@@ -498,8 +551,10 @@ def _stage_split(prep: PreparedCurve, method, smooth) -> PreparedCurve:
         approach = seg == 0
         retract = seg == 1
         if not approach.any():
-            raise FitError(f"{prep.source}: stage 'split': no point has segment code 0 "
-                           f"(approach); use method 'turning_point'")
+            raise FitError(
+                f"{prep.source}: stage 'split': no point has segment code 0 "
+                f"(approach); use method 'turning_point'"
+            )
         info = {"method": "segments"}
     else:
         hs = _running_mean(np.asarray(prep.height, float), smooth)
@@ -513,15 +568,33 @@ def _stage_split(prep: PreparedCurve, method, smooth) -> PreparedCurve:
     return prep.evolve("split", info, approach=approach, retract=retract)
 
 
-register_stage(Stage(
-    "split", _stage_split,
-    (Option("method", "auto", "", "segment codes (auto: when the file has approach and retract "
-            "codes) or the turning point of the base height", kind="str",
-            choices=("auto", "segments", "turning_point")),
-     Option("smooth", 9, "", "running-mean width [points] before locating the turning point",
-            kind="int", minimum=1)),
-    requires=("force",),
-    doc="approach / retract split"))
+register_stage(
+    Stage(
+        "split",
+        _stage_split,
+        (
+            Option(
+                "method",
+                "auto",
+                "",
+                "segment codes (auto: when the file has approach and retract "
+                "codes) or the turning point of the base height",
+                kind="str",
+                choices=("auto", "segments", "turning_point"),
+            ),
+            Option(
+                "smooth",
+                9,
+                "",
+                "running-mean width [points] before locating the turning point",
+                kind="int",
+                minimum=1,
+            ),
+        ),
+        requires=("force",),
+        doc="approach / retract split",
+    )
+)
 
 
 # ----------------------------------------------------------------------------- baseline
@@ -574,8 +647,7 @@ def _fit_baseline(h, f, t, degree, href, robust) -> _LineFit:
     speed = None
     if t is not None and np.ptp(t[keep]) > 0:
         speed = float(abs(np.polyfit(t[keep], h[keep], 1)[0]))
-    return _LineFit(float(offset), float(slope), sigma, int(np.count_nonzero(keep)), speed,
-                    scatter)
+    return _LineFit(float(offset), float(slope), sigma, int(np.count_nonzero(keep)), speed, scatter)
 
 
 def _common_tilt(h, f, sels, href, robust):
@@ -585,7 +657,7 @@ def _common_tilt(h, f, sels, href, robust):
     A = np.zeros((idx.size, len(rows) + 1))
     start = 0
     for j, r in enumerate(rows):
-        A[start:start + r.size, j] = 1.0
+        A[start : start + r.size, j] = 1.0
         start += r.size
     A[:, -1] = h[idx] - href
     y = f[idx]
@@ -601,8 +673,9 @@ def _common_tilt(h, f, sels, href, robust):
     return float(coef[-1])
 
 
-def _stage_baseline(prep: PreparedCurve, region, fraction, degree, tilt, drag,
-                    robust) -> PreparedCurve:
+def _stage_baseline(
+    prep: PreparedCurve, region, fraction, degree, tilt, drag, robust
+) -> PreparedCurve:
     h = np.asarray(prep.height, float)
     f = np.asarray(prep.force, float)
     t = np.asarray(prep.time, float)
@@ -621,9 +694,11 @@ def _stage_baseline(prep: PreparedCurve, region, fraction, degree, tilt, drag,
         if np.count_nonzero(sel) < 5:
             if name == "retract" and region is None and np.count_nonzero(m) < 5:
                 continue
-            raise FitError(f"{prep.source}: stage 'baseline': only {np.count_nonzero(sel)} "
-                           f"{name} points in the baseline region [{lo:.6g}, {hi:.6g}] m of "
-                           f"height; widen 'region' or 'fraction'")
+            raise FitError(
+                f"{prep.source}: stage 'baseline': only {np.count_nonzero(sel)} "
+                f"{name} points in the baseline region [{lo:.6g}, {hi:.6g}] m of "
+                f"height; widen 'region' or 'fraction'"
+            )
         segments[name] = (sel, (float(lo), float(hi)))
     if "approach" not in segments:
         raise FitError(f"{prep.source}: stage 'baseline': no approach points to fit")
@@ -643,13 +718,20 @@ def _stage_baseline(prep: PreparedCurve, region, fraction, degree, tilt, drag,
         else:
             line = _fit_baseline(h[sel], f[sel] - common * (h[sel] - href), tt, 0, href, robust)
             slope = common
-        off, sigma, npts, speed, scatter = (line.offset, line.noise, line.n_points, line.speed,
-                                            line.scatter)
+        off, sigma, npts, speed, scatter = (
+            line.offset,
+            line.noise,
+            line.n_points,
+            line.speed,
+            line.scatter,
+        )
         if speed is None:
             speed = prep.curve.metadata.get(f"speed_{name}")
         if not sigma > 0:
-            raise FitError(f"{prep.source}: stage 'baseline': the {name} baseline has zero noise "
-                           "(constant force); the data cannot be weighted")
+            raise FitError(
+                f"{prep.source}: stage 'baseline': the {name} baseline has zero noise "
+                "(constant force); the data cannot be weighted"
+            )
         fits[name] = BaselineFit(name, off, slope, href, reg, sigma, npts, speed, scatter)
     a = fits["approach"]
     r = fits.get("retract")
@@ -672,22 +754,63 @@ def _stage_baseline(prep: PreparedCurve, region, fraction, degree, tilt, drag,
     return prep.evolve("baseline", {"reference_height": href}, force=f - corr, baseline=result)
 
 
-register_stage(Stage(
-    "baseline", _stage_baseline,
-    (Option("region", None, "m", "base-height range [low, high] of the far field (default: "
-            "automatic, see 'fraction')", kind="range", allow_none=True),
-     Option("fraction", 0.3, "", "automatic region: this fraction of each segment's height "
-            "range farthest from the sample", exclusive_minimum=True, minimum=0.0, maximum=1.0),
-     Option("degree", 1, "", "0: offset only; 1: offset and tilt", kind="int", minimum=0,
-            maximum=1),
-     Option("tilt", "separate", "", "tilt fitted per segment, or one tilt common to approach "
-            "and retract (keeps the antisymmetric far-field drainage tail in the data)",
-            kind="str", choices=("separate", "common")),
-     Option("drag", "keep", "", "keep the velocity-dependent drag offset in the force (and "
-            "report it) or subtract it", kind="str", choices=("keep", "subtract")),
-     Option("robust", True, "", "iterative 4-sigma clipping of outliers", kind="bool")),
-    requires=("force", "split"),
-    doc="far-field offset and tilt, per segment; cantilever drag reported"))
+register_stage(
+    Stage(
+        "baseline",
+        _stage_baseline,
+        (
+            Option(
+                "region",
+                None,
+                "m",
+                "base-height range [low, high] of the far field (default: "
+                "automatic, see 'fraction')",
+                kind="range",
+                allow_none=True,
+            ),
+            Option(
+                "fraction",
+                0.3,
+                "",
+                "automatic region: this fraction of each segment's height "
+                "range farthest from the sample",
+                exclusive_minimum=True,
+                minimum=0.0,
+                maximum=1.0,
+            ),
+            Option(
+                "degree",
+                1,
+                "",
+                "0: offset only; 1: offset and tilt",
+                kind="int",
+                minimum=0,
+                maximum=1,
+            ),
+            Option(
+                "tilt",
+                "separate",
+                "",
+                "tilt fitted per segment, or one tilt common to approach "
+                "and retract (keeps the antisymmetric far-field drainage tail in the data)",
+                kind="str",
+                choices=("separate", "common"),
+            ),
+            Option(
+                "drag",
+                "keep",
+                "",
+                "keep the velocity-dependent drag offset in the force (and "
+                "report it) or subtract it",
+                kind="str",
+                choices=("keep", "subtract"),
+            ),
+            Option("robust", True, "", "iterative 4-sigma clipping of outliers", kind="bool"),
+        ),
+        requires=("force", "split"),
+        doc="far-field offset and tilt, per segment; cantilever drag reported",
+    )
+)
 
 
 # ----------------------------------------------------------------------------- velocity
@@ -714,12 +837,15 @@ def _derivative(y, t, window, polyorder):
 
 def _stage_velocity(prep: PreparedCurve, window, polyorder) -> PreparedCurve:
     if polyorder >= window:
-        raise ConfigError(f"stage 'velocity': 'polyorder' ({polyorder}) must be smaller than "
-                          f"'window' ({window})")
+        raise ConfigError(
+            f"stage 'velocity': 'polyorder' ({polyorder}) must be smaller than 'window' ({window})"
+        )
     t = np.asarray(prep.time, float)
     if not np.ptp(t) > 0:
-        raise FitError(f"{prep.source}: stage 'velocity': the time column is constant; "
-                       "velocities need a time base")
+        raise FitError(
+            f"{prep.source}: stage 'velocity': the time column is constant; "
+            "velocities need a time base"
+        )
     tip = np.asarray(prep.tip_position, float)
     h = np.asarray(prep.height, float)
     v = np.zeros_like(tip)
@@ -733,26 +859,46 @@ def _stage_velocity(prep: PreparedCurve, window, polyorder) -> PreparedCurve:
             v[run] = _derivative(tip[run], tr, window, polyorder)
             vp[run] = _derivative(h[run], tr, window, polyorder)
             covered[run] = True
-    return prep.evolve("velocity", {"window": window, "polyorder": polyorder},
-                       velocity=v, piezo_velocity=vp)
+    return prep.evolve(
+        "velocity", {"window": window, "polyorder": polyorder}, velocity=v, piezo_velocity=vp
+    )
 
 
-register_stage(Stage(
-    "velocity", _stage_velocity,
-    (Option("window", 7, "", "Savitzky-Golay window [points, odd]", kind="int", minimum=3),
-     Option("polyorder", 3, "", "Savitzky-Golay polynomial degree (3: exact for a cubic, so "
-            "the deceleration next to the wall does not bias dD/dt)", kind="int", minimum=1,
-            maximum=5)),
-    requires=("force", "split", "baseline"),
-    doc="sphere velocity dD/dt and base velocity dh/dt"))
+register_stage(
+    Stage(
+        "velocity",
+        _stage_velocity,
+        (
+            Option("window", 7, "", "Savitzky-Golay window [points, odd]", kind="int", minimum=3),
+            Option(
+                "polyorder",
+                3,
+                "",
+                "Savitzky-Golay polynomial degree (3: exact for a cubic, so "
+                "the deceleration next to the wall does not bias dD/dt)",
+                kind="int",
+                minimum=1,
+                maximum=5,
+            ),
+        ),
+        requires=("force", "split", "baseline"),
+        doc="sphere velocity dD/dt and base velocity dh/dt",
+    )
+)
 
 
 # ----------------------------------------------------------------------------- contact
 _CONTACT_OPTIONS = (
-    Option("method", "constant_compliance", "", "contact method (ehd_pipeline.analysis.contact)",
-           kind="str"),
-    Option("segment", "approach", "", "segment searched", kind="str",
-           choices=("approach", "retract")),
+    Option(
+        "method",
+        "constant_compliance",
+        "",
+        "contact method (ehd_pipeline.analysis.contact)",
+        kind="str",
+    ),
+    Option(
+        "segment", "approach", "", "segment searched", kind="str", choices=("approach", "retract")
+    ),
 )
 
 
@@ -781,12 +927,19 @@ def contact_input(prep: PreparedCurve, segment: str = "approach") -> _contact.Co
     vp = None if prep.piezo_velocity is None else prep.piezo_velocity[m]
     kept = prep.baseline.kept_offset(segment)
     return _contact.ContactInput(
-        height=prep.height[m], force=prep.force[m] - kept, tip_position=prep.tip_position[m],
-        time=prep.time[m], noise=prep.baseline.scatter(segment),
+        height=prep.height[m],
+        force=prep.force[m] - kept,
+        tip_position=prep.tip_position[m],
+        time=prep.time[m],
+        noise=prep.baseline.scatter(segment),
         deflection_offset=kept / prep.spring_constant,
-        spring_constant=prep.spring_constant, velocity=v, piezo_velocity=vp,
-        probe_radius=prep.curve.metadata.get("probe_radius"), segment=segment,
-        source=prep.source)
+        spring_constant=prep.spring_constant,
+        velocity=v,
+        piezo_velocity=vp,
+        probe_radius=prep.curve.metadata.get("probe_radius"),
+        segment=segment,
+        source=prep.source,
+    )
 
 
 def _stage_contact(prep: PreparedCurve, method, segment, **method_options) -> PreparedCurve:
@@ -796,20 +949,33 @@ def _stage_contact(prep: PreparedCurve, method, segment, **method_options) -> Pr
     return prep.evolve("contact", {"global_index": global_index}, contact=est)
 
 
-register_stage(Stage(
-    "contact", _stage_contact, _CONTACT_OPTIONS, ("force", "split", "baseline"),
-    doc="contact point (tip position at contact)", resolver=_resolve_contact))
+register_stage(
+    Stage(
+        "contact",
+        _stage_contact,
+        _CONTACT_OPTIONS,
+        ("force", "split", "baseline"),
+        doc="contact point (tip position at contact)",
+        resolver=_resolve_contact,
+    )
+)
 
 
 # ----------------------------------------------------------------------------- separation
 def _stage_separation(prep: PreparedCurve) -> PreparedCurve:
     sep = prep.tip_position - prep.contact.position
-    return prep.evolve("separation", {"contact_position": prep.contact.position},
-                       separation=sep)
+    return prep.evolve("separation", {"contact_position": prep.contact.position}, separation=sep)
 
 
-register_stage(Stage("separation", _stage_separation, (), ("contact",),
-                     doc="separation D = tip position - tip position at contact"))
+register_stage(
+    Stage(
+        "separation",
+        _stage_separation,
+        (),
+        ("contact",),
+        doc="separation D = tip position - tip position at contact",
+    )
+)
 
 #: The default pipeline (every stage with its defaults).
 DEFAULT_PIPELINE = ("force", "split", "baseline", "velocity", "contact", "separation")

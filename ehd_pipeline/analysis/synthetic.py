@@ -23,6 +23,7 @@ retract) and the metadata a real file would give (``spring_constant``,
 ``probe_radius``, speeds, rate). The absolute height of the contact is
 ``contact_height`` [m], so the true tip position at contact is that value.
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -56,8 +57,13 @@ def conservative_force(D, radius, surface: SurfaceParameters):
     if surface.debye_length is not None:
         pots = (surface.surface_potential_1, surface.surface_potential_2)
     return sf.surface_force_sphere_plane(
-        D, radius, hamaker=surface.hamaker_constant, debye_length=surface.debye_length,
-        potentials=pots, model=surface.edl_model)
+        D,
+        radius,
+        hamaker=surface.hamaker_constant,
+        debye_length=surface.debye_length,
+        potentials=pots,
+        model=surface.edl_model,
+    )
 
 
 def _ramp(speed, z_far, z_near, rate):
@@ -70,14 +76,28 @@ def _ramp(speed, z_far, z_near, rate):
     return t, z, seg, zdot, t_half
 
 
-def drainage_curve(speed: float, *, radius: float = 10e-6, viscosity: float = 1e-3,
-                   spring_constant: float = 0.1, slip_length: float = 0.0,
-                   walls: str = "both", surface: SurfaceParameters | None = None,
-                   drag_coefficient: float = 0.0, z_far: float = 2e-6, z_near: float = 5e-9,
-                   rate: float | None = None, n_points: int = 2000, noise: float = 0.0,
-                   tilt: float = 0.0, drift: float = 0.0, offset: float = 0.0,
-                   contact_height: float = 1e-5, seed=None,
-                   metadata: Mapping | None = None) -> ForceCurve:
+def drainage_curve(
+    speed: float,
+    *,
+    radius: float = 10e-6,
+    viscosity: float = 1e-3,
+    spring_constant: float = 0.1,
+    slip_length: float = 0.0,
+    walls: str = "both",
+    surface: SurfaceParameters | None = None,
+    drag_coefficient: float = 0.0,
+    z_far: float = 2e-6,
+    z_near: float = 5e-9,
+    rate: float | None = None,
+    n_points: int = 2000,
+    noise: float = 0.0,
+    tilt: float = 0.0,
+    drift: float = 0.0,
+    offset: float = 0.0,
+    contact_height: float = 1e-5,
+    seed=None,
+    metadata: Mapping | None = None,
+) -> ForceCurve:
     """A dynamic approach-retract curve against a rigid wall (see the module docstring).
 
     Parameters
@@ -113,7 +133,7 @@ def drainage_curve(speed: float, *, radius: float = 10e-6, viscosity: float = 1e
     if rate is None:
         rate = n_points * speed / (2.0 * (z_far - z_near))
     t, z, seg, zdot, t_half = _ramp(speed, z_far, z_near, rate)
-    c6 = 6.0 * np.pi * viscosity * radius ** 2
+    c6 = 6.0 * np.pi * viscosity * radius**2
     scale = 1e-9  # integrate D in nm
 
     def fs(D):
@@ -131,17 +151,28 @@ def drainage_curve(speed: float, *, radius: float = 10e-6, viscosity: float = 1e
     D0 = z_far
     for _ in range(50):
         fstar0 = 1.0 if slip_length == 0 else float(hyd.slip_factor(D0, slip_length, walls))
-        D0 = z_far + (float(fs(D0)) + drag_coefficient * speed
-                      + c6 * fstar0 * speed / D0) / spring_constant
+        D0 = (
+            z_far
+            + (float(fs(D0)) + drag_coefficient * speed + c6 * fstar0 * speed / D0)
+            / spring_constant
+        )
     pieces = []
     y0 = [D0 / scale]
     for lo, hi, mask in ((0.0, t_half, t <= t_half), (t_half, t[-1], t > t_half)):
         te = np.append(t[mask], hi) if t[mask][-1] < hi else t[mask]
-        sol = solve_ivp(rhs, (lo, hi), y0, method="Radau", t_eval=te, rtol=1e-8, atol=1e-6,
-                        max_step=(hi - lo) / 50)
+        sol = solve_ivp(
+            rhs,
+            (lo, hi),
+            y0,
+            method="Radau",
+            t_eval=te,
+            rtol=1e-8,
+            atol=1e-6,
+            max_step=(hi - lo) / 50,
+        )
         if not sol.success:
             raise FitError(f"synthetic curve: the ODE solver failed ({sol.message})")
-        pieces.append(sol.y[0, :np.count_nonzero(mask)])
+        pieces.append(sol.y[0, : np.count_nonzero(mask)])
         y0 = [sol.y[0, -1]]
     D = np.concatenate(pieces) * scale
     deflection = D - z
@@ -150,20 +181,39 @@ def drainage_curve(speed: float, *, radius: float = 10e-6, viscosity: float = 1e
     if noise > 0:
         extra = extra + rng.normal(0.0, noise, t.size)
     deflection = deflection + extra / spring_constant
-    meta = {"spring_constant": spring_constant, "probe_radius": radius,
-            "speed_approach": speed, "speed_retract": speed, "rate": rate,
-            "path": f"synthetic:drainage(v={speed:g} m/s)", "format": "synthetic"}
+    meta = {
+        "spring_constant": spring_constant,
+        "probe_radius": radius,
+        "speed_approach": speed,
+        "speed_retract": speed,
+        "rate": rate,
+        "path": f"synthetic:drainage(v={speed:g} m/s)",
+        "format": "synthetic",
+    }
     meta.update(metadata or {})
-    return ForceCurve({"time": t, "height_piezo": contact_height + z, "deflection": deflection,
-                       "segment": seg}, meta)
+    return ForceCurve(
+        {"time": t, "height_piezo": contact_height + z, "deflection": deflection, "segment": seg},
+        meta,
+    )
 
 
-def contact_curve(*, spring_constant: float = 0.05, speed: float = 1e-6, z_far: float = 1e-6,
-                  z_near: float = -100e-9, n_points: int = 2000, compliance: float = 1.0,
-                  noise: float = 5e-12, tilt: float = 0.0, drift: float = 0.0,
-                  offset: float = 0.0, radius: float = 5e-6,
-                  surface: SurfaceParameters | None = None, contact_height: float = 2e-6,
-                  seed=None) -> ForceCurve:
+def contact_curve(
+    *,
+    spring_constant: float = 0.05,
+    speed: float = 1e-6,
+    z_far: float = 1e-6,
+    z_near: float = -100e-9,
+    n_points: int = 2000,
+    compliance: float = 1.0,
+    noise: float = 5e-12,
+    tilt: float = 0.0,
+    drift: float = 0.0,
+    offset: float = 0.0,
+    radius: float = 5e-6,
+    surface: SurfaceParameters | None = None,
+    contact_height: float = 2e-6,
+    seed=None,
+) -> ForceCurve:
     """A quasi-static hard-wall curve: F = k * compliance * (-z) in contact (z < 0).
 
     Out of contact (z > 0) the deflection solves k (D - z) = F_s(D) with
@@ -188,8 +238,15 @@ def contact_curve(*, spring_constant: float = 0.05, speed: float = 1e-6, z_far: 
     rng = np.random.default_rng(seed)
     extra = offset + tilt * z + drift * t + (rng.normal(0.0, noise, t.size) if noise else 0.0)
     defl = defl + extra / spring_constant
-    meta = {"spring_constant": spring_constant, "probe_radius": radius,
-            "speed_approach": speed, "speed_retract": speed, "rate": rate,
-            "path": "synthetic:contact", "format": "synthetic"}
-    return ForceCurve({"time": t, "height_piezo": contact_height + z, "deflection": defl,
-                       "segment": seg}, meta)
+    meta = {
+        "spring_constant": spring_constant,
+        "probe_radius": radius,
+        "speed_approach": speed,
+        "speed_retract": speed,
+        "rate": rate,
+        "path": "synthetic:contact",
+        "format": "synthetic",
+    }
+    return ForceCurve(
+        {"time": t, "height_piezo": contact_height + z, "deflection": defl, "segment": seg}, meta
+    )

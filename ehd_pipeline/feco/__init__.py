@@ -17,47 +17,53 @@ trace, stack; nothing cached) and :func:`load_profiles` (-> ``[FilmProfiles]``),
 ``ehd feco STACK... -o PROFILES.h5`` runs the chain from the command line; its
 output loads with :func:`ehd_pipeline.load` as FilmProfiles and feeds ``ehd fit``.
 """
+
 from .calibration import (
-                          MERCURY_LINES,
-                          WavelengthCalibration,
-                          calibrate_from_mercury,
-                          calibrate_from_pairs,
-                          load_calibration,
+    MERCURY_LINES,
+    WavelengthCalibration,
+    calibrate_from_mercury,
+    calibrate_from_pairs,
+    load_calibration,
 )
 from .fringes import FringeTrace, Peaks, detect_peaks, trace_fringes
 from .images import FecoStack, load_feco_stack, read_sidecar
 from .optics import (
-                          MultilayerInterferometer,
-                          SymmetricInterferometer,
-                          israelachvili_thickness,
-                          small_separation_thickness,
+    MultilayerInterferometer,
+    SymmetricInterferometer,
+    israelachvili_thickness,
+    small_separation_thickness,
 )
 from .dispersion import Cauchy, Tabulated
-from .profiles import (FecoResult, feco_profiles, interferometer_from_config, load_profiles,
-                       trace_stack)
+from .profiles import (
+    FecoResult,
+    feco_profiles,
+    interferometer_from_config,
+    load_profiles,
+    trace_stack,
+)
 
 __all__ = [
-                          "MERCURY_LINES",
-                          "Cauchy",
-                          "Tabulated",
-                          "FecoResult",
-                          "FecoStack",
-                          "FringeTrace",
-                          "MultilayerInterferometer",
-                          "Peaks",
-                          "SymmetricInterferometer",
-                          "WavelengthCalibration",
-                          "calibrate_from_mercury",
-                          "calibrate_from_pairs",
-                          "detect_peaks",
-                          "feco_profiles",
-                          "interferometer_from_config",
-                          "israelachvili_thickness",
-                          "load_calibration",
-                          "load_feco_stack",
-                          "load_profiles",
-                          "read_sidecar",
-                          "small_separation_thickness",
-                          "trace_fringes",
-                          "trace_stack",
+    "MERCURY_LINES",
+    "Cauchy",
+    "Tabulated",
+    "FecoResult",
+    "FecoStack",
+    "FringeTrace",
+    "MultilayerInterferometer",
+    "Peaks",
+    "SymmetricInterferometer",
+    "WavelengthCalibration",
+    "calibrate_from_mercury",
+    "calibrate_from_pairs",
+    "detect_peaks",
+    "feco_profiles",
+    "interferometer_from_config",
+    "israelachvili_thickness",
+    "load_calibration",
+    "load_feco_stack",
+    "load_profiles",
+    "read_sidecar",
+    "small_separation_thickness",
+    "trace_fringes",
+    "trace_stack",
 ]

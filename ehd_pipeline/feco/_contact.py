@@ -31,6 +31,7 @@ mica's: no parity contrast).  ``s`` includes the model-error term of
 stacks (``tests/feco/test_issue_scenes.py``): D_ref = 0 on a true contact within
 ``s`` (~0.1-0.3 nm), and the gaps of 4 nm and 25 nm found within a few tenths of a nm.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -39,8 +40,15 @@ import numpy as np
 
 from ._orders import MODEL_REL, model_error
 
-__all__ = ["CONTACT_TOLERANCE", "MICA_TOLERANCE", "ContactCheck", "MicaProfile", "check_contact",
-           "mica_profile", "wavelength_shift_of_mica"]
+__all__ = [
+    "CONTACT_TOLERANCE",
+    "MICA_TOLERANCE",
+    "ContactCheck",
+    "MicaProfile",
+    "check_contact",
+    "mica_profile",
+    "wavelength_shift_of_mica",
+]
 
 #: [m] a reference gap below this is taken as contact (and is below what the test resolves
 #: on noisy data)
@@ -70,14 +78,17 @@ class ContactCheck:
     message: str = ""
 
     def to_dict(self) -> dict:
-        f = (lambda v: float(v) if np.isfinite(v) else None)
-        return {"reference_gap_m": f(self.gap), "reference_gap_err_m": f(self.gap_err),
-                "reference_check": self.verdict, "reference_check_fringes": self.n_fringes,
-                "reference_check_message": self.message}
+        f = lambda v: float(v) if np.isfinite(v) else None
+        return {
+            "reference_gap_m": f(self.gap),
+            "reference_gap_err_m": f(self.gap_err),
+            "reference_check": self.verdict,
+            "reference_check_fringes": self.n_fringes,
+            "reference_check_message": self.message,
+        }
 
 
-def check_contact(interferometer, contact, wavelength_err, *, reference_frame=None
-                  ) -> ContactCheck:
+def check_contact(interferometer, contact, wavelength_err, *, reference_frame=None) -> ContactCheck:
     """The odd/even test of the contact fringes (module docstring).
 
     Parameters
@@ -96,19 +107,26 @@ def check_contact(interferometer, contact, wavelength_err, *, reference_frame=No
     lam, n, err = lam[ok], n[ok], err[ok]
     where = "" if reference_frame is None else f" {reference_frame}"
     if lam.size < 3 or not hasattr(interferometer, "contact_mismatch"):
-        return ContactCheck(np.nan, np.nan, int(lam.size), "untested",
-                            f"the reference frame{where} shows {lam.size} contact fringes; the "
-                            "odd/even contact test needs 3")
+        return ContactCheck(
+            np.nan,
+            np.nan,
+            int(lam.size),
+            "untested",
+            f"the reference frame{where} shows {lam.size} contact fringes; the "
+            "odd/even contact test needs 3",
+        )
     T = float(contact.mica_thickness)
     h = 1e-12
     nu = interferometer.contact_mismatch(lam, n, T)
-    dnu = (interferometer.contact_mismatch(lam + h, n, T)
-           - interferometer.contact_mismatch(lam - h, n, T)) / (2 * h)
+    dnu = (
+        interferometer.contact_mismatch(lam + h, n, T)
+        - interferometer.contact_mismatch(lam - h, n, T)
+    ) / (2 * h)
     th = interferometer.thickness(lam, n, contact)
-    q = dnu / th.dthickness_dwavelength                 # d nu / d D  [1/m]
+    q = dnu / th.dthickness_dwavelength  # d nu / d D  [1/m]
     sig = np.abs(dnu) * err
     x = (lam - lam.mean()) / max(float(np.ptp(lam)), 1e-12)
-    cols = [np.ones_like(x), x] + ([x ** 2] if lam.size >= 7 else []) + [q]
+    cols = [np.ones_like(x), x] + ([x**2] if lam.size >= 7 else []) + [q]
     X = np.column_stack(cols)
     w = 1.0 / sig
     coef, *_ = np.linalg.lstsq(X * w[:, None], nu * w, rcond=None)
@@ -117,19 +135,28 @@ def check_contact(interferometer, contact, wavelength_err, *, reference_frame=No
     chi2 = float(np.sum(((X @ coef - nu) * w) ** 2))
     birge = np.sqrt(chi2 / dof) if dof > 0 else 1.0
     gap = float(coef[-1])
-    gap_err = float(np.hypot(np.sqrt(max(cov[-1, -1], 0.0)) * max(1.0, birge),
-                             model_error(gap)))
+    gap_err = float(np.hypot(np.sqrt(max(cov[-1, -1], 0.0)) * max(1.0, birge), model_error(gap)))
     if not np.isfinite(gap_err) or gap_err > CONTACT_TOLERANCE:
-        return ContactCheck(gap, gap_err, int(lam.size), "untested",
-                            f"the odd/even contact test of the reference frame{where} is "
-                            f"inconclusive (gap {gap * 1e9:.2f} +- {gap_err * 1e9:.2f} nm; "
-                            "too few fringes, too noisy, or a medium with the mica's index)")
+        return ContactCheck(
+            gap,
+            gap_err,
+            int(lam.size),
+            "untested",
+            f"the odd/even contact test of the reference frame{where} is "
+            f"inconclusive (gap {gap * 1e9:.2f} +- {gap_err * 1e9:.2f} nm; "
+            "too few fringes, too noisy, or a medium with the mica's index)",
+        )
     if abs(gap) > CONTACT_TOLERANCE + 3 * gap_err:
-        return ContactCheck(gap, gap_err, int(lam.size), "not in contact",
-                            f"the reference frame{where} is not in contact: its odd and even "
-                            f"fringes give a gap of {gap * 1e9:.2f} +- {gap_err * 1e9:.2f} nm "
-                            f"(> {CONTACT_TOLERANCE * 1e9:g} nm + 3 sigma); every thickness "
-                            "is relative to it (choose a contact frame as reference_frame)")
+        return ContactCheck(
+            gap,
+            gap_err,
+            int(lam.size),
+            "not in contact",
+            f"the reference frame{where} is not in contact: its odd and even "
+            f"fringes give a gap of {gap * 1e9:.2f} +- {gap_err * 1e9:.2f} nm "
+            f"(> {CONTACT_TOLERANCE * 1e9:g} nm + 3 sigma); every thickness "
+            "is relative to it (choose a contact frame as reference_frame)",
+        )
     return ContactCheck(gap, gap_err, int(lam.size), "contact")
 
 
@@ -207,7 +234,7 @@ def mica_profile(interferometer, contact, orders, lam, lam_err, centre_row) -> M
         m = ok[r]
         if r == c or m.sum() < 3:
             continue
-        X = np.column_stack([np.ones(int(m.sum())), sk[r, m]])    # D_k = D_r + s_k dT_r
+        X = np.column_stack([np.ones(int(m.sum())), sk[r, m]])  # D_k = D_r + s_k dT_r
         w = 1.0 / sig[r, m]
         coef, *_ = np.linalg.lstsq(X * w[:, None], Dk[r, m] * w, rcond=None)
         cov = np.linalg.pinv((X * w[:, None]).T @ (X * w[:, None]))
@@ -224,7 +251,7 @@ def mica_profile(interferometer, contact, orders, lam, lam_err, centre_row) -> M
     if use.sum() < 6:
         return MicaProfile(np.zeros(n_slit), np.zeros(n_slit), False, int(use.sum()))
     x = (np.arange(n_slit) - c) / max(c, n_slit - 1 - c, 1)
-    X = np.column_stack([x, x ** 2])
+    X = np.column_stack([x, x**2])
     w = 1.0 / dT_err[use]
     coef, *_ = np.linalg.lstsq(X[use] * w[:, None], dT[use] * w, rcond=None)
     cov = np.linalg.pinv((X[use] * w[:, None]).T @ (X[use] * w[:, None]))
@@ -248,8 +275,12 @@ def wavelength_shift_of_mica(interferometer, contact, orders, lam, change) -> np
     n = np.broadcast_to(np.asarray(orders, dtype=float), lam.shape)
     lv = np.where(np.isfinite(lam), lam, 550e-9)
     h, hT = 1e-13, 1e-10
-    dnu_dl = (interferometer.contact_mismatch(lv + h, n, T)
-              - interferometer.contact_mismatch(lv - h, n, T)) / (2 * h)
-    dnu_dT = (interferometer.contact_mismatch(lv, n, T + hT)
-              - interferometer.contact_mismatch(lv, n, T - hT)) / (2 * hT)
+    dnu_dl = (
+        interferometer.contact_mismatch(lv + h, n, T)
+        - interferometer.contact_mismatch(lv - h, n, T)
+    ) / (2 * h)
+    dnu_dT = (
+        interferometer.contact_mismatch(lv, n, T + hT)
+        - interferometer.contact_mismatch(lv, n, T - hT)
+    ) / (2 * hT)
     return -(dnu_dT / dnu_dl) * np.asarray(change, dtype=float)[:, None]

@@ -7,6 +7,7 @@ this format's alone, so a TIFF without a sidecar (e.g. a mercury calibration exp
 fails with an error that says where the sidecar was looked for; content sniffing
 (unknown suffixes) claims a file only with the TIFF signature and a findable sidecar.
 """
+
 from __future__ import annotations
 
 from ..io.feco_stack import detect_feco

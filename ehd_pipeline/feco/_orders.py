@@ -24,6 +24,7 @@ larger by :data:`ACCEPT`); otherwise the frame is flagged (``orders: ...``) and 
 never resolved with a guess. A frame whose rows show one fringe only cannot be checked:
 it keeps the time link's labels unless that link was a jump (then it is flagged).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -59,7 +60,7 @@ SEPARATION = 4.0
 def model_error(D) -> np.ndarray:
     """Model-error term [m] of a thickness D [m] (see :data:`MODEL_REL`)."""
     D = np.asarray(D, dtype=float)
-    return np.sqrt(MODEL_ABS ** 2 + (MODEL_REL * D) ** 2)
+    return np.sqrt(MODEL_ABS**2 + (MODEL_REL * D) ** 2)
 
 
 @dataclass(frozen=True)
@@ -98,8 +99,19 @@ def _row_statistic(D, s):
     return np.where(neg & (n > 0), CHI2_CAP, red)
 
 
-def assign_orders(lam, lam_err, orders, contact, interferometer, *, reference_frame,
-                  max_offset, skip=(), hints=(), rows=24) -> OrderAssignment:
+def assign_orders(
+    lam,
+    lam_err,
+    orders,
+    contact,
+    interferometer,
+    *,
+    reference_frame,
+    max_offset,
+    skip=(),
+    hints=(),
+    rows=24,
+) -> OrderAssignment:
     """Integer order offset of each frame from the agreement of its fringes (module doc).
 
     Parameters
@@ -138,18 +150,21 @@ def assign_orders(lam, lam_err, orders, contact, interferometer, *, reference_fr
         usable = np.nonzero(fin.sum(1) >= 2)[0]
         if usable.size == 0:
             if jumped:
-                flags[f] = ("orders: only one fringe per row, so its order cannot be checked, "
-                            f"and the time link was a {hints[f]}")
+                flags[f] = (
+                    "orders: only one fringe per row, so its order cannot be checked, "
+                    f"and the time link was a {hints[f]}"
+                )
             continue
-        pick = usable[np.unique(np.linspace(0, usable.size - 1, min(rows, usable.size))
-                                .round().astype(int))]
-        ls, es = lam[f, pick], lam_err[f, pick]                   # (R, L)
-        order_m = orders[None, None, :] + cands[:, None, None]    # (M, 1, L)
+        pick = usable[
+            np.unique(np.linspace(0, usable.size - 1, min(rows, usable.size)).round().astype(int))
+        ]
+        ls, es = lam[f, pick], lam_err[f, pick]  # (R, L)
+        order_m = orders[None, None, :] + cands[:, None, None]  # (M, 1, L)
         lb = np.broadcast_to(ls[None], (cands.size,) + ls.shape)
         th = interferometer.thickness(lb, np.broadcast_to(order_m, lb.shape), contact)
         D = th.thickness
         s = np.hypot(np.abs(th.dthickness_dwavelength) * es[None], model_error(D))
-        red = _row_statistic(D, s)                                 # (M, R)
+        red = _row_statistic(D, s)  # (M, R)
         with np.errstate(invalid="ignore"):
             red = np.where(np.isfinite(red), red, CHI2_CAP)
         score = np.median(red, axis=1)
@@ -157,14 +172,17 @@ def assign_orders(lam, lam_err, orders, contact, interferometer, *, reference_fr
         best, runner = o[0], o[1]
         stat[f], second[f] = score[best], score[runner]
         if score[best] > ACCEPT:
-            flags[f] = (f"orders: no integer order offset makes the fringes agree (best "
-                        f"statistic {score[best]:.3g} > {ACCEPT:g}: a wrong or merged fringe, "
-                        "or a gap outside -3 nm .. max_thickness)")
+            flags[f] = (
+                f"orders: no integer order offset makes the fringes agree (best "
+                f"statistic {score[best]:.3g} > {ACCEPT:g}: a wrong or merged fringe, "
+                "or a gap outside -3 nm .. max_thickness)"
+            )
         elif score[runner] < max(SEPARATION * score[best], score[best] + ACCEPT):
-            flags[f] = (f"orders: ambiguous (offsets {int(cands[best])} and "
-                        f"{int(cands[runner])} fit with statistics {score[best]:.3g} and "
-                        f"{score[runner]:.3g})")
+            flags[f] = (
+                f"orders: ambiguous (offsets {int(cands[best])} and "
+                f"{int(cands[runner])} fit with statistics {score[best]:.3g} and "
+                f"{score[runner]:.3g})"
+            )
         else:
             offsets[f] = int(cands[best])
-    return OrderAssignment(offsets=offsets, statistic=stat, runner_up=second,
-                           flags=tuple(flags))
+    return OrderAssignment(offsets=offsets, statistic=stat, runner_up=second, flags=tuple(flags))

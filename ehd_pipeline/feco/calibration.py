@@ -45,6 +45,7 @@ CSV, one pair per line after a header naming the wavelength unit (``nm``,
 An image (``.tif``, ``.tiff``, ``.png``) is taken as a mercury exposure (all
 pages of a multi-page TIFF are averaged).
 """
+
 from __future__ import annotations
 
 import json
@@ -136,7 +137,8 @@ class WavelengthCalibration:
         if degree < 1 or coef.size != degree + 1:
             raise CalibrationError(
                 f"calibration ({self.source}): degree {self.degree} needs {degree + 1} "
-                f"coefficients, got {coef.size}")
+                f"coefficients, got {coef.size}"
+            )
         if not np.all(np.isfinite(coef)):
             raise CalibrationError(f"calibration ({self.source}): non-finite coefficients")
         pixels = _frozen_array(self.pixels)
@@ -145,9 +147,14 @@ class WavelengthCalibration:
         if not (pixels.size == wavelengths.size == residuals.size):
             raise CalibrationError(
                 f"calibration ({self.source}): pixels, wavelengths and residuals must have one "
-                f"length, got {pixels.size}, {wavelengths.size}, {residuals.size}")
-        for name, value in (("coefficients", coef), ("pixels", pixels),
-                            ("wavelengths", wavelengths), ("residuals", residuals)):
+                f"length, got {pixels.size}, {wavelengths.size}, {residuals.size}"
+            )
+        for name, value in (
+            ("coefficients", coef),
+            ("pixels", pixels),
+            ("wavelengths", wavelengths),
+            ("residuals", residuals),
+        ):
             object.__setattr__(self, name, value)
         object.__setattr__(self, "degree", degree)
         rms = self.residual_rms
@@ -179,8 +186,9 @@ class WavelengthCalibration:
 
     def __call__(self, pixel) -> np.ndarray:
         """Vacuum wavelength [m] at column ``pixel`` [px] (array_like, any shape)."""
-        return np.polynomial.polynomial.polyval(np.asarray(pixel, dtype=np.float64),
-                                                self.coefficients)
+        return np.polynomial.polynomial.polyval(
+            np.asarray(pixel, dtype=np.float64), self.coefficients
+        )
 
     def derivative(self, pixel) -> np.ndarray:
         """Dispersion d lambda / d pixel [m/px] at ``pixel`` (signed)."""
@@ -241,25 +249,37 @@ class WavelengthCalibration:
             pixels = d.get("pixels", [])
             wavelengths = d.get("wavelengths", [])
         except (KeyError, TypeError) as exc:
-            raise CalibrationError(f"not a calibration mapping ({exc}); "
-                                   "expected the keys of WavelengthCalibration.to_dict()") from None
+            raise CalibrationError(
+                f"not a calibration mapping ({exc}); "
+                "expected the keys of WavelengthCalibration.to_dict()"
+            ) from None
         kind = d.get("kind", "polynomial")
         if kind != "polynomial":
             raise CalibrationError(f"unknown calibration kind {kind!r}; only 'polynomial' exists")
         residuals = d.get("residuals")
         if residuals is None:
-            residuals = (np.polynomial.polynomial.polyval(np.asarray(pixels, float), coef)
-                         - np.asarray(wavelengths, float))
+            residuals = np.polynomial.polynomial.polyval(
+                np.asarray(pixels, float), coef
+            ) - np.asarray(wavelengths, float)
         rms = d.get("residual_rms")
-        return cls(coefficients=coef, degree=degree, pixels=pixels, wavelengths=wavelengths,
-                   residuals=residuals, residual_rms=math.nan if rms is None else rms,
-                   source=d.get("source", "dict"), held_out_rms=d.get("held_out_rms"),
-                   degree_selection=d.get("degree_selection", "given"))
+        return cls(
+            coefficients=coef,
+            degree=degree,
+            pixels=pixels,
+            wavelengths=wavelengths,
+            residuals=residuals,
+            residual_rms=math.nan if rms is None else rms,
+            source=d.get("source", "dict"),
+            held_out_rms=d.get("held_out_rms"),
+            degree_selection=d.get("degree_selection", "given"),
+        )
 
     def __repr__(self) -> str:
         rms = "exact" if math.isnan(self.residual_rms) else f"rms {self.residual_rms * 1e9:.4g} nm"
-        return (f"WavelengthCalibration(degree={self.degree}, {self.n_points} points, {rms}, "
-                f"source={self.source!r})")
+        return (
+            f"WavelengthCalibration(degree={self.degree}, {self.n_points} points, {rms}, "
+            f"source={self.source!r})"
+        )
 
 
 #: largest degree ``degree: auto`` tries
@@ -297,13 +317,16 @@ def _auto_degree(px, wl, source) -> int:
         if best is None or r < 0.9 * best_rms - 1e-15:
             best, best_rms = d, r
     if best is None:
-        raise CalibrationError(f"calibration ({source}): degree: auto needs at least 3 points to "
-                               f"compare held-out residuals, got {px.size}; give the degree")
+        raise CalibrationError(
+            f"calibration ({source}): degree: auto needs at least 3 points to "
+            f"compare held-out residuals, got {px.size}; give the degree"
+        )
     return best
 
 
-def calibrate_from_pairs(pixels, wavelengths, degree: int | str = 1,
-                         source: str = "pairs") -> WavelengthCalibration:
+def calibrate_from_pairs(
+    pixels, wavelengths, degree: int | str = 1, source: str = "pairs"
+) -> WavelengthCalibration:
     """Least-squares polynomial through pixel/wavelength pairs.
 
     Parameters
@@ -340,49 +363,68 @@ def calibrate_from_pairs(pixels, wavelengths, degree: int | str = 1,
             degree, selection = _auto_degree(px, wl, source), "held-out"
         else:
             degree = 1
-    if isinstance(degree, bool) or not isinstance(degree, (int, np.integer, float)) \
-            or int(degree) != degree or degree < 1:
-        raise CalibrationError(f"calibration ({source}): degree must be an integer >= 1, got {degree!r}")
+    if (
+        isinstance(degree, bool)
+        or not isinstance(degree, (int, np.integer, float))
+        or int(degree) != degree
+        or degree < 1
+    ):
+        raise CalibrationError(
+            f"calibration ({source}): degree must be an integer >= 1, got {degree!r}"
+        )
     degree = int(degree)
     need = degree + 1
     if px.size != wl.size:
-        raise CalibrationError(f"calibration ({source}): {px.size} pixels but {wl.size} wavelengths; "
-                               "give one wavelength per pixel")
+        raise CalibrationError(
+            f"calibration ({source}): {px.size} pixels but {wl.size} wavelengths; "
+            "give one wavelength per pixel"
+        )
     if not (np.all(np.isfinite(px)) and np.all(np.isfinite(wl))):
         raise CalibrationError(f"calibration ({source}): non-finite pixel or wavelength values")
     if np.any(wl <= 0) or np.any(wl > _MAX_WAVELENGTH_M):
         raise CalibrationError(
             f"calibration ({source}): wavelengths must be in metres (e.g. 546.075e-9), got "
             f"{wl.min():.6g} .. {wl.max():.6g}; for nanometres use pairs_nm or a CSV header "
-            "'wavelength [nm]'")
+            "'wavelength [nm]'"
+        )
     n_distinct = np.unique(px).size
     if px.size < need or n_distinct < need:
         raise CalibrationError(
             f"calibration ({source}): a degree-{degree} polynomial needs at least {need} "
             f"points at distinct pixels, got {n_distinct}; give more pixel/wavelength pairs "
-            f"or lower the degree")
+            f"or lower the degree"
+        )
     fit = Polynomial.fit(px, wl, degree)
     coef = np.zeros(need)
     conv = fit.convert().coef
-    coef[:conv.size] = conv
+    coef[: conv.size] = conv
     residuals = np.polynomial.polynomial.polyval(px, coef) - wl
     dof = px.size - need
-    rms = math.sqrt(float(np.sum(residuals ** 2)) / dof) if dof > 0 else math.nan
-    cal = WavelengthCalibration(coefficients=coef, degree=degree, pixels=px, wavelengths=wl,
-                                residuals=residuals, residual_rms=rms, source=source,
-                                held_out_rms=held_out_rms(px, wl, degree),
-                                degree_selection=selection)
+    rms = math.sqrt(float(np.sum(residuals**2)) / dof) if dof > 0 else math.nan
+    cal = WavelengthCalibration(
+        coefficients=coef,
+        degree=degree,
+        pixels=px,
+        wavelengths=wl,
+        residuals=residuals,
+        residual_rms=rms,
+        source=source,
+        held_out_rms=held_out_rms(px, wl, degree),
+        degree_selection=selection,
+    )
     grid = np.linspace(px.min(), px.max(), 257)
     slope = cal.derivative(grid)
     if not (np.all(slope > 0) or np.all(slope < 0)):
         raise CalibrationError(
             f"calibration ({source}): the degree-{degree} fit is not monotonic between pixels "
             f"{px.min():g} and {px.max():g}; check the pairs (a mistyped pixel or wavelength?) "
-            "or lower the degree")
+            "or lower the degree"
+        )
     return cal
 
 
 # -- mercury lamp ---------------------------------------------------------------
+
 
 def _flatten(spectrum: np.ndarray) -> tuple[np.ndarray, float]:
     """Spectrum minus a running-median background, and the robust noise sigma."""
@@ -463,9 +505,14 @@ def _refine(flat: np.ndarray, peaks: np.ndarray) -> np.ndarray:
         except (RuntimeError, ValueError):
             continue
         for j, m in enumerate(members):
-            amp, centre, sig = popt[2 + 3 * j: 5 + 3 * j]
+            amp, centre, sig = popt[2 + 3 * j : 5 + 3 * j]
             centre += xc
-            if amp > 0 and np.isfinite(centre) and abs(centre - start[m]) < 1.5 and abs(sig) < 5 * sigmas[m] + 2:
+            if (
+                amp > 0
+                and np.isfinite(centre)
+                and abs(centre - start[m]) < 1.5
+                and abs(sig) < 5 * sigmas[m] + 2
+            ):
                 pos[m] = centre
     return pos
 
@@ -521,8 +568,9 @@ def _columns(pos) -> str:
     return ", ".join(f"{p:.1f}" for p in pos) if len(pos) else "none"
 
 
-def calibrate_from_mercury(image, lines=MERCURY_LINES, degree: int = 1,
-                           source: str = "mercury") -> WavelengthCalibration:
+def calibrate_from_mercury(
+    image, lines=MERCURY_LINES, degree: int = 1, source: str = "mercury"
+) -> WavelengthCalibration:
     """Calibrate from an exposure of a mercury lamp.
 
     Parameters
@@ -569,20 +617,26 @@ def calibrate_from_mercury(image, lines=MERCURY_LINES, degree: int = 1,
     elif arr.ndim == 1:
         spectrum = arr
     else:
-        raise CalibrationError(f"mercury calibration ({source}): need a 2-D frame or a 1-D "
-                               f"spectrum, got shape {arr.shape}")
+        raise CalibrationError(
+            f"mercury calibration ({source}): need a 2-D frame or a 1-D "
+            f"spectrum, got shape {arr.shape}"
+        )
     if spectrum.size < 16 or not np.all(np.isfinite(spectrum)):
-        raise CalibrationError(f"mercury calibration ({source}): the spectrum must have at least "
-                               "16 finite columns")
+        raise CalibrationError(
+            f"mercury calibration ({source}): the spectrum must have at least 16 finite columns"
+        )
     ref = np.sort(np.asarray(lines, dtype=np.float64).ravel())
     if ref.size < 3 or np.any(ref <= 0) or np.any(ref > _MAX_WAVELENGTH_M):
-        raise CalibrationError(f"mercury calibration ({source}): 'lines' must be at least 3 "
-                               "wavelengths in metres")
+        raise CalibrationError(
+            f"mercury calibration ({source}): 'lines' must be at least 3 wavelengths in metres"
+        )
     names = ", ".join(f"{v * 1e9:.3f}" for v in ref) + " nm"
-    how = ("check that the exposure shows the lines (green 546.075 nm and the resolved yellow "
-           "doublet 576.959/579.065 nm for mercury) and is not saturated, or give "
-           "pixel/wavelength pairs instead (calibration: {pairs: [[px, wavelength_m], ...], "
-           "degree: 1} in the sidecar, or a calibration file)")
+    how = (
+        "check that the exposure shows the lines (green 546.075 nm and the resolved yellow "
+        "doublet 576.959/579.065 nm for mercury) and is not saturated, or give "
+        "pixel/wavelength pairs instead (calibration: {pairs: [[px, wavelength_m], ...], "
+        "degree: 1} in the sidecar, or a calibration file)"
+    )
     flat, noise = _flatten(spectrum)
     height = max(6.0 * noise, 0.01 * float(flat.max()))
     peaks, _ = find_peaks(flat, height=height, prominence=height)
@@ -591,36 +645,47 @@ def calibrate_from_mercury(image, lines=MERCURY_LINES, degree: int = 1,
         raise CalibrationError(
             f"mercury calibration ({source}): found {peaks.size} line(s) at column(s) "
             f"{_columns(peaks)} (threshold {height:.3g} counts above the background); "
-            f"identifying {names} needs at least 3 lines; {how}")
+            f"identifying {names} needs at least 3 lines; {how}"
+        )
     pos = _refine(flat, peaks)
     best, rivals = _identify(pos, ref)
     if best is None:
         raise CalibrationError(
             f"mercury calibration ({source}): found {pos.size} lines at columns {_columns(pos)}, "
-            f"but no three of them are spaced like {names}; {how}")
+            f"but no three of them are spaced like {names}; {how}"
+        )
     if rivals:
         alt = "; ".join(
             ", ".join(f"{ref[m] * 1e9:.3f} nm at {pos[k]:.1f}" for m, k in enumerate(r) if k >= 0)
-            for r in [best] + rivals[:2])
+            for r in [best] + rivals[:2]
+        )
         raise CalibrationError(
             f"mercury calibration ({source}): the lines at columns {_columns(pos)} can be "
-            f"identified in more than one way ({alt}); crop the image to the lines, or {how}")
+            f"identified in more than one way ({alt}); crop the image to the lines, or {how}"
+        )
     chosen = [(pos[k], ref[m]) for m, k in enumerate(best) if k >= 0]
     if len(chosen) < need:
         raise CalibrationError(
             f"mercury calibration ({source}): a degree-{degree} polynomial needs {need} "
             f"identified lines, found {len(chosen)} ("
             + ", ".join(f"{w * 1e9:.3f} nm at column {p:.2f}" for p, w in chosen)
-            + f"); lower the degree or {how}")
+            + f"); lower the degree or {how}"
+        )
     px, wl = np.array(chosen).T
     return calibrate_from_pairs(px, wl, degree=degree, source=source)
 
 
 # -- files ------------------------------------------------------------------
 
-def calibration_from_mapping(block: Mapping[str, Any], *, base_dir=None, source="calibration",
-                             degree: int | None = None,
-                             wavelength_axis: str = "x") -> WavelengthCalibration:
+
+def calibration_from_mapping(
+    block: Mapping[str, Any],
+    *,
+    base_dir=None,
+    source="calibration",
+    degree: int | None = None,
+    wavelength_axis: str = "x",
+) -> WavelengthCalibration:
     """Build a calibration from the ``calibration`` block of a sidecar or file.
 
     Parameters
@@ -661,8 +726,11 @@ def _calibrate_from_image_file(path: Path, *, degree: int, wavelength_axis: str 
 
     path = Path(path)
     if not path.is_file():
-        raise FormatError("mercury calibration image not found; check the path "
-                          "(relative paths are resolved against the sidecar's folder)", path)
+        raise FormatError(
+            "mercury calibration image not found; check the path "
+            "(relative paths are resolved against the sidecar's folder)",
+            path,
+        )
     frames, _bits = _read_image_file(path)
     image = np.asarray(frames, dtype=np.float64).mean(axis=0)
     if wavelength_axis == "y":
@@ -693,12 +761,16 @@ def _read_csv(path: Path, degree: int | None) -> WavelengthCalibration:
         except ValueError:
             raise FormatError(f"line {lineno}: not two numbers: {raw!r}", path) from None
     if header is None or len(header) < 2:
-        raise FormatError("no header; the first line must be 'pixel, wavelength [nm]' "
-                          "(or [m])", path)
+        raise FormatError(
+            "no header; the first line must be 'pixel, wavelength [nm]' (or [m])", path
+        )
     m = re.match(r"wavelength\s*[\[(]\s*([^\])]+?)\s*[\])]", header[1], re.IGNORECASE)
     if not header[0].lower().startswith(("pixel", "px", "column")) or m is None:
-        raise FormatError(f"header {', '.join(header)!r} not understood; it must be "
-                          "'pixel, wavelength [nm]' (or [um], [m])", path)
+        raise FormatError(
+            f"header {', '.join(header)!r} not understood; it must be "
+            "'pixel, wavelength [nm]' (or [um], [m])",
+            path,
+        )
     unit = m.group(1).lower()
     if unit not in _UNITS:
         raise FormatError(f"unknown wavelength unit {unit!r} in the header; use nm, um or m", path)
@@ -709,8 +781,9 @@ def _read_csv(path: Path, degree: int | None) -> WavelengthCalibration:
     return calibrate_from_pairs(arr[:, 0], arr[:, 1] * _UNITS[unit], degree=deg, source=str(path))
 
 
-def load_calibration(path, *, degree: int | None = None,
-                     wavelength_axis: str = "x") -> WavelengthCalibration:
+def load_calibration(
+    path, *, degree: int | None = None, wavelength_axis: str = "x"
+) -> WavelengthCalibration:
     """Read a wavelength calibration file (formats in the module docstring).
 
     Parameters
@@ -746,14 +819,26 @@ def load_calibration(path, *, degree: int | None = None,
         from .._yaml import read_yaml
 
         try:
-            doc = (json.loads(path.read_text("utf-8")) if suffix == ".json"
-                   else read_yaml(path, error=FormatError))
+            doc = (
+                json.loads(path.read_text("utf-8"))
+                if suffix == ".json"
+                else read_yaml(path, error=FormatError)
+            )
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise FormatError(f"not valid {suffix[1:].upper()} ({exc})", path) from None
         if not isinstance(doc, Mapping):
-            raise ConfigError(f"{path}: expected a mapping with 'pairs' (or 'pairs_nm', "
-                              "'mercury_image') and 'degree'")
-        return calibration_from_mapping(doc, base_dir=path.parent, source=str(path),
-                                        degree=degree, wavelength_axis=wavelength_axis)
-    raise FormatError(f"unknown calibration file type {suffix!r}; use .yaml, .json, .csv, "
-                      ".tif, .tiff or .png", path)
+            raise ConfigError(
+                f"{path}: expected a mapping with 'pairs' (or 'pairs_nm', "
+                "'mercury_image') and 'degree'"
+            )
+        return calibration_from_mapping(
+            doc,
+            base_dir=path.parent,
+            source=str(path),
+            degree=degree,
+            wavelength_axis=wavelength_axis,
+        )
+    raise FormatError(
+        f"unknown calibration file type {suffix!r}; use .yaml, .json, .csv, .tif, .tiff or .png",
+        path,
+    )

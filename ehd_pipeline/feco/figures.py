@@ -7,6 +7,7 @@ frame with its error band; points flagged as inconsistent or unresolved are
 marked. Nothing is traced or fitted here: the figure reads a
 :class:`~ehd_pipeline.feco.profiles.FecoResult`.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -43,8 +44,9 @@ def frame_figure(image, result, i: int) -> Figure:
     gs = fig.add_gridspec(2, 1, height_ratios=[3, 2], hspace=0.3)
     ax = fig.add_subplot(gs[0])
     lo, hi = np.percentile(image, [1, 99.8])
-    ax.imshow(image, cmap="gray", vmin=lo, vmax=max(hi, lo + 1), aspect="auto",
-              interpolation="nearest")
+    ax.imshow(
+        image, cmap="gray", vmin=lo, vmax=max(hi, lo + 1), aspect="auto", interpolation="nearest"
+    )
     rows = np.arange(n_slit)
     cmap = plt.get_cmap("tab10")
     for k, n in enumerate(result.orders):
@@ -75,8 +77,7 @@ def frame_figure(image, result, i: int) -> Figure:
     ax2 = fig.add_subplot(gs[1])
     x_um = prof.r * 1e6
     h_nm, e_nm = prof.h[i] * 1e9, prof.h_err[i] * 1e9
-    ax2.fill_between(x_um, h_nm - e_nm, h_nm + e_nm, color="C0", alpha=0.3, lw=0,
-                     label="1-sigma")
+    ax2.fill_between(x_um, h_nm - e_nm, h_nm + e_nm, color="C0", alpha=0.3, lw=0, label="1-sigma")
     ax2.plot(x_um, h_nm, "C0-", lw=1, label="h (weighted over fringes)")
     from .profiles import FLAGS
 
@@ -91,8 +92,9 @@ def frame_figure(image, result, i: int) -> Figure:
     return fig
 
 
-def write_frame_figures(frames, result, folder, *, which=None, overwrite=False,
-                        fmt="png", progress=None) -> list[Path]:
+def write_frame_figures(
+    frames, result, folder, *, which=None, overwrite=False, fmt="png", progress=None
+) -> list[Path]:
     """One diagnostic figure per frame into ``folder`` (``frame_0000.png``, ...).
 
     Parameters
@@ -113,8 +115,11 @@ def write_frame_figures(frames, result, folder, *, which=None, overwrite=False,
     paths = [folder / f"frame_{i:04d}.{fmt}" for i in which]
     existing = [p for p in paths if p.exists()]
     if existing and not overwrite:
-        raise ResultsFileError(f"{len(existing)} figure file(s) exist already (first "
-                               f"{existing[0]}); give --force to replace them", folder)
+        raise ResultsFileError(
+            f"{len(existing)} figure file(s) exist already (first "
+            f"{existing[0]}); give --force to replace them",
+            folder,
+        )
     for done, (i, path) in enumerate(zip(which, paths), 1):
         fig = frame_figure(np.asarray(frames[i]), result, i)
         with atomic_path(path, overwrite=True) as tmp:

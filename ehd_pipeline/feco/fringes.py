@@ -67,6 +67,7 @@ slit outward from the centre row; all frames' along-slit linking runs at once
 (vectorised over frames and labels, one step per row). See
 :func:`trace_fringes` for the rules and assumptions.
 """
+
 from __future__ import annotations
 
 import math
@@ -83,8 +84,8 @@ from ..errors import FringeError
 __all__ = ["FringeTrace", "Peaks", "detect_peaks", "trace_fringes"]
 
 _FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
-_MIN_WIDTH, _MAX_WIDTH = 1.5, 40.0      # accepted fringe FWHM range [px]
-_TRUNCATE = 3.0                          # Gaussian smoothing kernels cut at 3 sigma
+_MIN_WIDTH, _MAX_WIDTH = 1.5, 40.0  # accepted fringe FWHM range [px]
+_TRUNCATE = 3.0  # Gaussian smoothing kernels cut at 3 sigma
 
 
 # ----------------------------------------------------------------------------- peaks
@@ -138,7 +139,7 @@ def _as_frame(frame) -> tuple[np.ndarray, float | None, bool]:
     else:
         n_max = int(np.count_nonzero(x == vmax))
         if n_max >= max(20, int(1e-4 * x.size)) and vmax > float(x.min()):
-            clip = vmax                      # many pixels share the maximum: clipped
+            clip = vmax  # many pixels share the maximum: clipped
     return x, clip, integer
 
 
@@ -150,11 +151,12 @@ def _kernel_gain(sigma: float) -> float:
     d = np.zeros(2 * n + 1)
     d[n] = 1.0
     k = ndi.gaussian_filter1d(d, sigma, mode="constant", truncate=_TRUNCATE)
-    return float(np.sum(k ** 2))
+    return float(np.sum(k**2))
 
 
-def _noise_model(x: np.ndarray, level: np.ndarray, integer: bool,
-                 clip: float | None = None) -> tuple[float, float]:
+def _noise_model(
+    x: np.ndarray, level: np.ndarray, integer: bool, clip: float | None = None
+) -> tuple[float, float]:
     """Pixel-variance model var = a + b * level from the along-slit high-pass MAD.
 
     ``x`` raw frame (float32), ``level`` the smoothed frame (same shape); pixels
@@ -191,8 +193,7 @@ def _noise_model(x: np.ndarray, level: np.ndarray, integer: bool,
         Vb.append((1.4826 * mad) ** 2 / 1.5)
         Lb.append(float(np.median(lev[sel])))
         Nb.append(counts[k])
-    Lb, Vb, Nb = (np.array(Lb, dtype=float), np.array(Vb, dtype=float),
-                  np.array(Nb, dtype=float))
+    Lb, Vb, Nb = (np.array(Lb, dtype=float), np.array(Vb, dtype=float), np.array(Nb, dtype=float))
     pos_ = Vb > 0
     Lb, Vb, Nb = Lb[pos_], Vb[pos_], Nb[pos_]
     if Lb.size == 0:
@@ -228,13 +229,13 @@ def _opening_background(s: np.ndarray, width: int) -> np.ndarray:
     n_px = s.shape[1]
     if width >= 15 and n_px >= 64:
         m = n_px // 2
-        s2 = np.minimum(s[:, 0:2 * m:2], s[:, 1:2 * m:2])
+        s2 = np.minimum(s[:, 0 : 2 * m : 2], s[:, 1 : 2 * m : 2])
         w2 = (width // 2) | 1
         e = ndi.minimum_filter1d(s2, w2, axis=1, mode="nearest")
         o2 = ndi.maximum_filter1d(e, w2, axis=1, mode="nearest")
         o = np.empty_like(s)
-        o[:, 0:2 * m:2] = o2
-        o[:, 1:2 * m:2] = o2
+        o[:, 0 : 2 * m : 2] = o2
+        o[:, 1 : 2 * m : 2] = o2
         if n_px > 2 * m:
             o[:, -1] = o2[:, -1]
     else:
@@ -261,11 +262,11 @@ def _smooth_rows(x: np.ndarray, sigma: float) -> tuple[np.ndarray, int]:
     tmp = np.empty_like(x)
     for d in range(1, n + 1):
         t = tmp[: n_rows - 2 * d]
-        np.add(x[: n_rows - 2 * d], x[2 * d:], out=t)
+        np.add(x[: n_rows - 2 * d], x[2 * d :], out=t)
         t *= x.dtype.type(k[n + d])
-        out[d: n_rows - d] += t
+        out[d : n_rows - d] += t
     out[:n] = x[:n]
-    out[n_rows - n:] = x[n_rows - n:]
+    out[n_rows - n :] = x[n_rows - n :]
     return out, n
 
 
@@ -322,9 +323,8 @@ def _estimate_width(x: np.ndarray) -> float:
     if fwhm.size < 3:
         return float("nan")
     meas = float(np.median(fwhm))
-    fw = math.sqrt(max(meas ** 2 - (_FWHM_PER_SIGMA * sg) ** 2, _MIN_WIDTH ** 2))
+    fw = math.sqrt(max(meas**2 - (_FWHM_PER_SIGMA * sg) ** 2, _MIN_WIDTH**2))
     return float(np.clip(fw, _MIN_WIDTH, _MAX_WIDTH))
-
 
 
 def _weighted_parabola(w: np.ndarray, y: np.ndarray, u: np.ndarray):
@@ -363,8 +363,7 @@ def _weighted_parabola(w: np.ndarray, y: np.ndarray, u: np.ndarray):
     return np.stack([c0, c1, c2], axis=1), C
 
 
-
-_SHAPES = (0.0, -0.5, -1.0)     # Box-Cox exponents tried: Gaussian, Pearson VII m=2, Lorentzian
+_SHAPES = (0.0, -0.5, -1.0)  # Box-Cox exponents tried: Gaussian, Pearson VII m=2, Lorentzian
 
 
 def _transform(y: np.ndarray, lam: float) -> np.ndarray:
@@ -375,7 +374,7 @@ def _transform(y: np.ndarray, lam: float) -> np.ndarray:
         return 1.0 - 1.0 / y
     if lam == -0.5:
         return 2.0 - 2.0 / np.sqrt(y)
-    return (y ** lam - 1.0) / lam
+    return (y**lam - 1.0) / lam
 
 
 def _untransform(z: np.ndarray, lam: float) -> np.ndarray:
@@ -411,12 +410,12 @@ def _weight_power(yhat: np.ndarray, lam: float) -> np.ndarray:
 class _LineFits:
     """Sub-pixel fits of many lines (arrays, one entry per line)."""
 
-    offset: np.ndarray        # vertex x0 relative to the window centre [px]
-    offset_err: np.ndarray    # its 1-sigma error [px]
-    amplitude: np.ndarray     # background-subtracted peak height [counts]
-    chi2: np.ndarray          # linear-space chi^2 of the fit
-    dof: np.ndarray           # its degrees of freedom
-    good: np.ndarray          # validity mask
+    offset: np.ndarray  # vertex x0 relative to the window centre [px]
+    offset_err: np.ndarray  # its 1-sigma error [px]
+    amplitude: np.ndarray  # background-subtracted peak height [counts]
+    chi2: np.ndarray  # linear-space chi^2 of the fit
+    dof: np.ndarray  # its degrees of freedom
+    good: np.ndarray  # validity mask
 
 
 @dataclass(frozen=True)
@@ -425,7 +424,7 @@ class _Detection:
 
     peaks: "Peaks"
     shape: float | None
-    line_chi2: float = float("nan")   # median chi^2 / its expected median of the line fits
+    line_chi2: float = float("nan")  # median chi^2 / its expected median of the line fits
 
 
 def _fit_lines(y, var, usable, yhat0, u, lam, n_iter=2) -> _LineFits:
@@ -460,9 +459,9 @@ def _fit_lines(y, var, usable, yhat0, u, lam, n_iter=2) -> _LineFits:
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         x0 = -c1 / (2.0 * c2)
         g1 = -1.0 / (2.0 * c2)
-        g2 = c1 / (2.0 * c2 ** 2)
+        g2 = c1 / (2.0 * c2**2)
         err = np.sqrt(g1 * g1 * C[3] + 2.0 * g1 * g2 * C[4] + g2 * g2 * C[5])
-        amp = _untransform(coef[:, 0] - c1 ** 2 / (4.0 * c2), lam)
+        amp = _untransform(coef[:, 0] - c1**2 / (4.0 * c2), lam)
         yfit = _untransform(coef[:, :1] + coef[:, 1:2] * u + coef[:, 2:3] * (u * u), lam)
         res2 = np.where(valid, (y - yfit) ** 2 / var, 0.0).sum(axis=1)
     good &= np.isfinite(x0) & (np.abs(x0) <= 1.0) & np.isfinite(err) & (err > 0)
@@ -568,7 +567,7 @@ def _detect(x, clip, integer, fringe_width, threshold, smooth_rows, shape=None) 
     m[:, 1:-1] = (core > f[:, :-2]) & (core >= f[:, 2:])
     edge = _edge_margin(fw)
     m[:, :edge] = False
-    m[:, n_px - edge:] = False
+    m[:, n_px - edge :] = False
     var_min = max(a + b * float(s.min()), 1e-30)
     m &= f > threshold * math.sqrt(var_min * gain_r * gain_c)
     r, c = np.nonzero(m)
@@ -701,12 +700,12 @@ class FringeTrace:
     doublets: float | None = None
 
 
-_TOL = 0.3            # acceptance of a predicted position [local fringe spacings]
-_MAX_SHIFT = 0.4      # default max_shift [local fringe spacings]
-_GAP_ROWS = 6         # rows a fringe may stay unseen and still be predicted along the slit
-_MIN_RUN = 5          # shortest accepted run of consecutive rows of one fringe
-_ADJ = (0.55, 1.6)    # accepted distance to a labelled neighbour [its spacing], new labels
-_CHUNK = 48           # frames linked along the slit together
+_TOL = 0.3  # acceptance of a predicted position [local fringe spacings]
+_MAX_SHIFT = 0.4  # default max_shift [local fringe spacings]
+_GAP_ROWS = 6  # rows a fringe may stay unseen and still be predicted along the slit
+_MIN_RUN = 5  # shortest accepted run of consecutive rows of one fringe
+_ADJ = (0.55, 1.6)  # accepted distance to a labelled neighbour [its spacing], new labels
+_CHUNK = 48  # frames linked along the slit together
 _SAT_FRACTION = 1e-3  # flag "saturated" above this fraction of clipped pixels
 
 
@@ -806,9 +805,11 @@ def _centre_link(P, X1, X2, dt1, dt12, max_shift, n_px, margin):
     else:
         score, limit, unit = abs(delta), float(max_shift), "px"
     if score > limit:
-        return None, (f"lost: fringes moved by {score:.2f} {unit} at the centre row relative "
-                      f"to the prediction from the last good frame (> max_shift {limit:g} "
-                      f"{unit})")
+        return None, (
+            f"lost: fringes moved by {score:.2f} {unit} at the centre row relative "
+            f"to the prediction from the last good frame (> max_shift {limit:g} "
+            f"{unit})"
+        )
     pred = pred + delta
     X = np.full(L, np.nan)
     pj = np.full(L, -1, dtype=np.int64)
@@ -847,8 +848,9 @@ def _centre_link(P, X1, X2, dt1, dt12, max_shift, n_px, margin):
     expected = int(inside.sum())
     n_ok = int((have & fin).sum())
     if n_ok < max(2, 0.5 * expected):
-        return None, (f"lost: only {n_ok} of the {expected} expected fringes found at the "
-                      "centre row")
+        return None, (
+            f"lost: only {n_ok} of the {expected} expected fringes found at the centre row"
+        )
     return X, ""
 
 
@@ -875,7 +877,7 @@ def _link_slit(peaks_list, seeds, c, n_slit, n_px, gap0):
     sfin = np.isfinite(seeds)
     q = (fidx * n_slit + c) * W + np.where(sfin, seeds, 0.0)
     js = np.clip(np.searchsorted(keys, q - 1e-3), 0, N - 1)
-    sfin &= np.abs(keys[js] - q) < 1e-3           # (seeds may be float32-rounded)
+    sfin &= np.abs(keys[js] - q) < 1e-3  # (seeds may be float32-rounded)
     out_x[:, c, :] = np.where(sfin, pos[js], np.nan)
     out_e[:, c, :] = np.where(sfin, err[js], np.nan)
     keys_l, keys_r = np.r_[keys, np.inf], np.r_[-np.inf, keys]
@@ -896,8 +898,8 @@ def _link_slit(peaks_list, seeds, c, n_slit, n_px, gap0):
             gW = (fidx * n_slit + r) * W
             q = gW + np.where(act, pred, -2.0 * n_px)
             j = np.searchsorted(keys, q)
-            dl = q - keys_r[j]                    # keys[j-1]
-            dr = keys_l[j] - q                    # keys[j]
+            dl = q - keys_r[j]  # keys[j-1]
+            dr = keys_l[j] - q  # keys[j]
             use_r = dr < dl
             jn = np.where(use_r, j, j - 1)
             dn = np.where(use_r, dr, dl)
@@ -911,17 +913,17 @@ def _link_slit(peaks_list, seeds, c, n_slit, n_px, gap0):
             # adjacency: label k from a matched k-1 (right) or k+1 (left)
             g_row = fidx * n_slit + r
             pad_pj = np.concatenate([np.full((F, 1), -1), pj, np.full((F, 1), -1)], axis=1)
-            cr = pad_pj[:, :-2] + 1                          # from k-1
+            cr = pad_pj[:, :-2] + 1  # from k-1
             okr = (~match) & (pad_pj[:, :-2] >= 0)
             crc = np.clip(cr, 0, N)
             okr &= (cr < N) & (grp_pad[crc] == g_row) & (cr < nxt)
-            cl = pad_pj[:, 2:] - 1                           # from k+1
+            cl = pad_pj[:, 2:] - 1  # from k+1
             okl = (~match) & (pad_pj[:, 2:] >= 0)
             clc = np.clip(cl, 0, N)
             okl &= (cl >= 0) & (grp_pad[clc] == g_row) & (cl > prev)
             if okr.any() or okl.any():
-                gleft = np.concatenate([gap[:, :1], gap], axis=1)     # gap to k-1
-                gright = np.concatenate([gap, gap[:, -1:]], axis=1)   # gap to k+1
+                gleft = np.concatenate([gap[:, :1], gap], axis=1)  # gap to k-1
+                gright = np.concatenate([gap, gap[:, -1:]], axis=1)  # gap to k+1
                 posp = np.r_[pos, np.nan]
                 dist_r = posp[crc] - posp[np.clip(pad_pj[:, :-2], 0, N)]
                 okr &= (dist_r >= lo_adj * gleft) & (dist_r <= hi_adj * gleft)
@@ -954,10 +956,12 @@ def _link_slit(peaks_list, seeds, c, n_slit, n_px, gap0):
             had = match & np.isfinite(lx)
             with np.errstate(invalid="ignore", divide="ignore"):
                 s_new = (x - lx) / (r - lr)
-            s_nb = np.where(np.isfinite(np.roll(lx, 1, axis=1)), np.roll(sl, 1, axis=1),
-                            np.roll(sl, -1, axis=1))
-            sl = np.where(had, np.where(age <= 1.5, 0.5 * sl + 0.5 * s_new, s_new),
-                          np.where(match, s_nb, sl))
+            s_nb = np.where(
+                np.isfinite(np.roll(lx, 1, axis=1)), np.roll(sl, 1, axis=1), np.roll(sl, -1, axis=1)
+            )
+            sl = np.where(
+                had, np.where(age <= 1.5, 0.5 * sl + 0.5 * s_new, s_new), np.where(match, s_nb, sl)
+            )
             lx = np.where(match, x, lx)
             lr = np.where(match, float(r), lr)
             both = match[:, 1:] & match[:, :-1]
@@ -997,7 +1001,7 @@ def _keep_member(pk: "Peaks", split: float, keep: str, n_px: int) -> "Peaks":
     paired[:-1] |= close
     paired[1:] |= close
     if keep == "high":
-        drop[:-1] |= close          # the lower member of a close pair
+        drop[:-1] |= close  # the lower member of a close pair
         drop |= ~paired & (pk.position > n_px - 1 - split)
     else:
         drop[1:] |= close
@@ -1031,8 +1035,9 @@ def _find_centre(pos: np.ndarray, start: int) -> int:
     d = pos - pos[start][None, :]
     n = np.isfinite(d).sum(axis=1)
     with np.errstate(invalid="ignore"):
-        curve = np.where(n > 0, np.nansum(np.where(np.isfinite(d), d, 0.0), axis=1) /
-                         np.maximum(n, 1), np.nan)
+        curve = np.where(
+            n > 0, np.nansum(np.where(np.isfinite(d), d, 0.0), axis=1) / np.maximum(n, 1), np.nan
+        )
     ok = np.isfinite(curve)
     if ok.sum() < 5:
         return start
@@ -1055,13 +1060,22 @@ def _find_centre(pos: np.ndarray, start: int) -> int:
     hi = m
     while hi + 1 < curve.size and (low[hi + 1] or not ok[hi + 1]):
         hi += 1
-    sel = rows[lo:hi + 1][low[lo:hi + 1]]
+    sel = rows[lo : hi + 1][low[lo : hi + 1]]
     return int(round(0.5 * (sel[0] + sel[-1])))
 
 
-def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=None,
-                  threshold=5.0, max_shift=None, follow_jumps=False, doublets=None,
-                  progress=None) -> FringeTrace:
+def trace_fringes(
+    frames,
+    *,
+    reference_frame=-1,
+    centre_row=None,
+    fringe_width=None,
+    threshold=5.0,
+    max_shift=None,
+    follow_jumps=False,
+    doublets=None,
+    progress=None,
+) -> FringeTrace:
     """Detect and trace the fringes of a FECO stack with fixed relative labels.
 
     Parameters
@@ -1167,9 +1181,11 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
     if fringe_width is None:
         fw = _estimate_width(xref)
         if not np.isfinite(fw):
-            raise FringeError(f"no fringes found in the reference frame {ref} to estimate the "
-                              "fringe width from (pass fringe_width=FWHM_px, or check "
-                              "reference_frame)")
+            raise FringeError(
+                f"no fringes found in the reference frame {ref} to estimate the "
+                "fringe width from (pass fringe_width=FWHM_px, or check "
+                "reference_frame)"
+            )
     else:
         fw = float(fringe_width)
         if not fw > 0:
@@ -1191,8 +1207,10 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
     pk_ref, shape = det.peaks, det.shape
     sat_ref = 0.0 if clip_ref is None else float(np.count_nonzero(xref >= clip_ref)) / xref.size
     if len(pk_ref) == 0:
-        raise FringeError(f"no fringes found in the reference frame {ref} (threshold "
-                          f"{threshold} sigma); check reference_frame and threshold")
+        raise FringeError(
+            f"no fringes found in the reference frame {ref} (threshold "
+            f"{threshold} sigma); check reference_frame and threshold"
+        )
     margin = _edge_margin(fw)
     # --- labels in the reference frame: provisional along-slit link, centre row
     start = n_slit // 2 if centre_row is None else int(centre_row)
@@ -1201,8 +1219,11 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
         if doublets not in ("high", "low"):
             raise FringeError(f"doublets must be 'high', 'low' or None, got {doublets!r}")
         rows_with = pk_ref.row[pk_ref.row == start]
-        split = _doublet_split(np.sort(pk_ref.position[pk_ref.row == start])) \
-            if rows_with.size else None
+        split = (
+            _doublet_split(np.sort(pk_ref.position[pk_ref.row == start]))
+            if rows_with.size
+            else None
+        )
         if split is not None:
             pk_ref = _keep_member(pk_ref, split, doublets, n_px)
     rows_ref = pk_ref.row
@@ -1222,7 +1243,7 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
     L = P0.size + 2 * E
     w_lo, w_hi = E - E_win, E + P0.size + E_win
     seeds = np.full((1, w_hi - w_lo), np.nan)
-    seeds[0, E_win:E_win + P0.size] = P0
+    seeds[0, E_win : E_win + P0.size] = P0
     gap0 = _gaps(seeds[0], spacing0)[None]
     xr_, _ = _link_slit([pk_ref], seeds, start, n_slit, n_px, gap0)
     if centre_row is None:
@@ -1232,16 +1253,17 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
     Xc = np.full(L, np.nan)
     Xc[w_lo:w_hi] = xr_[0, c]
     if np.isfinite(Xc).sum() < 1:
-        raise FringeError(f"no fringe could be traced through the centre row {c} of the "
-                          f"reference frame {ref}")
-    base = int(np.nonzero(np.isfinite(Xc))[0][0])       # label 0
+        raise FringeError(
+            f"no fringe could be traced through the centre row {c} of the reference frame {ref}"
+        )
+    base = int(np.nonzero(np.isfinite(Xc))[0][0])  # label 0
 
     flags = [""] * n_t
     notes = [""] * n_t
     n_peaks = np.zeros(n_t, dtype=np.int64)
     line_chi2 = np.full(n_t, np.nan)
-    results = {}                # frame -> (x, e) float32 (n_slit, L)
-    pending = []                # (frame, peaks, seed)
+    results = {}  # frame -> (x, e) float32 (n_slit, L)
+    pending = []  # (frame, peaks, seed)
     spacing_ref = float(np.nanmedian(np.diff(Xc))) if np.isfinite(Xc).sum() > 1 else spacing0
 
     def flush():
@@ -1278,27 +1300,34 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
                 side = "fwd" if t > ref else "bwd"
                 h_ = hist[side]
                 if side == "bwd" and len(h_) == 1 and len(hist["fwd"]) > 1:
-                    h_.append(hist["fwd"][1])            # velocity from ref -> ref+1
+                    h_.append(hist["fwd"][1])  # velocity from ref -> ref+1
                 t1, X1 = h_[0]
                 t2, X2 = h_[1] if len(h_) > 1 else (None, None)
                 P = pk.position[pk.row == c]
                 if len(pk) < 0.1 * n_ref or P.size == 0:
-                    X, flag = None, (f"blank: {len(pk)} peaks ({P.size} at the centre row), "
-                                     f"reference frame {n_ref}")
+                    X, flag = (
+                        None,
+                        (
+                            f"blank: {len(pk)} peaks ({P.size} at the centre row), "
+                            f"reference frame {n_ref}"
+                        ),
+                    )
                 else:
                     dt12 = 0 if t2 is None else t1 - t2
                     X, flag = _centre_link(P, X1, X2, t - t1, dt12, max_shift, n_px, margin)
                     if X is None and follow_jumps and flag.startswith("lost: fringes moved"):
                         X, _ = _centre_link(P, X1, X2, t - t1, dt12, math.inf, n_px, margin)
                         if X is not None:
-                            notes[t] = "jump: " + flag[len("lost: "):]
+                            notes[t] = "jump: " + flag[len("lost: ") :]
                             flag = ""
                 if X is not None:
                     h_.insert(0, (t, X))
                     del h_[2:]
             if X is not None and sat > _SAT_FRACTION:
-                flag = (f"saturated: {100 * sat:.2f} % of pixels at full scale (clipped "
-                        "samples left out of the sub-pixel fits)")
+                flag = (
+                    f"saturated: {100 * sat:.2f} % of pixels at full scale (clipped "
+                    "samples left out of the sub-pixel fits)"
+                )
             flags[t] = flag
             if X is not None:
                 pending.append((t, pk, X))
@@ -1312,7 +1341,7 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
     # --- assemble, keep the labels seen anywhere
     used = np.zeros(L, bool)
     for xs, _, lo_ in results.values():
-        used[lo_:lo_ + xs.shape[1]] |= np.isfinite(xs).any(axis=0)
+        used[lo_ : lo_ + xs.shape[1]] |= np.isfinite(xs).any(axis=0)
     if not used.any():
         raise FringeError("no fringe could be traced in any frame")
     idx = np.nonzero(used)[0]
@@ -1322,12 +1351,21 @@ def trace_fringes(frames, *, reference_frame=-1, centre_row=None, fringe_width=N
     perr = np.full((n_t, n_slit, hi - lo), np.nan)
     for t, (xs, es, lo_) in results.items():
         a_, b_ = max(lo, lo_), min(hi, lo_ + xs.shape[1])
-        pos[t, :, a_ - lo:b_ - lo] = xs[:, a_ - lo_:b_ - lo_]
-        perr[t, :, a_ - lo:b_ - lo] = es[:, a_ - lo_:b_ - lo_]
+        pos[t, :, a_ - lo : b_ - lo] = xs[:, a_ - lo_ : b_ - lo_]
+        perr[t, :, a_ - lo : b_ - lo] = es[:, a_ - lo_ : b_ - lo_]
     for a_ in (labels, pos, perr, n_peaks):
         a_.setflags(write=False)
     if progress is not None:
         progress(n_t, n_t)
-    return FringeTrace(labels=labels, position=pos, position_err=perr, reference_frame=ref,
-                       centre_row=int(c), frame_flags=tuple(flags), n_peaks=n_peaks,
-                       link_notes=tuple(notes), line_chi2=line_chi2, doublets=split)
+    return FringeTrace(
+        labels=labels,
+        position=pos,
+        position_err=perr,
+        reference_frame=ref,
+        centre_row=int(c),
+        frame_flags=tuple(flags),
+        n_peaks=n_peaks,
+        link_notes=tuple(notes),
+        line_chi2=line_chi2,
+        doublets=split,
+    )

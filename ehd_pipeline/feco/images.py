@@ -115,6 +115,7 @@ Keys (defaults filled in by :func:`read_sidecar`)
 ``description``
     Free text.
 """
+
 from __future__ import annotations
 
 import copy
@@ -133,8 +134,14 @@ import numpy as np
 from .._schema import validate_document
 from ..data import file_sha256
 from ..errors import CalibrationError, ConfigError, FormatError
-from ..io.feco_stack import (IMAGE_SUFFIXES, SIDECAR_NAME, collect_image_paths, find_sidecar,
-                             read_frames, read_image_file)
+from ..io.feco_stack import (
+    IMAGE_SUFFIXES,
+    SIDECAR_NAME,
+    collect_image_paths,
+    find_sidecar,
+    read_frames,
+    read_image_file,
+)
 from .calibration import WavelengthCalibration, calibration_from_mapping
 
 # the pixels are read in io (ehd_pipeline.io.feco_stack); the old private names stay
@@ -155,14 +162,20 @@ __all__ = [
 
 
 _INTERFEROMETER_DEFAULTS = {
-    "symmetric": {"medium": "water", "mica": "mica", "silver_thickness": 45e-9,
-                  "backing": "glass"},
-    "multilayer": {"mica": "mica", "silver_thickness": 45e-9, "films": [], "film_side": "left",
-                   "mica_fraction_left": 0.5, "backing": "glass"},
+    "symmetric": {"medium": "water", "mica": "mica", "silver_thickness": 45e-9, "backing": "glass"},
+    "multilayer": {
+        "mica": "mica",
+        "silver_thickness": 45e-9,
+        "films": [],
+        "film_side": "left",
+        "mica_fraction_left": 0.5,
+        "backing": "glass",
+    },
 }
 
 
 # -- sidecar -------------------------------------------------------------------
+
 
 @lru_cache(maxsize=1)
 def sidecar_schema() -> dict:
@@ -173,8 +186,12 @@ def sidecar_schema() -> dict:
 
 def _validate(doc: Any, schema: dict, source) -> None:
     # the sidecar's YAML reader takes 1e-6 as a number: text that reads as one was quoted
-    validate_document(doc, schema, source,
-                      quoted_number=" (a number written in quotes is text: remove the quotes)")
+    validate_document(
+        doc,
+        schema,
+        source,
+        quoted_number=" (a number written in quotes is text: remove the quotes)",
+    )
 
 
 def _validate_calibration_block(block: Any, source) -> None:
@@ -220,7 +237,7 @@ def read_sidecar(path_or_mapping, *, base_dir=None) -> dict:
             raise ConfigError(f"{path}: sidecar not found; check the path")
         from .._yaml import read_yaml
 
-        doc = read_yaml(path)   # the project's reader: aliases, duplicate keys, depth refused
+        doc = read_yaml(path)  # the project's reader: aliases, duplicate keys, depth refused
         if doc is None:
             doc = {}
         if not isinstance(doc, dict):
@@ -232,8 +249,10 @@ def read_sidecar(path_or_mapping, *, base_dir=None) -> dict:
         bad = np.flatnonzero(np.diff(t) <= 0)
         if bad.size:
             k = int(bad[0]) + 1
-            raise ConfigError(f"{source}: frame_times must be strictly increasing "
-                              f"(entry {k}: {t[k]:g} s after {t[k - 1]:g} s)")
+            raise ConfigError(
+                f"{source}: frame_times must be strictly increasing "
+                f"(entry {k}: {t[k]:g} s after {t[k - 1]:g} s)"
+            )
         if not np.all(np.isfinite(t)):
             raise ConfigError(f"{source}: frame_times must be finite")
     out = dict(doc)
@@ -263,7 +282,7 @@ def read_sidecar(path_or_mapping, *, base_dir=None) -> dict:
         inter["films"] = [dict(f) for f in inter["films"]]
     from .dispersion import index_from_config
 
-    for key in ("medium", "mica", "backing"):       # impossible indices fail here, named
+    for key in ("medium", "mica", "backing"):  # impossible indices fail here, named
         if key in inter:
             try:
                 index_from_config(inter[key], f"interferometer.{key}")
@@ -276,17 +295,22 @@ def read_sidecar(path_or_mapping, *, base_dir=None) -> dict:
             raise ConfigError(f"{source}: {exc}") from None
         d = f.get("thickness")
         if not (isinstance(d, (int, float)) and math.isfinite(d) and d >= 0):
-            raise ConfigError(f"{source}: interferometer.films[{i}].thickness must be a finite "
-                              f"thickness >= 0 [m], got {d!r}")
+            raise ConfigError(
+                f"{source}: interferometer.films[{i}].thickness must be a finite "
+                f"thickness >= 0 [m], got {d!r}"
+            )
     st = inter.get("silver_thickness")
     if st is not None and not (math.isfinite(st) and 0 < st < 1e-6):
-        raise ConfigError(f"{source}: interferometer.silver_thickness must be a finite thickness "
-                          f"in (0, 1 um) [m], got {st!r}")
+        raise ConfigError(
+            f"{source}: interferometer.silver_thickness must be a finite thickness "
+            f"in (0, 1 um) [m], got {st!r}"
+        )
     out["interferometer"] = inter
     return out
 
 
 # -- the stack ---------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class FrameQuality:
@@ -332,7 +356,7 @@ class FrameQuality:
 
     @property
     def reason(self) -> str:
-        """"" when :attr:`ok`, else a short reason (``"blank"``, ``"saturated: ..."``)."""
+        """ "" when :attr:`ok`, else a short reason (``"blank"``, ``"saturated: ..."``)."""
         if self.blank:
             return "blank"
         if self.above_bit_depth:
@@ -396,8 +420,14 @@ class FecoStack:
         """Frame ``i`` (negative from the end) as a new float64 array (n_slit, n_px)."""
         return np.array(self.frames[i], dtype=np.float64)
 
-    def quality(self, i: int, *, blank_snr: float = 10.0, min_contrast: float = 4.0,
-                max_saturated: float = 1e-3) -> FrameQuality:
+    def quality(
+        self,
+        i: int,
+        *,
+        blank_snr: float = 10.0,
+        min_contrast: float = 4.0,
+        max_saturated: float = 1e-3,
+    ) -> FrameQuality:
         """Blank / saturation flags of frame ``i``.
 
         Parameters
@@ -430,17 +460,25 @@ class FecoStack:
         sat = self.saturation_value
         mn, mx = int(f.min()), int(f.max())
         frac = float(np.count_nonzero(f >= sat)) / f.size
-        return FrameQuality(index=int(i), minimum=float(mn), maximum=float(mx), noise=noise,
-                            contrast=contrast,
-                            blank=bool(contrast < max(min_contrast, blank_snr * noise)),
-                            saturated_fraction=frac, saturated=bool(frac > max_saturated),
-                            above_bit_depth=bool(mx > sat))
+        return FrameQuality(
+            index=int(i),
+            minimum=float(mn),
+            maximum=float(mx),
+            noise=noise,
+            contrast=contrast,
+            blank=bool(contrast < max(min_contrast, blank_snr * noise)),
+            saturated_fraction=frac,
+            saturated=bool(frac > max_saturated),
+            above_bit_depth=bool(mx > sat),
+        )
 
     def wavelengths(self) -> np.ndarray:
         """Vacuum wavelength [m] of each column (needs a calibration)."""
         if self.calibration is None:
-            raise CalibrationError("the stack has no wavelength calibration; add a 'calibration' "
-                                   "block to the sidecar or give one (ehd feco --calibration)")
+            raise CalibrationError(
+                "the stack has no wavelength calibration; add a 'calibration' "
+                "block to the sidecar or give one (ehd feco --calibration)"
+            )
         return self.calibration(np.arange(self.frames.shape[2], dtype=np.float64))
 
 
@@ -511,39 +549,55 @@ def load_feco_stack(paths, sidecar=None) -> FecoStack:
     if bits is None:
         bits = file_bits if 0 < file_bits < container else container
     elif bits > container:
-        raise ConfigError(f"{source}: bits_per_sample: {bits} exceeds the files' "
-                          f"{container}-bit pixels")
+        raise ConfigError(
+            f"{source}: bits_per_sample: {bits} exceeds the files' {container}-bit pixels"
+        )
 
     if side["frame_times"] is not None:
         times = np.asarray(side["frame_times"], dtype=np.float64)
         if times.size != n_t:
-            raise ConfigError(f"{source}: frame_times has {times.size} entries but the stack has "
-                              f"{n_t} frames ({len(files)} file(s)); give one time per frame")
+            raise ConfigError(
+                f"{source}: frame_times has {times.size} entries but the stack has "
+                f"{n_t} frames ({len(files)} file(s)); give one time per frame"
+            )
     else:
         times = np.arange(n_t, dtype=np.float64) * float(side["frame_interval"])
     times.setflags(write=False)
 
     ref = side["reference_frame"]
     if not -n_t <= ref < n_t:
-        raise ConfigError(f"{source}: reference_frame: {ref} is outside the stack of {n_t} frames "
-                          f"(use 0..{n_t - 1}, or -1 for the last)")
+        raise ConfigError(
+            f"{source}: reference_frame: {ref} is outside the stack of {n_t} frames "
+            f"(use 0..{n_t - 1}, or -1 for the last)"
+        )
     row = side["centre_row"]
     if row is not None and row >= n_slit:
-        raise ConfigError(f"{source}: centre_row: {row} is outside the frame's {n_slit} rows "
-                          "(after wavelength_axis transposition)")
+        raise ConfigError(
+            f"{source}: centre_row: {row} is outside the frame's {n_slit} rows "
+            "(after wavelength_axis transposition)"
+        )
 
     calibration = None
     if cal_block is not None:
         calibration = calibration_from_mapping(
-            cal_block, base_dir=Path(source).parent if sidecar_path else files[0].parent,
-            source=f"{source}: calibration", wavelength_axis=side["wavelength_axis"])
+            cal_block,
+            base_dir=Path(source).parent if sidecar_path else files[0].parent,
+            source=f"{source}: calibration",
+            wavelength_axis=side["wavelength_axis"],
+        )
         _check_calibration(calibration, n_px, source)
 
-    return FecoStack(frames=frames, times=times, pixel_size=float(side["pixel_size"]),
-                     bit_depth=int(bits), sources=tuple(str(f) for f in files),
-                     sha256=tuple(file_sha256(f) for f in files),
-                     sidecar=MappingProxyType(side), calibration=calibration,
-                     sidecar_path=None if sidecar_path is None else str(sidecar_path))
+    return FecoStack(
+        frames=frames,
+        times=times,
+        pixel_size=float(side["pixel_size"]),
+        bit_depth=int(bits),
+        sources=tuple(str(f) for f in files),
+        sha256=tuple(file_sha256(f) for f in files),
+        sidecar=MappingProxyType(side),
+        calibration=calibration,
+        sidecar_path=None if sidecar_path is None else str(sidecar_path),
+    )
 
 
 def _check_calibration(cal: WavelengthCalibration, n_px: int, source: str) -> None:
@@ -551,9 +605,11 @@ def _check_calibration(cal: WavelengthCalibration, n_px: int, source: str) -> No
     if outside.size:
         raise CalibrationError(
             f"{source}: calibration point(s) at pixel {', '.join(f'{p:g}' for p in outside)} lie "
-            f"outside the frame's {n_px} columns; check the pairs and wavelength_axis")
+            f"outside the frame's {n_px} columns; check the pairs and wavelength_axis"
+        )
     slope = cal.derivative(np.linspace(0.0, n_px - 1.0, 257))
     if not (np.all(slope > 0) or np.all(slope < 0)):
         raise CalibrationError(
             f"{source}: the degree-{cal.degree} calibration is not monotonic over the frame's "
-            f"{n_px} columns; lower calibration.degree or add points near the edges")
+            f"{n_px} columns; lower calibration.degree or add points near the edges"
+        )

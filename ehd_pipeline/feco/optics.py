@@ -58,6 +58,7 @@ for the phase and order convention).  Both interferometers share the interface
 ``fit_contact(wavelengths) -> ContactFit`` and
 ``thickness(wavelength, order, contact) -> Thickness``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -80,7 +81,7 @@ __all__ = [
 #: Largest accepted fractional order mismatch of a contact fringe.
 MAX_ORDER_RESIDUAL = 0.25
 
-_DINDEX_STEP = 1e-12     # [m] step of the numerical derivative of an index model
+_DINDEX_STEP = 1e-12  # [m] step of the numerical derivative of an index model
 
 
 @dataclass(frozen=True)
@@ -110,8 +111,11 @@ class ContactFit:
         """:math:`\\lambda_n^0` [m] of ``order`` (array_like); NaN for orders not fitted."""
         order = np.asarray(order)
         out = np.full(order.shape, np.nan)
-        valid = np.isfinite(order) & (np.round(order) == order) if order.dtype.kind == "f" \
+        valid = (
+            np.isfinite(order) & (np.round(order) == order)
+            if order.dtype.kind == "f"
             else np.ones(order.shape, dtype=bool)
+        )
         for n, lam in zip(self.orders, self.wavelengths):
             out[valid & (order == n)] = lam
         return out
@@ -150,8 +154,9 @@ def _real_index(spec, lam: np.ndarray) -> np.ndarray:
     if isinstance(spec, str):
         return refractive_index(spec, lam).real
     if callable(spec):
-        return np.real(np.broadcast_to(np.asarray(spec(np.asarray(lam, dtype=float))),
-                                       np.shape(lam))).astype(float)
+        return np.real(
+            np.broadcast_to(np.asarray(spec(np.asarray(lam, dtype=float))), np.shape(lam))
+        ).astype(float)
     return np.broadcast_to(np.asarray(spec, dtype=float), np.shape(lam))
 
 
@@ -193,9 +198,9 @@ def _phase_mismatch(lam, lam0, order, mu_mica, mirror=None):
 
 
 def _israelachvili(lam, lam0, order, mu_medium, mu_mica, derivative: bool, mirror=None):
-    lam, lam0, order = np.broadcast_arrays(np.asarray(lam, dtype=float),
-                                           np.asarray(lam0, dtype=float),
-                                           np.asarray(order, dtype=float))
+    lam, lam0, order = np.broadcast_arrays(
+        np.asarray(lam, dtype=float), np.asarray(lam0, dtype=float), np.asarray(order, dtype=float)
+    )
     s = _parity_sign(order)
     x, dx = _phase_mismatch(lam, lam0, order, mu_mica, mirror)
     mu = _real_index(mu_medium, lam)
@@ -217,7 +222,9 @@ def _israelachvili(lam, lam0, order, mu_medium, mu_mica, derivative: bool, mirro
     return d, dd
 
 
-def israelachvili_thickness(wavelength, contact_wavelength, order, mu_medium, mu_mica) -> np.ndarray:
+def israelachvili_thickness(
+    wavelength, contact_wavelength, order, mu_medium, mu_mica
+) -> np.ndarray:
     """Medium thickness ``D`` [m] from Israelachvili's exact three-layer equation.
 
     Parameters
@@ -251,7 +258,9 @@ def israelachvili_thickness(wavelength, contact_wavelength, order, mu_medium, mu
     return _israelachvili(wavelength, contact_wavelength, order, mu_medium, mu_mica, False)[0]
 
 
-def small_separation_thickness(wavelength, contact_wavelength, order, mu_medium, mu_mica) -> np.ndarray:
+def small_separation_thickness(
+    wavelength, contact_wavelength, order, mu_medium, mu_mica
+) -> np.ndarray:
     """Small-``D`` limit of :func:`israelachvili_thickness` [m].
 
     Even orders (field node at the centre): :math:`D = \\lambda x / (2\\pi\\mu_{mica})`;
@@ -263,9 +272,11 @@ def small_separation_thickness(wavelength, contact_wavelength, order, mu_medium,
     \\lambda_n^D - \\lambda_n^0`.  Parameters as :func:`israelachvili_thickness`;
     agrees with it to :math:`O(D^2)`... relative :math:`O(x^2)`.
     """
-    lam, lam0, order = np.broadcast_arrays(np.asarray(wavelength, dtype=float),
-                                           np.asarray(contact_wavelength, dtype=float),
-                                           np.asarray(order, dtype=float))
+    lam, lam0, order = np.broadcast_arrays(
+        np.asarray(wavelength, dtype=float),
+        np.asarray(contact_wavelength, dtype=float),
+        np.asarray(order, dtype=float),
+    )
     s = _parity_sign(order)
     x, _ = _phase_mismatch(lam, lam0, order, mu_mica)
     mu = _real_index(mu_medium, lam)
@@ -279,15 +290,20 @@ def small_separation_thickness(wavelength, contact_wavelength, order, mu_medium,
 def _sorted_contact(wavelengths) -> tuple[np.ndarray, np.ndarray]:
     lam = np.asarray(wavelengths, dtype=float).ravel()
     if lam.size < 2:
-        raise FringeError(f"contact order assignment needs at least 2 contact fringes, got {lam.size}; "
-                          "check the reference frame and the fringe detection threshold")
+        raise FringeError(
+            f"contact order assignment needs at least 2 contact fringes, got {lam.size}; "
+            "check the reference frame and the fringe detection threshold"
+        )
     if not np.all(np.isfinite(lam)) or np.any(lam <= 0):
-        raise FringeError("contact fringe wavelengths must be positive and finite [m]; "
-                          f"got {lam.tolist()}")
+        raise FringeError(
+            f"contact fringe wavelengths must be positive and finite [m]; got {lam.tolist()}"
+        )
     order = np.argsort(lam)
     if np.any(np.diff(lam[order]) <= 0):
-        raise FringeError("two contact fringes have the same wavelength "
-                          f"({lam[order].tolist()}); remove the duplicate")
+        raise FringeError(
+            "two contact fringes have the same wavelength "
+            f"({lam[order].tolist()}); remove the duplicate"
+        )
     return lam, order
 
 
@@ -308,7 +324,8 @@ def _check_consecutive(lam_sorted: np.ndarray, w: np.ndarray, residual: np.ndarr
             f"fringe spacing ratio {ratio:.2f}): a fringe is missing, spurious, or belongs "
             "to the other mica polarisation, or the reference frame is not in contact; check "
             "the reference frame, the detection "
-            "threshold and the mica axis")
+            "threshold and the mica axis"
+        )
 
 
 def contact_orders(wavelengths, mica="mica") -> ContactFit:
@@ -355,15 +372,18 @@ def _fit_orders(lam, idx, w, eps) -> ContactFit:
     residual_sorted = two_tc * w + eps - orders_sorted
     _check_consecutive(ls, two_tc * w + eps, residual_sorted)
     if np.any(orders_sorted < 1) or two_tc <= 0:
-        raise FringeError(f"contact fringes give non-positive orders ({orders_sorted.tolist()}); "
-                          "the wavelengths are not FECO contact fringes of a mica interferometer")
+        raise FringeError(
+            f"contact fringes give non-positive orders ({orders_sorted.tolist()}); "
+            "the wavelengths are not FECO contact fringes of a mica interferometer"
+        )
     two_t = float(np.sum((orders_sorted - eps) * w) / np.sum(w * w))
     orders = np.empty(ls.size, dtype=int)
     residual = np.empty(ls.size)
     orders[idx] = orders_sorted.astype(int)
     residual[idx] = residual_sorted
-    return ContactFit(orders=orders, mica_thickness=two_t / 2.0, residual=residual,
-                      wavelengths=lam.copy())
+    return ContactFit(
+        orders=orders, mica_thickness=two_t / 2.0, residual=residual, wavelengths=lam.copy()
+    )
 
 
 # --------------------------------------------------------------------------- symmetric model
@@ -409,8 +429,10 @@ class SymmetricInterferometer:
     def __init__(self, medium="water", mica="mica", *, silver_thickness=45e-9, backing="glass"):
         for spec in (medium, mica, backing):
             if isinstance(spec, str):
-                _index(spec, 550e-9)    # unknown names fail here
-        if silver_thickness is not None and not (np.isfinite(silver_thickness) and silver_thickness > 0):
+                _index(spec, 550e-9)  # unknown names fail here
+        if silver_thickness is not None and not (
+            np.isfinite(silver_thickness) and silver_thickness > 0
+        ):
             raise ConfigError(f"silver_thickness must be > 0 [m] or None, got {silver_thickness!r}")
         self.medium = medium
         self.mica = mica
@@ -418,8 +440,10 @@ class SymmetricInterferometer:
         self.backing = backing
 
     def __repr__(self) -> str:
-        return (f"SymmetricInterferometer(medium={self.medium!r}, mica={self.mica!r}, "
-                f"silver_thickness={self.silver_thickness!r}, backing={self.backing!r})")
+        return (
+            f"SymmetricInterferometer(medium={self.medium!r}, mica={self.mica!r}, "
+            f"silver_thickness={self.silver_thickness!r}, backing={self.backing!r})"
+        )
 
     def mirror_phase(self, wavelength) -> np.ndarray:
         r""":math:`\epsilon(\lambda)`: round-trip phase of the two silvers in excess of
@@ -428,7 +452,9 @@ class SymmetricInterferometer:
         lam = np.asarray(wavelength, dtype=float)
         if self.silver_thickness is None:
             return np.zeros(lam.shape)
-        return _silver_excess_phase(lam, self.mica, self.silver_thickness, self.backing) / (2 * np.pi)
+        return _silver_excess_phase(lam, self.mica, self.silver_thickness, self.backing) / (
+            2 * np.pi
+        )
 
     def _mirror(self):
         if self.silver_thickness is None:
@@ -436,8 +462,11 @@ class SymmetricInterferometer:
 
         def eps(lam):
             h = 1e-12
-            return (self.mirror_phase(lam),
-                    (self.mirror_phase(lam + h) - self.mirror_phase(lam - h)) / (2 * h))
+            return (
+                self.mirror_phase(lam),
+                (self.mirror_phase(lam + h) - self.mirror_phase(lam - h)) / (2 * h),
+            )
+
         return eps
 
     def fit_contact(self, wavelengths) -> ContactFit:
@@ -457,8 +486,11 @@ class SymmetricInterferometer:
         :math:`2\mu(\lambda)T/\lambda + \epsilon(\lambda) - n` (zero on the model's
         contact resonance), broadcast over the inputs."""
         lam = np.asarray(wavelength, dtype=float)
-        return (2.0 * _real_index(self.mica, lam) * float(mica_thickness) / lam
-                + self.mirror_phase(lam) - np.asarray(order, dtype=float))
+        return (
+            2.0 * _real_index(self.mica, lam) * float(mica_thickness) / lam
+            + self.mirror_phase(lam)
+            - np.asarray(order, dtype=float)
+        )
 
     def thickness(self, wavelength, order, contact: ContactFit) -> Thickness:
         r"""``D`` [m] and ``dD/dlambda`` of fringes of the given orders.
@@ -473,15 +505,17 @@ class SymmetricInterferometer:
         contact : ContactFit
             From :meth:`fit_contact`.
         """
-        lam, order = np.broadcast_arrays(np.asarray(wavelength, dtype=float),
-                                         np.asarray(order, dtype=float))
+        lam, order = np.broadcast_arrays(
+            np.asarray(wavelength, dtype=float), np.asarray(order, dtype=float)
+        )
         lam0 = contact.contact_wavelength(order)
         ok = np.isfinite(lam) & np.isfinite(lam0)
         d = np.full(lam.shape, np.nan)
         dd = np.full(lam.shape, np.nan)
         if np.any(ok):
-            d[ok], dd[ok] = _israelachvili(lam[ok], lam0[ok], order[ok], self.medium, self.mica, True,
-                                           self._mirror())
+            d[ok], dd[ok] = _israelachvili(
+                lam[ok], lam0[ok], order[ok], self.medium, self.mica, True, self._mirror()
+            )
         return Thickness(thickness=d, dthickness_dwavelength=dd)
 
 
@@ -502,9 +536,9 @@ def _layer(n: np.ndarray, d, lam: np.ndarray):
     ``[[cos delta, -i sin(delta)/n], [-i n sin(delta), cos delta]]``, delta = k0 n d.
     """
     if np.iscomplexobj(n) and not np.any(n.imag):
-        n = n.real                      # transparent layer: real trigonometry (faster)
+        n = n.real  # transparent layer: real trigonometry (faster)
     delta = (2.0 * np.pi / lam) * n * d
-    if np.iscomplexobj(delta):          # absorbing layer: one complex exponential
+    if np.iscomplexobj(delta):  # absorbing layer: one complex exponential
         e = np.exp(1j * delta)
         ei = 1.0 / e
         c = 0.5 * (e + ei)
@@ -521,8 +555,12 @@ def _apply(m, v):
 
 
 def _matmul(a, b):
-    return (a[0] * b[0] + a[1] * b[2], a[0] * b[1] + a[1] * b[3],
-            a[2] * b[0] + a[3] * b[2], a[2] * b[1] + a[3] * b[3])
+    return (
+        a[0] * b[0] + a[1] * b[2],
+        a[0] * b[1] + a[1] * b[3],
+        a[2] * b[0] + a[3] * b[2],
+        a[2] * b[1] + a[3] * b[3],
+    )
 
 
 def _stack_vector(layers, lam, n_exit):
@@ -545,9 +583,9 @@ class _Precomputed:
     n_mica: np.ndarray
     n_med: np.ndarray
     r_left: np.ndarray
-    m_inner_left: tuple       # M(mica_L) M(films_L)
-    v_right: tuple            # M(films_R) M(mica_R) M(silver) (1, n_backing)
-    path0: np.ndarray         # 4 pi (mu_mica T + sum mu_f d_f) / lambda
+    m_inner_left: tuple  # M(mica_L) M(films_L)
+    v_right: tuple  # M(films_R) M(mica_R) M(silver) (1, n_backing)
+    path0: np.ndarray  # 4 pi (mu_mica T + sum mu_f d_f) / lambda
 
 
 class MultilayerInterferometer:
@@ -602,8 +640,17 @@ class MultilayerInterferometer:
     #: Range searched by :meth:`thickness` [m]; no solution inside -> NaN.
     D_RANGE = (-50e-9, 5e-6)
 
-    def __init__(self, *, medium, mica="mica", silver_thickness=45e-9, films=(), film_side="left",
-                 mica_fraction_left=0.5, backing="glass"):
+    def __init__(
+        self,
+        *,
+        medium,
+        mica="mica",
+        silver_thickness=45e-9,
+        films=(),
+        film_side="left",
+        mica_fraction_left=0.5,
+        backing="glass",
+    ):
         if film_side not in ("left", "right"):
             raise ConfigError(f"film_side must be 'left' or 'right', got {film_side!r}")
         if not (0.0 <= float(mica_fraction_left) <= 1.0):
@@ -615,12 +662,14 @@ class MultilayerInterferometer:
             try:
                 material, d = item
             except (TypeError, ValueError):
-                raise ConfigError(f"each film must be (material, thickness [m]), got {item!r}") from None
+                raise ConfigError(
+                    f"each film must be (material, thickness [m]), got {item!r}"
+                ) from None
             if not (np.isfinite(float(d)) and float(d) >= 0):
                 raise ConfigError(f"film {material!r}: thickness must be >= 0 [m], got {d!r}")
             parsed.append((material, float(d)))
         for spec in [medium, mica, backing] + [m for m, _ in parsed]:
-            _index(spec, 550e-9)        # unknown names fail here
+            _index(spec, 550e-9)  # unknown names fail here
         self.medium = medium
         self.mica = mica
         self.silver_thickness = float(silver_thickness)
@@ -633,10 +682,12 @@ class MultilayerInterferometer:
         self.reference_phase = float(2.0 * np.angle(-r_l[0]))
 
     def __repr__(self) -> str:
-        return (f"MultilayerInterferometer(medium={self.medium!r}, mica={self.mica!r}, "
-                f"silver_thickness={self.silver_thickness!r}, films={self.films!r}, "
-                f"film_side={self.film_side!r}, mica_fraction_left={self.mica_fraction_left!r}, "
-                f"backing={self.backing!r})")
+        return (
+            f"MultilayerInterferometer(medium={self.medium!r}, mica={self.mica!r}, "
+            f"silver_thickness={self.silver_thickness!r}, films={self.films!r}, "
+            f"film_side={self.film_side!r}, mica_fraction_left={self.mica_fraction_left!r}, "
+            f"backing={self.backing!r})"
+        )
 
     # ------------------------------------------------------------------ building blocks
     def _silver_reflection(self, lam, n_mica):
@@ -661,8 +712,9 @@ class MultilayerInterferometer:
         else:
             right = films[::-1] + right
         inner = left + [(n_med, thickness)] + right
-        return [(n_ag, self.silver_thickness)] + inner + [(n_ag, self.silver_thickness)], \
-            _index(self.backing, lam)
+        return [(n_ag, self.silver_thickness)] + inner + [(n_ag, self.silver_thickness)], _index(
+            self.backing, lam
+        )
 
     def _prepare(self, lam, mica_thickness) -> _Precomputed:
         n_mica = _index(self.mica, lam)
@@ -688,9 +740,15 @@ class MultilayerInterferometer:
         opt = n_mica.real * mica_thickness + sum(n.real * d for n, d in films)
         if not np.any(n_med.imag):
             n_med = n_med.real
-        return _Precomputed(lam=lam, n_mica=n_mica, n_med=n_med, r_left=r_left,
-                            m_inner_left=m_left, v_right=v_right,
-                            path0=4.0 * np.pi * opt / lam)
+        return _Precomputed(
+            lam=lam,
+            n_mica=n_mica,
+            n_med=n_med,
+            r_left=r_left,
+            m_inner_left=m_left,
+            v_right=v_right,
+            path0=4.0 * np.pi * opt / lam,
+        )
 
     def _phase(self, p: _Precomputed, thickness, derivative: bool):
         """Phi and (optionally) dPhi/dD at the precomputed wavelengths."""
@@ -730,12 +788,14 @@ class MultilayerInterferometer:
         numpy.ndarray
             Transmittance (0..1), broadcast shape.
         """
-        lam, d, t = np.broadcast_arrays(np.asarray(wavelength, dtype=float),
-                                        np.asarray(thickness, dtype=float),
-                                        np.asarray(mica_thickness, dtype=float))
+        lam, d, t = np.broadcast_arrays(
+            np.asarray(wavelength, dtype=float),
+            np.asarray(thickness, dtype=float),
+            np.asarray(mica_thickness, dtype=float),
+        )
         layers, n_back = self._layers(lam, d, t)
         b, c = _stack_vector(layers, lam, n_back)
-        tt = 2.0 * n_back / (n_back * b + c)     # the same (transparent) backing on both sides
+        tt = 2.0 * n_back / (n_back * b + c)  # the same (transparent) backing on both sides
         return np.abs(tt) ** 2
 
     def resonance_phase(self, wavelength, thickness, mica_thickness) -> np.ndarray:
@@ -744,9 +804,11 @@ class MultilayerInterferometer:
         See the class docstring for the construction and the order convention.
         Inputs broadcast together (wavelength [m], ``D`` [m], total mica ``T`` [m]).
         """
-        lam, d, t = np.broadcast_arrays(np.asarray(wavelength, dtype=float),
-                                        np.asarray(thickness, dtype=float),
-                                        np.asarray(mica_thickness, dtype=float))
+        lam, d, t = np.broadcast_arrays(
+            np.asarray(wavelength, dtype=float),
+            np.asarray(thickness, dtype=float),
+            np.asarray(mica_thickness, dtype=float),
+        )
         p = self._prepare(lam, t)
         return self._phase(p, d, False)[0]
 
@@ -777,10 +839,12 @@ class MultilayerInterferometer:
         zero = np.zeros_like(ls)
 
         def nu(t_):
-            return self._phase(self._prepare(ls, np.full_like(ls, t_)), zero, False)[0] / (2 * np.pi)
+            return self._phase(self._prepare(ls, np.full_like(ls, t_)), zero, False)[0] / (
+                2 * np.pi
+            )
 
         h = 1e-10
-        for _ in range(8):        # Gauss-Newton on (n0, T), continuous
+        for _ in range(8):  # Gauss-Newton on (n0, T), continuous
             v = nu(t)
             jac = (nu(t + h) - nu(t - h)) / (2 * h)
             a = np.column_stack([np.ones_like(ls), -jac])
@@ -795,9 +859,11 @@ class MultilayerInterferometer:
         residual_sorted = v - orders_sorted
         _check_consecutive(ls, v, residual_sorted)
         if t <= 0 or np.any(orders_sorted < 1):
-            raise FringeError(f"contact fringes give no positive mica thickness (T = {t:.3g} m, orders "
-                              f"{orders_sorted.tolist()}); check the films and the medium")
-        for _ in range(8):        # refit T with the integer orders
+            raise FringeError(
+                f"contact fringes give no positive mica thickness (T = {t:.3g} m, orders "
+                f"{orders_sorted.tolist()}); check the films and the medium"
+            )
+        for _ in range(8):  # refit T with the integer orders
             v = nu(t)
             jac = (nu(t + h) - nu(t - h)) / (2 * h)
             dt = -float(np.sum(jac * (v - orders_sorted)) / np.sum(jac * jac))
@@ -808,8 +874,9 @@ class MultilayerInterferometer:
         residual = np.empty(ls.size)
         orders[idx] = orders_sorted.astype(int)
         residual[idx] = residual_sorted
-        return ContactFit(orders=orders, mica_thickness=float(t), residual=residual,
-                          wavelengths=lam.copy())
+        return ContactFit(
+            orders=orders, mica_thickness=float(t), residual=residual, wavelengths=lam.copy()
+        )
 
     def thickness(self, wavelength, order, contact: ContactFit) -> Thickness:
         """``D`` [m] and ``dD/dlambda`` solving :math:`\\Phi(\\lambda, D; T) = 2\\pi n`.
@@ -836,8 +903,9 @@ class MultilayerInterferometer:
         step leaves it), vectorised over all points; ``Phi`` increases with ``D``.
         ``dD/dlambda = -(dPhi/dlambda) / (dPhi/dD)`` at the solution.
         """
-        lam, order = np.broadcast_arrays(np.asarray(wavelength, dtype=float),
-                                         np.asarray(order, dtype=float))
+        lam, order = np.broadcast_arrays(
+            np.asarray(wavelength, dtype=float), np.asarray(order, dtype=float)
+        )
         shape = lam.shape
         lam = lam.ravel()
         order = order.ravel()
@@ -849,12 +917,15 @@ class MultilayerInterferometer:
             d_ok, dd_ok = self._solve(lam[ok], target, float(contact.mica_thickness))
             d_out[ok] = d_ok
             dd_out[ok] = dd_ok
-        return Thickness(thickness=d_out.reshape(shape), dthickness_dwavelength=dd_out.reshape(shape))
+        return Thickness(
+            thickness=d_out.reshape(shape), dthickness_dwavelength=dd_out.reshape(shape)
+        )
 
     def contact_mismatch(self, wavelength, order, mica_thickness) -> np.ndarray:
         r"""Fractional order mismatch at D = 0: :math:`\Phi(\lambda, 0; T)/2\pi - n`."""
-        lam, order = np.broadcast_arrays(np.asarray(wavelength, dtype=float),
-                                         np.asarray(order, dtype=float))
+        lam, order = np.broadcast_arrays(
+            np.asarray(wavelength, dtype=float), np.asarray(order, dtype=float)
+        )
         p = self._prepare(lam.ravel(), np.full(lam.size, float(mica_thickness)))
         phi = self._phase(p, 0.0, False)[0].reshape(lam.shape)
         return phi / (2.0 * np.pi) - order
@@ -929,12 +1000,17 @@ class MultilayerInterferometer:
         pm = self._prepare(lam[idx] - h, t)
         dphi_dlam = (self._phase(pp, x, False)[0] - self._phase(pm, x, False)[0]) / (2 * h)
         dd = np.full(lam.shape, np.nan)
-        dd[idx] = -dphi_dlam / slope         # dPhi/dD of the last iterate (within 1e-15 m)
+        dd[idx] = -dphi_dlam / slope  # dPhi/dD of the last iterate (within 1e-15 m)
         return d, dd
 
 
 def _subset(p: _Precomputed, idx) -> _Precomputed:
-    return _Precomputed(lam=p.lam[idx], n_mica=p.n_mica[idx], n_med=p.n_med[idx],
-                        r_left=p.r_left[idx],
-                        m_inner_left=tuple(m[idx] for m in p.m_inner_left),
-                        v_right=tuple(v[idx] for v in p.v_right), path0=p.path0[idx])
+    return _Precomputed(
+        lam=p.lam[idx],
+        n_mica=p.n_mica[idx],
+        n_med=p.n_med[idx],
+        r_left=p.r_left[idx],
+        m_inner_left=tuple(m[idx] for m in p.m_inner_left),
+        v_right=tuple(v[idx] for v in p.v_right),
+        path0=p.path0[idx],
+    )

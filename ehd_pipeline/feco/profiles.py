@@ -52,6 +52,7 @@ Slit positions become the lateral coordinate x = (row - centre_row) *
 pixel_size (signed; ``metadata["coordinate"] = "lateral"``), which the SFA fit
 folds to |x|.
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping
@@ -70,8 +71,7 @@ from .optics import _real_index
 __all__ = ["FLAGS", "FecoResult", "feco_profiles", "interferometer_from_config"]
 
 #: Point flags of :attr:`FecoResult.flags` (bit values).
-FLAGS = {"no_fringe": 1, "inconsistent": 2, "frame_flagged": 4, "negative": 8,
-         "reference_gap": 16}
+FLAGS = {"no_fringe": 1, "inconsistent": 2, "frame_flagged": 4, "negative": 8, "reference_gap": 16}
 
 
 @dataclass(frozen=True)
@@ -133,13 +133,15 @@ class FecoResult:
         h = self.profiles.h
         counts = {k: int(np.count_nonzero(self.flags & bit)) for k, bit in FLAGS.items()}
         return {
-            "frames": int(h.shape[0]), "positions": int(h.shape[1]),
+            "frames": int(h.shape[0]),
+            "positions": int(h.shape[1]),
             "resolved_fraction": float(np.isfinite(h).mean()),
             "orders": [int(n) for n in self.orders],
             "mica_thickness_m": float(self.contact.mica_thickness),
             "reference_frame": int(self.trace.reference_frame),
             "centre_row": int(self.trace.centre_row),
-            "h_min_m": _nanstat(np.nanmin, h), "h_max_m": _nanstat(np.nanmax, h),
+            "h_min_m": _nanstat(np.nanmin, h),
+            "h_max_m": _nanstat(np.nanmax, h),
             "median_h_err_m": _nanstat(np.nanmedian, self.profiles.h_err),
             "flagged_points": counts,
             "flagged_frames": {i: f for i, f in enumerate(self.trace.frame_flags) if f},
@@ -171,16 +173,24 @@ def interferometer_from_config(config: Mapping | None):
     if model == "symmetric":
         unknown = set(cfg) - {"medium", "mica", "silver_thickness", "backing"}
         if unknown:
-            raise ConfigError(f"interferometer: keys {sorted(unknown)} do not apply to the "
-                              "symmetric model (allowed: medium, mica, silver_thickness, "
-                              "backing)")
+            raise ConfigError(
+                f"interferometer: keys {sorted(unknown)} do not apply to the "
+                "symmetric model (allowed: medium, mica, silver_thickness, "
+                "backing)"
+            )
         return SymmetricInterferometer(**cfg)
     if model == "multilayer":
-        films = tuple((index_from_config(f["material"], f"interferometer.films[{i}].material"),
-                       float(f["thickness"])) for i, f in enumerate(cfg.pop("films", ())))
+        films = tuple(
+            (
+                index_from_config(f["material"], f"interferometer.films[{i}].material"),
+                float(f["thickness"]),
+            )
+            for i, f in enumerate(cfg.pop("films", ()))
+        )
         return MultilayerInterferometer(films=films, **cfg)
-    raise ConfigError(f"interferometer: model {model!r} is unknown; use 'symmetric' or "
-                      "'multilayer'")
+    raise ConfigError(
+        f"interferometer: model {model!r} is unknown; use 'symmetric' or 'multilayer'"
+    )
 
 
 def _contact_wavelengths(lam, lam_err, centre, half):
@@ -197,7 +207,7 @@ def _contact_wavelengths(lam, lam_err, centre, half):
     for k in range(n_lab):
         y, s = lam[lo:hi, k], lam_err[lo:hi, k]
         ok = np.isfinite(y) & np.isfinite(s) & (s > 0)
-        if ok.sum() < 5:                              # too few rows for a parabola
+        if ok.sum() < 5:  # too few rows for a parabola
             if np.isfinite(lam[centre, k]):
                 out[k], err[k] = lam[centre, k], lam_err[centre, k]
             continue
@@ -206,11 +216,11 @@ def _contact_wavelengths(lam, lam_err, centre, half):
         coef, *_ = np.linalg.lstsq(A * w[:, None], y[ok] * w, rcond=None)
         cov = np.linalg.pinv((A * w[:, None]).T @ (A * w[:, None]))
         a, b, c = coef
-        if c > 0 and abs(b / (2 * c)) <= half:       # a minimum inside the window
+        if c > 0 and abs(b / (2 * c)) <= half:  # a minimum inside the window
             x0 = -b / (2 * c)
-            g = np.array([1.0, x0, x0 ** 2])          # d(vertex)/d(a,b,c) at fixed x0
+            g = np.array([1.0, x0, x0**2])  # d(vertex)/d(a,b,c) at fixed x0
             out[k] = a - b * b / (4 * c)
-        else:                                        # flat (or noisy): the centre value
+        else:  # flat (or noisy): the centre value
             g = np.array([1.0, 0.0, 0.0])
             out[k] = a
         err[k] = float(np.sqrt(max(g @ cov @ g, 0.0)))
@@ -236,13 +246,17 @@ def _extend_contact(contact, orders, interferometer):
     def resonance(n):
         lam = np.full(np.shape(n), float(np.median(contact.wavelengths * have)))
         lam = lam / np.asarray(n, float)
-        for _ in range(50):                       # fixed point: lambda = 2 mu T / (n - eps)
+        for _ in range(50):  # fixed point: lambda = 2 mu T / (n - eps)
             # orders whose contact wavelength leaves the index models' range stay NaN
             lam = np.where((lam > 360e-9) & (lam < 880e-9), lam, np.nan)
             new = np.full(lam.shape, np.nan)
             f = np.isfinite(lam)
-            new[f] = 2 * _real_index(mica, lam[f]) * T / (
-                np.asarray(n, float)[f] - interferometer.mirror_phase(lam[f]))
+            new[f] = (
+                2
+                * _real_index(mica, lam[f])
+                * T
+                / (np.asarray(n, float)[f] - interferometer.mirror_phase(lam[f]))
+            )
             if not np.any(np.abs(new - lam) >= 1e-16):
                 break
             lam = new
@@ -255,16 +269,31 @@ def _extend_contact(contact, orders, interferometer):
     orders_all = np.concatenate([have, missing])
     lam_all = np.concatenate([lam_have, new])
     order = np.argsort(lam_all)
-    return replace(contact, orders=orders_all[order].astype(int), wavelengths=lam_all[order],
-                   residual=np.concatenate([contact.residual,
-                                            np.full(missing.size, np.nan)])[order])
+    return replace(
+        contact,
+        orders=orders_all[order].astype(int),
+        wavelengths=lam_all[order],
+        residual=np.concatenate([contact.residual, np.full(missing.size, np.nan)])[order],
+    )
 
 
-def feco_profiles(stack, *, calibration=None, interferometer=None, reference_frame=None,
-                  centre_row=None, contact_rows: int = 6, consistency: float = 5.0,
-                  consistency_floor: float = 1e-9, fringe_width=None, threshold: float = 5.0,
-                  max_thickness: float = 2e-6, reference_check=None, reference=None,
-                  progress=None) -> FecoResult:
+def feco_profiles(
+    stack,
+    *,
+    calibration=None,
+    interferometer=None,
+    reference_frame=None,
+    centre_row=None,
+    contact_rows: int = 6,
+    consistency: float = 5.0,
+    consistency_floor: float = 1e-9,
+    fringe_width=None,
+    threshold: float = 5.0,
+    max_thickness: float = 2e-6,
+    reference_check=None,
+    reference=None,
+    progress=None,
+) -> FecoResult:
     """Film-thickness profiles h(x, t) from a FECO image stack.
 
     Parameters
@@ -323,14 +352,16 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     side = dict(getattr(stack, "sidecar", None) or {})
     cal = calibration if calibration is not None else getattr(stack, "calibration", None)
     if cal is None:
-        raise CalibrationError(f"{_where(stack)}: no wavelength calibration; give one "
-                               "(--calibration CAL, or 'calibration' in the sidecar)")
+        raise CalibrationError(
+            f"{_where(stack)}: no wavelength calibration; give one "
+            "(--calibration CAL, or 'calibration' in the sidecar)"
+        )
     interf = interferometer or interferometer_from_config(side.get("interferometer"))
     ref = side.get("reference_frame", -1) if reference_frame is None else reference_frame
     external = _external_reference(stack, side, reference)
     n_t = stack.frames.shape[0]
     frames = stack.frames
-    if external is not None:              # the contact frame from elsewhere, traced first
+    if external is not None:  # the contact frame from elsewhere, traced first
         frames = _Prepended(stack.frames, external["image"])
         ref = 0
         n_t += 1
@@ -338,27 +369,39 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
         raise ConfigError(f"{_where(stack)}: reference_frame {ref} is outside the {n_t} frames")
     ref = int(ref) % n_t
     centre = side.get("centre_row") if centre_row is None else centre_row
-    ref_check = side.get("reference_check") or "flag" if reference_check is None \
-        else reference_check
+    ref_check = (
+        side.get("reference_check") or "flag" if reference_check is None else reference_check
+    )
     if ref_check not in ("flag", "warn"):
         raise ConfigError(f"reference_check must be 'flag' or 'warn', got {ref_check!r}")
 
     # saturated (clipped peaks) or blank frames: flagged; the reference must be good
-    quality = [stack.quality(i).reason if hasattr(stack, "quality") else ""
-               for i in range(stack.frames.shape[0])]
+    quality = [
+        stack.quality(i).reason if hasattr(stack, "quality") else ""
+        for i in range(stack.frames.shape[0])
+    ]
     if external is not None:
         quality = [""] + quality
     if quality[ref]:
-        raise FringeError(f"{_where(stack)}: the reference frame {ref} is unusable "
-                          f"({quality[ref]}); choose another reference_frame (--reference)")
+        raise FringeError(
+            f"{_where(stack)}: the reference frame {ref} is unusable "
+            f"({quality[ref]}); choose another reference_frame (--reference)"
+        )
     # unpolarised images: of every beta/gamma doublet keep the polarisation the mica model
     # is for (gamma, the higher index: the longer wavelength, unless the sidecar says beta)
     pol = side.get("polarisation") or "gamma"
     longer = "high" if float(cal.derivative(stack.frames.shape[2] / 2.0)) > 0 else "low"
     keep = longer if pol == "gamma" else ("low" if longer == "high" else "high")
-    trace = trace_fringes(frames, reference_frame=ref, centre_row=centre,
-                          fringe_width=fringe_width, threshold=threshold, follow_jumps=True,
-                          doublets=keep, progress=progress)
+    trace = trace_fringes(
+        frames,
+        reference_frame=ref,
+        centre_row=centre,
+        fringe_width=fringe_width,
+        threshold=threshold,
+        follow_jumps=True,
+        doublets=keep,
+        progress=progress,
+    )
     pos, pos_err = trace.position, trace.position_err
     lam = cal(pos)
     lam_err = np.abs(cal.derivative(pos)) * pos_err
@@ -368,9 +411,11 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     lam0, lam0_err = _contact_wavelengths(lam[ref], lam_err[ref], c, contact_rows)
     present = np.isfinite(lam0)
     if present.sum() < 2:
-        raise FringeError(f"{_where(stack)}: fewer than two fringes at the centre row {c} of "
-                          f"the reference frame {ref}; orders need two consecutive contact "
-                          "fringes (check reference_frame and centre_row)")
+        raise FringeError(
+            f"{_where(stack)}: fewer than two fringes at the centre row {c} of "
+            f"the reference frame {ref}; orders need two consecutive contact "
+            "fringes (check reference_frame and centre_row)"
+        )
     sort = np.argsort(lam0[present])
     contact = interf.fit_contact(lam0[present][sort])
     labels = np.asarray(trace.labels)
@@ -380,9 +425,11 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     check = check_contact(interf, contact, lam0_err_present, reference_frame=ref)
     # orders follow adjacency: the contact fit's orders must be consecutive with the labels
     if np.any(np.diff(contact.orders) != -np.abs(np.diff(lab_present))):
-        raise FringeError(f"{_where(stack)}: contact fringes are not consecutive orders "
-                          f"(labels {lab_present.tolist()}, orders {contact.orders.tolist()}): "
-                          "a fringe is missing in the reference frame")
+        raise FringeError(
+            f"{_where(stack)}: contact fringes are not consecutive orders "
+            f"(labels {lab_present.tolist()}, orders {contact.orders.tolist()}): "
+            "a fringe is missing in the reference frame"
+        )
     k_first = lab_present[0]
     orders = (int(contact.orders[0]) - (labels - k_first) * direction).astype(int)
 
@@ -410,14 +457,25 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
 
     # orders of every other frame on its own: the offset that makes its fringes agree
     pre_flags = [bool(f) or bool(q) for f, q in zip(trace.frame_flags, quality)]
-    mu_med = float(np.nanmax(_real_index(interf.medium, np.array([float(np.nanmin(lam)),
-                                                                   float(np.nanmax(lam))]))))
+    mu_med = float(
+        np.nanmax(
+            _real_index(interf.medium, np.array([float(np.nanmin(lam)), float(np.nanmax(lam))]))
+        )
+    )
     m_hi = int(np.ceil(2.0 * mu_med * max_thickness / float(np.nanmin(lam)))) + 1
     search = np.arange(int(orders.min()) - 2, int(orders.max()) + m_hi + 1)
     contact_search = _extend_contact(contact, search, interf)
-    assignment = assign_orders(lam, lam_err, orders, contact_search, interf,
-                               reference_frame=ref, max_offset=m_hi,
-                               skip=pre_flags, hints=trace.link_notes)
+    assignment = assign_orders(
+        lam,
+        lam_err,
+        orders,
+        contact_search,
+        interf,
+        reference_frame=ref,
+        max_offset=m_hi,
+        skip=pre_flags,
+        hints=trace.link_notes,
+    )
     if np.any(assignment.offsets):
         trace, labels = _relabel(trace, assignment.offsets, direction)
         pos, pos_err = trace.position, trace.position_err
@@ -440,14 +498,14 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
     for n, e in zip(orders_present, lam0_err_present):
         l0_err[orders == n] = e
     D_stat = np.abs(dDdl) * np.hypot(lam_err, l0_err[None, None, :])
-    if mica.significant:          # the mica correction's own error, common to the frames
+    if mica.significant:  # the mica correction's own error, common to the frames
         per_T = wavelength_shift_of_mica(interf, contact, orders, lam, np.ones(lam.shape[1]))
         D_stat = np.hypot(D_stat, np.abs(dDdl * per_T) * mica.change_err[None, :, None])
     D_err = np.hypot(D_stat, model_error(D))
 
     h, h_err, birge, flags = _combine(D, D_stat, D_err, consistency, consistency_floor)
     frame_flags = list(trace.frame_flags)
-    for i, why in enumerate(quality):      # the root cause first, then the tracer's view
+    for i, why in enumerate(quality):  # the root cause first, then the tracer's view
         if why:
             frame_flags[i] = f"{why}; {frame_flags[i]}" if frame_flags[i] else why
     for i, why in enumerate(assignment.flags):
@@ -464,23 +522,33 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
         flags |= FLAGS["reference_gap"]
         h[:] = np.nan
         h_err[:] = np.nan
-        raise FringeError(f"{_where(stack)}: {check.message}; no thickness is reported (set "
-                          "reference_check: warn in the sidecar to keep thicknesses relative "
-                          "to this frame)")
-    if external is not None:              # drop the borrowed reference frame again
+        raise FringeError(
+            f"{_where(stack)}: {check.message}; no thickness is reported (set "
+            "reference_check: warn in the sidecar to keep thicknesses relative "
+            "to this frame)"
+        )
+    if external is not None:  # drop the borrowed reference frame again
         h, h_err, flags, birge = h[1:], h_err[1:], flags[1:], birge[1:]
         lam, lam_err, D, D_err = lam[1:], lam_err[1:], D[1:], D_err[1:]
         lc = trace.line_chi2
-        trace = replace(trace, position=trace.position[1:], position_err=trace.position_err[1:],
-                        frame_flags=trace.frame_flags[1:], n_peaks=trace.n_peaks[1:],
-                        link_notes=tuple(trace.link_notes[1:]),
-                        line_chi2=None if lc is None else lc[1:], reference_frame=-1)
+        trace = replace(
+            trace,
+            position=trace.position[1:],
+            position_err=trace.position_err[1:],
+            frame_flags=trace.frame_flags[1:],
+            n_peaks=trace.n_peaks[1:],
+            link_notes=tuple(trace.link_notes[1:]),
+            line_chi2=None if lc is None else lc[1:],
+            reference_frame=-1,
+        )
         offsets = assignment.offsets[1:]
     else:
         offsets = assignment.offsets
     if not np.isfinite(h).any():
-        raise FringeError(f"{_where(stack)}: no film thickness could be resolved in any frame"
-                          + (f" ({check.message})" if check.message else ""))
+        raise FringeError(
+            f"{_where(stack)}: no film thickness could be resolved in any frame"
+            + (f" ({check.message})" if check.message else "")
+        )
 
     x = (np.arange(stack.frames.shape[1]) - c) * float(stack.pixel_size)
     meta = dict(side.get("metadata") or {})
@@ -493,42 +561,67 @@ def feco_profiles(stack, *, calibration=None, interferometer=None, reference_fra
             meta["sha256"] = shas[0]
     # (an untested reference is said in info["reference_check"/"_message"], not warned about)
     warnings = [check.message] if check.verdict == "not in contact" else []
-    info = {"interferometer": type(interf).__name__, "warnings": warnings, **check.to_dict(),
-            "calibration_residual_rms_m": _finite_or_none(getattr(cal, "residual_rms", None)),
-            "calibration_held_out_rms_m": _finite_or_none(getattr(cal, "held_out_rms", None)),
-            "calibration_degree": int(getattr(cal, "degree", 0)) or None,
-            "calibration_degree_selection": getattr(cal, "degree_selection", None),
-            "order_offsets": {int(i): int(m) for i, m in enumerate(offsets) if m},
-            "doublets": (None if trace.doublets is None else
-                         {"kept": pol, "pair_threshold_px": float(trace.doublets)}),
-            "reference": ({"file": external["file"], "frame": external["frame"]}
-                          if external is not None else {"frame": ref}),
-            "mica_non_uniform": mica.significant,
-            "mica_change_range_m": [float(mica.change.min()), float(mica.change.max())],
-            "contact_wavelengths_m": [float(v) for v in contact.wavelengths],
-            "contact_orders": [int(n) for n in contact.orders]}
-    meta["extra"] = {"feco_sources": list(sources),
-                     "feco_sha256": list(getattr(stack, "sha256", ())),
-                     "feco_mica_thickness_m": float(contact.mica_thickness),
-                     "feco_orders": [int(n) for n in orders],
-                     "feco_reference_frame": -1 if external is not None else ref,
-                     "feco_centre_row": c,
-                     "feco_calibration": cal.to_dict() if hasattr(cal, "to_dict") else None,
-                     "feco_interferometer": side.get("interferometer") or
-                     {"model": "symmetric", "medium": "water"}}
+    info = {
+        "interferometer": type(interf).__name__,
+        "warnings": warnings,
+        **check.to_dict(),
+        "calibration_residual_rms_m": _finite_or_none(getattr(cal, "residual_rms", None)),
+        "calibration_held_out_rms_m": _finite_or_none(getattr(cal, "held_out_rms", None)),
+        "calibration_degree": int(getattr(cal, "degree", 0)) or None,
+        "calibration_degree_selection": getattr(cal, "degree_selection", None),
+        "order_offsets": {int(i): int(m) for i, m in enumerate(offsets) if m},
+        "doublets": (
+            None
+            if trace.doublets is None
+            else {"kept": pol, "pair_threshold_px": float(trace.doublets)}
+        ),
+        "reference": (
+            {"file": external["file"], "frame": external["frame"]}
+            if external is not None
+            else {"frame": ref}
+        ),
+        "mica_non_uniform": mica.significant,
+        "mica_change_range_m": [float(mica.change.min()), float(mica.change.max())],
+        "contact_wavelengths_m": [float(v) for v in contact.wavelengths],
+        "contact_orders": [int(n) for n in contact.orders],
+    }
+    meta["extra"] = {
+        "feco_sources": list(sources),
+        "feco_sha256": list(getattr(stack, "sha256", ())),
+        "feco_mica_thickness_m": float(contact.mica_thickness),
+        "feco_orders": [int(n) for n in orders],
+        "feco_reference_frame": -1 if external is not None else ref,
+        "feco_centre_row": c,
+        "feco_calibration": cal.to_dict() if hasattr(cal, "to_dict") else None,
+        "feco_interferometer": side.get("interferometer")
+        or {"model": "symmetric", "medium": "water"},
+    }
     series = {}
-    if sources:       # the SFA's time series beside the stack: <stem>.series.csv
+    if sources:  # the SFA's time series beside the stack: <stem>.series.csv
         from ..io.sfa_csv import read_series
 
         sp = Path(sources[0]).with_name(Path(sources[0]).stem + ".series.csv")
         if sp.is_file():
             series = read_series(sp, sources[0])
             meta["extra"]["series_file"] = sp.name
-    profiles = FilmProfiles(r=x, t=np.asarray(stack.times, float), h=h, h_err=h_err,
-                            series=series, metadata=meta)
-    return FecoResult(profiles=profiles, trace=trace, contact=contact_all, orders=orders,
-                      wavelength=lam, wavelength_err=lam_err, thickness=D, thickness_err=D_err,
-                      flags=flags, birge_ratio=birge, calibration=cal, info=info, stack=stack)
+    profiles = FilmProfiles(
+        r=x, t=np.asarray(stack.times, float), h=h, h_err=h_err, series=series, metadata=meta
+    )
+    return FecoResult(
+        profiles=profiles,
+        trace=trace,
+        contact=contact_all,
+        orders=orders,
+        wavelength=lam,
+        wavelength_err=lam_err,
+        thickness=D,
+        thickness_err=D_err,
+        flags=flags,
+        birge_ratio=birge,
+        calibration=cal,
+        info=info,
+        stack=stack,
+    )
 
 
 class _Prepended:
@@ -565,16 +658,22 @@ def _external_reference(stack, side, reference):
     elif hasattr(reference, "frames"):
         data, name = reference.frames, str((getattr(reference, "sources", ()) or ("stack",))[0])
     else:
-        data, name = np.asarray(reference)[None] if np.ndim(reference) == 2 else \
-            np.asarray(reference), "array"
+        data, name = (
+            np.asarray(reference)[None] if np.ndim(reference) == 2 else np.asarray(reference),
+            "array",
+        )
     if not 0 <= frame < data.shape[0]:
-        raise ConfigError(f"{_where(stack)}: reference_file_frame {frame} is outside the "
-                          f"{data.shape[0]} frame(s) of the reference {name}")
+        raise ConfigError(
+            f"{_where(stack)}: reference_file_frame {frame} is outside the "
+            f"{data.shape[0]} frame(s) of the reference {name}"
+        )
     image = np.asarray(data[frame])
     if image.shape != tuple(stack.frames.shape[1:]):
-        raise ConfigError(f"{_where(stack)}: the reference frame from {name} has shape "
-                          f"{image.shape}, the stack's frames {tuple(stack.frames.shape[1:])} "
-                          "(same camera, same region of interest needed)")
+        raise ConfigError(
+            f"{_where(stack)}: the reference frame from {name} has shape "
+            f"{image.shape}, the stack's frames {tuple(stack.frames.shape[1:])} "
+            "(same camera, same region of interest needed)"
+        )
     return {"image": image, "file": name, "frame": frame}
 
 
@@ -610,7 +709,7 @@ def load_profiles(path, **overrides) -> list:
         Metadata in SI units replacing or supplying the sidecar's (keys of
         :data:`ehd_pipeline.data.METADATA`).
     """
-    _check_overrides(overrides, path)          # before the tracing, not after
+    _check_overrides(overrides, path)  # before the tracing, not after
     return trace_stack(path).film_profiles(**overrides)
 
 
@@ -620,8 +719,9 @@ def _check_overrides(overrides, source) -> None:
 
     unknown = [k for k in overrides if k not in METADATA]
     if unknown:
-        raise FormatError(f"unknown metadata override(s) {unknown}; known keys: "
-                          f"{list(METADATA)}", source)
+        raise FormatError(
+            f"unknown metadata override(s) {unknown}; known keys: {list(METADATA)}", source
+        )
 
 
 def _finite_or_none(v):
@@ -644,13 +744,14 @@ def _combine(D, D_stat, D_err, consistency, floor):
     wsum = w.sum(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = np.where(n > 0, (w * np.where(ok, D, 0.0)).sum(-1) / wsum, np.nan)
-        stat = np.where(n > 0, np.sqrt((w ** 2 / np.where(ok, ws, 1.0)).sum(-1)) / wsum, np.nan)
+        stat = np.where(n > 0, np.sqrt((w**2 / np.where(ok, ws, 1.0)).sum(-1)) / wsum, np.nan)
         dev = np.where(ok, np.abs(D - mean[..., None]), 0.0)
-        chi2 = (w * dev ** 2).sum(-1)
+        chi2 = (w * dev**2).sum(-1)
         birge = np.where(n > 1, np.sqrt(chi2 / np.maximum(n - 1, 1)), np.nan)
         bad = np.any(ok & (dev > consistency * np.where(ok, D_err, np.inf)) & (dev > floor), -1)
-        err = np.hypot(stat * np.where(np.isfinite(birge), np.maximum(birge, 1.0), 1.0),
-                       model_error(mean))
+        err = np.hypot(
+            stat * np.where(np.isfinite(birge), np.maximum(birge, 1.0), 1.0), model_error(mean)
+        )
         negative = (n > 0) & (mean < -NEGATIVE_LIMIT)
     flags = np.zeros(mean.shape, np.uint8)
     flags[n == 0] |= FLAGS["no_fringe"]
@@ -681,12 +782,16 @@ def _exposure_flags(trace) -> list:
         if i == trace.reference_frame:
             continue
         if med > 0 and npk[i] > DOUBLE_EXPOSURE_PEAKS * med:
-            out[i] = (f"double exposure: {int(npk[i])} peaks, {npk[i] / med:.1f} times the "
-                      "stack's median (two states in one frame)")
+            out[i] = (
+                f"double exposure: {int(npk[i])} peaks, {npk[i] / med:.1f} times the "
+                "stack's median (two states in one frame)"
+            )
         elif np.isfinite(chi[i]) and chi[i] > max(3.0, MERGED_CHI2 * med_chi):
-            out[i] = (f"merged fringes: the line fits' chi^2 ratio is {chi[i]:.3g}, "
-                      f"{chi[i] / med_chi:.3g} times the stack's median (two close states "
-                      "blurred into one line)")
+            out[i] = (
+                f"merged fringes: the line fits' chi^2 ratio is {chi[i]:.3g}, "
+                f"{chi[i] / med_chi:.3g} times the stack's median (two close states "
+                "blurred into one line)"
+            )
     return out
 
 
@@ -700,8 +805,8 @@ def _relabel(trace, offsets, direction):
     err = np.full_like(pos, np.nan)
     for f in range(n_t):
         a = pad + int(shift[f])
-        pos[f, :, a:a + L] = trace.position[f]
-        err[f, :, a:a + L] = trace.position_err[f]
+        pos[f, :, a : a + L] = trace.position[f]
+        err[f, :, a : a + L] = trace.position_err[f]
     used = np.isfinite(pos).any(axis=(0, 1))
     idx = np.nonzero(used)[0]
     lo, hi = int(idx[0]), int(idx[-1]) + 1

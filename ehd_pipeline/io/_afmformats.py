@@ -31,6 +31,7 @@ here, which
 Loading is eager: all columns of all curves are read before :func:`load`
 returns, so a corrupt data block is reported at load time.
 """
+
 from __future__ import annotations
 
 import gc
@@ -52,60 +53,69 @@ from ._plausibility import check_curve, check_positions, flag
 __all__ = ["COLUMN_MAP", "METADATA_MAP", "AfmRecipe", "recipe_loader", "check_overrides", "load"]
 
 #: afmformats column -> our column (``force`` is handled apart, see the module docstring).
-COLUMN_MAP = MappingProxyType({
-    "height (piezo)": "height_piezo",
-    "height (measured)": "height_measured",
-    "segment": "segment",
-    "time": "time",
-})
+COLUMN_MAP = MappingProxyType(
+    {
+        "height (piezo)": "height_piezo",
+        "height (measured)": "height_measured",
+        "segment": "segment",
+        "time": "time",
+    }
+)
 
 #: afmformats metadata key -> our metadata key (both in SI units).
 #: Keys absent here go to ``metadata["extra"]`` under afmformats' name;
 #: :data:`DROPPED_KEYS` are replaced by our own values.
-METADATA_MAP = MappingProxyType({
-    "spring constant": "spring_constant",
-    "sensitivity": "sensitivity",
-    "speed approach": "speed_approach",
-    "speed retract": "speed_retract",
-    "rate approach": "rate",
-    "z range": "ramp_size",
-    "setpoint": "setpoint",
-    "instrument": "instrument",
-    "software": "software",
-    "date": "date",
-    "time": "time_of_day",
-    "grid index x": "grid_index_x",
-    "grid index y": "grid_index_y",
-    "grid shape x": "grid_shape_x",
-    "grid shape y": "grid_shape_y",
-    "grid size x": "grid_size_x",
-    "grid size y": "grid_size_y",
-    "position x": "position_x",
-    "position y": "position_y",
-})
+METADATA_MAP = MappingProxyType(
+    {
+        "spring constant": "spring_constant",
+        "sensitivity": "sensitivity",
+        "speed approach": "speed_approach",
+        "speed retract": "speed_retract",
+        "rate approach": "rate",
+        "z range": "ramp_size",
+        "setpoint": "setpoint",
+        "instrument": "instrument",
+        "software": "software",
+        "date": "date",
+        "time": "time_of_day",
+        "grid index x": "grid_index_x",
+        "grid index y": "grid_index_y",
+        "grid shape x": "grid_shape_x",
+        "grid shape y": "grid_shape_y",
+        "grid size x": "grid_size_x",
+        "grid size y": "grid_size_y",
+        "position x": "position_x",
+        "position y": "position_y",
+    }
+)
 
 #: afmformats metadata keys that our loaders set themselves.
 DROPPED_KEYS = frozenset({"path", "format"})
 
 #: Our override key -> afmformats' ``meta_override`` key (calibration only).
-CALIBRATION_KEYS = MappingProxyType({
-    "spring_constant": "spring constant",
-    "sensitivity": "sensitivity",
-})
+CALIBRATION_KEYS = MappingProxyType(
+    {
+        "spring_constant": "spring constant",
+        "sensitivity": "sensitivity",
+    }
+)
 _FROM_AFM = {v: k for k, v in CALIBRATION_KEYS.items()}
 
 #: Metadata keys a user may not override (they describe the file, not the experiment).
 _NOT_OVERRIDABLE = frozenset({"path", "sha256", "format", "index", "extra"})
 #: Override keys that must be positive numbers.
-_POSITIVE = frozenset({"spring_constant", "sensitivity", "rate", "speed_approach",
-                       "speed_retract", "probe_radius"})
+_POSITIVE = frozenset(
+    {"spring_constant", "sensitivity", "rate", "speed_approach", "speed_retract", "probe_radius"}
+)
 
 #: afmformats segment numbers -> our segment codes, per imaging mode
 #: (JPK creep-compliance files have extend, pause, retract).
-_SEGMENT_MAPS = MappingProxyType({
-    "force-distance": (0, 1),
-    "creep-compliance": (0, 2, 1),
-})
+_SEGMENT_MAPS = MappingProxyType(
+    {
+        "force-distance": (0, 1),
+        "creep-compliance": (0, 2, 1),
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -188,14 +198,22 @@ def check_overrides(overrides: Mapping[str, Any], path, unit: str | None = None)
     bad = [k for k in overrides if k not in METADATA or k in _NOT_OVERRIDABLE]
     if bad:
         allowed = [k for k in METADATA if k not in _NOT_OVERRIDABLE]
-        raise FormatError(f"unknown metadata override(s) {', '.join(map(repr, bad))}; "
-                          f"allowed keys (SI units): {', '.join(allowed)}", path)
+        raise FormatError(
+            f"unknown metadata override(s) {', '.join(map(repr, bad))}; "
+            f"allowed keys (SI units): {', '.join(allowed)}",
+            path,
+        )
     for key, value in overrides.items():
         if value is None:
             continue
         if key in _POSITIVE:
-            value = _calibration.check_calibration(key, value, path=path, source="override",
-                                                   unit=unit if key == "sensitivity" else None)
+            value = _calibration.check_calibration(
+                key,
+                value,
+                path=path,
+                source="override",
+                unit=unit if key == "sensitivity" else None,
+            )
         out[key] = value
     return out
 
@@ -229,8 +247,9 @@ def _segments(data, mode, path, table=None) -> np.ndarray:
     """
     table = tuple(table) if table is not None else _SEGMENT_MAPS.get(mode or "force-distance")
     if table is None:
-        raise FormatError(f"imaging mode {mode!r} is not supported (only "
-                          f"{', '.join(_SEGMENT_MAPS)})", path)
+        raise FormatError(
+            f"imaging mode {mode!r} is not supported (only {', '.join(_SEGMENT_MAPS)})", path
+        )
     try:
         raw = np.asarray(data["segment"])
         if raw.dtype.kind not in "biu":
@@ -245,9 +264,12 @@ def _segments(data, mode, path, table=None) -> np.ndarray:
         if raw.dtype.kind == "f":
             bad = bad or not (np.isfinite(lo) and np.isfinite(hi)) or np.any(raw != np.round(raw))
         if bad:
-            raise FormatError(f"column 'segment' holds values other than "
-                              f"{list(range(len(table)))} (imaging mode "
-                              f"{mode or 'force-distance'!r})", path)
+            raise FormatError(
+                f"column 'segment' holds values other than "
+                f"{list(range(len(table)))} (imaging mode "
+                f"{mode or 'force-distance'!r})",
+                path,
+            )
     if table == tuple(range(len(table))) and raw.dtype.kind in "biu":
         return raw.astype(np.int8)
     return np.asarray(table, dtype=np.int8)[raw.astype(np.intp)]
@@ -302,14 +324,24 @@ def _metadata_items(md, path) -> dict:
                 if key == "time":
                     value = parse_time(value)  # "1:41:26 PM" -> "13:41:26", as afmformats does
             except Exception as exc:  # afmformats' converters raise ValueError, TypeError, ...
-                raise FormatError(f"metadata {key!r} = {value!r} is invalid "
-                                  f"({type(exc).__name__}: {_short(exc, 100)})", path) from None
+                raise FormatError(
+                    f"metadata {key!r} = {value!r} is invalid "
+                    f"({type(exc).__name__}: {_short(exc, 100)})",
+                    path,
+                ) from None
         out[str(key)] = _plain(value)
     return out
 
 
-def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict,
-             overrides: dict, segment_codes=None) -> tuple[dict, dict]:
+def _convert(
+    dd,
+    index: int,
+    recipe: AfmRecipe,
+    path: pathlib.Path,
+    common: dict,
+    overrides: dict,
+    segment_codes=None,
+) -> tuple[dict, dict]:
     """Columns and metadata of one afmformats dataset (ours, SI units)."""
     if not isinstance(dd, Mapping) or "data" not in dd or "metadata" not in dd:
         raise FormatError("afmformats returned an unexpected dataset structure", path)
@@ -330,8 +362,9 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
         keys = [f"position_{ax}", f"grid_size_{ax}", f"grid_shape_{ax}"]
         center = afm_meta.get(f"grid center {ax}")
         if f"grid_index_{ax}" not in meta and center is not None and all(k in meta for k in keys):
-            meta[f"grid_index_{ax}"] = grid_index(float(meta[keys[0]]), float(meta[keys[1]]),
-                                                  float(center), int(meta[keys[2]]))
+            meta[f"grid_index_{ax}"] = grid_index(
+                float(meta[keys[0]]), float(meta[keys[1]]), float(center), int(meta[keys[2]])
+            )
 
     cols: dict[str, np.ndarray] = {}
     for afm_name, ours in COLUMN_MAP.items():
@@ -344,11 +377,15 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
     force = _column(data, "force", path)
     if recipe.single_height_is_piezo and "height_piezo" not in cols and "height_measured" in cols:
         cols["height_piezo"] = cols.pop("height_measured")
-        extra["height_piezo_source"] = ("the file's only height column (a z-sensor height, "
-                                        "afmformats' 'height (measured)')")
+        extra["height_piezo_source"] = (
+            "the file's only height column (a z-sensor height, afmformats' 'height (measured)')"
+        )
     if "height_piezo" not in cols and "height_measured" not in cols and "tip position" not in data:
-        raise FormatError("the file has no height column (neither 'height (piezo)', "
-                          "'height (measured)' nor 'tip position')", path)
+        raise FormatError(
+            "the file has no height column (neither 'height (piezo)', "
+            "'height (measured)' nor 'tip position')",
+            path,
+        )
     n = force.size
     if n == 0:
         raise FormatError("the curve has no data points", path)
@@ -359,8 +396,12 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
     for afm_key, ours in _CALIBRATION_FIELDS.items():
         if afm_key in afm_meta and overrides.get(ours) is None:
             value = _calibration.check_calibration(
-                ours, afm_meta[afm_key], path=path, field=afm_key,
-                unit=recipe.sensitivity_unit if ours == "sensitivity" else None)
+                ours,
+                afm_meta[afm_key],
+                path=path,
+                field=afm_key,
+                unit=recipe.sensitivity_unit if ours == "sensitivity" else None,
+            )
             if METADATA_MAP.get(afm_key) == ours:
                 meta[ours] = value
     if "segment" not in cols:
@@ -387,8 +428,9 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
                     raise FormatError(f"sensitivity {s_file!r} is not a number", path) from None
                 extra["sensitivity_in_file"] = s_file
             else:
-                extra["sensitivity_override"] = ("recorded only: the file states no sensitivity "
-                                                 "to rescale its deflection from")
+                extra["sensitivity_override"] = (
+                    "recorded only: the file states no sensitivity to rescale its deflection from"
+                )
         if "spring_constant" in overrides and not recipe.native_calibration:
             extra["spring_constant_in_file"] = k_file
         cols["deflection"] = deflection
@@ -401,15 +443,18 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
         # only a tip position: the base height is tip - deflection (data.py's convention)
         if "deflection" not in cols:
             raise MissingMetadataError(
-                ["spring_constant"], path,
+                ["spring_constant"],
+                path,
                 hint="the file has no height column, only 'tip position'; the base height "
-                     "(tip position - force / spring constant) needs spring_constant=... [N/m]")
+                "(tip position - force / spring constant) needs spring_constant=... [N/m]",
+            )
         tip = _column(data, "tip position", path)
         if tip.size != n:
             raise FormatError(f"column 'tip position' has {tip.size} points, 'force' has {n}", path)
         cols["height_measured"] = tip - cols["deflection"]
-        extra["height_measured_source"] = ("derived: the file's tip position - deflection (it "
-                                           "has no height column)")
+        extra["height_measured_source"] = (
+            "derived: the file's tip position - deflection (it has no height column)"
+        )
     meta.update(overrides)
     ramp_from_header = "ramp_size" in meta
     # before a time base is built from the rate (the rate check needs the file's own time column)
@@ -418,13 +463,16 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
     if "time" not in cols:
         rates = _rates(meta, afm_meta, overrides)
         if rates is None:
-            extra["time_source"] = ("not in the file and no sampling rate known: supply "
-                                    "rate=... [Hz] for a time base")
+            extra["time_source"] = (
+                "not in the file and no sampling rate known: supply rate=... [Hz] for a time base"
+            )
         else:
             cols["time"] = _time_base(cols["segment"], rates)
-            extra["time_source"] = ("not in the file: built from the sampling rate "
-                                    f"({', '.join(f'{r:g}' for r in sorted(set(rates.values())))} Hz), "
-                                    "starting at 0")
+            extra["time_source"] = (
+                "not in the file: built from the sampling rate "
+                f"({', '.join(f'{r:g}' for r in sorted(set(rates.values())))} Hz), "
+                "starting at 0"
+            )
     if not ramp_from_header:
         meta["ramp_size"] = float(np.ptp(cols.get("height_piezo", cols.get("height_measured"))))
     meta.update(common)
@@ -434,14 +482,16 @@ def _convert(dd, index: int, recipe: AfmRecipe, path: pathlib.Path, common: dict
 
 
 #: afmformats metadata keys holding calibrations -> our keys (checked at load).
-_CALIBRATION_FIELDS = MappingProxyType({
-    "spring constant": "spring_constant",
-    "sensitivity": "sensitivity",
-    "rate approach": "rate",
-    "rate retract": "rate",
-    "speed approach": "speed_approach",
-    "speed retract": "speed_retract",
-})
+_CALIBRATION_FIELDS = MappingProxyType(
+    {
+        "spring constant": "spring_constant",
+        "sensitivity": "sensitivity",
+        "rate approach": "rate",
+        "rate retract": "rate",
+        "speed approach": "speed_approach",
+        "speed retract": "speed_retract",
+    }
+)
 
 
 def _check_point_count(afm_meta: dict, n: int, path) -> None:
@@ -456,11 +506,16 @@ def _check_point_count(afm_meta: dict, n: int, path) -> None:
     try:
         declared = int(declared)
     except (TypeError, ValueError, OverflowError):
-        raise FormatError(f"metadata 'point count' = {declared!r} is not an integer", path) from None
+        raise FormatError(
+            f"metadata 'point count' = {declared!r} is not an integer", path
+        ) from None
     if declared != n:
-        raise FormatError(f"the file declares {declared} points ('point count') but holds {n}: "
-                          "it is truncated or was edited; re-export the curve from the original "
-                          "recording", path)
+        raise FormatError(
+            f"the file declares {declared} points ('point count') but holds {n}: "
+            "it is truncated or was edited; re-export the curve from the original "
+            "recording",
+            path,
+        )
 
 
 def _rates(meta: dict, afm_meta: dict, overrides: dict):
@@ -480,8 +535,9 @@ def _rates(meta: dict, afm_meta: dict, overrides: dict):
     return {0: ra} if ra == rr else {0: ra, 1: rr, 2: ra}
 
 
-def load(path, recipe: AfmRecipe, loader: Callable, overrides: Mapping[str, Any],
-         segment_codes=None) -> list:
+def load(
+    path, recipe: AfmRecipe, loader: Callable, overrides: Mapping[str, Any], segment_codes=None
+) -> list:
     """Read ``path`` with an afmformats recipe ``loader`` into ForceCurve objects.
 
     Parameters
@@ -534,20 +590,28 @@ def load(path, recipe: AfmRecipe, loader: Callable, overrides: Mapping[str, Any]
             except afm_errors.MissingMetaDataError as exc:
                 keys = [_FROM_AFM.get(k, str(k)) for k in (getattr(exc, "meta_keys", None) or [])]
                 missing += [k for k in keys if k not in missing]
-                raise MissingMetadataError(missing or ["spring_constant", "sensitivity"], path,
-                                           hint=_hint(recipe, missing)) from None
+                raise MissingMetadataError(
+                    missing or ["spring_constant", "sensitivity"], path, hint=_hint(recipe, missing)
+                ) from None
             if missing:
                 raise MissingMetadataError(missing, path, hint=_hint(recipe, missing))
             if not isinstance(datasets, list) or not datasets:
                 raise FormatError(f"{recipe.label}: the file holds no curve", path)
             common = {"path": str(path), "sha256": file_sha256(path), "format": recipe.name}
-            parts = [_convert(dd, i, recipe, path, common, ov, segment_codes)
-                     for i, dd in enumerate(datasets)]
+            parts = [
+                _convert(dd, i, recipe, path, common, ov, segment_codes)
+                for i, dd in enumerate(datasets)
+            ]
             for i, found in check_positions([meta for _, meta in parts]).items():
                 for finding in found:
                     flag(parts[i][1]["extra"], finding)
-        notes = sorted({str(w.message) for w in caught
-                        if not issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning))})
+        notes = sorted(
+            {
+                str(w.message)
+                for w in caught
+                if not issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning))
+            }
+        )
         curves = []
         for cols, meta in parts:
             if notes:
@@ -561,11 +625,15 @@ def load(path, recipe: AfmRecipe, loader: Callable, overrides: Mapping[str, Any]
     except MemoryError:
         out_of_memory = True  # raised below, once the frames holding the memory are gone
     except RecursionError:
-        raise FormatError(f"{recipe.label}: the file's structure is nested too deeply "
-                          "(corrupt?)", path) from None
+        raise FormatError(
+            f"{recipe.label}: the file's structure is nested too deeply (corrupt?)", path
+        ) from None
     except BaseException as exc:  # afmformats' own errors derive from BaseException
-        raise FormatError(f"{recipe.label}: afmformats {_afm_version()} cannot read the file "
-                          f"({type(exc).__name__}: {_short(exc)})", path) from exc
+        raise FormatError(
+            f"{recipe.label}: afmformats {_afm_version()} cannot read the file "
+            f"({type(exc).__name__}: {_short(exc)})",
+            path,
+        ) from exc
     finally:
         if recipe.after is not None:
             try:
@@ -574,8 +642,9 @@ def load(path, recipe: AfmRecipe, loader: Callable, overrides: Mapping[str, Any]
                 pass
     if out_of_memory:
         gc.collect()
-        raise FormatError(f"{recipe.label}: the file claims more data than fits in memory "
-                          "(corrupt header?)", path)
+        raise FormatError(
+            f"{recipe.label}: the file claims more data than fits in memory (corrupt header?)", path
+        )
 
 
 def _short(exc: BaseException, limit: int = 300) -> str:
@@ -584,20 +653,26 @@ def _short(exc: BaseException, limit: int = 300) -> str:
 
 
 #: Metadata keys with a command-line option of the ``ehd`` tool.
-_CLI_FLAGS = MappingProxyType({"spring_constant": "--spring-constant K",
-                               "sensitivity": "--sensitivity S"})
+_CLI_FLAGS = MappingProxyType(
+    {"spring_constant": "--spring-constant K", "sensitivity": "--sensitivity S"}
+)
 
 
 def _hint(recipe: AfmRecipe, missing: list[str]) -> str:
     kw = ", ".join(f"{k}=..." for k in missing)
-    units = ", ".join(f"{k} in {recipe.sensitivity_unit if k == 'sensitivity' else METADATA[k].unit}"
-                      for k in missing if k in METADATA)
+    units = ", ".join(
+        f"{k} in {recipe.sensitivity_unit if k == 'sensitivity' else METADATA[k].unit}"
+        for k in missing
+        if k in METADATA
+    )
     cli = " ".join(_CLI_FLAGS[k] for k in missing if k in _CLI_FLAGS)
     cli = f", on the command line (ehd ... {cli})" if cli else ""
     it = "it" if len(missing) == 1 else "them"
-    return (f"the {recipe.label} file does not store {it}; supply {it} as a keyword override "
-            f"(ehd_pipeline.load(path, {kw}); {units}){cli}, "
-            "or in the experiment's experiment.yaml under 'metadata'")
+    return (
+        f"the {recipe.label} file does not store {it}; supply {it} as a keyword override "
+        f"(ehd_pipeline.load(path, {kw}); {units}){cli}, "
+        "or in the experiment's experiment.yaml under 'metadata'"
+    )
 
 
 def _afm_errors():

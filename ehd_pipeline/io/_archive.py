@@ -34,6 +34,7 @@ then computes the ``rate`` metadata from the *planned* duration (too low,
 e.g. 271 Hz for 2005 Hz): :func:`flag_curves` replaces it by the recorded
 points / the recorded duration.
 """
+
 from __future__ import annotations
 
 import math
@@ -76,7 +77,7 @@ def check_zip_bounds(path) -> None:
                 return
         zf = zipfile.ZipFile(path)
     except (OSError, zipfile.BadZipFile, ValueError, NotImplementedError, EOFError):
-        return   # not a readable zip (NotImplementedError: a corrupt version field): the loader reports it
+        return  # not a readable zip (NotImplementedError: a corrupt version field): the loader reports it
     with zf:
         _bounds(zf.infolist(), path)
 
@@ -84,20 +85,29 @@ def check_zip_bounds(path) -> None:
 def _bounds(infos, path) -> None:
     total = sum(i.file_size for i in infos)
     if total > ARCHIVE_CAP:
-        raise FormatError(f"the archive declares {total} bytes uncompressed, more than the cap "
-                          f"of {ARCHIVE_CAP}; refused before inflating", path)
+        raise FormatError(
+            f"the archive declares {total} bytes uncompressed, more than the cap "
+            f"of {ARCHIVE_CAP}; refused before inflating",
+            path,
+        )
     big = next((i for i in infos if i.file_size > MEMBER_CAP), None)
     if big is not None:
-        raise FormatError(f"archive member {big.filename!r} declares {big.file_size} bytes "
-                          f"uncompressed, more than the cap of {MEMBER_CAP}; refused before "
-                          "inflating (corrupt file or zip bomb)", path)
+        raise FormatError(
+            f"archive member {big.filename!r} declares {big.file_size} bytes "
+            f"uncompressed, more than the cap of {MEMBER_CAP}; refused before "
+            "inflating (corrupt file or zip bomb)",
+            path,
+        )
 
 
 def _properties(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path) -> dict[str, str]:
     if info.file_size > HEADER_CAP:
-        raise FormatError(f"JPK archive member {info.filename!r} declares {info.file_size} "
-                          f"bytes, more than a property header can hold ({HEADER_CAP}); the "
-                          "archive is corrupt", path)
+        raise FormatError(
+            f"JPK archive member {info.filename!r} declares {info.file_size} "
+            f"bytes, more than a property header can hold ({HEADER_CAP}); the "
+            "archive is corrupt",
+            path,
+        )
     text = zf.read(info).decode("latin-1")
     out = {}
     for line in text.splitlines():
@@ -124,8 +134,10 @@ def _int(props: dict, key: str, where: str, path) -> int | None:
 
 
 #: Conversion slots of the deflection channel that are calibrations: slot -> our key.
-_CALIBRATION_SLOTS = {".conversion.distance.scaling.multiplier": "sensitivity",
-                      ".conversion.force.scaling.multiplier": "spring_constant"}
+_CALIBRATION_SLOTS = {
+    ".conversion.distance.scaling.multiplier": "sensitivity",
+    ".conversion.force.scaling.multiplier": "spring_constant",
+}
 
 
 def _check_factors(props: dict, where: str, path, overrides: dict) -> None:
@@ -134,7 +146,7 @@ def _check_factors(props: dict, where: str, path, overrides: dict) -> None:
             continue
         ours = next((k for slot, k in _CALIBRATION_SLOTS.items() if key.endswith(slot)), None)
         if ours is not None:
-            if overrides.get(ours) is None:     # an override replaces the file's value
+            if overrides.get(ours) is None:  # an override replaces the file's value
                 _calibration.check_calibration(ours, raw, path=path, field=f"{where}: {key}")
             continue
         try:
@@ -142,12 +154,18 @@ def _check_factors(props: dict, where: str, path, overrides: dict) -> None:
         except ValueError:
             raise FormatError(f"{where}: {key}={raw!r} is not a number", path) from None
         multiplier = key.endswith(".multiplier")
-        if not math.isfinite(x) or abs(x) > _FACTOR_RANGE[1] or (
-                multiplier and not _FACTOR_RANGE[0] <= abs(x)):
-            raise FormatError(f"{where}: the conversion factor {key}={raw} is "
-                              f"{'not finite' if not math.isfinite(x) else 'absurd'} (a "
-                              f"multiplier is non-zero with magnitude {_FACTOR_RANGE[0]:g} to "
-                              f"{_FACTOR_RANGE[1]:g}); the file is corrupt", path)
+        if (
+            not math.isfinite(x)
+            or abs(x) > _FACTOR_RANGE[1]
+            or (multiplier and not _FACTOR_RANGE[0] <= abs(x))
+        ):
+            raise FormatError(
+                f"{where}: the conversion factor {key}={raw} is "
+                f"{'not finite' if not math.isfinite(x) else 'absurd'} (a "
+                f"multiplier is non-zero with magnitude {_FACTOR_RANGE[0]:g} to "
+                f"{_FACTOR_RANGE[1]:g}); the file is corrupt",
+                path,
+            )
 
 
 def check_archive(path, overrides: dict | None = None) -> list[tuple[int, str]]:
@@ -211,37 +229,48 @@ def check_archive(path, overrides: dict | None = None) -> list[tuple[int, str]]:
                 points = _int(props, f"channel.{ch.group(1)}.data.num-points", where, path)
                 points = recorded if points is None else points
                 size = by_name[f"{base}/{member}"].file_size
-                limit = MEMBER_CAP if points is None else min(MEMBER_CAP,
-                                                              max(points, 1) * _POINT_BYTES)
+                limit = (
+                    MEMBER_CAP if points is None else min(MEMBER_CAP, max(points, 1) * _POINT_BYTES)
+                )
                 if size > limit:
                     raise FormatError(
                         f"archive member '{base}/{member}' declares {size} bytes "
                         f"uncompressed, but its header declares {points} points (at most "
                         f"{limit} bytes); refused before inflating (corrupt file or zip bomb)",
-                        path)
-            planned = _int(props, "force-segment-header.settings.segment-settings.num-points",
-                           where, path)
+                        path,
+                    )
+            planned = _int(
+                props, "force-segment-header.settings.segment-settings.num-points", where, path
+            )
             if planned is None:
                 head = curve_headers.get(curve, {})
                 k = {0: "extend", 1: "retract"}.get(seg)
                 if k is not None:
-                    planned = _int(head, f"force-scan-series.header.force-settings.{k}-k-length",
-                                   where, path)
+                    planned = _int(
+                        head, f"force-scan-series.header.force-settings.{k}-k-length", where, path
+                    )
             if recorded is None or not planned or recorded >= planned:
                 continue
-            said = (f"curve {curve}, segment {seg} recorded {recorded} of the {planned} points "
-                    f"its settings declare ({where}: force-segment-header.num-points)")
+            said = (
+                f"curve {curve}, segment {seg} recorded {recorded} of the {planned} points "
+                f"its settings declare ({where}: force-segment-header.num-points)"
+            )
             if recorded < MIN_SEGMENT_POINTS or 100 * recorded < planned:
-                raise FormatError(f"{said}: the recording was aborted and holds no usable "
-                                  "curve; record it again or leave the file out", path)
+                raise FormatError(
+                    f"{said}: the recording was aborted and holds no usable "
+                    "curve; record it again or leave the file out",
+                    path,
+                )
             duration = props.get("force-segment-header.duration")
             try:
                 rate = recorded / float(duration) if seg == 0 else None
             except (TypeError, ValueError, ZeroDivisionError):
                 rate = None
             if rate is not None and math.isfinite(rate) and rate > 0:
-                note = (f"{said}; sampling rate {rate:.6g} Hz = recorded points / recorded "
-                        "duration (afmformats divides by the planned duration)")
+                note = (
+                    f"{said}; sampling rate {rate:.6g} Hz = recorded points / recorded "
+                    "duration (afmformats divides by the planned duration)"
+                )
                 notes.append((curve, rate, note))
     return notes
 

@@ -50,6 +50,7 @@ its ``nominal`` slot; ``time`` from each segment's duration and points
 first extend segment's ``segment-settings.setpoint`` [V] x sensitivity x
 spring constant; ``rate`` is that segment's points / recorded duration.
 """
+
 from __future__ import annotations
 
 import math
@@ -68,12 +69,21 @@ __all__ = ["STYLE_CODES", "load_direct", "read_properties", "segment_counts", "s
 #: JPK segment style -> our segment code (ehd_pipeline.data.SEGMENT_CODES).
 STYLE_CODES = {"extend": 0, "retract": 1, "pause": 2, "modulation": 3}
 
-_PREFIXES = ("force-scan-map", "force-scan-series", "quantitative-imaging-map",
-             "quantitative-imaging-series")
+_PREFIXES = (
+    "force-scan-map",
+    "force-scan-series",
+    "quantitative-imaging-map",
+    "quantitative-imaging-series",
+)
 _HEIGHT_PIEZO = ("height", "head-height")
 _HEIGHT_MEASURED = ("strainGaugeHeight", "capacitiveSensorHeight", "measuredHeight")
-_DTYPES = {"integer": ("i4", "u4"), "short": ("i2", "u2"), "float": ("f4", "f4"),
-           "double": ("f8", "f8"), "long": ("i8", "u8")}
+_DTYPES = {
+    "integer": ("i4", "u4"),
+    "short": ("i2", "u2"),
+    "float": ("f4", "f4"),
+    "double": ("f8", "f8"),
+    "long": ("i8", "u8"),
+}
 _SEG_RE = re.compile(r"^(?:index/(\d+)/)?segments/(\d+)/segment-header\.properties$")
 _ESC = re.compile(r"\\(u[0-9a-fA-F]{4}|.)")
 
@@ -110,7 +120,7 @@ def read_properties(text: str) -> dict[str, str]:
         if m is None:
             key, value = line, ""
         else:
-            key, value = line[:m.start()], line[m.end():]
+            key, value = line[: m.start()], line[m.end() :]
         out[_unescape(key.strip())] = _unescape(value.strip())
     return out
 
@@ -138,8 +148,7 @@ class _Archive:
             if m:
                 segs.setdefault(int(m.group(1) or 0), []).append(int(m.group(2)))
         if not segs:
-            raise FormatError("the archive holds no 'segments/<n>/segment-header.properties'",
-                              path)
+            raise FormatError("the archive holds no 'segments/<n>/segment-header.properties'", path)
         self.indexed = any(n.startswith("index/") for n in self.names)
         self.curves = {i: sorted(s) for i, s in sorted(segs.items())}
 
@@ -164,8 +173,11 @@ class _Archive:
     def segment_properties(self, index: int, segment: int) -> dict[str, str]:
         """Index, segment and general properties, shared blocks substituted."""
         prop = dict(self._props(f"{self._prefix(index)}header.properties", required=False))
-        prop.update(self._props(f"{self._prefix(index)}segments/{segment}/segment-header.properties",
-                                required=True))
+        prop.update(
+            self._props(
+                f"{self._prefix(index)}segments/{segment}/segment-header.properties", required=True
+            )
+        )
         for key in [k for k in prop if k.endswith(".*")]:
             head, mediator = key[:-2].rsplit(".", 1)
             for suffix, v2 in self.blocks.get(f"{mediator}.{prop[key]}.", ()):
@@ -202,23 +214,33 @@ def _raw(arc: _Archive, prop: dict, channel: str, n: int, where: str) -> np.ndar
     fname = prop.get(f"{base}.data.file.name")
     member = where.rsplit("/", 1)[0] + "/" + fname if fname else None
     if member is None or member not in arc.names:
-        raise FormatError(f"{where}: the data of channel {channel!r} "
-                          f"('{base}.data.file.name' = {fname!r}) is not in the archive", arc.path)
+        raise FormatError(
+            f"{where}: the data of channel {channel!r} "
+            f"('{base}.data.file.name' = {fname!r}) is not in the archive",
+            arc.path,
+        )
     tkey = _channel_key(prop, base, "type")
     dtype = (prop.get(tkey) or "").lower() if tkey else ""
     enc_key = _channel_key(prop, base, "encoder.type")
     enc = (prop.get(enc_key) or "").lower() if enc_key else ""
     word = next((w for w in _DTYPES if w in dtype), None) or next(
-        (w for w in _DTYPES if w in enc), None)
+        (w for w in _DTYPES if w in enc), None
+    )
     if word is None:
-        raise FormatError(f"{where}: channel {channel!r} has data type {dtype!r} (encoder "
-                          f"{enc!r}); expected integer, short, float or double data", arc.path)
+        raise FormatError(
+            f"{where}: channel {channel!r} has data type {dtype!r} (encoder "
+            f"{enc!r}); expected integer, short, float or double data",
+            arc.path,
+        )
     code = _DTYPES[word][1 if enc.startswith("unsigned") else 0]
     blob = arc.zf.read(member)
     size = np.dtype(code).itemsize
     if len(blob) != n * size:
-        raise FormatError(f"{where}: channel {channel!r} holds {len(blob)} bytes, "
-                          f"'num-points' = {n} needs {n * size}", arc.path)
+        raise FormatError(
+            f"{where}: channel {channel!r} holds {len(blob)} bytes, "
+            f"'num-points' = {n} needs {n * size}",
+            arc.path,
+        )
     values = np.frombuffer(blob, dtype=">" + code).astype(np.float64)
     mkey = _channel_key(prop, base, "encoder.scaling.multiplier")
     if mkey is not None:
@@ -229,7 +251,9 @@ def _raw(arc: _Archive, prop: dict, channel: str, n: int, where: str) -> np.ndar
     return values
 
 
-def _slot_factors(prop: dict, channel: str, slot: str, path, where: str) -> list[tuple[float, float]]:
+def _slot_factors(
+    prop: dict, channel: str, slot: str, path, where: str
+) -> list[tuple[float, float]]:
     """The chain of (multiplier, offset) from the base slot (volts) to ``slot``."""
     base = f"channel.{channel}.conversion-set"
     root = prop.get(f"{base}.conversions.base", "volts")
@@ -262,8 +286,10 @@ def segment_styles(path, index: int = 0) -> tuple[str, ...]:
     arc = _open(path)
     try:
         first = next(iter(arc.curves)) if index == 0 else index
-        return tuple(arc.segment_properties(first, s).get("force-segment-header.settings.style", "")
-                     for s in arc.curves[first])
+        return tuple(
+            arc.segment_properties(first, s).get("force-segment-header.settings.style", "")
+            for s in arc.curves[first]
+        )
     finally:
         arc.close()
 
@@ -305,8 +331,13 @@ def load_direct(path, overrides: dict) -> list[ForceCurve]:
 
 def _curve(arc: _Archive, index: int, number: int, overrides: dict, sha: str) -> ForceCurve:
     path = arc.path
-    cols: dict[str, list] = {"time": [], "height_piezo": [], "height_measured": [],
-                             "deflection": [], "segment": []}
+    cols: dict[str, list] = {
+        "time": [],
+        "height_piezo": [],
+        "height_measured": [],
+        "deflection": [],
+        "segment": [],
+    }
     t0 = 0.0
     extra: dict = {"reader": "ehd_pipeline JPK reader (afmformats refuses this protocol)"}
     meta: dict = {}
@@ -320,13 +351,19 @@ def _curve(arc: _Archive, index: int, number: int, overrides: dict, sha: str) ->
         duration = _get(prop, "force-segment-header.duration", path, where)
         style = prop.get("force-segment-header.settings.style", "")
         if style not in STYLE_CODES:
-            raise FormatError(f"{where}: 'force-segment-header.settings.style' = {style!r}; "
-                              f"expected one of {', '.join(STYLE_CODES)}", path)
+            raise FormatError(
+                f"{where}: 'force-segment-header.settings.style' = {style!r}; "
+                f"expected one of {', '.join(STYLE_CODES)}",
+                path,
+            )
         styles.append(style)
         channels = prop.get("channels.list", "").split()
         if "vDeflection" not in channels:
-            raise FormatError(f"{where}: no vDeflection channel ('channels.list' = "
-                              f"{prop.get('channels.list')!r})", path)
+            raise FormatError(
+                f"{where}: no vDeflection channel ('channels.list' = "
+                f"{prop.get('channels.list')!r})",
+                path,
+            )
         volts = _raw(arc, prop, "vDeflection", n, where)
         s = overrides.get("sensitivity")
         k = overrides.get("spring_constant")
@@ -334,8 +371,11 @@ def _curve(arc: _Archive, index: int, number: int, overrides: dict, sha: str) ->
         if s is None and f"{conv}.distance.scaling.multiplier" in prop:
             chain = _slot_factors(prop, "vDeflection", "distance", path, where)
             if len(chain) != 1 or chain[0][1] != 0.0:
-                raise FormatError(f"{where}: the 'distance' slot of vDeflection is not one "
-                                  "multiplier from volts (not verified)", path)
+                raise FormatError(
+                    f"{where}: the 'distance' slot of vDeflection is not one "
+                    "multiplier from volts (not verified)",
+                    path,
+                )
             s = chain[0][0]
         if k is None and f"{conv}.force.scaling.multiplier" in prop:
             k = _get(prop, f"{conv}.force.scaling.multiplier", path, where)
@@ -345,13 +385,21 @@ def _curve(arc: _Archive, index: int, number: int, overrides: dict, sha: str) ->
         cols["deflection"].append(volts * s)
         hp = next((c for c in _HEIGHT_PIEZO if c in channels), None)
         if hp is None:
-            raise FormatError(f"{where}: no piezo height channel ({', '.join(_HEIGHT_PIEZO)})", path)
-        cols["height_piezo"].append(_convert(_raw(arc, prop, hp, n, where),
-                                             _slot_factors(prop, hp, "calibrated", path, where)))
+            raise FormatError(
+                f"{where}: no piezo height channel ({', '.join(_HEIGHT_PIEZO)})", path
+            )
+        cols["height_piezo"].append(
+            _convert(
+                _raw(arc, prop, hp, n, where), _slot_factors(prop, hp, "calibrated", path, where)
+            )
+        )
         hm = next((c for c in _HEIGHT_MEASURED if c in channels), None)
         if hm is not None:
-            cols["height_measured"].append(_convert(
-                _raw(arc, prop, hm, n, where), _slot_factors(prop, hm, "nominal", path, where)))
+            cols["height_measured"].append(
+                _convert(
+                    _raw(arc, prop, hm, n, where), _slot_factors(prop, hm, "nominal", path, where)
+                )
+            )
         cols["time"].append(np.linspace(t0, t0 + duration, n, endpoint=False))
         t0 += duration
         cols["segment"].append(np.full(n, STYLE_CODES[style], np.int8))
@@ -376,9 +424,18 @@ def _curve(arc: _Archive, index: int, number: int, overrides: dict, sha: str) ->
         del out["height_measured"]
         extra["height_measured"] = "not in every segment: not loaded"
     prop0 = arc.segment_properties(index, arc.curves[index][0])
-    meta.update({"spring_constant": k, "sensitivity": s, "software": "JPK",
-                 "instrument": _first(prop0, "description.instrument"),
-                 "format": "jpk", "path": str(path), "sha256": sha, "index": number})
+    meta.update(
+        {
+            "spring_constant": k,
+            "sensitivity": s,
+            "software": "JPK",
+            "instrument": _first(prop0, "description.instrument"),
+            "format": "jpk",
+            "path": str(path),
+            "sha256": sha,
+            "index": number,
+        }
+    )
     for axis, letter, length in (("x", "i", "u"), ("y", "j", "v")):
         pos = _first(prop0, f"header.position.{axis}")
         shape = _first(arc.general, f"position-pattern.grid.{letter}length")
@@ -390,8 +447,9 @@ def _curve(arc: _Archive, index: int, number: int, overrides: dict, sha: str) ->
             meta[f"grid_shape_{axis}"] = round(float(shape))
             meta[f"grid_size_{axis}"] = float(size)
             if pos is not None and center is not None:
-                meta[f"grid_index_{axis}"] = grid_index(float(pos), float(size), float(center),
-                                                         meta[f"grid_shape_{axis}"])
+                meta[f"grid_index_{axis}"] = grid_index(
+                    float(pos), float(size), float(center), meta[f"grid_shape_{axis}"]
+                )
     meta["ramp_size"] = float(np.ptp(out["height_piezo"]))
     extra["segment styles"] = " ".join(styles)
     extra["software version"] = _first(prop0, "description.source-software")

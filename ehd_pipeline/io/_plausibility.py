@@ -70,6 +70,7 @@ API for other loaders and checks (e.g. implausible calibration values)
 * :func:`warn_file` ``(path, curves)`` issues the Python warnings for a
   loaded file (called by :func:`ehd_pipeline.io.load`; loaders don't).
 """
+
 from __future__ import annotations
 
 import math
@@ -191,20 +192,29 @@ def _check_setpoint(force: np.ndarray, setpoint: float) -> Finding | None:
     rise = peak - base
     candidates = [v for v in (peak, rise) if v > 0]
     if not candidates:
-        return Finding("setpoint", f"the approach force never rises (maximum {_fmt(peak, 'N')}); "
-                                   f"the file's set-point is {_fmt(setpoint, 'N')}")
+        return Finding(
+            "setpoint",
+            f"the approach force never rises (maximum {_fmt(peak, 'N')}); "
+            f"the file's set-point is {_fmt(setpoint, 'N')}",
+        )
     best = min(candidates, key=lambda v: abs(math.log(v / setpoint)))
     ratio = best / setpoint
     if ratio > SETPOINT_FACTOR:
-        return Finding("setpoint", f"the approach force reaches {_fmt(best, 'N')}, {ratio:.3g} x the "
-                                   f"file's trigger set-point {_fmt(setpoint, 'N')}: the force or "
-                                   "deflection data are scaled wrong (check the deflection scale, "
-                                   "sensitivity and spring constant)")
+        return Finding(
+            "setpoint",
+            f"the approach force reaches {_fmt(best, 'N')}, {ratio:.3g} x the "
+            f"file's trigger set-point {_fmt(setpoint, 'N')}: the force or "
+            "deflection data are scaled wrong (check the deflection scale, "
+            "sensitivity and spring constant)",
+        )
     if ratio < 1.0 / SETPOINT_FACTOR:
-        return Finding("setpoint", f"the approach force reaches only {_fmt(best, 'N')}, "
-                                   f"{ratio:.3g} x the file's trigger set-point "
-                                   f"{_fmt(setpoint, 'N')}: the approach never reached the "
-                                   "trigger (no contact, or a bad recording)")
+        return Finding(
+            "setpoint",
+            f"the approach force reaches only {_fmt(best, 'N')}, "
+            f"{ratio:.3g} x the file's trigger set-point "
+            f"{_fmt(setpoint, 'N')}: the approach never reached the "
+            "trigger (no contact, or a bad recording)",
+        )
     return None
 
 
@@ -223,27 +233,36 @@ def _check_compliance(defl: np.ndarray, height: np.ndarray) -> Finding | None:
     d = defl[sel]
     slope = abs(float(np.dot(dh, d - d.mean()) / np.dot(dh, dh)))  # least-squares slope
     if slope > MAX_COMPLIANCE:
-        return Finding("compliance", f"in contact the deflection changes {slope:.3g} x as fast as "
-                                     f"the height (at most 1 against a hard wall, accepted up to "
-                                     f"{MAX_COMPLIANCE:g}): deflection or sensitivity scaled wrong")
+        return Finding(
+            "compliance",
+            f"in contact the deflection changes {slope:.3g} x as fast as "
+            f"the height (at most 1 against a hard wall, accepted up to "
+            f"{MAX_COMPLIANCE:g}): deflection or sensitivity scaled wrong",
+        )
     return None
 
 
-def _check_rate(time: np.ndarray, sel: np.ndarray, rate: float) -> tuple[float | None, Finding | None]:
+def _check_rate(
+    time: np.ndarray, sel: np.ndarray, rate: float
+) -> tuple[float | None, Finding | None]:
     t = time[sel]
     if t.size < 3 or not t[-1] > t[0]:
         return None, None
     rate_t = (t.size - 1) / float(t[-1] - t[0])  # mean step over the approach (evenly sampled)
     if abs(rate / rate_t - 1.0) <= RATE_TOLERANCE:
         return None, None
-    return rate_t, Finding("rate", f"the recorded sampling rate {rate:.6g} Hz does not match the "
-                                   f"time column's steps ({rate_t:.6g} Hz); the rate is taken from "
-                                   "the time column (an approach stopped early by the trigger "
-                                   "records points / programmed duration)")
+    return rate_t, Finding(
+        "rate",
+        f"the recorded sampling rate {rate:.6g} Hz does not match the "
+        f"time column's steps ({rate_t:.6g} Hz); the rate is taken from "
+        "the time column (an approach stopped early by the trigger "
+        "records points / programmed duration)",
+    )
 
 
-def check_curve(columns: Mapping[str, Any], metadata: dict, *,
-                ramp_from_header: bool = False) -> list[Finding]:
+def check_curve(
+    columns: Mapping[str, Any], metadata: dict, *, ramp_from_header: bool = False
+) -> list[Finding]:
     """Every plausibility check that the curve's recorded quantities allow.
 
     Parameters
@@ -291,9 +310,14 @@ def check_curve(columns: Mapping[str, Any], metadata: dict, *,
     if ramp_from_header and ramp is not None and ramp > 0:
         span = float(np.ptp(height))
         if span > RAMP_FACTOR * ramp:
-            out.append(Finding("ramp", f"the height spans {_fmt(span, 'm')}, {span / ramp:.3g} x the "
-                                       f"file's ramp size {_fmt(ramp, 'm')}: the height scale "
-                                       "(piezo sensitivity) is read wrong"))
+            out.append(
+                Finding(
+                    "ramp",
+                    f"the height spans {_fmt(span, 'm')}, {span / ramp:.3g} x the "
+                    f"file's ramp size {_fmt(ramp, 'm')}: the height scale "
+                    "(piezo sensitivity) is read wrong",
+                )
+            )
     rate = _num(metadata.get("rate"))
     if rate is not None and rate > 0 and columns.get("time") is not None:
         new_rate, f = _check_rate(np.asarray(columns["time"], dtype=float), sel, rate)
@@ -320,9 +344,12 @@ def check_positions(metadatas: Iterable[Mapping]) -> dict[int, list[Finding]]:
         values = np.array([p for p, _ in pos])
         spread = float(np.ptp(values))
         if spread > (size + pitch) * (1 + RATE_TOLERANCE):
-            f = Finding("positions", f"the {axis} positions spread over {_fmt(spread, 'm')}, more "
-                                     f"than the grid size {_fmt(size, 'm')} plus one pitch: "
-                                     "positions or scan size are read wrong")
+            f = Finding(
+                "positions",
+                f"the {axis} positions spread over {_fmt(spread, 'm')}, more "
+                f"than the grid size {_fmt(size, 'm')} plus one pitch: "
+                "positions or scan size are read wrong",
+            )
             for i in range(len(metas)):
                 out.setdefault(i, []).append(f)
     return out

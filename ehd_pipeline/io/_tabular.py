@@ -10,6 +10,7 @@
 Private: the public behaviour is documented in :mod:`ehd_pipeline.io.text`
 and :mod:`ehd_pipeline.io.sfa`.
 """
+
 from __future__ import annotations
 
 import math
@@ -50,8 +51,16 @@ UNITS: dict[str, dict[str, float]] = {
     "m/V": {**{f"{u}/V": f for u, f in _LEN.items()}},
     "m/s": {**{f"{u}/s": f for u, f in _LEN.items()}},
     "Hz": {"Hz": 1.0, "kHz": 1e3, "MHz": 1e6},
-    "Pa s": {"Pa s": 1.0, "Pa.s": 1.0, "Pa*s": 1.0, "mPa s": 1e-3, "mPa.s": 1e-3, "mPa*s": 1e-3,
-             "cP": 1e-3, "P": 0.1},
+    "Pa s": {
+        "Pa s": 1.0,
+        "Pa.s": 1.0,
+        "Pa*s": 1.0,
+        "mPa s": 1e-3,
+        "mPa.s": 1e-3,
+        "mPa*s": 1e-3,
+        "cP": 1e-3,
+        "P": 0.1,
+    },
     "K": {"K": 1.0, "°C": 1.0, "degC": 1.0, "C": 1.0},
     "": {"": 1.0},
 }
@@ -61,7 +70,8 @@ _CELL_RE = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_.]*)\s*(?:\[([^\]]*)\])?\s*$")
 _META_RE = re.compile(r"^#\s*([A-Za-z_][A-Za-z0-9_. ]*?)\s*:\s*(.*?)\s*$")
 _VALUE_UNIT_RE = re.compile(
     r"^([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|[-+]?inf|nan)\s*(?:\[([^\]]*)\]|(\S.*))?$",
-    re.IGNORECASE)
+    re.IGNORECASE,
+)
 
 
 def allowed(si_unit: str) -> str:
@@ -101,7 +111,9 @@ class Cell:
 def parse_cell(text: str, path, line_no: int) -> Cell:
     m = _CELL_RE.match(text)
     if not m:
-        raise FormatError(f"line {line_no}: header cell {text.strip()!r} is not 'name [unit]'", path)
+        raise FormatError(
+            f"line {line_no}: header cell {text.strip()!r} is not 'name [unit]'", path
+        )
     return Cell(m.group(1), (m.group(2) or "").strip())
 
 
@@ -159,7 +171,9 @@ def split_file(path, *, max_bytes: int | None = None) -> TextFile:
         with open(path, encoding="utf-8-sig", newline="") as fh:
             text = fh.read() if max_bytes is None else fh.read(max_bytes)
     except UnicodeDecodeError as exc:
-        raise FormatError(f"not UTF-8 text (byte {exc.start}); save the file as UTF-8", path) from None
+        raise FormatError(
+            f"not UTF-8 text (byte {exc.start}); save the file as UTF-8", path
+        ) from None
     tf = TextFile(path)
     current: list = []
     for no, line in enumerate(text.splitlines(), start=1):
@@ -183,9 +197,11 @@ def split_file(path, *, max_bytes: int | None = None) -> TextFile:
     if current:
         tf.blocks.append(current)
     if tf.header is None:
-        raise FormatError("the file has no header line (and no data); expected a header row "
-                          "naming the columns with units, e.g. 'time [s], height_piezo [nm], ...'",
-                          path)
+        raise FormatError(
+            "the file has no header line (and no data); expected a header row "
+            "naming the columns with units, e.g. 'time [s], height_piezo [nm], ...'",
+            path,
+        )
     return tf
 
 
@@ -241,19 +257,24 @@ def metadata_from_lines(meta_lines, path, *, skip=()) -> tuple[dict, dict]:
         if q.dtype is float:
             x, unit = parse_value_unit(value)
             if x is None or not math.isfinite(x):
-                raise FormatError(f"line {no}: metadata {key!r} must be a finite number "
-                                  f"[{q.unit}], got {value!r}", path)
+                raise FormatError(
+                    f"line {no}: metadata {key!r} must be a finite number "
+                    f"[{q.unit}], got {value!r}",
+                    path,
+                )
             scale, offset = factor(unit or q.unit, q.unit, f"line {no}: metadata {key!r}", path)
             meta[key] = x * scale + offset
             if key in _calibration.KEYS:
-                _calibration.check_calibration(key, meta[key], path=path,
-                                               field=f"line {no}: # {key}")
+                _calibration.check_calibration(
+                    key, meta[key], path=path, field=f"line {no}: # {key}"
+                )
         elif q.dtype is int:
             try:
                 meta[key] = int(value)
             except ValueError:
-                raise FormatError(f"line {no}: metadata {key!r} must be an integer, got {value!r}",
-                                  path) from None
+                raise FormatError(
+                    f"line {no}: metadata {key!r} must be an integer, got {value!r}", path
+                ) from None
         else:
             meta[key] = value
     return meta, extra
@@ -268,8 +289,11 @@ def parse_numbers(rows, n_cols: int, delimiter: str, path, names, *, text_cols=(
     for no, line in rows:
         cells = line.rstrip("\r\n").split(delimiter)
         if len(cells) != n_cols:
-            raise FormatError(f"line {no}: {len(cells)} values, but the header names {n_cols} "
-                              f"columns ({', '.join(names)})", path)
+            raise FormatError(
+                f"line {no}: {len(cells)} values, but the header names {n_cols} "
+                f"columns ({', '.join(names)})",
+                path,
+            )
         for j, c in enumerate(cells):
             if j in text_cols:
                 cols[j].append(c.strip())
@@ -277,8 +301,9 @@ def parse_numbers(rows, n_cols: int, delimiter: str, path, names, *, text_cols=(
             try:
                 cols[j].append(float(c) if c.strip() else math.nan)
             except ValueError:
-                raise FormatError(f"line {no}, column {names[j]!r}: {c.strip()!r} is not a number",
-                                  path) from None
+                raise FormatError(
+                    f"line {no}, column {names[j]!r}: {c.strip()!r} is not a number", path
+                ) from None
     return [c if j in text_cols else np.asarray(c, dtype=np.float64) for j, c in enumerate(cols)]
 
 

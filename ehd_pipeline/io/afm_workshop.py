@@ -32,6 +32,7 @@ The suffix ``.csv`` is shared with the generic delimited-text format: only
 files whose first line is ``Force-Distance Curve`` and whose column header
 names ``Z-Sense`` are AFM Workshop files.
 """
+
 from __future__ import annotations
 
 from . import _afmformats
@@ -73,8 +74,9 @@ def load_afm_workshop(path, **overrides) -> list:
     FormatError
         Not an AFM Workshop export, or a corrupt one.
     """
-    return _afmformats.load(path, RECIPE, _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix),
-                            overrides)
+    return _afmformats.load(
+        path, RECIPE, _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix), overrides
+    )
 
 
 def detect_afm_workshop(path) -> bool:
@@ -87,7 +89,8 @@ def detect_afm_workshop(path) -> bool:
     lines = [ln.strip() for ln in head.splitlines()]
     first = next((ln for ln in lines if ln), "")
     return first == "Force-Distance Curve" and any(
-        "Z-Sense" in ln and ln.count(",") >= 3 for ln in lines)
+        "Z-Sense" in ln and ln.count(",") >= 3 for ln in lines
+    )
 
 
 FORMAT = FormatDescription(

@@ -14,6 +14,7 @@ What the curves hold is as for the single CSV export: the Z-Sense height
 photodiode columns need ``spring_constant`` [N/m] and ``sensitivity`` [m/V];
 there is no time base (``rate`` [Hz] builds one).
 """
+
 from __future__ import annotations
 
 import zipfile
@@ -60,8 +61,9 @@ def load_afm_workshop_map(path, **overrides) -> list:
     FormatError
         Not an AFM Workshop map, or a corrupt one.
     """
-    return _afmformats.load(path, RECIPE, _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix),
-                            overrides)
+    return _afmformats.load(
+        path, RECIPE, _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix), overrides
+    )
 
 
 def detect_afm_workshop_map(path) -> bool:

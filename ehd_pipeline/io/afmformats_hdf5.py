@@ -18,6 +18,7 @@ The suffix ``.h5`` is shared with ehd_pipeline's results files (root
 attribute ``ehd_pipeline_schema``): only files with afmformats' root
 attributes and a curve group ``"0"`` are this format.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -48,12 +49,17 @@ def check_file(h5, path) -> None:
     import h5py
 
     if "ehd_pipeline_schema" in h5.attrs:
-        raise FormatError("this is an ehd_pipeline results file, not raw AFM data: read it with "
-                          "ehd_pipeline.io.results.read_results", path)
+        raise FormatError(
+            "this is an ehd_pipeline results file, not raw AFM data: read it with "
+            "ehd_pipeline.io.results.read_results",
+            path,
+        )
     if not _is_afmformats(h5):
-        raise FormatError("not an afmformats HDF5 export: it needs the root attributes "
-                          "software='afmformats' and 'software version' and a curve group '0'",
-                          path)
+        raise FormatError(
+            "not an afmformats HDF5 export: it needs the root attributes "
+            "software='afmformats' and 'software version' and a curve group '0'",
+            path,
+        )
     limit = _MAX_POINTS_PER_BYTE * Path(path).stat().st_size
     for key, group in h5.items():
         if not isinstance(group, h5py.Group):
@@ -62,9 +68,12 @@ def check_file(h5, path) -> None:
             if not isinstance(ds, h5py.Dataset) or len(ds.shape) != 1:
                 raise FormatError(f"{RECIPE.label}: '{key}/{name}' is not a 1-D dataset", path)
             if ds.shape[0] > limit:
-                raise FormatError(f"{RECIPE.label}: '{key}/{name}' claims {ds.shape[0]} "
-                                  f"points, more than a {limit // _MAX_POINTS_PER_BYTE}-byte "
-                                  "file can hold (corrupt file)", path)
+                raise FormatError(
+                    f"{RECIPE.label}: '{key}/{name}' claims {ds.shape[0]} "
+                    f"points, more than a {limit // _MAX_POINTS_PER_BYTE}-byte "
+                    "file can hold (corrupt file)",
+                    path,
+                )
 
 
 def _is_afmformats(h5) -> bool:
@@ -73,8 +82,11 @@ def _is_afmformats(h5) -> bool:
     software = h5.attrs.get("software")
     if isinstance(software, bytes):
         software = software.decode("utf-8", "replace")
-    return (software == "afmformats" and "software version" in h5.attrs
-            and isinstance(h5.get("0"), h5py.Group))
+    return (
+        software == "afmformats"
+        and "software version" in h5.attrs
+        and isinstance(h5.get("0"), h5py.Group)
+    )
 
 
 def _read(path, meta_override=None) -> list:
@@ -90,8 +102,10 @@ def _read(path, meta_override=None) -> list:
     with h5py.File(path, "r") as h5:
         check_file(h5, path)
         datasets = afm_load(h5, meta_override=meta_override)
-        return [{"data": {c: dd["data"][c] for c in dd["data"]}, "metadata": dd["metadata"]}
-                for dd in datasets]
+        return [
+            {"data": {c: dd["data"][c] for c in dd["data"]}, "metadata": dd["metadata"]}
+            for dd in datasets
+        ]
 
 
 RECIPE = _afmformats.AfmRecipe(

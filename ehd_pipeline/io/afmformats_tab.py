@@ -16,6 +16,7 @@ row; the time base is then rebuilt from the stored sampling rates
 (``extra["time_source"]``; it starts at 0, the file's own times have the
 same spacing but an offset). Overrides as for the HDF5 export.
 """
+
 from __future__ import annotations
 
 from . import _afmformats
@@ -52,8 +53,9 @@ def load_afmformats_tab(path, **overrides) -> list:
     FormatError
         Not an afmformats tab file, or a corrupt one.
     """
-    return _afmformats.load(path, RECIPE, _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix),
-                            overrides)
+    return _afmformats.load(
+        path, RECIPE, _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix), overrides
+    )
 
 
 def detect_afmformats_tab(path) -> bool:

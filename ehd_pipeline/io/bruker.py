@@ -135,6 +135,7 @@ single curve.
 
 Other channels (e.g. a height sensor) are listed in ``extra`` but not read.
 """
+
 from __future__ import annotations
 
 import math
@@ -159,8 +160,16 @@ _CIAO_RE = re.compile(r"^([VCS])\s*(?:\[([^\]]*)\])?\s*(?:\(([^)]*)\))?\s*(.*)$"
 _NUM_RE = re.compile(r"^[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 
 #: Length units of sensitivities, in metres.
-_LENGTH = {"pm": 1e-12, "nm": 1e-9, "um": 1e-6, "~m": 1e-6, "\u00b5m": 1e-6, "\u03bcm": 1e-6,
-           "mm": 1e-3, "m": 1.0}
+_LENGTH = {
+    "pm": 1e-12,
+    "nm": 1e-9,
+    "um": 1e-6,
+    "~m": 1e-6,
+    "\u00b5m": 1e-6,
+    "\u03bcm": 1e-6,
+    "mm": 1e-3,
+    "m": 1.0,
+}
 
 
 @dataclass(frozen=True)
@@ -261,14 +270,14 @@ def parse_ciao(text: str) -> CiaoValue:
         if not hm:
             raise FormatError(f"hard scale {hard!r} is not a number")
         hard_scale = float(hm.group(0))
-        hard_unit = hard.strip()[hm.end():].strip() or None
+        hard_unit = hard.strip()[hm.end() :].strip() or None
     value = None
     unit = rest.strip()
     if kind in "VC":
         vm = _NUM_RE.match(unit)
         if vm:
             value = float(vm.group(0))
-            unit = unit[vm.end():].strip()
+            unit = unit[vm.end() :].strip()
     else:
         unit = unit.strip('"')
     return CiaoValue(kind, soft.strip() if soft else None, hard_scale, hard_unit, value, unit)
@@ -287,13 +296,19 @@ def read_header(path) -> NanoscopeHeader:
     with open(path, "rb") as fh:
         first = fh.read(1 << 16)
     if not first.startswith(_MAGICS):
-        raise FormatError("not a Bruker Nanoscope file (the header must start with "
-                          "'\\*Force file list' or '\\*File list')", path)
+        raise FormatError(
+            "not a Bruker Nanoscope file (the header must start with "
+            "'\\*Force file list' or '\\*File list')",
+            path,
+        )
     # the header length is the first section's \Data length
     m = re.search(rb"\\Data length:\s*(\d+)", first)
     if not m:
-        raise FormatError("the header has no '\\Data length' in its first section "
-                          "(truncated or not a Nanoscope file)", path)
+        raise FormatError(
+            "the header has no '\\Data length' in its first section "
+            "(truncated or not a Nanoscope file)",
+            path,
+        )
     size = path.stat().st_size
     hlen = int(m.group(1))
     with open(path, "rb") as fh:
@@ -303,7 +318,9 @@ def read_header(path) -> NanoscopeHeader:
         raise FormatError(
             f"the header has no '\\*File list end' within its declared length "
             f"('\\Data length: {hlen}' of the first section; the file has {size} bytes): "
-            "the file is truncated or corrupt", path)
+            "the file is truncated or corrupt",
+            path,
+        )
     text = raw[:end].decode("latin-1")
     sections = []
     current: dict | None = None
@@ -365,8 +382,11 @@ def _sensitivity(header: NanoscopeHeader, name: str, path) -> tuple[float, str]:
         return cv.value * _LENGTH[num], raw
     if num == "V" and den in _LENGTH:
         return _LENGTH[den] / cv.value, raw
-    raise FormatError(f"'\\@{name}' has unit {cv.unit!r}; expected a length per volt "
-                      "(nm/V, um/V) or volts per length (V/nm)", path)
+    raise FormatError(
+        f"'\\@{name}' has unit {cv.unit!r}; expected a length per volt "
+        "(nm/V, um/V) or volts per length (V/nm)",
+        path,
+    )
 
 
 @dataclass(frozen=True)
@@ -386,8 +406,10 @@ def _channels(header: NanoscopeHeader, path) -> list[_Channel]:
     lists = header.all("Ciao force image list")
     if not lists:
         kind = "an image file" if header.sections[0][0].lower() == "file list" else "corrupt"
-        raise FormatError(f"no '\\*Ciao force image list' section: {kind}, not a force curve "
-                          "or force volume", path)
+        raise FormatError(
+            f"no '\\*Ciao force image list' section: {kind}, not a force curve or force volume",
+            path,
+        )
     out = []
     for i, d in enumerate(lists):
         where = f"Ciao force image list' #{i}"
@@ -398,10 +420,13 @@ def _channels(header: NanoscopeHeader, path) -> list[_Channel]:
         try:
             counts = [int(p) for p in parts[:2]]
         except ValueError:
-            raise FormatError(f"'\\Samps/line' of '\\*{where} must be integers, got {samps!r}",
-                              path) from None
+            raise FormatError(
+                f"'\\Samps/line' of '\\*{where} must be integers, got {samps!r}", path
+            ) from None
         if not counts or any(c <= 0 for c in counts):
-            raise FormatError(f"'\\Samps/line' of '\\*{where} must be positive, got {samps!r}", path)
+            raise FormatError(
+                f"'\\Samps/line' of '\\*{where} must be positive, got {samps!r}", path
+            )
         n_ext, n_ret = (counts[0], counts[0]) if len(counts) == 1 else counts
         sel = _get_group(d, "Image Data")
         tag = name = "unknown"
@@ -412,13 +437,23 @@ def _channels(header: NanoscopeHeader, path) -> list[_Channel]:
             except ValueError:
                 pass
         bpp = _get(d, "Bytes/pixel")
-        out.append(_Channel(
-            index=i, name=name, tag=tag,
-            offset=_number(_get(d, "Data offset"), "Data offset", path, integer=True),
-            length=_number(_get(d, "Data length"), "Data length", path, positive=True, integer=True),
-            declared_bpp=_number(bpp, "Bytes/pixel", path, positive=True, integer=True)
-            if bpp is not None else None,
-            n_ext=n_ext, n_ret=n_ret, section=d))
+        out.append(
+            _Channel(
+                index=i,
+                name=name,
+                tag=tag,
+                offset=_number(_get(d, "Data offset"), "Data offset", path, integer=True),
+                length=_number(
+                    _get(d, "Data length"), "Data length", path, positive=True, integer=True
+                ),
+                declared_bpp=_number(bpp, "Bytes/pixel", path, positive=True, integer=True)
+                if bpp is not None
+                else None,
+                n_ext=n_ext,
+                n_ret=n_ret,
+                section=d,
+            )
+        )
     return out
 
 
@@ -435,14 +470,19 @@ def _deflection_channel(channels: list[_Channel], path) -> _Channel:
         if len(found) == 1:
             return found[0]
         if len(found) > 1:
-            raise FormatError(f"{len(found)} force image lists have '\\@4:Image Data' "
-                              f"{found[0].name!r}: which one is the deflection is ambiguous", path)
+            raise FormatError(
+                f"{len(found)} force image lists have '\\@4:Image Data' "
+                f"{found[0].name!r}: which one is the deflection is ambiguous",
+                path,
+            )
     loose = [c for c in channels if "deflection" in (c.name + " " + c.tag).lower()]
     if len(loose) == 1:
         return loose[0]
     raise FormatError(
         f"no unambiguous deflection channel among the force image lists ({names}); "
-        f"'\\@4:Image Data' must name one of {', '.join(map(repr, _DEFLECTION_NAMES))}", path)
+        f"'\\@4:Image Data' must name one of {', '.join(map(repr, _DEFLECTION_NAMES))}",
+        path,
+    )
 
 
 def _lsb_values(raw: np.ndarray, bpp: int) -> tuple[np.ndarray, str]:
@@ -455,16 +495,24 @@ def _lsb_values(raw: np.ndarray, bpp: int) -> tuple[np.ndarray, str]:
         low = raw & 0xFF
         big = int(np.max(np.abs(raw.astype(np.int64)))) >= 1 << 12
         if big and bool(np.all((low == 0) | (low == 0xFF))):
-            return raw.astype(np.float64) / 256.0, ("32-bit words with 8 fractional bits "
-                                                    "(every low byte 0x00 or 0xFF): LSB = word / 256")
+            return raw.astype(np.float64) / 256.0, (
+                "32-bit words with 8 fractional bits "
+                "(every low byte 0x00 or 0xFF): LSB = word / 256"
+            )
         return raw.astype(np.float64), "32-bit integers in LSB"
     return raw.astype(np.float64), f"{8 * bpp}-bit integers in LSB"
 
 
 #: Header fields that would change the numbers and that this loader has only seen at
 #: their neutral values: another value is refused rather than guessed at.
-_NEUTRAL = (("@Z magnify", 1.0), ("Z magnew force", 1.0), ("@4:Z offset", 0.0),
-            ("@4:Z input offset", 0.0), ("@4:Volume offset", 0.0), ("Force offset", 0.0))
+_NEUTRAL = (
+    ("@Z magnify", 1.0),
+    ("Z magnew force", 1.0),
+    ("@4:Z offset", 0.0),
+    ("@4:Z input offset", 0.0),
+    ("@4:Volume offset", 0.0),
+    ("Force offset", 0.0),
+)
 
 
 def _refuse_unverified(header: NanoscopeHeader, d: dict, path) -> None:
@@ -477,14 +525,20 @@ def _refuse_unverified(header: NanoscopeHeader, d: dict, path) -> None:
         except ValueError:
             value = None
         if value is None or value != neutral:
-            raise FormatError(f"'\\{key}: {raw}' of the '\\*Ciao force image list' is not "
-                              f"{neutral:g}; this loader applies no such scale or offset (only "
-                              "files with the neutral value are verified): convert the file "
-                              "with that field at its neutral value or report it", path)
+            raise FormatError(
+                f"'\\{key}: {raw}' of the '\\*Ciao force image list' is not "
+                f"{neutral:g}; this loader applies no such scale or offset (only "
+                "files with the neutral value are verified): convert the file "
+                "with that field at its neutral value or report it",
+                path,
+            )
     inv = _get(d, "Invert")
     if inv is not None and inv.strip().lower() not in ("normal", "no", "off"):
-        raise FormatError(f"'\\Invert: {inv}' of the '\\*Ciao force image list': inverted "
-                          "deflection data are not verified; expected 'Normal'", path)
+        raise FormatError(
+            f"'\\Invert: {inv}' of the '\\*Ciao force image list': inverted "
+            "deflection data are not verified; expected 'Normal'",
+            path,
+        )
 
 
 def _trigger(fl: dict, sens: float, k: float, path):
@@ -499,8 +553,9 @@ def _trigger(fl: dict, sens: float, k: float, path):
         raise FormatError(f"'\\@4:Trig Threshold Deflection' is malformed: {exc}", path) from None
     if cv.value is None or not cv.value > 0 or (cv.unit or "V").strip() != "V":
         return None
-    return cv.value * sens * k, (f"{mode} trigger at {cv.value:g} V of deflection "
-                                 "('\\@4:Trig Threshold Deflection')")
+    return cv.value * sens * k, (
+        f"{mode} trigger at {cv.value:g} V of deflection ('\\@4:Trig Threshold Deflection')"
+    )
 
 
 def _offset(text: str | None, field: str, path) -> float:
@@ -510,8 +565,9 @@ def _offset(text: str | None, field: str, path) -> float:
     parts = text.split()
     unit = _LENGTH.get(parts[-1]) if len(parts) == 2 else None
     if unit is None:
-        raise FormatError(f"'\\{field}: {text}' of the '\\*Ciao scan list' is not "
-                          "'<number> <length unit>'", path)
+        raise FormatError(
+            f"'\\{field}: {text}' of the '\\*Ciao scan list' is not '<number> <length unit>'", path
+        )
     return _number(parts[0], field, path) * unit
 
 
@@ -519,10 +575,20 @@ def _grid(header: NanoscopeHeader, path) -> tuple[int, int] | None:
     img = header.section("Ciao image list")
     if img is None:
         return None
-    nx = _number(_get(img, "Samps/line"), "Samps/line' of '\\*Ciao image list", path,
-                 positive=True, integer=True)
-    ny = _number(_get(img, "Number of lines"), "Number of lines' of '\\*Ciao image list", path,
-                 positive=True, integer=True)
+    nx = _number(
+        _get(img, "Samps/line"),
+        "Samps/line' of '\\*Ciao image list",
+        path,
+        positive=True,
+        integer=True,
+    )
+    ny = _number(
+        _get(img, "Number of lines"),
+        "Number of lines' of '\\*Ciao image list",
+        path,
+        positive=True,
+        integer=True,
+    )
     return nx, ny
 
 
@@ -597,7 +663,9 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
     path = Path(path)
     unknown = [k for k in overrides if k not in METADATA]
     if unknown:
-        raise FormatError(f"unknown metadata override(s) {unknown}; known keys: {list(METADATA)}", path)
+        raise FormatError(
+            f"unknown metadata override(s) {unknown}; known keys: {list(METADATA)}", path
+        )
     size = path.stat().st_size
     header = read_header(path)
     channels = _channels(header, path)
@@ -608,17 +676,24 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
     grid = _grid(header, path)
     n_curves = 1 if grid is None else grid[0] * grid[1]
     if ch.offset < header.length:
-        raise FormatError(f"'\\Data offset: {ch.offset}' of the '\\*{where}' points into the "
-                          f"header (which ends at byte {header.length})", path)
+        raise FormatError(
+            f"'\\Data offset: {ch.offset}' of the '\\*{where}' points into the "
+            f"header (which ends at byte {header.length})",
+            path,
+        )
     if ch.offset + ch.length > size:
         raise FormatError(
             f"'\\Data offset: {ch.offset}' + '\\Data length: {ch.length}' of the '\\*{where}' "
-            f"exceed the file size ({size} bytes): the file is truncated", path)
+            f"exceed the file size ({size} bytes): the file is truncated",
+            path,
+        )
     bpp, rem = divmod(ch.length, n_curves * n_pc)
     if rem or bpp not in (2, 4):
         raise FormatError(
             f"'\\Data length: {ch.length}' of the '\\*{where}' does not hold {n_curves} curve(s) "
-            f"of {ch.n_ext} + {ch.n_ret} points ('\\Samps/line') at 2 or 4 bytes per point", path)
+            f"of {ch.n_ext} + {ch.n_ret} points ('\\Samps/line') at 2 or 4 bytes per point",
+            path,
+        )
     raw = np.fromfile(path, dtype=f"<i{bpp}", count=n_curves * n_pc, offset=ch.offset)
     if raw.size != n_curves * n_pc:
         raise FormatError(f"'\\Data length' of the '\\*{where}': the file ends early", path)
@@ -631,16 +706,18 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
     if zscale.hard_scale is None or not math.isfinite(zscale.hard_scale) or zscale.hard_scale == 0:
         raise FormatError(f"'\\@4:Z scale' of the '\\*{where}' has no hard scale (V/LSB)", path)
     if zscale.hard_scale_unit and not zscale.hard_scale_unit.replace(" ", "").startswith("V/"):
-        raise FormatError(f"'\\@4:Z scale' hard scale is in {zscale.hard_scale_unit!r}, "
-                          "expected V/LSB", path)
+        raise FormatError(
+            f"'\\@4:Z scale' hard scale is in {zscale.hard_scale_unit!r}, expected V/LSB", path
+        )
     volts = raw * zscale.hard_scale
     missing = []
     if "sensitivity" in overrides:
         sens = float(overrides["sensitivity"])
     elif zscale.soft_scale:
         sens, _ = _sensitivity(header, zscale.soft_scale, path)
-        sens = _calibration.check_calibration("sensitivity", sens, path=path,
-                                              field=f"\\@{zscale.soft_scale}")
+        sens = _calibration.check_calibration(
+            "sensitivity", sens, path=path, field=f"\\@{zscale.soft_scale}"
+        )
     else:
         sens = None
         missing.append("sensitivity")
@@ -649,11 +726,12 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
         k_raw = _get(d, "Spring Constant")
         if k_raw is not None:
             k = _number(k_raw, "Spring Constant", path)
-            if k == 0:      # Nanoscope writes 0 for "not calibrated"
+            if k == 0:  # Nanoscope writes 0 for "not calibrated"
                 k = None
             else:
-                k = _calibration.check_calibration("spring_constant", k, path=path,
-                                                   field="\\@Spring Constant")
+                k = _calibration.check_calibration(
+                    "spring_constant", k, path=path, field="\\@Spring Constant"
+                )
         if k is None:
             missing.append("spring_constant")
     if missing:
@@ -661,8 +739,11 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
 
     # ramp: V (of Sens. Zsens) -> m
     ramp_cv = None
-    for sec, name in ((d, "Ramp Size"), (header.section("Ciao force list") or {}, "Ramp Size Zsweep"),
-                      (header.section("Ciao force list") or {}, "Ramp Size")):
+    for sec, name in (
+        (d, "Ramp Size"),
+        (header.section("Ciao force list") or {}, "Ramp Size Zsweep"),
+        (header.section("Ciao force list") or {}, "Ramp Size"),
+    ):
         if _get_group(sec, name) is not None:
             ramp_cv = _ciao(sec, name, path, where)
             break
@@ -685,8 +766,7 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
     hold = _number(hold_raw, "Hold Time", path) if hold_raw is not None else 0.0
     hold = max(hold, 0.0)
     dt_a, dt_r = t_app / ch.n_ext, t_ret / ch.n_ret
-    time = np.concatenate([np.arange(ch.n_ext) * dt_a,
-                           t_app + hold + np.arange(ch.n_ret) * dt_r])
+    time = np.concatenate([np.arange(ch.n_ext) * dt_a, t_app + hold + np.arange(ch.n_ret) * dt_r])
     # stored from the turnaround outwards: z = 0 (full extension) ... ramp
     z_ext = np.linspace(0.0, ramp_m, ch.n_ext)
     z_ret = np.linspace(0.0, ramp_m, ch.n_ret)
@@ -706,7 +786,8 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
         "sample encoding": encoding,
         "Deflection Sensitivity Correction": _get(fl, "Deflection Sensitivity Correction"),
         "Deflection Sensitivity Correction (use)": (
-            "not applied: the thermal-tune factor, already in the recorded spring constant"),
+            "not applied: the thermal-tune factor, already in the recorded spring constant"
+        ),
         "Trigger mode": _get(fl, "Trigger mode"),
         "Z direction": _get(d, "Z direction"),
         "Operating mode": header.find("Operating mode"),
@@ -740,8 +821,11 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
         scan = _get(img, "Scan Size") or header.find("Scan Size")
         size_xy = _scan_size(scan)
         if size_xy is None:
-            raise FormatError(f"'\\Scan Size: {scan}' of the '\\*Ciao image list' is not "
-                              "'<x> [<y>] <unit>' with a length unit (nm, ~m, um)", path)
+            raise FormatError(
+                f"'\\Scan Size: {scan}' of the '\\*Ciao image list' is not "
+                "'<x> [<y>] <unit>' with a length unit (nm, ~m, um)",
+                path,
+            )
         meta["grid_size_x"], meta["grid_size_y"] = size_xy
         pitch = (size_xy[0] / grid[0], size_xy[1] / grid[1])
         scan_list = header.section("Ciao scan list") or {}
@@ -749,7 +833,7 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
     out = []
     for i in range(n_curves):
         v = volts[i]
-        stored = np.concatenate([v[:ch.n_ext][::-1], v[ch.n_ext:]])
+        stored = np.concatenate([v[: ch.n_ext][::-1], v[ch.n_ext :]])
         m = dict(meta)
         m["index"] = i
         if grid is not None:
@@ -759,8 +843,12 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
             m["position_y"] = origin[1] + (iy + 0.5 - grid[1] / 2) * pitch[1]
         m.update({kk: vv for kk, vv in overrides.items() if vv is not None})
         m["sensitivity"] = sens
-        cols = {"time": time, "height_piezo": height, "deflection": stored * sens,
-                "segment": segment}
+        cols = {
+            "time": time,
+            "height_piezo": height,
+            "deflection": stored * sens,
+            "segment": segment,
+        }
         m["extra"] = dict(extra)
         for finding in check_curve(cols, m):
             flag(m["extra"], finding)

@@ -24,6 +24,7 @@ What the curves hold
 * The export states no deflection sensitivity (the Chiaro's interferometric
   cantilever reads deflection in nm directly): ``sensitivity`` is absent.
 """
+
 from __future__ import annotations
 
 import tempfile
@@ -65,11 +66,17 @@ def _member(path: Path) -> zipfile.ZipInfo:
     with zipfile.ZipFile(path) as zf:
         infos = [i for i in zf.infolist() if not i.is_dir()]
     if len(infos) != 1 or not infos[0].filename.lower().endswith(".txt"):
-        raise FormatError(f"a Chiaro .zip must hold exactly one .txt export, it holds "
-                          f"{[i.filename for i in infos][:5]}", path)
+        raise FormatError(
+            f"a Chiaro .zip must hold exactly one .txt export, it holds "
+            f"{[i.filename for i in infos][:5]}",
+            path,
+        )
     if infos[0].file_size > MEMBER_CAP:
-        raise FormatError(f"member {infos[0].filename!r} would inflate to {infos[0].file_size} "
-                          f"bytes (more than {MEMBER_CAP}): not a Chiaro export", path)
+        raise FormatError(
+            f"member {infos[0].filename!r} would inflate to {infos[0].file_size} "
+            f"bytes (more than {MEMBER_CAP}): not a Chiaro export",
+            path,
+        )
     return infos[0]
 
 

@@ -29,6 +29,7 @@ One file holds one frequency. Layout (comma- or tab-separated, UTF-8)::
 reading it back gives the same values (to 2e-16 relative: distances are
 written in nm with 12 digits where that suffices).
 """
+
 from __future__ import annotations
 
 import math
@@ -44,9 +45,18 @@ from .registry import FormatDescription
 __all__ = ["load_dynamic_csv", "write_dynamic_csv", "detect_dynamic_csv", "MARKER"]
 
 MARKER = "dynamic-response"
-_COLUMNS = {"distance": "m", "storage": "N/m", "loss": "N/m", "storage_err": "N/m",
-            "loss_err": "N/m", "force_amplitude": "N", "drive_amplitude": "m", "phase": "rad",
-            "force_amplitude_err": "N", "phase_err": "rad"}
+_COLUMNS = {
+    "distance": "m",
+    "storage": "N/m",
+    "loss": "N/m",
+    "storage_err": "N/m",
+    "loss_err": "N/m",
+    "force_amplitude": "N",
+    "drive_amplitude": "m",
+    "phase": "rad",
+    "force_amplitude_err": "N",
+    "phase_err": "rad",
+}
 _PHASE = {"rad": 1.0, "deg": math.pi / 180.0, "°": math.pi / 180.0}
 _OWN_META = ("ehd_format", "frequency", "amplitude")
 _NOT_WRITTEN = ("path", "sha256", "format", "index", "extra")
@@ -55,12 +65,16 @@ _NOT_WRITTEN = ("path", "sha256", "format", "index", "extra")
 def _column_factor(cell, path, line_no):
     si = _COLUMNS.get(cell.name)
     if si is None:
-        raise FormatError(f"line {line_no}: unknown column {cell.name!r}; allowed: "
-                          f"{', '.join(_COLUMNS)}", path)
+        raise FormatError(
+            f"line {line_no}: unknown column {cell.name!r}; allowed: {', '.join(_COLUMNS)}", path
+        )
     if si == "rad":
         if cell.unit not in _PHASE:
-            raise FormatError(f"line {line_no}: column {cell.name!r}: unknown unit "
-                              f"{cell.unit!r}; allowed: deg, rad", path)
+            raise FormatError(
+                f"line {line_no}: column {cell.name!r}: unknown unit "
+                f"{cell.unit!r}; allowed: deg, rad",
+                path,
+            )
         return _PHASE[cell.unit]
     return tab.factor(cell.unit or si, si, f"line {line_no}: column {cell.name!r}", path)[0]
 
@@ -68,8 +82,10 @@ def _column_factor(cell, path, line_no):
 def _own_number(extra, key, si_unit, path, *, required):
     if key not in extra:
         if required:
-            raise FormatError(f"missing '# {key}: value [{si_unit}]' line (the drive "
-                              f"{key} of the measurement)", path)
+            raise FormatError(
+                f"missing '# {key}: value [{si_unit}]' line (the drive {key} of the measurement)",
+                path,
+            )
         return None
     x, unit = tab.parse_value_unit(extra.pop(key))
     if x is None or not math.isfinite(x) or x <= 0:
@@ -99,14 +115,15 @@ def load_dynamic_csv(path, **overrides) -> list[DynamicResponse]:
         raise FormatError(f"missing marker line '# ehd_format: {MARKER}'", path)
     freq = overrides.pop("frequency", None)
     amp = overrides.pop("amplitude", None)
-    freq = freq if freq is not None else _own_number(extra, "frequency", "Hz", path,
-                                                     required=True)
-    amp = amp if amp is not None else _own_number(extra, "amplitude", "m", path,
-                                                  required=False)
+    freq = freq if freq is not None else _own_number(extra, "frequency", "Hz", path, required=True)
+    amp = amp if amp is not None else _own_number(extra, "amplitude", "m", path, required=False)
     unknown = [k for k in overrides if k not in METADATA]
     if unknown:
-        raise FormatError(f"unknown override(s) {unknown}; allowed: frequency, amplitude and "
-                          "the keys of ehd_pipeline.data.METADATA", path)
+        raise FormatError(
+            f"unknown override(s) {unknown}; allowed: frequency, amplitude and "
+            "the keys of ehd_pipeline.data.METADATA",
+            path,
+        )
     meta.update(overrides)
     hno = tf.header[0]
     cells = tf.header_cells()
@@ -129,8 +146,10 @@ def load_dynamic_csv(path, **overrides) -> list[DynamicResponse]:
     G_cols = {"storage", "loss"} & set(data)
     raw_cols = {"force_amplitude", "drive_amplitude", "phase"} & set(data)
     if G_cols and raw_cols:
-        raise FormatError(f"line {hno}: give storage/loss or force_amplitude/drive_amplitude/"
-                          "phase, not both", path)
+        raise FormatError(
+            f"line {hno}: give storage/loss or force_amplitude/drive_amplitude/phase, not both",
+            path,
+        )
     if G_cols:
         if G_cols != {"storage", "loss"}:
             raise FormatError(f"line {hno}: 'storage' and 'loss' come together", path)
@@ -153,18 +172,30 @@ def load_dynamic_csv(path, **overrides) -> list[DynamicResponse]:
         if amp is None:
             amp = float(np.median(data["drive_amplitude"]))
     else:
-        raise FormatError(f"line {hno}: need 'storage' and 'loss' [N/m], or "
-                          "'force_amplitude', 'drive_amplitude' and 'phase'", path)
-    meta.update({"format": "dynamic-csv", "path": str(path), "sha256": file_sha256(path),
-                 "index": 0})
+        raise FormatError(
+            f"line {hno}: need 'storage' and 'loss' [N/m], or "
+            "'force_amplitude', 'drive_amplitude' and 'phase'",
+            path,
+        )
+    meta.update(
+        {"format": "dynamic-csv", "path": str(path), "sha256": file_sha256(path), "index": 0}
+    )
     if extra:
         meta["extra"] = extra
     order = np.argsort(data["distance"], kind="stable")
-    pick = (lambda a: None if a is None else a[order])
-    return [DynamicResponse(distance=data["distance"][order], storage=storage[order],
-                            loss=loss[order], frequency=float(freq),
-                            storage_err=pick(s_err), loss_err=pick(l_err), amplitude=amp,
-                            metadata=meta)]
+    pick = lambda a: None if a is None else a[order]
+    return [
+        DynamicResponse(
+            distance=data["distance"][order],
+            storage=storage[order],
+            loss=loss[order],
+            frequency=float(freq),
+            storage_err=pick(s_err),
+            loss_err=pick(l_err),
+            amplitude=amp,
+            metadata=meta,
+        )
+    ]
 
 
 def write_dynamic_csv(resp: DynamicResponse, path, *, distance_unit: str = "nm") -> Path:
@@ -172,18 +203,23 @@ def write_dynamic_csv(resp: DynamicResponse, path, *, distance_unit: str = "nm")
     path = Path(path)
     ds = tab.factor(distance_unit, "m", "distance_unit", None)[0]
     f = tab.fmt_number
-    lines = ["# ehd_pipeline dynamic response (see ehd_pipeline.io.dynamic_csv)",
-             f"# ehd_format: {MARKER}", f"# frequency: {f(resp.frequency)} [Hz]"]
+    lines = [
+        "# ehd_pipeline dynamic response (see ehd_pipeline.io.dynamic_csv)",
+        f"# ehd_format: {MARKER}",
+        f"# frequency: {f(resp.frequency)} [Hz]",
+    ]
     if resp.amplitude is not None:
         lines.append(f"# amplitude: {f(resp.amplitude)} [m]")
     for k, v in resp.metadata.items():
         if k in _NOT_WRITTEN:
             continue
         unit = METADATA[k].unit
-        lines.append(f"# {k}: {f(v)} [{unit}]" if isinstance(v, float) and unit
-                     else f"# {k}: {v}")
-    cols = [("distance", distance_unit, resp.distance), ("storage", "N/m", resp.storage),
-            ("loss", "N/m", resp.loss)]
+        lines.append(f"# {k}: {f(v)} [{unit}]" if isinstance(v, float) and unit else f"# {k}: {v}")
+    cols = [
+        ("distance", distance_unit, resp.distance),
+        ("storage", "N/m", resp.storage),
+        ("loss", "N/m", resp.loss),
+    ]
     if resp.storage_err is not None and resp.loss_err is not None:
         cols += [("storage_err", "N/m", resp.storage_err), ("loss_err", "N/m", resp.loss_err)]
     lines.append(", ".join(f"{n} [{u}]" for n, u, _ in cols))

@@ -10,6 +10,7 @@ and the tracing are :mod:`ehd_pipeline.feco` (``feco.images.load_feco_stack``,
 the format ``feco-stack`` that :mod:`ehd_pipeline.feco._format` registers
 (:data:`ehd_pipeline.io.registry.FORMAT_MODULES`).
 """
+
 from __future__ import annotations
 
 import re
@@ -19,8 +20,16 @@ import numpy as np
 
 from ..errors import ConfigError, FormatError
 
-__all__ = ["SIDECAR_NAME", "IMAGE_SUFFIXES", "TIFF_SIGNATURES", "find_sidecar",
-           "detect_feco", "read_image_file", "collect_image_paths", "read_frames"]
+__all__ = [
+    "SIDECAR_NAME",
+    "IMAGE_SUFFIXES",
+    "TIFF_SIGNATURES",
+    "find_sidecar",
+    "detect_feco",
+    "read_image_file",
+    "collect_image_paths",
+    "read_frames",
+]
 
 #: Folder-wide sidecar name (the per-file one is ``<stem>.feco.yaml``).
 SIDECAR_NAME = "feco.yaml"
@@ -61,12 +70,12 @@ def find_sidecar(first_file) -> Path:
         f"no sidecar for {first}: looked for {candidates[0]} and {candidates[1]}; write one of "
         "them (YAML) with at least pixel_size [m/px] and frame_interval [s] or frame_times [s], "
         "e.g. 'pixel_size: 1.0e-6' and 'frame_interval: 0.02' (format: ehd_pipeline.feco.images "
-        "or the README), or pass the sidecar explicitly")
+        "or the README), or pass the sidecar explicitly"
+    )
 
 
 def _natural_key(path: Path):
-    return [int(tok) if tok.isdigit() else tok.lower()
-            for tok in re.split(r"(\d+)", str(path))]
+    return [int(tok) if tok.isdigit() else tok.lower() for tok in re.split(r"(\d+)", str(path))]
 
 
 def _grey_from_channels(data: np.ndarray, path: Path, hint: str = "") -> np.ndarray:
@@ -75,13 +84,18 @@ def _grey_from_channels(data: np.ndarray, path: Path, hint: str = "") -> np.ndar
     colour = data[..., : (1 if n_ch <= 2 else 3)]
     alpha = data[..., -1] if n_ch in (2, 4) else None
     if alpha is not None and alpha.size and np.any(alpha != alpha.flat[0]):
-        raise FormatError("image has a varying alpha (transparency) channel; FECO frames must be "
-                          f"plain greyscale images{hint}", path)
+        raise FormatError(
+            "image has a varying alpha (transparency) channel; FECO frames must be "
+            f"plain greyscale images{hint}",
+            path,
+        )
     if not np.all(colour == colour[..., :1]):
         raise FormatError(
             "colour image (its red, green and blue channels differ); FECO frames must be the "
             "camera's greyscale intensities: save the raw monochrome frames (a converted colour "
-            f"image mixes the channels' different spectral responses){hint}", path)
+            f"image mixes the channels' different spectral responses){hint}",
+            path,
+        )
     return np.ascontiguousarray(colour[..., 0])
 
 
@@ -93,15 +107,17 @@ def _read_tiff(path: Path):
             series = tif.series[0]
             axes, dtype = series.axes, series.dtype
             bits = int(tif.pages[0].bitspersample)
-            samples = (np.moveaxis(series.asarray(), axes.index("S"), -1)
-                       if "S" in axes else None)
+            samples = np.moveaxis(series.asarray(), axes.index("S"), -1) if "S" in axes else None
     except (tifffile.TiffFileError, ValueError, OSError, IndexError) as exc:
         raise FormatError(f"not a readable TIFF ({exc})", path) from None
     if samples is not None:
         return _grey_from_channels(
-            samples, path, hint="; a stack of 3 or 4 frames written by tifffile without "
+            samples,
+            path,
+            hint="; a stack of 3 or 4 frames written by tifffile without "
             "photometric='minisblack' is stored as one RGB(A) image: rewrite it with "
-            "photometric='minisblack'"), bits
+            "photometric='minisblack'",
+        ), bits
     if np.dtype(dtype) not in (np.uint8, np.uint16):
         return tifffile.imread(path, series=0), bits  # refused by the caller, naming the dtype
     try:
@@ -135,11 +151,17 @@ def read_image_file(path) -> tuple[np.ndarray, int]:
     elif suffix == ".png":
         data, bits = _read_png(path)
     else:
-        raise FormatError(f"unsupported image type {suffix!r}; FECO frames must be "
-                          f"{', '.join(IMAGE_SUFFIXES)} files", path)
+        raise FormatError(
+            f"unsupported image type {suffix!r}; FECO frames must be "
+            f"{', '.join(IMAGE_SUFFIXES)} files",
+            path,
+        )
     if data.dtype not in (np.uint8, np.uint16):
-        raise FormatError(f"{data.dtype} pixels; FECO frames must be 8- or 16-bit unsigned "
-                          "integers (the camera's raw counts)", path)
+        raise FormatError(
+            f"{data.dtype} pixels; FECO frames must be 8- or 16-bit unsigned "
+            "integers (the camera's raw counts)",
+            path,
+        )
     if data.ndim < 2 or min(data.shape[-2:]) < 2:
         raise FormatError(f"image of shape {data.shape} is not a 2-D frame", path)
     data = data.reshape((-1,) + data.shape[-2:])
@@ -155,24 +177,33 @@ def collect_image_paths(paths) -> tuple[list[Path], bool]:
         raise FormatError("no FECO image files given")
     if len(paths) == 1 and paths[0].is_dir():
         folder = paths[0]
-        files = [p for p in folder.iterdir()
-                 if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")]
+        files = [
+            p
+            for p in folder.iterdir()
+            if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")
+        ]
         if not files:
             raise FormatError(f"no {', '.join(IMAGE_SUFFIXES)} files in the folder", folder)
         kinds = {"png" if p.suffix.lower() == ".png" else "tiff" for p in files}
         if len(kinds) > 1:
-            raise FormatError("the folder holds both TIFF and PNG files; pass the files of the "
-                              "stack explicitly", folder)
+            raise FormatError(
+                "the folder holds both TIFF and PNG files; pass the files of the stack explicitly",
+                folder,
+            )
         return sorted(files, key=_natural_key), True
     for p in paths:
         if p.is_dir():
-            raise FormatError("a folder among several paths; give one folder or a list of "
-                              "image files", p)
+            raise FormatError(
+                "a folder among several paths; give one folder or a list of image files", p
+            )
         if not p.is_file():
             raise FormatError("file not found; check the path", p)
         if p.suffix.lower() not in IMAGE_SUFFIXES:
-            raise FormatError(f"unsupported image type {p.suffix!r}; FECO frames must be "
-                              f"{', '.join(IMAGE_SUFFIXES)} files", p)
+            raise FormatError(
+                f"unsupported image type {p.suffix!r}; FECO frames must be "
+                f"{', '.join(IMAGE_SUFFIXES)} files",
+                p,
+            )
     return sorted(paths, key=_natural_key), False
 
 
@@ -191,12 +222,14 @@ def read_frames(files: list[Path]) -> tuple[np.ndarray, int]:
             raise FormatError(
                 f"frame of shape {data.shape[1:]} {data.dtype} differs from the first file's "
                 f"{shape} {dtype} ({files[0].name}); all frames of a stack must have one shape "
-                "and bit depth", path)
+                "and bit depth",
+                path,
+            )
         n = data.shape[0]
         if pos + n > out.shape[0]:
             out = np.concatenate([out[:pos], data])
         else:
-            out[pos:pos + n] = data
+            out[pos : pos + n] = data
         pos += n
         bits = max(bits, b)
     return out[:pos], bits

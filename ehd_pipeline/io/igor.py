@@ -20,6 +20,7 @@ What the curves hold
   ``spring_constant`` replaces ``SpringConstant`` (force = deflection x k);
   the file's values are kept in ``extra``.
 """
+
 from __future__ import annotations
 
 import logging
@@ -38,11 +39,11 @@ __all__ = ["load_igor", "detect_igor", "FORMAT"]
 #: (``wfmSize``) and, depending on the version, formula, note, units, labels,
 #: string indices and options.
 _BIN_HEADERS = {
-    1: (8, ((2, 1),)),             # wfmSize
-    2: (16, ((2, 3),)),            # wfmSize, noteSize, pictSize
-    3: (20, ((2, 4),)),            # wfmSize, noteSize, formulaSize, pictSize
-    5: (64, ((4, 15),)),           # wfmSize, formula, note, dataEUnits, dimEUnits[4],
-}                                  # dimLabels[4], sIndices, options1, options2
+    1: (8, ((2, 1),)),  # wfmSize
+    2: (16, ((2, 3),)),  # wfmSize, noteSize, pictSize
+    3: (20, ((2, 4),)),  # wfmSize, noteSize, formulaSize, pictSize
+    5: (64, ((4, 15),)),  # wfmSize, formula, note, dataEUnits, dimEUnits[4],
+}  # dimLabels[4], sIndices, options1, options2
 
 
 def check_header(path) -> None:
@@ -61,24 +62,32 @@ def check_header(path) -> None:
     with open(path, "rb") as fh:
         head = fh.read(64)
     if len(head) < 8:
-        raise FormatError(f"{RECIPE.label}: the file is too short for a header ({size} bytes)",
-                          path)
+        raise FormatError(
+            f"{RECIPE.label}: the file is too short for a header ({size} bytes)", path
+        )
     for order in ("little", "big"):
         version = int.from_bytes(head[:2], order)
         if version in _BIN_HEADERS:
             break
     else:
-        raise FormatError(f"{RECIPE.label}: unknown binary-wave version (first bytes "
-                          f"{head[:2].hex()}); versions 1, 2, 3 and 5 exist", path)
+        raise FormatError(
+            f"{RECIPE.label}: unknown binary-wave version (first bytes "
+            f"{head[:2].hex()}); versions 1, 2, 3 and 5 exist",
+            path,
+        )
     header_size, ((start, count),) = _BIN_HEADERS[version]
     if len(head) < header_size:
-        raise FormatError(f"{RECIPE.label}: truncated header ({len(head)} < {header_size} bytes)",
-                          path)
-    sizes = [int.from_bytes(head[start + 4 * i:start + 4 * i + 4], order) for i in range(count)]
+        raise FormatError(
+            f"{RECIPE.label}: truncated header ({len(head)} < {header_size} bytes)", path
+        )
+    sizes = [int.from_bytes(head[start + 4 * i : start + 4 * i + 4], order) for i in range(count)]
     if sum(sizes) + header_size > size:
-        raise FormatError(f"{RECIPE.label} version {version}: the header's section sizes "
-                          f"({sum(sizes)} bytes, wave {sizes[0]}) exceed the file size ({size} "
-                          "bytes): truncated or corrupt file", path)
+        raise FormatError(
+            f"{RECIPE.label} version {version}: the header's section sizes "
+            f"({sum(sizes)} bytes, wave {sizes[0]}) exceed the file size ({size} "
+            "bytes): truncated or corrupt file",
+            path,
+        )
 
 
 RECIPE = _afmformats.AfmRecipe(
@@ -126,8 +135,9 @@ def load_igor(path, **overrides) -> list:
     FormatError
         Not a force-curve wave, or a corrupt file.
     """
-    return _afmformats.load(path, RECIPE, _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix),
-                            overrides)
+    return _afmformats.load(
+        path, RECIPE, _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix), overrides
+    )
 
 
 #: Igor binary-wave version -> bytes covered by the header checksum

@@ -36,6 +36,7 @@ missing; ``load(path, spring_constant=..., sensitivity=...)`` supplies or
 replaces them (handed to afmformats' ``meta_override``, which rewrites the
 header's conversion factors).
 """
+
 from __future__ import annotations
 
 import zipfile
@@ -107,12 +108,19 @@ def load_jpk(path, **overrides) -> list:
     styles = _jpk_direct.segment_styles(path)
     unknown = [st for st in styles if st not in _jpk_direct.STYLE_CODES]
     if unknown:
-        raise FormatError(f"segment style(s) {unknown} ('force-segment-header.settings.style'); "
-                          f"known: {', '.join(_jpk_direct.STYLE_CODES)}", path)
+        raise FormatError(
+            f"segment style(s) {unknown} ('force-segment-header.settings.style'); "
+            f"known: {', '.join(_jpk_direct.STYLE_CODES)}",
+            path,
+        )
     if _afmformats_reads(styles):
-        curves = _afmformats.load(path, RECIPE,
-                                  _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix), overrides,
-                                  segment_codes=[_jpk_direct.STYLE_CODES[st] for st in styles])
+        curves = _afmformats.load(
+            path,
+            RECIPE,
+            _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix),
+            overrides,
+            segment_codes=[_jpk_direct.STYLE_CODES[st] for st in styles],
+        )
     else:
         curves = _jpk_direct.load_direct(path, _afmformats.check_overrides(overrides, path))
     return _archive.flag_curves(curves, notes, path)
@@ -120,8 +128,11 @@ def load_jpk(path, **overrides) -> list:
 
 def _afmformats_reads(styles) -> bool:
     """afmformats 0.18 reads extend-retract, creep-compliance and stress-relaxation only."""
-    return tuple(styles) in (("extend", "retract"), ("extend", "pause", "retract"),
-                             ("pause", "extend", "pause", "retract"))
+    return tuple(styles) in (
+        ("extend", "retract"),
+        ("extend", "pause", "retract"),
+        ("pause", "extend", "pause", "retract"),
+    )
 
 
 def detect_jpk(path) -> bool:
@@ -139,9 +150,9 @@ def detect_jpk(path) -> bool:
     if len(head) < 30 or not head.startswith(b"PK\x03\x04"):
         return False
     n = int.from_bytes(head[26:28], "little")
-    if head[30:30 + n].startswith(_FIRST_ENTRIES):
+    if head[30 : 30 + n].startswith(_FIRST_ENTRIES):
         return True
-    if not head[30:30 + n].startswith((b"data-image", b"thumbnail")):
+    if not head[30 : 30 + n].startswith((b"data-image", b"thumbnail")):
         return False
     try:
         with zipfile.ZipFile(path) as zf:
@@ -149,7 +160,8 @@ def detect_jpk(path) -> bool:
     except (OSError, zipfile.BadZipFile, ValueError, RuntimeError, EOFError, NotImplementedError):
         return False
     return "header.properties" in names and any(
-        nm.startswith(("index/", "segments/")) for nm in names)
+        nm.startswith(("index/", "segments/")) for nm in names
+    )
 
 
 FORMAT = FormatDescription(

@@ -29,6 +29,7 @@ The suffix ``.txt`` is shared with the generic delimited-text format: a
 ``.txt`` file is NT-MDT only if its first lines are exactly three
 tab-separated numbers, with no header or comment line.
 """
+
 from __future__ import annotations
 
 import re
@@ -77,8 +78,9 @@ def load_ntmdt(path, **overrides) -> list:
     FormatError
         Not three numeric columns, or a corrupt file.
     """
-    return _afmformats.load(path, RECIPE, _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix),
-                            overrides)
+    return _afmformats.load(
+        path, RECIPE, _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix), overrides
+    )
 
 
 def detect_ntmdt(path, min_lines: int = 5, max_lines: int = 20) -> bool:

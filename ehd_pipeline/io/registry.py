@@ -7,6 +7,7 @@ Dispatch: first by suffix (when several formats share a suffix, their
 ``detect`` decides), then, for an unknown suffix, by content sniffing with
 every format's ``detect``.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -22,7 +23,7 @@ __all__ = ["FormatDescription", "FORMAT_MODULES", "formats", "find_format", "loa
 
 #: Modules (relative to ``ehd_pipeline.io``, or a full name) that each define ``FORMAT``.
 FORMAT_MODULES = (
-    "results",      # before the other .h5 formats: its detect checks the schema attribute
+    "results",  # before the other .h5 formats: its detect checks the schema attribute
     "bruker",
     # formats with a signature header first: on a shared suffix (.csv, .txt, .zip) they
     # are sniffed before the generic text formats, so their files are found with one read
@@ -38,7 +39,7 @@ FORMAT_MODULES = (
     "ntmdt",
     "afmformats_hdf5",
     "afmformats_tab",
-    "ehd_pipeline.feco._format",     # FECO stacks: pixels in io.feco_stack, tracing in feco
+    "ehd_pipeline.feco._format",  # FECO stacks: pixels in io.feco_stack, tracing in feco
 )
 
 
@@ -76,7 +77,9 @@ class FormatDescription:
         if not self.name or not isinstance(self.name, str):
             raise ValueError("format name must be a non-empty string")
         if not self.suffixes or any(not s.startswith(".") or s != s.lower() for s in self.suffixes):
-            raise ValueError(f"format {self.name!r}: suffixes must be lower-case and start with '.'")
+            raise ValueError(
+                f"format {self.name!r}: suffixes must be lower-case and start with '.'"
+            )
         if not callable(self.detect) or not callable(self.loader):
             raise ValueError(f"format {self.name!r}: detect and loader must be callable")
         if self.kind not in ("afm", "sfa", "dynamic"):
@@ -146,14 +149,17 @@ def find_format(path) -> FormatDescription:
         names = ", ".join(f.name for f in candidates)
         raise UnknownFormatError(
             f"suffix {suffix!r} is shared by formats {names}, and the content matches none of them",
-            path)
+            path,
+        )
     for f in formats().values():
         if _safe_detect(f, path):
             return f
     known = sorted({s for f in formats().values() for s in f.suffixes})
     raise UnknownFormatError(
         f"unknown file format (suffix {suffix!r}, content not recognised); "
-        f"known suffixes: {' '.join(known)}", path)
+        f"known suffixes: {' '.join(known)}",
+        path,
+    )
 
 
 def load(path, **metadata_overrides) -> list:
@@ -187,7 +193,7 @@ def load(path, **metadata_overrides) -> list:
     from ._archive import check_zip_bounds
 
     path = Path(path)
-    check_zip_bounds(path)   # zip members bounded before any detector or loader inflates them
+    check_zip_bounds(path)  # zip members bounded before any detector or loader inflates them
     fmt = find_format(path)
     unit = _SENSITIVITY_UNITS.get(fmt.name)
     notes = _check_overrides(metadata_overrides, path, unit)
@@ -197,13 +203,15 @@ def load(path, **metadata_overrides) -> list:
     except EhdError:
         raise
     except MemoryError:
-        raise FormatError(f"{fmt.label}: the file claims more data than fits in memory "
-                          "(corrupt header?)", path) from None
+        raise FormatError(
+            f"{fmt.label}: the file claims more data than fits in memory (corrupt header?)", path
+        ) from None
     except (KeyboardInterrupt, SystemExit, GeneratorExit):
         raise
     except BaseException as exc:  # afmformats' errors derive from BaseException
-        raise FormatError(f"{fmt.label}: cannot read the file ({type(exc).__name__}: {exc})",
-                          path) from exc
+        raise FormatError(
+            f"{fmt.label}: cannot read the file ({type(exc).__name__}: {exc})", path
+        ) from exc
     from ._plausibility import warn_file
 
     warn_file(path, items)
@@ -246,13 +254,15 @@ def _flag_implausible(items: list, overrides: dict, notes: list[str], path: Path
         for key in _calibration.KEYS:
             if key in meta and overrides.get(key) is None:
                 note = _calibration.implausibility(
-                    key, meta[key], field=key, unit=unit if key == "sensitivity" else None)
+                    key, meta[key], field=key, unit=unit if key == "sensitivity" else None
+                )
                 if note:
                     mine.append(note)
         if mine and hasattr(item, "with_metadata"):
             extra = dict(meta.get("extra") or {})
-            extra["warnings"] = list(extra.get("warnings") or []) + \
-                [m for m in mine if m not in (extra.get("warnings") or [])]
+            extra["warnings"] = list(extra.get("warnings") or []) + [
+                m for m in mine if m not in (extra.get("warnings") or [])
+            ]
             item = item.with_metadata(extra=extra)
             seen.update(dict.fromkeys(mine))
         out.append(item)

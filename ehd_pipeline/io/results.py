@@ -149,6 +149,7 @@ any error the temporary file is removed and an existing file is untouched.
 An existing file is never overwritten unless ``overwrite=True`` (CLI
 ``--force``).
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -196,13 +197,23 @@ SCHEMA_VERSION = 1
 #: Value of the root attribute ``ehd_pipeline_schema``.
 SCHEMA = f"{SCHEMA_NAME}/{SCHEMA_VERSION}"
 
-_ROOT_ATTRS = ("ehd_pipeline_schema", "package_version", "created", "configuration",
-               "configuration_sha256")
+_ROOT_ATTRS = (
+    "ehd_pipeline_schema",
+    "package_version",
+    "created",
+    "configuration",
+    "configuration_sha256",
+)
 _KIND_CURVE = "force_curve"
 _KIND_PROFILES = "film_profiles"
 _KIND_DYNAMIC = "dynamic_response"
-_DYNAMIC_UNITS = {"distance": "m", "storage": "N/m", "loss": "N/m", "storage_err": "N/m",
-                  "loss_err": "N/m"}
+_DYNAMIC_UNITS = {
+    "distance": "m",
+    "storage": "N/m",
+    "loss": "N/m",
+    "storage_err": "N/m",
+    "loss_err": "N/m",
+}
 _PROFILE_UNITS = {"r": "m", "t": "s", "h": "m", "h_err": "m"}
 _COMPRESSION = {"compression": "gzip", "fletcher32": True}
 
@@ -233,8 +244,9 @@ def canonical_json(obj) -> str:
     TypeError
         ``obj`` holds something JSON cannot represent.
     """
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
-                      default=_json_default)
+    return json.dumps(
+        obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=_json_default
+    )
 
 
 def json_sha256(obj) -> str:
@@ -326,22 +338,27 @@ class Parameter:
             object.__setattr__(self, "vary", bool(self.vary))
         for k in ("min", "max", "init"):
             object.__setattr__(self, k, _opt_float(getattr(self, k)))
-        terms = {str(k): float(v) for k, v in dict(self.uncertainty_terms or {}).items()
-                 if v is not None}
+        terms = {
+            str(k): float(v) for k, v in dict(self.uncertainty_terms or {}).items() if v is not None
+        }
         object.__setattr__(self, "uncertainty_terms", MappingProxyType(terms))
-        if self.vary is None and not all(math.isnan(getattr(self, k))
-                                         for k in ("min", "max", "init")):
-            raise ValueError("bounds and start values belong to fit parameters: give vary=True "
-                             "or vary=False with them")
+        if self.vary is None and not all(
+            math.isnan(getattr(self, k)) for k in ("min", "max", "init")
+        ):
+            raise ValueError(
+                "bounds and start values belong to fit parameters: give vary=True "
+                "or vary=False with them"
+            )
 
     _FIELDS = ("value", "stderr", "unit", "vary", "min", "max", "init")
 
     def __eq__(self, other):
         if not isinstance(other, Parameter):
             return NotImplemented
-        return dict(self.uncertainty_terms) == dict(other.uncertainty_terms) and all(a == b or (isinstance(a, float) and isinstance(b, float) and a != a
-                              and b != b)
-                   for a, b in ((getattr(self, k), getattr(other, k)) for k in self._FIELDS))
+        return dict(self.uncertainty_terms) == dict(other.uncertainty_terms) and all(
+            a == b or (isinstance(a, float) and isinstance(b, float) and a != a and b != b)
+            for a, b in ((getattr(self, k), getattr(other, k)) for k in self._FIELDS)
+        )
 
     def __hash__(self):
         return hash((self.value, self.unit, self.vary))
@@ -351,7 +368,7 @@ class Parameter:
         """``stderr`` and the ``uncertainty_terms`` added in quadrature (None without stderr)."""
         if self.stderr is None:
             return None
-        return math.sqrt(self.stderr ** 2 + sum(v * v for v in self.uncertainty_terms.values()))
+        return math.sqrt(self.stderr**2 + sum(v * v for v in self.uncertainty_terms.values()))
 
     @property
     def role(self) -> str:
@@ -404,8 +421,9 @@ RESIDUAL_SIGN = "data - model"
 RESIDUAL_DEFINITION = "(data - model) / sigma"
 
 
-def residual_arrays(data, model, sigma, unit: str, *, data_name: str, model_name: str,
-                    sigma_source: str = "") -> dict:
+def residual_arrays(
+    data, model, sigma, unit: str, *, data_name: str, model_name: str, sigma_source: str = ""
+) -> dict:
     """The ``residual`` and ``sigma`` arrays of a fit, in the results file's one convention.
 
     Parameters
@@ -436,17 +454,25 @@ def residual_arrays(data, model, sigma, unit: str, *, data_name: str, model_name
     sig = np.broadcast_to(np.asarray(sigma, dtype=float), data.shape).copy()
     with np.errstate(invalid="ignore", divide="ignore"):
         r = (data - np.asarray(model, dtype=float)) / sig
-    attrs = residual_attributes(unit, data_name=data_name, model_name=model_name,
-                                sigma_source=sigma_source)
+    attrs = residual_attributes(
+        unit, data_name=data_name, model_name=model_name, sigma_source=sigma_source
+    )
     return {"residual": NamedArray(r, "", attrs), "sigma": NamedArray(sig, unit)}
 
 
-def residual_attributes(unit: str, *, data_name: str, model_name: str,
-                        sigma_source: str = "") -> dict:
+def residual_attributes(
+    unit: str, *, data_name: str, model_name: str, sigma_source: str = ""
+) -> dict:
     """The attributes of a ``residual`` array (see :func:`residual_arrays`)."""
-    return {"definition": RESIDUAL_DEFINITION, "sign": RESIDUAL_SIGN, "sigma": "sigma",
-            "sigma_unit": unit, "data": data_name, "model": model_name,
-            "sigma_source": sigma_source}
+    return {
+        "definition": RESIDUAL_DEFINITION,
+        "sign": RESIDUAL_SIGN,
+        "sigma": "sigma",
+        "sigma_unit": unit,
+        "data": data_name,
+        "model": model_name,
+        "sigma_source": sigma_source,
+    }
 
 
 def _as_parameter(name, p) -> Parameter:
@@ -456,8 +482,10 @@ def _as_parameter(name, p) -> Parameter:
         return Parameter(**p)
     if isinstance(p, (tuple, list)) and len(p) == 3:
         return Parameter(*p)
-    raise TypeError(f"parameter {name!r}: expected Parameter, (value, stderr, unit) or a "
-                    f"dict with value/stderr/unit[/vary/min/max/init], got {p!r}")
+    raise TypeError(
+        f"parameter {name!r}: expected Parameter, (value, stderr, unit) or a "
+        f"dict with value/stderr/unit[/vary/min/max/init], got {p!r}"
+    )
 
 
 def _as_array(name, a) -> NamedArray:
@@ -525,12 +553,16 @@ class AnalysisRecord:
             corr = np.array(corr, dtype=np.float64, copy=True)
             names = tuple(params) if names is None else tuple(names)
             if corr.shape != (len(names), len(names)):
-                raise ValueError(f"analysis {self.name!r}: correlations have shape {corr.shape}, "
-                                 f"expected {(len(names), len(names))} for parameters {names}")
+                raise ValueError(
+                    f"analysis {self.name!r}: correlations have shape {corr.shape}, "
+                    f"expected {(len(names), len(names))} for parameters {names}"
+                )
             unknown = [n for n in names if n not in params]
             if unknown:
-                raise ValueError(f"analysis {self.name!r}: correlated names {unknown} are not "
-                                 "among its parameters")
+                raise ValueError(
+                    f"analysis {self.name!r}: correlated names {unknown} are not "
+                    "among its parameters"
+                )
             corr.setflags(write=False)
         elif names is not None:
             raise ValueError(f"analysis {self.name!r}: 'correlated' given without 'correlations'")
@@ -698,11 +730,18 @@ def _write_analyses(h5, analyses):
 
 def _package_version() -> str:
     from .. import __version__
+
     return __version__
 
 
-def write_results(path, *, measurements: Iterable = (), analyses: Iterable = (),
-                  configuration: Mapping | None = None, overwrite: bool = False) -> Path:
+def write_results(
+    path,
+    *,
+    measurements: Iterable = (),
+    analyses: Iterable = (),
+    configuration: Mapping | None = None,
+    overwrite: bool = False,
+) -> Path:
     """Write a results file (schema ``ehd-results/1``) atomically.
 
     Parameters
@@ -731,31 +770,44 @@ def write_results(path, *, measurements: Iterable = (), analyses: Iterable = (),
     """
     path = Path(path)
     if path.exists() and not overwrite:
-        raise ResultsFileError("the output file exists already; pass overwrite=True "
-                               "(command line: --force) to replace it", path)
+        raise ResultsFileError(
+            "the output file exists already; pass overwrite=True "
+            "(command line: --force) to replace it",
+            path,
+        )
     measurements = list(measurements)
     for i, m in enumerate(measurements):
         if not isinstance(m, (ForceCurve, FilmProfiles, DynamicResponse)):
-            raise ResultsFileError(f"measurement {i} is a {type(m).__name__}, expected "
-                                   "ForceCurve, FilmProfiles or DynamicResponse", path)
+            raise ResultsFileError(
+                f"measurement {i} is a {type(m).__name__}, expected "
+                "ForceCurve, FilmProfiles or DynamicResponse",
+                path,
+            )
     analyses = list(analyses)
     names = set()
     for rec in analyses:
         if not isinstance(rec, AnalysisRecord):
-            raise ResultsFileError(f"analyses must be AnalysisRecord objects, got "
-                                   f"{type(rec).__name__}", path)
+            raise ResultsFileError(
+                f"analyses must be AnalysisRecord objects, got {type(rec).__name__}", path
+            )
         if rec.name in names:
-            raise ResultsFileError(f"two analyses are named {rec.name!r}; names must be unique",
-                                   path)
+            raise ResultsFileError(
+                f"two analyses are named {rec.name!r}; names must be unique", path
+            )
         names.add(rec.name)
         bad = [i for i in rec.measurements if i >= len(measurements)]
         if bad:
-            raise ResultsFileError(f"analysis {rec.name!r} refers to measurement(s) {bad}, but "
-                                   f"the file holds {len(measurements)}", path)
+            raise ResultsFileError(
+                f"analysis {rec.name!r} refers to measurement(s) {bad}, but "
+                f"the file holds {len(measurements)}",
+                path,
+            )
     try:
         config_json = canonical_json(dict(configuration or {}))
     except (TypeError, ValueError) as exc:
-        raise ResultsFileError(f"the configuration is not JSON-serialisable ({exc})", path) from None
+        raise ResultsFileError(
+            f"the configuration is not JSON-serialisable ({exc})", path
+        ) from None
 
     with atomic_path(path, overwrite=overwrite) as tmp:
         with h5py.File(tmp, "x") as h5:
@@ -764,7 +816,8 @@ def write_results(path, *, measurements: Iterable = (), analyses: Iterable = (),
             h5.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
             h5.attrs["configuration"] = config_json
             h5.attrs["configuration_sha256"] = hashlib.sha256(
-                config_json.encode("utf-8")).hexdigest()
+                config_json.encode("utf-8")
+            ).hexdigest()
             _write_raw(h5, measurements)
             _write_analyses(h5, analyses)
     return path
@@ -787,10 +840,15 @@ def _attr_json(obj, name, path, where, expected=dict):
     try:
         value = json.loads(text)
     except ValueError as exc:
-        raise ResultsFileError(f"{where}: attribute {name!r} is not valid JSON ({exc})", path) from None
+        raise ResultsFileError(
+            f"{where}: attribute {name!r} is not valid JSON ({exc})", path
+        ) from None
     if not isinstance(value, expected):
-        raise ResultsFileError(f"{where}: attribute {name!r} must be a JSON "
-                               f"{'object' if expected is dict else 'array'}", path)
+        raise ResultsFileError(
+            f"{where}: attribute {name!r} must be a JSON "
+            f"{'object' if expected is dict else 'array'}",
+            path,
+        )
     return value
 
 
@@ -817,21 +875,27 @@ def _read_metadata(group, path) -> dict:
     meta = {}
     for key, value in group.attrs.items():
         if key in ("ehd_kind", "metadata_units") or (
-                key in ("frequency", "amplitude") and
-                group.attrs.get("ehd_kind") == _KIND_DYNAMIC):
+            key in ("frequency", "amplitude") and group.attrs.get("ehd_kind") == _KIND_DYNAMIC
+        ):
             continue
         if key == "extra":
             meta["extra"] = _attr_json(group, "extra", path, group.name)
             continue
         if key not in METADATA:
-            raise ResultsFileError(f"{group.name}: unknown metadata attribute {key!r} "
-                                   "(not in ehd_pipeline.data.METADATA)", path)
+            raise ResultsFileError(
+                f"{group.name}: unknown metadata attribute {key!r} "
+                "(not in ehd_pipeline.data.METADATA)",
+                path,
+            )
         meta[key] = _py(value)
     units = _attr_json(group, "metadata_units", path, group.name)
     for key, unit in units.items():
         if key in METADATA and METADATA[key].unit != unit:
-            raise ResultsFileError(f"{group.name}: metadata {key!r} is in {unit!r}, the schema "
-                                   f"requires {METADATA[key].unit!r}", path)
+            raise ResultsFileError(
+                f"{group.name}: metadata {key!r} is in {unit!r}, the schema "
+                f"requires {METADATA[key].unit!r}",
+                path,
+            )
     return meta
 
 
@@ -843,8 +907,9 @@ def _read_measurement(group, path):
             cols = {}
             for name in group:
                 if name not in COLUMNS:
-                    raise ResultsFileError(f"{group.name}: unknown column {name!r}; allowed: "
-                                           f"{list(COLUMNS)}", path)
+                    raise ResultsFileError(
+                        f"{group.name}: unknown column {name!r}; allowed: {list(COLUMNS)}", path
+                    )
                 cols[name], _ = _read_dataset(group, name, path, COLUMNS[name].unit)
             return ForceCurve(cols, meta)
         if kind == _KIND_PROFILES:
@@ -868,15 +933,21 @@ def _read_measurement(group, path):
                 if name in group or not name.endswith("_err"):
                     arrays[name], _ = _read_dataset(group, name, path, unit)
             amp = group.attrs.get("amplitude")
-            return DynamicResponse(frequency=float(group.attrs["frequency"]),
-                                   amplitude=None if amp is None else float(amp),
-                                   metadata=meta, **arrays)
+            return DynamicResponse(
+                frequency=float(group.attrs["frequency"]),
+                amplitude=None if amp is None else float(amp),
+                metadata=meta,
+                **arrays,
+            )
     except ResultsFileError:
         raise
     except FormatError as exc:  # the data model rejected the stored content
         raise ResultsFileError(f"{group.name}: invalid measurement ({exc})", path) from None
-    raise ResultsFileError(f"{group.name}: attribute 'ehd_kind' is {kind!r}; expected "
-                           f"{_KIND_CURVE!r}, {_KIND_PROFILES!r} or {_KIND_DYNAMIC!r}", path)
+    raise ResultsFileError(
+        f"{group.name}: attribute 'ehd_kind' is {kind!r}; expected "
+        f"{_KIND_CURVE!r}, {_KIND_PROFILES!r} or {_KIND_DYNAMIC!r}",
+        path,
+    )
 
 
 def _read_analysis(group, path, n_measurements) -> AnalysisRecord:
@@ -888,14 +959,18 @@ def _read_analysis(group, path, n_measurements) -> AnalysisRecord:
     statistics = _attr_json(group, "statistics", path, w)
     stored_hash = _attr_str(group, "stages_sha256", path, w)
     if json_sha256(stages) != stored_hash:
-        raise ResultsFileError(f"{w}: 'stages_sha256' does not match the stage list "
-                               "(the file was edited or is corrupt)", path)
+        raise ResultsFileError(
+            f"{w}: 'stages_sha256' does not match the stage list "
+            "(the file was edited or is corrupt)",
+            path,
+        )
     if "measurements" not in group.attrs:
         raise ResultsFileError(f"{w}: missing attribute 'measurements'", path)
     meas = tuple(int(i) for i in np.atleast_1d(group.attrs["measurements"]))
     if any(i < 0 or i >= n_measurements for i in meas):
-        raise ResultsFileError(f"{w}: measurement indices {meas} outside 0..{n_measurements - 1}",
-                               path)
+        raise ResultsFileError(
+            f"{w}: measurement indices {meas} outside 0..{n_measurements - 1}", path
+        )
     for sub in ("parameters", "arrays"):
         if sub not in group or not isinstance(group[sub], h5py.Group):
             raise ResultsFileError(f"{w}: missing group {sub!r}", path)
@@ -906,8 +981,9 @@ def _read_analysis(group, path, n_measurements) -> AnalysisRecord:
             raise ResultsFileError(f"{ds.name}: missing attribute 'stderr'", path)
         role = _py(ds.attrs.get("role", "derived"))
         if role not in ROLES:
-            raise ResultsFileError(f"{ds.name}: attribute 'role' is {role!r}; expected one of "
-                                   f"{', '.join(ROLES)}", path)
+            raise ResultsFileError(
+                f"{ds.name}: attribute 'role' is {role!r}; expected one of {', '.join(ROLES)}", path
+            )
         vary = None if role == "derived" else role == "fitted"
         if "vary" in ds.attrs and vary is not None and bool(ds.attrs["vary"]) != vary:
             raise ResultsFileError(f"{ds.name}: attributes 'vary' and 'role' disagree", path)
@@ -915,8 +991,7 @@ def _read_analysis(group, path, n_measurements) -> AnalysisRecord:
         if "uncertainty_terms" in ds.attrs:
             bounds["uncertainty_terms"] = _attr_json(ds, "uncertainty_terms", path, ds.name)
         try:
-            params[name] = Parameter(float(ds[()]), float(ds.attrs["stderr"]), unit, vary,
-                                     **bounds)
+            params[name] = Parameter(float(ds[()]), float(ds.attrs["stderr"]), unit, vary, **bounds)
         except ValueError as exc:
             raise ResultsFileError(f"{ds.name}: {exc}", path) from None
     arrays = {}
@@ -928,13 +1003,23 @@ def _read_analysis(group, path, n_measurements) -> AnalysisRecord:
     corr = correlated = None
     if "correlations" in group:
         corr, _ = _read_dataset(group, "correlations", path)
-        correlated = _attr_json(group["correlations"], "parameters", path,
-                                f"{w}/correlations", list)
+        correlated = _attr_json(
+            group["correlations"], "parameters", path, f"{w}/correlations", list
+        )
     try:
         return AnalysisRecord(
-            name=group.name.rsplit("/", 1)[-1], parameters=params, arrays=arrays,
-            correlations=corr, correlated=correlated, settings=settings, stages=stages,
-            statistics=statistics, status=status, message=message, measurements=meas)
+            name=group.name.rsplit("/", 1)[-1],
+            parameters=params,
+            arrays=arrays,
+            correlations=corr,
+            correlated=correlated,
+            settings=settings,
+            stages=stages,
+            statistics=statistics,
+            status=status,
+            message=message,
+            measurements=meas,
+        )
     except (TypeError, ValueError) as exc:
         raise ResultsFileError(f"{w}: invalid analysis ({exc})", path) from None
 
@@ -973,32 +1058,46 @@ def read_results(path) -> ResultsFile:
     except OSError as exc:
         raise ResultsFileError(f"not an HDF5 file or unreadable ({exc})", path) from None
     with h5:
-        schema = _attr_str(h5, "ehd_pipeline_schema", path, "root") \
-            if "ehd_pipeline_schema" in h5.attrs else None
+        schema = (
+            _attr_str(h5, "ehd_pipeline_schema", path, "root")
+            if "ehd_pipeline_schema" in h5.attrs
+            else None
+        )
         if schema is None:
-            raise ResultsFileError("root attribute 'ehd_pipeline_schema' is missing: this is not "
-                                   f"an ehd_pipeline results file (schema {SCHEMA})", path)
+            raise ResultsFileError(
+                "root attribute 'ehd_pipeline_schema' is missing: this is not "
+                f"an ehd_pipeline results file (schema {SCHEMA})",
+                path,
+            )
         name, _, version = schema.partition("/")
         if name != SCHEMA_NAME or not version.isdigit():
-            raise ResultsFileError(f"root attribute 'ehd_pipeline_schema' is {schema!r}, "
-                                   f"expected {SCHEMA!r}", path)
+            raise ResultsFileError(
+                f"root attribute 'ehd_pipeline_schema' is {schema!r}, expected {SCHEMA!r}", path
+            )
         if int(version) > SCHEMA_VERSION:
-            raise ResultsFileError(f"schema version {version} is newer than this ehd_pipeline "
-                                   f"reads ({SCHEMA}); upgrade ehd_pipeline", path)
+            raise ResultsFileError(
+                f"schema version {version} is newer than this ehd_pipeline "
+                f"reads ({SCHEMA}); upgrade ehd_pipeline",
+                path,
+            )
         attrs = {k: _attr_str(h5, k, path, "root") for k in _ROOT_ATTRS}
         config = _attr_json(h5, "configuration", path, "root")
         digest = hashlib.sha256(attrs["configuration"].encode("utf-8")).hexdigest()
         if digest != attrs["configuration_sha256"]:
-            raise ResultsFileError("root attribute 'configuration_sha256' does not match "
-                                   "'configuration' (the file was edited or is corrupt)", path)
+            raise ResultsFileError(
+                "root attribute 'configuration_sha256' does not match "
+                "'configuration' (the file was edited or is corrupt)",
+                path,
+            )
         for group in ("raw", "analysis"):
             if group not in h5 or not isinstance(h5[group], h5py.Group):
                 raise ResultsFileError(f"missing group '/{group}'", path)
         raw = h5["raw"]
         keys = list(raw)
         if sorted(keys) != sorted(str(i) for i in range(len(keys))):
-            raise ResultsFileError(f"/raw must hold groups named 0..{len(keys) - 1}, found "
-                                   f"{sorted(keys)}", path)
+            raise ResultsFileError(
+                f"/raw must hold groups named 0..{len(keys) - 1}, found {sorted(keys)}", path
+            )
         try:
             measurements = tuple(_read_measurement(raw[str(i)], path) for i in range(len(keys)))
             analyses = {}
@@ -1010,14 +1109,21 @@ def read_results(path) -> ResultsFile:
         except (OSError, KeyError, TypeError, ValueError) as exc:  # corrupt datasets
             if isinstance(exc, EhdError):
                 raise
-            raise ResultsFileError(f"cannot read the file ({type(exc).__name__}: {exc})",
-                                   path) from None
+            raise ResultsFileError(
+                f"cannot read the file ({type(exc).__name__}: {exc})", path
+            ) from None
         all_attrs = {k: _py(v) for k, v in h5.attrs.items()}
     return ResultsFile(
-        path=path, schema=schema, package_version=attrs["package_version"],
-        created=attrs["created"], configuration=MappingProxyType(config),
-        configuration_sha256=attrs["configuration_sha256"], measurements=measurements,
-        analyses=MappingProxyType(analyses), attributes=MappingProxyType(all_attrs))
+        path=path,
+        schema=schema,
+        package_version=attrs["package_version"],
+        created=attrs["created"],
+        configuration=MappingProxyType(config),
+        configuration_sha256=attrs["configuration_sha256"],
+        measurements=measurements,
+        analyses=MappingProxyType(analyses),
+        attributes=MappingProxyType(all_attrs),
+    )
 
 
 # -- pandas tables ---------------------------------------------------------
@@ -1070,11 +1176,15 @@ class ResultsTables:
 def _analysis_row(name, rec) -> dict:
     settings = dict(rec.settings)
     fr = settings.get("fit_range") or [None, None]
-    row = {"analysis": name, "status": rec.status, "message": rec.message,
-           "model": settings.get("model", ""),
-           "measurements": " ".join(str(i) for i in rec.measurements),
-           "fit_range_min [m]": _opt_float(fr[0] if len(fr) > 0 else None),
-           "fit_range_max [m]": _opt_float(fr[1] if len(fr) > 1 else None)}
+    row = {
+        "analysis": name,
+        "status": rec.status,
+        "message": rec.message,
+        "model": settings.get("model", ""),
+        "measurements": " ".join(str(i) for i in rec.measurements),
+        "fit_range_min [m]": _opt_float(fr[0] if len(fr) > 0 else None),
+        "fit_range_max [m]": _opt_float(fr[1] if len(fr) > 1 else None),
+    }
     row.update(dict(rec.statistics))
     return row
 
@@ -1087,8 +1197,7 @@ def _arrays_frame(rec):
         return pd.DataFrame()
     sizes = [a.values.size for a in flat.values()]
     n = max(set(sizes), key=lambda s: (sizes.count(s), s))
-    return pd.DataFrame({_col(k, a.unit): a.values for k, a in flat.items()
-                         if a.values.size == n})
+    return pd.DataFrame({_col(k, a.unit): a.values for k, a in flat.items() if a.values.size == n})
 
 
 def read_tables(path) -> ResultsTables:
@@ -1125,18 +1234,40 @@ def read_tables(path) -> ResultsTables:
     for name, rec in res.analyses.items():
         arows.append(_analysis_row(name, rec))
         for pname, p in rec.parameters.items():
-            row = {"analysis": name, "parameter": pname, "value": p.value,
-                   "stderr": _opt_float(p.stderr), "unit": p.unit, "role": p.role,
-                   "vary": p.vary, "min": p.min, "max": p.max, "init": p.init}
+            row = {
+                "analysis": name,
+                "parameter": pname,
+                "value": p.value,
+                "stderr": _opt_float(p.stderr),
+                "unit": p.unit,
+                "role": p.role,
+                "vary": p.vary,
+                "min": p.min,
+                "max": p.max,
+                "init": p.init,
+            }
             for term, v in p.uncertainty_terms.items():
                 row[f"stderr_{term}"] = v
             prows.append(row)
-    pcols = ["analysis", "parameter", "value", "stderr", "unit", "role", "vary", "min", "max",
-             "init"]
+    pcols = [
+        "analysis",
+        "parameter",
+        "value",
+        "stderr",
+        "unit",
+        "role",
+        "vary",
+        "min",
+        "max",
+        "init",
+    ]
     mrows, curves = [], {}
     for i, m in enumerate(res.measurements):
-        kind = _KIND_CURVE if isinstance(m, ForceCurve) else (
-            _KIND_DYNAMIC if isinstance(m, DynamicResponse) else _KIND_PROFILES)
+        kind = (
+            _KIND_CURVE
+            if isinstance(m, ForceCurve)
+            else (_KIND_DYNAMIC if isinstance(m, DynamicResponse) else _KIND_PROFILES)
+        )
         row = {"index": i, "kind": kind}
         for key, value in m.metadata.items():
             if key == "extra":
@@ -1159,7 +1290,9 @@ def read_tables(path) -> ResultsTables:
         parameters=pd.DataFrame(prows, columns=pcols),
         measurements=pd.DataFrame(mrows, columns=None if mrows else ["index", "kind"]),
         arrays=MappingProxyType({n: _arrays_frame(r) for n, r in res.analyses.items()}),
-        curves=MappingProxyType(curves), file=res)
+        curves=MappingProxyType(curves),
+        file=res,
+    )
 
 
 def _load_measurements(path, **overrides) -> list:
@@ -1170,5 +1303,9 @@ def _load_measurements(path, **overrides) -> list:
 
 #: The registry's entry: ``ehd_pipeline.load(results.h5)`` returns the stored measurements.
 FORMAT = FormatDescription(
-    name="ehd-results", label="ehd_pipeline results file (HDF5, schema ehd-results/1)",
-    suffixes=(".h5", ".hdf5"), detect=is_results_file, loader=_load_measurements)
+    name="ehd-results",
+    label="ehd_pipeline results file (HDF5, schema ehd-results/1)",
+    suffixes=(".h5", ".hdf5"),
+    detect=is_results_file,
+    loader=_load_measurements,
+)

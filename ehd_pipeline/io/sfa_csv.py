@@ -71,6 +71,7 @@ t or r, inf anywhere, decreasing time, duplicated (t, r), ragged grids.
 Detection: the first non-comment line is a long header (cells ``t``, ``r``,
 ``h`` [, ``h_err``] with units) or a wide header (``t [..] \ r [..]``).
 """
+
 from __future__ import annotations
 
 import re
@@ -83,8 +84,15 @@ from ..errors import FormatError
 from . import _tabular as tab
 from .registry import FormatDescription
 
-__all__ = ["load_sfa_csv", "write_sfa_csv", "detect_sfa_csv", "series_path", "read_series", "LONG_COLUMNS",
-           "FORMAT"]
+__all__ = [
+    "load_sfa_csv",
+    "write_sfa_csv",
+    "detect_sfa_csv",
+    "series_path",
+    "read_series",
+    "LONG_COLUMNS",
+    "FORMAT",
+]
 
 #: Long-layout columns -> SI unit.
 LONG_COLUMNS = {"t": "s", "r": "m", "h": "m", "h_err": "m"}
@@ -119,15 +127,23 @@ def _metadata(tf, path, overrides, r) -> tuple[dict, dict]:
     coord = meta.get("coordinate")
     if coord is None:
         if np.any(r < 0):
-            raise FormatError("r has negative positions but the file does not say "
-                              "'# coordinate: lateral' (signed positions along the slit)", path)
+            raise FormatError(
+                "r has negative positions but the file does not say "
+                "'# coordinate: lateral' (signed positions along the slit)",
+                path,
+            )
         coord = "radial"
     coord = str(coord).strip().lower()
     if coord not in ("radial", "lateral"):
-        raise FormatError(f"metadata 'coordinate' must be 'radial' or 'lateral', got {coord!r}", path)
+        raise FormatError(
+            f"metadata 'coordinate' must be 'radial' or 'lateral', got {coord!r}", path
+        )
     if coord == "radial" and np.any(r < 0):
-        raise FormatError("coordinate is 'radial' but r has negative positions; "
-                          "use '# coordinate: lateral' for signed positions", path)
+        raise FormatError(
+            "coordinate is 'radial' but r has negative positions; "
+            "use '# coordinate: lateral' for signed positions",
+            path,
+        )
     meta["coordinate"] = coord
     return meta, extra
 
@@ -135,7 +151,9 @@ def _metadata(tf, path, overrides, r) -> tuple[dict, dict]:
 def _check_overrides(overrides, path):
     unknown = [k for k in overrides if k not in METADATA]
     if unknown:
-        raise FormatError(f"unknown metadata override(s) {unknown}; known keys: {list(METADATA)}", path)
+        raise FormatError(
+            f"unknown metadata override(s) {unknown}; known keys: {list(METADATA)}", path
+        )
 
 
 def _read_long(tf, path):
@@ -144,19 +162,27 @@ def _read_long(tf, path):
     names = [c.name for c in cells]
     unknown = [n for n in names if n not in LONG_COLUMNS]
     if unknown:
-        raise FormatError(f"line {hno}: unknown column(s) {unknown}; allowed: {list(LONG_COLUMNS)}",
-                          path)
+        raise FormatError(
+            f"line {hno}: unknown column(s) {unknown}; allowed: {list(LONG_COLUMNS)}", path
+        )
     missing = [n for n in ("t", "r", "h") if n not in names]
     if missing:
         raise FormatError(f"line {hno}: missing column(s) {missing}", path)
     if len(set(names)) != len(names):
         raise FormatError(f"line {hno}: a column is named twice ({names})", path)
-    scales = {c.name: tab.factor(c.unit, LONG_COLUMNS[c.name], f"line {hno}, column {c.name!r}",
-                                 path)[0] if c.unit else None for c in cells}
+    scales = {
+        c.name: tab.factor(c.unit, LONG_COLUMNS[c.name], f"line {hno}, column {c.name!r}", path)[0]
+        if c.unit
+        else None
+        for c in cells
+    }
     for n, s in scales.items():
         if s is None:
-            raise FormatError(f"line {hno}, column {n!r}: no unit; write e.g. '{n} "
-                              f"[{'s' if n == 't' else 'nm'}]'", path)
+            raise FormatError(
+                f"line {hno}, column {n!r}: no unit; write e.g. '{n} "
+                f"[{'s' if n == 't' else 'nm'}]'",
+                path,
+            )
     rows = [r for b in tf.blocks for r in b]
     if not rows:
         raise FormatError(f"the file has a header (line {hno}) but no data rows", path)
@@ -169,14 +195,19 @@ def _read_long(tf, path):
         if n in cols:
             bad = tab.first_bad(cols[n], rows, allow_nan=True)
             if bad is not None:
-                raise FormatError(f"line {bad}, column {n!r}: infinite value "
-                                  "(write nan or leave empty for a missing point)", path)
+                raise FormatError(
+                    f"line {bad}, column {n!r}: infinite value "
+                    "(write nan or leave empty for a missing point)",
+                    path,
+                )
     t_all = cols["t"] * scales["t"]
     r_all = cols["r"] * scales["r"]
     dec = np.nonzero(np.diff(t_all) < 0)[0]
     if dec.size:
-        raise FormatError(f"line {rows[dec[0] + 1][0]}, column 't': time decreases; "
-                          "rows must be ordered by time", path)
+        raise FormatError(
+            f"line {rows[dec[0] + 1][0]}, column 't': time decreases; rows must be ordered by time",
+            path,
+        )
     t, t_idx = np.unique(t_all, return_inverse=True)
     r, r_idx = np.unique(r_all, return_inverse=True)
     flat = t_idx * r.size + r_idx
@@ -184,13 +215,18 @@ def _read_long(tf, path):
     if np.any(counts > 1):
         j = int(np.argmax(counts > 1))
         again = np.nonzero(flat == uniq[j])[0][1]
-        raise FormatError(f"line {rows[again][0]}: the pair (t, r) = ({t_all[again]!r} s, "
-                          f"{r_all[again]!r} m) appears twice", path)
+        raise FormatError(
+            f"line {rows[again][0]}: the pair (t, r) = ({t_all[again]!r} s, "
+            f"{r_all[again]!r} m) appears twice",
+            path,
+        )
     per_t = np.bincount(t_idx, minlength=t.size)
     if r.size > 2 * per_t.max():
         raise FormatError(
             f"ragged grid: the r positions differ between times ({r.size} distinct r, at most "
-            f"{per_t.max()} per time); round r to a common grid or use the wide layout", path)
+            f"{per_t.max()} per time); round r to a common grid or use the wide layout",
+            path,
+        )
     h = np.full((t.size, r.size), np.nan)
     h[t_idx, r_idx] = cols["h"] * scales["h"]
     h_err = None
@@ -211,15 +247,18 @@ def _read_wide(tf, path):
     r_scale = tab.factor(m.group(2), "m", f"line {hno}: the unit of r", path)[0]
     units = {key: value for _, key, value in tf.meta_lines}
     if "h_unit" not in units:
-        raise FormatError("the wide layout needs the unit of h in a metadata line, "
-                          "e.g. '# h_unit: nm'", path)
+        raise FormatError(
+            "the wide layout needs the unit of h in a metadata line, e.g. '# h_unit: nm'", path
+        )
     h_scale = tab.factor(units["h_unit"].strip().strip("[]"), "m", "metadata 'h_unit'", path)[0]
     if len(cells) < 2:
         raise FormatError(f"line {hno}: the header has no r positions after its first cell", path)
     try:
         r = np.array([float(c) for c in cells[1:]]) * r_scale
     except ValueError:
-        raise FormatError(f"line {hno}: the r positions of the header must be numbers", path) from None
+        raise FormatError(
+            f"line {hno}: the r positions of the header must be numbers", path
+        ) from None
     if not np.all(np.isfinite(r)):
         raise FormatError(f"line {hno}: an r position is not finite", path)
     if np.any(np.diff(r) <= 0):
@@ -235,13 +274,19 @@ def _read_wide(tf, path):
         raise FormatError(f"line {bad}, column 't': empty or non-finite value", path)
     dec = np.nonzero(np.diff(t) <= 0)[0]
     if dec.size:
-        raise FormatError(f"line {rows[dec[0] + 1][0]}, column 't': time must increase strictly "
-                          "(one row per time)", path)
+        raise FormatError(
+            f"line {rows[dec[0] + 1][0]}, column 't': time must increase strictly "
+            "(one row per time)",
+            path,
+        )
     h = np.column_stack(cols[1:]) * h_scale
     if np.any(np.isinf(h)):
         i, j = np.argwhere(np.isinf(h))[0]
-        raise FormatError(f"line {rows[i][0]}, column {names[j + 1]!r}: infinite value "
-                          "(write nan or leave empty for a missing point)", path)
+        raise FormatError(
+            f"line {rows[i][0]}, column {names[j + 1]!r}: infinite value "
+            "(write nan or leave empty for a missing point)",
+            path,
+        )
     return t, r, h, None
 
 
@@ -256,8 +301,11 @@ def read_series(path, owner) -> dict:
     names = [c.name for c in cells]
     unknown = [n for n in names if n not in _SERIES_UNITS]
     if unknown:
-        raise FormatError(f"line {hno}: unknown time series {unknown}; allowed: "
-                          f"{list(_SERIES_UNITS)} (series of {Path(owner).name})", path)
+        raise FormatError(
+            f"line {hno}: unknown time series {unknown}; allowed: "
+            f"{list(_SERIES_UNITS)} (series of {Path(owner).name})",
+            path,
+        )
     if "time" not in names:
         raise FormatError(f"line {hno}: missing column 'time'", path)
     rows = [x for b in tf.blocks for x in b]
@@ -300,11 +348,14 @@ def load_sfa_csv(path, **overrides) -> list[FilmProfiles]:
     if layout is None:
         raise FormatError(
             f"line {tf.header[0]}: not an SFA profile header; expected 't [s], r [um], h [nm]"
-            "[, h_err [nm]]' (long) or 't [s] \\ r [um], r1, r2, ...' (wide)", path)
+            "[, h_err [nm]]' (long) or 't [s] \\ r [um], r1, r2, ...' (wide)",
+            path,
+        )
     t, r, h, h_err = (_read_long if layout == "long" else _read_wide)(tf, path)
     meta, extra = _metadata(tf, path, overrides, r)
-    meta.update({"format": f"sfa-csv-{layout}", "path": str(path), "sha256": file_sha256(path),
-                 "index": 0})
+    meta.update(
+        {"format": f"sfa-csv-{layout}", "path": str(path), "sha256": file_sha256(path), "index": 0}
+    )
     sp = series_path(path)
     series = read_series(sp, path) if sp.is_file() else {}
     if series:
@@ -327,8 +378,15 @@ def _meta_lines(profiles: FilmProfiles, *, skip=_NOT_WRITTEN) -> list[str]:
     return lines
 
 
-def write_sfa_csv(profiles: FilmProfiles, path, *, layout: str = "long", r_unit: str = "um",
-                  h_unit: str = "nm", time_unit: str = "s") -> list[Path]:
+def write_sfa_csv(
+    profiles: FilmProfiles,
+    path,
+    *,
+    layout: str = "long",
+    r_unit: str = "um",
+    h_unit: str = "nm",
+    time_unit: str = "s",
+) -> list[Path]:
     """Write film profiles as a long or wide CSV, and their series beside it.
 
     Parameters
@@ -381,8 +439,13 @@ def write_sfa_csv(profiles: FilmProfiles, path, *, layout: str = "long", r_unit:
     written = [path]
     if profiles.series:
         sp = series_path(path)
-        units = {"time": time_unit, "motor_position": r_unit, "spring_deflection": "nm",
-                 "central_separation": h_unit, "force": "mN"}
+        units = {
+            "time": time_unit,
+            "motor_position": r_unit,
+            "spring_deflection": "nm",
+            "central_separation": h_unit,
+            "force": "mN",
+        }
         names = list(profiles.series)
         scales = [tab.factor(units[n], _SERIES_UNITS[n], n, None)[0] for n in names]
         out = [",".join(f"{n} [{units[n]}]" for n in names)]

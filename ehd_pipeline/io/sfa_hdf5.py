@@ -29,6 +29,7 @@ Errors (:class:`~ehd_pipeline.errors.FormatError`) name the file and the
 dataset: a missing dataset or unit, an unknown unit, wrong shapes, NaN in t
 or r, inf anywhere, t or r not strictly increasing.
 """
+
 from __future__ import annotations
 
 import json
@@ -101,15 +102,21 @@ def load_sfa_hdf5(path, **overrides) -> list[FilmProfiles]:
     path = Path(path)
     unknown = [k for k in overrides if k not in METADATA]
     if unknown:
-        raise FormatError(f"unknown metadata override(s) {unknown}; known keys: {list(METADATA)}", path)
+        raise FormatError(
+            f"unknown metadata override(s) {unknown}; known keys: {list(METADATA)}", path
+        )
     try:
         h5 = h5py.File(path, "r")
     except OSError as exc:
-        raise FormatError(f"not a readable HDF5 file (truncated or corrupt?): {exc}", path) from None
+        raise FormatError(
+            f"not a readable HDF5 file (truncated or corrupt?): {exc}", path
+        ) from None
     with h5:
         marker = _text(h5.attrs.get("ehd_format", ""))
         if marker != MARKER:
-            raise FormatError(f"root attribute 'ehd_format' is {marker!r}, expected {MARKER!r}", path)
+            raise FormatError(
+                f"root attribute 'ehd_format' is {marker!r}, expected {MARKER!r}", path
+            )
         try:
             r = _dataset(h5, "r", "m", path)
             t = _dataset(h5, "t", "s", path)
@@ -120,8 +127,11 @@ def load_sfa_hdf5(path, **overrides) -> list[FilmProfiles]:
                 g = h5["series"]
                 unknown = [k for k in g if k not in _SERIES_UNITS]
                 if unknown:
-                    raise FormatError(f"unknown time series {unknown} in '/series'; allowed: "
-                                      f"{list(_SERIES_UNITS)}", path)
+                    raise FormatError(
+                        f"unknown time series {unknown} in '/series'; allowed: "
+                        f"{list(_SERIES_UNITS)}",
+                        path,
+                    )
                 for k in g:
                     series[k] = _dataset(h5, f"series/{k}", _SERIES_UNITS[k], path)
                     if not np.all(np.isfinite(series[k])):
@@ -130,20 +140,27 @@ def load_sfa_hdf5(path, **overrides) -> list[FilmProfiles]:
                     raise FormatError("group '/series' has no 'time' dataset", path)
             attrs = {k: h5.attrs[k] for k in h5.attrs}
         except OSError as exc:  # a truncated file fails while reading datasets
-            raise FormatError(f"cannot read the data (truncated or corrupt?): {exc}", path) from None
+            raise FormatError(
+                f"cannot read the data (truncated or corrupt?): {exc}", path
+            ) from None
     for name, a in (("t", t), ("r", r)):
         if not np.all(np.isfinite(a)):
             raise FormatError(f"dataset '/{name}' has NaN or inf values", path)
         if a.size > 1 and np.any(np.diff(a) <= 0):
             i = int(np.argmax(np.diff(a) <= 0))
-            raise FormatError(f"dataset '/{name}' is not strictly increasing (at index {i + 1})", path)
+            raise FormatError(
+                f"dataset '/{name}' is not strictly increasing (at index {i + 1})", path
+            )
     for name, a in (("h", h), ("h_err", h_err)):
         if a is not None and np.any(np.isinf(a)):
-            raise FormatError(f"dataset '/{name}' has infinite values (NaN marks missing points)",
-                              path)
+            raise FormatError(
+                f"dataset '/{name}' has infinite values (NaN marks missing points)", path
+            )
     if h.shape != (t.size, r.size):
-        raise FormatError(f"dataset '/h' has shape {h.shape}, expected (len(t), len(r)) = "
-                          f"{(t.size, r.size)}", path)
+        raise FormatError(
+            f"dataset '/h' has shape {h.shape}, expected (len(t), len(r)) = {(t.size, r.size)}",
+            path,
+        )
     if "time" in series and series["time"].size > 1 and np.any(np.diff(series["time"]) < 0):
         raise FormatError("dataset '/series/time' decreases", path)
     meta, extra = {}, {}
@@ -156,7 +173,9 @@ def load_sfa_hdf5(path, **overrides) -> list[FilmProfiles]:
                 try:
                     meta[k] = float(np.asarray(v).item())
                 except (TypeError, ValueError):
-                    raise FormatError(f"root attribute {k!r} must be a number [{q.unit}]", path) from None
+                    raise FormatError(
+                        f"root attribute {k!r} must be a number [{q.unit}]", path
+                    ) from None
             elif q.dtype is int:
                 meta[k] = int(np.asarray(v).item())
             else:
@@ -166,19 +185,36 @@ def load_sfa_hdf5(path, **overrides) -> list[FilmProfiles]:
     meta.update({k: v for k, v in overrides.items() if v is not None})
     coord = str(meta.get("coordinate", "radial" if np.all(r >= 0) else "")).lower()
     if coord not in ("radial", "lateral"):
-        raise FormatError("root attribute 'coordinate' must be 'radial' or 'lateral' "
-                          "(required when r has negative positions)", path)
+        raise FormatError(
+            "root attribute 'coordinate' must be 'radial' or 'lateral' "
+            "(required when r has negative positions)",
+            path,
+        )
     if coord == "radial" and np.any(r < 0):
         raise FormatError("coordinate is 'radial' but '/r' has negative positions", path)
-    meta.update({"coordinate": coord, "format": MARKER, "path": str(path),
-                 "sha256": file_sha256(path), "index": 0})
+    meta.update(
+        {
+            "coordinate": coord,
+            "format": MARKER,
+            "path": str(path),
+            "sha256": file_sha256(path),
+            "index": 0,
+        }
+    )
     if extra:
         meta["extra"] = extra
     return [FilmProfiles(r=r, t=t, h=h, h_err=h_err, series=series, metadata=meta)]
 
 
-def write_sfa_hdf5(profiles: FilmProfiles, path, *, r_unit: str = "um", h_unit: str = "nm",
-                   time_unit: str = "s", datasets=None) -> Path:
+def write_sfa_hdf5(
+    profiles: FilmProfiles,
+    path,
+    *,
+    r_unit: str = "um",
+    h_unit: str = "nm",
+    time_unit: str = "s",
+    datasets=None,
+) -> Path:
     """Write film profiles (and their series) in the HDF5 layout of the module docstring.
 
     ``metadata["extra"]`` entries become text root attributes (non-strings as
@@ -203,8 +239,10 @@ def write_sfa_hdf5(profiles: FilmProfiles, path, *, r_unit: str = "um", h_unit: 
     import h5py
 
     path = Path(path)
-    scales = {u: tab.factor(u, si, u, None)[0]
-              for u, si in ((r_unit, "m"), (h_unit, "m"), (time_unit, "s"))}
+    scales = {
+        u: tab.factor(u, si, u, None)[0]
+        for u, si in ((r_unit, "m"), (h_unit, "m"), (time_unit, "s"))
+    }
     with atomic_path(path, overwrite=True) as tmp, h5py.File(tmp, "w") as h5:
         h5.attrs["ehd_format"] = MARKER
         h5.attrs["ehd_format_version"] = VERSION
@@ -220,8 +258,12 @@ def write_sfa_hdf5(profiles: FilmProfiles, path, *, r_unit: str = "um", h_unit: 
                 raise FormatError(f"extra dataset {name!r} shadows a dataset of the layout", path)
             ds = h5.create_dataset(name, data=np.asarray(a), compression="gzip")
             ds.attrs["unit"] = unit
-        for name, a, unit in (("r", profiles.r, r_unit), ("t", profiles.t, time_unit),
-                              ("h", profiles.h, h_unit), ("h_err", profiles.h_err, h_unit)):
+        for name, a, unit in (
+            ("r", profiles.r, r_unit),
+            ("t", profiles.t, time_unit),
+            ("h", profiles.h, h_unit),
+            ("h_err", profiles.h_err, h_unit),
+        ):
             if a is None:
                 continue
             ds = h5.create_dataset(name, data=np.asarray(a) / scales[unit])

@@ -62,6 +62,7 @@ Detection: the first non-comment line is a header row whose cells are all
 ``name [unit]`` with names of the table above, including ``time`` and
 ``height_piezo``.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -94,7 +95,9 @@ _NOT_WRITTEN = ("path", "sha256", "format", "index", "extra")
 def _check_overrides(overrides, path):
     unknown = [k for k in overrides if k not in METADATA]
     if unknown:
-        raise FormatError(f"unknown metadata override(s) {unknown}; known keys: {list(METADATA)}", path)
+        raise FormatError(
+            f"unknown metadata override(s) {unknown}; known keys: {list(METADATA)}", path
+        )
 
 
 def _segment_codes(values: list[str], rows, path) -> np.ndarray:
@@ -111,7 +114,9 @@ def _segment_codes(values: list[str], rows, path) -> np.ndarray:
         if x is None or x != int(x) or int(x) not in SEGMENT_CODES:
             raise FormatError(
                 f"line {rows[i][0]}, column 'segment': {v!r} is not a segment; allowed: "
-                f"{', '.join(f'{c} ({n})' for c, n in SEGMENT_CODES.items())}", path)
+                f"{', '.join(f'{c} ({n})' for c, n in SEGMENT_CODES.items())}",
+                path,
+            )
         out[i] = int(x)
     return out
 
@@ -143,8 +148,9 @@ def load_text(path, **overrides) -> list[ForceCurve]:
     names = [c.name for c in cells]
     unknown = [n for n in names if n not in TEXT_COLUMNS]
     if unknown:
-        raise FormatError(f"line {hno}: unknown column(s) {unknown}; allowed: {list(TEXT_COLUMNS)}",
-                          path)
+        raise FormatError(
+            f"line {hno}: unknown column(s) {unknown}; allowed: {list(TEXT_COLUMNS)}", path
+        )
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise FormatError(f"line {hno}: column(s) {dup} named more than once", path)
@@ -154,8 +160,11 @@ def load_text(path, **overrides) -> list[ForceCurve]:
     if ("deflection" in names) == ("force" in names):
         missing.append("deflection or force (exactly one)")
     if missing:
-        raise FormatError(f"line {hno}: missing column(s) {missing}; the header must name "
-                          "time, height_piezo (or height_measured) and deflection or force", path)
+        raise FormatError(
+            f"line {hno}: missing column(s) {missing}; the header must name "
+            "time, height_piezo (or height_measured) and deflection or force",
+            path,
+        )
     if not tf.blocks:
         raise FormatError(f"the file has a header (line {hno}) but no data rows", path)
     meta, extra = tab.metadata_from_lines(tf.meta_lines, path)
@@ -175,12 +184,18 @@ def load_text(path, **overrides) -> list[ForceCurve]:
             volts = True
             continue
         if not c.unit:
-            raise FormatError(f"{where}: no unit; write it in brackets, e.g. '{c.name} "
-                              f"[{'nm' if si == 'm' else si}]'; allowed: {tab.allowed(si)}", path)
+            raise FormatError(
+                f"{where}: no unit; write it in brackets, e.g. '{c.name} "
+                f"[{'nm' if si == 'm' else si}]'; allowed: {tab.allowed(si)}",
+                path,
+            )
         if c.name == "deflection":
             if c.unit not in tab.UNITS["m"]:
-                raise FormatError(f"{where}: unknown unit {c.unit!r}; allowed: {tab.allowed('m')}, "
-                                  f"or volts ({tab.allowed('V')}) with a sensitivity", path)
+                raise FormatError(
+                    f"{where}: unknown unit {c.unit!r}; allowed: {tab.allowed('m')}, "
+                    f"or volts ({tab.allowed('V')}) with a sensitivity",
+                    path,
+                )
         scales[c.name] = tab.factor(c.unit, si, where, path)[0]
     need = [k for k in ("spring_constant",) if k not in meta]
     if volts and "sensitivity" not in meta:
@@ -197,17 +212,25 @@ def load_text(path, **overrides) -> list[ForceCurve]:
             continue
         bad = tab.first_bad(data[name], rows_all)
         if bad is not None:
-            raise FormatError(f"line {bad}, column {name!r}: empty or non-finite value "
-                              "(a force curve has no missing points)", path)
-    segment = (_segment_codes(data["segment"], rows_all, path) if "segment" in data
-               else np.zeros(len(rows_all), np.int8))
+            raise FormatError(
+                f"line {bad}, column {name!r}: empty or non-finite value "
+                "(a force curve has no missing points)",
+                path,
+            )
+    segment = (
+        _segment_codes(data["segment"], rows_all, path)
+        if "segment" in data
+        else np.zeros(len(rows_all), np.int8)
+    )
     # the groups (curves)
     if "curve" in data:
         cv = data["curve"]
         bad = np.nonzero(cv != np.round(cv))[0]
         if bad.size:
-            raise FormatError(f"line {rows_all[bad[0]][0]}, column 'curve': {cv[bad[0]]!r} "
-                              "is not an integer", path)
+            raise FormatError(
+                f"line {rows_all[bad[0]][0]}, column 'curve': {cv[bad[0]]!r} is not an integer",
+                path,
+            )
         labels, first = np.unique(cv, return_index=True)
         groups = [(int(lab), np.nonzero(cv == lab)[0]) for lab in labels[np.argsort(first)]]
     else:
@@ -234,8 +257,11 @@ def load_text(path, **overrides) -> list[ForceCurve]:
         t = columns["time"]
         if t.size > 1 and np.any(np.diff(t) < 0):
             i = int(np.argmax(np.diff(t) < 0))
-            raise FormatError(f"line {rows_all[idx[i + 1]][0]}, column 'time': time decreases "
-                              f"(curve {label}); rows must be in time order", path)
+            raise FormatError(
+                f"line {rows_all[idx[i + 1]][0]}, column 'time': time decreases "
+                f"(curve {label}); rows must be in time order",
+                path,
+            )
         m = dict(base)
         m["index"] = label
         m["extra"] = dict(base.get("extra") or {})
@@ -249,8 +275,9 @@ def _text_unit(si: str, length_unit: str, force_unit: str) -> str:
     return {"s": "s", "m": length_unit, "N": force_unit}[si]
 
 
-def write_text(curves, path, *, delimiter: str | None = None, length_unit: str = "nm",
-               force_unit: str = "nN") -> Path:
+def write_text(
+    curves, path, *, delimiter: str | None = None, length_unit: str = "nm", force_unit: str = "nN"
+) -> Path:
     """Write force curves in the generic text format (see the module docstring).
 
     Parameters
@@ -291,11 +318,17 @@ def write_text(curves, path, *, delimiter: str | None = None, length_unit: str =
         raise ValueError(f"delimiter must be ',' or a tab, got {delimiter!r}")
     for u, si in ((length_unit, "m"), (force_unit, "N")):
         tab.factor(u, si, "write_text unit", None)
-    names = [n for n in ("time", "height_piezo", "height_measured", "deflection", "force")
-             if n in curves[0].columns]
+    names = [
+        n
+        for n in ("time", "height_piezo", "height_measured", "deflection", "force")
+        if n in curves[0].columns
+    ]
     for c in curves[1:]:
-        if [n for n in names] != [n for n in ("time", "height_piezo", "height_measured",
-                                               "deflection", "force") if n in c.columns]:
+        if [n for n in names] != [
+            n
+            for n in ("time", "height_piezo", "height_measured", "deflection", "force")
+            if n in c.columns
+        ]:
             raise ValueError("all curves written to one file must have the same columns")
     several = len(curves) > 1
     indices = [c.metadata.get("index", i) for i, c in enumerate(curves)]
@@ -315,12 +348,18 @@ def write_text(curves, path, *, delimiter: str | None = None, length_unit: str =
         else:
             text = str(v).replace("\n", " ")
             lines.append(f"# {k}: {text}")
-    units = {n: _text_unit("s" if n == "time" else ("N" if n == "force" else "m"),
-                           length_unit, force_unit) for n in names}
+    units = {
+        n: _text_unit(
+            "s" if n == "time" else ("N" if n == "force" else "m"), length_unit, force_unit
+        )
+        for n in names
+    }
     header = [f"{n} [{units[n]}]" for n in names] + ["segment"] + (["curve"] if several else [])
     lines.append(delimiter.join(header))
-    scales = {n: tab.factor(units[n], "N" if n == "force" else ("s" if n == "time" else "m"),
-                            "", None)[0] for n in names}
+    scales = {
+        n: tab.factor(units[n], "N" if n == "force" else ("s" if n == "time" else "m"), "", None)[0]
+        for n in names
+    }
     for ci, c in zip(indices, curves):
         arrays = [c.columns[n] / scales[n] for n in names]
         seg = c.segment
@@ -342,8 +381,12 @@ def detect_text(path) -> bool:
         names = tab.looks_like_cells(line)
     except ValueError:
         return False
-    return (names is not None and all(n in TEXT_COLUMNS for n in names)
-            and "time" in names and ("height_piezo" in names or "height_measured" in names))
+    return (
+        names is not None
+        and all(n in TEXT_COLUMNS for n in names)
+        and "time" in names
+        and ("height_piezo" in names or "height_measured" in names)
+    )
 
 
 FORMAT = FormatDescription(

@@ -5,6 +5,7 @@ of the SI (CODATA 2018); the vacuum permittivity is the CODATA 2018
 recommended value.  Shared material numbers (the permittivity of water, room
 temperature) live only here so that the solver, the fits and the tests agree.
 """
+
 from __future__ import annotations
 
 __all__ = [

@@ -47,6 +47,7 @@ the probe apex:
 
 .. math:: F_c = \frac{6\pi\mu L_{eff}^2 V}{D + H_{eff}}.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -68,7 +69,7 @@ SLIP_WALLS = ("both", "one")
 # series sum_{n>=1} (-1)^(n+1) x^(n-1) / (n (n+1)) = [(1 + 1/x) ln(1 + x) - 1]/x
 _NSERIES = 16
 _SERIES_COEF = np.array([(-1.0) ** (n + 1) / (n * (n + 1)) for n in range(1, _NSERIES + 1)])
-_SERIES_X = 0.05   # below: series (truncation < 0.05^16/272 ~ 1e-23), above: log1p form
+_SERIES_X = 0.05  # below: series (truncation < 0.05^16/272 ~ 1e-23), above: log1p form
 
 
 def _g(x):
@@ -90,7 +91,7 @@ def _g(x):
     res = np.zeros_like(xl)
     xf = xl[finite]
     res[finite] = ((1.0 + 1.0 / xf) * np.log1p(xf) - 1.0) / xf
-    out[~small] = res        # g(inf) = 0
+    out[~small] = res  # g(inf) = 0
     return out
 
 
@@ -158,10 +159,10 @@ def slip_factor(D, slip_length, walls="both"):
     with np.errstate(divide="ignore", invalid="ignore"):
         if walls == "both":
             x = 6.0 * b / D
-            out = 2.0 * _g(x)                       # f = (2/x)[(1+1/x)ln(1+x) - 1]
+            out = 2.0 * _g(x)  # f = (2/x)[(1+1/x)ln(1+x) - 1]
         else:
             x = 4.0 * b / D
-            out = 0.25 * (1.0 + 6.0 * _g(x))        # f = 1/4 {1 + (6/x)[...]}
+            out = 0.25 * (1.0 + 6.0 * _g(x))  # f = 1/4 {1 + (6/x)[...]}
     return out[()] if out.ndim == 0 else out
 
 
@@ -235,5 +236,5 @@ def cantilever_drag_force_near_wall(D, velocity, viscosity, effective_length, ef
     D = _check_nonneg("D (separation)", D)
     L = float(_check_pos("effective_length", effective_length))
     H = float(_check_pos("effective_height", effective_height))
-    out = 6.0 * np.pi * float(viscosity) * L ** 2 * np.asarray(velocity, float) / (D + H)
+    out = 6.0 * np.pi * float(viscosity) * L**2 * np.asarray(velocity, float) / (D + H)
     return out[()] if out.ndim == 0 else out

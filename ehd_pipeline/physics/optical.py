@@ -49,6 +49,7 @@ Wavelengths that are NaN give NaN (so that missing fringe positions flow
 through an analysis); finite wavelengths outside a material's range raise
 :class:`~ehd_pipeline.errors.ConfigError` naming the range.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -63,23 +64,38 @@ __all__ = ["MATERIALS", "refractive_index", "material_range"]
 
 
 # Johnson & Christy (1972), silver: wavelength [um], n, k.
-_SILVER_JC = np.array([
-    [0.3542, 0.10, 1.419], [0.3679, 0.07, 1.657], [0.3815, 0.05, 1.864],
-    [0.3974, 0.05, 2.070], [0.4133, 0.05, 2.275], [0.4305, 0.04, 2.462],
-    [0.4509, 0.04, 2.657], [0.4714, 0.05, 2.869], [0.4959, 0.05, 3.093],
-    [0.5209, 0.05, 3.324], [0.5486, 0.06, 3.586], [0.5821, 0.05, 3.858],
-    [0.6168, 0.06, 4.152], [0.6595, 0.05, 4.483], [0.7045, 0.04, 4.838],
-    [0.7560, 0.03, 5.242], [0.8211, 0.04, 5.727],
-])
+_SILVER_JC = np.array(
+    [
+        [0.3542, 0.10, 1.419],
+        [0.3679, 0.07, 1.657],
+        [0.3815, 0.05, 1.864],
+        [0.3974, 0.05, 2.070],
+        [0.4133, 0.05, 2.275],
+        [0.4305, 0.04, 2.462],
+        [0.4509, 0.04, 2.657],
+        [0.4714, 0.05, 2.869],
+        [0.4959, 0.05, 3.093],
+        [0.5209, 0.05, 3.324],
+        [0.5486, 0.06, 3.586],
+        [0.5821, 0.05, 3.858],
+        [0.6168, 0.06, 4.152],
+        [0.6595, 0.05, 4.483],
+        [0.7045, 0.04, 4.838],
+        [0.7560, 0.03, 5.242],
+        [0.8211, 0.04, 5.727],
+    ]
+)
 _SILVER_N = PchipInterpolator(_SILVER_JC[:, 0] * 1e-6, _SILVER_JC[:, 1])
 _SILVER_K = PchipInterpolator(_SILVER_JC[:, 0] * 1e-6, _SILVER_JC[:, 2])
 
 
 def _cauchy(a: float, b_um2: float) -> Callable[[np.ndarray], np.ndarray]:
     """``n = a + b / lambda^2`` with ``b`` in um^2 and lambda in metres."""
+
     def index(lam):
         lam_um = lam * 1e6
         return a + b_um2 / lam_um**2
+
     return index
 
 
@@ -102,6 +118,7 @@ def _sellmeier(bs, cs_um2) -> Callable[[np.ndarray], np.ndarray]:
         for b, c in zip(bs, cs):
             n2 = n2 + b * l2 / (l2 - c)
         return np.sqrt(n2)
+
     return index
 
 
@@ -116,45 +133,63 @@ _MICA_B = 4.76e5 * 1e-8
 @dataclass(frozen=True)
 class _Material:
     model: Callable[[np.ndarray], np.ndarray]
-    lo: float   # [m]
-    hi: float   # [m]
+    lo: float  # [m]
+    hi: float  # [m]
 
 
 _TABLE: dict[str, _Material] = {
     "mica_gamma": _Material(_cauchy(1.5846, _MICA_B), 350e-9, 900e-9),
     "mica_beta": _Material(_cauchy(1.5794, _MICA_B), 350e-9, 900e-9),
     "silver": _Material(_silver, float(_SILVER_JC[0, 0]) * 1e-6, float(_SILVER_JC[-1, 0]) * 1e-6),
-    "water": _Material(_sellmeier((5.666959820e-1, 1.731900098e-1, 2.095951857e-2, 1.125228406e-1),
-                                  (5.084151894e-3, 1.818488474e-2, 2.625439472e-2, 1.073842352e1)),
-                       200e-9, 1100e-9),
-    "glass": _Material(_sellmeier((1.03961212, 0.231792344, 1.01046945),
-                                  (0.00600069867, 0.0200179144, 103.560653)),
-                       300e-9, 2500e-9),
+    "water": _Material(
+        _sellmeier(
+            (5.666959820e-1, 1.731900098e-1, 2.095951857e-2, 1.125228406e-1),
+            (5.084151894e-3, 1.818488474e-2, 2.625439472e-2, 1.073842352e1),
+        ),
+        200e-9,
+        1100e-9,
+    ),
+    "glass": _Material(
+        _sellmeier(
+            (1.03961212, 0.231792344, 1.01046945), (0.00600069867, 0.0200179144, 103.560653)
+        ),
+        300e-9,
+        2500e-9,
+    ),
     "pdms": _Material(_cauchy_through(1.4118, 0.0082), 350e-9, 1000e-9),
     "tetradecane": _Material(_cauchy_through(1.4290, 0.00727), 350e-9, 1000e-9),
     "air": _Material(lambda lam: np.full_like(lam, 1.000277), 0.0, np.inf),
 }
 _TABLE["mica"] = _TABLE["mica_gamma"]
 
-_ALIASES = {"ag": "silver", "bk7": "glass", "n-bk7": "glass", "h2o": "water",
-            "vacuum": None}
+_ALIASES = {"ag": "silver", "bk7": "glass", "n-bk7": "glass", "h2o": "water", "vacuum": None}
 
 #: Names accepted by :func:`refractive_index` (besides plain numbers).
-MATERIALS: tuple[str, ...] = ("mica", "mica_gamma", "mica_beta", "silver", "water",
-                              "pdms", "tetradecane", "air", "glass")
+MATERIALS: tuple[str, ...] = (
+    "mica",
+    "mica_gamma",
+    "mica_beta",
+    "silver",
+    "water",
+    "pdms",
+    "tetradecane",
+    "air",
+    "glass",
+)
 
 
 def _lookup(material: str) -> _Material | None:
     key = material.strip().lower()
     key = _ALIASES.get(key, key)
-    if key is None:          # vacuum
+    if key is None:  # vacuum
         return None
     try:
         return _TABLE[key]
     except KeyError:
         raise ConfigError(
             f"unknown optical material {material!r}; known materials: {', '.join(MATERIALS)} "
-            "(or give the refractive index as a number, e.g. 1.45)") from None
+            "(or give the refractive index as a number, e.g. 1.45)"
+        ) from None
 
 
 def material_range(material: str) -> tuple[float, float]:
@@ -195,17 +230,23 @@ def refractive_index(material: str | float | complex, wavelength) -> np.ndarray:
     lam = np.asarray(wavelength, dtype=float)
     finite = np.isfinite(lam)
     if np.any(lam[finite] <= 0) or np.any(np.isinf(lam)):
-        raise ConfigError(f"wavelengths must be positive and finite [m]; got min {np.nanmin(lam)!r}")
+        raise ConfigError(
+            f"wavelengths must be positive and finite [m]; got min {np.nanmin(lam)!r}"
+        )
     if isinstance(material, (int, float, complex, np.number)) and not isinstance(material, bool):
         value = complex(material)
         if value.imag < 0:
-            raise ConfigError(f"refractive index {material!r}: the extinction coefficient k "
-                              "must be >= 0 (convention n + i k)")
+            raise ConfigError(
+                f"refractive index {material!r}: the extinction coefficient k "
+                "must be >= 0 (convention n + i k)"
+            )
         out = np.full(lam.shape, value, dtype=complex)
         out[~finite] = np.nan
         return out
     if not isinstance(material, str):
-        raise ConfigError(f"optical material must be a name or a number, got {type(material).__name__}")
+        raise ConfigError(
+            f"optical material must be a name or a number, got {type(material).__name__}"
+        )
     model = _lookup(material)
     if model is None:
         out = np.ones(lam.shape, dtype=complex)
@@ -217,7 +258,8 @@ def refractive_index(material: str | float | complex, wavelength) -> np.ndarray:
         raise ConfigError(
             f"wavelength {bad[0] * 1e9:.1f} nm is outside the range of the {material!r} index model, "
             f"{model.lo * 1e9:.1f}-{model.hi * 1e9:.1f} nm; restrict the wavelength range or give "
-            "the index as a number")
+            "the index as a number"
+        )
     out = np.full(lam.shape, np.nan + 0j, dtype=complex)
     out[finite] = model.model(vals)
     return out

@@ -31,6 +31,7 @@ Contents
 - A numerical Hankel-space reference for the bonded layer
   (:func:`layer_displacement_hankel`), for any thickness.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -68,7 +69,7 @@ SMALL_DEFORMATION_FORCE_COEFFICIENT = 6.9853
 SMALL_DEFORMATION_ACCELERATION_COEFFICIENT = 3.0832
 #: :math:`3\sqrt2\pi^2/8 = 5.23415`: central deformation :math:`w_0/(D\varepsilon)`
 #: under the rigid Reynolds pressure (exact: :math:`w_0 = 2\pi\theta\int_0^\infty p_0\,dr`).
-CENTRAL_DEFORMATION_COEFFICIENT = 3.0 * np.sqrt(2.0) * np.pi ** 2 / 8.0
+CENTRAL_DEFORMATION_COEFFICIENT = 3.0 * np.sqrt(2.0) * np.pi**2 / 8.0
 
 
 def _scalar_out(x):
@@ -94,7 +95,9 @@ def rigid_reynolds_pressure(r, D, radius, viscosity, velocity):
     """
     r = np.asarray(r, dtype=float)
     R = float(radius)
-    return _scalar_out(3.0 * viscosity * R * np.asarray(velocity, float) / (D + r * r / (2 * R)) ** 2)
+    return _scalar_out(
+        3.0 * viscosity * R * np.asarray(velocity, float) / (D + r * r / (2 * R)) ** 2
+    )
 
 
 def deformation_parameter(D, radius, viscosity, velocity, youngs_modulus, poisson_ratio):
@@ -103,12 +106,14 @@ def deformation_parameter(D, radius, viscosity, velocity, youngs_modulus, poisso
     E, nu = _elastic(youngs_modulus, poisson_ratio)
     theta = (1.0 - nu * nu) / (np.pi * E)
     D = np.asarray(D, dtype=float)
-    return _scalar_out(4.0 * theta * viscosity * np.asarray(velocity, float)
-                       * float(radius) ** 1.5 / D ** 2.5)
+    return _scalar_out(
+        4.0 * theta * viscosity * np.asarray(velocity, float) * float(radius) ** 1.5 / D**2.5
+    )
 
 
-def small_deformation_force_ratio(D, radius, viscosity, velocity, youngs_modulus, poisson_ratio,
-                                  acceleration=0.0):
+def small_deformation_force_ratio(
+    D, radius, viscosity, velocity, youngs_modulus, poisson_ratio, acceleration=0.0
+):
     r"""First-order force ratio :math:`F/F_0 = 1 - \varepsilon[6.9853 + 3.0832\,D\dot V/V^2]`.
 
     Elastic half-space, no slip, :math:`\varepsilon \ll 1`.  ``acceleration``
@@ -118,13 +123,16 @@ def small_deformation_force_ratio(D, radius, viscosity, velocity, youngs_modulus
     eps = deformation_parameter(D, radius, viscosity, velocity, youngs_modulus, poisson_ratio)
     V = np.asarray(velocity, dtype=float)
     D = np.asarray(D, dtype=float)
-    corr = (SMALL_DEFORMATION_FORCE_COEFFICIENT
-            + SMALL_DEFORMATION_ACCELERATION_COEFFICIENT * D * acceleration / V ** 2)
+    corr = (
+        SMALL_DEFORMATION_FORCE_COEFFICIENT
+        + SMALL_DEFORMATION_ACCELERATION_COEFFICIENT * D * acceleration / V**2
+    )
     return _scalar_out(1.0 - eps * corr)
 
 
-def small_deformation_central_deformation(D, radius, viscosity, velocity, youngs_modulus,
-                                          poisson_ratio):
+def small_deformation_central_deformation(
+    D, radius, viscosity, velocity, youngs_modulus, poisson_ratio
+):
     r"""Central deformation of a half-space under the rigid pressure,
     :math:`w_0 = 5.234\,\varepsilon D` [m] (exactly :math:`3\sqrt2\pi^2/8`)."""
     eps = deformation_parameter(D, radius, viscosity, velocity, youngs_modulus, poisson_ratio)
@@ -146,8 +154,9 @@ def winkler_compliance(thickness, youngs_modulus, poisson_ratio):
 
 def winkler_displacement(pressure, thickness, youngs_modulus, poisson_ratio):
     r"""Winkler displacement :math:`w = \Lambda p` [m] (see :func:`winkler_compliance`)."""
-    return _scalar_out(winkler_compliance(thickness, youngs_modulus, poisson_ratio)
-                       * np.asarray(pressure, float))
+    return _scalar_out(
+        winkler_compliance(thickness, youngs_modulus, poisson_ratio) * np.asarray(pressure, float)
+    )
 
 
 def winkler_force_ratio(D, radius, viscosity, velocity, thickness, youngs_modulus, poisson_ratio):
@@ -155,8 +164,9 @@ def winkler_force_ratio(D, radius, viscosity, velocity, thickness, youngs_modulu
     :math:`F/F_0 = 1 - \tfrac{12}{5}\mu R\Lambda V/D^3` (small correction)."""
     lam = winkler_compliance(thickness, youngs_modulus, poisson_ratio)
     D = np.asarray(D, dtype=float)
-    return _scalar_out(1.0 - 12.0 / 5.0 * viscosity * float(radius) * lam
-                       * np.asarray(velocity, float) / D ** 3)
+    return _scalar_out(
+        1.0 - 12.0 / 5.0 * viscosity * float(radius) * lam * np.asarray(velocity, float) / D**3
+    )
 
 
 def shear_modulus(youngs_modulus, poisson_ratio):
@@ -172,16 +182,24 @@ def incompressible_layer_displacement(laplacian_pressure, thickness, shear_mod):
     valid for :math:`\nu = 1/2` and :math:`H \ll` the pressure's length scale
     (relative correction :math:`O((H/a)^2)`).
     """
-    return _scalar_out(-float(thickness) ** 3 / (3.0 * float(shear_mod))
-                       * np.asarray(laplacian_pressure, float))
+    return _scalar_out(
+        -(float(thickness) ** 3) / (3.0 * float(shear_mod)) * np.asarray(laplacian_pressure, float)
+    )
 
 
 def incompressible_layer_force_ratio(D, viscosity, velocity, thickness, shear_mod):
     r"""First-order force ratio on a thin incompressible layer at constant speed,
     :math:`F/F_0 = 1 - \tfrac{32}{35}\mu H^3 V/(G D^4)`."""
     D = np.asarray(D, dtype=float)
-    return _scalar_out(1.0 - 32.0 / 35.0 * viscosity * float(thickness) ** 3
-                       * np.asarray(velocity, float) / (float(shear_mod) * D ** 4))
+    return _scalar_out(
+        1.0
+        - 32.0
+        / 35.0
+        * viscosity
+        * float(thickness) ** 3
+        * np.asarray(velocity, float)
+        / (float(shear_mod) * D**4)
+    )
 
 
 # ----------------------------------------------------------------------------- contact mechanics
@@ -232,8 +250,11 @@ def hertz_displacement(r, contact_radius, peak_pressure, youngs_modulus, poisson
     inside = r <= a
     out[inside] = np.pi * peak_pressure * (2 * a * a - r[inside] ** 2) / (4 * a * estar)
     ro = r[~inside]
-    out[~inside] = peak_pressure / (2 * a * estar) * (
-        (2 * a * a - ro ** 2) * np.arcsin(a / ro) + a * np.sqrt(ro ** 2 - a * a))
+    out[~inside] = (
+        peak_pressure
+        / (2 * a * estar)
+        * ((2 * a * a - ro**2) * np.arcsin(a / ro) + a * np.sqrt(ro**2 - a * a))
+    )
     return _scalar_out(out)
 
 
@@ -250,12 +271,12 @@ def gaussian_pressure_displacement(r, width, peak_pressure, youngs_modulus, pois
     E, nu = _elastic(youngs_modulus, poisson_ratio)
     r = np.asarray(r, dtype=float)
     c = float(width)
-    return _scalar_out((1 - nu * nu) / E * np.sqrt(np.pi) * c * peak_pressure
-                       * special.i0e(r * r / (2 * c * c)))
+    return _scalar_out(
+        (1 - nu * nu) / E * np.sqrt(np.pi) * c * peak_pressure * special.i0e(r * r / (2 * c * c))
+    )
 
 
-def layer_displacement_hankel(r, pressure_hankel, thickness, youngs_modulus, poisson_ratio,
-                              k_max):
+def layer_displacement_hankel(r, pressure_hankel, thickness, youngs_modulus, poisson_ratio, k_max):
     r"""Bonded-layer displacement by direct numerical inverse Hankel transform [m].
 
     .. math:: w(r) = \frac{2(1-\nu^2)}{E}\int_0^{k_{max}} \hat p(k)\,C(kH)\,J_0(kr)\,dk
@@ -272,14 +293,23 @@ def layer_displacement_hankel(r, pressure_hankel, thickness, youngs_modulus, poi
     kap = 3.0 - 4.0 * nu
 
     def C(q):
-        if q > 20.0:       # cosh/sinh overflow-free: C = 1 + O(q^2 e^{-2q})
-            return 1.0 - 2.0 * np.exp(-2.0 * q) * (2 * q * q + 2 * q + 5 - 12 * nu + 8 * nu * nu) / kap
-        return ((kap * np.sinh(2 * q) - 2 * q)
-                / (kap * np.cosh(2 * q) + 2 * q * q + 5 - 12 * nu + 8 * nu * nu))
+        if q > 20.0:  # cosh/sinh overflow-free: C = 1 + O(q^2 e^{-2q})
+            return (
+                1.0 - 2.0 * np.exp(-2.0 * q) * (2 * q * q + 2 * q + 5 - 12 * nu + 8 * nu * nu) / kap
+            )
+        return (kap * np.sinh(2 * q) - 2 * q) / (
+            kap * np.cosh(2 * q) + 2 * q * q + 5 - 12 * nu + 8 * nu * nu
+        )
 
     out = []
     for ri in np.atleast_1d(np.asarray(r, dtype=float)):
-        val, _ = integrate.quad(lambda k: pressure_hankel(k) * C(k * H) * special.j0(k * ri),
-                                0.0, k_max, limit=1000, epsabs=0.0, epsrel=1e-11)
+        val, _ = integrate.quad(
+            lambda k: pressure_hankel(k) * C(k * H) * special.j0(k * ri),
+            0.0,
+            k_max,
+            limit=1000,
+            epsabs=0.0,
+            epsrel=1e-11,
+        )
         out.append(2.0 * (1 - nu * nu) / E * val)
     return _scalar_out(np.array(out) if np.ndim(r) else out[0])

@@ -61,6 +61,7 @@ that theory; constant potential and constant charge bracket the real
 Expressions are evaluated in terms of :math:`e^{-x}` (no overflow for large
 :math:`\kappa D`).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -117,7 +118,8 @@ def _permittivity(permittivity) -> float:
         return eps
     raise ParameterError(
         f"permittivity must be a relative permittivity >= 1 (water: 78.5) or an absolute one "
-        f"in F/m (< 1e-3), got {permittivity!r}")
+        f"in F/m (< 1e-3), got {permittivity!r}"
+    )
 
 
 def _positive(name, value):
@@ -127,8 +129,9 @@ def _positive(name, value):
     return v
 
 
-def debye_length(ionic_strength, temperature=ROOM_TEMPERATURE,
-                 relative_permittivity=WATER_RELATIVE_PERMITTIVITY):
+def debye_length(
+    ionic_strength, temperature=ROOM_TEMPERATURE, relative_permittivity=WATER_RELATIVE_PERMITTIVITY
+):
     r"""Debye screening length [m].
 
     .. math:: \kappa^{-1} = \sqrt{\frac{\varepsilon_r\varepsilon_0 k T}{2 N_A e^2 I}}
@@ -154,7 +157,7 @@ def debye_length(ionic_strength, temperature=ROOM_TEMPERATURE,
         raise ParameterError("ionic_strength must be > 0 mol/m^3 (1 mM = 1 mol/m^3)")
     t = _positive("temperature", temperature)
     eps = _positive("relative_permittivity", relative_permittivity) * EPSILON_0
-    out = np.sqrt(eps * BOLTZMANN * t / (2.0 * AVOGADRO * ELEMENTARY_CHARGE ** 2 * i))
+    out = np.sqrt(eps * BOLTZMANN * t / (2.0 * AVOGADRO * ELEMENTARY_CHARGE**2 * i))
     return out[()] if out.ndim == 0 else out
 
 
@@ -171,21 +174,21 @@ def vdw_pressure(h, hamaker):
         is attractive and gives a negative pressure.
     """
     h = np.asarray(h, dtype=float)
-    out = -float(hamaker) / (6.0 * np.pi * h ** 3)
+    out = -float(hamaker) / (6.0 * np.pi * h**3)
     return out[()] if out.ndim == 0 else out
 
 
 def vdw_energy_per_area(h, hamaker):
     r"""Van der Waals energy per area of two flat plates, :math:`-A/(12\pi h^2)` [J/m^2]."""
     h = np.asarray(h, dtype=float)
-    out = -float(hamaker) / (12.0 * np.pi * h ** 2)
+    out = -float(hamaker) / (12.0 * np.pi * h**2)
     return out[()] if out.ndim == 0 else out
 
 
 def vdw_force_sphere_plane(D, radius, hamaker):
     r"""Van der Waals sphere-plane force :math:`-A R/(6 D^2)` [N] (Derjaguin, ``D << R``)."""
     D = np.asarray(D, dtype=float)
-    out = -float(hamaker) * float(radius) / (6.0 * D ** 2)
+    out = -float(hamaker) * float(radius) / (6.0 * D**2)
     return out[()] if out.ndim == 0 else out
 
 
@@ -211,14 +214,14 @@ def potential_from_charge(charge, debye_length, permittivity=None):
 
 def _edl_args(debye_length, potential_1, potential_2, model, permittivity, charge_1, charge_2):
     if model not in EDL_MODELS:
-        raise ParameterError(
-            f"model must be one of {', '.join(EDL_MODELS)}; got {model!r}")
+        raise ParameterError(f"model must be one of {', '.join(EDL_MODELS)}; got {model!r}")
     lam = _positive("debye_length", debye_length)
     if charge_1 is not None or charge_2 is not None:
         if model != "constant_charge":
             raise ParameterError(
                 "charge_1/charge_2 are accepted only with model='constant_charge'; "
-                "give potential_1/potential_2 for the other models")
+                "give potential_1/potential_2 for the other models"
+            )
         if potential_1 is not None or potential_2 is not None:
             raise ParameterError("give either potentials or charges, not both")
         if charge_1 is None or charge_2 is None:
@@ -239,26 +242,41 @@ def _edl(D, lam, p1, p2, model, eps, temperature, what):
         kt_e = BOLTZMANN * _positive("temperature", temperature) / ELEMENTARY_CHARGE
         g1 = np.tanh(p1 / (4.0 * kt_e))
         g2 = np.tanh(p2 / (4.0 * kt_e))
-        pres = 32.0 * eps * kappa ** 2 * kt_e ** 2 * g1 * g2 * np.exp(-x)
+        pres = 32.0 * eps * kappa**2 * kt_e**2 * g1 * g2 * np.exp(-x)
         out = pres if what == "pressure" else pres / kappa
         return out[()] if out.ndim == 0 else out
     e = np.exp(-x)
-    one_m_e2 = -np.expm1(-2.0 * x)            # 1 - exp(-2x), accurate for small x
-    s2 = p1 ** 2 + p2 ** 2
+    one_m_e2 = -np.expm1(-2.0 * x)  # 1 - exp(-2x), accurate for small x
+    s2 = p1**2 + p2**2
     sign = -1.0 if model == "constant_potential" else 1.0
     with np.errstate(divide="ignore", invalid="ignore"):
         if what == "pressure":
             # cosh x / sinh^2 x = 2 e (1 + e^2)/(1 - e^2)^2 ; 1/sinh^2 x = 4 e^2/(1 - e^2)^2
-            out = 0.5 * eps * kappa ** 2 * (
-                2.0 * p1 * p2 * 2.0 * e * (1.0 + e * e) + sign * s2 * 4.0 * e * e) / one_m_e2 ** 2
+            out = (
+                0.5
+                * eps
+                * kappa**2
+                * (2.0 * p1 * p2 * 2.0 * e * (1.0 + e * e) + sign * s2 * 4.0 * e * e)
+                / one_m_e2**2
+            )
         else:
             # coth x - 1 = 2 e^2/(1 - e^2) ; csch x = 2 e/(1 - e^2)
             out = 0.5 * eps * kappa * (sign * s2 * 2.0 * e * e + 2.0 * p1 * p2 * 2.0 * e) / one_m_e2
     return out[()] if out.ndim == 0 else out
 
 
-def edl_pressure(h, debye_length, potential_1=None, potential_2=None, model="constant_potential",
-                 permittivity=None, temperature=ROOM_TEMPERATURE, *, charge_1=None, charge_2=None):
+def edl_pressure(
+    h,
+    debye_length,
+    potential_1=None,
+    potential_2=None,
+    model="constant_potential",
+    permittivity=None,
+    temperature=ROOM_TEMPERATURE,
+    *,
+    charge_1=None,
+    charge_2=None,
+):
     r"""Electric-double-layer disjoining pressure between two flat plates [Pa].
 
     Parameters
@@ -288,33 +306,67 @@ def edl_pressure(h, debye_length, potential_1=None, potential_2=None, model="con
     float or ndarray
         Pressure [Pa], positive = repulsive.
     """
-    lam, p1, p2, eps = _edl_args(debye_length, potential_1, potential_2, model, permittivity,
-                                 charge_1, charge_2)
+    lam, p1, p2, eps = _edl_args(
+        debye_length, potential_1, potential_2, model, permittivity, charge_1, charge_2
+    )
     return _edl(h, lam, p1, p2, model, eps, temperature, "pressure")
 
 
-def edl_energy_per_area(h, debye_length, potential_1=None, potential_2=None,
-                        model="constant_potential", permittivity=None,
-                        temperature=ROOM_TEMPERATURE, *, charge_1=None, charge_2=None):
+def edl_energy_per_area(
+    h,
+    debye_length,
+    potential_1=None,
+    potential_2=None,
+    model="constant_potential",
+    permittivity=None,
+    temperature=ROOM_TEMPERATURE,
+    *,
+    charge_1=None,
+    charge_2=None,
+):
     r"""Double-layer interaction energy per area of two flat plates,
     :math:`W(h) = \int_h^\infty \Pi\,dh'` [J/m^2]; arguments as :func:`edl_pressure`."""
-    lam, p1, p2, eps = _edl_args(debye_length, potential_1, potential_2, model, permittivity,
-                                 charge_1, charge_2)
+    lam, p1, p2, eps = _edl_args(
+        debye_length, potential_1, potential_2, model, permittivity, charge_1, charge_2
+    )
     return _edl(h, lam, p1, p2, model, eps, temperature, "energy")
 
 
-def edl_force_sphere_plane(D, radius, debye_length, potential_1=None, potential_2=None,
-                           model="constant_potential", permittivity=None,
-                           temperature=ROOM_TEMPERATURE, *, charge_1=None, charge_2=None):
+def edl_force_sphere_plane(
+    D,
+    radius,
+    debye_length,
+    potential_1=None,
+    potential_2=None,
+    model="constant_potential",
+    permittivity=None,
+    temperature=ROOM_TEMPERATURE,
+    *,
+    charge_1=None,
+    charge_2=None,
+):
     r"""Double-layer sphere-plane force :math:`F = 2\pi R\, W(D)` [N] (Derjaguin).
 
     Parameters as :func:`edl_pressure`; ``radius`` is the sphere radius ``R``
     [m] (for two spheres use the effective radius :math:`R_1R_2/(R_1+R_2)`).
     Valid for ``D, debye_length << R``.
     """
-    return 2.0 * np.pi * float(radius) * edl_energy_per_area(
-        D, debye_length, potential_1, potential_2, model, permittivity, temperature,
-        charge_1=charge_1, charge_2=charge_2)
+    return (
+        2.0
+        * np.pi
+        * float(radius)
+        * edl_energy_per_area(
+            D,
+            debye_length,
+            potential_1,
+            potential_2,
+            model,
+            permittivity,
+            temperature,
+            charge_1=charge_1,
+            charge_2=charge_2,
+        )
+    )
 
 
 # ----------------------------------------------------------------------------- totals
@@ -322,7 +374,8 @@ def _edl_from_pair(h, debye_length, potentials, charges, model, permittivity, te
     if potentials is None and charges is None:
         raise ParameterError(
             "surface forces with debye_length need 'potentials' [V, V] (or 'charges' "
-            "[C/m^2, C/m^2] for model='constant_charge')")
+            "[C/m^2, C/m^2] for model='constant_charge')"
+        )
     if potentials is not None and charges is not None:
         raise ParameterError("give either 'potentials' or 'charges', not both")
     pair = potentials if potentials is not None else charges
@@ -330,17 +383,30 @@ def _edl_from_pair(h, debye_length, potentials, charges, model, permittivity, te
         a, b = (float(v) for v in pair)
     except (TypeError, ValueError):
         raise ParameterError(
-            f"'potentials'/'charges' must be a pair of two numbers, got {pair!r}") from None
-    kw = dict(potential_1=a, potential_2=b) if potentials is not None else dict(charge_1=a,
-                                                                                 charge_2=b)
+            f"'potentials'/'charges' must be a pair of two numbers, got {pair!r}"
+        ) from None
+    kw = (
+        dict(potential_1=a, potential_2=b)
+        if potentials is not None
+        else dict(charge_1=a, charge_2=b)
+    )
     fn = edl_pressure if what == "pressure" else edl_energy_per_area
-    return fn(h, debye_length, model=model, permittivity=permittivity, temperature=temperature,
-              **kw)
+    return fn(
+        h, debye_length, model=model, permittivity=permittivity, temperature=temperature, **kw
+    )
 
 
-def disjoining_pressure(h, *, hamaker=None, debye_length=None, potentials=None, charges=None,
-                        model="constant_potential", permittivity=None,
-                        temperature=ROOM_TEMPERATURE):
+def disjoining_pressure(
+    h,
+    *,
+    hamaker=None,
+    debye_length=None,
+    potentials=None,
+    charges=None,
+    model="constant_potential",
+    permittivity=None,
+    temperature=ROOM_TEMPERATURE,
+):
     r"""Total disjoining pressure :math:`\Pi(h)` = van der Waals + double layer [Pa].
 
     Only the named contributions are computed: ``hamaker=None`` means no van
@@ -349,21 +415,30 @@ def disjoining_pressure(h, *, hamaker=None, debye_length=None, potentials=None, 
     [C/m^2] (``model="constant_charge"`` only).  Positive = repulsive.
     Returns zeros (shape of ``h``) when nothing is named.
     """
-    return _total(h, "pressure", hamaker, debye_length, potentials, charges, model,
-                  permittivity, temperature)
+    return _total(
+        h, "pressure", hamaker, debye_length, potentials, charges, model, permittivity, temperature
+    )
 
 
-def interaction_energy_per_area(h, *, hamaker=None, debye_length=None, potentials=None,
-                                charges=None, model="constant_potential", permittivity=None,
-                                temperature=ROOM_TEMPERATURE):
+def interaction_energy_per_area(
+    h,
+    *,
+    hamaker=None,
+    debye_length=None,
+    potentials=None,
+    charges=None,
+    model="constant_potential",
+    permittivity=None,
+    temperature=ROOM_TEMPERATURE,
+):
     r"""Total flat-plate interaction energy per area :math:`W(h)=\int_h^\infty\Pi` [J/m^2];
     arguments as :func:`disjoining_pressure`."""
-    return _total(h, "energy", hamaker, debye_length, potentials, charges, model,
-                  permittivity, temperature)
+    return _total(
+        h, "energy", hamaker, debye_length, potentials, charges, model, permittivity, temperature
+    )
 
 
-def _total(h, kind, hamaker, debye_length, potentials, charges, model, permittivity,
-           temperature):
+def _total(h, kind, hamaker, debye_length, potentials, charges, model, permittivity, temperature):
     """Sum of the named contributions (``kind`` "pressure" [Pa] or "energy" [J/m^2])."""
     h = np.asarray(h, dtype=float)
     out = np.zeros_like(h)
@@ -371,18 +446,40 @@ def _total(h, kind, hamaker, debye_length, potentials, charges, model, permittiv
         vdw = vdw_pressure if kind == "pressure" else vdw_energy_per_area
         out = out + vdw(h, hamaker)
     if debye_length is not None:
-        out = out + _edl_from_pair(h, debye_length, potentials, charges, model, permittivity,
-                                   temperature, kind)
+        out = out + _edl_from_pair(
+            h, debye_length, potentials, charges, model, permittivity, temperature, kind
+        )
     elif potentials is not None or charges is not None:
         raise ParameterError("potentials/charges given without debye_length [m]")
     return out[()] if out.ndim == 0 else out
 
 
-def surface_force_sphere_plane(D, radius, *, hamaker=None, debye_length=None, potentials=None,
-                               charges=None, model="constant_potential", permittivity=None,
-                               temperature=ROOM_TEMPERATURE):
+def surface_force_sphere_plane(
+    D,
+    radius,
+    *,
+    hamaker=None,
+    debye_length=None,
+    potentials=None,
+    charges=None,
+    model="constant_potential",
+    permittivity=None,
+    temperature=ROOM_TEMPERATURE,
+):
     r"""Total DLVO sphere-plane force :math:`2\pi R\,W(D)` [N] (Derjaguin); arguments as
     :func:`disjoining_pressure` plus the sphere radius [m]."""
-    return 2.0 * np.pi * float(radius) * interaction_energy_per_area(
-        D, hamaker=hamaker, debye_length=debye_length, potentials=potentials, charges=charges,
-        model=model, permittivity=permittivity, temperature=temperature)
+    return (
+        2.0
+        * np.pi
+        * float(radius)
+        * interaction_energy_per_area(
+            D,
+            hamaker=hamaker,
+            debye_length=debye_length,
+            potentials=potentials,
+            charges=charges,
+            model=model,
+            permittivity=permittivity,
+            temperature=temperature,
+        )
+    )

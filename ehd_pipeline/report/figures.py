@@ -8,6 +8,7 @@ solved here. Array and parameter names are those the workflow writes
 the axes are the ones a scientist reads (nm, nN, um, s); the data stay SI. Dense point
 clouds are rasterised inside the (vector) PDF pages: small files, searchable text.
 """
+
 from __future__ import annotations
 
 import textwrap
@@ -22,11 +23,25 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-__all__ = ["PAGE", "overview_lines", "overview_top", "overview_page", "fit_table_layout",
-           "parameter_table_page", "curves_figure", "contact_figure",
-           "force_fit_figure", "components_figure", "conservative_figure", "ehd_curve_figure",
-           "profiles_figure", "central_gap_figure", "feco_figure", "summary_table_pages",
-           "format_value"]
+__all__ = [
+    "PAGE",
+    "overview_lines",
+    "overview_top",
+    "overview_page",
+    "fit_table_layout",
+    "parameter_table_page",
+    "curves_figure",
+    "contact_figure",
+    "force_fit_figure",
+    "components_figure",
+    "conservative_figure",
+    "ehd_curve_figure",
+    "profiles_figure",
+    "central_gap_figure",
+    "feco_figure",
+    "summary_table_pages",
+    "format_value",
+]
 
 #: Page size [inch] (A4 portrait).
 PAGE = (8.27, 11.69)
@@ -67,16 +82,24 @@ def _table(fig, rect, rows, header, fontsize=7.0, min_fontsize=4.5):
     cols = list(zip(*([header] + rows)))
     fs = fontsize
     while True:
-        need = [max(_text_width(fig, str(t), fs) for t in col) / (1 - 2.5 * Cell.PAD)
-                for col in cols]
+        need = [
+            max(_text_width(fig, str(t), fs) for t in col) / (1 - 2.5 * Cell.PAD) for col in cols
+        ]
         if sum(need) <= avail or fs <= min_fontsize:
             break
         fs = max(min_fontsize, fs * avail / sum(need) * 0.98)
     total = sum(need)
     extra = max(avail - total, 0.0)
     widths = [(n + extra * n / total) / avail for n in need]
-    tab = ax.table(cellText=rows, colLabels=header, loc="upper left", cellLoc="left",
-                   colLoc="left", colWidths=widths, bbox=[0, 0, 1, 1])
+    tab = ax.table(
+        cellText=rows,
+        colLabels=header,
+        loc="upper left",
+        cellLoc="left",
+        colLoc="left",
+        colWidths=widths,
+        bbox=[0, 0, 1, 1],
+    )
     tab.auto_set_font_size(False)
     tab.set_fontsize(fs)
     return tab
@@ -84,13 +107,14 @@ def _table(fig, rect, rows, header, fontsize=7.0, min_fontsize=4.5):
 
 #: SI prefixes a page may use, by unit: the value is shown in the prefixed unit whose
 #: number lies in [1, 1000) where possible (1.4e-2 m -> "14 mm", not "1.4e+04 um").
-_PREFIXES = {"m": (("pm", 1e-12), ("nm", 1e-9), ("um", 1e-6), ("mm", 1e-3), ("m", 1.0)),
-             "Pa": (("Pa", 1.0), ("kPa", 1e3), ("MPa", 1e6), ("GPa", 1e9)),
-             "N": (("fN", 1e-15), ("pN", 1e-12), ("nN", 1e-9), ("uN", 1e-6), ("mN", 1e-3),
-                   ("N", 1.0)),
-             "s": (("us", 1e-6), ("ms", 1e-3), ("s", 1.0)),
-             "V": (("mV", 1e-3), ("V", 1.0)),
-             "m/s": (("nm/s", 1e-9), ("um/s", 1e-6), ("mm/s", 1e-3), ("m/s", 1.0))}
+_PREFIXES = {
+    "m": (("pm", 1e-12), ("nm", 1e-9), ("um", 1e-6), ("mm", 1e-3), ("m", 1.0)),
+    "Pa": (("Pa", 1.0), ("kPa", 1e3), ("MPa", 1e6), ("GPa", 1e9)),
+    "N": (("fN", 1e-15), ("pN", 1e-12), ("nN", 1e-9), ("uN", 1e-6), ("mN", 1e-3), ("N", 1.0)),
+    "s": (("us", 1e-6), ("ms", 1e-3), ("s", 1.0)),
+    "V": (("mV", 1e-3), ("V", 1.0)),
+    "m/s": (("nm/s", 1e-9), ("um/s", 1e-6), ("mm/s", 1e-3), ("m/s", 1.0)),
+}
 
 
 def unit_scale(value, unit: str) -> tuple[float, str]:
@@ -128,8 +152,11 @@ def _with_error(value, err) -> str:
     big = max(abs(value), err)
     if 1e-3 <= big < 1e6 and dec <= 6:
         d = max(dec, 0)
-        return f"{value:.{d}f} ± {err:.{d}f}" if dec >= 0 else \
-            f"{round(value, dec):.0f} ± {round(err, dec):.0f}"
+        return (
+            f"{value:.{d}f} ± {err:.{d}f}"
+            if dec >= 0
+            else f"{round(value, dec):.0f} ± {round(err, dec):.0f}"
+        )
     return f"{value:.{_digits_for(value, err)}g} ± {err:.2g}"
 
 
@@ -161,18 +188,25 @@ def _arr(rec, name):
 
 # ----------------------------------------------------------------------------- page 1
 _WALL_UNITS = {"youngs_modulus": "Pa", "thickness": "m", "retardation_time": "s"}
-_WALL_LABELS = {"youngs_modulus": "Young's modulus (nominal: the fit's start value)",
-                "thickness": "layer thickness (nominal: the fit's start value)",
-                "retardation_time": "retardation time (nominal: start value)",
-                "poisson_ratio": "Poisson ratio"}
-_WIDTH = 112   # characters of 7.5 pt Courier across the text width (0.06-0.94 of A4)
+_WALL_LABELS = {
+    "youngs_modulus": "Young's modulus (nominal: the fit's start value)",
+    "thickness": "layer thickness (nominal: the fit's start value)",
+    "retardation_time": "retardation time (nominal: start value)",
+    "poisson_ratio": "Poisson ratio",
+}
+_WIDTH = 112  # characters of 7.5 pt Courier across the text width (0.06-0.94 of A4)
 
 
 def _wrap(label: str, text: str) -> list[str]:
     """``label`` (17 columns) then ``text`` wrapped to the page width, continuation lines
     indented under the text."""
-    return textwrap.wrap(text, _WIDTH, initial_indent=f"{label:<17s}",
-                         subsequent_indent=" " * 17, break_on_hyphens=False) or [label]
+    return textwrap.wrap(
+        text,
+        _WIDTH,
+        initial_indent=f"{label:<17s}",
+        subsequent_indent=" " * 17,
+        break_on_hyphens=False,
+    ) or [label]
 
 
 def _wall_text(wall) -> str:
@@ -191,19 +225,24 @@ def _wall_text(wall) -> str:
 def overview_lines(res) -> list[str]:
     """The text block of page 1 (see :func:`overview_page`), wrapped to the page width."""
     conf = dict(res.configuration)
-    lines = [f"experiment       {conf.get('experiment', '?')}",
-             f"run              {conf.get('run', '?')}",
-             f"results file     {res.path.name}",
-             f"created          {res.created}",
-             f"package version  ehd_pipeline {res.package_version}",
-             f"configuration    sha256 {res.configuration_sha256}", ""]
+    lines = [
+        f"experiment       {conf.get('experiment', '?')}",
+        f"run              {conf.get('run', '?')}",
+        f"results file     {res.path.name}",
+        f"created          {res.created}",
+        f"package version  ehd_pipeline {res.package_version}",
+        f"configuration    sha256 {res.configuration_sha256}",
+        "",
+    ]
     exp = conf.get("experiment_yaml", {})
     if exp:
         lines.append(f"instrument       {exp.get('instrument', '?')}")
         probe = exp.get("probe", {})
         if "radius" in probe:
-            lines += _wrap("probe radius", f"{format_quantity(probe['radius'], 'm')} "
-                                           f"{probe.get('material', '')}".rstrip())
+            lines += _wrap(
+                "probe radius",
+                f"{format_quantity(probe['radius'], 'm')} {probe.get('material', '')}".rstrip(),
+            )
         fluid = exp.get("fluid", {})
         fl = [f"{fluid.get('name', '')}".strip()]
         if "viscosity" in fluid:
@@ -217,14 +256,21 @@ def overview_lines(res) -> list[str]:
         if wall:
             lines += _wrap("wall", _wall_text(wall))
         if exp.get("metadata"):
-            lines += _wrap("overrides", ", ".join(
-                f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
-                for k, v in exp["metadata"].items()))
+            lines += _wrap(
+                "overrides",
+                ", ".join(
+                    f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
+                    for k, v in exp["metadata"].items()
+                ),
+            )
     lines += ["", "input files (sha256)"]
     for f in conf.get("inputs", []):
-        lines += textwrap.wrap(f"{f['path']}  [{f.get('format', '?')}, "
-                               f"{f.get('n_measurements', '?')} measurement(s)]", _WIDTH - 2,
-                               initial_indent="  ", subsequent_indent="      ")
+        lines += textwrap.wrap(
+            f"{f['path']}  [{f.get('format', '?')}, {f.get('n_measurements', '?')} measurement(s)]",
+            _WIDTH - 2,
+            initial_indent="  ",
+            subsequent_indent="      ",
+        )
         lines.append(f"      {f['sha256']}")
     lines += ["", "analyses"]
     for name, rec in res.analyses.items():
@@ -235,10 +281,10 @@ def overview_lines(res) -> list[str]:
     return lines
 
 
-_LINE = 7.5 * 1.2 / 72.0 / PAGE[1]   # height of a 7.5 pt text line, as a page fraction
-_ROW = 0.0150                        # height of a table row, as a page fraction
-_TOP = 0.955                         # top of the text below the page title
-_BOTTOM = 0.035                      # nothing is drawn below
+_LINE = 7.5 * 1.2 / 72.0 / PAGE[1]  # height of a 7.5 pt text line, as a page fraction
+_ROW = 0.0150  # height of a table row, as a page fraction
+_TOP = 0.955  # top of the text below the page title
+_BOTTOM = 0.035  # nothing is drawn below
 
 
 def overview_top(res) -> float:
@@ -251,11 +297,17 @@ def overview_page(res, title: str, fits=()) -> Figure:
     configuration hash, every analysis with its status), then the tables of ``fits``
     (parameters with standard errors and units, fit status)."""
     fig = _page(title)
-    fig.text(0.06, _TOP, "\n".join(overview_lines(res)), family="monospace", fontsize=7.5,
-             va="top", linespacing=1.2)
+    fig.text(
+        0.06,
+        _TOP,
+        "\n".join(overview_lines(res)),
+        family="monospace",
+        fontsize=7.5,
+        va="top",
+        linespacing=1.2,
+    )
     if fits:
-        _draw_fit_correlations(fig, res, fits, _draw_fit_tables(fig, res, fits,
-                                                                overview_top(res)))
+        _draw_fit_correlations(fig, res, fits, _draw_fit_tables(fig, res, fits, overview_top(res)))
     return fig
 
 
@@ -268,11 +320,13 @@ def _draw_correlations(fig, rec, name, y, max_free=10):
     h = _ROW * (len(names) + 1)
     if y - 0.03 - h < _BOTTOM:
         return y
-    fig.text(0.06, y, f"{name}: correlations of the free parameters", fontsize=9,
-             weight="bold", va="top")
+    fig.text(
+        0.06, y, f"{name}: correlations of the free parameters", fontsize=9, weight="bold", va="top"
+    )
     y -= 0.022
-    rows = [[n] + [f"{c:+.3f}" if np.isfinite(c) else "—" for c in row]
-            for n, row in zip(names, corr)]
+    rows = [
+        [n] + [f"{c:+.3f}" if np.isfinite(c) else "—" for c in row] for n, row in zip(names, corr)
+    ]
     _table(fig, [0.06, y - h, 0.88, h], rows, [""] + [str(i + 1) for i in range(len(names))])
     # the columns are numbered in the order of the rows
     rows_label = "columns: " + ", ".join(f"{i + 1} {n}" for i, n in enumerate(names))
@@ -297,7 +351,7 @@ def _parameter_rows(rec) -> list[list[str]]:
     terms = _has_terms(rec)
     for name, p in rec.parameters.items():
         role = p.role
-        if role == "derived" and name in vary:   # files written before 'role' existed
+        if role == "derived" and name in vary:  # files written before 'role' existed
             role = "fitted" if vary[name] else "fixed"
         f, u = unit_scale(p.value, p.unit)
         err = None if p.stderr is None else p.stderr / f
@@ -323,36 +377,47 @@ def _fit_notes(rec) -> list[str]:
     stats = dict(rec.statistics)
     st = dict(rec.settings)
     out = []
-    figs = ", ".join(f"{k} = {stats[k]:.4g}" for k in ("chisqr", "redchi", "ndata", "nfev")
-                     if k in stats)
+    figs = ", ".join(
+        f"{k} = {stats[k]:.4g}" for k in ("chisqr", "redchi", "ndata", "nfev") if k in stats
+    )
     if figs:
         out.append(figs)
     fr = st.get("fit_range")
     if fr and any(x is not None for x in fr):
         lo, hi = (None if x is None else x for x in list(fr) + [None] * (2 - len(fr)))
-        text = (f"fit range applied: D from {'-inf' if lo is None else format_quantity(lo, 'm')}"
-                f" to {'inf' if hi is None else format_quantity(hi, 'm')}")
+        text = (
+            f"fit range applied: D from {'-inf' if lo is None else format_quantity(lo, 'm')}"
+            f" to {'inf' if hi is None else format_quantity(hi, 'm')}"
+        )
         fs = st.get("fitted_separation")
         if fs:
-            text += (f"; points fitted span {format_quantity(fs[0], 'm')} to "
-                     f"{format_quantity(fs[1], 'm')}")
+            text += (
+                f"; points fitted span {format_quantity(fs[0], 'm')} to "
+                f"{format_quantity(fs[1], 'm')}"
+            )
         out.append(text)
     r = rec.arrays.get("residual")
     if r is not None and "definition" in r.attributes:
         a = r.attributes
-        out.append(f"residual = {a['definition']}"
-                   + (f", sigma from {a['sigma_source']}" if a.get("sigma_source") else ""))
+        out.append(
+            f"residual = {a['definition']}"
+            + (f", sigma from {a['sigma_source']}" if a.get("sigma_source") else "")
+        )
     corr, names = rec.correlations, rec.correlated
     if corr is not None and names and len(names) > 1 and np.all(np.isfinite(corr)):
         iu = np.triu_indices(len(names), 1)
         order = np.argsort(-np.abs(corr[iu]))[:3]
-        out.append("strongest correlations of the free parameters: " + ", ".join(
-            f"{names[iu[0][k]]} / {names[iu[1][k]]} {corr[iu][k]:+.3f}" for k in order))
+        out.append(
+            "strongest correlations of the free parameters: "
+            + ", ".join(f"{names[iu[0][k]]} / {names[iu[1][k]]} {corr[iu][k]:+.3f}" for k in order)
+        )
     terms = _has_terms(rec)
     if terms:
-        out.append("std. error: statistical (from the covariance); "
-                   + ", ".join(f"'{t}'" for t in terms)
-                   + ": the solver's own error, shown separately; total: both in quadrature")
+        out.append(
+            "std. error: statistical (from the covariance); "
+            + ", ".join(f"'{t}'" for t in terms)
+            + ": the solver's own error, shown separately; total: both in quadrature"
+        )
     return out
 
 
@@ -377,7 +442,7 @@ def fit_table_layout(res, names, first_top: float) -> list[list[tuple]]:
         head = 0.022 + _LINE * len(_block_lines(rec))
         k = 0
         while k < n:
-            rows_fit = int((y - head - _BOTTOM) / _ROW) - 1   # one row for the header
+            rows_fit = int((y - head - _BOTTOM) / _ROW) - 1  # one row for the header
             if rows_fit < min(3, n - k):
                 pages.append([])
                 y = _TOP
@@ -394,8 +459,9 @@ def _draw_fit_tables(fig, res, blocks, y):
         name, k, stop = block if isinstance(block, tuple) else (block, 0, None)
         rec = res.analyses[name]
         cont = " (continued)" if k > 0 else ""
-        fig.text(0.06, y, f"{name}: fit status {rec.status}{cont}", fontsize=10,
-                 weight="bold", va="top")
+        fig.text(
+            0.06, y, f"{name}: fit status {rec.status}{cont}", fontsize=10, weight="bold", va="top"
+        )
         y -= 0.022
         lines = _block_lines(rec)
         if lines:
@@ -446,8 +512,14 @@ def curves_figure(res, pre_names) -> Figure:
         i = rec.measurements[0]
         m = res.measurements[i]
         base = m.height_piezo if m.height_piezo is not None else m.height_measured
-        ax1.plot(base * UM, m.deflection * NM, lw=0.6, color=c,
-                 label=_curve_label(res, i), rasterized=True)
+        ax1.plot(
+            base * UM,
+            m.deflection * NM,
+            lw=0.6,
+            color=c,
+            label=_curve_label(res, i),
+            rasterized=True,
+        )
         sep, f = _arr(rec, "separation"), _arr(rec, "force")
         app = _arr(rec, "approach")
         if sep is None or f is None:
@@ -457,15 +529,24 @@ def curves_figure(res, pre_names) -> Figure:
         ax2.plot(sep[~app] * NM, f[~app] * NN, lw=0.6, color=c, ls="--")
         pos = app & (sep > 0) & (f > 0)
         ax3.loglog(sep[pos] * NM, f[pos] * NN, ".", ms=1.5, rasterized=True, color=c)
-    ax1.set(xlabel="piezo height [um]", ylabel="raw deflection [nm]",
-            title="raw data (as read from the files)")
+    ax1.set(
+        xlabel="piezo height [um]",
+        ylabel="raw deflection [nm]",
+        title="raw data (as read from the files)",
+    )
     ax1.legend(fontsize=7)
-    ax2.set(xlabel="separation D [nm]", ylabel="force [nN]",
-            title="corrected: baseline (offset, tilt) removed, D from the contact point; "
-                  "dashed = retract")
+    ax2.set(
+        xlabel="separation D [nm]",
+        ylabel="force [nN]",
+        title="corrected: baseline (offset, tilt) removed, D from the contact point; "
+        "dashed = retract",
+    )
     ax2.set_xlim(-20, None)
-    ax3.set(xlabel="separation D [nm]", ylabel="force [nN]",
-            title="approach, log scale (positive forces)")
+    ax3.set(
+        xlabel="separation D [nm]",
+        ylabel="force [nN]",
+        title="approach, log scale (positive forces)",
+    )
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
 
@@ -492,11 +573,17 @@ def contact_figure(res, pre_names) -> Figure:
         for s, (method, p) in zip(styles * 3, contacts.items()):
             xc = (p.value - ref) * NM
             err = "—" if p.stderr is None else f"{p.stderr * NM:.2g}"
-            line = ax.axvline(xc, ls=s, lw=1.0, color=f"C{list(contacts).index(method)}",
-                              label=f"{method}: {xc:+.2f} ± {err} nm (tip {p.value * UM:.5f} um)")
+            line = ax.axvline(
+                xc,
+                ls=s,
+                lw=1.0,
+                color=f"C{list(contacts).index(method)}",
+                label=f"{method}: {xc:+.2f} ± {err} nm (tip {p.value * UM:.5f} um)",
+            )
             if p.stderr:
-                ax.axvspan(xc - p.stderr * NM, xc + p.stderr * NM, alpha=0.15,
-                           color=line.get_color())
+                ax.axvspan(
+                    xc - p.stderr * NM, xc + p.stderr * NM, alpha=0.15, color=line.get_color()
+                )
         # the window shows every contact estimate (a marker outside it would appear only
         # in the legend)
         xcs = [(p.value - ref) * NM for p in contacts.values()]
@@ -507,16 +594,25 @@ def contact_figure(res, pre_names) -> Figure:
         if np.any(sel):
             lo, hi = np.min(f[app][sel]) * NN, np.max(f[app][sel]) * NN
             ax.set_ylim(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo))
-        ax.set(xlabel=f"tip position - {next(iter(contacts), 'first point')} contact [nm]",
-               ylabel="force [nN]")
-        ax.set_title("\n".join(textwrap.wrap(_curve_label(res, rec.measurements[0]), 48)),
-                     fontsize=8)
+        ax.set(
+            xlabel=f"tip position - {next(iter(contacts), 'first point')} contact [nm]",
+            ylabel="force [nN]",
+        )
+        ax.set_title(
+            "\n".join(textwrap.wrap(_curve_label(res, rec.measurements[0]), 48)), fontsize=8
+        )
         ax.legend(fontsize=6, loc="upper right")
         errs = dict(rec.settings).get("contact_errors", {})
         if errs:
-            ax.text(0.02, 0.02, "\n".join(textwrap.fill(f"{m} failed: {e}", 60)
-                                          for m, e in errs.items()),
-                    transform=ax.transAxes, fontsize=5.5, color="C3", va="bottom")
+            ax.text(
+                0.02,
+                0.02,
+                "\n".join(textwrap.fill(f"{m} failed: {e}", 60) for m, e in errs.items()),
+                transform=ax.transAxes,
+                fontsize=5.5,
+                color="C3",
+                va="bottom",
+            )
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
 
@@ -548,15 +644,36 @@ def _style_legend(ax, curves, cols, label_of, fontsize=6, loc="best"):
     from matplotlib.lines import Line2D
 
     handles = [Line2D([], [], color=cols[c], lw=2, label=label_of(c)) for c in curves]
-    handles += [Line2D([], [], color="k", marker="o", ms=3, ls="-", lw=0.9,
-                       label="approach: data (filled circles), model (solid line)"),
-                Line2D([], [], color="k", marker="^", mfc="none", ms=3, ls="--", lw=0.9,
-                       label="retract: data (open triangles), model (dashed line)")]
+    handles += [
+        Line2D(
+            [],
+            [],
+            color="k",
+            marker="o",
+            ms=3,
+            ls="-",
+            lw=0.9,
+            label="approach: data (filled circles), model (solid line)",
+        ),
+        Line2D(
+            [],
+            [],
+            color="k",
+            marker="^",
+            mfc="none",
+            ms=3,
+            ls="--",
+            lw=0.9,
+            label="retract: data (open triangles), model (dashed line)",
+        ),
+    ]
     ax.legend(handles=handles, fontsize=fontsize, ncol=2, loc=loc)
 
 
-_SEGMENT_STYLE = {0: {"marker": "o", "ls": "-", "mfc": None},
-                  1: {"marker": "^", "ls": "--", "mfc": "none"}}
+_SEGMENT_STYLE = {
+    0: {"marker": "o", "ls": "-", "mfc": None},
+    1: {"marker": "^", "ls": "--", "mfc": "none"},
+}
 
 
 def force_fit_figure(res, name) -> Figure:
@@ -585,8 +702,15 @@ def force_fit_figure(res, name) -> Figure:
             if not np.any(m):
                 continue
             st = _SEGMENT_STYLE[s]
-            pts = {"marker": st["marker"], "ls": "none", "ms": 2.0, "color": cols[c],
-                   "rasterized": True, "alpha": 0.5, "mew": 0.5}
+            pts = {
+                "marker": st["marker"],
+                "ls": "none",
+                "ms": 2.0,
+                "color": cols[c],
+                "rasterized": True,
+                "alpha": 0.5,
+                "mew": 0.5,
+            }
             if st["mfc"]:
                 pts["mfc"] = st["mfc"]
             o = np.argsort(sep[m])
@@ -599,12 +723,18 @@ def force_fit_figure(res, name) -> Figure:
             o2 = np.argsort(sep[pos])
             axl.loglog(sep[pos] * NM, f[pos] * NN, **pts)
             axl.loglog(sep[pos][o2] * NM, mf[pos][o2] * NN, ls=st["ls"], lw=1.0, color=cols[c])
-    ax.set(xlabel="separation D [nm]", ylabel="force [nN]",
-           title="data (markers) and global fit (lines)")
+    ax.set(
+        xlabel="separation D [nm]",
+        ylabel="force [nN]",
+        title="data (markers) and global fit (lines)",
+    )
     _style_legend(ax, curves, cols, lambda c: _curve_label(res, c))
     axr.set(xlabel="separation D [nm]", ylabel=rlabel)
-    axl.set(xlabel="separation D [nm]", ylabel="force [nN]",
-            title="log scale (where data and model are > 0)")
+    axl.set(
+        xlabel="separation D [nm]",
+        ylabel="force [nN]",
+        title="log scale (where data and model are > 0)",
+    )
     axlr.set(xlabel="separation D [nm]", ylabel=rlabel)
     for a in (axr, axlr):
         a.axhline(0, color="k", lw=0.5)
@@ -620,8 +750,11 @@ def components_figure(res, name) -> Figure:
     ci = _arr(rec, "curve_index").astype(int)
     seg = _arr(rec, "segment")
     seg = np.zeros(sep.size, int) if seg is None else seg.astype(int)
-    kinds = [k for k in ("hydrodynamic", "drag", "conservative", "baseline")
-             if f"component_{k}" in rec.arrays]
+    kinds = [
+        k
+        for k in ("hydrodynamic", "drag", "conservative", "baseline")
+        if f"component_{k}" in rec.arrays
+    ]
     curves = sorted(set(ci.tolist()))
     cols = dict(zip(curves, _colors(len(curves))))
     axes = [fig.add_subplot(len(kinds) + 1, 1, k + 1) for k in range(len(kinds) + 1)]
@@ -632,8 +765,14 @@ def components_figure(res, name) -> Figure:
                 m = (ci == c) & (seg == s)
                 if np.any(m):
                     o = np.argsort(sep[m])
-                    ax.plot(sep[m][o] * NM, comp[m][o] * NN, ls, lw=0.9, color=cols[c],
-                            label=_curve_label(res, c) if s == 0 else None)
+                    ax.plot(
+                        sep[m][o] * NM,
+                        comp[m][o] * NN,
+                        ls,
+                        lw=0.9,
+                        color=cols[c],
+                        label=_curve_label(res, c) if s == 0 else None,
+                    )
         ax.set(ylabel=f"{kind} [nN]", xlabel="separation D [nm]")
         ax.axhline(0, color="k", lw=0.4)
         if kind in ("hydrodynamic", "conservative"):
@@ -641,8 +780,10 @@ def components_figure(res, name) -> Figure:
     from matplotlib.lines import Line2D
 
     handles = [Line2D([], [], color=cols[c], lw=2, label=_curve_label(res, c)) for c in curves]
-    handles += [Line2D([], [], color="k", lw=0.9, label="approach"),
-                Line2D([], [], color="k", lw=0.9, ls="--", label="retract")]
+    handles += [
+        Line2D([], [], color="k", lw=0.9, label="approach"),
+        Line2D([], [], color="k", lw=0.9, ls="--", label="retract"),
+    ]
     axes[0].legend(handles=handles, fontsize=6, ncol=2)
     # the hydrodynamic part spans decades: |F| on log axes
     ax = axes[-1]
@@ -671,15 +812,27 @@ def conservative_figure(res, name) -> Figure:
         ax.fill_between(d * NM, lo * NN, hi * NN, color="C0", alpha=0.3, label="±1 std. error")
     cd = _arr(rec, "check_separation")
     if cd is not None and cd.size:
-        ax.errorbar(cd * NM, _arr(rec, "check_force_model_free") * NN,
-                    yerr=_arr(rec, "check_stderr_model_free") * NN, fmt="o", ms=3, color="C1",
-                    label="model-free (two velocities, extrapolated to v = 0)")
+        ax.errorbar(
+            cd * NM,
+            _arr(rec, "check_force_model_free") * NN,
+            yerr=_arr(rec, "check_stderr_model_free") * NN,
+            fmt="o",
+            ms=3,
+            color="C1",
+            label="model-free (two velocities, extrapolated to v = 0)",
+        )
         stats = dict(rec.statistics)
         if "check_p_value" in stats:
-            ax.text(0.98, 0.6, f"cross-check: chi2 = {stats.get('check_chi2', np.nan):.3g}, "
-                    f"ndof = {stats.get('check_ndof', np.nan):.0f}, "
-                    f"p = {stats['check_p_value']:.3g}", transform=ax.transAxes, ha="right",
-                    fontsize=7)
+            ax.text(
+                0.98,
+                0.6,
+                f"cross-check: chi2 = {stats.get('check_chi2', np.nan):.3g}, "
+                f"ndof = {stats.get('check_ndof', np.nan):.0f}, "
+                f"p = {stats['check_p_value']:.3g}",
+                transform=ax.transAxes,
+                ha="right",
+                fontsize=7,
+            )
     ax.axhline(0, color="k", lw=0.4)
     ax.set(xlabel="separation D [nm]", ylabel="F_s [nN]")
     ax.legend(fontsize=7)
@@ -691,8 +844,11 @@ def conservative_figure(res, name) -> Figure:
     if lo is not None:
         m = lo > 0
         ax2.fill_between(d[m] * NM, lo[m] * NN, hi[m] * NN, color="C0", alpha=0.3)
-    ax2.set(xlabel="separation D [nm]", ylabel="|F_s| [nN]",
-            title="log scale: an exponential double layer is a straight line")
+    ax2.set(
+        xlabel="separation D [nm]",
+        ylabel="|F_s| [nN]",
+        title="log scale: an exponential double layer is a straight line",
+    )
     ax2.legend(fontsize=7)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
@@ -733,8 +889,11 @@ def ehd_curve_figure(res, name) -> Figure:
         ax.plot(sep[o] * NM, mf[o] * NN, "C0-", label="EHD model (fit)")
     if rf is not None:
         ax.plot(sep[o] * NM, rf[o] * NN, "C3--", label="rigid wall, same fluid and drive")
-    ax.set(xlabel="separation D [nm]", ylabel="force [nN]",
-           title=_curve_label(res, rec.measurements[0]) if rec.measurements else "")
+    ax.set(
+        xlabel="separation D [nm]",
+        ylabel="force [nN]",
+        title=_curve_label(res, rec.measurements[0]) if rec.measurements else "",
+    )
     ax.legend(fontsize=7)
     axr = fig.add_subplot(gs[1], sharex=ax)
     if r is not None:
@@ -743,8 +902,7 @@ def ehd_curve_figure(res, name) -> Figure:
     axr.set(xlabel="separation D [nm]", ylabel=rlabel)
     axl = fig.add_subplot(gs[2])
     pos = f > 0
-    axl.loglog(sep[pos] * NM, f[pos] * NN, ".", ms=2, rasterized=True, color="0.4",
-               label="data")
+    axl.loglog(sep[pos] * NM, f[pos] * NN, ".", ms=2, rasterized=True, color="0.4", label="data")
     if mf is not None:
         axl.loglog(sep[o] * NM, np.abs(mf[o]) * NN, "C0-", label="EHD model (fit)")
     if rf is not None:
@@ -754,12 +912,11 @@ def ehd_curve_figure(res, name) -> Figure:
     axd = fig.add_subplot(gs[3])
     md, w0 = _arr(rec, "model_separation"), _arr(rec, "model_central_deformation")
     if md is not None and w0 is not None:
-        keep = (md >= np.min(sep)) & (md <= np.max(sep))   # the range of the data only
+        keep = (md >= np.min(sep)) & (md <= np.max(sep))  # the range of the data only
         axd.plot(md[keep] * NM, w0[keep] * NM, "C2-", label="w0 of the best-fit run")
         axd.set_xlim(np.min(sep) * NM, np.max(sep) * NM)
         axd.legend(fontsize=7)
-    axd.set(xlabel="separation D [nm] (range of the data)",
-            ylabel="central deformation w0 [nm]")
+    axd.set(xlabel="separation D [nm] (range of the data)", ylabel="central deformation w0 [nm]")
     fig.subplots_adjust(left=0.1, right=0.95, top=0.9, bottom=0.05)
     return fig
 
@@ -792,29 +949,35 @@ def _ehd_global_figure(res, name, fig, rec, gs, ci) -> Figure:
         if r is not None:
             axr.plot(sep[m] * NM, r[m], ".", ms=1, rasterized=True, color=c)
         pos = f_ > 0
-        axl.loglog(s_[pos] * NM, f_[pos] * NN, ".", ms=1.5, rasterized=True, color=c,
-                   alpha=0.5)
+        axl.loglog(s_[pos] * NM, f_[pos] * NN, ".", ms=1.5, rasterized=True, color=c, alpha=0.5)
         axl.loglog(s_ * NM, np.abs(mf[m][o]) * NN, "-", color=c)
         axl.loglog(s_ * NM, np.abs(rf[m][o]) * NN, "--", color=c, lw=0.8)
         md = _arr(rec, f"model_separation_{i}")
         w0 = _arr(rec, f"model_central_deformation_{i}")
         if md is not None and w0 is not None:
-            keep = (md >= np.min(s_)) & (md <= np.max(s_))   # the range of this curve's data
+            keep = (md >= np.min(s_)) & (md <= np.max(s_))  # the range of this curve's data
             axd.plot(md[keep] * NM, w0[keep] * NM, "-", color=c, label=lab)
-    handles += [Line2D([], [], color="0.3", marker=".", ls="none", label="data (points)"),
-                Line2D([], [], color="0.3", ls="-", label="EHD fit (solid)"),
-                Line2D([], [], color="0.3", ls="--", lw=0.8,
-                       label="rigid wall, same fluid and drives (dashed)")]
-    ax.set(xlabel="separation D [nm] (common frame)", ylabel="force [nN]",
-           title=f"global fit over {len(curves)} curves: shared modulus and zero of "
-                 "separation")
+    handles += [
+        Line2D([], [], color="0.3", marker=".", ls="none", label="data (points)"),
+        Line2D([], [], color="0.3", ls="-", label="EHD fit (solid)"),
+        Line2D(
+            [], [], color="0.3", ls="--", lw=0.8, label="rigid wall, same fluid and drives (dashed)"
+        ),
+    ]
+    ax.set(
+        xlabel="separation D [nm] (common frame)",
+        ylabel="force [nN]",
+        title=f"global fit over {len(curves)} curves: shared modulus and zero of separation",
+    )
     ax.legend(handles=handles, fontsize=6, ncol=2)
-    axl.legend(handles=handles[len(curves):], fontsize=6)
+    axl.legend(handles=handles[len(curves) :], fontsize=6)
     axr.axhline(0, color="k", lw=0.4)
     axr.set(xlabel="separation D [nm] (common frame)", ylabel=rlabel)
     axl.set(xlabel="separation D [nm]", ylabel="force [nN]", title="log scale")
-    axd.set(xlabel="separation D [nm] (best-fit runs, over the range of the data)",
-            ylabel="central deformation w0 [nm]")
+    axd.set(
+        xlabel="separation D [nm] (best-fit runs, over the range of the data)",
+        ylabel="central deformation w0 [nm]",
+    )
     axd.set_xlim(np.min(sep) * NM, np.max(sep) * NM)
     axd.legend(fontsize=6)
     fig.subplots_adjust(left=0.1, right=0.95, top=0.9, bottom=0.05)
@@ -837,8 +1000,11 @@ def profiles_figure(res, name) -> Figure:
             ax.plot(r * UM, mh[i] * NM, "-", lw=1.0, color=c)
         if rh is not None:
             ax.plot(r * UM, rh[i] * NM, ":", lw=1.0, color=c)
-    ax.set(xlabel="r [um]", ylabel="film thickness h [nm]",
-           title="points: measured (FECO); lines: EHD fit; dotted: rigid wall")
+    ax.set(
+        xlabel="r [um]",
+        ylabel="film thickness h [nm]",
+        title="points: measured (FECO); lines: EHD fit; dotted: rigid wall",
+    )
     if mh is not None:
         ax.plot([], [], "-", color="0.3", lw=1.0, label="EHD fit (lines)")
     if rh is not None:
@@ -853,15 +1019,18 @@ def profiles_figure(res, name) -> Figure:
         ok = np.flatnonzero(np.any(np.isfinite(rh), axis=1))
         if ok.size and ok[-1] == last:
             ax2.plot(r * UM, rh[last] * NM, "C3--", label="rigid wall")
-        elif ok.size:   # the rigid film reached the solver's stop gap earlier
+        elif ok.size:  # the rigid film reached the solver's stop gap earlier
             k = ok[-1]
-            ax2.plot(r * UM, rh[k] * NM, "C3--",
-                     label=f"rigid wall at t = {t[k]:.1f} s (its run ends there, at the stop gap)")
+            ax2.plot(
+                r * UM,
+                rh[k] * NM,
+                "C3--",
+                label=f"rigid wall at t = {t[k]:.1f} s (its run ends there, at the stop gap)",
+            )
     dim = _dimple(rec, last)
     ax2.set_ylim(dim.ylim)
     ax2.set_xlim(dim.xlim)
-    ax2.set(xlabel="r [um]", ylabel="h [nm]",
-            title="last profile, zoomed to the gap: " + dim.text)
+    ax2.set(xlabel="r [um]", ylabel="h [nm]", title="last profile, zoomed to the gap: " + dim.text)
     ax2.legend(fontsize=7)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
@@ -872,11 +1041,11 @@ class _Dimple:
     """What the dimple view of one profile shows (see :func:`_dimple`)."""
 
     resolved: bool
-    depth: float      # h(r=0) - min h [m]
-    noise: float      # the profile's sigma [m]
-    r_min: float      # radius of the minimum [m]
-    ylim: tuple       # [nm]
-    xlim: tuple       # [um]
+    depth: float  # h(r=0) - min h [m]
+    noise: float  # the profile's sigma [m]
+    r_min: float  # radius of the minimum [m]
+    ylim: tuple  # [nm]
+    xlim: tuple  # [um]
     text: str
 
 
@@ -914,11 +1083,15 @@ def _dimple(rec, i) -> _Dimple:
     ylim = ((hh[jm] - 2.0 * scale) * NM, top * NM)
     xlim = (min(0.0, float(np.min(rr))) * UM, r_hi * UM)
     if resolved:
-        text = (f"dimple resolved: depth {format_quantity(depth, 'm', 3)} at r = "
-                f"{format_quantity(abs(rr[jm]), 'm', 3)} (noise {format_quantity(noise, 'm', 2)})")
+        text = (
+            f"dimple resolved: depth {format_quantity(depth, 'm', 3)} at r = "
+            f"{format_quantity(abs(rr[jm]), 'm', 3)} (noise {format_quantity(noise, 'm', 2)})"
+        )
     else:
-        text = (f"no dimple resolved (h(0) - min h = {format_quantity(depth, 'm', 2)}, "
-                f"noise {format_quantity(noise, 'm', 2)})")
+        text = (
+            f"no dimple resolved (h(0) - min h = {format_quantity(depth, 'm', 2)}, "
+            f"noise {format_quantity(noise, 'm', 2)})"
+        )
     return _Dimple(bool(resolved), depth, noise, float(abs(rr[jm])), ylim, xlim, text)
 
 
@@ -950,9 +1123,16 @@ def central_gap_figure(res, name) -> Figure:
         show = _rmin_shown(rec, rmin)
         ax3 = ax2.twinx()
         n_ok = int(np.sum(np.isfinite(show)))
-        ax3.plot(t, show * UM, "C1o-", ms=2.5, lw=0.8,
-                 label="radius of the minimum gap (fit), where the dimple is resolved"
-                 if n_ok else "radius of the minimum gap: no dimple resolved above noise")
+        ax3.plot(
+            t,
+            show * UM,
+            "C1o-",
+            ms=2.5,
+            lw=0.8,
+            label="radius of the minimum gap (fit), where the dimple is resolved"
+            if n_ok
+            else "radius of the minimum gap: no dimple resolved above noise",
+        )
         ax3.set_ylabel("r of minimum gap [um]")
         r_max = float(np.nanmax(np.abs(r[np.any(np.isfinite(h), axis=0)]))) * UM
         ax3.set_ylim(0, r_max)
@@ -1012,14 +1192,23 @@ def feco_figure(res, name) -> Figure:
     times = _arr(rec, "frame_times")
     cmap = plt.get_cmap("tab10")
     for k, (img_key, pos_key, what) in enumerate(
-            (("image_reference", "position_reference", "reference (contact) frame"),
-             ("image_frame", "position_frame", "frame"))):
+        (
+            ("image_reference", "position_reference", "reference (contact) frame"),
+            ("image_frame", "position_frame", "frame"),
+        )
+    ):
         ax = fig.add_subplot(3, 1, k + 1)
         img = _arr(rec, img_key)
         lo, hi = np.percentile(img, [1, 99.8])
-        ax.imshow(img, cmap="gray", vmin=lo, vmax=max(hi, lo + 1), aspect="auto",
-                  interpolation="nearest",
-                  extent=(-0.5, img.shape[1] - 0.5, x[-1] * UM, x[0] * UM))
+        ax.imshow(
+            img,
+            cmap="gray",
+            vmin=lo,
+            vmax=max(hi, lo + 1),
+            aspect="auto",
+            interpolation="nearest",
+            extent=(-0.5, img.shape[1] - 0.5, x[-1] * UM, x[0] * UM),
+        )
         pos = _arr(rec, pos_key)
         for j, n in enumerate(orders):
             ok = np.isfinite(pos[:, j])
@@ -1027,51 +1216,93 @@ def feco_figure(res, name) -> Figure:
                 ax.plot(pos[ok, j], x[ok] * UM, ".", ms=1.0, color=cmap(int(n) % 10))
                 # the order, readable, inside the image next to the fringe's first row
                 i0 = np.flatnonzero(ok)[len(np.flatnonzero(ok)) // 8]
-                ax.text(pos[i0, j] + 4, x[i0] * UM, f"n = {n}", color="k", fontsize=8,
-                        va="center", ha="left", weight="bold",
-                        bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": cmap(int(n) % 10),
-                              "alpha": 0.85})
+                ax.text(
+                    pos[i0, j] + 4,
+                    x[i0] * UM,
+                    f"n = {n}",
+                    color="k",
+                    fontsize=8,
+                    va="center",
+                    ha="left",
+                    weight="bold",
+                    bbox={
+                        "boxstyle": "round,pad=0.2",
+                        "fc": "white",
+                        "ec": cmap(int(n) % 10),
+                        "alpha": 0.85,
+                    },
+                )
         # round wavelengths as ticks, placed at their pixel columns (the calibration is
         # monotonic over the detector)
         px = np.arange(lam.size, dtype=float)
         lam_nm = lam * NM
         order = np.argsort(lam_nm)
         ticks_nm = MaxNLocator(nbins=7, steps=[1, 2, 2.5, 5, 10]).tick_values(
-            float(np.min(lam_nm)), float(np.max(lam_nm)))
+            float(np.min(lam_nm)), float(np.max(lam_nm))
+        )
         ticks_nm = ticks_nm[(ticks_nm >= np.min(lam_nm)) & (ticks_nm <= np.max(lam_nm))]
         ax.set_xticks(np.interp(ticks_nm, lam_nm[order], px[order]))
         ax.set_xticklabels([f"{v:g}" for v in ticks_nm])
-        ax.set(xlabel="wavelength [nm]", ylabel="x along the slit [um]",
-               title=f"{what} {frames[k]} (t = {times[k]:.4g} s); fringe orders n labelled")
+        ax.set(
+            xlabel="wavelength [nm]",
+            ylabel="x along the slit [um]",
+            title=f"{what} {frames[k]} (t = {times[k]:.4g} s); fringe orders n labelled",
+        )
     ax = fig.add_subplot(3, 1, 3)
     ax.axis("off")
     st = rec.statistics
-    lines = [f"status: {rec.status}: {rec.message}",
-             f"orders traced: {', '.join(str(n) for n in orders)}",
-             f"mica thickness (both sheets): {st.get('mica_thickness', float('nan')) * UM:.4f} um",
-             f"points resolved: {100 * st.get('resolved_fraction', float('nan')):.1f} %; "
-             f"median h_err {st.get('median_h_err', float('nan')) * NM:.3f} nm",
-             f"frames flagged: {int(st.get('flagged_frames', 0))}",
-             f"wavelength calibration residual (rms): "
-             f"{st.get('calibration_residual_rms', float('nan')) * 1e12:.1f} pm"]
+    lines = [
+        f"status: {rec.status}: {rec.message}",
+        f"orders traced: {', '.join(str(n) for n in orders)}",
+        f"mica thickness (both sheets): {st.get('mica_thickness', float('nan')) * UM:.4f} um",
+        f"points resolved: {100 * st.get('resolved_fraction', float('nan')):.1f} %; "
+        f"median h_err {st.get('median_h_err', float('nan')) * NM:.3f} nm",
+        f"frames flagged: {int(st.get('flagged_frames', 0))}",
+        f"wavelength calibration residual (rms): "
+        f"{st.get('calibration_residual_rms', float('nan')) * 1e12:.1f} pm",
+    ]
     flagged = (rec.settings or {}).get("flagged_frames") or {}
     for k, why in list(flagged.items())[:6]:
         lines.append(f"  frame {k}: {why}")
-    ax.text(0.0, 1.0, "\n".join(textwrap.fill(line, 88, subsequent_indent="    ")
-                                for line in lines), va="top",
-            fontsize=8, family="monospace", transform=ax.transAxes)
+    ax.text(
+        0.0,
+        1.0,
+        "\n".join(textwrap.fill(line, 88, subsequent_indent="    ") for line in lines),
+        va="top",
+        fontsize=8,
+        family="monospace",
+        transform=ax.transAxes,
+    )
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     return fig
 
 
 # ----------------------------------------------------------------------------- summary
-_SUMMARY_META = {"experiment", "run", "analysis", "model", "status", "source", "curve_index",
-                 "fit_range_min [m]", "fit_range_max [m]", "contact_method", "contact [m]",
-                 "contact_error [m]", "chisqr", "redchi", "ndata", "message", "sha256",
-                 "fixed_parameters",
-                 "configuration_sha256", "package_version", "results"}
+_SUMMARY_META = {
+    "experiment",
+    "run",
+    "analysis",
+    "model",
+    "status",
+    "source",
+    "curve_index",
+    "fit_range_min [m]",
+    "fit_range_max [m]",
+    "contact_method",
+    "contact [m]",
+    "contact_error [m]",
+    "chisqr",
+    "redchi",
+    "ndata",
+    "message",
+    "sha256",
+    "fixed_parameters",
+    "configuration_sha256",
+    "package_version",
+    "results",
+}
 _SUMMARY_COLUMNS = ["run", "analysis", "curve", "quantity", "value ± std. error", "unit"]
-_SUMMARY_ROWS = 52     # table rows per (portrait) page
+_SUMMARY_ROWS = 52  # table rows per (portrait) page
 
 
 def _split_unit(col: str) -> tuple[str, str]:
@@ -1081,6 +1312,7 @@ def _split_unit(col: str) -> tuple[str, str]:
 
 def _summary_quantities(row, columns) -> list[tuple[str, str, str]]:
     """(quantity, value ± error, unit) of one summary row: fit figures, then parameters."""
+
     def val(c):
         v = row.get(c)
         return None if v is None or (isinstance(v, float) and not np.isfinite(v)) else v
@@ -1091,13 +1323,23 @@ def _summary_quantities(row, columns) -> list[tuple[str, str, str]]:
     lo, hi = val("fit_range_min [m]"), val("fit_range_max [m]")
     if lo is not None or hi is not None:
         f, u = unit_scale(hi if hi is not None else lo, "m")
-        out.append(("fit range (D)", f"{'-inf' if lo is None else _num(lo / f)} to "
-                                     f"{'inf' if hi is None else _num(hi / f)}", u))
+        out.append(
+            (
+                "fit range (D)",
+                f"{'-inf' if lo is None else _num(lo / f)} to "
+                f"{'inf' if hi is None else _num(hi / f)}",
+                u,
+            )
+        )
     if val("contact [m]") is not None:
         f, u = unit_scale(row["contact [m]"], "m")
-        out.append((f"contact ({row.get('contact_method', '')})",
-                    format_value(row["contact [m]"], val("contact_error [m]"), "m").rsplit(" ", 1)[0],
-                    u))
+        out.append(
+            (
+                f"contact ({row.get('contact_method', '')})",
+                format_value(row["contact [m]"], val("contact_error [m]"), "m").rsplit(" ", 1)[0],
+                u,
+            )
+        )
     for k in ("chisqr", "redchi", "ndata"):
         if val(k) is not None:
             out.append((k, _num(float(row[k])), ""))
@@ -1114,7 +1356,7 @@ def _summary_quantities(row, columns) -> list[tuple[str, str, str]]:
             continue
         err = val(f"{name}_stderr" + (f" [{unit}]" if unit else ""))
         text = format_value(float(row[c]), None if err is None else float(err), unit)
-        number = text[:-len(u)].rstrip() if u and text.endswith(u) else text
+        number = text[: -len(u)].rstrip() if u and text.endswith(u) else text
         out.append((name, number, u))
     return out
 
@@ -1128,21 +1370,32 @@ def _summary_rows(df) -> list[list[list[str]]]:
         block = []
         for q, v, u in _summary_quantities(row.to_dict(), list(df.columns)):
             first = not block
-            block.append([str(row.get("run", "")) if first else "",
-                          str(row.get("analysis", "")) if first else "",
-                          curve if first else "", q, v, u])
+            block.append(
+                [
+                    str(row.get("run", "")) if first else "",
+                    str(row.get("analysis", "")) if first else "",
+                    curve if first else "",
+                    q,
+                    v,
+                    u,
+                ]
+            )
         blocks.append(block)
     return blocks
 
 
-def summary_table_pages(df, title="Experiment summary", rows_per_page=_SUMMARY_ROWS) -> list[
-        Figure]:
+def summary_table_pages(
+    df, title="Experiment summary", rows_per_page=_SUMMARY_ROWS
+) -> list[Figure]:
     """The summary as a long table: per fitted curve its status, fit range, contact,
     chi-square and every parameter as one row ``value ± std. error`` with its unit (a value
     and its error share a cell, so they never part); as many pages as needed, a curve's
     block kept on one page when it fits on one."""
-    label = (f"{title} ({', '.join(sorted(set(map(str, df['experiment']))))})"
-             if "experiment" in df else title)
+    label = (
+        f"{title} ({', '.join(sorted(set(map(str, df['experiment']))))})"
+        if "experiment" in df
+        else title
+    )
     if df.empty:
         fig = _page(title)
         fig.text(0.5, 0.5, "no fits in these results", ha="center")
@@ -1152,7 +1405,7 @@ def summary_table_pages(df, title="Experiment summary", rows_per_page=_SUMMARY_R
         if current and len(current) + len(block) > rows_per_page:
             pages.append(current)
             current = []
-        while len(block) > rows_per_page:      # a block longer than a page: split by rows
+        while len(block) > rows_per_page:  # a block longer than a page: split by rows
             pages.append(block[:rows_per_page])
             block = block[rows_per_page:]
         current += block

@@ -6,14 +6,22 @@ grid's physical size (um on the axes when the size is recorded, grid indices
 otherwise; NaN cells are blank) with its histogram beside it, and the count of
 every status.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 from .figures import _arr, _page
 
-_UNIT_SCALE = {"m": (1e9, "nm"), "N s/m": (1e6, "uN s/m"), "J": (1e21, "zJ"), "V": (1e3, "mV"),
-               "N": (1e9, "nN"), "Pa": (1e-3, "kPa"), "N/m": (1.0, "N/m")}
+_UNIT_SCALE = {
+    "m": (1e9, "nm"),
+    "N s/m": (1e6, "uN s/m"),
+    "J": (1e21, "zJ"),
+    "V": (1e3, "mV"),
+    "N": (1e9, "nN"),
+    "Pa": (1e-3, "kPa"),
+    "N/m": (1.0, "N/m"),
+}
 
 
 def map_figure(res, name):
@@ -28,16 +36,26 @@ def map_figure(res, name):
     extent = (0, sx * 1e6, 0, sy * 1e6) if sx and sy else (-0.5, nx - 0.5, -0.5, ny - 0.5)
     axis_label = ("x [um]", "y [um]") if sx and sy else ("grid x", "grid y")
     rows = len(shown)
-    gs = fig.add_gridspec(rows + 1, 2, width_ratios=(1.3, 1), hspace=0.55, wspace=0.35,
-                          left=0.1, right=0.95, top=0.92, bottom=0.05,
-                          height_ratios=[1] * rows + [0.35])
+    gs = fig.add_gridspec(
+        rows + 1,
+        2,
+        width_ratios=(1.3, 1),
+        hspace=0.55,
+        wspace=0.35,
+        left=0.1,
+        right=0.95,
+        top=0.92,
+        bottom=0.05,
+        height_ratios=[1] * rows + [0.35],
+    )
     for k, p in enumerate(shown):
         a = rec.arrays[p]
         scale, unit = _UNIT_SCALE.get(a.unit, (1.0, a.unit))
         v = _arr(rec, p) * scale
         ax = fig.add_subplot(gs[k, 0])
-        im = ax.imshow(v, origin="lower", extent=extent, aspect="auto", cmap="viridis",
-                       interpolation="nearest")
+        im = ax.imshow(
+            v, origin="lower", extent=extent, aspect="auto", cmap="viridis", interpolation="nearest"
+        )
         cb = fig.colorbar(im, ax=ax)
         cb.set_label(f"{p} [{unit}]" if unit else p, fontsize=7)
         ax.set_xlabel(axis_label[0], fontsize=7)
@@ -55,6 +73,12 @@ def map_figure(res, name):
     counts = ", ".join(f"{c}: {int(st[f'count_{c}'])}" for c in codes if f"count_{c}" in st)
     tx = fig.add_subplot(gs[rows, :])
     tx.axis("off")
-    tx.text(0, 0.5, f"status of the {int(st.get('n_curves', 0))} curves: {counts}", fontsize=8,
-            va="center", wrap=True)
+    tx.text(
+        0,
+        0.5,
+        f"status of the {int(st.get('n_curves', 0))} curves: {counts}",
+        fontsize=8,
+        va="center",
+        wrap=True,
+    )
     return fig

@@ -12,6 +12,7 @@ the profiles with the model and the rigid prediction and the central gap and
 deformation against time. A section appears only when the results hold what it
 shows (a run without a fit has no fit pages). Writes are atomic.
 """
+
 from __future__ import annotations
 
 import logging
@@ -50,9 +51,10 @@ def report_sections(res: ResultsFile) -> list[tuple[str, object]]:
     pages = fg.fit_table_layout(res, fits, fg.overview_top(res)) if fits else [[]]
     sections = [("overview", lambda: fg.overview_page(res, title, pages[0]))]
     for k, more in enumerate(pages[1:]):
-        sections.append((f"parameters-{k + 2}",
-                         lambda more=more: fg.parameter_table_page(res, more)))
-    for n in names:   # raw FECO images: how their fringes were traced, before any fit
+        sections.append(
+            (f"parameters-{k + 2}", lambda more=more: fg.parameter_table_page(res, more))
+        )
+    for n in names:  # raw FECO images: how their fringes were traced, before any fit
         if n.startswith("feco-") and "image_reference" in res.analyses[n].arrays:
             sections.append((f"feco:{n}", lambda n=n: fg.feco_figure(res, n)))
     pre = [n for n in names if n.startswith("preprocess-") and "force" in res.analyses[n].arrays]
@@ -63,6 +65,7 @@ def report_sections(res: ResultsFile) -> list[tuple[str, object]]:
     for n in names:
         if n.startswith("map-") and "contact" in res.analyses[n].arrays:
             from .maps import map_figure
+
             sections.append((f"map:{n}", lambda n=n: map_figure(res, n)))
     for n in names:
         rec = res.analyses[n]
@@ -71,6 +74,7 @@ def report_sections(res: ResultsFile) -> list[tuple[str, object]]:
             continue
         if "model_storage" in a and "model_loss" in a:
             from .dynamic import dynamic_figure
+
             sections.append((f"dynamic:{n}", lambda n=n: dynamic_figure(res, n)))
         elif "component_hydrodynamic" in a or "component_conservative" in a:
             sections.append((f"fit:{n}", lambda n=n: fg.force_fit_figure(res, n)))
@@ -91,8 +95,7 @@ def report_sections(res: ResultsFile) -> list[tuple[str, object]]:
 
 
 #: Standard PDF fonts (Helvetica, Courier): small files whose text can be searched and copied.
-PDF_RC = {"pdf.use14corefonts": True, "font.family": "sans-serif",
-          "axes.unicode_minus": False}
+PDF_RC = {"pdf.use14corefonts": True, "font.family": "sans-serif", "axes.unicode_minus": False}
 
 
 def _atomic_pdf(path: Path, figures_iter, metadata: dict, png_dir=None):
@@ -139,19 +142,27 @@ def build_report(results, output, *, png_dir=None) -> ReportOutcome:
     res = results if isinstance(results, ResultsFile) else read_results(results)
     conf = dict(res.configuration)
     sections = report_sections(res)
-    meta = {"Title": f"EHD report {conf.get('experiment', '')} {conf.get('run', '')}",
-            "Subject": f"configuration sha256 {res.configuration_sha256}",
-            "Creator": f"ehd_pipeline {res.package_version}"}
-    titles, pngs = _atomic_pdf(Path(output), ((t, make()) for t, make in sections), meta,
-                               None if png_dir is None else Path(png_dir))
+    meta = {
+        "Title": f"EHD report {conf.get('experiment', '')} {conf.get('run', '')}",
+        "Subject": f"configuration sha256 {res.configuration_sha256}",
+        "Creator": f"ehd_pipeline {res.package_version}",
+    }
+    titles, pngs = _atomic_pdf(
+        Path(output),
+        ((t, make()) for t, make in sections),
+        meta,
+        None if png_dir is None else Path(png_dir),
+    )
     return ReportOutcome(Path(output), titles, pngs)
 
 
 def summary_pdf(df, output, *, png_dir=None) -> ReportOutcome:
     """The experiment summary table as PDF pages (landscape)."""
     pages = fg.summary_table_pages(df)
-    titles, pngs = _atomic_pdf(Path(output), ((f"summary-{i + 1}", p) for i, p in
-                                              enumerate(pages)),
-                               {"Title": "EHD experiment summary"},
-                               None if png_dir is None else Path(png_dir))
+    titles, pngs = _atomic_pdf(
+        Path(output),
+        ((f"summary-{i + 1}", p) for i, p in enumerate(pages)),
+        {"Title": "EHD experiment summary"},
+        None if png_dir is None else Path(png_dir),
+    )
     return ReportOutcome(Path(output), titles, pngs)

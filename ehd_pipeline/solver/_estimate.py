@@ -32,6 +32,7 @@ A rigid wall with a prescribed drive has no time error (its pressure is
 quasi-static and ``D(t)`` exact), so replay B is skipped there. Estimates are
 not made for unsuccessful runs (contact, instability, ...).
 """
+
 from __future__ import annotations
 
 import itertools
@@ -68,20 +69,26 @@ def _at_condition(states, key, target):
         return F, w0
 
     def g(st):
-        return {"central_gap": float(st.h[0]), "minimum_gap": float(st.h.min()),
-                "separation": float(st.D), "force": float(st.F)}[key]
+        return {
+            "central_gap": float(st.h[0]),
+            "minimum_gap": float(st.h.min()),
+            "separation": float(st.D),
+            "force": float(st.F),
+        }[key]
+
     ga, gb = g(a), g(b)
     if ga == gb:
         return F, w0
-    s = (target - gb) / (gb - ga)           # fraction of the last step beyond b
+    s = (target - gb) / (gb - ga)  # fraction of the last step beyond b
     F = F + s * (F - float(a.F))
     if w0 is not None:
         w0 = w0 + s * (w0 - float(a.w[0]))
     return F, w0
 
 
-def estimate_error(make_replay, times, restarts, turn_time, final, stop_key, stop_target,
-                   n, n_coarse, time_part):
+def estimate_error(
+    make_replay, times, restarts, turn_time, final, stop_key, stop_target, n, n_coarse, time_part
+):
     """Estimate the grid and time errors of a run's final force and central deformation.
 
     Parameters
@@ -128,9 +135,14 @@ def estimate_error(make_replay, times, restarts, turn_time, final, stop_key, sto
     if not all(math.isfinite(v) for v in (eF_grid, eF_time)):
         return None
     return ErrorEstimate(
-        force=eF_grid + eF_time, force_grid=eF_grid, force_time=eF_time,
+        force=eF_grid + eF_time,
+        force_grid=eF_grid,
+        force_time=eF_time,
         central_deformation=None if w0 is None else ew_grid + ew_time,
-        central_deformation_grid=ew_grid, central_deformation_time=ew_time,
-        final_force=F, final_central_deformation=w0, coarse_grid_points=int(n_coarse),
-        replayed_steps=(len(times) - 1) * (3 if time_part and len(times) > 2 else 1))
-
+        central_deformation_grid=ew_grid,
+        central_deformation_time=ew_time,
+        final_force=F,
+        final_central_deformation=w0,
+        coarse_grid_points=int(n_coarse),
+        replayed_steps=(len(times) - 1) * (3 if time_part and len(times) > 2 else 1),
+    )

@@ -50,6 +50,7 @@ block rather than ``2 r_max``; the split row minimises a cost model
 (:func:`_split`, :func:`local_cost`), which :func:`.kernels.layer_method` also
 uses to choose between this build and the plain Hankel sum.
 """
+
 from __future__ import annotations
 
 import math
@@ -59,16 +60,16 @@ from scipy import special
 
 __all__ = ["layer_local", "screening", "range_factor", "local_cost"]
 
-_TOL_M = 1e-13        # |m(s)| below this is dropped (relative to m(0) = 1)
-_S_TABLE = 80.0       # the table of m covers [0, _S_TABLE]
-_DEG = 16             # Chebyshev degree per unit interval of s
+_TOL_M = 1e-13  # |m(s)| below this is dropped (relative to m(0) = 1)
+_S_TABLE = 80.0  # the table of m covers [0, _S_TABLE]
+_DEG = 16  # Chebyshev degree per unit interval of s
 _Q_MAX = 20.0
-_NG = 10              # Gauss points per rho panel
-_NG_SHORT = 10        # ... on panels shorter than _SHORT H (between nearby node circles)
+_NG = 10  # Gauss points per rho panel
+_NG_SHORT = 10  # ... on panels shorter than _SHORT H (between nearby node circles)
 _SHORT = 0.25
 
 _COST_ELLIPTIC = 60.0  # cost model: one elliptic-integral term, one Bessel triple
-_COST_BESSEL = 60.0    # (units of one multiply-add of a matrix product; measured)
+_COST_BESSEL = 60.0  # (units of one multiply-add of a matrix product; measured)
 
 _TABLES: dict = {}
 
@@ -84,22 +85,23 @@ def _table(nu):
     if key in _TABLES:
         return _TABLES[key]
     from .kernels import layer_factor_minus_one
+
     tq, wq = _gauss01(16)
     dq = 0.125
     edges = np.arange(0.0, _Q_MAX + 0.5 * dq, dq)
     q = (edges[:-1, None] + dq * tq[None, :]).ravel()
     wgt = np.tile(dq * wq, edges.size - 1) * layer_factor_minus_one(q, nu)
-    x = np.cos(np.pi * (np.arange(_DEG + 1) + 0.5) / (_DEG + 1))      # Chebyshev points
+    x = np.cos(np.pi * (np.arange(_DEG + 1) + 0.5) / (_DEG + 1))  # Chebyshev points
     k = np.arange(_DEG + 1)
     T = np.cos(np.pi * k[:, None] * (np.arange(_DEG + 1)[None, :] + 0.5) / (_DEG + 1))
     coefs = []
     s_c = None
-    block = 8                                  # unit pieces computed per batch
+    block = 8  # unit pieces computed per batch
     for p0 in range(0, int(_S_TABLE), block):
         s = (np.arange(p0, p0 + block)[:, None] + 0.5 * (x[None, :] + 1.0)).ravel()
         g = special.j0(np.outer(s, q)) @ wgt
         m = (1.0 + s * g).reshape(block, _DEG + 1)
-        c = (2.0 / (_DEG + 1)) * m @ T.T        # Chebyshev coefficients (DCT)
+        c = (2.0 / (_DEG + 1)) * m @ T.T  # Chebyshev coefficients (DCT)
         c[:, 0] *= 0.5
         coefs.append(c)
         small = np.abs(m).max(axis=1) <= _TOL_M
@@ -147,8 +149,10 @@ def _maps(ng, ng_short):
         out[(False, False, short)] = (t, w)
         out[(True, False, short)] = (t * t, 2.0 * t * w)
         out[(False, True, short)] = (1.0 - (1.0 - t) ** 2, 2.0 * (1.0 - t) * w)
-        out[(True, True, short)] = (0.5 * (1.0 - np.cos(np.pi * t)),
-                                    0.5 * np.pi * np.sin(np.pi * t) * w)
+        out[(True, True, short)] = (
+            0.5 * (1.0 - np.cos(np.pi * t)),
+            0.5 * np.pi * np.sin(np.pi * t) * w,
+        )
     return out
 
 
@@ -190,8 +194,9 @@ def _breaks(ri, r, rho_c):
     if ri < rho_c:
         # the circle through the origin (rho = r_i) crosses the cone of |x| there:
         # a (rho - r_i)^2 log|rho - r_i| term for the two hats at the axis; graded panels
-        cand.append(ri * (1.0 + np.array([-1.0, 1.0])[:, None]
-                          * 2.0 ** -np.arange(1, 11)[None, :]).ravel())
+        cand.append(
+            ri * (1.0 + np.array([-1.0, 1.0])[:, None] * 2.0 ** -np.arange(1, 11)[None, :]).ravel()
+        )
     cand = np.concatenate(cand)
     cand = cand[(cand >= 0.0) & (cand <= rho_c)]
     cand = np.unique(cand)
@@ -213,9 +218,10 @@ def _block_cost(r, H, s_c, i_split):
     if i_split <= 0:
         return 0.0, -1
     from .kernels import _k_count
+
     rho_c = s_c * H
     Ra = r[i_split - 1]
-    jmax = int(np.searchsorted(r, Ra + rho_c, side="left"))     # r[jmax - 1] < Ra + rho_c
+    jmax = int(np.searchsorted(r, Ra + rho_c, side="left"))  # r[jmax - 1] < Ra + rho_c
     jmax = min(jmax + 1, r.size - 1)
     # _k_nodes sizes the panels for the highest frequency 2 r_max: here Ra + y_max
     r_eff = 0.5 * (Ra + r[min(jmax + 1, r.size - 1)])
@@ -227,9 +233,8 @@ def _block_cost(r, H, s_c, i_split):
 def _split(r, H, s_c):
     """Rows [0, i_split) by the Hankel block, the rest by the local build: the cheapest."""
     rows = _row_costs(r, H, s_c)
-    tail = np.concatenate([np.cumsum(rows[::-1])[::-1], [0.0]])   # local work of rows >= i
-    cands = np.unique(np.concatenate([np.arange(0, r.size + 1, max(r.size // 40, 1)),
-                                      [r.size]]))
+    tail = np.concatenate([np.cumsum(rows[::-1])[::-1], [0.0]])  # local work of rows >= i
+    cands = np.unique(np.concatenate([np.arange(0, r.size + 1, max(r.size // 40, 1)), [r.size]]))
     best = None
     for i in cands:
         c_block, _ = _block_cost(r, H, s_c, int(i))
@@ -269,17 +274,17 @@ def layer_local(r, H, nu) -> np.ndarray:
         ri = r[i]
         k0 = max(int(np.searchsorted(r, ri - rho_c, side="left")) - 1, 0)
         k1 = min(int(np.searchsorted(r, ri + rho_c, side="right")) + 1, n)
-        rk = r[k0:k1]                                             # nodes within reach
+        rk = r[k0:k1]  # nodes within reach
         rho, wr = _panels(_breaks(ri, rk, rho_c), H)
         wm = wr * screening(rho / H, nu)
         keep = wm != 0.0
         rho, wm = rho[keep], wm[keep]
-        rp = ri + rho                                             # (P,)
-        M = 4.0 * ri * rho / rp ** 2
+        rp = ri + rho  # (P,)
+        M = 4.0 * ri * rho / rp**2
         EM = special.ellipe(M)
         cosg = (rk[None, :] ** 2 - ri * ri - rho[:, None] ** 2) / (2.0 * ri * rho[:, None])
         cosg = np.clip(cosg, -1.0, 1.0)
-        ac = np.arccos(cosg)                                      # alpha_c in [0, pi]
+        ac = np.arccos(cosg)  # alpha_c in [0, pi]
         mu0 = 2.0 * (np.pi - ac)
         Einc = np.zeros_like(ac)
         cross = (ac > 0.0) & (ac < np.pi)
@@ -287,13 +292,13 @@ def layer_local(r, H, nu) -> np.ndarray:
         Einc[cross] = special.ellipeinc(0.5 * ac[cross], Mm[cross])
         Einc[ac >= np.pi] = np.broadcast_to(EM[:, None], ac.shape)[ac >= np.pi]
         mu1 = 4.0 * rp[:, None] * (EM[:, None] - Einc)
-        d0 = np.diff(mu0, axis=1)                                  # per panel (P, K-1)
+        d0 = np.diff(mu0, axis=1)  # per panel (P, K-1)
         d1 = np.diff(mu1, axis=1)
         a = rk[:-1]
         b = rk[1:]
         Lp = b - a
-        falling = (b[None, :] * d0 - d1) / Lp                      # -> node at a
-        rising = (d1 - a[None, :] * d0) / Lp                       # -> node at b
+        falling = (b[None, :] * d0 - d1) / Lp  # -> node at a
+        rising = (d1 - a[None, :] * d0) / Lp  # -> node at b
         row = np.zeros(rk.size)
         row[:-1] += wm @ falling
         row[1:] += wm @ rising
@@ -321,16 +326,17 @@ def _hankel_block(G, r, H, nu, s_c, i_split):
     the k panels of :mod:`.kernels` sized for the largest r + y of the block instead of
     2 r_max (so the cost is independent of r_max/H)."""
     from .kernels import _hat_transforms, _k_nodes, half_space_influence, layer_factor_minus_one
+
     _, jmax = _block_cost(r, H, s_c, i_split)
     ncol = jmax + 1
-    sub = r[:min(jmax + 2, r.size)]                  # nodes of the hats 0..jmax
+    sub = r[: min(jmax + 2, r.size)]  # nodes of the hats 0..jmax
     Ra = r[i_split - 1]
-    k_all, wk_all = _k_nodes(0.5 * (Ra + sub[-1]), H)      # highest frequency Ra + y_max
+    k_all, wk_all = _k_nodes(0.5 * (Ra + sub[-1]), H)  # highest frequency Ra + y_max
     dG = np.zeros((i_split, sub.size))
     rows = r[:i_split]
     for start in range(0, k_all.size, 2048):
-        k = k_all[start:start + 2048]
-        wk = wk_all[start:start + 2048]
+        k = k_all[start : start + 2048]
+        wk = wk_all[start : start + 2048]
         A = special.j0(rows[:, None] * k[None, :]) * (2.0 * wk * layer_factor_minus_one(k * H, nu))
         dG += A @ _hat_transforms(sub, k).T
     Gh = half_space_influence(r)

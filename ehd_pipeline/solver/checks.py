@@ -31,6 +31,7 @@ saved step:
 
 It needs the profiles (``numerics.save_profiles: true``, the default).
 """
+
 from __future__ import annotations
 
 import math
@@ -115,8 +116,9 @@ def conservation(res) -> Conservation:
         When the result holds no profiles (``save_profiles`` was false).
     """
     if "h" not in res.profiles or "p" not in res.profiles:
-        raise ParameterError("conservation checks need the saved profiles: run with "
-                             "numerics.save_profiles: true")
+        raise ParameterError(
+            "conservation checks need the saved profiles: run with numerics.save_profiles: true"
+        )
     scene = res.scene
     g = grid_for(scene)
     if g.n != res.r.size or not np.allclose(g.r, res.r, rtol=1e-14, atol=0):

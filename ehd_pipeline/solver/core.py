@@ -23,6 +23,7 @@ layer, on thickness and Poisson ratio), which depends only on R, the gaps
 the drive spans and ``numerics``: a fit over E, tau, velocity or viscosity
 reuses one matrix (kept in a small cache, :func:`influence_cache_info`).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -40,8 +41,7 @@ from .scene import MAX_GRID_POINTS, load_scene
 from .stepping import Event, Integrator
 from .system import StepCoefficients, System
 
-__all__ = ["solve", "influence_matrix", "influence_cache_info", "clear_influence_cache",
-           "grid_for"]
+__all__ = ["solve", "influence_matrix", "influence_cache_info", "clear_influence_cache", "grid_for"]
 
 
 class _Drive:
@@ -121,6 +121,7 @@ _CACHE_STATS = {"hits": 0, "misses": 0}
 
 def _build_influence(wall, r):
     from . import kernels
+
     if wall.model == "half_space":
         return kernels.half_space_influence(r)
     if wall.model == "layer":
@@ -135,8 +136,12 @@ def influence_matrix(wall, grid):
     """
     if not wall.deformable:
         return None
-    key = (grid.key, wall.model, wall.thickness,
-           wall.poisson_ratio if wall.model == "layer" else None)
+    key = (
+        grid.key,
+        wall.model,
+        wall.thickness,
+        wall.poisson_ratio if wall.model == "layer" else None,
+    )
     G = _CACHE.get(key)
     if G is not None:
         _CACHE.move_to_end(key)
@@ -145,8 +150,10 @@ def influence_matrix(wall, grid):
     _CACHE_STATS["misses"] += 1
     G = np.array(_build_influence(wall, grid.r), dtype=float)
     if G.shape != (grid.n, grid.n) or not np.all(np.isfinite(G)):
-        raise SolverError(f"the {wall.model} influence matrix has shape {G.shape} or "
-                          f"non-finite entries (expected {(grid.n, grid.n)})")
+        raise SolverError(
+            f"the {wall.model} influence matrix has shape {G.shape} or "
+            f"non-finite entries (expected {(grid.n, grid.n)})"
+        )
     G.setflags(write=False)
     _CACHE[key] = G
     while len(_CACHE) > _CACHE_SIZE:
@@ -169,11 +176,13 @@ def grid_for(scene):
     """The grid :func:`solve` uses for a scene."""
     scene = load_scene(scene)
     fine, start = expected_gaps(scene)
-    return make_grid(scene.probe.radius, fine, start, scene.numerics.grid_points,
-                     scene.numerics.r_max)
+    return make_grid(
+        scene.probe.radius, fine, start, scene.numerics.grid_points, scene.numerics.r_max
+    )
 
 
 # -- solve --------------------------------------------------------------------
+
 
 def _events(scene, F_scale):
     dr = scene.drive
@@ -181,18 +190,27 @@ def _events(scene, F_scale):
     t_end = None
     if dr.turn is not None:
         for k, v in dr.turn.named().items():
-            evs.append(Event(f"turn.{k}", k, v, "turn", abs(v) if k != "force"
-                             else max(abs(v), F_scale)))
+            evs.append(
+                Event(f"turn.{k}", k, v, "turn", abs(v) if k != "force" else max(abs(v), F_scale))
+            )
     if dr.stop is not None:
         for k, v in dr.stop.named().items():
             if k == "time":
                 t_end = v
                 continue
             kind = "post_turn" if dr.turn is not None else "stop"
-            evs.append(Event(f"stop.{k}", k, v, kind, abs(v) if k != "force"
-                             else max(abs(v), F_scale)))
-    evs.append(Event("contact", "minimum_gap", scene.numerics.contact_gap, "contact",
-                     scene.numerics.contact_gap))
+            evs.append(
+                Event(f"stop.{k}", k, v, kind, abs(v) if k != "force" else max(abs(v), F_scale))
+            )
+    evs.append(
+        Event(
+            "contact",
+            "minimum_gap",
+            scene.numerics.contact_gap,
+            "contact",
+            scene.numerics.contact_gap,
+        )
+    )
     return evs, t_end
 
 
@@ -203,9 +221,11 @@ def _one_blas_thread():
     """A context limiting BLAS to one thread (small dense LUs are 5-15x faster so
     on a shared machine than with OpenBLAS's threads); a no-op without threadpoolctl."""
     import contextlib
+
     try:
         if "ctl" not in _BLAS:
             from threadpoolctl import ThreadpoolController
+
             _BLAS["ctl"] = ThreadpoolController()
         return _BLAS["ctl"].limit(limits=1, user_api="blas")
     except Exception:  # pragma: no cover - threadpoolctl missing or unusable
@@ -274,19 +294,25 @@ def _solve_to_target(scene, save_profiles, t_start):
             break
         if eg > 0.5 * target:
             n = math.ceil(n * math.sqrt(eg / (0.4 * target)))
-            n = min(n + (n - 1) % 2, _MAX_N)      # N - 1 even: the coarse grid is nested
+            n = min(n + (n - 1) % 2, _MAX_N)  # N - 1 even: the coarse grid is nested
         if et > 0.5 * target:
             rtol = max(rtol * (0.4 * target / et) ** (1.0 / _TIME_ORDER), 1e-8)
     est = res.error_estimate
-    met = (res.success and est is not None and est.final_force != 0
-           and abs(est.force_grid / est.final_force) + abs(est.force_time / est.final_force)
-           <= target)
-    note = (f"numerics.target_error = {target:g} {'met' if met else 'NOT met'} after "
-            f"{len(history)} run(s) ({'; '.join(history)})")
+    met = (
+        res.success
+        and est is not None
+        and est.final_force != 0
+        and abs(est.force_grid / est.final_force) + abs(est.force_time / est.final_force) <= target
+    )
+    note = (
+        f"numerics.target_error = {target:g} {'met' if met else 'NOT met'} after "
+        f"{len(history)} run(s) ({'; '.join(history)})"
+    )
     if not met and res.success:
         note = "warning: " + note
-    return dataclasses.replace(res, message=f"{res.message}; {note}",
-                               wall_time=time.perf_counter() - t_start)
+    return dataclasses.replace(
+        res, message=f"{res.message}; {note}", wall_time=time.perf_counter() - t_start
+    )
 
 
 #: Largest odd grid the target_error search uses (the scene's maximum, minus one if even).
@@ -314,11 +340,13 @@ def _resolution_warning(scene, grid, fine_gap):
     spacing = float(np.max(np.diff(r[: int(inside.sum()) + 1])))
     if spacing <= 20.0 * wall.thickness:
         return ""
-    return (f"the grid spacing in the loaded region ({spacing:.3g} m) is "
-            f"{spacing / wall.thickness:.0f} x the layer thickness {wall.thickness:.3g} m: the "
-            f"response of this nearly incompressible layer (nu = {wall.poisson_ratio:g}) is "
-            "under-resolved and w0 may be too large; raise numerics.grid_points (the force "
-            "is less affected while w << h)")
+    return (
+        f"the grid spacing in the loaded region ({spacing:.3g} m) is "
+        f"{spacing / wall.thickness:.0f} x the layer thickness {wall.thickness:.3g} m: the "
+        f"response of this nearly incompressible layer (nu = {wall.poisson_ratio:g}) is "
+        "under-resolved and w0 may be too large; raise numerics.grid_points (the force "
+        "is less affected while w << h)"
+    )
 
 
 def _solve(scene, save_profiles, t_start, estimate_errors=True, warn_level=None):
@@ -331,7 +359,7 @@ def _solve(scene, save_profiles, t_start, estimate_errors=True, warn_level=None)
     Vs = drive.speed_scale
     system = System(scene, grid, G, drive, (fine, Vs))
     R, mu = scene.probe.radius, scene.fluid.viscosity
-    F_scale = 6 * math.pi * mu * R ** 2 * Vs / start
+    F_scale = 6 * math.pi * mu * R**2 * Vs / start
     events, t_stop = _events(scene, F_scale)
     breakpoints = []
     t_end = t_stop
@@ -370,8 +398,7 @@ def _solve(scene, save_profiles, t_start, estimate_errors=True, warn_level=None)
     x0 = np.zeros(system.nx)
     if system.spring:
         x0[n] = drive.position(0.0) / system.Hs
-    co0 = StepCoefficients(0.0, 1.0, 1.0, np.zeros(n) if system.deformable else None,
-                           0.0, 1.0, 0.0)
+    co0 = StepCoefficients(0.0, 1.0, 1.0, np.zeros(n) if system.deformable else None, 0.0, 1.0, 0.0)
     st0 = system.state(x0, co0)
     if system.Pi_fn is not None:
         x0, st0 = _rest_state(system, x0, co0, st0)
@@ -379,32 +406,39 @@ def _solve(scene, save_profiles, t_start, estimate_errors=True, warn_level=None)
     bound = None if t_end is not None else _reach_bound(scene, drive, st0)
     integ = Integrator(system, num.rtol, num.max_steps, F_scale, on_step)
     osc = scene.drive.oscillation
-    if osc is not None:     # the error test does not see a prescribed oscillation: cap the step
+    if osc is not None:  # the error test does not see a prescribed oscillation: cap the step
         integ.max_dt = 1.0 / (osc.frequency * osc.steps_per_period)
     Ts = system.Ts
     try:
-        status, message, st, ev = integ.run(x0, st0, 1e-4 * Ts, events, breakpoints, t_end,
-                                            num.contact_gap, 1e-13 * Ts, bound=bound)
+        status, message, st, ev = integ.run(
+            x0, st0, 1e-4 * Ts, events, breakpoints, t_end, num.contact_gap, 1e-13 * Ts, bound=bound
+        )
     except FloatingPointError as exc:  # pragma: no cover - guarded by the checks
         status, message, st, ev = "failure", f"floating-point error: {exc}", st0, None
     if status == "stop_condition":
-        message = (f"{ev.name} = {ev.target:.6g} {_unit(ev.key)} reached at "
-                   f"t = {st.t:.6g} s")
+        message = f"{ev.name} = {ev.target:.6g} {_unit(ev.key)} reached at t = {st.t:.6g} s"
     elif status == "contact":
         attractive = scene.surface_forces is not None and (
-            np.asarray(scene.surface_forces.pressure_function()(st.h)).min() < 0)
+            np.asarray(scene.surface_forces.pressure_function()(st.h)).min() < 0
+        )
         why = ""
         if attractive and system.spring:
             why = " (attractive surface forces: a jump-in)"
         elif attractive and system.deformable:
-            why = (" (attractive surface forces pull the wall in; the sphere follows the "
-                   "prescribed drive)")
+            why = (
+                " (attractive surface forces pull the wall in; the sphere follows the "
+                "prescribed drive)"
+            )
         elif attractive:
-            why = (" (the prescribed drive closed the gap: with prescribed motion and a rigid "
-                   "wall there is no jump-in; attractive surface forces only add to the force)")
-        message = (f"the minimum gap fell to numerics.contact_gap = "
-                   f"{num.contact_gap:.3g} m at r = {grid.r[int(np.argmin(st.h))]:.4g} m, "
-                   f"t = {st.t:.6g} s{why}")
+            why = (
+                " (the prescribed drive closed the gap: with prescribed motion and a rigid "
+                "wall there is no jump-in; attractive surface forces only add to the force)"
+            )
+        message = (
+            f"the minimum gap fell to numerics.contact_gap = "
+            f"{num.contact_gap:.3g} m at r = {grid.r[int(np.argmin(st.h))]:.4g} m, "
+            f"t = {st.t:.6g} s{why}"
+        )
     elif status == "finished":
         if t_stop is not None and abs(st.t - t_stop) <= 1e-9 * t_stop:
             status = "stop_condition"
@@ -417,12 +451,21 @@ def _solve(scene, save_profiles, t_start, estimate_errors=True, warn_level=None)
         message = f"{message}; warning: {warning}"
     estimate = None
     if success and estimate_errors and rec["t"]:
-        estimate = _estimate(scene, grid, integ, system, (fine, start, Vs), F_scale,
-                             ev if status == "stop_condition" else None,
-                             (float(st.F), float(st.w[0]) if st.w is not None else None))
+        estimate = _estimate(
+            scene,
+            grid,
+            integ,
+            system,
+            (fine, start, Vs),
+            F_scale,
+            ev if status == "stop_condition" else None,
+            (float(st.F), float(st.w[0]) if st.w is not None else None),
+        )
         if estimate is None:
-            message = (f"{message}; warning: no error estimate (a replay on the coarse grid "
-                       "did not converge)")
+            message = (
+                f"{message}; warning: no error estimate (a replay on the coarse grid "
+                "did not converge)"
+            )
         else:
             message = f"{message}{_estimate_warning(estimate, warn_level)}"
 
@@ -443,13 +486,27 @@ def _solve(scene, save_profiles, t_start, estimate_errors=True, warn_level=None)
                 a = np.asarray(prof[k], dtype=float)
                 a.setflags(write=False)
                 profiles[k] = a
-    counters = Counters(integ.steps, integ.rejected, system.rhs_evaluations,
-                        system.jacobian_evaluations, integ.lu_decompositions,
-                        integ.newton_iterations)
-    return SolveResult(success=success, status=status, message=message, counters=counters,
-                       wall_time=time.perf_counter() - t_start, scene=scene, r=grid.r,
-                       series=MappingProxyType(series), profiles=MappingProxyType(profiles),
-                       events=tuple(marks), error_estimate=estimate)
+    counters = Counters(
+        integ.steps,
+        integ.rejected,
+        system.rhs_evaluations,
+        system.jacobian_evaluations,
+        integ.lu_decompositions,
+        integ.newton_iterations,
+    )
+    return SolveResult(
+        success=success,
+        status=status,
+        message=message,
+        counters=counters,
+        wall_time=time.perf_counter() - t_start,
+        scene=scene,
+        r=grid.r,
+        series=MappingProxyType(series),
+        profiles=MappingProxyType(profiles),
+        events=tuple(marks),
+        error_estimate=estimate,
+    )
 
 
 #: Estimated relative errors above which a result's message carries a warning.
@@ -468,20 +525,29 @@ def _estimate_warning(est, level=None):
         return ""
     parts = []
     if est.final_force:
-        parts.append(f"force {fr:.2g} (grid {abs(est.force_grid / est.final_force):.2g}, "
-                     f"time {abs(est.force_time / est.final_force):.2g})")
+        parts.append(
+            f"force {fr:.2g} (grid {abs(est.force_grid / est.final_force):.2g}, "
+            f"time {abs(est.force_time / est.final_force):.2g})"
+        )
     if wr is not None:
         parts.append(f"central deformation {wr:.2g}")
-    fix = ("raise numerics.grid_points (grid part) or lower numerics.rtol (time part), or "
-           "set numerics.target_error" if level is None else "see the runs below")
-    return (f"; warning: estimated relative error {', '.join(parts)} exceeds {lf:g} (force) / "
-            f"{lw:g} (w0): {fix}")
+    fix = (
+        "raise numerics.grid_points (grid part) or lower numerics.rtol (time part), or "
+        "set numerics.target_error"
+        if level is None
+        else "see the runs below"
+    )
+    return (
+        f"; warning: estimated relative error {', '.join(parts)} exceeds {lf:g} (force) / "
+        f"{lw:g} (w0): {fix}"
+    )
 
 
 def _estimate(scene, grid, integ, system, scales, F_scale, ev, final):
     """The run's :class:`ErrorEstimate` from replays on a nested coarse grid (see
     :mod:`._estimate`), or None."""
     from ._estimate import coarse_points, estimate_error
+
     num = scene.numerics
     fine, start, Vs = scales
 
@@ -493,17 +559,27 @@ def _estimate(scene, grid, integ, system, scales, F_scale, ev, final):
         x0 = np.zeros(sysc.nx)
         if sysc.spring:
             x0[g.n] = drv.position(0.0) / sysc.Hs
-        co0 = StepCoefficients(0.0, 1.0, 1.0, np.zeros(g.n) if sysc.deformable else None,
-                               0.0, 1.0, 0.0)
+        co0 = StepCoefficients(
+            0.0, 1.0, 1.0, np.zeros(g.n) if sysc.deformable else None, 0.0, 1.0, 0.0
+        )
         st0 = sysc.state(x0, co0)
         if sysc.Pi_fn is not None:
             x0, st0 = _rest_state(sysc, x0, co0, st0)
         return Integrator(sysc, num.rtol, num.max_steps, F_scale, lambda *a: None), x0, st0
 
     key, target = (ev.key, ev.target) if ev is not None else (None, None)
-    return estimate_error(make_replay, integ.times, integ.restarts, integ.turn_time, final,
-                          key, target, grid.n, coarse_points(grid.n),
-                          system.deformable or system.spring)
+    return estimate_error(
+        make_replay,
+        integ.times,
+        integ.restarts,
+        integ.turn_time,
+        final,
+        key,
+        target,
+        grid.n,
+        coarse_points(grid.n),
+        system.deformable or system.spring,
+    )
 
 
 _GEOMETRIC = ("central_gap", "minimum_gap", "separation")
@@ -519,8 +595,12 @@ def _check_stops(scene, events, st0):
     the key and the start value.
     """
     dr = scene.drive
-    approach = (dr.kind == "velocity" and dr.velocity > 0 and dr.acceleration is None
-                and dr.oscillation is None)
+    approach = (
+        dr.kind == "velocity"
+        and dr.velocity > 0
+        and dr.acceleration is None
+        and dr.oscillation is None
+    )
     for ev in events:
         if ev.kind not in ("stop", "turn"):
             continue
@@ -528,14 +608,17 @@ def _check_stops(scene, events, st0):
         where = "drive." + ev.name
         unit = _unit(ev.key)
         if ev.value(st0) == 0.0 or abs(ev.value(st0)) <= 1e-12 * ev.scale:
-            raise SceneError(f"{where} = {ev.target:.6g} {unit} is already reached at the "
-                             f"start ({ev.key} = {value:.6g} {unit} at t = 0): name a value "
-                             "the run moves to")
+            raise SceneError(
+                f"{where} = {ev.target:.6g} {unit} is already reached at the "
+                f"start ({ev.key} = {value:.6g} {unit} at t = 0): name a value "
+                "the run moves to"
+            )
         if approach and ev.key in _GEOMETRIC and ev.target > value:
             raise SceneError(
                 f"{where} = {ev.target:.6g} m is already passed at the start: the approach "
                 f"starts at {ev.key} = {value:.6g} m and only moves to smaller gaps; name a "
-                f"value below {value:.6g} m (or retract: drive.velocity < 0)")
+                f"value below {value:.6g} m (or retract: drive.velocity < 0)"
+            )
 
 
 def _reach_bound(scene, drive, st0):
@@ -565,21 +648,29 @@ def _reach_bound(scene, drive, st0):
     travel_max = 10.0 * L
     t_max = 100.0 * L / drive.speed_scale
     D0, h00 = st0.D, float(st0.h[0])
-    names = ", ".join(f"{key} = {v:.6g} {_unit(key)}"
-                      for cond in (dr.turn, dr.stop) if cond is not None
-                      for key, v in cond.named().items())
+    names = ", ".join(
+        f"{key} = {v:.6g} {_unit(key)}"
+        for cond in (dr.turn, dr.stop)
+        if cond is not None
+        for key, v in cond.named().items()
+    )
 
     def bound(st):
         travel = max(st.D - D0, float(st.h[0]) - h00)
         if travel > travel_max:
-            why = (f"the surfaces moved {travel:.4g} m apart from the start (> 10 x "
-                   f"{L:.4g} m, the scale of the conditions)")
+            why = (
+                f"the surfaces moved {travel:.4g} m apart from the start (> 10 x "
+                f"{L:.4g} m, the scale of the conditions)"
+            )
         elif st.t > t_max:
             why = f"t = {st.t:.6g} s exceeds 100 x {L:.4g} m / {drive.speed_scale:.4g} m/s"
         else:
             return None
-        return (f"the conditions ({names}) cannot be reached: {why}; the run ended at "
-                f"t = {st.t:.6g} s, separation {st.D:.6g} m, central gap {st.h[0]:.6g} m")
+        return (
+            f"the conditions ({names}) cannot be reached: {why}; the run ended at "
+            f"t = {st.t:.6g} s, separation {st.D:.6g} m, central gap {st.h[0]:.6g} m"
+        )
+
     return bound
 
 

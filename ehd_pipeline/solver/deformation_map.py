@@ -40,6 +40,7 @@ approach speed ``V = -dD/dt`` at the stop, which with a spring is below the
 drive velocity; ``V`` is taken from the rigid run through the Taylor force,
 :math:`V = F_{rigid} h_0 / (6\pi\mu R^2)` (``h0 << R``).
 """
+
 from __future__ import annotations
 
 import csv
@@ -54,14 +55,30 @@ from ..physics import reference as ref
 from .core import solve
 from .scene import Scene
 
-__all__ = ["MapPreset", "PRESETS", "DeformationMap", "deformation_map", "plot_map",
-           "write_csv", "OUTCOMES", "WATER_VISCOSITY"]
+__all__ = [
+    "MapPreset",
+    "PRESETS",
+    "DeformationMap",
+    "deformation_map",
+    "plot_map",
+    "write_csv",
+    "OUTCOMES",
+    "WATER_VISCOSITY",
+]
 
 #: Water at 25 C [Pa s].
 WATER_VISCOSITY = 0.89e-3
 #: Possible outcomes of a map point (plus the solver's non-success statuses).
-OUTCOMES = ("ok", "dimple", "beyond_model", "rim_contact", "max_steps", "instability",
-            "unreachable", "failure")
+OUTCOMES = (
+    "ok",
+    "dimple",
+    "beyond_model",
+    "rim_contact",
+    "max_steps",
+    "instability",
+    "unreachable",
+    "failure",
+)
 _REACHED = ("ok", "dimple", "beyond_model")
 #: Largest deformed radius / R inside the parabolic lubrication model.
 GEOMETRY_LIMIT = 0.3
@@ -81,10 +98,22 @@ class MapPreset:
 
 
 PRESETS = {
-    "afm": MapPreset("afm", 5e-6, 1.0, (1e-7, 1e-6, 1e-5, 1e-4, 1e-3), 400e-9,
-                     "colloid-probe AFM: R = 5 um, k = 1 N/m, start 400 nm"),
-    "sfa": MapPreset("sfa", 2e-2, 100.0, (1e-10, 1e-9, 1e-8, 1e-7), 1e-6,
-                     "SFA: R = 2 cm, k = 100 N/m, start 1 um"),
+    "afm": MapPreset(
+        "afm",
+        5e-6,
+        1.0,
+        (1e-7, 1e-6, 1e-5, 1e-4, 1e-3),
+        400e-9,
+        "colloid-probe AFM: R = 5 um, k = 1 N/m, start 400 nm",
+    ),
+    "sfa": MapPreset(
+        "sfa",
+        2e-2,
+        100.0,
+        (1e-10, 1e-9, 1e-8, 1e-7),
+        1e-6,
+        "SFA: R = 2 cm, k = 100 N/m, start 1 um",
+    ),
 }
 
 #: Default moduli: 1 kPa - 10 GPa, 3 per decade [Pa].
@@ -147,53 +176,85 @@ class DeformationMap:
         p = self.preset
         for i, v in enumerate(self.velocities):
             for j, E in enumerate(self.moduli):
-                out.append({
-                    "preset": p.name, "radius [m]": p.radius, "stiffness [N/m]": p.stiffness,
-                    "viscosity [Pa s]": self.viscosity, "central_gap [m]": self.central_gap,
-                    "poisson_ratio": self.poisson_ratio, "velocity [m/s]": float(v),
-                    "youngs_modulus [Pa]": float(E), "outcome": str(self.outcome[i, j]),
-                    "w0_over_h0": float(self.w0_over_h0[i, j]),
-                    "force_ratio": float(self.force_ratio[i, j]),
-                    "small_deformation_w0_over_h0": float(self.small_deformation[i, j]),
-                    "force [N]": float(self.force[i, j]),
-                    "rigid_force [N]": float(self.rigid_force[i]),
-                    "w0 [m]": float(self.w0[i, j]), "separation [m]": float(self.separation[i, j]),
-                    "minimum_gap [m]": float(self.minimum_gap[i, j]),
-                    "r_minimum_gap [m]": float(self.r_minimum_gap[i, j]),
-                    "steps": int(self.steps[i, j]), "message": str(self.messages[i, j])})
+                out.append(
+                    {
+                        "preset": p.name,
+                        "radius [m]": p.radius,
+                        "stiffness [N/m]": p.stiffness,
+                        "viscosity [Pa s]": self.viscosity,
+                        "central_gap [m]": self.central_gap,
+                        "poisson_ratio": self.poisson_ratio,
+                        "velocity [m/s]": float(v),
+                        "youngs_modulus [Pa]": float(E),
+                        "outcome": str(self.outcome[i, j]),
+                        "w0_over_h0": float(self.w0_over_h0[i, j]),
+                        "force_ratio": float(self.force_ratio[i, j]),
+                        "small_deformation_w0_over_h0": float(self.small_deformation[i, j]),
+                        "force [N]": float(self.force[i, j]),
+                        "rigid_force [N]": float(self.rigid_force[i]),
+                        "w0 [m]": float(self.w0[i, j]),
+                        "separation [m]": float(self.separation[i, j]),
+                        "minimum_gap [m]": float(self.minimum_gap[i, j]),
+                        "r_minimum_gap [m]": float(self.r_minimum_gap[i, j]),
+                        "steps": int(self.steps[i, j]),
+                        "message": str(self.messages[i, j]),
+                    }
+                )
         return out
 
 
 def _base_scene(preset, viscosity, gap, numerics):
-    return {"probe": {"radius": preset.radius}, "fluid": {"viscosity": viscosity},
-            "wall": {"model": "rigid"}, "spring": {"stiffness": preset.stiffness},
-            "drive": {"start_separation": preset.start_separation, "velocity": 1.0,
-                      "stop": {"central_gap": gap}},
-            "numerics": dict(numerics, save_profiles=False)}
+    return {
+        "probe": {"radius": preset.radius},
+        "fluid": {"viscosity": viscosity},
+        "wall": {"model": "rigid"},
+        "spring": {"stiffness": preset.stiffness},
+        "drive": {
+            "start_separation": preset.start_separation,
+            "velocity": 1.0,
+            "stop": {"central_gap": gap},
+        },
+        "numerics": dict(numerics, save_profiles=False),
+    }
 
 
 def _classify(res, R, gap):
-    if res.success and res.events and res.events[-1][0] == "stop" and \
-            abs(res.h0[-1] / gap - 1) < 1e-3:
+    if (
+        res.success
+        and res.events
+        and res.events[-1][0] == "stop"
+        and abs(res.h0[-1] / gap - 1) < 1e-3
+    ):
         w0 = max(float(res.w0[-1]), 0.0)
         extent = max(float(res.r_hmin[-1]), math.sqrt(2 * R * w0))
         if extent > GEOMETRY_LIMIT * R:
-            return "beyond_model", (f"deformed region {extent:.3g} m > {GEOMETRY_LIMIT} R: "
-                                    "outside the parabolic lubrication model")
+            return "beyond_model", (
+                f"deformed region {extent:.3g} m > {GEOMETRY_LIMIT} R: "
+                "outside the parabolic lubrication model"
+            )
         if res.r_hmin[-1] > 0:
             return "dimple", f"minimum gap off the axis at r = {res.r_hmin[-1]:.3g} m"
         return "ok", res.message
     if res.status == "contact":
-        return "rim_contact", ("central gap not reached: " + res.message +
-                               f"; central gap {res.h0[-1]:.3g} m")
+        return "rim_contact", (
+            "central gap not reached: " + res.message + f"; central gap {res.h0[-1]:.3g} m"
+        )
     if res.status in OUTCOMES:
         return res.status, "central gap not reached: " + res.message
     return "failure", f"central gap not reached ({res.status}): {res.message}"
 
 
-def deformation_map(preset="afm", *, moduli=None, velocities=None, viscosity=WATER_VISCOSITY,
-                    central_gap=20e-9, poisson_ratio=0.5, numerics=None,
-                    progress=None) -> DeformationMap:
+def deformation_map(
+    preset="afm",
+    *,
+    moduli=None,
+    velocities=None,
+    viscosity=WATER_VISCOSITY,
+    central_gap=20e-9,
+    poisson_ratio=0.5,
+    numerics=None,
+    progress=None,
+) -> DeformationMap:
     """Compute a deformation map (see the module docstring).
 
     Parameters
@@ -221,26 +282,40 @@ def deformation_map(preset="afm", *, moduli=None, velocities=None, viscosity=WAT
     """
     if isinstance(preset, str):
         if preset not in PRESETS:
-            raise ParameterError(f"unknown deformation-map preset {preset!r}; known: "
-                                 f"{', '.join(PRESETS)}")
+            raise ParameterError(
+                f"unknown deformation-map preset {preset!r}; known: {', '.join(PRESETS)}"
+            )
         preset = PRESETS[preset]
     E_list = np.array(DEFAULT_MODULI if moduli is None else moduli, dtype=float)
     v_list = np.array(preset.velocities if velocities is None else velocities, dtype=float)
     if E_list.ndim != 1 or E_list.size == 0 or not np.all(E_list > 0):
         raise ParameterError("moduli must be a non-empty list of positive Young's moduli (Pa)")
     if v_list.ndim != 1 or v_list.size == 0 or not np.all(v_list > 0):
-        raise ParameterError("velocities must be a non-empty list of positive approach "
-                             "velocities (m/s)")
+        raise ParameterError(
+            "velocities must be a non-empty list of positive approach velocities (m/s)"
+        )
     if not 0 < central_gap < preset.start_separation:
-        raise ParameterError(f"central_gap must lie between 0 and the start separation "
-                             f"{preset.start_separation:g} m, got {central_gap:g}")
+        raise ParameterError(
+            f"central_gap must lie between 0 and the start separation "
+            f"{preset.start_separation:g} m, got {central_gap:g}"
+        )
     num = {"grid_points": 80, "rtol": 1e-4} if numerics is None else dict(numerics)
     t0 = time.perf_counter()
     base = Scene.from_dict(_base_scene(preset, viscosity, central_gap, num))
     shape = (v_list.size, E_list.size)
-    arrays = {k: np.full(shape, np.nan) for k in
-              ("w0_over_h0", "force_ratio", "force", "w0", "separation", "minimum_gap",
-               "r_minimum_gap", "small_deformation")}
+    arrays = {
+        k: np.full(shape, np.nan)
+        for k in (
+            "w0_over_h0",
+            "force_ratio",
+            "force",
+            "w0",
+            "separation",
+            "minimum_gap",
+            "r_minimum_gap",
+            "small_deformation",
+        )
+    }
     outcome = np.empty(shape, dtype=object)
     messages = np.empty(shape, dtype=object)
     steps = np.zeros(shape, dtype=int)
@@ -256,13 +331,20 @@ def deformation_map(preset="afm", *, moduli=None, velocities=None, viscosity=WAT
         done += 1
         if rig.success:
             rigid_F[i] = rig.F[-1]
-            speed[i] = rig.F[-1] * rig.h0[-1] / (6 * math.pi * mu * R ** 2)
+            speed[i] = rig.F[-1] * rig.h0[-1] / (6 * math.pi * mu * R**2)
         for j, E in enumerate(E_list):
             if progress is not None:
                 progress(done, total, float(v), float(E))
-            sc = base.replace(**{"drive.velocity": float(v),
-                                 "wall": {"model": "half_space", "youngs_modulus": float(E),
-                                          "poisson_ratio": poisson_ratio}})
+            sc = base.replace(
+                **{
+                    "drive.velocity": float(v),
+                    "wall": {
+                        "model": "half_space",
+                        "youngs_modulus": float(E),
+                        "poisson_ratio": poisson_ratio,
+                    },
+                }
+            )
             res = solve(sc, error_estimate=False)
             done += 1
             kind, msg = _classify(res, R, central_gap)
@@ -277,16 +359,29 @@ def deformation_map(preset="afm", *, moduli=None, velocities=None, viscosity=WAT
                 arrays["w0_over_h0"][i, j] = res.w0[-1] / res.h0[-1]
                 arrays["force_ratio"][i, j] = res.F[-1] / rigid_F[i]
             if np.isfinite(speed[i]):
-                arrays["small_deformation"][i, j] = ref.CENTRAL_DEFORMATION_COEFFICIENT * \
-                    ref.deformation_parameter(central_gap, R, mu, speed[i], E, poisson_ratio)
+                arrays["small_deformation"][i, j] = (
+                    ref.CENTRAL_DEFORMATION_COEFFICIENT
+                    * ref.deformation_parameter(central_gap, R, mu, speed[i], E, poisson_ratio)
+                )
     if progress is not None:
         progress(done, total, None, None)
     for a in (*arrays.values(), outcome, messages, steps, rigid_F, speed, E_list, v_list):
         a.setflags(write=False)
-    return DeformationMap(preset, float(viscosity), float(central_gap), float(poisson_ratio),
-                          E_list, v_list, outcome, rigid_force=rigid_F, approach_speed=speed,
-                          steps=steps, messages=messages, wall_time=time.perf_counter() - t0,
-                          **arrays)
+    return DeformationMap(
+        preset,
+        float(viscosity),
+        float(central_gap),
+        float(poisson_ratio),
+        E_list,
+        v_list,
+        outcome,
+        rigid_force=rigid_F,
+        approach_speed=speed,
+        steps=steps,
+        messages=messages,
+        wall_time=time.perf_counter() - t0,
+        **arrays,
+    )
 
 
 def write_csv(dmap: DeformationMap, path) -> None:
@@ -315,6 +410,7 @@ def plot_map(dmap: DeformationMap, path) -> None:
     closed form 5.234 eps.
     """
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -333,7 +429,7 @@ def plot_map(dmap: DeformationMap, path) -> None:
         a1.loglog(E, dmap.w0_over_h0[i], "-", color=col, lw=1)
         a1.loglog(E[ok], dmap.w0_over_h0[i][ok], "o", color=col, ms=4, label=lab)
         a1.loglog(E[beyond], dmap.w0_over_h0[i][beyond], "o", mfc="none", color=col, ms=5)
-        a1.loglog(E[failed], np.full(failed.sum(), y_top * 0.6 ** i), "x", color=col, ms=6)
+        a1.loglog(E[failed], np.full(failed.sum(), y_top * 0.6**i), "x", color=col, ms=6)
         a1.loglog(E, dmap.small_deformation[i], "--", color=col, lw=0.7)
         a2.loglog(E, dmap.force_ratio[i], "-", color=col, lw=1)
         a2.loglog(E[ok], dmap.force_ratio[i][ok], "o", color=col, ms=4, label=lab)
@@ -349,10 +445,12 @@ def plot_map(dmap: DeformationMap, path) -> None:
     a2.set_xlabel("Young's modulus E [Pa]")
     a2.set_ylabel(f"F / F_rigid at h0 = {dmap.central_gap * 1e9:g} nm")
     a2.grid(True, which="major", alpha=0.3)
-    fig.suptitle(f"Deformation map, {dmap.preset.label}, mu = {dmap.viscosity:g} Pa s\n"
-                 "dashed: 5.234 eps (small deformation); open: beyond the parabolic model "
-                 f"(> {GEOMETRY_LIMIT} R); x: {dmap.central_gap * 1e9:g} nm not reached",
-                 fontsize=9)
+    fig.suptitle(
+        f"Deformation map, {dmap.preset.label}, mu = {dmap.viscosity:g} Pa s\n"
+        "dashed: 5.234 eps (small deformation); open: beyond the parabolic model "
+        f"(> {GEOMETRY_LIMIT} R); x: {dmap.central_gap * 1e9:g} nm not reached",
+        fontsize=9,
+    )
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -19,6 +19,7 @@ length, and the force adds the analytic tail beyond ``r_max`` (no slip
 force by 8e-7 (E = 1 MPa) and 7e-5 (E = 0.1 MPa, a dimple with
 w0/h0 = 10), halving it by 8e-6 and 9e-5: below the default tolerance.
 """
+
 from __future__ import annotations
 
 import math
@@ -88,8 +89,8 @@ def grid_from_nodes(r) -> Grid:
     # hat-function weights: int phi_i r dr, exact for linear p
     a, b = r[:-1], r[1:]
     d = b - a
-    left = d * (2 * a + b) / 6.0    # contribution of panel [a, b] to node a
-    right = d * (a + 2 * b) / 6.0   # ... to node b
+    left = d * (2 * a + b) / 6.0  # contribution of panel [a, b] to node a
+    right = d * (a + 2 * b) / 6.0  # ... to node b
     weights = np.zeros_like(r)
     weights[:-1] += left
     weights[1:] += right
@@ -151,25 +152,29 @@ def expected_gaps(scene):
             v = getattr(cond, k)
             if v is not None:
                 (cands if v < start else highs).append(v)
-    if low is not None and low > 0:   # with a spring the base may go below 0
+    if low is not None and low > 0:  # with a spring the base may go below 0
         cands.append(low)
     acc = getattr(dr, "acceleration", None)
-    if dr.kind == "velocity" and acc is not None and dr.stop is not None \
-            and dr.stop.time is not None:
-        T = dr.stop.time                     # Z(t) = Z0 - v t - a t^2/2 up to the time stop
+    if (
+        dr.kind == "velocity"
+        and acc is not None
+        and dr.stop is not None
+        and dr.stop.time is not None
+    ):
+        T = dr.stop.time  # Z(t) = Z0 - v t - a t^2/2 up to the time stop
         ends = [T] + ([-dr.velocity / acc] if 0 < -dr.velocity / acc < T else [])
         for te in ends:
             z = start - (dr.velocity + 0.5 * acc * te) * te
             if z > start:
                 highs.append(z)
-    if dr.kind == "velocity" and dr.velocity < 0:     # retraction from the start
+    if dr.kind == "velocity" and dr.velocity < 0:  # retraction from the start
         fine = start
         if dr.stop is not None and dr.stop.time is not None:
             highs.append(start + abs(dr.velocity) * dr.stop.time)
     else:
         fine = min(cands) if cands else 0.05 * start
     osc = getattr(dr, "oscillation", None)
-    if osc is not None:             # the oscillation reaches A below and above the base
+    if osc is not None:  # the oscillation reaches A below and above the base
         fine = max(min(fine, start) - osc.amplitude, 0.5 * min(fine, start))
         highs.append(max(highs) + osc.amplitude)
     high = max(highs)

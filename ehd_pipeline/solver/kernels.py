@@ -99,6 +99,7 @@ Both builders cache the (read-only) matrix per grid (an LRU of
 ``CACHE_SIZE`` entries keyed by the grid's bytes and the parameters);
 :func:`kernel_cache_info` reports builds and hits (a cost counter for tests).
 """
+
 from __future__ import annotations
 
 from collections import OrderedDict
@@ -124,17 +125,17 @@ __all__ = [
 #: Number of matrices kept per kind (half-space, layer) in the LRU cache.
 CACHE_SIZE = 32
 
-_NGAUSS = 12          # Gauss points per pressure panel near the singularity (half-space)
-_NGAUSS_FAR = 4       # Gauss points per panel farther than _BAND panel lengths from r_i
+_NGAUSS = 12  # Gauss points per pressure panel near the singularity (half-space)
+_NGAUSS_FAR = 4  # Gauss points per panel farther than _BAND panel lengths from r_i
 _BAND = 6.0
-_NGAUSS_K = 16        # Gauss points per k panel (layer correction)
-_QMAX = 16.0          # upper limit of kH in the layer correction integral
-_KPANEL = 3.5         # k panel width in units of pi/r_max (highest frequency in k: 2 r_max)
-_ROWBLOCK = 32        # rows per block in the half-space build
-_KCHUNK = 2048        # k nodes per block in the layer correction
-_NEAR = 1.0           # singularity subtraction on panels within _NEAR panel lengths of r_i
-_COST_BESSEL = 60.0   # cost model: one Bessel triple per (node, k), in units of one
-                      # multiply-add of the N x N x M product (measured)
+_NGAUSS_K = 16  # Gauss points per k panel (layer correction)
+_QMAX = 16.0  # upper limit of kH in the layer correction integral
+_KPANEL = 3.5  # k panel width in units of pi/r_max (highest frequency in k: 2 r_max)
+_ROWBLOCK = 32  # rows per block in the half-space build
+_KCHUNK = 2048  # k nodes per block in the layer correction
+_NEAR = 1.0  # singularity subtraction on panels within _NEAR panel lengths of r_i
+_COST_BESSEL = 60.0  # cost model: one Bessel triple per (node, k), in units of one
+# multiply-add of the N x N x M product (measured)
 
 
 @dataclass(frozen=True)
@@ -189,6 +190,7 @@ def clear_kernel_cache() -> None:
     """Empty both caches (and the screening tables of the local layer build) and reset
     their counters."""
     from . import _layer_local
+
     _layer_local._TABLES.clear()
     for c in (_HALF, _LAYER):
         c.data.clear()
@@ -197,7 +199,7 @@ def clear_kernel_cache() -> None:
 
 
 def _check_grid(r) -> np.ndarray:
-    r = np.array(r, dtype=float)        # a private copy: inputs are never mutated
+    r = np.array(r, dtype=float)  # a private copy: inputs are never mutated
     if r.ndim != 1 or r.size < 3:
         raise ParameterError(f"grid r must be a 1-D array of at least 3 nodes, got shape {r.shape}")
     if not np.all(np.isfinite(r)):
@@ -233,20 +235,20 @@ def _build_half_space(r: np.ndarray) -> np.ndarray:
     tf, wf = _gauss01(_NGAUSS_FAR)
     wlf = wf * (1.0 - tf)
     wrf = wf * tf
-    yf = a[:, None] + L[:, None] * tf[None, :]                  # (P, gf)
+    yf = a[:, None] + L[:, None] * tf[None, :]  # (P, gf)
     IL = np.empty((n, n - 1))
     IR = np.empty((n, n - 1))
     for i0 in range(0, n, _ROWBLOCK):
-        ri = r[i0:i0 + _ROWBLOCK, None, None]
+        ri = r[i0 : i0 + _ROWBLOCK, None, None]
         s = ri + yf[None, :, :]
         ker = (yf[None, :, :] / s) * special.ellipkm1(((yf[None, :, :] - ri) / s) ** 2)
-        IL[i0:i0 + _ROWBLOCK] = (ker @ wlf) * L[None, :]
-        IR[i0:i0 + _ROWBLOCK] = (ker @ wrf) * L[None, :]
+        IL[i0 : i0 + _ROWBLOCK] = (ker @ wlf) * L[None, :]
+        IR[i0 : i0 + _ROWBLOCK] = (ker @ wrf) * L[None, :]
     # band pairs (panel within _BAND panel lengths of r_i): redo with _NGAUSS points
     t, wg = _gauss01(_NGAUSS)
     wl = wg * (1.0 - t)
     wr = wg * t
-    y = a[:, None] + L[:, None] * t[None, :]                    # (P, g)
+    y = a[:, None] + L[:, None] * t[None, :]  # (P, g)
     dist = np.maximum(np.maximum(a[None, :] - r[:, None], r[:, None] - b[None, :]), 0.0)
     ib, pb = np.nonzero(dist <= _BAND * L[None, :])
     rb = r[ib][:, None]
@@ -256,11 +258,11 @@ def _build_half_space(r: np.ndarray) -> np.ndarray:
     IR[ib, pb] = (ker @ wr) * L[pb]
     # near panels (within _NEAR panel lengths of r_i > 0): subtract
     # T = -(1/2 + u/(4 r)) ln|u| (u = y - r) at the Gauss points, add its exact integral
-    near = (dist <= _NEAR * L[None, :]) & (r[:, None] > 0)      # (N, P)
+    near = (dist <= _NEAR * L[None, :]) & (r[:, None] > 0)  # (N, P)
     ii, pp = np.nonzero(near)
     if ii.size:
         rr = r[ii]
-        u = y[pp] - rr[:, None]                                 # (n_near, g)
+        u = y[pp] - rr[:, None]  # (n_near, g)
         with np.errstate(divide="ignore"):
             T = -(0.5 + u / (4.0 * rr[:, None])) * np.log(np.abs(u))
         Lp = L[pp]
@@ -306,7 +308,8 @@ def _check_nu(nu) -> float:
     nu = float(nu)
     if not (-1.0 < nu <= 0.5 + 1e-12):
         raise ParameterError(
-            f"poisson_ratio must satisfy -1 < nu <= 0.5 (0.5 = incompressible), got {nu!r}")
+            f"poisson_ratio must satisfy -1 < nu <= 0.5 (0.5 = incompressible), got {nu!r}"
+        )
     return min(nu, 0.5)
 
 
@@ -348,7 +351,7 @@ def layer_factor(q, poisson_ratio):
     # (x <= 1: terms up to x^15, relative truncation < 1e-12)
     x = 2.0 * qs
     sinhm = np.zeros_like(x)
-    term = x ** 3 / 6.0
+    term = x**3 / 6.0
     for m in range(1, 8):
         sinhm += term
         term = term * x * x / ((2 * m + 2) * (2 * m + 3))
@@ -383,19 +386,19 @@ def _k_count(r_max: float, H: float) -> int:
 
 def _hat_transforms(r: np.ndarray, k: np.ndarray) -> np.ndarray:
     r"""Exact Hankel transforms :math:`\hat\phi_j(k)`, shape (N, M)."""
-    x = r[:, None] * k[None, :]                                  # (N, M)
+    x = r[:, None] * k[None, :]  # (N, M)
     kk = k[None, :]
     j1 = special.j1(x)
-    U = r[:, None] * j1 / kk                                     # int_0^r y J0(ky) dy
-    F = special.itj0y0(x)[0] - x * special.j0(x)                 # int_0^x t J1(t) dt
-    V = r[:, None] ** 2 * j1 / kk - F / kk ** 3                  # int_0^r y^2 J0(ky) dy
-    Iy = np.diff(U, axis=0)                                      # per panel (P, M)
+    U = r[:, None] * j1 / kk  # int_0^r y J0(ky) dy
+    F = special.itj0y0(x)[0] - x * special.j0(x)  # int_0^x t J1(t) dt
+    V = r[:, None] ** 2 * j1 / kk - F / kk**3  # int_0^r y^2 J0(ky) dy
+    Iy = np.diff(U, axis=0)  # per panel (P, M)
     Iy2 = np.diff(V, axis=0)
     a = r[:-1, None]
     b = r[1:, None]
     L = b - a
-    left = (b * Iy - Iy2) / L          # int (b - y)/L y J0 dy  -> node p
-    right = (Iy2 - a * Iy) / L         # int (y - a)/L y J0 dy  -> node p+1
+    left = (b * Iy - Iy2) / L  # int (b - y)/L y J0 dy  -> node p
+    right = (Iy2 - a * Iy) / L  # int (y - a)/L y J0 dy  -> node p+1
     out = np.zeros((r.size, k.size))
     out[:-1] += left
     out[1:] += right
@@ -405,12 +408,12 @@ def _hat_transforms(r: np.ndarray, k: np.ndarray) -> np.ndarray:
 def _build_layer(r: np.ndarray, H: float, nu: float) -> np.ndarray:
     k_all, wk_all = _k_nodes(r[-1], H)
     dG = np.zeros((r.size, r.size))
-    for start in range(0, k_all.size, _KCHUNK):          # bounded memory
-        k = k_all[start:start + _KCHUNK]
-        wk = wk_all[start:start + _KCHUNK]
+    for start in range(0, k_all.size, _KCHUNK):  # bounded memory
+        k = k_all[start : start + _KCHUNK]
+        wk = wk_all[start : start + _KCHUNK]
         cm1 = layer_factor_minus_one(k * H, nu)
-        A = special.j0(r[:, None] * k[None, :]) * (2.0 * wk * cm1)[None, :]   # (N, m)
-        B = _hat_transforms(r, k)                                               # (N, m)
+        A = special.j0(r[:, None] * k[None, :]) * (2.0 * wk * cm1)[None, :]  # (N, m)
+        B = _hat_transforms(r, k)  # (N, m)
         dG += A @ B.T
     return np.array(half_space_influence(r)) + dG
 
@@ -430,6 +433,7 @@ def layer_method(r, thickness, poisson_ratio) -> str:
     the number of nodes within the layer's range ``~40 H`` of each node.
     """
     from . import _layer_local
+
     r = _check_grid(r)
     H = float(thickness)
     nu = _check_nu(poisson_ratio)
@@ -463,7 +467,9 @@ def layer_influence(r, thickness, poisson_ratio, *, method="auto") -> np.ndarray
     r = _check_grid(r)
     H = float(thickness)
     if not (H > 0 and np.isfinite(H)):
-        raise ParameterError(f"layer thickness must be a finite positive length [m], got {thickness!r}")
+        raise ParameterError(
+            f"layer thickness must be a finite positive length [m], got {thickness!r}"
+        )
     nu = _check_nu(poisson_ratio)
     if method not in ("auto", "hankel", "local"):
         raise ParameterError(f"layer method must be 'auto', 'hankel' or 'local', got {method!r}")
@@ -472,5 +478,6 @@ def layer_influence(r, thickness, poisson_ratio, *, method="auto") -> np.ndarray
     key = (r.tobytes(), H, nu, method)
     if method == "local":
         from ._layer_local import layer_local
+
         return _LAYER.get(key, lambda: layer_local(r, H, nu))
     return _LAYER.get(key, lambda: _build_layer(r, H, nu))

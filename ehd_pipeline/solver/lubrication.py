@@ -44,6 +44,7 @@ Mobility (Vinogradova 1995): ``m = 1 + 6b/h`` for slip length ``b`` on both
 surfaces, ``m = (h + 4b)/(h + b)`` for one; the same formulas as
 :func:`ehd_pipeline.physics.hydrodynamics.slip_mobility`.
 """
+
 from __future__ import annotations
 
 import math
@@ -57,7 +58,7 @@ _NSER = 24
 # phi(x) = sum_{n>=2} (-1)^n x^(n-2)/n ; psi(x) = sum_{k>=0} (-1)^k x^k/((k+1)(k+2))
 _PHI_C = np.array([(-1.0) ** n / n for n in range(2, 2 + _NSER)])
 _PSI_C = np.array([(-1.0) ** k / ((k + 1) * (k + 2)) for k in range(_NSER)])
-_SER_X = 0.05    # series below (truncation 0.05^24 ~ 6e-32), closed form above
+_SER_X = 0.05  # series below (truncation 0.05^24 ~ 6e-32), closed form above
 _PHI_C_LIST = [float(c) for c in _PHI_C]
 _PSI_C_LIST = [float(c) for c in _PSI_C]
 
@@ -121,7 +122,7 @@ class Reynolds:
         self.R = float(radius)
         self.b = float(slip_length)
         self.slip = slip
-        self.T = grid.faces[1:-1] / np.diff(r)          # r_face / dr, N-1 inner faces
+        self.T = grid.faces[1:-1] / np.diff(r)  # r_face / dr, N-1 inner faces
         self.rmax = float(r[-1])
         self.face_shift = np.diff(r) ** 2 / (8.0 * self.R)
 
@@ -130,13 +131,13 @@ class Reynolds:
         """``K = m(h) h^3`` [m^3] and ``dK/dh`` [m^2]."""
         b = self.b
         if b == 0.0:
-            return h ** 3, 3.0 * h ** 2
+            return h**3, 3.0 * h**2
         if self.slip == "both":
-            return h ** 3 + 6.0 * b * h ** 2, 3.0 * h ** 2 + 12.0 * b * h
+            return h**3 + 6.0 * b * h**2, 3.0 * h**2 + 12.0 * b * h
         num = h + 4.0 * b
         den = h + b
-        K = h ** 3 * num / den
-        dK = 3.0 * h ** 2 * num / den + h ** 3 * (1.0 / den - num / den ** 2)
+        K = h**3 * num / den
+        dK = 3.0 * h**2 * num / den + h**3 * (1.0 / den - num / den**2)
         return K, dK
 
     def face_gap(self, h):
@@ -158,7 +159,7 @@ class Reynolds:
         K, _ = self.mobility(h)
         if self.slip == "both":
             phi, psi = slip_phi_psi(6.0 * b / h)
-            inv_h2I, J_h = phi, psi                 # h^2 I and h int I
+            inv_h2I, J_h = phi, psi  # h^2 I and h int I
         else:
             phi, psi = slip_phi_psi(4.0 * b / h)
             inv_h2I, J_h = 0.125 + 0.75 * phi, 0.125 + 0.75 * psi
@@ -196,7 +197,7 @@ class Reynolds:
     def fluxes_outer(self, hN, pN):
         """The outer (Robin) flux alone, from the outer node's gap and pressure."""
         gamma = self.far_field_scalar(hN)[0]
-        return float(-self.rmax ** 2 * gamma * pN / self.R)
+        return float(-(self.rmax**2) * gamma * pN / self.R)
 
     def tail_length(self, hN):
         """``lambda(h_N)`` [m]: the force beyond ``r_max`` is ``2 pi R lambda p_N``."""
@@ -219,20 +220,20 @@ class Reynolds:
         """
         T = self.T
         Kf, dKf = self.mobility(self.face_gap(h))
-        g = T * Kf                                        # face conductance
+        g = T * Kf  # face conductance
         n = h.size
         # d/dp
         dp_diag = np.zeros(n)
         dp_diag[:-1] -= g
         dp_diag[1:] -= g
         gam, dgam, _, _ = self.far_field_scalar(h[-1])
-        beta = self.rmax ** 2 / self.R
+        beta = self.rmax**2 / self.R
         dp_diag[-1] -= beta * gam
         Lp = (g.copy(), dp_diag, g.copy())
         # d/dh: inner flux_f = T * 0.5 (K_i + K_{i+1}) (p_{i+1} - p_i)
         dpf = p[1:] - p[:-1]
-        dfl_dhi = T * 0.5 * dKf * dpf                      # d flux_f / d h_i
-        dfl_dhj = dfl_dhi                                  # d flux_f / d h_{i+1}
+        dfl_dhi = T * 0.5 * dKf * dpf  # d flux_f / d h_i
+        dfl_dhj = dfl_dhi  # d flux_f / d h_{i+1}
         h_diag = np.zeros(n)
         h_up = np.zeros(n - 1)
         h_lo = np.zeros(n - 1)

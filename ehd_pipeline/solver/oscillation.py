@@ -72,6 +72,7 @@ periods; the fundamental of the force over the last whole periods gives
 ``G``. Slow; it checks the linearisation and shows where it stops holding
 (amplitudes comparable to ``D``).
 """
+
 from __future__ import annotations
 
 import math
@@ -87,8 +88,13 @@ from .lubrication import Reynolds, tridiag_dense
 #: Smallest amplitude/distance the time-domain route resolves (see time_domain_response).
 MIN_RELATIVE_AMPLITUDE = 2e-5
 
-__all__ = ["OscillatoryResponse", "frequency_response", "time_domain_response",
-           "crossover_distance", "rigid_loss"]
+__all__ = [
+    "OscillatoryResponse",
+    "frequency_response",
+    "time_domain_response",
+    "crossover_distance",
+    "rigid_loss",
+]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -149,21 +155,31 @@ class OscillatoryResponse:
 
 def crossover_distance(radius, viscosity, frequency, youngs_modulus, poisson_ratio=0.5):
     r"""``D_c = 8 R (mu omega / E*)^{2/3}`` [m], ``E* = E/(1 - nu^2)`` (Leroy & Charlaix 2011)."""
-    Es = youngs_modulus / (1.0 - poisson_ratio ** 2)
+    Es = youngs_modulus / (1.0 - poisson_ratio**2)
     return 8.0 * radius * (viscosity * 2.0 * math.pi * frequency / Es) ** (2.0 / 3.0)
 
 
 def rigid_loss(distance, radius, viscosity, frequency):
     """``G'' = 6 pi mu R^2 omega / D`` [N/m]: the rigid-wall, no-slip response."""
-    return 6.0 * math.pi * viscosity * radius ** 2 * 2.0 * math.pi * frequency / np.asarray(
-        distance, dtype=float)
+    return (
+        6.0
+        * math.pi
+        * viscosity
+        * radius**2
+        * 2.0
+        * math.pi
+        * frequency
+        / np.asarray(distance, dtype=float)
+    )
 
 
 def _check_distances(distances):
     D = np.atleast_1d(np.asarray(distances, dtype=float))
     if D.ndim != 1 or D.size == 0 or not np.all(np.isfinite(D)) or np.any(D <= 0):
-        raise SolverError("oscillation distances must be a non-empty 1-D array of finite "
-                          f"values > 0 m, got {distances!r}")
+        raise SolverError(
+            "oscillation distances must be a non-empty 1-D array of finite "
+            f"values > 0 m, got {distances!r}"
+        )
     return D
 
 
@@ -176,13 +192,16 @@ def _check_positive(name, v):
 
 def _scene_and_oscillation(scene, frequency, amplitude):
     from .scene import load_scene
+
     scene = load_scene(scene)
     osc = getattr(scene.drive, "oscillation", None)
     f = frequency if frequency is not None else (osc.frequency if osc is not None else None)
     a = amplitude if amplitude is not None else (osc.amplitude if osc is not None else None)
     if f is None:
-        raise SolverError("no oscillation frequency: give frequency= [Hz] or "
-                          "drive.oscillation.frequency in the scene")
+        raise SolverError(
+            "no oscillation frequency: give frequency= [Hz] or "
+            "drive.oscillation.frequency in the scene"
+        )
     f = _check_positive("frequency [Hz]", f)
     a = 0.0 if a is None else float(a)
     return scene, f, a
@@ -190,11 +209,13 @@ def _scene_and_oscillation(scene, frequency, amplitude):
 
 def _influence(scene, grid):
     from .core import influence_matrix
+
     return influence_matrix(scene.wall, grid)
 
 
-def frequency_response(scene, distances, *, frequency=None, amplitude=None,
-                       grid_points=None, distance_span=None) -> OscillatoryResponse:
+def frequency_response(
+    scene, distances, *, frequency=None, amplitude=None, grid_points=None, distance_span=None
+) -> OscillatoryResponse:
     """``G'`` and ``G''`` at each mean distance by linearisation (one complex solve each).
 
     Parameters
@@ -235,16 +256,19 @@ def frequency_response(scene, distances, *, frequency=None, amplitude=None,
     if distance_span is not None:
         fine, outer = (float(x) for x in distance_span)
         if not (0 < fine <= outer and math.isfinite(outer)):
-            raise SolverError(f"distance_span must be (smallest, largest) > 0 m, got "
-                              f"{distance_span!r}")
+            raise SolverError(
+                f"distance_span must be (smallest, largest) > 0 m, got {distance_span!r}"
+            )
     else:
         fine, outer = float(D.min()), float(D.max())
         if wall.deformable:
-            outer = max(outer, crossover_distance(R, mu, f, wall.youngs_modulus,
-                                                  wall.poisson_ratio))
+            outer = max(
+                outer, crossover_distance(R, mu, f, wall.youngs_modulus, wall.poisson_ratio)
+            )
     r_max = 30.0 * math.sqrt(2.0 * R * outer)
     grid = make_grid(R, fine, outer, n, r_max)
     from .core import _resolution_warning
+
     note = _resolution_warning(scene, grid, fine)
     rey = Reynolds(grid, R, scene.fluid.slip_length, scene.fluid.slip)
     Gm = _influence(scene, grid)
@@ -255,7 +279,7 @@ def frequency_response(scene, distances, *, frequency=None, amplitude=None,
         cG_static = wall.compliance * np.asarray(Gm)
     sf = scene.surface_forces
     Pi_fn = sf.pressure_function() if sf is not None else None
-    r2R = grid.r ** 2 / (2.0 * R)
+    r2R = grid.r**2 / (2.0 * R)
     V = np.asarray(grid.volumes)
     W = np.asarray(grid.weights)
     dW = np.asarray(grid.smooth_weights) - W
@@ -266,6 +290,7 @@ def frequency_response(scene, distances, *, frequency=None, amplitude=None,
     solves = 0
     eye = np.eye(n)
     from scipy.linalg import lu_factor, lu_solve, solve_banded
+
     for j, Dj in enumerate(D):
         h0 = Dj + r2R
         dPi = None
@@ -278,7 +303,7 @@ def frequency_response(scene, distances, *, frequency=None, amplitude=None,
             dPi = _dPi(Pi_fn, h0)
         # scaled unknowns: p = P s, P = 3 mu R omega / D^2 (rigid pressure scale); rows
         # scaled by 1/(omega V_i D)
-        P = 3.0 * mu * R * omega / Dj ** 2
+        P = 3.0 * mu * R * omega / Dj**2
         lo, di, up = rey.jacobians(h0, np.zeros(n))[0]
         rows = 1.0 / (omega * V * Dj)
         if Gm is None and dPi is None:
@@ -292,7 +317,7 @@ def frequency_response(scene, distances, *, frequency=None, amplitude=None,
         else:
             A = tridiag_dense(lo, di, up) * (P / (12.0 * mu))
             if dPi is None:
-                hh0 = np.ones(n)                        # h_hat = 1 + cG p_hat
+                hh0 = np.ones(n)  # h_hat = 1 + cG p_hat
                 Bp = cG
             else:
                 # (I - cG diag(Pi')) h_hat = 1 + cG p_hat  (rigid: cG = 0)
@@ -317,20 +342,25 @@ def frequency_response(scene, distances, *, frequency=None, amplitude=None,
         if dPi is not None:
             q_s = dPi * h_hat
             F += W @ q_s + dW @ q_s - R * float(Pi_fn(np.array([h0[-1]]))[0]) * h_hat[-1]
-        Gj = -2.0 * math.pi * F            # delta = 1
+        Gj = -2.0 * math.pi * F  # delta = 1
         storage[j] = Gj.real
         loss[j] = Gj.imag
         if defo is not None:
             defo[j] = h_hat[0] - 1.0
         status.append("ok")
-    return OscillatoryResponse(distance=D, frequency=f, amplitude=a, storage=storage,
-                               loss=loss, deformation=defo, status=tuple(status),
-                               method="frequency_domain",
-                               counters={"linear_solves": solves, "kernel_builds": builds,
-                                         "grid_points": n},
-                               wall_time=time.perf_counter() - t0,
-                               warnings=(note.replace("numerics.grid_points",
-                                                      "grid_points"),) if note else ())
+    return OscillatoryResponse(
+        distance=D,
+        frequency=f,
+        amplitude=a,
+        storage=storage,
+        loss=loss,
+        deformation=defo,
+        status=tuple(status),
+        method="frequency_domain",
+        counters={"linear_solves": solves, "kernel_builds": builds, "grid_points": n},
+        wall_time=time.perf_counter() - t0,
+        warnings=(note.replace("numerics.grid_points", "grid_points"),) if note else (),
+    )
 
 
 def _solve(fn):
@@ -370,8 +400,9 @@ def _static_equilibrium(D, r2R, cG, Pi_fn, max_iter=60):
     return None
 
 
-def time_domain_response(scene, distances, *, frequency=None, amplitude=None, periods=3,
-                         discard=1, steps_per_period=200) -> OscillatoryResponse:
+def time_domain_response(
+    scene, distances, *, frequency=None, amplitude=None, periods=3, discard=1, steps_per_period=200
+) -> OscillatoryResponse:
     """``G'`` and ``G''`` from the full time-domain solver (harmonic extraction).
 
     At each mean distance D the sphere is held at D (prescribed motion, no
@@ -393,10 +424,13 @@ def time_domain_response(scene, distances, *, frequency=None, amplitude=None, pe
     D = _check_distances(distances)
     a = _check_positive("amplitude [m]", a)
     if not (isinstance(periods, int) and isinstance(discard, int) and 0 <= discard < periods):
-        raise SolverError(f"periods ({periods!r}) and discard ({discard!r}) must be integers "
-                          "with 0 <= discard < periods")
+        raise SolverError(
+            f"periods ({periods!r}) and discard ({discard!r}) must be integers "
+            "with 0 <= discard < periods"
+        )
     from .core import solve
     from .scene import Scene
+
     omega = 2.0 * math.pi * f
     T = 1.0 / f
     storage = np.full(D.size, np.nan)
@@ -418,14 +452,15 @@ def time_domain_response(scene, distances, *, frequency=None, amplitude=None, pe
         d.pop("spring", None)
         # a knot at the start of the analysed window lands a step exactly there
         times = [0.0, periods * T] if discard == 0 else [0.0, discard * T, periods * T]
-        d["drive"] = {"table": {"time": times, "position": [float(Dj)] * len(times)},
-                      "oscillation": {"amplitude": a, "frequency": f,
-                                      "steps_per_period": steps_per_period},
-                      "stop": {"time": periods * T}}
+        d["drive"] = {
+            "table": {"time": times, "position": [float(Dj)] * len(times)},
+            "oscillation": {"amplitude": a, "frequency": f, "steps_per_period": steps_per_period},
+            "stop": {"time": periods * T},
+        }
         num = dict(d.get("numerics") or {})
         num.setdefault("rtol", 1e-6)
         d["numerics"] = num
-        res = solve(Scene.from_dict(d), error_estimate=False)   # the series only
+        res = solve(Scene.from_dict(d), error_estimate=False)  # the series only
         steps += int(getattr(res.counters, "steps", 0) or 0)
         if res.status not in ("finished", "stop_condition"):
             status.append(f"solver_{res.status}: {res.message}")
@@ -446,7 +481,15 @@ def time_domain_response(scene, distances, *, frequency=None, amplitude=None, pe
             w0 = np.asarray(res.w0)[sel]
             defo[j] = (2.0 / span * np.trapezoid(w0 * e, tw)) / delta
         status.append("ok")
-    return OscillatoryResponse(distance=D, frequency=f, amplitude=a, storage=storage,
-                               loss=loss, deformation=defo, status=tuple(status),
-                               method="time_domain", counters={"solver_steps": steps},
-                               wall_time=time.perf_counter() - t0)
+    return OscillatoryResponse(
+        distance=D,
+        frequency=f,
+        amplitude=a,
+        storage=storage,
+        loss=loss,
+        deformation=defo,
+        status=tuple(status),
+        method="time_domain",
+        counters={"solver_steps": steps},
+        wall_time=time.perf_counter() - t0,
+    )

@@ -16,6 +16,7 @@ Layout::
 Every dataset has a ``unit`` attribute (SI) and a ``label``. Writing is atomic
 (:func:`ehd_pipeline._atomic.atomic_path`).
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -87,8 +88,9 @@ def read_solution(path) -> dict:
         raise ResultsFileError(f"cannot open as HDF5 ({exc})", path) from None
     with h5:
         if h5.attrs.get("ehd_pipeline_schema") != SOLUTION_SCHEMA:
-            raise ResultsFileError(f"not an {SOLUTION_SCHEMA} file (root attribute "
-                                   "ehd_pipeline_schema)", path)
+            raise ResultsFileError(
+                f"not an {SOLUTION_SCHEMA} file (root attribute ehd_pipeline_schema)", path
+            )
         attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in h5.attrs.items()}
         attrs["scene"] = json.loads(attrs["scene"])
         attrs["counters"] = json.loads(attrs["counters"])

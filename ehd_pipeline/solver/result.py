@@ -6,6 +6,7 @@ no ``Pi`` (disjoining pressure) without surface forces. Asking for an absent
 field raises an ``AttributeError`` that says why. :meth:`SolveResult.fields`
 lists what there is, with units.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -16,25 +17,48 @@ import numpy as np
 __all__ = ["STATUSES", "SERIES_UNITS", "PROFILE_UNITS", "Counters", "ErrorEstimate", "SolveResult"]
 
 #: Possible values of :attr:`SolveResult.status`.
-STATUSES = ("finished", "stop_condition", "contact", "instability", "max_steps", "unreachable",
-            "failure")
+STATUSES = (
+    "finished",
+    "stop_condition",
+    "contact",
+    "instability",
+    "max_steps",
+    "unreachable",
+    "failure",
+)
 
 #: Time series (one value per saved time): name -> unit.
-SERIES_UNITS = MappingProxyType({
-    "t": "s", "D": "m", "Z": "m", "F": "N", "h0": "m", "w0": "m", "hmin": "m",
-    "r_hmin": "m", "p_min": "Pa",
-})
+SERIES_UNITS = MappingProxyType(
+    {
+        "t": "s",
+        "D": "m",
+        "Z": "m",
+        "F": "N",
+        "h0": "m",
+        "w0": "m",
+        "hmin": "m",
+        "r_hmin": "m",
+        "p_min": "Pa",
+    }
+)
 #: Profiles on the grid (saved time x node): name -> unit.
 PROFILE_UNITS = MappingProxyType({"h": "m", "p": "Pa", "w": "m", "Pi": "Pa"})
 
 _DESCRIPTIONS = {
-    "t": "time", "D": "separation of the sphere apex from the undeformed wall",
-    "Z": "drive (spring base) position", "F": "force on the sphere (positive = repulsive)",
-    "h0": "central gap h(r=0)", "w0": "central wall deformation w(r=0)",
-    "hmin": "minimum gap over r", "r_hmin": "radius of the minimum gap",
-    "p_min": "minimum hydrodynamic pressure over r", "h": "gap h(r, t)",
-    "p": "hydrodynamic pressure p(r, t)", "w": "wall deformation w(r, t) (> 0 pushed away)",
-    "Pi": "disjoining pressure Pi(h(r, t))", "r": "radial grid nodes",
+    "t": "time",
+    "D": "separation of the sphere apex from the undeformed wall",
+    "Z": "drive (spring base) position",
+    "F": "force on the sphere (positive = repulsive)",
+    "h0": "central gap h(r=0)",
+    "w0": "central wall deformation w(r=0)",
+    "hmin": "minimum gap over r",
+    "r_hmin": "radius of the minimum gap",
+    "p_min": "minimum hydrodynamic pressure over r",
+    "h": "gap h(r, t)",
+    "p": "hydrodynamic pressure p(r, t)",
+    "w": "wall deformation w(r, t) (> 0 pushed away)",
+    "Pi": "disjoining pressure Pi(h(r, t))",
+    "r": "radial grid nodes",
 }
 _WHY = {
     "w": "the wall is rigid: there is no deformation",
@@ -56,9 +80,12 @@ class Counters:
     newton_iterations: int
 
     def to_dict(self, brief=False) -> dict:
-        d = {"steps": self.steps, "rhs_evaluations": self.rhs_evaluations,
-             "jacobian_evaluations": self.jacobian_evaluations,
-             "lu_decompositions": self.lu_decompositions}
+        d = {
+            "steps": self.steps,
+            "rhs_evaluations": self.rhs_evaluations,
+            "jacobian_evaluations": self.jacobian_evaluations,
+            "lu_decompositions": self.lu_decompositions,
+        }
         if not brief:
             d["rejected_steps"] = self.rejected_steps
             d["newton_iterations"] = self.newton_iterations
@@ -183,8 +210,10 @@ class SolveResult:
         if name in _WHY:
             raise AttributeError(f"SolveResult has no {name!r}: {_WHY[name]}")
         if name in PROFILE_UNITS:
-            raise AttributeError(f"SolveResult has no {name!r}: profiles were not saved "
-                                 "(numerics.save_profiles: false)")
+            raise AttributeError(
+                f"SolveResult has no {name!r}: profiles were not saved "
+                "(numerics.save_profiles: false)"
+            )
         raise AttributeError(f"SolveResult has no attribute {name!r}")
 
     def __dir__(self):
@@ -203,8 +232,11 @@ class SolveResult:
     def final(self) -> dict:
         """Values at the last saved time (SI units)."""
         s = self.series
-        d = {"time": float(s["t"][-1]), "separation": float(s["D"][-1]),
-             "central_gap": float(s["h0"][-1])}
+        d = {
+            "time": float(s["t"][-1]),
+            "separation": float(s["D"][-1]),
+            "central_gap": float(s["h0"][-1]),
+        }
         # null (None) for a rigid wall: the scene has no deformation
         d["central_deformation"] = float(s["w0"][-1]) if "w0" in s else None
         d["minimum_gap"] = float(s["hmin"][-1])
@@ -214,12 +246,19 @@ class SolveResult:
     def summary(self) -> dict:
         """The JSON object of ``ehd solve --json``."""
         est = self.error_estimate
-        return {"success": bool(self.success), "status": self.status, "message": self.message,
-                "final": self.final, "counters": self.counters.to_dict(brief=True),
-                "error_estimate": None if est is None else est.to_dict(),
-                "wall_time": float(self.wall_time)}
+        return {
+            "success": bool(self.success),
+            "status": self.status,
+            "message": self.message,
+            "final": self.final,
+            "counters": self.counters.to_dict(brief=True),
+            "error_estimate": None if est is None else est.to_dict(),
+            "wall_time": float(self.wall_time),
+        }
 
     def __repr__(self):
         f = self.final
-        return (f"SolveResult(status={self.status!r}, steps={self.counters.steps}, "
-                f"t={f['time']:.4g} s, D={f['separation']:.4g} m, F={f['force']:.4g} N)")
+        return (
+            f"SolveResult(status={self.status!r}, steps={self.counters.steps}, "
+            f"t={f['time']:.4g} s, D={f['separation']:.4g} m, F={f['force']:.4g} N)"
+        )

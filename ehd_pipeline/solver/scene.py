@@ -38,6 +38,7 @@ type (a string such as ``"5 um"`` instead of a number in SI units) and
 impossible values with a :class:`~ehd_pipeline.errors.SceneError` naming the
 key path and the rule, e.g. ``wall.poisson_ratio must be <= 0.5, got 0.7``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -66,33 +67,47 @@ __all__ = [
 
 WALL_MODELS = ("rigid", "half_space", "layer")
 #: Stop/turn condition keys and their SI unit.
-STOP_KEYS = {"central_gap": "m", "minimum_gap": "m", "separation": "m", "time": "s",
-             "force": "N"}
+STOP_KEYS = {"central_gap": "m", "minimum_gap": "m", "separation": "m", "time": "s", "force": "N"}
 SLIP_WALLS = ("both", "one")
 EDL_MODELS = ("constant_potential", "constant_charge", "linear_superposition")
 
 
 # -- small checking helpers ------------------------------------------------
 
+
 def _mapping(value, path):
     if not isinstance(value, Mapping):
-        raise SceneError(f"{path} must be a mapping (key: value pairs), got "
-                         f"{type(value).__name__} {value!r}")
+        raise SceneError(
+            f"{path} must be a mapping (key: value pairs), got {type(value).__name__} {value!r}"
+        )
     return value
 
 
 def _keys(d, path, allowed, required=()):
     unknown = [k for k in d if k not in allowed]
     if unknown:
-        raise SceneError(f"{path}: unknown key(s) {', '.join(map(repr, unknown))}; "
-                         f"allowed: {', '.join(allowed)}")
+        raise SceneError(
+            f"{path}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(allowed)}"
+        )
     missing = [k for k in required if k not in d]
     if missing:
         raise SceneError(f"{path}: missing required key(s) {', '.join(map(repr, missing))}")
 
 
-def _num(d, key, path, unit, *, required=True, default=None, gt=None, ge=None, le=None,
-         lt=None, finite=True):
+def _num(
+    d,
+    key,
+    path,
+    unit,
+    *,
+    required=True,
+    default=None,
+    gt=None,
+    ge=None,
+    le=None,
+    lt=None,
+    finite=True,
+):
     full = f"{path}.{key}" if path else key
     if key not in d or d[key] is None:
         if required:
@@ -100,8 +115,9 @@ def _num(d, key, path, unit, *, required=True, default=None, gt=None, ge=None, l
         return default
     v = d[key]
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise SceneError(f"{full} must be a number in SI units ({unit or 'dimensionless'}), "
-                         f"got {v!r}")
+        raise SceneError(
+            f"{full} must be a number in SI units ({unit or 'dimensionless'}), got {v!r}"
+        )
     v = float(v)
     if math.isnan(v) or (finite and math.isinf(v)):
         raise SceneError(f"{full} must be a finite number, got {v!r}")
@@ -117,11 +133,11 @@ def _num(d, key, path, unit, *, required=True, default=None, gt=None, ge=None, l
 
 
 #: Physical bounds of scene values (SI units), beyond the signs checked where they are read.
-MIN_THICKNESS = 1e-10          # m: wall.thickness of a layer (an atomic monolayer)
-MAX_HAMAKER = 1e-17            # J: |A| (metals ~4e-19 J)
-DEBYE_RANGE = (1e-10, 1e-3)    # m: debye_length (10 M salt ... far beyond pure water, ~1 um)
-MAX_POTENTIAL = 1.0            # V: |surface potential| (~40 kT/e)
-MAX_CHARGE = 1.0               # C/m^2: |surface charge| (~6 e/nm^2)
+MIN_THICKNESS = 1e-10  # m: wall.thickness of a layer (an atomic monolayer)
+MAX_HAMAKER = 1e-17  # J: |A| (metals ~4e-19 J)
+DEBYE_RANGE = (1e-10, 1e-3)  # m: debye_length (10 M salt ... far beyond pure water, ~1 um)
+MAX_POTENTIAL = 1.0  # V: |surface potential| (~40 kT/e)
+MAX_CHARGE = 1.0  # C/m^2: |surface charge| (~6 e/nm^2)
 #: Largest numerics.grid_points (dense N x N matrices; CPU ~2 s at 500, ~6 s at 1000, ~24 s
 #: at 2000 on the colloid-probe example, one core; 4000 took 264 s).
 MAX_GRID_POINTS = 2000
@@ -156,6 +172,7 @@ def _choice(d, key, path, choices, default):
 
 
 # -- the dataclass tree ----------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Probe:
@@ -221,18 +238,20 @@ class Wall:
         """(1 - nu^2)/E [1/Pa] (0 for a rigid wall)."""
         if not self.deformable:
             return 0.0
-        return (1.0 - self.poisson_ratio ** 2) / self.youngs_modulus
+        return (1.0 - self.poisson_ratio**2) / self.youngs_modulus
 
     @classmethod
     def from_dict(cls, d, path="wall"):
         d = _mapping(d, path)
         if "model" not in d:
-            raise SceneError(f"{path}: missing required key 'model' (one of "
-                             f"{', '.join(WALL_MODELS)})")
+            raise SceneError(
+                f"{path}: missing required key 'model' (one of {', '.join(WALL_MODELS)})"
+            )
         model = d["model"]
         if model not in WALL_MODELS:
-            raise SceneError(f"{path}.model must name exactly one of {', '.join(WALL_MODELS)}, "
-                             f"got {model!r}")
+            raise SceneError(
+                f"{path}.model must name exactly one of {', '.join(WALL_MODELS)}, got {model!r}"
+            )
         if model == "rigid":
             _keys(d, path + " (model: rigid)", ("model",))
             return cls("rigid")
@@ -315,14 +334,15 @@ class Oscillation:
     @classmethod
     def from_dict(cls, d, path="drive.oscillation"):
         d = _mapping(d, path)
-        _keys(d, path, ("amplitude", "frequency", "steps_per_period"),
-              ("amplitude", "frequency"))
+        _keys(d, path, ("amplitude", "frequency", "steps_per_period"), ("amplitude", "frequency"))
         spp = d.get("steps_per_period", 200)
         if isinstance(spp, bool) or not isinstance(spp, int) or not 16 <= spp <= 100000:
-            raise SceneError(f"{path}.steps_per_period must be an integer in [16, 100000], "
-                             f"got {spp!r}")
-        return cls(_num(d, "amplitude", path, "m", gt=0.0),
-                   _num(d, "frequency", path, "Hz", gt=0.0), spp)
+            raise SceneError(
+                f"{path}.steps_per_period must be an integer in [16, 100000], got {spp!r}"
+            )
+        return cls(
+            _num(d, "amplitude", path, "m", gt=0.0), _num(d, "frequency", path, "Hz", gt=0.0), spp
+        )
 
 
 @dataclass(frozen=True)
@@ -370,55 +390,79 @@ class Drive:
                     raise SceneError(f"{path}.table.{k} must be a list of numbers, got {v!r}")
                 vals = []
                 for i, x in enumerate(v):
-                    if isinstance(x, bool) or not isinstance(x, (int, float)) or not \
-                            math.isfinite(x):
-                        raise SceneError(f"{path}.table.{k}[{i}] must be a finite number "
-                                         f"in SI units, got {x!r}")
+                    if (
+                        isinstance(x, bool)
+                        or not isinstance(x, (int, float))
+                        or not math.isfinite(x)
+                    ):
+                        raise SceneError(
+                            f"{path}.table.{k}[{i}] must be a finite number in SI units, got {x!r}"
+                        )
                     vals.append(float(x))
                 cols[k] = tuple(vals)
             t, z = cols["time"], cols["position"]
             if len(t) != len(z) or len(t) < 2:
-                raise SceneError(f"{path}.table: time and position must have the same length "
-                                 f">= 2, got {len(t)} and {len(z)}")
+                raise SceneError(
+                    f"{path}.table: time and position must have the same length "
+                    f">= 2, got {len(t)} and {len(z)}"
+                )
             if any(b <= a for a, b in zip(t, t[1:])):
                 raise SceneError(f"{path}.table.time must be strictly increasing")
             if t[0] != 0.0:
                 raise SceneError(f"{path}.table.time must start at 0, got {t[0]:g}")
             if z[0] <= 0:
-                raise SceneError(f"{path}.table.position[0] must be > 0 m (the run starts "
-                                 f"from rest out of contact), got {z[0]:g}")
-            if "oscillation" not in d:      # the integrator restarts at every knot; with
-                t, z = _merge_collinear(t, z)   # an oscillation a knot marks the analysed
+                raise SceneError(
+                    f"{path}.table.position[0] must be > 0 m (the run starts "
+                    f"from rest out of contact), got {z[0]:g}"
+                )
+            if "oscillation" not in d:  # the integrator restarts at every knot; with
+                t, z = _merge_collinear(t, z)  # an oscillation a knot marks the analysed
                 #                                 window (oscillation.time_domain_response)
             stop = Conditions.from_dict(d["stop"], path + ".stop") if "stop" in d else None
             osc = cls._oscillation(d, path, min(z))
             return cls(z[0], table_time=t, table_position=z, stop=stop, oscillation=osc)
-        _keys(d, path + " (velocity drive)",
-              ("start_separation", "velocity", "turn", "retract_velocity", "acceleration",
-               "stop", "oscillation"),
-              ("start_separation", "velocity"))
+        _keys(
+            d,
+            path + " (velocity drive)",
+            (
+                "start_separation",
+                "velocity",
+                "turn",
+                "retract_velocity",
+                "acceleration",
+                "stop",
+                "oscillation",
+            ),
+            ("start_separation", "velocity"),
+        )
         D0 = _num(d, "start_separation", path, "m", gt=0.0)
         v = _num(d, "velocity", path, "m/s")
         if v == 0.0:
-            raise SceneError(f"{path}.velocity must be non-zero (m/s; > 0 approaches, "
-                             "< 0 retracts)")
+            raise SceneError(
+                f"{path}.velocity must be non-zero (m/s; > 0 approaches, < 0 retracts)"
+            )
         turn = Conditions.from_dict(d["turn"], path + ".turn") if "turn" in d else None
         if turn is not None and v < 0:
-            raise SceneError(f"{path}.turn needs an approach first: velocity must be > 0, "
-                             f"got {v:g}")
+            raise SceneError(
+                f"{path}.turn needs an approach first: velocity must be > 0, got {v:g}"
+            )
         rv = _num(d, "retract_velocity", path, "m/s", required=False, gt=0.0)
         if rv is not None and turn is None:
             raise SceneError(f"{path}.retract_velocity is given without {path}.turn")
         if turn is not None and rv is None:
             rv = abs(v)
         if "stop" not in d:
-            raise SceneError(f"{path}: missing required key 'stop' (a velocity drive must name "
-                             f"when to end: one of {', '.join(STOP_KEYS)})")
+            raise SceneError(
+                f"{path}: missing required key 'stop' (a velocity drive must name "
+                f"when to end: one of {', '.join(STOP_KEYS)})"
+            )
         stop = Conditions.from_dict(d["stop"], path + ".stop")
         acc = _num(d, "acceleration", path, "m/s^2", required=False)
         if acc is not None and turn is not None:
-            raise SceneError(f"{path}.acceleration cannot be combined with {path}.turn "
-                             "(the retraction after a turn runs at constant speed)")
+            raise SceneError(
+                f"{path}.acceleration cannot be combined with {path}.turn "
+                "(the retraction after a turn runs at constant speed)"
+            )
         if acc == 0.0:
             acc = None
         osc = cls._oscillation(d, path, D0)
@@ -430,8 +474,10 @@ class Drive:
             return None
         osc = Oscillation.from_dict(d["oscillation"], path + ".oscillation")
         if osc.amplitude >= z_ref:
-            raise SceneError(f"{path}.oscillation.amplitude must be smaller than the starting "
-                             f"separation ({z_ref:g} m), got {osc.amplitude:g} m")
+            raise SceneError(
+                f"{path}.oscillation.amplitude must be smaller than the starting "
+                f"separation ({z_ref:g} m), got {osc.amplitude:g} m"
+            )
         return osc
 
 
@@ -456,20 +502,33 @@ class SurfaceForces:
     @classmethod
     def from_dict(cls, d, path="surface_forces"):
         d = _mapping(d, path)
-        _keys(d, path, ("hamaker", "debye_length", "potentials", "charges", "model",
-                        "relative_permittivity", "temperature"))
+        _keys(
+            d,
+            path,
+            (
+                "hamaker",
+                "debye_length",
+                "potentials",
+                "charges",
+                "model",
+                "relative_permittivity",
+                "temperature",
+            ),
+        )
         # physical bounds (1e300 J gave NaN forces, a Debye length of 1e-300 m an overflow)
         A = _num(d, "hamaker", path, "J", required=False, ge=-MAX_HAMAKER, le=MAX_HAMAKER)
-        lam = _num(d, "debye_length", path, "m", required=False, ge=DEBYE_RANGE[0],
-                   le=DEBYE_RANGE[1])
+        lam = _num(
+            d, "debye_length", path, "m", required=False, ge=DEBYE_RANGE[0], le=DEBYE_RANGE[1]
+        )
         model = _choice(d, "model", path, EDL_MODELS, "constant_potential")
         pair = {}
         for k, unit in (("potentials", "V"), ("charges", "C/m^2")):
             if k in d:
                 v = d[k]
                 if isinstance(v, (str, bytes)) or not hasattr(v, "__len__") or len(v) != 2:
-                    raise SceneError(f"{path}.{k} must be a pair [first, second] in {unit}, "
-                                     f"got {v!r}")
+                    raise SceneError(
+                        f"{path}.{k} must be a pair [first, second] in {unit}, got {v!r}"
+                    )
                 lim = MAX_POTENTIAL if k == "potentials" else MAX_CHARGE
                 pair[k] = tuple(_num({k: x}, k, path, unit, ge=-lim, le=lim) for x in v)
         if "charges" in pair and model != "constant_charge":
@@ -481,8 +540,9 @@ class SurfaceForces:
         if pair and lam is None:
             raise SceneError(f"{path}: potentials/charges need debye_length (m)")
         if A is None and lam is None:
-            raise SceneError(f"{path} names no force: give hamaker (J) and/or debye_length "
-                             "with potentials")
+            raise SceneError(
+                f"{path} names no force: give hamaker (J) and/or debye_length with potentials"
+            )
         eps_r = _num(d, "relative_permittivity", path, "", required=False, gt=0.0)
         T = _num(d, "temperature", path, "K", required=False, gt=0.0)
         return cls(A, lam, pair.get("potentials"), pair.get("charges"), model, eps_r, T)
@@ -490,20 +550,28 @@ class SurfaceForces:
     def pressure_function(self):
         """A function ``Pi(h)`` [Pa] of the film thickness h [m] (vectorised)."""
         from ..physics import surface_forces as sf
+
         kw = self._kwargs()
         return lambda h: sf.disjoining_pressure(h, **kw)
 
     def energy_function(self):
         """A function ``W(h) = int_h^inf Pi dh`` [J/m^2] (vectorised)."""
         from ..physics import surface_forces as sf
+
         kw = self._kwargs()
         return lambda h: sf.interaction_energy_per_area(h, **kw)
 
     def _kwargs(self):
         from ..physics.constants import EPSILON_0, ROOM_TEMPERATURE
-        kw = dict(hamaker=self.hamaker, debye_length=self.debye_length,
-                  potentials=self.potentials, charges=self.charges, model=self.model,
-                  temperature=self.temperature or ROOM_TEMPERATURE)
+
+        kw = dict(
+            hamaker=self.hamaker,
+            debye_length=self.debye_length,
+            potentials=self.potentials,
+            charges=self.charges,
+            model=self.model,
+            temperature=self.temperature or ROOM_TEMPERATURE,
+        )
         if self.relative_permittivity is not None:
             kw["permittivity"] = self.relative_permittivity * EPSILON_0
         return kw
@@ -537,8 +605,20 @@ class Numerics:
     @classmethod
     def from_dict(cls, d, path="numerics"):
         d = _mapping(d, path)
-        _keys(d, path, ("grid_points", "rtol", "r_max", "contact_gap", "max_steps",
-                        "save_profiles", "error_estimate", "target_error"))
+        _keys(
+            d,
+            path,
+            (
+                "grid_points",
+                "rtol",
+                "r_max",
+                "contact_gap",
+                "max_steps",
+                "save_profiles",
+                "error_estimate",
+                "target_error",
+            ),
+        )
         kw = {}
         for k in ("grid_points", "max_steps"):
             if k in d:
@@ -549,9 +629,11 @@ class Numerics:
                 if v < lo:
                     raise SceneError(f"{path}.{k} must be >= {lo}, got {v}")
                 if k == "grid_points" and v > MAX_GRID_POINTS:
-                    raise SceneError(f"{path}.grid_points must be <= {MAX_GRID_POINTS} (dense "
-                                     f"matrices: {MAX_GRID_POINTS} nodes take ~25 s of CPU), "
-                                     f"got {v}")
+                    raise SceneError(
+                        f"{path}.grid_points must be <= {MAX_GRID_POINTS} (dense "
+                        f"matrices: {MAX_GRID_POINTS} nodes take ~25 s of CPU), "
+                        f"got {v}"
+                    )
                 kw[k] = v
         if "rtol" in d:
             # below 1e-8 the error test asks for less than the round-off of the
@@ -597,8 +679,11 @@ class Scene:
         wall = Wall.from_dict(d["wall"])
         drive = Drive.from_dict(d["drive"])
         spring = Spring.from_dict(d["spring"]) if d.get("spring") is not None else None
-        sf = (SurfaceForces.from_dict(d["surface_forces"])
-              if d.get("surface_forces") is not None else None)
+        sf = (
+            SurfaceForces.from_dict(d["surface_forces"])
+            if d.get("surface_forces") is not None
+            else None
+        )
         num = Numerics.from_dict(d["numerics"]) if d.get("numerics") is not None else Numerics()
         R = probe.radius
         if drive.kind == "table" and spring is None and min(drive.table_position) <= 0:
@@ -606,23 +691,29 @@ class Scene:
                 "drive.table.position must stay > 0 m without a spring (a prescribed motion "
                 "may not push the undeformed sphere into the wall), got "
                 f"{min(drive.table_position):g}; with a spring the base may go below 0 while "
-                "the force holds the sphere off")
+                "the force holds the sphere off"
+            )
         zmax = max(drive.table_position) if drive.kind == "table" else drive.start_separation
         if zmax >= R:
             key = "drive.table.position" if drive.kind == "table" else "drive.start_separation"
-            raise SceneError(f"{key} must be < probe.radius = {R:g} m (lubrication needs "
-                             f"D << R), got {zmax:g} m")
+            raise SceneError(
+                f"{key} must be < probe.radius = {R:g} m (lubrication needs D << R), got {zmax:g} m"
+            )
         if wall.model == "layer" and wall.poisson_ratio is not None and wall.thickness > 1.0:
-            raise SceneError(f"wall.thickness must be <= 1 m (SI units: metres), got "
-                             f"{wall.thickness:g}")
+            raise SceneError(
+                f"wall.thickness must be <= 1 m (SI units: metres), got {wall.thickness:g}"
+            )
         if num.r_max is not None and num.r_max <= math.sqrt(2 * R * zmax) / 5:
-            raise SceneError(f"numerics.r_max must exceed sqrt(2 R D_start)/5 = "
-                             f"{math.sqrt(2 * R * zmax) / 5:.3g} m (the pressure must fit "
-                             f"inside), got {num.r_max:g}")
+            raise SceneError(
+                f"numerics.r_max must exceed sqrt(2 R D_start)/5 = "
+                f"{math.sqrt(2 * R * zmax) / 5:.3g} m (the pressure must fit "
+                f"inside), got {num.r_max:g}"
+            )
         return cls(probe, fluid, wall, drive, spring, sf, num)
 
     def to_dict(self) -> dict:
         """The scene as a plain dict with only the named keys (YAML/JSON-ready)."""
+
         def clean(obj):
             out = {}
             for f in dataclasses.fields(obj):
@@ -641,8 +732,9 @@ class Scene:
             d["spring"] = clean(self.spring)
         dr = self.drive
         if dr.kind == "table":
-            d["drive"] = {"table": {"time": list(dr.table_time),
-                                    "position": list(dr.table_position)}}
+            d["drive"] = {
+                "table": {"time": list(dr.table_time), "position": list(dr.table_position)}
+            }
         else:
             d["drive"] = {"start_separation": dr.start_separation, "velocity": dr.velocity}
             if dr.turn is not None:
@@ -688,10 +780,11 @@ def load_scene(scene) -> Scene:
         from .._yaml import read_yaml
 
         path = Path(scene)
-        d = read_yaml(path, error=SceneError)   # aliases, duplicate keys, depth refused
+        d = read_yaml(path, error=SceneError)  # aliases, duplicate keys, depth refused
         try:
             return Scene.from_dict(d if d is not None else {})
         except SceneError as exc:
             raise SceneError(f"{path}: {exc}") from None
-    raise SceneError(f"a scene must be a Scene, a mapping or a path to a YAML file, got "
-                     f"{type(scene).__name__}")
+    raise SceneError(
+        f"a scene must be a Scene, a mapping or a path to a YAML file, got {type(scene).__name__}"
+    )

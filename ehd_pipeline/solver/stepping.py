@@ -31,6 +31,7 @@ iterate with a gap <= 0 or a non-finite value is rejected and the step
 shortened). Global errors measured on the colloid-probe and SFA cases are
 3-8 x ``rtol`` (local error control).
 """
+
 from __future__ import annotations
 
 import math
@@ -79,7 +80,7 @@ class Event:
     def __init__(self, name, key, target, kind, scale):
         self.name, self.key, self.target, self.kind = name, key, float(target), kind
         self.scale = float(scale)
-        self.ref = None                      # sign of g when armed
+        self.ref = None  # sign of g when armed
 
     def value(self, st):
         k = self.key
@@ -173,12 +174,12 @@ class Integrator:
         self.newton_iterations = 0
         self._lu = None
         self._lu_dt = None
-        self._eta = 1.0             # convergence-rate factor theta/(1-theta), kept across steps
+        self._eta = 1.0  # convergence-rate factor theta/(1-theta), kept across steps
         self.newton_tol = 0.01
-        self.max_dt = None          # optional cap on the step [s] (oscillating drives)
+        self.max_dt = None  # optional cap on the step [s] (oscillating drives)
         # the accepted step sequence (for replays: the error estimate)
         self.times = []
-        self.restarts = set()       # indices of self.times after which BDF restarted
+        self.restarts = set()  # indices of self.times after which BDF restarted
         self.turn_time = None
         # floored: below ~1e-9 the scaled residual is at the round-off of the operator;
         # 0.1 rtol (was 1e-2 rtol): the same errors on the colloid-probe and SFA cases
@@ -231,8 +232,9 @@ class Integrator:
             if fresh:
                 self._eta = max(self._eta, 1e-16) ** 0.8
             for it in range(12):
-                if dx_ok and (np.abs(res).max() <= self.residual_tol
-                              or nrm < 1e-6 * self.newton_tol):
+                if dx_ok and (
+                    np.abs(res).max() <= self.residual_tol or nrm < 1e-6 * self.newton_tol
+                ):
                     return s.conserve(x, st, co)
                 dx, info = _GETRS(self._lu[0], self._lu[1], res)
                 dx = -dx
@@ -252,7 +254,7 @@ class Integrator:
                         break
                     self._eta = rate / (1 - rate)
                     dx_ok = nrm * self._eta < self.newton_tol
-                else:       # first iteration: the rate factor of the previous steps
+                else:  # first iteration: the rate factor of the previous steps
                     dx_ok = nrm * self._eta < self.newton_tol
                 prev = nrm
             if fresh:
@@ -278,8 +280,13 @@ class Integrator:
         self.on_step(st0, "start")
         while True:
             if self.steps >= self.max_steps:
-                return ("max_steps", f"the run stopped after numerics.max_steps = "
-                        f"{self.max_steps} steps at t = {pts[-1].t:.6g} s", pts[-1].st, None)
+                return (
+                    "max_steps",
+                    f"the run stopped after numerics.max_steps = "
+                    f"{self.max_steps} steps at t = {pts[-1].t:.6g} s",
+                    pts[-1].st,
+                    None,
+                )
             t = pts[-1].t
             # breakpoints (table knots, time stop) are hit exactly
             nb = [b for b in breakpoints if b > t * (1 + 1e-12) + 1e-300]
@@ -318,8 +325,12 @@ class Integrator:
                 ev = hit[1]
                 x_new, st = self._locate(ev, pts, x, dt, x_new, st)
                 if st is None:
-                    return ("failure", f"could not locate the condition {ev.name} after "
-                            f"t = {pts[-1].t:.6g} s", pts[-1].st, None)
+                    return (
+                        "failure",
+                        f"could not locate the condition {ev.name} after t = {pts[-1].t:.6g} s",
+                        pts[-1].st,
+                        None,
+                    )
             self.steps += 1
             pts.append(_Point(st))
             pts = pts[-3:]
@@ -352,13 +363,14 @@ class Integrator:
                 if why:
                     return ("unreachable", why, st, None)
             for e in events:  # arm conditions that started exactly at zero
-                if e.ref is None and (e.kind in ("stop", "contact")
-                                      or (e.kind == "post_turn" and turned)):
+                if e.ref is None and (
+                    e.kind in ("stop", "contact") or (e.kind == "post_turn" and turned)
+                ):
                     e.arm(st)
             if t_end is not None and st.t >= t_end * (1 - 1e-12):
                 return ("finished", None, st, None)
             if landing is not None and landing != t_end:
-                pts = pts[-1:]           # drive velocity may jump at a knot: restart BDF1
+                pts = pts[-1:]  # drive velocity may jump at a knot: restart BDF1
                 self.restarts.add(len(self.times) - 1)
                 dt = max(dt * 1e-3, min_dt * 10)
                 continue
@@ -390,7 +402,7 @@ class Integrator:
         out = [st0]
         for i in range(1, len(times)):
             target = times[i]
-            for _ in range(4):                  # at most 3 sub-steps added
+            for _ in range(4):  # at most 3 sub-steps added
                 dt = target - pts[-1].t
                 xn, st, _, _ = self._solve_step(pts, x, dt)
                 if st is None:
@@ -423,15 +435,26 @@ class Integrator:
             _, dPi = s.Pi_and_slope(st.h)
             attractive = bool(dPi[np.argmin(st.h)] > 0)
         if attractive:
-            what = ("a jump-in" if s.spring else
-                    "the wall is pulled in (the sphere follows the prescribed drive)")
-            return ("instability", f"the gap runs away at t = {st.t:.6g} s (minimum gap "
-                    f"{hmin:.4g} m): attractive surface forces pull the surfaces together "
-                    f"faster than the solver can follow (step size {dt:.3g} s); {what}",
-                    st, None)
-        return ("failure", f"the step size collapsed to {dt:.3g} s at t = {st.t:.6g} s "
-                f"(minimum gap {hmin:.4g} m): the Newton iteration does not converge",
-                st, None)
+            what = (
+                "a jump-in"
+                if s.spring
+                else "the wall is pulled in (the sphere follows the prescribed drive)"
+            )
+            return (
+                "instability",
+                f"the gap runs away at t = {st.t:.6g} s (minimum gap "
+                f"{hmin:.4g} m): attractive surface forces pull the surfaces together "
+                f"faster than the solver can follow (step size {dt:.3g} s); {what}",
+                st,
+                None,
+            )
+        return (
+            "failure",
+            f"the step size collapsed to {dt:.3g} s at t = {st.t:.6g} s "
+            f"(minimum gap {hmin:.4g} m): the Newton iteration does not converge",
+            st,
+            None,
+        )
 
     def _coefficients(self, pts, dt):
         s = self.sys
@@ -457,8 +480,9 @@ class Integrator:
         # predictor for the Newton start
         if len(pts) >= 2:
             q = _extrapolate(ts, [p.q for p in pts], tn)
-            x0 = np.concatenate([q / s.Ps, [_extrapolate(ts, [p.D for p in pts], tn) / s.Hs]
-                                 if s.spring else []])
+            x0 = np.concatenate(
+                [q / s.Ps, [_extrapolate(ts, [p.D for p in pts], tn) / s.Hs] if s.spring else []]
+            )
         else:
             x0 = x.copy()
         xn, st = self._newton(x0, co, pts[-1].st.h[0])

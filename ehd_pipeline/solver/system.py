@@ -44,6 +44,7 @@ Residual rows are scaled by :math:`V_i H_*/T_*` and :math:`H_*`, unknowns by
 :math:`P_*` and :math:`H_*` (gap scale ``H*``, time scale ``T* = H*/V*``,
 pressure scale :math:`P_* = 12\mu R V_*/H_*^2`), for conditioning.
 """
+
 from __future__ import annotations
 
 import math
@@ -95,10 +96,10 @@ class System:
         self.R = scene.probe.radius
         self.mu = scene.fluid.viscosity
         self.rey = Reynolds(grid, self.R, scene.fluid.slip_length, scene.fluid.slip)
-        self.r2R = grid.r ** 2 / (2.0 * self.R)
+        self.r2R = grid.r**2 / (2.0 * self.R)
         self.V = np.asarray(grid.volumes)
         self.Wq = np.asarray(grid.weights)
-        self.dW = np.asarray(grid.smooth_weights) - self.Wq   # smooth minus hat weights
+        self.dW = np.asarray(grid.smooth_weights) - self.Wq  # smooth minus hat weights
         self.deformable = scene.wall.deformable
         self.c = scene.wall.compliance
         self.tau = scene.wall.retardation_time if scene.wall.viscoelastic else 0.0
@@ -107,7 +108,7 @@ class System:
         self.VcG = None if G is None else self.V @ self.cG
         self.cG_lastcol = None if G is None else np.ascontiguousarray(self.cG[:, -1])
         self.Vsum = float(self.V.sum())
-        self.beta = float(grid.r[-1]) ** 2 / self.R     # outer flux -beta gamma(h_N) p_N
+        self.beta = float(grid.r[-1]) ** 2 / self.R  # outer flux -beta gamma(h_N) p_N
         self.spring = scene.spring is not None
         self.k = scene.spring.stiffness if self.spring else None
         sf = scene.surface_forces
@@ -118,12 +119,12 @@ class System:
         self.Hs = float(H)
         self.Vs = float(Vs)
         self.Ts = self.Hs / self.Vs
-        self.Ps = 12.0 * self.mu * self.R * self.Vs / self.Hs ** 2
+        self.Ps = 12.0 * self.mu * self.R * self.Vs / self.Hs**2
         self.nx = self.n + (1 if self.spring else 0)
-        self.row_scale = np.concatenate([1.0 / (self.V * self.Hs / self.Ts),
-                                         [1.0 / self.Hs] if self.spring else []])
-        self.x_scale = np.concatenate([np.full(self.n, self.Ps),
-                                       [self.Hs] if self.spring else []])
+        self.row_scale = np.concatenate(
+            [1.0 / (self.V * self.Hs / self.Ts), [1.0 / self.Hs] if self.spring else []]
+        )
+        self.x_scale = np.concatenate([np.full(self.n, self.Ps), [self.Hs] if self.spring else []])
         self.rhs_evaluations = 0
         self.jacobian_evaluations = 0
         # fused residual: the Reynolds rows scaled are rate * T*/H* - L(h) p * cL
@@ -306,7 +307,7 @@ class System:
             dPhi_dh = -self.beta * pN * dgam
             dPhi_dp = -self.beta * gam
             if self.deformable:
-                dh_dq = co.a * self.cG_lastcol                 # dh/dq_N
+                dh_dq = co.a * self.cG_lastcol  # dh/dq_N
                 dhN_q = float(dh_dq[-1])
                 dvol_q = (co.alpha0 / co.dt) * co.a * float(self.VcG[-1])
             else:
@@ -329,7 +330,7 @@ class System:
                 S_D = (co.alpha0 / co.dt) * self.Vsum - (dPhi_dh + dPhi_dp * dpN_D) / mu12
                 F_q = self.Wq[-1] + R * (pN * dlam * dhN_q + lam * dpN_q)
                 F_D = R * (pN * dlam + lam * dpN_D)
-                if dPi is not None:     # smooth-weight disjoining term and its tail
+                if dPi is not None:  # smooth-weight disjoining term and its tail
                     if dh_dq is not None:
                         F_q += float(self.dW @ (dPi * dh_dq))
                     F_D += float(self.dW @ dPi)
@@ -402,9 +403,9 @@ class System:
         if self.deformable:
             cG = self.cG
             a = co.a
-            f = (a * Ps / mu12) * rs                       # row factors of M a cG
+            f = (a * Ps / mu12) * rs  # row factors of M a cG
             diag = M[1] * f
-            diag += (co.alpha0 / co.dt) * a * Ps * self._rate_scale   # V rs = T*/H*
+            diag += (co.alpha0 / co.dt) * a * Ps * self._rate_scale  # V rs = T*/H*
             np.multiply(cG, diag[:, None], out=Jqq)
             Jqq[:-1] += (M[2] * f[:-1])[:, None] * cG[1:]
             Jqq[1:] += (M[0] * f[1:])[:, None] * cG[:-1]
@@ -417,8 +418,7 @@ class System:
         Jf[self._jl] -= Lp[0] * rs[1:] * c
         if self.spring:
             ones = np.ones(n)
-            J[:n, n] = (self.V * co.alpha0 / co.dt + tridiag_matvec(*M, ones) / mu12) \
-                * rs * self.Hs
+            J[:n, n] = (self.V * co.alpha0 / co.dt + tridiag_matvec(*M, ones) / mu12) * rs * self.Hs
             R = self.R
             hm, pm = st.h[-1], st.p[-1]
             Pim = 0.0 if st.Pi is None else st.Pi[-1]

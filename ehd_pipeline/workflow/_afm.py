@@ -42,6 +42,7 @@ Records written (see the README section "Experiment folders"):
     stores: ``separation``, ``force``, ``model_force``, ``rigid_force``,
     ``residual`` (weighted), ``model_central_deformation``, ...
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -74,8 +75,7 @@ def is_ehd(model: str) -> bool:
 
 
 def _named(cfg):
-    return set(cfg.get("free") or ()) | set(cfg.get("fixed") or {}) | \
-        set(cfg.get("initial") or {})
+    return set(cfg.get("free") or ()) | set(cfg.get("fixed") or {}) | set(cfg.get("initial") or {})
 
 
 def edl_options(cfg, fluid) -> dict:
@@ -94,8 +94,7 @@ def edl_options(cfg, fluid) -> dict:
         o["charge"] = "product"
     elif model == "constant_charge" and named & set(_CHARGES):
         o["charge"] = "charge"
-    if "debye_length" not in (cfg.get("free") or ()) and \
-            "electrolyte_concentration" in fluid:
+    if "debye_length" not in (cfg.get("free") or ()) and "electrolyte_concentration" in fluid:
         o["debye"] = "ionic_strength"
     return o
 
@@ -121,13 +120,17 @@ def allowed_parameters(model: str) -> tuple[str, ...]:
     """
     if is_ehd(model):
         from ..analysis.models import EHD_PARAMETER_NAMES
+
         return tuple(EHD_PARAMETER_NAMES) + ("baseline_offset",)
     if model == "dynamic":
         from ..analysis.dynamic_fit import DYNAMIC_PARAMETERS
+
         return DYNAMIC_PARAMETERS
     if "ehd" in model.split("+"):
-        raise ConfigError(f"model {model!r}: 'ehd' is a model of its own (the EHD solver); it "
-                          "does not combine with other components")
+        raise ConfigError(
+            f"model {model!r}: 'ehd' is a model of its own (the EHD solver); it "
+            "does not combine with other components"
+        )
     from ..analysis import models as md
 
     parts = model.split("+")
@@ -136,9 +139,14 @@ def allowed_parameters(model: str) -> tuple[str, ...]:
     edl = [c for c in parts if c in ("dlvo", "edl")]
     variants = [{}]
     if edl:
-        variants += [{c: o for c in edl} for o in (
-            {"debye": "ionic_strength"}, {"model": "constant_charge", "charge": "charge"},
-            {"model": "linear_superposition", "charge": "product"})]
+        variants += [
+            {c: o for c in edl}
+            for o in (
+                {"debye": "ionic_strength"},
+                {"model": "constant_charge", "charge": "charge"},
+                {"model": "linear_superposition", "charge": "product"},
+            )
+        ]
     for options in variants:
         for n in md.ForceModel(parts + ["baseline", "tilt"], options).param_names:
             if n not in names:
@@ -191,48 +199,67 @@ def validate_run(exp, run) -> None:
         if is_ehd(m):
             wall = (exp.config.get("wall") or {}).get("model", "half_space")
             if wall not in ("half_space", "layer"):
-                raise ConfigError(f"{where}: the 'ehd' model needs wall.model half_space or "
-                                  f"layer (--wall), got {wall!r}")
+                raise ConfigError(
+                    f"{where}: the 'ehd' model needs wall.model half_space or "
+                    f"layer (--wall), got {wall!r}"
+                )
         elif m == "dynamic":
             if exp.instrument != "sfa":
-                raise ConfigError(f"{where}: analysis.models: the 'dynamic' model (G', G'' "
-                                  "against distance) is for SFA runs (instrument: sfa)")
+                raise ConfigError(
+                    f"{where}: analysis.models: the 'dynamic' model (G', G'' "
+                    "against distance) is for SFA runs (instrument: sfa)"
+                )
         elif exp.instrument != "afm":
-            raise ConfigError(f"{where}: analysis.models: SFA runs support the models 'ehd' "
-                              f"(film profiles) and 'dynamic' (G', G''), got {m!r}")
+            raise ConfigError(
+                f"{where}: analysis.models: SFA runs support the models 'ehd' "
+                f"(film profiles) and 'dynamic' (G', G''), got {m!r}"
+            )
     for n in cfg.get("free") or ():
         if n.split("__")[0] not in allowed:
-            raise ConfigError(f"{where}: analysis.free: unknown parameter {n!r} for model(s) "
-                              f"{', '.join(models)}; allowed: {', '.join(allowed)}")
+            raise ConfigError(
+                f"{where}: analysis.free: unknown parameter {n!r} for model(s) "
+                f"{', '.join(models)}; allowed: {', '.join(allowed)}"
+            )
     for key in ("fixed", "initial"):
         for n, v in (cfg.get(key) or {}).items():
             if n.split("__")[0] not in allowed:
-                raise ConfigError(f"{where}: analysis.{key}: unknown parameter {n!r} for "
-                                  f"model(s) {', '.join(models)}; allowed: {', '.join(allowed)}")
+                raise ConfigError(
+                    f"{where}: analysis.{key}: unknown parameter {n!r} for "
+                    f"model(s) {', '.join(models)}; allowed: {', '.join(allowed)}"
+                )
             md.check_parameter(n, v, f"{where}: analysis.{key}")
     both = set(cfg.get("free") or ()) & set(cfg.get("fixed") or {})
     if both:
-        raise ConfigError(f"{where}: parameter(s) {', '.join(sorted(both))} are both in "
-                          "analysis.free and analysis.fixed; keep one")
+        raise ConfigError(
+            f"{where}: parameter(s) {', '.join(sorted(both))} are both in "
+            "analysis.free and analysis.fixed; keep one"
+        )
     probe, fluid = exp.config.get("probe") or {}, exp.config.get("fluid") or {}
-    given = {"radius": ("probe.radius (--radius)", probe.get("radius")),
-             "viscosity": ("fluid.viscosity (--viscosity)", fluid.get("viscosity")),
-             "temperature": ("fluid.temperature (--temperature)", fluid.get("temperature")),
-             "ionic_strength": ("fluid.electrolyte_concentration (--electrolyte-concentration)",
-                                fluid.get("electrolyte_concentration"))}
+    given = {
+        "radius": ("probe.radius (--radius)", probe.get("radius")),
+        "viscosity": ("fluid.viscosity (--viscosity)", fluid.get("viscosity")),
+        "temperature": ("fluid.temperature (--temperature)", fluid.get("temperature")),
+        "ionic_strength": (
+            "fluid.electrolyte_concentration (--electrolyte-concentration)",
+            fluid.get("electrolyte_concentration"),
+        ),
+    }
     for n, (label, value) in given.items():
         if value is None:
             continue
         md.check_parameter(n, value, f"{where}: {label.split(' ')[0]}")
         fixed = (cfg.get("fixed") or {}).get(n)
         if fixed is not None and float(fixed) != float(value):
-            raise ConfigError(f"{where}: {n} is given twice with different values: {label} = "
-                              f"{value!r} and analysis.fixed {n} = {fixed!r} (--fix); give it "
-                              "once")
-    if "edl_model" in cfg and not any(c in ("dlvo", "edl") for m in models
-                                      for c in m.split("+")):
-        raise ConfigError(f"{where}: analysis.edl_model (--edl) needs a model with a double "
-                          f"layer (dlvo or edl), got {', '.join(models)}")
+            raise ConfigError(
+                f"{where}: {n} is given twice with different values: {label} = "
+                f"{value!r} and analysis.fixed {n} = {fixed!r} (--fix); give it "
+                "once"
+            )
+    if "edl_model" in cfg and not any(c in ("dlvo", "edl") for m in models for c in m.split("+")):
+        raise ConfigError(
+            f"{where}: analysis.edl_model (--edl) needs a model with a double "
+            f"layer (dlvo or edl), got {', '.join(models)}"
+        )
     force_models = [m for m in models if not is_ehd(m) and m != "dynamic"]
     for m in force_models:
         try:
@@ -240,8 +267,9 @@ def validate_run(exp, run) -> None:
         except ConfigError as exc:
             raise ConfigError(f"{where}: analysis: {exc}") from None
     if exp.instrument == "afm":
-        methods = [x for x in cfg.get("contact_methods") or () if x != "ehd"] or \
-            ["constant_compliance"]
+        methods = [x for x in cfg.get("contact_methods") or () if x != "ehd"] or [
+            "constant_compliance"
+        ]
         pipeline = _pipeline(cfg, methods)
         try:
             keeps = _keeps_drag(pipeline)
@@ -249,16 +277,24 @@ def validate_run(exp, run) -> None:
             raise ConfigError(f"{where}: analysis.preprocessing: {exc}") from None
         lacking = [m for m in force_models if not _has_drag(md, m)]
         if keeps and lacking:
-            raise ConfigError(f"{where}: the preprocessing keeps the cantilever drag in the "
-                              f"force (baseline stage, drag: keep) but model(s) "
-                              f"{', '.join(lacking)} have no drag term: add 'drag' to the model "
-                              f"(e.g. {lacking[0].replace('drainage', 'drainage+drag', 1)}) or "
-                              "set the baseline option drag: subtract")
+            raise ConfigError(
+                f"{where}: the preprocessing keeps the cantilever drag in the "
+                f"force (baseline stage, drag: keep) but model(s) "
+                f"{', '.join(lacking)} have no drag term: add 'drag' to the model "
+                f"(e.g. {lacking[0].replace('drainage', 'drainage+drag', 1)}) or "
+                "set the baseline option drag: subtract"
+            )
+
 
 def unavailable(name: str, message: str, settings=None, measurements=()) -> AnalysisRecord:
     """An analysis the installed package cannot do, said so (nothing estimated)."""
-    return AnalysisRecord(name, status="unavailable", message=message,
-                          settings=dict(settings or {}), measurements=tuple(measurements))
+    return AnalysisRecord(
+        name,
+        status="unavailable",
+        message=message,
+        settings=dict(settings or {}),
+        measurements=tuple(measurements),
+    )
 
 
 def _pipeline(cfg, methods, contact_options=None):
@@ -284,9 +320,14 @@ def _pipeline(cfg, methods, contact_options=None):
     base = {"stage": "baseline", "options": opts} if opts else "baseline"
     # the contact that sets the separation gets the experiment's radius and viscosity too
     # (drainage_fit with water's viscosity put a glycerol run's zero 20 nm off)
-    return ["force", "split", base, "velocity",
-            {"stage": "contact", "options": {"method": methods[0],
-                                             **dict(contact_options or {})}}, "separation"]
+    return [
+        "force",
+        "split",
+        base,
+        "velocity",
+        {"stage": "contact", "options": {"method": methods[0], **dict(contact_options or {})}},
+        "separation",
+    ]
 
 
 def _method_options(ct, method, exp):
@@ -305,8 +346,7 @@ def _preprocess(exp, run, curves, log):
 
     cfg = run.analysis
     # 'ehd' needs the fitted modulus: it is computed after the EHD fits (_ehd_contacts)
-    methods = [m for m in cfg.get("contact_methods") or () if m != "ehd"] or \
-        ["constant_compliance"]
+    methods = [m for m in cfg.get("contact_methods") or () if m != "ehd"] or ["constant_compliance"]
     pipeline = _pipeline(cfg, methods, _method_options(ct, methods[0], exp))
     st.validate_pipeline(pipeline)  # a bad stage list is a configuration error: raise
     records, prepared = [], []
@@ -316,16 +356,24 @@ def _preprocess(exp, run, curves, log):
         try:
             prep = st.run_pipeline(curve, pipeline)
         except EhdError as exc:
-            records.append(AnalysisRecord(name, status="failed", message=str(exc),
-                                          settings={"pipeline": pipeline}, measurements=(i,)))
+            records.append(
+                AnalysisRecord(
+                    name,
+                    status="failed",
+                    message=str(exc),
+                    settings={"pipeline": pipeline},
+                    measurements=(i,),
+                )
+            )
             prepared.append(None)
             continue
         params, errors = {}, {}
         segment = prep.contact.segment if prep.contact is not None else "approach"
         for m in methods:
             try:
-                est = ct.find_contact(st.contact_input(prep, segment), m,
-                                      _method_options(ct, m, exp))
+                est = ct.find_contact(
+                    st.contact_input(prep, segment), m, _method_options(ct, m, exp)
+                )
                 params[f"contact_{m}"] = (est.position, est.uncertainty, "m")
             except EhdError as exc:
                 errors[m] = str(exc)
@@ -333,8 +381,12 @@ def _preprocess(exp, run, curves, log):
         if base is not None and getattr(base, "drag_coefficient", None) is not None:
             params["drag_coefficient"] = (base.drag_coefficient, None, "N s/m")
         arrays = {"time": (prep.time, "s"), "height": (prep.height, "m")}
-        for key, unit in (("force", "N"), ("tip_position", "m"), ("separation", "m"),
-                          ("velocity", "m/s")):
+        for key, unit in (
+            ("force", "N"),
+            ("tip_position", "m"),
+            ("separation", "m"),
+            ("velocity", "m/s"),
+        ):
             try:
                 value = getattr(prep, key)
             except EhdError:
@@ -345,15 +397,24 @@ def _preprocess(exp, run, curves, log):
             if getattr(prep, key) is not None:
                 arrays[key] = (getattr(prep, key), "")
         used = prep.contact.method if prep.contact is not None else None
-        records.append(AnalysisRecord(
-            name, parameters=params, arrays=arrays,
-            settings={"pipeline": pipeline, "contact_methods": methods,
-                      "contact_method_used": used, "contact_errors": errors,
-                      "pipeline_hash": prep.pipeline_hash},
-            stages=[{"stage": s.name, "options": dict(s.options)} for s in prep.stages],
-            status="success",
-            message="; ".join(f"contact method {k} failed: {v}" for k, v in errors.items()),
-            measurements=(i,)))
+        records.append(
+            AnalysisRecord(
+                name,
+                parameters=params,
+                arrays=arrays,
+                settings={
+                    "pipeline": pipeline,
+                    "contact_methods": methods,
+                    "contact_method_used": used,
+                    "contact_errors": errors,
+                    "pipeline_hash": prep.pipeline_hash,
+                },
+                stages=[{"stage": s.name, "options": dict(s.options)} for s in prep.stages],
+                status="success",
+                message="; ".join(f"contact method {k} failed: {v}" for k, v in errors.items()),
+                measurements=(i,),
+            )
+        )
         prepared.append(prep)
     return records, prepared
 
@@ -362,9 +423,11 @@ def _fixed_values(param_names, exp, cfg):
     """Values held fixed: the experiment's probe and fluid, then ``analysis.fixed``."""
     fluid = exp.config["fluid"]
     fixed = {"radius": exp.config["probe"]["radius"], "viscosity": fluid["viscosity"]}
-    for key, name in (("temperature", "temperature"),
-                      ("relative_permittivity", "relative_permittivity"),
-                      ("electrolyte_concentration", "ionic_strength")):
+    for key, name in (
+        ("temperature", "temperature"),
+        ("relative_permittivity", "relative_permittivity"),
+        ("electrolyte_concentration", "ionic_strength"),
+    ):
         if key in fluid:
             fixed[name] = fluid[key]
     fixed.update(cfg.get("fixed", {}))
@@ -410,17 +473,27 @@ def _force_fit(exp, run, model_name, prepared, log):
     fr = cfg.get("fit_range", {})
     fit_range = (fr.get("min"), fr.get("max"))
     used = tuple(i for i, p in enumerate(prepared) if p is not None)
-    settings = {"model": model_name, "fit_range": list(fit_range),
-                "segments": list(_segments(cfg)), "free": list(cfg.get("free", [])),
-                "fixed": dict(cfg.get("fixed", {})), "initial": dict(cfg.get("initial", {})),
-                "method": "ehd_pipeline.analysis.decouple.fit_global"}
+    settings = {
+        "model": model_name,
+        "fit_range": list(fit_range),
+        "segments": list(_segments(cfg)),
+        "free": list(cfg.get("free", [])),
+        "fixed": dict(cfg.get("fixed", {})),
+        "initial": dict(cfg.get("initial", {})),
+        "method": "ehd_pipeline.analysis.decouple.fit_global",
+    }
     by_kind, why = _split_model(md, model_name)
     if by_kind is None:
         raise ConfigError(f"{exp.sidecar}: analysis.models: {why}")
     curves = [p for p in prepared if p is not None]
     if not curves:
-        return AnalysisRecord(name, status="failed", settings=settings,
-                              message="no curve could be preprocessed", measurements=used)
+        return AnalysisRecord(
+            name,
+            status="failed",
+            settings=settings,
+            message="no curve could be preprocessed",
+            measurements=used,
+        )
     if len(curves) > 1:
         # one separation frame for the run (the fit shares one zero_offset): tip position
         # minus the contact of the slowest curve; the constant-compliance contact of a
@@ -431,8 +504,11 @@ def _force_fit(exp, run, model_name, prepared, log):
         curves = [dataclasses.replace(p, separation=p.tip_position - ref) for p in curves]
         settings["separation_reference"] = ref
         settings["separation_reference_curve"] = used[slowest]
-    options = {c: o for c, o in model_options(md, model_name, cfg, exp.config["fluid"]).items()
-               if c in by_kind.values()}
+    options = {
+        c: o
+        for c, o in model_options(md, model_name, cfg, exp.config["fluid"]).items()
+        if c in by_kind.values()
+    }
     settings["options"] = options
     comps = [by_kind[k] for k in ("hydrodynamic", "drag", "conservative") if k in by_kind]
     probe_model = md.ForceModel(comps + ["baseline", "tilt"], options)
@@ -448,24 +524,49 @@ def _force_fit(exp, run, model_name, prepared, log):
             default = cfg.get("initial", {}).get(n, md.PARAMETERS[n].default)
             if default is not None:
                 fixed[n] = default
-    values = {k: v for k, v in cfg.get("initial", {}).items()
-              if k in probe_model.param_names and k not in fixed}
+    values = {
+        k: v
+        for k, v in cfg.get("initial", {}).items()
+        if k in probe_model.param_names and k not in fixed
+    }
     settings["fixed_used"] = fixed
-    log(f"global fit {model_name} over {len(curves)} curve(s), segments "
-        f"{'+'.join(_segments(cfg))}")
+    log(f"global fit {model_name} over {len(curves)} curve(s), segments {'+'.join(_segments(cfg))}")
     result = dc.fit_global(
-        curves, hydrodynamic=by_kind.get("hydrodynamic"), drag=by_kind.get("drag"),
-        conservative=by_kind.get("conservative"), options=options, fixed=fixed, free=free,
-        values=values, segments=_segments(cfg), fit_range=fit_range,
-        max_nfev=cfg.get("max_nfev"))
+        curves,
+        hydrodynamic=by_kind.get("hydrodynamic"),
+        drag=by_kind.get("drag"),
+        conservative=by_kind.get("conservative"),
+        options=options,
+        fixed=fixed,
+        free=free,
+        values=values,
+        segments=_segments(cfg),
+        fit_range=fit_range,
+        max_nfev=cfg.get("max_nfev"),
+    )
     report = result.report
-    log(f"global fit {model_name}: {report.ndata} points fitted, {report.nvarys} free "
-        f"parameters, {report.nfev} evaluations: {report.status}")
-    order = list(used)                       # position in `curves` -> measurement index
-    cat = {k: [] for k in ("separation", "velocity", "force", "model_force", "residual",
-                           "component_hydrodynamic", "component_drag",
-                           "component_conservative", "component_baseline", "curve_index",
-                           "segment", "sigma")}
+    log(
+        f"global fit {model_name}: {report.ndata} points fitted, {report.nvarys} free "
+        f"parameters, {report.nfev} evaluations: {report.status}"
+    )
+    order = list(used)  # position in `curves` -> measurement index
+    cat = {
+        k: []
+        for k in (
+            "separation",
+            "velocity",
+            "force",
+            "model_force",
+            "residual",
+            "component_hydrodynamic",
+            "component_drag",
+            "component_conservative",
+            "component_baseline",
+            "curve_index",
+            "segment",
+            "sigma",
+        )
+    }
     for cc in result.curves:
         n = cc.force.size
         cat["separation"].append(cc.separation)
@@ -481,13 +582,17 @@ def _force_fit(exp, run, model_name, prepared, log):
         cat["segment"].append(np.full(n, 0 if cc.segment == "approach" else 1))
         cat["sigma"].append(np.full(n, cc.sigma))
     units = {"separation": "m", "velocity": "m/s", "curve_index": "", "segment": ""}
-    arrays = {k: (np.concatenate(v), units.get(k, "N")) for k, v in cat.items()
-              if v and k != "residual"}
-    if cat["force"]:   # data - model over sigma: the results file's one convention
-        arrays.update(_fit_residual(report, arrays["force"][0], arrays["model_force"][0],
-                                    arrays["sigma"][0]))
-        settings["fitted_separation"] = [float(np.min(arrays["separation"][0])),
-                                         float(np.max(arrays["separation"][0]))]
+    arrays = {
+        k: (np.concatenate(v), units.get(k, "N")) for k, v in cat.items() if v and k != "residual"
+    }
+    if cat["force"]:  # data - model over sigma: the results file's one convention
+        arrays.update(
+            _fit_residual(report, arrays["force"][0], arrays["model_force"][0], arrays["sigma"][0])
+        )
+        settings["fitted_separation"] = [
+            float(np.min(arrays["separation"][0])),
+            float(np.max(arrays["separation"][0])),
+        ]
     cons = result.conservative
     if by_kind.get("conservative") and cons is not None and np.size(cons.force):
         arrays["fs_separation"] = (cons.separation, "m")
@@ -495,16 +600,20 @@ def _force_fit(exp, run, model_name, prepared, log):
         if np.all(np.isfinite(cons.stderr)):
             arrays["fs_lower"] = (cons.force - cons.stderr, "N")
             arrays["fs_upper"] = (cons.force + cons.stderr, "N")
-    stats = {"chisqr": report.chisqr, "redchi": report.redchi, "ndata": report.ndata,
-             "nvarys": report.nvarys, "nfev": report.nfev}
+    stats = {
+        "chisqr": report.chisqr,
+        "redchi": report.redchi,
+        "ndata": report.ndata,
+        "nvarys": report.nvarys,
+        "nfev": report.nfev,
+    }
     cc = result.cross_check
     if cc is not None:
         arrays["check_separation"] = (cc.separation, "m")
         arrays["check_force_model_free"] = (cc.force_model_free, "N")
         arrays["check_stderr_model_free"] = (cc.stderr_model_free, "N")
         arrays["check_force_fit"] = (cc.force_fit, "N")
-        stats.update({"check_chi2": cc.chi2, "check_ndof": cc.ndof,
-                      "check_p_value": cc.p_value})
+        stats.update({"check_chi2": cc.chi2, "check_ndof": cc.ndof, "check_p_value": cc.p_value})
         settings["cross_check"] = cc.to_dict()
     # per-curve parameters are named name__<position in the fitted list>: rename them to
     # the measurement index of the results file
@@ -524,12 +633,21 @@ def _force_fit(exp, run, model_name, prepared, log):
     message = report.message + ("" if not result.notes else " (" + "; ".join(result.notes) + ")")
     status = "success" if report.status == "ok" else report.status
     return AnalysisRecord(
-        name, parameters=params, arrays=arrays,
+        name,
+        parameters=params,
+        arrays=arrays,
         correlations=corr if has_corr else None,
-        correlated=tuple(corr_names) if has_corr else None, settings=settings,
-        stages=list(curves[0].stages and [{"stage": s.name, "options": dict(s.options)}
-                                          for s in curves[0].stages]),
-        statistics=stats, status=status, message=message, measurements=used)
+        correlated=tuple(corr_names) if has_corr else None,
+        settings=settings,
+        stages=list(
+            curves[0].stages
+            and [{"stage": s.name, "options": dict(s.options)} for s in curves[0].stages]
+        ),
+        statistics=stats,
+        status=status,
+        message=message,
+        measurements=used,
+    )
 
 
 def _fit_residual(report, force, model, plain_sigma) -> dict:
@@ -540,21 +658,30 @@ def _fit_residual(report, force, model, plain_sigma) -> dict:
     stored chi-square."""
     resid = -np.asarray(report.residual, float)
     diff = np.asarray(force, float) - np.asarray(model, float)
-    if resid.shape != diff.shape:   # a failed fit has no residual: the plain noise
-        return residual_arrays(force, model, plain_sigma, "N", data_name="force",
-                               model_name="model_force",
-                               sigma_source="baseline noise of the curve's segment")
+    if resid.shape != diff.shape:  # a failed fit has no residual: the plain noise
+        return residual_arrays(
+            force,
+            model,
+            plain_sigma,
+            "N",
+            data_name="force",
+            model_name="model_force",
+            sigma_source="baseline noise of the curve's segment",
+        )
     with np.errstate(divide="ignore", invalid="ignore"):
         w = diff / resid
     ok = np.isfinite(w) & (w > 0)
     w = np.where(ok, w, plain_sigma)
     src = str(getattr(report, "residual_definition", "") or "")
-    src = ("w = " + src.split(", w = ", 1)[1]) if ", w = " in src else \
-        "baseline noise of the curve's segment"
-    out = residual_arrays(force, model, w, "N", data_name="force", model_name="model_force",
-                          sigma_source=src)
-    return {"residual": NamedArray(resid, "", out["residual"].attributes),
-            "sigma": out["sigma"]}
+    src = (
+        ("w = " + src.split(", w = ", 1)[1])
+        if ", w = " in src
+        else "baseline noise of the curve's segment"
+    )
+    out = residual_arrays(
+        force, model, w, "N", data_name="force", model_name="model_force", sigma_source=src
+    )
+    return {"residual": NamedArray(resid, "", out["residual"].attributes), "sigma": out["sigma"]}
 
 
 def analyse(exp, run, curves, log) -> list[AnalysisRecord]:
@@ -576,8 +703,9 @@ def analyse_curves(exp, run, curves, log) -> list[AnalysisRecord]:
     except ImportError as exc:
         msg = f"preprocessing is not available in this installation ({exc})"
         return [unavailable("preprocess", msg, measurements=range(len(curves)))] + [
-            unavailable(f"fit-{m}", "needs preprocessing, which is unavailable",
-                        {"model": m}) for m in models]
+            unavailable(f"fit-{m}", "needs preprocessing, which is unavailable", {"model": m})
+            for m in models
+        ]
     records, prepared = _preprocess(exp, run, curves, log)
     for m in models:
         if is_ehd(m):
@@ -589,8 +717,9 @@ def analyse_curves(exp, run, curves, log) -> list[AnalysisRecord]:
         try:
             from ..analysis import models as _md  # noqa: F401
         except ImportError as exc:
-            records.append(unavailable(f"fit-{m}", f"the fit models are not available ({exc})",
-                                       {"model": m}))
+            records.append(
+                unavailable(f"fit-{m}", f"the fit models are not available ({exc})", {"model": m})
+            )
             continue
         records.append(_force_fit(exp, run, m, prepared, log))
     return records
@@ -629,8 +758,10 @@ def ehd_settings(exp, cfg) -> EhdSettings:
     wall = dict(exp.config.get("wall", {}))
     wall_model = wall.get("model", "half_space")
     if wall_model not in ("half_space", "layer"):
-        raise ConfigError(f"{exp.sidecar}: the 'ehd' model needs wall.model half_space or "
-                          f"layer, got {wall_model!r}")
+        raise ConfigError(
+            f"{exp.sidecar}: the 'ehd' model needs wall.model half_space or "
+            f"layer, got {wall_model!r}"
+        )
     values = {}
     if "youngs_modulus" in wall:
         values["youngs_modulus"] = wall["youngs_modulus"]
@@ -643,8 +774,10 @@ def ehd_settings(exp, cfg) -> EhdSettings:
     from ..analysis.models import EHD_PARAMETER_NAMES as names
 
     values = {k: v for k, v in values.items() if k in names}
-    free = tuple(n for n in cfg.get("free") or () if n in names) or \
-        ("youngs_modulus", "zero_offset")
+    free = tuple(n for n in cfg.get("free") or () if n in names) or (
+        "youngs_modulus",
+        "zero_offset",
+    )
     return EhdSettings(wall, wall_model, values, free)
 
 
@@ -654,11 +787,15 @@ def _ehd_fit(exp, run, model_name, prepared, log) -> list[AnalysisRecord]:
     try:
         from ..analysis import ehd_fit as ef
     except ImportError as exc:
-        return [unavailable(
-            f"fit-{model_name}",
-            f"the EHD fit of force curves (ehd_pipeline.analysis.ehd_fit) is not available "
-            f"({exc}); no modulus was estimated", {"model": model_name},
-            measurements=tuple(i for i, p in enumerate(prepared) if p is not None))]
+        return [
+            unavailable(
+                f"fit-{model_name}",
+                f"the EHD fit of force curves (ehd_pipeline.analysis.ehd_fit) is not available "
+                f"({exc}); no modulus was estimated",
+                {"model": model_name},
+                measurements=tuple(i for i, p in enumerate(prepared) if p is not None),
+            )
+        ]
     cfg = run.analysis
     st = ehd_settings(exp, cfg)
     wall, wall_model, values, free = st.wall, st.model, st.values, st.free
@@ -674,27 +811,61 @@ def _ehd_fit(exp, run, model_name, prepared, log) -> list[AnalysisRecord]:
         except EhdError:
             pass
     if len(ok) >= 2 and len(speeds) >= 2:
-        records.append(_ehd_global(exp, model_name, prepared, ok, fit_range, wall, wall_model,
-                                   values, free, numerics, log))
+        records.append(
+            _ehd_global(
+                exp,
+                model_name,
+                prepared,
+                ok,
+                fit_range,
+                wall,
+                wall_model,
+                values,
+                free,
+                numerics,
+                log,
+            )
+        )
     for i, prep in enumerate(prepared):
         name = f"fit-{model_name}-{i}"
         if prep is None:
-            records.append(AnalysisRecord(name, status="failed", measurements=(i,),
-                                          message="the curve could not be preprocessed"))
+            records.append(
+                AnalysisRecord(
+                    name,
+                    status="failed",
+                    measurements=(i,),
+                    message="the curve could not be preprocessed",
+                )
+            )
             continue
         data = ef.force_curve_data(prep, fit_range)
-        log(f"EHD fit ({wall_model}) of curve {i + 1}/{len(prepared)}: "
-            f"v = {data.drive_velocity:.3g} m/s")
+        log(
+            f"EHD fit ({wall_model}) of curve {i + 1}/{len(prepared)}: "
+            f"v = {data.drive_velocity:.3g} m/s"
+        )
         res = ef.fit_force_curve(
-            data.separation, data.force, radius=exp.config["probe"]["radius"],
-            spring_constant=data.spring_constant, drive_velocity=data.drive_velocity,
-            viscosity=exp.config["fluid"]["viscosity"], sigma=data.sigma, wall=wall_model,
-            poisson_ratio=wall.get("poisson_ratio", 0.5), values=values,
-            free=free + ("baseline_offset",), **numerics)
-        log(f"EHD fit of curve {i + 1}: {res.fit.ndata} points fitted, {res.nfev} "
-            f"evaluations: {res.status}")
-        rec = res.to_record(name, stages=[{"stage": s.name, "options": dict(s.options)}
-                                          for s in prep.stages], measurements=(i,))
+            data.separation,
+            data.force,
+            radius=exp.config["probe"]["radius"],
+            spring_constant=data.spring_constant,
+            drive_velocity=data.drive_velocity,
+            viscosity=exp.config["fluid"]["viscosity"],
+            sigma=data.sigma,
+            wall=wall_model,
+            poisson_ratio=wall.get("poisson_ratio", 0.5),
+            values=values,
+            free=free + ("baseline_offset",),
+            **numerics,
+        )
+        log(
+            f"EHD fit of curve {i + 1}: {res.fit.ndata} points fitted, {res.nfev} "
+            f"evaluations: {res.status}"
+        )
+        rec = res.to_record(
+            name,
+            stages=[{"stage": s.name, "options": dict(s.options)} for s in prep.stages],
+            measurements=(i,),
+        )
         records.append(_with_fit_range(rec, fit_range, [data.separation]))
     return records
 
@@ -712,8 +883,9 @@ def _with_fit_range(rec, fit_range, separations) -> AnalysisRecord:
     return dataclasses.replace(rec, settings=settings)
 
 
-def _ehd_global(exp, model_name, prepared, used, fit_range, wall, wall_model, values, free,
-                numerics, log) -> AnalysisRecord:
+def _ehd_global(
+    exp, model_name, prepared, used, fit_range, wall, wall_model, values, free, numerics, log
+) -> AnalysisRecord:
     """The global EHD fit over the run's curves at several speeds
     (:func:`ehd_pipeline.analysis.ehd_fit.fit_force_curves_global`): shared modulus (and
     layer thickness, retardation time) and one zero offset for the run. The separations
@@ -725,18 +897,30 @@ def _ehd_global(exp, model_name, prepared, used, fit_range, wall, wall_model, va
     name = f"fit-{model_name}-global"
     ref = float(prepared[used[0]].contact.position)
     data = [ef.force_curve_data(prepared[i], fit_range, reference=ref) for i in used]
-    log(f"global EHD fit ({wall_model}) over {len(data)} curves at speeds "
-        + ", ".join(f"{d.drive_velocity:.3g}" for d in data) + " m/s")
+    log(
+        f"global EHD fit ({wall_model}) over {len(data)} curves at speeds "
+        + ", ".join(f"{d.drive_velocity:.3g}" for d in data)
+        + " m/s"
+    )
     res = ef.fit_force_curves_global(
-        data, radius=exp.config["probe"]["radius"], viscosity=exp.config["fluid"]["viscosity"],
-        wall=wall_model, poisson_ratio=wall.get("poisson_ratio", 0.5), values=values,
-        free=free, baseline_offset=True, **numerics)
+        data,
+        radius=exp.config["probe"]["radius"],
+        viscosity=exp.config["fluid"]["viscosity"],
+        wall=wall_model,
+        poisson_ratio=wall.get("poisson_ratio", 0.5),
+        values=values,
+        free=free,
+        baseline_offset=True,
+        **numerics,
+    )
     log(f"global EHD fit: {res.fit.ndata} points fitted, {res.nfev} evaluations: {res.status}")
-    rec = res.to_record(name, stages=[{"stage": s.name, "options": dict(s.options)}
-                                      for s in prepared[used[0]].stages],
-                        measurements=tuple(used))
+    rec = res.to_record(
+        name,
+        stages=[{"stage": s.name, "options": dict(s.options)} for s in prepared[used[0]].stages],
+        measurements=tuple(used),
+    )
 
-    def renamed(k):   # per-curve parameter: position in the fit -> measurement index
+    def renamed(k):  # per-curve parameter: position in the fit -> measurement index
         base, sep, j = k.partition("__")
         return f"{base}__{used[int(j)]}" if sep else k
 
@@ -750,7 +934,7 @@ def _ehd_global(exp, model_name, prepared, used, fit_range, wall, wall_model, va
     for k, v in res.arrays.items():
         base, _, j = k.rpartition("_")
         if base in per_run and j.isdigit():
-            k = f"{base}_{used[int(j)]}"     # position in the fit -> measurement index
+            k = f"{base}_{used[int(j)]}"  # position in the fit -> measurement index
         arrays[k] = v
     arrays["curve_index"] = (np.asarray(used)[ci].astype(float), "")
     settings = dict(rec.settings)
@@ -768,16 +952,17 @@ def _ehd_contacts(exp, records, fits, prepared, log) -> list[AnalysisRecord]:
     from ..analysis import stages as st
 
     wall = dict(exp.config.get("wall", {}))
-    by_curve = {rec.measurements[0]: rec for rec in fits
-                if rec.measurements and not rec.name.endswith("-global")}
-    glob = next((rec for rec in fits if rec.name.endswith("-global")
-                 and rec.success), None)
+    by_curve = {
+        rec.measurements[0]: rec
+        for rec in fits
+        if rec.measurements and not rec.name.endswith("-global")
+    }
+    glob = next((rec for rec in fits if rec.name.endswith("-global") and rec.success), None)
     if glob is not None:  # the global fit's modulus is the better one for every curve
         by_curve.update({i: glob for i in glob.measurements})
     out = []
     for rec in records:
-        i = rec.measurements[0] if rec.name.startswith("preprocess-") and rec.measurements \
-            else None
+        i = rec.measurements[0] if rec.name.startswith("preprocess-") and rec.measurements else None
         if i is None or prepared[i] is None:
             out.append(rec)
             continue
@@ -787,16 +972,21 @@ def _ehd_contacts(exp, records, fits, prepared, log) -> list[AnalysisRecord]:
         fit = by_curve.get(i)
         E = fit.parameters.get("youngs_modulus") if fit is not None else None
         if fit is None or E is None or not fit.success:
-            errors["ehd"] = ("not computed: needs a successful EHD fit of this curve (status "
-                             f"{fit.status if fit is not None else 'missing'})")
+            errors["ehd"] = (
+                "not computed: needs a successful EHD fit of this curve (status "
+                f"{fit.status if fit is not None else 'missing'})"
+            )
         else:
             prep = prepared[i]
-            opts = {"youngs_modulus": E.value, "youngs_modulus_stderr": E.stderr or 0.0,
-                    "viscosity": exp.config["fluid"]["viscosity"],
-                    "radius": exp.config["probe"]["radius"],
-                    "wall": wall.get("model", "half_space"),
-                    "poisson_ratio": wall.get("poisson_ratio", 0.5),
-                    "base_method": settings.get("contact_method_used") or "constant_compliance"}
+            opts = {
+                "youngs_modulus": E.value,
+                "youngs_modulus_stderr": E.stderr or 0.0,
+                "viscosity": exp.config["fluid"]["viscosity"],
+                "radius": exp.config["probe"]["radius"],
+                "wall": wall.get("model", "half_space"),
+                "poisson_ratio": wall.get("poisson_ratio", 0.5),
+                "base_method": settings.get("contact_method_used") or "constant_compliance",
+            }
             if opts["wall"] == "layer":
                 lt = fit.parameters.get("layer_thickness")
                 opts["layer_thickness"] = lt.value if lt is not None else wall.get("thickness")
@@ -809,6 +999,5 @@ def _ehd_contacts(exp, records, fits, prepared, log) -> list[AnalysisRecord]:
         settings["contact_errors"] = errors
         settings["contact_methods"] = list(settings.get("contact_methods", [])) + ["ehd"]
         message = "; ".join(f"contact method {k} failed: {v}" for k, v in errors.items())
-        out.append(dataclasses.replace(rec, parameters=params, settings=settings,
-                                       message=message))
+        out.append(dataclasses.replace(rec, parameters=params, settings=settings, message=message))
     return out

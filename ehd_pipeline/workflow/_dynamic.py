@@ -19,6 +19,7 @@ Settings from ``experiment.yaml``: ``wall.model`` (half_space or layer),
 (start), ``analysis.free`` / ``fixed`` / ``initial`` (names checked by the fit),
 ``analysis.slip`` (both or one), ``analysis.grid_points``.
 """
+
 from __future__ import annotations
 
 from ..errors import ConfigError
@@ -26,14 +27,22 @@ from ..io.results import AnalysisRecord
 
 
 def _data_record(i, resp) -> AnalysisRecord:
-    arrays = {"distance": (resp.distance, "m"), "storage": (resp.storage, "N/m"),
-              "loss": (resp.loss, "N/m")}
+    arrays = {
+        "distance": (resp.distance, "m"),
+        "storage": (resp.storage, "N/m"),
+        "loss": (resp.loss, "N/m"),
+    }
     if resp.storage_err is not None:
         arrays["storage_err"] = (resp.storage_err, "N/m")
         arrays["loss_err"] = (resp.loss_err, "N/m")
-    return AnalysisRecord(f"dynamic-{i}", arrays=arrays, status="success",
-                          message=f"measured G', G'' at {resp.frequency:g} Hz (no fit)",
-                          statistics={"frequency": resp.frequency}, measurements=(i,))
+    return AnalysisRecord(
+        f"dynamic-{i}",
+        arrays=arrays,
+        status="success",
+        message=f"measured G', G'' at {resp.frequency:g} Hz (no fit)",
+        statistics={"frequency": resp.frequency},
+        measurements=(i,),
+    )
 
 
 def analyse(exp, run, responses, log) -> list[AnalysisRecord]:
@@ -43,13 +52,17 @@ def analyse(exp, run, responses, log) -> list[AnalysisRecord]:
     cfg = run.analysis
     models = list(cfg.get("models") or ["dynamic"])
     if models != ["dynamic"]:
-        raise ConfigError(f"{exp.sidecar}: analysis.models: a dynamic response (G', G'') is "
-                          f"fitted with the model 'dynamic' only, got {models}")
+        raise ConfigError(
+            f"{exp.sidecar}: analysis.models: a dynamic response (G', G'') is "
+            f"fitted with the model 'dynamic' only, got {models}"
+        )
     wall = dict(exp.config.get("wall", {}))
     wall_model = wall.get("model", "half_space")
     if wall_model not in dfit.WALLS:
-        raise ConfigError(f"{exp.sidecar}: the 'dynamic' model needs wall.model half_space "
-                          f"or layer, got {wall_model!r}")
+        raise ConfigError(
+            f"{exp.sidecar}: the 'dynamic' model needs wall.model half_space "
+            f"or layer, got {wall_model!r}"
+        )
     values = {}
     if "youngs_modulus" in wall:
         values["youngs_modulus"] = wall["youngs_modulus"]
@@ -66,12 +79,20 @@ def analyse(exp, run, responses, log) -> list[AnalysisRecord]:
         raise ConfigError(f"{exp.sidecar}: {', '.join(sorted(both))} is both free and fixed")
     records = [_data_record(i, r) for i, r in enumerate(responses)]
     for i, resp in enumerate(responses):
-        log(f"dynamic fit ({wall_model}) of {resp.distance.size} distances at "
-            f"{resp.frequency:g} Hz, free: {', '.join(free)}")
+        log(
+            f"dynamic fit ({wall_model}) of {resp.distance.size} distances at "
+            f"{resp.frequency:g} Hz, free: {', '.join(free)}"
+        )
         fit = dfit.fit_dynamic_response(
-            resp, wall=wall_model, poisson_ratio=wall.get("poisson_ratio", 0.5),
-            slip=cfg.get("slip", "both"), free=free, values=values,
-            **({"grid_points": int(cfg["grid_points"])} if cfg.get("grid_points") else {}))
-        records.append(dfit.to_record(fit, "fit-dynamic" + (f"-{i}" if i else ""),
-                                      measurements=(i,)))
+            resp,
+            wall=wall_model,
+            poisson_ratio=wall.get("poisson_ratio", 0.5),
+            slip=cfg.get("slip", "both"),
+            free=free,
+            values=values,
+            **({"grid_points": int(cfg["grid_points"])} if cfg.get("grid_points") else {}),
+        )
+        records.append(
+            dfit.to_record(fit, "fit-dynamic" + (f"-{i}" if i else ""), measurements=(i,))
+        )
     return records

@@ -28,6 +28,7 @@ Memory: the loader returns the file's curves at once (the formats read here
 have no per-curve access), so a map is held in memory while it is fitted;
 the workers share it copy-on-write (fork) and return only numbers.
 """
+
 from __future__ import annotations
 
 import math
@@ -39,9 +40,18 @@ import numpy as np
 
 from ..io.results import AnalysisRecord
 
-STATUS_CODES = ("ok", "at_physical_bound", "failed", "preprocessing_failed", "time_limit",
-                "no_convergence", "singular_covariance", "at_bounds", "stopped_at_cap",
-                "not_fitted")
+STATUS_CODES = (
+    "ok",
+    "at_physical_bound",
+    "failed",
+    "preprocessing_failed",
+    "time_limit",
+    "no_convergence",
+    "singular_covariance",
+    "at_bounds",
+    "stopped_at_cap",
+    "not_fitted",
+)
 
 _STATE = {}
 
@@ -51,8 +61,9 @@ def is_map(curves, cfg) -> bool:
     flag = cfg.get("map", "auto")
     if flag is True or flag is False:
         return flag
-    return len(curves) > 1 and all("grid_index_x" in c.metadata and "grid_index_y"
-                                   in c.metadata for c in curves)
+    return len(curves) > 1 and all(
+        "grid_index_x" in c.metadata and "grid_index_y" in c.metadata for c in curves
+    )
 
 
 class _TimeLimit(Exception):
@@ -66,6 +77,7 @@ def _alarm(signum, frame):
 def _one(i):
     """Analyse curve i of the map (in a worker): numbers only."""
     from . import _afm
+
     exp, run, curves, limit = (_STATE[k] for k in ("exp", "run", "curves", "limit"))
     out = {"i": i, "fits": {}, "contact": (math.nan, math.nan), "status": {}, "message": ""}
     old = signal.signal(signal.SIGALRM, _alarm)
@@ -94,9 +106,15 @@ def _one(i):
                 out["contact"] = (est.value, math.nan if est.stderr is None else est.stderr)
         elif rec.name.startswith("fit-"):
             model = rec.name[4:]
-            out["fits"][model] = {n: (p.value, math.nan if p.stderr is None else p.stderr,
-                                      p.unit, getattr(p, "role", None))
-                                  for n, p in rec.parameters.items()}
+            out["fits"][model] = {
+                n: (
+                    p.value,
+                    math.nan if p.stderr is None else p.stderr,
+                    p.unit,
+                    getattr(p, "role", None),
+                )
+                for n, p in rec.parameters.items()
+            }
             out["status"][model] = rec.status
             if rec.message and rec.status not in ("success", "ok"):
                 out["message"] = rec.message
@@ -115,10 +133,8 @@ def _grid(curves):
     y = np.full((ny, nx), np.nan)
     for i, c in enumerate(curves):
         px, py = c.metadata.get("position_x"), c.metadata.get("position_y")
-        x[gy[i], gx[i]] = px if px is not None else (
-            (gx[i] + 0.5) * sx / nx if sx else gx[i])
-        y[gy[i], gx[i]] = py if py is not None else (
-            (gy[i] + 0.5) * sy / ny if sy else gy[i])
+        x[gy[i], gx[i]] = px if px is not None else ((gx[i] + 0.5) * sx / nx if sx else gx[i])
+        y[gy[i], gx[i]] = py if py is not None else ((gy[i] + 0.5) * sy / ny if sy else gy[i])
     return gx, gy, nx, ny, sx, sy, x, y
 
 
@@ -129,9 +145,10 @@ def analyse_map(exp, run, curves, models, log) -> list[AnalysisRecord]:
 
     cfg = run.analysis
     limit = float(cfg.get("map_time_limit", 30.0))
-    if "max_nfev" not in cfg:            # a map fits many curves: cap each fit's evaluations
+    if "max_nfev" not in cfg:  # a map fits many curves: cap each fit's evaluations
         import dataclasses
         from types import MappingProxyType
+
         run = dataclasses.replace(run, analysis=MappingProxyType({**cfg, "max_nfev": 300}))
     n = len(curves)
     nproc = int(cfg.get("map_processes") or min(8, len(os.sched_getaffinity(0)) or 1))
@@ -182,12 +199,21 @@ def analyse_map(exp, run, curves, models, log) -> list[AnalysisRecord]:
             status[gy[i], gx[i]] = STATUS_CODES.index(st)
             for name, (v, e, unit, role) in res["fits"].get(model, {}).items():
                 if name not in params:
-                    params[name] = (np.full((ny, nx), np.nan), np.full((ny, nx), np.nan),
-                                    unit, role)
+                    params[name] = (
+                        np.full((ny, nx), np.nan),
+                        np.full((ny, nx), np.nan),
+                        unit,
+                        role,
+                    )
                 params[name][0][gy[i], gx[i]] = v
                 params[name][1][gy[i], gx[i]] = e
-        arrays.update({"contact": (contact, "m"), "contact_stderr": (contact_err, "m"),
-                       "status": (status, "")})
+        arrays.update(
+            {
+                "contact": (contact, "m"),
+                "contact_stderr": (contact_err, "m"),
+                "status": (status, ""),
+            }
+        )
         free = []
         for name, (v, e, unit, role) in params.items():
             arrays[name] = (v, unit)
@@ -195,8 +221,12 @@ def analyse_map(exp, run, curves, models, log) -> list[AnalysisRecord]:
             if np.any(np.isfinite(e)):
                 free.append(name)
         ok = counts["ok"] + counts["at_physical_bound"]
-        stats = {"grid_shape_x": nx, "grid_shape_y": ny, "n_curves": n,
-                 **{f"count_{k}": int(v) for k, v in counts.items()}}
+        stats = {
+            "grid_shape_x": nx,
+            "grid_shape_y": ny,
+            "n_curves": n,
+            **{f"count_{k}": int(v) for k, v in counts.items()},
+        }
         if sx:
             stats["grid_size_x"] = float(sx)
         if sy:
@@ -204,11 +234,22 @@ def analyse_map(exp, run, curves, models, log) -> list[AnalysisRecord]:
         message = f"{ok} of {n} curves fitted"
         if messages:
             message += "; " + "; ".join(f"{k}: {v}" for k, v in messages.items())
-        records.append(AnalysisRecord(
-            f"map-{model}", arrays=arrays, statistics=stats,
-            settings={"model": model, "status_codes": list(STATUS_CODES),
-                      "free": free, "time_limit": limit, "processes": nproc},
-            status="success" if ok else "failed", message=message,
-            measurements=tuple(range(n))))
+        records.append(
+            AnalysisRecord(
+                f"map-{model}",
+                arrays=arrays,
+                statistics=stats,
+                settings={
+                    "model": model,
+                    "status_codes": list(STATUS_CODES),
+                    "free": free,
+                    "time_limit": limit,
+                    "processes": nproc,
+                },
+                status="success" if ok else "failed",
+                message=message,
+                measurements=tuple(range(n)),
+            )
+        )
         log(f"map {model}: {message}")
     return records

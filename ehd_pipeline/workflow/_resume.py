@@ -11,6 +11,7 @@ a record written on another host. The jobs the killed run left incomplete
 are redone because the workflow's default profile
 (``profiles/default/config.yaml``) sets ``rerun-incomplete``.
 """
+
 from __future__ import annotations
 
 import os
@@ -35,7 +36,7 @@ def _is_snakemake(pid: int) -> bool:
     try:
         return b"snakemake" in cmdline.read_bytes()
     except OSError:
-        return True   # cannot tell: assume it is
+        return True  # cannot tell: assume it is
 
 
 def clear_stale_lock(state_dir=".snakemake") -> str | None:
@@ -62,12 +63,13 @@ def clear_stale_lock(state_dir=".snakemake") -> str | None:
         old_host, old_pid = None, None
     if old_pid is not None and old_pid != me:
         if old_host != host or _is_snakemake(old_pid):
-            return None       # another run (here or elsewhere): Snakemake reports its lock
+            return None  # another run (here or elsewhere): Snakemake reports its lock
         locks = state / "locks"
         if locks.is_dir() and any(locks.iterdir()):
             shutil.rmtree(locks, ignore_errors=True)
-            message = (f"the previous run (process {old_pid}) was killed; removed its stale "
-                       f"lock {locks}")
+            message = (
+                f"the previous run (process {old_pid}) was killed; removed its stale lock {locks}"
+            )
     state.mkdir(parents=True, exist_ok=True)
     tmp = record.with_name(f"{RECORD}.{me}")
     tmp.write_text(f"{host} {me}\n")

@@ -19,6 +19,7 @@ Records written:
     prediction with the measured drive), ``model_h0``, ``model_w0``
     (central deformation), ``model_r_hmin``, dimple flags; statistics.
 """
+
 from __future__ import annotations
 
 from ..errors import ConfigError
@@ -27,14 +28,23 @@ from ._afm import ehd_settings, is_ehd, models_of, unavailable
 
 
 def _profile_record(i, fp) -> AnalysisRecord:
-    arrays = {"t": (fp.t, "s"), "r": (fp.r, "m"), "h": (fp.h, "m"),
-              "central_gap": (fp.central_thickness, "m")}
+    arrays = {
+        "t": (fp.t, "s"),
+        "r": (fp.r, "m"),
+        "h": (fp.h, "m"),
+        "central_gap": (fp.central_thickness, "m"),
+    }
     if fp.h_err is not None:
         arrays["h_err"] = (fp.h_err, "m")
     for k, v in fp.series.items():
         arrays[f"series_{k}"] = (v, fp.SERIES_UNITS[k])
-    return AnalysisRecord(f"profiles-{i}", arrays=arrays, status="success",
-                          message="measured profiles (no fit)", measurements=(i,))
+    return AnalysisRecord(
+        f"profiles-{i}",
+        arrays=arrays,
+        status="success",
+        message="measured profiles (no fit)",
+        measurements=(i,),
+    )
 
 
 def _fit(exp, run, model_name, i, fp, log) -> AnalysisRecord:
@@ -45,16 +55,22 @@ def _fit(exp, run, model_name, i, fp, log) -> AnalysisRecord:
     wall, wall_model, values, free = st.wall, st.model, st.values, st.free
     times = cfg.get("times")
     time_range = (min(times), max(times)) if times else None
-    log(f"EHD fit ({wall_model}) of {fp.t.size} profiles x {fp.r.size} positions, free: "
-        f"{', '.join(free)}")
+    log(
+        f"EHD fit ({wall_model}) of {fp.t.size} profiles x {fp.r.size} positions, free: "
+        f"{', '.join(free)}"
+    )
     res = ef.fit_film_profiles(
-        fp, wall=wall_model, radius=exp.config["probe"]["radius"],
+        fp,
+        wall=wall_model,
+        radius=exp.config["probe"]["radius"],
         viscosity=exp.config["fluid"]["viscosity"],
-        poisson_ratio=wall.get("poisson_ratio", 0.5), values=values, free=free,
+        poisson_ratio=wall.get("poisson_ratio", 0.5),
+        values=values,
+        free=free,
         time_range=time_range,
-        **({"grid_points": int(cfg["grid_points"])} if cfg.get("grid_points") else {}))
-    log(f"EHD fit: {res.fit.ndata} points h(r, t) fitted, {res.nfev} evaluations: "
-        f"{res.status}")
+        **({"grid_points": int(cfg["grid_points"])} if cfg.get("grid_points") else {}),
+    )
+    log(f"EHD fit: {res.fit.ndata} points h(r, t) fitted, {res.nfev} evaluations: {res.status}")
     return res.to_record(f"fit-{model_name}" + (f"-{i}" if i else ""), measurements=(i,))
 
 
@@ -75,31 +91,47 @@ def _feco_record(i, fp, traced) -> AnalysisRecord | None:
     other = ref - 1 if ref > 0 else (1 if stack.frames.shape[0] > 1 else 0)
     summary = res.summary()
     n_px = stack.frames.shape[2]
-    arrays = {"x": (res.profiles.r, "m"),
-              "column_wavelength": (res.calibration(np.arange(n_px, dtype=float)), "m"),
-              "orders": (res.orders.astype(float), ""),
-              "frames": (np.array([ref, other], dtype=float), ""),
-              "frame_times": (res.profiles.t[[ref, other]], "s"),
-              "image_reference": (stack.frame(ref).astype(np.float32), "counts"),
-              "image_frame": (stack.frame(other).astype(np.float32), "counts"),
-              "position_reference": (res.trace.position[ref], "px"),
-              "position_frame": (res.trace.position[other], "px"),
-              "frame_flagged": (np.array([bool(f) for f in res.trace.frame_flags], float), "")}
-    stats = {"mica_thickness": summary["mica_thickness_m"],
-             "resolved_fraction": summary["resolved_fraction"],
-             "flagged_frames": float(len(summary["flagged_frames"])),
-             "median_h_err": summary["median_h_err_m"] or float("nan"),
-             "calibration_residual_rms": summary.get("calibration_residual_rms_m") or float("nan")}
+    arrays = {
+        "x": (res.profiles.r, "m"),
+        "column_wavelength": (res.calibration(np.arange(n_px, dtype=float)), "m"),
+        "orders": (res.orders.astype(float), ""),
+        "frames": (np.array([ref, other], dtype=float), ""),
+        "frame_times": (res.profiles.t[[ref, other]], "s"),
+        "image_reference": (stack.frame(ref).astype(np.float32), "counts"),
+        "image_frame": (stack.frame(other).astype(np.float32), "counts"),
+        "position_reference": (res.trace.position[ref], "px"),
+        "position_frame": (res.trace.position[other], "px"),
+        "frame_flagged": (np.array([bool(f) for f in res.trace.frame_flags], float), ""),
+    }
+    stats = {
+        "mica_thickness": summary["mica_thickness_m"],
+        "resolved_fraction": summary["resolved_fraction"],
+        "flagged_frames": float(len(summary["flagged_frames"])),
+        "median_h_err": summary["median_h_err_m"] or float("nan"),
+        "calibration_residual_rms": summary.get("calibration_residual_rms_m") or float("nan"),
+    }
     warnings = summary.get("warnings") or []
-    msg = "; ".join(warnings) if warnings else (
-        f"{len(res.orders)} fringe orders traced in {res.profiles.t.size} frames, "
-        f"{100 * summary['resolved_fraction']:.1f} % of points resolved")
-    return AnalysisRecord(f"feco-{i}", arrays=arrays, statistics=stats,
-                          status="warning" if warnings else "success", message=msg,
-                          settings={"orders": summary["orders"], "reference_frame": ref,
-                                    "flagged_frames": {str(k): v for k, v in
-                                                       summary["flagged_frames"].items()}},
-                          measurements=(i,))
+    msg = (
+        "; ".join(warnings)
+        if warnings
+        else (
+            f"{len(res.orders)} fringe orders traced in {res.profiles.t.size} frames, "
+            f"{100 * summary['resolved_fraction']:.1f} % of points resolved"
+        )
+    )
+    return AnalysisRecord(
+        f"feco-{i}",
+        arrays=arrays,
+        statistics=stats,
+        status="warning" if warnings else "success",
+        message=msg,
+        settings={
+            "orders": summary["orders"],
+            "reference_frame": ref,
+            "flagged_frames": {str(k): v for k, v in summary["flagged_frames"].items()},
+        },
+        measurements=(i,),
+    )
 
 
 def analyse(exp, run, profiles, log, traces=None) -> list[AnalysisRecord]:
@@ -116,14 +148,21 @@ def analyse(exp, run, profiles, log, traces=None) -> list[AnalysisRecord]:
             records.append(rec)
     for m in models_of(run.analysis, "sfa"):
         if not is_ehd(m):
-            raise ConfigError(f"{exp.sidecar}: analysis.models: SFA runs support the model "
-                              f"'ehd' only, got {m!r}")
+            raise ConfigError(
+                f"{exp.sidecar}: analysis.models: SFA runs support the model 'ehd' only, got {m!r}"
+            )
         try:
             from ..analysis import ehd_fit  # noqa: F401
         except ImportError as exc:
-            records.append(unavailable(
-                f"fit-{m}", f"the EHD fit of SFA film profiles is not available ({exc}); no "
-                "modulus was estimated", {"model": m}, tuple(range(len(profiles)))))
+            records.append(
+                unavailable(
+                    f"fit-{m}",
+                    f"the EHD fit of SFA film profiles is not available ({exc}); no "
+                    "modulus was estimated",
+                    {"model": m},
+                    tuple(range(len(profiles))),
+                )
+            )
             continue
         for i, fp in enumerate(profiles):
             records.append(_fit(exp, run, m, i, fp, log))

@@ -52,6 +52,7 @@ Keys
     match at least one file), optional ``description`` and an ``analysis``
     block that updates the experiment's one key by key.
 """
+
 from __future__ import annotations
 
 import glob
@@ -91,8 +92,10 @@ def experiment_schema() -> dict:
 
 def _run_name_error(error, where) -> str | None:
     if error.validator == "propertyNames" or "propertyNames" in error.schema_path:
-        return (f"{where}: run name {error.instance!r} is not allowed (letters, digits, "
-                "'_', '.', '-'; starting with a letter or digit)")
+        return (
+            f"{where}: run name {error.instance!r} is not allowed (letters, digits, "
+            "'_', '.', '-'; starting with a letter or digit)"
+        )
     return None
 
 
@@ -117,17 +120,24 @@ def validate_experiment(doc: Any, source="experiment.yaml") -> dict:
         Naming the file, the key and the rule broken (all errors, one per line,
         the most specific first).
     """
-    _refuse_non_finite(doc, source)   # NaN passes every bound of a JSON schema
-    validate_document(doc, experiment_schema(), source, special=_run_name_error,
-                      quoted_number=" (a number written in quotes is text: remove the quotes)")
+    _refuse_non_finite(doc, source)  # NaN passes every bound of a JSON schema
+    validate_document(
+        doc,
+        experiment_schema(),
+        source,
+        special=_run_name_error,
+        quoted_number=" (a number written in quotes is text: remove the quotes)",
+    )
     return doc
 
 
 def _refuse_non_finite(doc: Any, source, where: str = "") -> None:
     """Raise ConfigError naming the key of the first NaN or infinite number in ``doc``."""
     if isinstance(doc, float) and not math.isfinite(doc):
-        raise ConfigError(f"{source}: {where or '(top level)'}: {doc!r} is not a finite number "
-                          "(NaN and infinity are refused: write a number)")
+        raise ConfigError(
+            f"{source}: {where or '(top level)'}: {doc!r} is not a finite number "
+            "(NaN and infinity are refused: write a number)"
+        )
     if isinstance(doc, Mapping):
         for key, value in doc.items():
             _refuse_non_finite(value, source, f"{where}.{key}" if where else str(key))
@@ -182,13 +192,19 @@ class Run:
         out = set()
         for f in self.files:
             f = Path(f)
-            for c in (f.with_name(f"{f.stem}.series{f.suffix}"),
-                      f.with_name(f"{f.stem}.series.csv"),
-                      f.with_name(f"{f.stem}.feco.yaml"), f.parent / "feco.yaml"):
+            for c in (
+                f.with_name(f"{f.stem}.series{f.suffix}"),
+                f.with_name(f"{f.stem}.series.csv"),
+                f.with_name(f"{f.stem}.feco.yaml"),
+                f.parent / "feco.yaml",
+            ):
                 if c.is_file() and c != f:
                     out.add(c.resolve())
-            sidecars = [c for c in (f.with_name(f"{f.stem}.feco.yaml"), f.parent / "feco.yaml")
-                        if c.is_file()]
+            sidecars = [
+                c
+                for c in (f.with_name(f"{f.stem}.feco.yaml"), f.parent / "feco.yaml")
+                if c.is_file()
+            ]
             if sidecars:
                 try:
                     doc = read_yaml(sidecars[0]) or {}
@@ -243,26 +259,33 @@ class Experiment:
         try:
             return self.runs[name]
         except KeyError:
-            raise ConfigError(f"{self.sidecar}: no run named {name!r} under 'runs'; "
-                              f"runs: {', '.join(self.runs)}") from None
+            raise ConfigError(
+                f"{self.sidecar}: no run named {name!r} under 'runs'; runs: {', '.join(self.runs)}"
+            ) from None
 
 
 def _resolve_files(folder: Path, name: str, patterns, sidecar) -> tuple:
     files = []
     for i, pattern in enumerate(patterns):
         if Path(pattern).is_absolute() or ".." in Path(pattern).parts:
-            raise ConfigError(f"{sidecar}: runs.{name}.files[{i}]: {pattern!r} must be relative "
-                              "to the experiment folder and stay inside it")
-        matches = sorted(p for p in (Path(m) for m in glob.glob(str(folder / pattern)))
-                         if p.is_file() and p.name != SIDECAR)
+            raise ConfigError(
+                f"{sidecar}: runs.{name}.files[{i}]: {pattern!r} must be relative "
+                "to the experiment folder and stay inside it"
+            )
+        matches = sorted(
+            p
+            for p in (Path(m) for m in glob.glob(str(folder / pattern)))
+            if p.is_file() and p.name != SIDECAR
+        )
         if not matches:
-            raise ConfigError(f"{sidecar}: runs.{name}.files[{i}]: {pattern!r} matches no file "
-                              f"in {folder}")
+            raise ConfigError(
+                f"{sidecar}: runs.{name}.files[{i}]: {pattern!r} matches no file in {folder}"
+            )
         # the path inside the folder, not resolved: a symlink to data elsewhere keeps its
         # name in the folder (provenance records the target as well)
         files.extend(folder / m.relative_to(folder) for m in matches)
     unique = {}
-    for f in files:              # two links to one file are one input
+    for f in files:  # two links to one file are one input
         unique.setdefault(f.resolve(), f)
     return tuple(unique.values())
 
@@ -289,19 +312,24 @@ def load_experiment(folder, root=None) -> Experiment:
     folder = folder.resolve()
     sidecar = folder / SIDECAR
     if not sidecar.is_file():
-        raise ConfigError(f"{folder}: not an experiment folder (no {SIDECAR}); "
-                          "see the README section 'Experiment folders'")
-    doc = read_yaml(sidecar, finite=True)   # aliases, duplicate keys, NaN/inf refused
+        raise ConfigError(
+            f"{folder}: not an experiment folder (no {SIDECAR}); "
+            "see the README section 'Experiment folders'"
+        )
+    doc = read_yaml(sidecar, finite=True)  # aliases, duplicate keys, NaN/inf refused
     if doc is None:
         doc = {}
     validate_experiment(doc, sidecar)
     base = doc.get("analysis", {})
     runs = {}
     for name, spec in doc["runs"].items():
-        runs[name] = Run(name=name, files=_resolve_files(folder, name, spec["files"], sidecar),
-                         patterns=tuple(spec["files"]),
-                         analysis=MappingProxyType(_merge_analysis(base, spec.get("analysis"))),
-                         description=spec.get("description", ""))
+        runs[name] = Run(
+            name=name,
+            files=_resolve_files(folder, name, spec["files"], sidecar),
+            patterns=tuple(spec["files"]),
+            analysis=MappingProxyType(_merge_analysis(base, spec.get("analysis"))),
+            description=spec.get("description", ""),
+        )
     if root is not None:
         try:
             ident = folder.relative_to(Path(root).resolve()).as_posix()
@@ -309,8 +337,12 @@ def load_experiment(folder, root=None) -> Experiment:
             ident = folder.name
     else:
         ident = folder.name
-    return Experiment(folder=folder, config=MappingProxyType(doc),
-                      runs=MappingProxyType(runs), ident=ident or folder.name)
+    return Experiment(
+        folder=folder,
+        config=MappingProxyType(doc),
+        runs=MappingProxyType(runs),
+        ident=ident or folder.name,
+    )
 
 
 def discover_experiments(root) -> list[Path]:

@@ -26,6 +26,7 @@ that runs but fails (no convergence, parameters at bounds) keeps the fitter's
 status. Only unreadable inputs and invalid configuration raise: the run then
 fails with the error naming the file and the fix.
 """
+
 from __future__ import annotations
 
 import time
@@ -84,8 +85,9 @@ def _overrides(exp: Experiment) -> dict:
     return meta
 
 
-def load_run(experiment, run: str, log: Callable[[str], None] | None = None, *,
-             traces: dict | None = None):
+def load_run(
+    experiment, run: str, log: Callable[[str], None] | None = None, *, traces: dict | None = None
+):
     """The measurements of one run, with provenance metadata, and the input list.
 
     ``traces``: a dict that receives, for each measurement read from a FECO stack,
@@ -127,8 +129,11 @@ def load_run(experiment, run: str, log: Callable[[str], None] | None = None, *,
                 items = list(load(path, **overrides))
         except MissingMetadataError as exc:
             raise MissingMetadataError(
-                exc.keys, path, hint="add them under 'metadata' in "
-                f"{exp.sidecar} (SI units, e.g. spring_constant: 0.1)") from None
+                exc.keys,
+                path,
+                hint="add them under 'metadata' in "
+                f"{exp.sidecar} (SI units, e.g. spring_constant: 0.1)",
+            ) from None
         if not items:
             raise FormatError("the file holds no measurement", path)
         sha = file_sha256(path)
@@ -137,18 +142,25 @@ def load_run(experiment, run: str, log: Callable[[str], None] | None = None, *,
                 raise ConfigError(
                     f"{path}: holds {type(m).__name__} data but {exp.sidecar} says "
                     f"instrument: {exp.instrument} (set 'instrument' to "
-                    f"{'afm' if isinstance(m, ForceCurve) else 'sfa'} or move the file)")
+                    f"{'afm' if isinstance(m, ForceCurve) else 'sfa'} or move the file)"
+                )
             if isinstance(m, ForceCurve) and m.missing_metadata():
-                raise MissingMetadataError(m.missing_metadata(), path,
-                                           hint=f"add them under 'metadata' in {exp.sidecar}")
+                raise MissingMetadataError(
+                    m.missing_metadata(), path, hint=f"add them under 'metadata' in {exp.sidecar}"
+                )
             fill = {"path": rel, "sha256": sha, "format": fmt, "index": i}
             if traced is not None:
                 traces[len(measurements)] = traced
             measurements.append(m.with_metadata(**fill))
-        entry = {"path": rel, "sha256": sha, "bytes": path.stat().st_size, "format": fmt,
-                 "n_measurements": len(items)}
+        entry = {
+            "path": rel,
+            "sha256": sha,
+            "bytes": path.stat().st_size,
+            "format": fmt,
+            "n_measurements": len(items),
+        }
         if path.is_symlink() or path.resolve() != path:
-            entry["target"] = str(path.resolve())   # where a symlinked file's data live
+            entry["target"] = str(path.resolve())  # where a symlinked file's data live
         inputs.append(entry)
     return measurements, inputs
 
@@ -170,20 +182,31 @@ def run_configuration(experiment, run: str, inputs) -> dict:
 def _analyse(exp: Experiment, run: str, measurements, log, traces=None) -> list[AnalysisRecord]:
     if exp.instrument == "afm":
         from . import _afm
+
         return _afm.analyse(exp, exp.run(run), measurements, log)
     dynamic = [isinstance(m, DynamicResponse) for m in measurements]
     if any(dynamic):
         if not all(dynamic):
-            raise ConfigError(f"{exp.sidecar}: run {run!r} mixes film profiles and dynamic "
-                              "responses; put them in separate runs")
+            raise ConfigError(
+                f"{exp.sidecar}: run {run!r} mixes film profiles and dynamic "
+                "responses; put them in separate runs"
+            )
         from . import _dynamic
+
         return _dynamic.analyse(exp, exp.run(run), measurements, log)
     from . import _sfa
+
     return _sfa.analyse(exp, exp.run(run), measurements, log, traces=traces)
 
 
-def run_analysis(experiment, run: str, output, *, overwrite: bool = False,
-                 log: Callable[[str], None] | None = None) -> RunOutcome:
+def run_analysis(
+    experiment,
+    run: str,
+    output,
+    *,
+    overwrite: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> RunOutcome:
     """Analyse one run and write its results file.
 
     Parameters
@@ -215,24 +238,37 @@ def run_analysis(experiment, run: str, output, *, overwrite: bool = False,
     output = Path(output)
     if output.exists() and not overwrite:
         from ..errors import ResultsFileError
-        raise ResultsFileError("the output file exists already; pass overwrite=True "
-                               "(command line: --force) to replace it", output)
+
+        raise ResultsFileError(
+            "the output file exists already; pass overwrite=True "
+            "(command line: --force) to replace it",
+            output,
+        )
     from ._afm import validate_run
 
-    validate_run(exp, exp.run(run))      # every setting checked before a file is read
+    validate_run(exp, exp.run(run))  # every setting checked before a file is read
     traces: dict = {}
     measurements, inputs = load_run(exp, run, log, traces=traces)
     log(f"{len(measurements)} measurement(s) from {len(inputs)} file(s)")
     analyses = _analyse(exp, run, measurements, log, traces)
-    traces.clear()                          # the traced stacks are not kept beyond the run
+    traces.clear()  # the traced stacks are not kept beyond the run
     configuration = run_configuration(exp, run, inputs)
     log(f"writing {output}")
-    write_results(output, measurements=measurements, analyses=analyses,
-                  configuration=configuration, overwrite=overwrite)
+    write_results(
+        output,
+        measurements=measurements,
+        analyses=analyses,
+        configuration=configuration,
+        overwrite=overwrite,
+    )
     res = read_results(output)
     statuses = {name: rec.status for name, rec in res.analyses.items()}
     for name, rec in res.analyses.items():
         log(f"analysis {name}: {rec.status}" + (f" ({rec.message})" if rec.message else ""))
-    return RunOutcome(path=output, n_measurements=len(measurements), statuses=statuses,
-                      configuration_sha256=res.configuration_sha256,
-                      seconds=time.perf_counter() - t0)
+    return RunOutcome(
+        path=output,
+        n_measurements=len(measurements),
+        statuses=statuses,
+        configuration_sha256=res.configuration_sha256,
+        seconds=time.perf_counter() - t0,
+    )

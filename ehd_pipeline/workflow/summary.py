@@ -25,6 +25,7 @@ baseline). Columns:
 ``configuration_sha256``, ``package_version``, ``results``
     Provenance: the configuration hash, the package version and the results file.
 """
+
 from __future__ import annotations
 
 import math
@@ -61,12 +62,19 @@ def summary_rows(path) -> list[dict]:
         for i in meas:
             m = res.measurements[i]
             meta = m.metadata
-            row = {"experiment": experiment, "run": run, "analysis": name,
-                   "model": settings.get("model", name[4:]), "status": rec.status,
-                   "message": rec.message, "source": meta.get("path", ""),
-                   "sha256": meta.get("sha256", ""), "curve_index": meta.get("index", i),
-                   "fit_range_min [m]": _num(fr[0]) if len(fr) > 0 else math.nan,
-                   "fit_range_max [m]": _num(fr[1]) if len(fr) > 1 else math.nan}
+            row = {
+                "experiment": experiment,
+                "run": run,
+                "analysis": name,
+                "model": settings.get("model", name[4:]),
+                "status": rec.status,
+                "message": rec.message,
+                "source": meta.get("path", ""),
+                "sha256": meta.get("sha256", ""),
+                "curve_index": meta.get("index", i),
+                "fit_range_min [m]": _num(fr[0]) if len(fr) > 0 else math.nan,
+                "fit_range_max [m]": _num(fr[1]) if len(fr) > 1 else math.nan,
+            }
             p = pre.get(i)
             if p is not None:
                 used = dict(p.settings).get("contact_method_used")
@@ -99,16 +107,44 @@ def summary_rows(path) -> list[dict]:
             row["results"] = str(path)
             rows.append(row)
         if not rec.measurements and not res.measurements:
-            rows.append({"experiment": experiment, "run": run, "analysis": name,
-                         "status": rec.status, "message": rec.message, "results": str(path)})
+            rows.append(
+                {
+                    "experiment": experiment,
+                    "run": run,
+                    "analysis": name,
+                    "status": rec.status,
+                    "message": rec.message,
+                    "results": str(path),
+                }
+            )
     return rows
 
 
-_FIRST = ["experiment", "run", "analysis", "model", "status", "source", "curve_index",
-          "fit_range_min [m]", "fit_range_max [m]", "contact_method", "contact [m]",
-          "contact_error [m]", "chisqr", "redchi", "ndata"]
-_LAST = ["fixed_parameters", "message", "sha256", "configuration_sha256", "package_version",
-         "results"]
+_FIRST = [
+    "experiment",
+    "run",
+    "analysis",
+    "model",
+    "status",
+    "source",
+    "curve_index",
+    "fit_range_min [m]",
+    "fit_range_max [m]",
+    "contact_method",
+    "contact [m]",
+    "contact_error [m]",
+    "chisqr",
+    "redchi",
+    "ndata",
+]
+_LAST = [
+    "fixed_parameters",
+    "message",
+    "sha256",
+    "configuration_sha256",
+    "package_version",
+    "results",
+]
 
 
 def summarise(results_files) -> pd.DataFrame:
@@ -134,5 +170,6 @@ def write_summary(results_files, csv_path, pdf_path=None) -> pd.DataFrame:
         df.to_csv(tmp, index=False)
     if pdf_path is not None:
         from ..report.pdf import summary_pdf
+
         summary_pdf(df, pdf_path)
     return df

@@ -31,6 +31,7 @@ formulas are written from the literature and solved numerically:
 EHD truth (:func:`ehd_truth_curve`) is the project's own solver, but on a grid and
 with tolerances far finer than the fit uses (a converged reference).
 """
+
 from __future__ import annotations
 
 import functools
@@ -52,15 +53,16 @@ N_AVOGADRO = 6.02214076e23
 def debye_length(concentration, temperature, eps_r):
     """Debye length [m] of a 1:1 electrolyte of ``concentration`` [mol/m^3]."""
     n0 = concentration * N_AVOGADRO
-    return float(np.sqrt(eps_r * EPS0 * KB * temperature / (2.0 * n0 * E_CHARGE ** 2)))
+    return float(np.sqrt(eps_r * EPS0 * KB * temperature / (2.0 * n0 * E_CHARGE**2)))
 
 
 def _pb_guess(x, y1, y2, d):
     """Superposition of the two isolated Gouy-Chapman profiles (the solver's start)."""
     g1, g2 = np.tanh(y1 / 4.0), np.tanh(y2 / 4.0)
     phi = 4.0 * np.arctanh(g1 * np.exp(-x)) + 4.0 * np.arctanh(g2 * np.exp(-(d - x)))
-    dphi = (-4.0 * g1 * np.exp(-x) / (1.0 - (g1 * np.exp(-x)) ** 2)
-            + 4.0 * g2 * np.exp(-(d - x)) / (1.0 - (g2 * np.exp(-(d - x))) ** 2))
+    dphi = -4.0 * g1 * np.exp(-x) / (1.0 - (g1 * np.exp(-x)) ** 2) + 4.0 * g2 * np.exp(-(d - x)) / (
+        1.0 - (g2 * np.exp(-(d - x))) ** 2
+    )
     return np.vstack([phi, dphi])
 
 
@@ -94,7 +96,7 @@ def pb_plate_pressure(d, y1, y2, tol=1e-8) -> PBSolution:
         raise RuntimeError(f"Poisson-Boltzmann solve failed at d = {d}: {sol.message}")
     xs = np.linspace(0.0, d, 2001)
     phi, dphi = sol.sol(xs)
-    pi = 2.0 * (np.cosh(phi) - 1.0) - dphi ** 2
+    pi = 2.0 * (np.cosh(phi) - 1.0) - dphi**2
     k = int(np.argmin(np.abs(dphi)))
     return PBSolution(float(pi[k]), float(np.ptp(pi)), int(sol.x.size))
 
@@ -112,15 +114,23 @@ def _pb_energy_spline(y1, y2):
     if np.any(pis <= 0):
         raise ValueError("the truth table assumes a repulsive double layer (like potentials)")
     lnpi = interpolate.CubicSpline(ds, np.log(pis))
-    tail = pis[-1]                   # int_dmax^inf Pi(dmax) exp(-(t - dmax)) dt
-    w = np.array([integrate.quad(lambda t: np.exp(lnpi(t)), d, ds[-1], epsabs=0,
-                                 epsrel=1e-11, limit=200)[0] for d in ds]) + tail
+    tail = pis[-1]  # int_dmax^inf Pi(dmax) exp(-(t - dmax)) dt
+    w = (
+        np.array(
+            [
+                integrate.quad(
+                    lambda t: np.exp(lnpi(t)), d, ds[-1], epsabs=0, epsrel=1e-11, limit=200
+                )[0]
+                for d in ds
+            ]
+        )
+        + tail
+    )
     return interpolate.CubicSpline(ds, np.log(w))
 
 
 def _n0kt(debye, temperature, eps_r):
-    return KB * temperature * (eps_r * EPS0 * KB * temperature
-                               / (2.0 * debye ** 2 * E_CHARGE ** 2))
+    return KB * temperature * (eps_r * EPS0 * KB * temperature / (2.0 * debye**2 * E_CHARGE**2))
 
 
 def edl_force_pb(D, radius, psi1, psi2, debye, temperature=298.15, eps_r=78.4):
@@ -130,7 +140,7 @@ def edl_force_pb(D, radius, psi1, psi2, debye, temperature=298.15, eps_r=78.4):
     spl = _pb_energy_spline(y1, y2)
     d = np.asarray(D, float) / debye
     inside = np.clip(d, D_TABLE[0], D_TABLE[-1])
-    w = np.exp(spl(inside) - (d - inside))      # beyond the table: exponential decay
+    w = np.exp(spl(inside) - (d - inside))  # beyond the table: exponential decay
     return 2.0 * np.pi * radius * _n0kt(debye, temperature, eps_r) * debye * w
 
 
@@ -145,7 +155,7 @@ def edl_force_weak_overlap(D, radius, psi1, psi2, debye, temperature=298.15, eps
 def potential_product(psi1, psi2, temperature=298.15):
     """(4kT/e)^2 tanh(e psi1/4kT) tanh(e psi2/4kT) [V^2]: the weak-overlap combination."""
     kt4 = 4 * KB * temperature / E_CHARGE
-    return float(kt4 ** 2 * np.tanh(psi1 / kt4) * np.tanh(psi2 / kt4))
+    return float(kt4**2 * np.tanh(psi1 / kt4) * np.tanh(psi2 / kt4))
 
 
 # ----------------------------------------------------------------------------- drainage
@@ -154,11 +164,14 @@ def _reynolds_integral(D, b, walls):
     computed in u = s / D (dimensionless: the integral is 1/2 without slip)."""
     beta = b / D
     if walls == "both":
+
         def f(u):
             return u / ((1.0 + u) ** 2 * (1.0 + u + 6.0 * beta))
     else:
+
         def f(u):
             return u * (1.0 + u + beta) / ((1.0 + u) ** 3 * (1.0 + u + 4.0 * beta))
+
     a = integrate.quad(f, 0.0, 1.0, epsabs=0, epsrel=1e-12, limit=200)[0]
     c = integrate.quad(f, 1.0, np.inf, epsabs=0, epsrel=1e-12, limit=200)[0]
     return a + c
@@ -181,9 +194,12 @@ def _slip_table(b, walls):
 def drainage_force(D, dDdt, radius, viscosity, slip_length=0.0, walls="both"):
     """Reynolds drainage force [N] (positive on approach, dD/dt < 0)."""
     D = np.asarray(D, float)
-    fstar = 1.0 if slip_length == 0 else np.exp(_slip_table(float(slip_length), walls)(
-        np.log(np.clip(D, 1e-11, 1e-4))))
-    return -6.0 * np.pi * viscosity * radius ** 2 * np.asarray(dDdt) * fstar / D
+    fstar = (
+        1.0
+        if slip_length == 0
+        else np.exp(_slip_table(float(slip_length), walls)(np.log(np.clip(D, 1e-11, 1e-4))))
+    )
+    return -6.0 * np.pi * viscosity * radius**2 * np.asarray(dDdt) * fstar / D
 
 
 # ----------------------------------------------------------------------------- the curve
@@ -199,18 +215,18 @@ class Truth:
     hamaker_constant: float = 8e-21
     surface_potential_1: float = -0.04
     surface_potential_2: float = -0.04
-    concentration: float = 10.0                  # mol/m^3 (Debye length 3.04 nm)
+    concentration: float = 10.0  # mol/m^3 (Debye length 3.04 nm)
     temperature: float = 298.15
     relative_permittivity: float = 78.4
-    drag_coefficient: float = 1.5e-6             # N s/m on the cantilever body
-    noise: float = 15e-12                        # N, white
-    baseline_offset: float = 0.3e-9              # N
-    baseline_tilt: float = 2e-5                  # N per m of base height
-    height_offset: float = 12.345e-6             # m, unknown zero of the height column
-    start_gap: float = 1.0e-6                    # m, base height above the wall at the start
-    indent: float = 300e-9                       # m, base travel beyond the wall
+    drag_coefficient: float = 1.5e-6  # N s/m on the cantilever body
+    noise: float = 15e-12  # N, white
+    baseline_offset: float = 0.3e-9  # N
+    baseline_tilt: float = 2e-5  # N per m of base height
+    height_offset: float = 12.345e-6  # m, unknown zero of the height column
+    start_gap: float = 1.0e-6  # m, base height above the wall at the start
+    indent: float = 300e-9  # m, base travel beyond the wall
     points_per_segment: int = 1000
-    contact_gap: float = 0.4e-9                  # m, below this the sphere is in contact
+    contact_gap: float = 0.4e-9  # m, below this the sphere is in contact
     double_layer: bool = True
     vdw: bool = True
 
@@ -220,19 +236,26 @@ class Truth:
 
     @property
     def surface_potential_product(self) -> float:
-        return potential_product(self.surface_potential_1, self.surface_potential_2,
-                                 self.temperature)
+        return potential_product(
+            self.surface_potential_1, self.surface_potential_2, self.temperature
+        )
 
 
 def surface_force(truth: Truth, D):
     D = np.asarray(D, float)
     f = np.zeros_like(D)
     if truth.double_layer:
-        f = f + edl_force_pb(D, truth.radius, truth.surface_potential_1,
-                             truth.surface_potential_2, truth.debye_length, truth.temperature,
-                             truth.relative_permittivity)
+        f = f + edl_force_pb(
+            D,
+            truth.radius,
+            truth.surface_potential_1,
+            truth.surface_potential_2,
+            truth.debye_length,
+            truth.temperature,
+            truth.relative_permittivity,
+        )
     if truth.vdw:
-        f = f - truth.hamaker_constant * truth.radius / (6.0 * D ** 2)
+        f = f - truth.hamaker_constant * truth.radius / (6.0 * D**2)
     return f
 
 
@@ -243,10 +266,10 @@ class Curve:
     truth: Truth
     speed: float
     time: np.ndarray
-    height: np.ndarray            # base height above the wall [m] (true zero)
-    gap: np.ndarray               # sphere-wall gap D [m] (0 in contact)
-    force: np.ndarray             # total force on the lever [N], drag included
-    segment: np.ndarray           # 0 approach, 1 retract
+    height: np.ndarray  # base height above the wall [m] (true zero)
+    gap: np.ndarray  # sphere-wall gap D [m] (0 in contact)
+    force: np.ndarray  # total force on the lever [N], drag included
+    segment: np.ndarray  # 0 approach, 1 retract
     extra: dict = field(default_factory=dict)
 
 
@@ -256,9 +279,12 @@ def _tables(truth: Truth):
     nodes: relative error < 1e-6): F_s D^2 [N m^2] and ln f*."""
     lnd = np.linspace(np.log(0.1e-9), np.log(5e-5), 8000)
     d = np.exp(lnd)
-    g = surface_force(truth, d) * d ** 2
-    lnf = (np.zeros_like(d) if truth.slip_length == 0 else
-           _slip_table(float(truth.slip_length), truth.walls)(lnd))
+    g = surface_force(truth, d) * d**2
+    lnf = (
+        np.zeros_like(d)
+        if truth.slip_length == 0
+        else _slip_table(float(truth.slip_length), truth.walls)(lnd)
+    )
     return lnd, g, lnf
 
 
@@ -266,7 +292,7 @@ def _integrate_free(truth, t0, t1, D0, hfun, hdot, t_eval, direction):
     k = truth.spring_constant
     c = truth.drag_coefficient
     lnd, g, lnf = _tables(truth)
-    a0 = 6.0 * np.pi * truth.viscosity * truth.radius ** 2
+    a0 = 6.0 * np.pi * truth.viscosity * truth.radius**2
     interp, log, exp = np.interp, math.log, math.exp
 
     def rhs(t, y):
@@ -281,9 +307,16 @@ def _integrate_free(truth, t0, t1, D0, hfun, hdot, t_eval, direction):
 
     touch.terminal = True
     touch.direction = -1
-    sol = integrate.solve_ivp(rhs, (t0, t1), [D0], method="LSODA", t_eval=t_eval,
-                              events=touch if direction < 0 else None, rtol=1e-9,
-                              atol=1e-16)
+    sol = integrate.solve_ivp(
+        rhs,
+        (t0, t1),
+        [D0],
+        method="LSODA",
+        t_eval=t_eval,
+        events=touch if direction < 0 else None,
+        rtol=1e-9,
+        atol=1e-16,
+    )
     if sol.status < 0:
         raise RuntimeError(f"truth ODE failed: {sol.message}")
     t_hit = float(sol.t_events[0][0]) if direction < 0 and sol.t_events[0].size else None
@@ -310,7 +343,7 @@ def clean_curve(truth: Truth, speed: float) -> Curve:
     D0 = h_top + (surface_force(truth, h_top) + truth.drag_coefficient * speed) / k
     t_f, D_f, t_hit = _integrate_free(truth, 0.0, t_turn, D0, h_app, -speed, ta, -1)
     gap_a = np.zeros(n)
-    gap_a[:t_f.size] = D_f
+    gap_a[: t_f.size] = D_f
     # retract: on the wall until the spring pulls harder than pull_off, then free
     h_r = h_ret(tr)
     # on the wall while the force balance at the contact gap would push the sphere into it
@@ -324,24 +357,28 @@ def clean_curve(truth: Truth, speed: float) -> Curve:
         h_release = dc + (truth.drag_coefficient * speed - surface_force(truth, dc)) / k
         t_release = t_turn + (h_release - h_bot) / speed + 1e-9 * t_turn
         t_release = min(max(t_release, t_turn), tr[j] - 1e-12 * t_turn)
-        t_f, D_f, _ = _integrate_free(truth, t_release, tr[-1],
-                                      truth.contact_gap * 1.02, h_ret, speed, tr[j:], +1)
-        gap_r[j:j + t_f.size] = D_f
+        t_f, D_f, _ = _integrate_free(
+            truth, t_release, tr[-1], truth.contact_gap * 1.02, h_ret, speed, tr[j:], +1
+        )
+        gap_r[j : j + t_f.size] = D_f
     time = np.concatenate([ta, tr])
     height = np.concatenate([h_app(ta), h_r])
     gap = np.concatenate([gap_a, gap_r])
-    force = k * (gap - height)                     # tip = wall + gap; deflection = tip - base
+    force = k * (gap - height)  # tip = wall + gap; deflection = tip - base
     seg = np.concatenate([np.zeros(n, int), np.ones(n, int)])
-    return Curve(truth, speed, time, height, gap, force, seg,
-                 {"t_contact": t_hit})
+    return Curve(truth, speed, time, height, gap, force, seg, {"t_contact": t_hit})
 
 
 def measured(curve: Curve, seed: int):
     """The instrument's view: (force [N], height column [m]) with noise, baseline and offsets."""
     t = curve.truth
     rng = np.random.default_rng(seed)
-    f = (curve.force + t.baseline_offset + t.baseline_tilt * (curve.height - t.start_gap)
-         + rng.normal(0.0, t.noise, curve.force.size))
+    f = (
+        curve.force
+        + t.baseline_offset
+        + t.baseline_tilt * (curve.height - t.start_gap)
+        + rng.normal(0.0, t.noise, curve.force.size)
+    )
     return f, curve.height + t.height_offset
 
 
@@ -353,15 +390,30 @@ def write_tab(curve: Curve, path, seed: int) -> Path:
     force, height = measured(curve, seed)
     n = curve.time.size
     rate = (n / 2) / (curve.time[n // 2] - curve.time[0]) if n > 2 else 1.0
-    data = {"force": force, "height (measured)": height, "height (piezo)": height,
-            "segment": curve.segment.astype(bool), "time": curve.time}
-    meta = {"spring constant": t.spring_constant, "sensitivity": 50e-9,
-            "rate approach": rate, "rate retract": rate,
-            "speed approach": curve.speed, "speed retract": curve.speed,
-            "point count": n, "imaging mode": "force-distance",
-            "feedback mode": "contact", "enum": 0, "duration": float(np.ptp(curve.time)),
-            "z range": float(np.ptp(height)), "software": "ehd_pipeline tests/_truth.py",
-            "instrument": "independent truth generator", "path": str(path)}
+    data = {
+        "force": force,
+        "height (measured)": height,
+        "height (piezo)": height,
+        "segment": curve.segment.astype(bool),
+        "time": curve.time,
+    }
+    meta = {
+        "spring constant": t.spring_constant,
+        "sensitivity": 50e-9,
+        "rate approach": rate,
+        "rate retract": rate,
+        "speed approach": curve.speed,
+        "speed retract": curve.speed,
+        "point count": n,
+        "imaging mode": "force-distance",
+        "feedback mode": "contact",
+        "enum": 0,
+        "duration": float(np.ptp(curve.time)),
+        "z range": float(np.ptp(height)),
+        "software": "ehd_pipeline tests/_truth.py",
+        "instrument": "independent truth generator",
+        "path": str(path),
+    }
     fd = afmformats.AFMForceDistance(data=data, metadata=meta, diskcache=False)
     path = Path(path)
     fd.export_data(path, fmt="tab")
@@ -379,16 +431,16 @@ class EhdTruth:
 
     youngs_modulus: float = 200e3
     poisson_ratio: float = 0.5
-    layer_thickness: float | None = None         # None: half-space; else bonded layer
+    layer_thickness: float | None = None  # None: half-space; else bonded layer
     radius: float = 10e-6
     spring_constant: float = 0.5
     viscosity: float = 8.9e-4
     noise: float = 10e-12
     baseline_offset: float = -50e-12
-    baseline_tilt: float = 1e-5                   # N per m of base height
+    baseline_tilt: float = 1e-5  # N per m of base height
     height_offset: float = 7.5e-6
     start_gap: float = 2.0e-6
-    turn_gap: float = 10e-9                       # the drive reverses at this central gap
+    turn_gap: float = 10e-9  # the drive reverses at this central gap
     points_per_segment: int = 2000
     #: converged reference: finer than the fit (48 nodes, rtol 1e-4); on clean data the fit's
     #: model at the true parameters differs from it by < 0.03 noise units rms
@@ -402,34 +454,59 @@ def ehd_truth_curve(truth: EhdTruth, speed: float) -> Curve:
     from ehd_pipeline import solve
     from ehd_pipeline.solver import Scene
 
-    wall = {"model": "half_space" if truth.layer_thickness is None else "layer",
-            "youngs_modulus": truth.youngs_modulus, "poisson_ratio": truth.poisson_ratio}
+    wall = {
+        "model": "half_space" if truth.layer_thickness is None else "layer",
+        "youngs_modulus": truth.youngs_modulus,
+        "poisson_ratio": truth.poisson_ratio,
+    }
     if truth.layer_thickness is not None:
         wall["thickness"] = truth.layer_thickness
-    scene = {"probe": {"radius": truth.radius}, "fluid": {"viscosity": truth.viscosity},
-             "wall": wall, "spring": {"stiffness": truth.spring_constant},
-             "drive": {"start_separation": truth.start_gap, "velocity": speed,
-                       "turn": {"central_gap": truth.turn_gap},
-                       "stop": {"separation": truth.start_gap}},
-             "numerics": {"grid_points": truth.grid_points, "rtol": truth.rtol,
-                          "save_profiles": False}}
+    scene = {
+        "probe": {"radius": truth.radius},
+        "fluid": {"viscosity": truth.viscosity},
+        "wall": wall,
+        "spring": {"stiffness": truth.spring_constant},
+        "drive": {
+            "start_separation": truth.start_gap,
+            "velocity": speed,
+            "turn": {"central_gap": truth.turn_gap},
+            "stop": {"separation": truth.start_gap},
+        },
+        "numerics": {"grid_points": truth.grid_points, "rtol": truth.rtol, "save_profiles": False},
+    }
     res = solve(Scene.from_dict(scene))
     if not res.success:
-        raise RuntimeError(f"EHD truth solve failed at {speed} m/s: {res.status}: "
-                           f"{res.message}")
+        raise RuntimeError(f"EHD truth solve failed at {speed} m/s: {res.status}: {res.message}")
     t_turn = float(res.t[int(np.argmin(res.Z))])
     n = truth.points_per_segment
-    t = np.concatenate([np.linspace(res.t[0], t_turn, n, endpoint=False),
-                        np.linspace(t_turn, res.t[-1], n + 1)[1:]])
-    Z = np.interp(t, res.t, res.Z)           # base position relative to the undeformed wall
+    t = np.concatenate(
+        [
+            np.linspace(res.t[0], t_turn, n, endpoint=False),
+            np.linspace(t_turn, res.t[-1], n + 1)[1:],
+        ]
+    )
+    Z = np.interp(t, res.t, res.Z)  # base position relative to the undeformed wall
     F = np.interp(t, res.t, res.F)
-    D = Z + F / truth.spring_constant         # apex relative to the undeformed wall
+    D = Z + F / truth.spring_constant  # apex relative to the undeformed wall
     seg = (t > t_turn).astype(int)
-    return Curve(Truth(spring_constant=truth.spring_constant, noise=truth.noise,
-                       baseline_offset=truth.baseline_offset,
-                       baseline_tilt=truth.baseline_tilt, height_offset=truth.height_offset,
-                       start_gap=truth.start_gap),
-                 speed, t, Z, D, F, seg,
-                 {"solver_steps": int(res.t.size), "min_gap": float(np.min(D)),
-                  "central_deformation": float(np.max(res.w0)) if res.w0 is not None
-                  else None})
+    return Curve(
+        Truth(
+            spring_constant=truth.spring_constant,
+            noise=truth.noise,
+            baseline_offset=truth.baseline_offset,
+            baseline_tilt=truth.baseline_tilt,
+            height_offset=truth.height_offset,
+            start_gap=truth.start_gap,
+        ),
+        speed,
+        t,
+        Z,
+        D,
+        F,
+        seg,
+        {
+            "solver_steps": int(res.t.size),
+            "min_gap": float(np.min(D)),
+            "central_deformation": float(np.max(res.w0)) if res.w0 is not None else None,
+        },
+    )

@@ -1,4 +1,5 @@
 """Contact-point methods: synthetic curves with known contact (tilt + noise), and every real file."""
+
 from __future__ import annotations
 
 import warnings
@@ -16,32 +17,45 @@ PRE = ["force", "split", "baseline"]
 
 
 def _contact(curve, method, **options):
-    return st.run_pipeline(curve, PRE + [{"stage": "contact", "options": {"method": method,
-                                                                           **options}}])
+    return st.run_pipeline(
+        curve, PRE + [{"stage": "contact", "options": {"method": method, **options}}]
+    )
 
 
 def test_ehd_method_is_registered_and_needs_the_modulus():
     # registered by ehd_pipeline.analysis.ehd_fit (tested in test_ehd_fit.py)
     assert "ehd" not in ct.RESERVED_METHODS
-    assert set(ct.available_methods()) >= {"constant_compliance", "baseline_deviation",
-                                            "drainage_fit", "manual", "ehd"}
+    assert set(ct.available_methods()) >= {
+        "constant_compliance",
+        "baseline_deviation",
+        "drainage_fit",
+        "manual",
+        "ehd",
+    }
     prep = st.run_pipeline(syn.contact_curve(seed=0), PRE)
     with pytest.raises(ConfigError, match="youngs_modulus"):
         ct.find_contact(st.contact_input(prep), "ehd")
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-@pytest.mark.parametrize("tilt, drift, drag", [(0.0, 0.0, "keep"), (3e-4, 0.0, "keep"),
-                                               (3e-4, 2e-10, "subtract")])
+@pytest.mark.parametrize(
+    "tilt, drift, drag", [(0.0, 0.0, "keep"), (3e-4, 0.0, "keep"), (3e-4, 2e-10, "subtract")]
+)
 def test_constant_compliance_on_tilted_noisy_hard_wall(seed, tilt, drift, drag):
     # (a time drift shifts the retract offset like a drag would: with drift, subtract it)
     true = 2e-6
-    curve = syn.contact_curve(tilt=tilt, noise=10e-12, drift=drift, offset=-1e-9,
-                              contact_height=true, seed=seed)
-    prep = st.run_pipeline(curve, ["force", "split",
-                                   {"stage": "baseline", "options": {"drag": drag}},
-                                   {"stage": "contact", "options": {
-                                       "method": "constant_compliance"}}])
+    curve = syn.contact_curve(
+        tilt=tilt, noise=10e-12, drift=drift, offset=-1e-9, contact_height=true, seed=seed
+    )
+    prep = st.run_pipeline(
+        curve,
+        [
+            "force",
+            "split",
+            {"stage": "baseline", "options": {"drag": drag}},
+            {"stage": "contact", "options": {"method": "constant_compliance"}},
+        ],
+    )
     est = prep.contact
     assert est.uncertainty > 0
     # stated tolerance: within 3 uncertainties, and the uncertainty stays below 1 nm here
@@ -64,13 +78,14 @@ def test_baseline_deviation_on_tilted_noisy_hard_wall(seed):
 def test_a_long_range_repulsion_is_not_taken_for_the_contact():
     # a double-layer repulsion (Debye length 20 nm) rises slowly before the hard wall: the
     # local tilted baseline follows it, so the onset methods find the wall, not the tail
-    surf = syn.SurfaceParameters(debye_length=20e-9, surface_potential_1=-0.08,
-                                 surface_potential_2=-0.08)
+    surf = syn.SurfaceParameters(
+        debye_length=20e-9, surface_potential_1=-0.08, surface_potential_2=-0.08
+    )
     curve = syn.contact_curve(surface=surf, noise=5e-12, contact_height=2e-6, seed=3)
     prep = st.run_pipeline(curve, PRE)
     data = st.contact_input(prep)
     far = data.force[data.tip_position > 2e-6 + 20e-9]
-    assert far.max() > 20 * data.noise            # the tail is far above the noise
+    assert far.max() > 20 * data.noise  # the tail is far above the noise
     for method in ("baseline_deviation", "onset_fit", "constant_compliance", "consensus"):
         est = ct.find_contact(data, method)
         assert abs(est.position - 2e-6) < 3 * est.uncertainty + 1e-9, method
@@ -79,12 +94,19 @@ def test_a_long_range_repulsion_is_not_taken_for_the_contact():
 
 def test_drainage_fit_recovers_the_zero_of_separation():
     true = 1e-5
-    curve = syn.drainage_curve(10e-6, noise=5e-12, z_near=30e-9, contact_height=true,
-                               viscosity=1e-3, seed=4, tilt=1e-5)
-    prep = st.run_pipeline(curve, ["force", "split", {"stage": "baseline",
-                                                      "options": {"tilt": "common"}},
-                                   "velocity", {"stage": "contact", "options": {
-                                       "method": "drainage_fit", "viscosity": 1e-3}}])
+    curve = syn.drainage_curve(
+        10e-6, noise=5e-12, z_near=30e-9, contact_height=true, viscosity=1e-3, seed=4, tilt=1e-5
+    )
+    prep = st.run_pipeline(
+        curve,
+        [
+            "force",
+            "split",
+            {"stage": "baseline", "options": {"tilt": "common"}},
+            "velocity",
+            {"stage": "contact", "options": {"method": "drainage_fit", "viscosity": 1e-3}},
+        ],
+    )
     est = prep.contact
     assert est.method == "drainage_fit"
     assert 0 < est.uncertainty < 5e-9
@@ -92,7 +114,7 @@ def test_drainage_fit_recovers_the_zero_of_separation():
 
 
 def test_contact_methods_name_their_failure():
-    flat = syn.contact_curve(z_near=50e-9, seed=5)        # never touches
+    flat = syn.contact_curve(z_near=50e-9, seed=5)  # never touches
     with pytest.raises(FitError, match="no contact region"):
         _contact(flat, "constant_compliance")
     with pytest.raises(FitError, match="never departs"):
@@ -122,10 +144,14 @@ REAL = {
     "fmt-jpk-fd_single-modified_2023.jpk-force": ({"spring_constant": 0.05}, False),
     "fmt-igor-fd_SiN_FD_plot.ibw": ({}, True),
     # force already in N; k (not in the file) only sets the deflection: a stiff lever assumed
-    "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv": ({"spring_constant": 40.0,
-                                                           "rate": 1000.0}, True),
+    "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv": (
+        {"spring_constant": 40.0, "rate": 1000.0},
+        True,
+    ),
     "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt": (
-        {"spring_constant": 0.1, "sensitivity": 50e-9, "rate": 1000.0}, True),
+        {"spring_constant": 0.1, "sensitivity": 50e-9, "rate": 1000.0},
+        True,
+    ),
     "fmt-hdf5-fd_version_0.13.3.h5": ({}, True),
     "fmt-tab-fd_version_0.13.3.tab": ({}, True),
     "20200904_Egel4-Z1.0_00025.spm": ({}, True),
@@ -147,7 +173,7 @@ def _check_real_estimate(prep, est):
     # beyond the estimate (towards the maximum) the force has left the baseline
     scatter = prep.baseline.scatter("approach")
     assert force[imax] > 10 * scatter
-    assert np.mean(force[est.index:imax + 1]) > 3 * scatter
+    assert np.mean(force[est.index : imax + 1]) > 3 * scatter
 
 
 @pytest.mark.parametrize("name", sorted(REAL))
@@ -156,8 +182,7 @@ def test_contact_on_real_files(shared_afm, name):
     curves = ehd.load(shared_afm(name), **overrides)
     for curve in curves:
         if has_contact:
-            for method in ("constant_compliance", "baseline_deviation", "onset_fit",
-                           "consensus"):
+            for method in ("constant_compliance", "baseline_deviation", "onset_fit", "consensus"):
                 prep = _contact(curve, method)
                 _check_real_estimate(prep, prep.contact)
         else:
@@ -197,11 +222,14 @@ def test_real_contacts_are_stable_under_resampling(shared_afm, name):
 def test_consensus_on_a_hard_wall_agrees_and_stays_tight():
     curve = syn.contact_curve(tilt=3e-4, noise=10e-12, contact_height=2e-6, seed=7)
     with warnings.catch_warnings():
-        warnings.simplefilter("error", ContactWarning)       # nothing to doubt here
+        warnings.simplefilter("error", ContactWarning)  # nothing to doubt here
         est = _contact(curve, "consensus").contact
     assert est.flags == ()
-    assert set(est.details["positions"]) == {"onset_fit", "baseline_deviation",
-                                             "constant_compliance"}
+    assert set(est.details["positions"]) == {
+        "onset_fit",
+        "baseline_deviation",
+        "constant_compliance",
+    }
     # a hard wall: the compliance line is the contact; the onset methods are listed
     assert est.details["chosen"] == "constant_compliance"
     assert set(est.details["excluded"]) == {"onset_fit", "baseline_deviation"}
@@ -214,12 +242,14 @@ def test_consensus_on_a_hard_wall_agrees_and_stays_tight():
 
 
 def test_consensus_options_are_checked_before_running():
-    for opts, msg in (({"methods": "onset_fit,frechet"}, "unknown: frechet"),
-                      ({"methods": "onset_fit", "prefer": "baseline_deviation"},
-                       "not in 'methods'")):
+    for opts, msg in (
+        ({"methods": "onset_fit,frechet"}, "unknown: frechet"),
+        ({"methods": "onset_fit", "prefer": "baseline_deviation"}, "not in 'methods'"),
+    ):
         with pytest.raises(ConfigError, match=msg):
-            st.validate_pipeline(PRE + [{"stage": "contact", "options": {
-                "method": "consensus", **opts}}])
+            st.validate_pipeline(
+                PRE + [{"stage": "contact", "options": {"method": "consensus", **opts}}]
+            )
 
 
 def _prepared(shared_afm, name, index=0, **overrides):
@@ -241,13 +271,19 @@ def _consensus(data):
 #: slope-corrected baseline ends there).
 NANITE_POC = {
     "fmt-jpk-fd_spot3-0192.jpk-force": {
-        "gradient_zero_crossing": 1895, "fit_constant_line": 1919,
-        "fit_constant_polynomial": 1898, "fit_line_polynomial": 1899,
-        "frechet_direct_path": 1903, "deviation_from_baseline": 1908},
+        "gradient_zero_crossing": 1895,
+        "fit_constant_line": 1919,
+        "fit_constant_polynomial": 1898,
+        "fit_line_polynomial": 1899,
+        "frechet_direct_path": 1903,
+        "deviation_from_baseline": 1908,
+    },
     "fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force": {
-        "fit_line_polynomial": 15602},
+        "fit_line_polynomial": 15602
+    },
     "fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26.jpk-force": {
-        "fit_line_polynomial": 3201},
+        "fit_line_polynomial": 3201
+    },
 }
 
 
@@ -282,8 +318,9 @@ def test_spot3_onset_methods_land_among_nanite_methods(shared_afm):
 def test_shifted_baseline_file_flags_disagreeing_definitions(shared_afm):
     # the onset joint and the first 5-sigma departure differ by ~100 nm on this soft sample,
     # far beyond either's own uncertainty: the consensus says so and covers it
-    data = _prepared(shared_afm, "fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26"
-                                 ".jpk-force")
+    data = _prepared(
+        shared_afm, "fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26.jpk-force"
+    )
     est, caught = _consensus(data)
     assert "methods_disagree" in est.flags and caught
     pos = est.details["positions"]
@@ -292,11 +329,15 @@ def test_shifted_baseline_file_flags_disagreeing_definitions(shared_afm):
     assert "disagree beyond their uncertainties" in str(caught[0].message)
 
 
-@pytest.mark.parametrize("name, index", [
-    ("20200904_Egel4-Z1.0_00025.spm", 0),
-    ("fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force", 0),
-    ("fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26.jpk-force", 0),
-    ("fmt-jpk-fd_map1d_2016-11-07.jpk-force-map", 0)])
+@pytest.mark.parametrize(
+    "name, index",
+    [
+        ("20200904_Egel4-Z1.0_00025.spm", 0),
+        ("fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force", 0),
+        ("fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26.jpk-force", 0),
+        ("fmt-jpk-fd_map1d_2016-11-07.jpk-force-map", 0),
+    ],
+)
 def test_soft_samples_constant_compliance_is_flagged_not_trusted(shared_afm, name, index):
     data = _prepared(shared_afm, name, index)
     with pytest.warns(ContactWarning, match="compliant"):
@@ -326,7 +367,7 @@ def test_slow_pre_contact_rise_is_not_the_contact(shared_afm):
     of = ct.find_contact(data, "onset_fit")
     bd = ct.find_contact(data, "baseline_deviation")
     far = data.force[: data.force.size // 4]
-    before = data.force[max(of.index - 20, 0): of.index]
-    assert np.mean(before) - np.mean(far) > 5 * data.noise      # a real rise before contact
+    before = data.force[max(of.index - 20, 0) : of.index]
+    assert np.mean(before) - np.mean(far) > 5 * data.noise  # a real rise before contact
     # the deviation onset is not fired early on it (within 3 uncertainties of the joint)
     assert bd.position - of.position < 3 * np.hypot(bd.uncertainty, of.uncertainty)

@@ -3,6 +3,7 @@
 Synthetic curves come from :mod:`ehd_pipeline.analysis.synthetic` (the force balance
 integrated with the physics module's formulas) with known parameters, drag, tilt and noise.
 """
+
 from __future__ import annotations
 
 import json
@@ -16,25 +17,47 @@ from ehd_pipeline.analysis import synthetic as syn
 from ehd_pipeline.errors import FitError
 from ehd_pipeline.physics import surface_forces as sf
 
-SURFACE = syn.SurfaceParameters(hamaker_constant=1e-20, debye_length=10e-9,
-                                surface_potential_1=-0.04, surface_potential_2=-0.04)
-TRUTH = {"slip_length": 5e-9, "hamaker_constant": 1e-20, "debye_length": 10e-9,
-         "surface_potential_1": -0.04}
+SURFACE = syn.SurfaceParameters(
+    hamaker_constant=1e-20, debye_length=10e-9, surface_potential_1=-0.04, surface_potential_2=-0.04
+)
+TRUTH = {
+    "slip_length": 5e-9,
+    "hamaker_constant": 1e-20,
+    "debye_length": 10e-9,
+    "surface_potential_1": -0.04,
+}
 DRAG = 2e-6
 VELOCITIES = (2e-6, 5e-6, 10e-6)
 CONTACT = 1e-5
-PIPELINE = ["force", "split", {"stage": "baseline", "options": {"tilt": "common"}}, "velocity",
-            {"stage": "contact", "options": {"method": "manual", "position": CONTACT,
-                                             "uncertainty": 1e-9}},
-            "separation"]
+PIPELINE = [
+    "force",
+    "split",
+    {"stage": "baseline", "options": {"tilt": "common"}},
+    "velocity",
+    {"stage": "contact", "options": {"method": "manual", "position": CONTACT, "uncertainty": 1e-9}},
+    "separation",
+]
 FIXED = {"viscosity": 1e-3, "surface_potential_2": -0.04, "zero_offset": 0.0}
 
 
 def _curves(seed, velocities=VELOCITIES):
-    return [st.run_pipeline(syn.drainage_curve(
-        v, surface=SURFACE, noise=5e-12, drag_coefficient=DRAG, tilt=1e-5,
-        slip_length=TRUTH["slip_length"], viscosity=1e-3, contact_height=CONTACT,
-        seed=100 * seed + i), PIPELINE) for i, v in enumerate(velocities)]
+    return [
+        st.run_pipeline(
+            syn.drainage_curve(
+                v,
+                surface=SURFACE,
+                noise=5e-12,
+                drag_coefficient=DRAG,
+                tilt=1e-5,
+                slip_length=TRUTH["slip_length"],
+                viscosity=1e-3,
+                contact_height=CONTACT,
+                seed=100 * seed + i,
+            ),
+            PIPELINE,
+        )
+        for i, v in enumerate(velocities)
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -67,10 +90,12 @@ def test_recovers_every_parameter_within_three_standard_errors(fitted):
 def test_components_add_up_and_conservative_force_has_a_band(fitted):
     curves, r = fitted
     assert {(c.curve, c.segment) for c in r.curves} == {
-        (i, s) for i in range(3) for s in ("approach", "retract")}
+        (i, s) for i in range(3) for s in ("approach", "retract")
+    }
     for c in r.curves:
-        np.testing.assert_allclose(c.hydrodynamic + c.drag + c.conservative + c.baseline,
-                                   c.total, rtol=1e-12, atol=1e-22)
+        np.testing.assert_allclose(
+            c.hydrodynamic + c.drag + c.conservative + c.baseline, c.total, rtol=1e-12, atol=1e-22
+        )
         np.testing.assert_allclose(c.force - c.total, c.residual)
         # signs: drainage repulsive on approach, attractive on retract; drag likewise
         sign = 1 if c.segment == "approach" else -1
@@ -79,9 +104,12 @@ def test_components_add_up_and_conservative_force_has_a_band(fitted):
     fs = r.conservative
     p = {n: r.params[n].value for n in r.params}
     expected = sf.surface_force_sphere_plane(
-        fs.separation - p["zero_offset"], p["radius"], hamaker=p["hamaker_constant"],
+        fs.separation - p["zero_offset"],
+        p["radius"],
+        hamaker=p["hamaker_constant"],
         debye_length=p["debye_length"],
-        potentials=(p["surface_potential_1"], p["surface_potential_2"]))
+        potentials=(p["surface_potential_1"], p["surface_potential_2"]),
+    )
     np.testing.assert_allclose(fs.force, expected, rtol=1e-10)
     assert np.all(np.isfinite(fs.stderr)) and np.all(fs.stderr > 0)
     # the band covers the truth where the force is well measured
@@ -109,8 +137,9 @@ def test_cross_check_and_chi_square_detect_wrong_models():
     right = dc.fit_global(curves, fixed=FIXED, check_pair=pair)
     assert right.cross_check.agrees, right.cross_check.message
     # a conservative force without the double layer: its F_s disagrees with the data's
-    no_edl = dc.fit_global(curves, fixed={"viscosity": 1e-3, "zero_offset": 0.0},
-                           conservative="vdw", check_pair=pair)
+    no_edl = dc.fit_global(
+        curves, fixed={"viscosity": 1e-3, "zero_offset": 0.0}, conservative="vdw", check_pair=pair
+    )
     assert not no_edl.cross_check.agrees, no_edl.cross_check.message
     assert "NOT consistent" in no_edl.cross_check.message
     # a wrong viscosity (drainage 30 % too small) shows in the chi-square
@@ -153,4 +182,4 @@ def test_standard_errors_are_honest_over_noise_draws():
     assert np.mean(np.abs(z) < 1) >= 0.5
     assert np.mean(np.abs(z) < 2) >= 0.85
     assert np.all(np.abs(z) < 3.5)
-    assert np.sqrt(np.mean(z ** 2)) < 1.4
+    assert np.sqrt(np.mean(z**2)) < 1.4

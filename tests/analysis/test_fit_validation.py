@@ -6,6 +6,7 @@ cantilever ODE, with white noise, a baseline offset and tilt and an unknown heig
 written as afmformats ``.tab`` files by afmformats; they are loaded, preprocessed and fitted
 the way a user would.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -25,17 +26,25 @@ SPEEDS = (2e-6, 8e-6, 20e-6, 60e-6)
 #: Fitted separations: from 5 Debye lengths (the weak-overlap form the model uses holds there
 #: to 0.7 % for the PB truth: checked in test_truth_generators.py) to 500 nm.
 FIT_RANGE = (15e-9, 500e-9)
-PIPELINE = ["force", "split", {"stage": "baseline", "options": {"tilt": "common"}}, "velocity",
-            {"stage": "contact", "options": {"method": "consensus"}}, "separation"]
+PIPELINE = [
+    "force",
+    "split",
+    {"stage": "baseline", "options": {"tilt": "common"}},
+    "velocity",
+    {"stage": "contact", "options": {"method": "consensus"}},
+    "separation",
+]
 #: the Debye length from the known salt (10 mM): with it free, lambda and the potential product
 #: are nearly degenerate over separations >= 5 lambda (a singular covariance in ~1 of 20 draws)
-DLVO = {"dlvo": {"model": "linear_superposition", "charge": "product",
-                 "debye": "ionic_strength"}}
+DLVO = {"dlvo": {"model": "linear_superposition", "charge": "product", "debye": "ionic_strength"}}
 
 
 def _truth_values(truth: T.Truth, n_curves: int) -> dict:
-    values = {"slip_length": truth.slip_length, "hamaker_constant": truth.hamaker_constant,
-              "surface_potential_product": truth.surface_potential_product}
+    values = {
+        "slip_length": truth.slip_length,
+        "hamaker_constant": truth.hamaker_constant,
+        "surface_potential_product": truth.surface_potential_product,
+    }
     values.update({f"drag_coefficient__{i}": truth.drag_coefficient for i in range(n_curves)})
     return values
 
@@ -43,8 +52,9 @@ def _truth_values(truth: T.Truth, n_curves: int) -> dict:
 def _prepared(tmp_path, truth, speeds, seed):
     preps = []
     for j, v in enumerate(speeds):
-        path = T.write_tab(T.clean_curve(truth, v), tmp_path / f"s{seed}_v{j}.tab",
-                           seed=1000 * seed + j)
+        path = T.write_tab(
+            T.clean_curve(truth, v), tmp_path / f"s{seed}_v{j}.tab", seed=1000 * seed + j
+        )
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             preps.append(st.run_pipeline(ehd.load(path)[0], PIPELINE))
@@ -52,15 +62,19 @@ def _prepared(tmp_path, truth, speeds, seed):
 
 
 def _fit(preps, truth, start=None):
-    fixed = {"radius": truth.radius, "viscosity": truth.viscosity,
-             "temperature": truth.temperature,
-             "relative_permittivity": truth.relative_permittivity,
-             "ionic_strength": truth.concentration,
-             # the hard-wall contact gives the zero; a free zero offset and the double layer
-             # are degenerate (P exp(-(D - z0)/lambda))
-             "zero_offset": 0.0}
-    return dc.fit_global(preps, options=DLVO, fixed=fixed, fit_range=FIT_RANGE, check=False,
-                         values=start)
+    fixed = {
+        "radius": truth.radius,
+        "viscosity": truth.viscosity,
+        "temperature": truth.temperature,
+        "relative_permittivity": truth.relative_permittivity,
+        "ionic_strength": truth.concentration,
+        # the hard-wall contact gives the zero; a free zero offset and the double layer
+        # are degenerate (P exp(-(D - z0)/lambda))
+        "zero_offset": 0.0,
+    }
+    return dc.fit_global(
+        preps, options=DLVO, fixed=fixed, fit_range=FIT_RANGE, check=False, values=start
+    )
 
 
 @pytest.mark.slow
@@ -75,7 +89,8 @@ def test_stated_uncertainties_cover_the_truth(tmp_path):
         # the hard-wall contact is found to a fraction of a nanometre
         for p in preps:
             assert abs(p.contact.position - TRUTH.height_offset) < max(
-                3 * p.contact.uncertainty, 0.5e-9)
+                3 * p.contact.uncertainty, 0.5e-9
+            )
         # started at the truth: this test is about the stated errors, not the search
         res = _fit(preps, TRUTH, start)
         assert res.success, (seed, res.status, res.message)
@@ -92,7 +107,9 @@ def test_stated_uncertainties_cover_the_truth(tmp_path):
     zs = np.array([abs(v) for _, v in z])
     within1, within2 = np.mean(zs < 1.0), np.mean(zs < 2.0)
     worst = sorted(z, key=lambda t: -abs(t[1]))[:5]
-    print(f"coverage: {within1:.1%} within 1 sigma, {within2:.1%} within 2 sigma of {zs.size} "
-          f"values; {len(on_bound)} on a physical bound; worst {worst}")
+    print(
+        f"coverage: {within1:.1%} within 1 sigma, {within2:.1%} within 2 sigma of {zs.size} "
+        f"values; {len(on_bound)} on a physical bound; worst {worst}"
+    )
     assert 0.55 <= within1 <= 0.80, (within1, within2, worst)
     assert within2 >= 0.90, (within1, within2, worst)

@@ -5,6 +5,7 @@ rtol 1e-6 (the fits use 48 and 1e-4), with 10 pN white noise, a baseline offset 
 and an unknown height offset, written as afmformats ``.tab`` files; fitted with ``ehd fit``
 as a user would, knowing only the probe, the liquid and the wall model.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -25,15 +26,33 @@ def _ehd_cli_fit(tmp_path, capsys, truth, speeds, extra=()):
 
     from ehd_pipeline.cli import main
 
-    files = [T.write_tab(T.ehd_truth_curve(truth, v), tmp_path / f"ehd_{j}.tab", seed=11 + j)
-             for j, v in enumerate(speeds)]
+    files = [
+        T.write_tab(T.ehd_truth_curve(truth, v), tmp_path / f"ehd_{j}.tab", seed=11 + j)
+        for j, v in enumerate(speeds)
+    ]
     wall = "half_space" if truth.layer_thickness is None else "layer"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        rc = main(["fit", *map(str, files), "-o", str(tmp_path / "ehd.h5"), "--model", "ehd",
-                   "--wall", wall, "--radius", str(truth.radius),
-                   "--viscosity", str(truth.viscosity), "--segment", "approach", *extra,
-                   "--json"])
+        rc = main(
+            [
+                "fit",
+                *map(str, files),
+                "-o",
+                str(tmp_path / "ehd.h5"),
+                "--model",
+                "ehd",
+                "--wall",
+                wall,
+                "--radius",
+                str(truth.radius),
+                "--viscosity",
+                str(truth.viscosity),
+                "--segment",
+                "approach",
+                *extra,
+                "--json",
+            ]
+        )
     out = capsys.readouterr().out.strip().splitlines()
     return rc, json.loads(out[-1])
 
@@ -48,8 +67,9 @@ def _z(params, truth_value):
 def test_blind_ehd_recovery_on_a_bonded_layer(tmp_path, capsys):
     """A 5 um bonded layer (thickness known, fixed), 100 um/s: E within 2 sigma."""
     truth = EHD_LAYER
-    rc, doc = _ehd_cli_fit(tmp_path, capsys, truth, (100e-6,),
-                           ("--fix", f"layer_thickness={truth.layer_thickness}"))
+    rc, doc = _ehd_cli_fit(
+        tmp_path, capsys, truth, (100e-6,), ("--fix", f"layer_thickness={truth.layer_thickness}")
+    )
     z = _z(doc["parameters"], truth.youngs_modulus)
     assert abs(z) < 2, (z, doc["status"], doc["parameters"]["youngs_modulus"])
     assert doc["success"], doc["message"]

@@ -1,4 +1,5 @@
 """The lmfit model registry: canonical names, units, defaults; evaluation; honest fit status."""
+
 from __future__ import annotations
 
 import itertools
@@ -12,12 +13,23 @@ from ehd_pipeline.physics import hydrodynamics as hyd
 from ehd_pipeline.physics import surface_forces as sf
 
 D = np.geomspace(1e-9, 1e-6, 50)
-INPUTS = {"separation": D, "velocity": np.full(D.size, -5e-6),
-          "piezo_velocity": np.full(D.size, -5e-6)}
-ISSUE_NAMES = {"hamaker_constant": "J", "debye_length": "m", "surface_potential_1": "V",
-               "surface_potential_2": "V", "surface_charge_1": "C/m^2",
-               "surface_charge_2": "C/m^2", "slip_length": "m", "drag_coefficient": "N s/m",
-               "zero_offset": "m", "viscosity": "Pa s"}
+INPUTS = {
+    "separation": D,
+    "velocity": np.full(D.size, -5e-6),
+    "piezo_velocity": np.full(D.size, -5e-6),
+}
+ISSUE_NAMES = {
+    "hamaker_constant": "J",
+    "debye_length": "m",
+    "surface_potential_1": "V",
+    "surface_potential_2": "V",
+    "surface_charge_1": "C/m^2",
+    "surface_charge_2": "C/m^2",
+    "slip_length": "m",
+    "drag_coefficient": "N s/m",
+    "zero_offset": "m",
+    "viscosity": "Pa s",
+}
 
 
 def _option_sets(component):
@@ -31,11 +43,17 @@ def _option_sets(component):
 def _cases():
     for name, comp in md.MODELS.items():
         for opts in _option_sets(comp):
-            if name in ("edl", "dlvo") and opts["charge"] == "charge" \
-                    and opts["model"] != "constant_charge":
+            if (
+                name in ("edl", "dlvo")
+                and opts["charge"] == "charge"
+                and opts["model"] != "constant_charge"
+            ):
                 continue
-            if name in ("edl", "dlvo") and opts["charge"] == "product" \
-                    and opts["model"] != "linear_superposition":
+            if (
+                name in ("edl", "dlvo")
+                and opts["charge"] == "product"
+                and opts["model"] != "linear_superposition"
+            ):
                 continue
             yield name, opts
 
@@ -70,8 +88,16 @@ def test_missing_parameters_and_inputs_are_named_at_once():
     with pytest.raises(FitError) as exc:
         model.evaluate({"separation": D}, {"radius": 1e-5})
     msg = str(exc.value)
-    for name in ("viscosity", "slip_length", "hamaker_constant", "debye_length",
-                 "surface_potential_1", "surface_potential_2", "zero_offset", "velocity"):
+    for name in (
+        "viscosity",
+        "slip_length",
+        "hamaker_constant",
+        "debye_length",
+        "surface_potential_1",
+        "surface_potential_2",
+        "zero_offset",
+        "velocity",
+    ):
         assert name in msg
     with pytest.raises(FitError, match="radius"):
         model.make_params()
@@ -90,21 +116,34 @@ def test_inputs_are_not_mutated():
 
 def test_components_are_the_physics_module_formulas():
     R, mu, b = 7e-6, 1.1e-3, 3e-9
-    model = md.ForceModel("drainage+drag+dlvo+baseline",
-                          {"dlvo": {"model": "linear_superposition"},
-                           "drainage": {"walls": "one"}})
-    v = model.defaults(radius=R, viscosity=mu, slip_length=b, drag_coefficient=2e-6,
-                       hamaker_constant=2e-20, debye_length=5e-9, surface_potential_1=-0.03,
-                       surface_potential_2=-0.06, baseline_offset=1e-12, zero_offset=1e-9)
+    model = md.ForceModel(
+        "drainage+drag+dlvo+baseline",
+        {"dlvo": {"model": "linear_superposition"}, "drainage": {"walls": "one"}},
+    )
+    v = model.defaults(
+        radius=R,
+        viscosity=mu,
+        slip_length=b,
+        drag_coefficient=2e-6,
+        hamaker_constant=2e-20,
+        debye_length=5e-9,
+        surface_potential_1=-0.03,
+        surface_potential_2=-0.06,
+        baseline_offset=1e-12,
+        zero_offset=1e-9,
+    )
     parts = model.evaluate(INPUTS, v, by_component=True)
     Dc = D - 1e-9
     Dc = np.maximum(Dc, md.MIN_SEPARATION)
-    np.testing.assert_allclose(parts["drainage"], hyd.taylor_force(Dc, R, mu, 5e-6)
-                               * hyd.slip_factor(Dc, b, "one"))
+    np.testing.assert_allclose(
+        parts["drainage"], hyd.taylor_force(Dc, R, mu, 5e-6) * hyd.slip_factor(Dc, b, "one")
+    )
     np.testing.assert_allclose(parts["drag"], 2e-6 * 5e-6)
-    np.testing.assert_allclose(parts["dlvo"], sf.vdw_force_sphere_plane(Dc, R, 2e-20)
-                               + sf.edl_force_sphere_plane(Dc, R, 5e-9, -0.03, -0.06,
-                                                           model="linear_superposition"))
+    np.testing.assert_allclose(
+        parts["dlvo"],
+        sf.vdw_force_sphere_plane(Dc, R, 2e-20)
+        + sf.edl_force_sphere_plane(Dc, R, 5e-9, -0.03, -0.06, model="linear_superposition"),
+    )
     np.testing.assert_allclose(parts["total"], sum(parts[c] for c in model.components))
     # approach (dD/dt < 0) is repulsive, retract attractive
     assert np.all(parts["drainage"] > 0)
@@ -122,9 +161,15 @@ def test_debye_length_from_ionic_strength():
     np.testing.assert_allclose(a, b)
 
 
-@pytest.mark.parametrize("spec, match", [
-    ("nope", "unknown model component"), ("dlvo+vdw", "overlap"), ("drag+drag", "twice"),
-    ("", "at least one")])
+@pytest.mark.parametrize(
+    "spec, match",
+    [
+        ("nope", "unknown model component"),
+        ("dlvo+vdw", "overlap"),
+        ("drag+drag", "twice"),
+        ("", "at least one"),
+    ],
+)
 def test_bad_model_specs(spec, match):
     with pytest.raises(ConfigError, match=match):
         md.ForceModel(spec)
@@ -138,13 +183,18 @@ def test_fit_recovers_vdw_and_reports_singular_covariance_honestly():
     truth = sf.vdw_force_sphere_plane(sep, R, A)
     sigma = 2e-12
     data = truth + rng.normal(0, sigma, sep.size)
-    ok = model.fit(data, {"separation": sep}, fixed={"radius": R, "zero_offset": 0.0},
-                   sigma=sigma)
+    ok = model.fit(data, {"separation": sep}, fixed={"radius": R, "zero_offset": 0.0}, sigma=sigma)
     assert ok.status == "ok" and ok.success
     assert abs(ok.value("hamaker_constant") - A) < 3 * ok.stderr("hamaker_constant")
     # only A*R is identifiable: radius and Hamaker constant free together
-    bad = model.fit(data, {"separation": sep}, fixed={"zero_offset": 0.0},
-                    values={"radius": R}, free=("radius",), sigma=sigma)
+    bad = model.fit(
+        data,
+        {"separation": sep},
+        fixed={"zero_offset": 0.0},
+        values={"radius": R},
+        free=("radius",),
+        sigma=sigma,
+    )
     assert bad.status == "singular_covariance" and not bad.success
     assert "radius" in bad.message and "hamaker_constant" in bad.message
     assert bad.stderr("hamaker_constant") is None
@@ -154,9 +204,13 @@ def test_fit_reports_parameters_at_bounds():
     model = md.ForceModel("vdw")
     sep = np.geomspace(3e-9, 50e-9, 100)
     data = sf.vdw_force_sphere_plane(sep, 5e-6, 2e-20)
-    rep = model.fit(data + 1e-13 * np.sin(np.arange(sep.size)), {"separation": sep},
-                    fixed={"radius": 5e-6, "zero_offset": 0.0},
-                    bounds={"hamaker_constant": (0.0, 1e-20)}, sigma=1e-12)
+    rep = model.fit(
+        data + 1e-13 * np.sin(np.arange(sep.size)),
+        {"separation": sep},
+        fixed={"radius": 5e-6, "zero_offset": 0.0},
+        bounds={"hamaker_constant": (0.0, 1e-20)},
+        sigma=1e-12,
+    )
     assert rep.status == "at_bounds" and not rep.success
     assert rep.params["hamaker_constant"].at_bound == "maximum"
     assert "hamaker_constant" in rep.message
@@ -165,10 +219,16 @@ def test_fit_reports_parameters_at_bounds():
 def test_fit_reports_no_convergence():
     model = md.ForceModel("dlvo")
     sep = np.geomspace(3e-9, 80e-9, 200)
-    data = sf.surface_force_sphere_plane(sep, 5e-6, hamaker=1e-20, debye_length=8e-9,
-                                         potentials=(-0.03, -0.04))
-    rep = model.fit(data, {"separation": sep}, fixed={"radius": 5e-6, "zero_offset": 0.0},
-                    sigma=1e-12, max_nfev=3)
+    data = sf.surface_force_sphere_plane(
+        sep, 5e-6, hamaker=1e-20, debye_length=8e-9, potentials=(-0.03, -0.04)
+    )
+    rep = model.fit(
+        data,
+        {"separation": sep},
+        fixed={"radius": 5e-6, "zero_offset": 0.0},
+        sigma=1e-12,
+        max_nfev=3,
+    )
     assert rep.status == "stopped_at_cap" and not rep.success
     assert "before convergence" in rep.message
 
@@ -178,14 +238,17 @@ def test_potential_product_is_the_low_potential_closed_form():
     not the module's formula), whatever the split of the product between the surfaces."""
     from scipy.constants import epsilon_0 as VACUUM_PERMITTIVITY
 
-    model = md.ForceModel(["edl"], {"edl": {"model": "linear_superposition",
-                                            "charge": "product"}})
+    model = md.ForceModel(["edl"], {"edl": {"model": "linear_superposition", "charge": "product"}})
     assert "surface_potential_product" in model.param_names
     assert "surface_potential_1" not in model.param_names
     lam, R, eps = 10e-9, 5e-6, 78.5
     for psi1, psi2 in ((-2e-3, -3e-3), (4e-3, -1.5e-3)):
-        vals = model.defaults(radius=R, debye_length=lam, relative_permittivity=eps,
-                              surface_potential_product=psi1 * psi2)
+        vals = model.defaults(
+            radius=R,
+            debye_length=lam,
+            relative_permittivity=eps,
+            surface_potential_product=psi1 * psi2,
+        )
         got = model.evaluate({"separation": D}, vals)
         want = 4 * np.pi * eps * VACUUM_PERMITTIVITY * R / lam * psi1 * psi2 * np.exp(-D / lam)
         np.testing.assert_allclose(got, want, rtol=2e-3)
@@ -193,11 +256,18 @@ def test_potential_product_is_the_low_potential_closed_form():
         md.ForceModel(["edl"], {"edl": {"charge": "product"}})
 
 
-@pytest.mark.parametrize("name, value, match", [
-    ("viscosity", -1e-3, "physical domain"), ("radius", -1e-5, "physical domain"),
-    ("radius", 0.0, "physical domain"), ("slip_length", float("nan"), "finite"),
-    ("debye_length", float("inf"), "finite"), ("viscosty", 1e-3, "allowed: .*viscosity"),
-    ("hamaker_constant", "abc", "must be a number")])
+@pytest.mark.parametrize(
+    "name, value, match",
+    [
+        ("viscosity", -1e-3, "physical domain"),
+        ("radius", -1e-5, "physical domain"),
+        ("radius", 0.0, "physical domain"),
+        ("slip_length", float("nan"), "finite"),
+        ("debye_length", float("inf"), "finite"),
+        ("viscosty", 1e-3, "allowed: .*viscosity"),
+        ("hamaker_constant", "abc", "must be a number"),
+    ],
+)
 def test_every_parameter_value_is_checked_against_its_physical_domain(name, value, match):
     with pytest.raises(ConfigError, match=match):
         md.check_parameter(name, value, "--fix")
@@ -215,8 +285,13 @@ def test_slip_on_its_physical_bound_is_a_named_usable_status():
     # 3 % more force than no-slip drainage near the wall: the data want a negative slip
     data = f * (1 + 0.03 * np.exp(-D / 20e-9))
     sigma = 0.01 * np.abs(f)
-    rep = model.fit(data, {"separation": D, "velocity": v}, fixed={"radius": 5e-6},
-                    values={"slip_length": 1e-9}, sigma=sigma)
+    rep = model.fit(
+        data,
+        {"separation": D, "velocity": v},
+        fixed={"radius": 5e-6},
+        values={"slip_length": 1e-9},
+        sigma=sigma,
+    )
     p = rep.params["slip_length"]
     assert rep.status == "at_physical_bound" and rep.success, rep.message
     assert p.at_bound == "physical_minimum" and p.value == 0.0 and p.stderr is None and p.vary
@@ -236,14 +311,20 @@ def test_caps_on_evaluations_end_with_a_named_status():
 def test_fit_report_carries_bounds_initial_values_and_the_residual_definition():
     model = md.ForceModel(["vdw"])
     y = model.evaluate({"separation": D}, model.defaults(radius=5e-6, hamaker_constant=3e-20))
-    rep = model.fit(y * (1 + 0.01 * np.sin(D * 1e8)), {"separation": D}, fixed={"radius": 5e-6},
-                    sigma=1e-12, values={"hamaker_constant": 2e-20})
+    rep = model.fit(
+        y * (1 + 0.01 * np.sin(D * 1e8)),
+        {"separation": D},
+        fixed={"radius": 5e-6},
+        sigma=1e-12,
+        values={"hamaker_constant": 2e-20},
+    )
     a = rep.params["hamaker_constant"]
     assert a.initial == pytest.approx(2e-20) and a.minimum == -1e-18 and a.maximum == 1e-18
     r = rep.params["radius"]
     assert not r.vary and r.initial == 5e-6 and r.minimum == -np.inf
-    assert rep.residual_definition == "(model - data) / sigma" and "repulsive" in \
-        rep.sign_convention
+    assert (
+        rep.residual_definition == "(model - data) / sigma" and "repulsive" in rep.sign_convention
+    )
     assert np.all(np.asarray(rep.sigma) == 1e-12)
     with pytest.raises(TypeError):
-        md.ParameterEstimate("a", "m", 1.0, None, True)      # keyword only
+        md.ParameterEstimate("a", "m", 1.0, None, True)  # keyword only

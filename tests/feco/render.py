@@ -15,6 +15,7 @@ pixel's wavelength span (oversampled), blurred by the spectrometer's
 instrument function (Gaussian), plus stray light and a dark offset, with shot
 and read noise, quantised to 16 bits.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -31,11 +32,11 @@ class Interferometer:
     :func:`ehd_pipeline.physics.optical.refractive_index` or numbers.
     """
 
-    mica_thickness: float = 4.0e-6          # total of both sheets [m]
+    mica_thickness: float = 4.0e-6  # total of both sheets [m]
     medium: object = "water"
     mica: object = "mica"
     silver_thickness: float = 40e-9
-    films: tuple = ()                        # ((material, thickness), ...) on the left mica
+    films: tuple = ()  # ((material, thickness), ...) on the left mica
     backing: object = "glass"
 
     silver: object = "silver"
@@ -45,10 +46,16 @@ class Interferometer:
 
         ``mica_change`` [m] is added to each sheet (a wedge: see :func:`render`)."""
         half = self.mica_thickness / 2 + mica_change
-        mats = [self.backing, self.silver, self.mica] + [m for m, _ in self.films] + \
-            [self.medium, self.mica, self.silver, self.backing]
-        ds = [np.inf, self.silver_thickness, half] + [d for _, d in self.films] + \
-            [thickness, half, self.silver_thickness, np.inf]
+        mats = (
+            [self.backing, self.silver, self.mica]
+            + [m for m, _ in self.films]
+            + [self.medium, self.mica, self.silver, self.backing]
+        )
+        ds = (
+            [np.inf, self.silver_thickness, half]
+            + [d for _, d in self.films]
+            + [thickness, half, self.silver_thickness, np.inf]
+        )
         return mats, ds
 
 
@@ -64,8 +71,10 @@ def _index(material, wavelength):
 
 def cauchy_mica(a=1.5757, b_A2=5.89e5):
     """The SFA groups' mica dispersion mu = a + b / lambda^2 (b in Angstrom^2), a callable."""
+
     def index(lam):
         return a + b_A2 / (np.asarray(lam) * 1e10) ** 2
+
     index.__name__ = f"cauchy_mica({a}, {b_A2})"
     return index
 
@@ -74,11 +83,13 @@ def drude_silver(eps_inf=5.0, plasma_ev=9.0, damping_ev=0.022):
     """A Drude silver, eps = eps_inf - wp^2 / (w^2 + i g w): the generator's own constants,
     deliberately not the Johnson & Christy table the package uses (their |eps| differ by a
     few per cent in the visible), so that the tests see a realistic optical-constant error."""
+
     def index(lam):
-        w = 1239.841984e-9 / np.asarray(lam)          # photon energy [eV]
-        eps = eps_inf - plasma_ev ** 2 / (w ** 2 + 1j * damping_ev * w)
+        w = 1239.841984e-9 / np.asarray(lam)  # photon energy [eV]
+        eps = eps_inf - plasma_ev**2 / (w**2 + 1j * damping_ev * w)
         n = np.sqrt(eps.astype(complex))
         return np.where(n.imag < 0, -n, n)
+
     return index
 
 
@@ -122,8 +133,12 @@ def spectrum_fast(wavelengths, thickness, optics: Interferometer, mica_change=0.
         delta = 2 * np.pi * N * d / lam
         c, s = np.cos(delta), np.sin(delta)
         a11, a12, a21, a22 = c, -1j * s / N, -1j * N * s, c
-        m11, m12, m21, m22 = (m11 * a11 + m12 * a21, m11 * a12 + m12 * a22,
-                              m21 * a11 + m22 * a21, m21 * a12 + m22 * a22)
+        m11, m12, m21, m22 = (
+            m11 * a11 + m12 * a21,
+            m11 * a12 + m12 * a22,
+            m21 * a11 + m22 * a21,
+            m21 * a12 + m22 * a22,
+        )
     t = 2 * n0 / (n0 * m11 + n0 * ns * m12 + m21 + ns * m22)
     return (ns.real / n0.real) * np.abs(t) ** 2
 
@@ -132,25 +147,25 @@ def spectrum_fast(wavelengths, thickness, optics: Interferometer, mica_change=0.
 class Camera:
     """Spectrometer and camera: wavelength axis, lamp, noise."""
 
-    wavelength_first: float = 540e-9   # wavelength at column 0 [m]
-    dispersion: float = 0.125e-9       # [m/px]; negative: wavelength decreases with column
-    curvature: float = 0.0             # [m/px^2]: lambda = first + dispersion p + curvature p^2
+    wavelength_first: float = 540e-9  # wavelength at column 0 [m]
+    dispersion: float = 0.125e-9  # [m/px]; negative: wavelength decreases with column
+    curvature: float = 0.0  # [m/px^2]: lambda = first + dispersion p + curvature p^2
     n_px: int = 512
-    resolution: float = 0.15e-9        # instrument function sigma [m]
+    resolution: float = 0.15e-9  # instrument function sigma [m]
     lamp_centre: float = 580e-9
     lamp_width: float = 120e-9
-    peak_counts: float = 30000.0       # counts at T = 1 ... scaled by `gain`
-    transmission_scale: float = 1.0    # counts = peak_counts * T / transmission_scale
+    peak_counts: float = 30000.0  # counts at T = 1 ... scaled by `gain`
+    transmission_scale: float = 1.0  # counts = peak_counts * T / transmission_scale
     dark: float = 300.0
-    stray: float = 0.01                # stray light, fraction of the lamp
-    read_noise: float = 6.0            # [counts]
+    stray: float = 0.01  # stray light, fraction of the lamp
+    read_noise: float = 6.0  # [counts]
     shot_noise: bool = True
     oversample: int = 3
 
     def wavelength(self, px):
         """Vacuum wavelength [m] at (fractional) column ``px``: the true pixel map."""
         px = np.asarray(px, dtype=float)
-        return self.wavelength_first + self.dispersion * px + self.curvature * px ** 2
+        return self.wavelength_first + self.dispersion * px + self.curvature * px**2
 
     def pixel_wavelengths(self):
         return self.wavelength(np.arange(self.n_px))
@@ -179,8 +194,16 @@ def _expose(T_fine, camera: Camera, rng):
     return np.clip(np.rint(counts), 0, 65535).astype(np.uint16)
 
 
-def render(D, optics: Interferometer, camera: Camera = Camera(), *, engine="fast",
-           seed=0, noise=True, mica_change=None):
+def render(
+    D,
+    optics: Interferometer,
+    camera: Camera = Camera(),
+    *,
+    engine="fast",
+    seed=0,
+    noise=True,
+    mica_change=None,
+):
     """Frames (n_t, n_slit, n_px) uint16 for film thicknesses D (n_t, n_slit) [m].
 
     ``engine="tmm"`` computes each distinct thickness with ``tmm`` (slow);
@@ -189,16 +212,23 @@ def render(D, optics: Interferometer, camera: Camera = Camera(), *, engine="fast
     """
     D = np.atleast_2d(np.asarray(D, dtype=float))
     lam = camera.fine_wavelengths()
-    dm = np.zeros(D.shape) if mica_change is None else \
-        np.broadcast_to(np.asarray(mica_change, dtype=float)[None, :], D.shape)
+    dm = (
+        np.zeros(D.shape)
+        if mica_change is None
+        else np.broadcast_to(np.asarray(mica_change, dtype=float)[None, :], D.shape)
+    )
     key = np.stack([np.round(D, 15), np.round(dm, 15)], -1).reshape(-1, 2)
     uniq, inv = np.unique(key, axis=0, return_inverse=True)
     inv = np.asarray(inv).ravel()
     if engine == "tmm":
         T_u = np.array([spectrum_tmm(lam, d, optics, m) for d, m in uniq])
     elif engine == "fast":
-        T_u = np.concatenate([spectrum_fast(lam, uniq[i:i + 256, 0], optics, uniq[i:i + 256, 1])
-                              for i in range(0, uniq.shape[0], 256)])
+        T_u = np.concatenate(
+            [
+                spectrum_fast(lam, uniq[i : i + 256, 0], optics, uniq[i : i + 256, 1])
+                for i in range(0, uniq.shape[0], 256)
+            ]
+        )
     else:
         raise ValueError(engine)
     T = T_u[inv.reshape(D.shape)]

@@ -9,6 +9,7 @@ silver (not the Johnson & Christy table the package uses), 48 nm per mirror on g
 experimenter knows: the silver thickness, the media and film, the mica's Cauchy coefficients
 (or nothing: the package's default mica), a lamp's line positions.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -26,22 +27,32 @@ if "feco_render" not in sys.modules:
     _spec.loader.exec_module(_mod)
 render = sys.modules["feco_render"]
 
-N_ROWS = 80                 # slit rows (the issue: 200; fewer keep the tests fast)
-PIXEL = 1.0e-6              # m per row at the sample
-RADIUS = 2.0e-2             # m, crossed cylinders
-FRAME_INTERVAL = 0.5        # s
-MICA_SHEET = 3.1e-6         # m per sheet
-SILVER = 48e-9              # m per mirror
-CAUCHY = (1.5757, 5.89e5)   # mu = a + b / lambda^2, lambda in Angstrom
+N_ROWS = 80  # slit rows (the issue: 200; fewer keep the tests fast)
+PIXEL = 1.0e-6  # m per row at the sample
+RADIUS = 2.0e-2  # m, crossed cylinders
+FRAME_INTERVAL = 0.5  # s
+MICA_SHEET = 3.1e-6  # m per sheet
+SILVER = 48e-9  # m per mirror
+CAUCHY = (1.5757, 5.89e5)  # mu = a + b / lambda^2, lambda in Angstrom
 #: the degree-2 map: 520 nm at column 0, 0.2 nm/px and a 0.8 nm quadratic term at the far end
-CAMERA = render.Camera(wavelength_first=520e-9, dispersion=0.2e-9, curvature=0.8e-9 / 511 ** 2,
-                       n_px=512, resolution=0.12e-9)
+CAMERA = render.Camera(
+    wavelength_first=520e-9,
+    dispersion=0.2e-9,
+    curvature=0.8e-9 / 511**2,
+    n_px=512,
+    resolution=0.12e-9,
+)
 #: calibration lamp lines in the window (Ne and Hg) [m]
-LINES = np.array([533.0775, 540.0562, 546.0750, 576.9598, 585.2488, 594.4834, 607.4338,
-                  614.3063, 621.7281]) * 1e-9
+LINES = (
+    np.array(
+        [533.0775, 540.0562, 546.0750, 576.9598, 585.2488, 594.4834, 607.4338, 614.3063, 621.7281]
+    )
+    * 1e-9
+)
 #: central gaps [m]: the reference (contact) first, the next frame 180 nm away, then an approach
-D0_FIRST = np.array([0.0, 180.0, 155.0, 130.0, 108.0, 88.0, 70.0, 54.0, 40.0, 28.0, 17.0,
-                     8.0]) * 1e-9
+D0_FIRST = (
+    np.array([0.0, 180.0, 155.0, 130.0, 108.0, 88.0, 70.0, 54.0, 40.0, 28.0, 17.0, 8.0]) * 1e-9
+)
 
 
 def x_rows(n_rows=N_ROWS):
@@ -54,9 +65,14 @@ def truth(D0, n_rows=N_ROWS):
 
 
 def optics(*, medium="water", films=()):
-    return render.Interferometer(mica_thickness=2 * MICA_SHEET, medium=medium,
-                                 mica=render.cauchy_mica(*CAUCHY), silver=render.drude_silver(),
-                                 silver_thickness=SILVER, films=tuple(films))
+    return render.Interferometer(
+        mica_thickness=2 * MICA_SHEET,
+        medium=medium,
+        mica=render.cauchy_mica(*CAUCHY),
+        silver=render.drude_silver(),
+        silver_thickness=SILVER,
+        films=tuple(films),
+    )
 
 
 def lamp_pairs(camera=CAMERA, seed=5, noise_px=0.03):
@@ -64,16 +80,20 @@ def lamp_pairs(camera=CAMERA, seed=5, noise_px=0.03):
     px = np.arange(camera.n_px, dtype=float)
     lam = camera.wavelength(px)
     pos = np.interp(LINES, lam, px)
-    for _ in range(3):                       # Newton on the true map
-        pos = pos - (camera.wavelength(pos) - LINES) / (camera.dispersion +
-                                                        2 * camera.curvature * pos)
+    for _ in range(3):  # Newton on the true map
+        pos = pos - (camera.wavelength(pos) - LINES) / (
+            camera.dispersion + 2 * camera.curvature * pos
+        )
     pos = pos + np.random.default_rng(seed).normal(0.0, noise_px, pos.size)
     return [[float(p), float(w)] for p, w in zip(pos, LINES)]
 
 
 def interferometer_block(*, medium="water", films=(), mica="cauchy"):
-    block = {"model": "multilayer" if films else "symmetric", "medium": medium,
-             "silver_thickness": SILVER}
+    block = {
+        "model": "multilayer" if films else "symmetric",
+        "medium": medium,
+        "silver_thickness": SILVER,
+    }
     if mica == "cauchy":
         block["mica"] = {"cauchy": list(CAUCHY), "wavelength_unit": "angstrom"}
     if films:
@@ -81,18 +101,22 @@ def interferometer_block(*, medium="water", films=(), mica="cauchy"):
     return block
 
 
-def write_stack(folder, frames, *, reference=0, interferometer=None, degree=2, name="stack",
-                extra=None):
+def write_stack(
+    folder, frames, *, reference=0, interferometer=None, degree=2, name="stack", extra=None
+):
     """The multi-page TIFF and its sidecar (what the experimenter knows)."""
     import tifffile
 
     folder = Path(folder)
     path = folder / f"{name}.tif"
     tifffile.imwrite(path, frames, photometric="minisblack")
-    side = {"frame_interval": FRAME_INTERVAL, "pixel_size": PIXEL,
-            "calibration": {"pairs": lamp_pairs(), "degree": degree},
-            "interferometer": interferometer or interferometer_block(),
-            "metadata": {"radius_of_curvature": RADIUS}}
+    side = {
+        "frame_interval": FRAME_INTERVAL,
+        "pixel_size": PIXEL,
+        "calibration": {"pairs": lamp_pairs(), "degree": degree},
+        "interferometer": interferometer or interferometer_block(),
+        "metadata": {"radius_of_curvature": RADIUS},
+    }
     if reference is not None:
         side["reference_frame"] = reference
     side.update(extra or {})
@@ -101,5 +125,6 @@ def write_stack(folder, frames, *, reference=0, interferometer=None, degree=2, n
 
 
 def render_stack(D, *, optic=None, seed=0, mica_change=None, camera=CAMERA):
-    return render.render(D, optic or optics(), camera, engine="fast", seed=seed,
-                         mica_change=mica_change)
+    return render.render(
+        D, optic or optics(), camera, engine="fast", seed=seed, mica_change=mica_change
+    )

@@ -1,4 +1,5 @@
 """Wavelength calibration: pairs, mercury-lamp exposures, calibration files."""
+
 from __future__ import annotations
 
 import json
@@ -20,8 +21,19 @@ from ehd_pipeline.feco.calibration import (
 GREEN, YELLOW1, YELLOW2 = MERCURY_LINES
 
 
-def hg_frame(rng, *, start, dispersion, n_px=1024, n_slit=48, fwhm=3.2, noise=8.0,
-             lines=MERCURY_LINES, amplitudes=(2500.0, 1200.0, 1400.0), extra=()):
+def hg_frame(
+    rng,
+    *,
+    start,
+    dispersion,
+    n_px=1024,
+    n_slit=48,
+    fwhm=3.2,
+    noise=8.0,
+    lines=MERCURY_LINES,
+    amplitudes=(2500.0, 1200.0, 1400.0),
+    extra=(),
+):
     """Synthetic mercury exposure: Gaussian lines at exactly known sub-pixel columns.
 
     The wavelength at column p is ``start + dispersion * p`` (linear), on a
@@ -41,6 +53,7 @@ def hg_frame(rng, *, start, dispersion, n_px=1024, n_slit=48, fwhm=3.2, noise=8.
 
 # -- pairs -------------------------------------------------------------------------
 
+
 def test_pairs_recover_a_quadratic_exactly():
     coef = np.array([540e-9, 0.055e-9, 1.5e-15])
     px = np.array([10.0, 200.5, 480.25, 700.0, 1010.0])
@@ -51,7 +64,9 @@ def test_pairs_recover_a_quadratic_exactly():
     assert np.max(np.abs(cal.residuals)) < 1e-18
     assert cal.residual_rms < 1e-18
     q = np.linspace(0, 1023, 11)
-    np.testing.assert_allclose(cal(q), np.polynomial.polynomial.polyval(q, coef), rtol=0, atol=1e-18)
+    np.testing.assert_allclose(
+        cal(q), np.polynomial.polynomial.polyval(q, coef), rtol=0, atol=1e-18
+    )
     np.testing.assert_allclose(cal.derivative(q), coef[1] + 2 * coef[2] * q, rtol=1e-7)
     np.testing.assert_allclose(cal.inverse(cal(q)), q, atol=1e-6)
 
@@ -67,7 +82,7 @@ def test_pairs_report_residuals_with_noise():
     assert cal.derivative(0.0) < 0
     # standard error of a 2-parameter fit ~ sigma (chi-square with 10 dof)
     assert 0.4 * sigma < cal.residual_rms < 1.7 * sigma
-    expected = math.sqrt(np.sum(cal.residuals ** 2) / (px.size - 2))
+    expected = math.sqrt(np.sum(cal.residuals**2) / (px.size - 2))
     assert cal.residual_rms == pytest.approx(expected)
     np.testing.assert_allclose(cal.inverse(cal(px)), px, atol=1e-9)
 
@@ -93,8 +108,9 @@ def test_non_monotonic_fit_is_refused():
 
 
 def test_dict_round_trip():
-    cal = calibrate_from_pairs([10.0, 300.0, 800.0, 1000.0],
-                               [540e-9, 560e-9, 590.2e-9, 603e-9], degree=2, source="pairs")
+    cal = calibrate_from_pairs(
+        [10.0, 300.0, 800.0, 1000.0], [540e-9, 560e-9, 590.2e-9, 603e-9], degree=2, source="pairs"
+    )
     d = cal.to_dict()
     d2 = json.loads(json.dumps(d))  # JSON-able
     back = WavelengthCalibration.from_dict(d2)
@@ -120,11 +136,15 @@ def test_calibration_is_immutable():
 
 # -- mercury -----------------------------------------------------------------------
 
-@pytest.mark.parametrize("start, dispersion", [
-    (520.3e-9, 0.0613e-9),     # wavelength increases with column
-    (600.0e-9, -0.0587e-9),    # decreases
-    (544.0e-9, 0.0381e-9),     # higher resolution, lines spread over the chip
-])
+
+@pytest.mark.parametrize(
+    "start, dispersion",
+    [
+        (520.3e-9, 0.0613e-9),  # wavelength increases with column
+        (600.0e-9, -0.0587e-9),  # decreases
+        (544.0e-9, 0.0381e-9),  # higher resolution, lines spread over the chip
+    ],
+)
 def test_mercury_recovers_the_dispersion(start, dispersion):
     rng = np.random.default_rng(11)
     image, centres = hg_frame(rng, start=start, dispersion=dispersion)
@@ -146,8 +166,13 @@ def test_mercury_recovers_the_dispersion(start, dispersion):
 def test_mercury_ignores_other_lamp_lines_in_view():
     rng = np.random.default_rng(5)
     # a wide range: 404.7, 435.8 and 491.6 nm are in view too
-    image, centres = hg_frame(rng, start=380e-9, dispersion=0.25e-9, fwhm=2.5,
-                              extra=[(404.656e-9, 800.0), (435.833e-9, 2000.0), (491.607e-9, 300.0)])
+    image, centres = hg_frame(
+        rng,
+        start=380e-9,
+        dispersion=0.25e-9,
+        fwhm=2.5,
+        extra=[(404.656e-9, 800.0), (435.833e-9, 2000.0), (491.607e-9, 300.0)],
+    )
     cal = calibrate_from_mercury(image)
     np.testing.assert_allclose(np.sort(cal.wavelengths), np.sort(MERCURY_LINES))
     assert np.max(np.abs(cal(centres) - np.array(MERCURY_LINES))) < 0.03e-9
@@ -163,8 +188,7 @@ def test_mercury_one_line_only_is_an_error_naming_what_was_found():
 def test_mercury_unresolved_pattern_is_an_error():
     rng = np.random.default_rng(4)
     # three lines, but not spaced like the green line and the yellow doublet
-    image, _ = hg_frame(rng, start=500e-9, dispersion=0.06e-9,
-                        lines=(520e-9, 540e-9, 560e-9))
+    image, _ = hg_frame(rng, start=500e-9, dispersion=0.06e-9, lines=(520e-9, 540e-9, 560e-9))
     with pytest.raises(CalibrationError, match="spaced like"):
         calibrate_from_mercury(image)
 
@@ -174,8 +198,12 @@ def test_mercury_ambiguous_identification_is_an_error():
     # the same green+doublet pattern twice (e.g. a second diffraction order shifted in)
     a = 530e-9
     shift = 10e-9
-    image, _ = hg_frame(rng, start=a, dispersion=0.06e-9,
-                        extra=[(w + shift, amp) for w, amp in zip(MERCURY_LINES, (2500.0, 1200.0, 1400.0))])
+    image, _ = hg_frame(
+        rng,
+        start=a,
+        dispersion=0.06e-9,
+        extra=[(w + shift, amp) for w, amp in zip(MERCURY_LINES, (2500.0, 1200.0, 1400.0))],
+    )
     with pytest.raises(CalibrationError, match="more than one way"):
         calibrate_from_mercury(image)
 
@@ -191,16 +219,19 @@ def test_mercury_degree_needing_more_lines_says_so():
 
 # -- files ---------------------------------------------------------------------------
 
+
 def test_load_calibration_yaml_json_and_nm(tmp_path):
     pairs = [[100.0, 546.075e-9], [620.0, 576.959e-9], [655.5, 579.065e-9]]
     (tmp_path / "cal.yaml").write_text(
-        "pairs: [[100.0, 546.075e-9], [620.0, 576.959e-9], [655.5, 579.065e-9]]\ndegree: 1\n")
+        "pairs: [[100.0, 546.075e-9], [620.0, 576.959e-9], [655.5, 579.065e-9]]\ndegree: 1\n"
+    )
     cal = load_calibration(tmp_path / "cal.yaml")
     ref = calibrate_from_pairs(*np.array(pairs).T)
     np.testing.assert_allclose(cal.coefficients, ref.coefficients, rtol=1e-12)
     assert str(tmp_path / "cal.yaml") in cal.source
-    (tmp_path / "cal.json").write_text(json.dumps(
-        {"pairs_nm": [[p, w * 1e9] for p, w in pairs], "degree": 2}))
+    (tmp_path / "cal.json").write_text(
+        json.dumps({"pairs_nm": [[p, w * 1e9] for p, w in pairs], "degree": 2})
+    )
     cal2 = load_calibration(tmp_path / "cal.json")
     assert cal2.degree == 2 and not cal2.redundant
     np.testing.assert_allclose(cal2(np.array(pairs)[:, 0]), np.array(pairs)[:, 1], rtol=1e-12)
@@ -214,12 +245,14 @@ def test_load_calibration_yaml_json_and_nm(tmp_path):
 
 def test_load_calibration_csv(tmp_path):
     (tmp_path / "cal.csv").write_text(
-        "# measured 2024-05-01\npixel, wavelength [nm]\n100.0, 546.075\n620.0, 576.959\n655.5, 579.065\n")
+        "# measured 2024-05-01\npixel, wavelength [nm]\n100.0, 546.075\n620.0, 576.959\n655.5, 579.065\n"
+    )
     cal = load_calibration(tmp_path / "cal.csv")
     np.testing.assert_allclose(np.sort(cal.wavelengths), MERCURY_LINES)
     assert cal.degree == 1 and cal.redundant
     (tmp_path / "m.csv").write_text(
-        "# degree: 2\npixel,wavelength [m]\n100.0,546.075e-9\n620.0,576.959e-9\n655.5,579.065e-9\n")
+        "# degree: 2\npixel,wavelength [m]\n100.0,546.075e-9\n620.0,576.959e-9\n655.5,579.065e-9\n"
+    )
     cal_m = load_calibration(tmp_path / "m.csv")
     assert cal_m.degree == 2
     np.testing.assert_allclose(cal_m(100.0), 546.075e-9, rtol=1e-12)
@@ -239,6 +272,7 @@ def test_load_calibration_from_a_mercury_image(tmp_path, suffix):
         tifffile.imwrite(path, counts)
     else:
         import imageio.v3 as iio
+
         iio.imwrite(path, counts)
     cal = load_calibration(path)
     assert cal.source == f"mercury:{path}"
@@ -249,6 +283,7 @@ def test_load_calibration_from_a_mercury_image(tmp_path, suffix):
         tifffile.imwrite(tpath, np.ascontiguousarray(counts.T))
     else:
         import imageio.v3 as iio
+
         iio.imwrite(tpath, np.ascontiguousarray(counts.T))
     cal_t = load_calibration(tpath, wavelength_axis="y")
     np.testing.assert_allclose(cal_t.coefficients, cal.coefficients, rtol=1e-9)

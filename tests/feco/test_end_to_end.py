@@ -5,6 +5,7 @@ characteristic-matrix twin checked against ``tmm`` here); the inversion is
 :mod:`ehd_pipeline.feco`. Accuracy targets of the issue: |D - truth| < 0.5 nm
 for D < 200 nm with symmetric mica, < 1 nm with a soft film in the stack.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -19,13 +20,13 @@ import yaml
 HERE = Path(__file__).resolve().parent
 _spec = importlib.util.spec_from_file_location("feco_render", HERE / "render.py")
 render = importlib.util.module_from_spec(_spec)
-sys.modules["feco_render"] = render          # dataclasses look their module up there
+sys.modules["feco_render"] = render  # dataclasses look their module up there
 _spec.loader.exec_module(render)
 
 tifffile = pytest.importorskip("tifffile")
 
-PIXEL = 1.0e-6          # m per slit row at the sample
-RADIUS = 2.0e-2         # m, radius of curvature of the crossed cylinders
+PIXEL = 1.0e-6  # m per slit row at the sample
+RADIUS = 2.0e-2  # m, radius of curvature of the crossed cylinders
 N_SLIT = 41
 CAMERA = render.Camera(wavelength_first=535e-9, dispersion=0.2e-9, n_px=400)
 
@@ -34,14 +35,19 @@ def _x():
     return (np.arange(N_SLIT) - N_SLIT // 2) * PIXEL
 
 
-def _write_stack(tmp_path, frames, times, interferometer, *, calibration_pairs=True,
-                 mercury=None, reference=0):
+def _write_stack(
+    tmp_path, frames, times, interferometer, *, calibration_pairs=True, mercury=None, reference=0
+):
     path = tmp_path / "stack.tif"
     tifffile.imwrite(path, frames, photometric="minisblack")
     lam = CAMERA.pixel_wavelengths()
-    side = {"frame_times": [float(t) for t in times], "pixel_size": PIXEL,
-            "reference_frame": reference, "interferometer": interferometer,
-            "metadata": {"radius_of_curvature": RADIUS}}
+    side = {
+        "frame_times": [float(t) for t in times],
+        "pixel_size": PIXEL,
+        "reference_frame": reference,
+        "interferometer": interferometer,
+        "metadata": {"radius_of_curvature": RADIUS},
+    }
     if mercury is not None:
         tifffile.imwrite(tmp_path / "hg.tif", mercury, photometric="minisblack")
         side["calibration"] = {"mercury_image": "hg.tif", "degree": 1}
@@ -59,26 +65,39 @@ def test_fast_renderer_matches_tmm():
         a = render.spectrum_tmm(lam, D, optics)
         b = render.spectrum_fast(lam, [D], optics)[0]
         np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12)
-    film = render.Interferometer(mica_thickness=4.0e-6, medium="tetradecane",
-                                 films=(("pdms", 1.5e-6),))
-    np.testing.assert_allclose(render.spectrum_fast(lam, [55e-9], film)[0],
-                               render.spectrum_tmm(lam, 55e-9, film), rtol=1e-9, atol=1e-12)
+    film = render.Interferometer(
+        mica_thickness=4.0e-6, medium="tetradecane", films=(("pdms", 1.5e-6),)
+    )
+    np.testing.assert_allclose(
+        render.spectrum_fast(lam, [55e-9], film)[0],
+        render.spectrum_tmm(lam, 55e-9, film),
+        rtol=1e-9,
+        atol=1e-12,
+    )
 
 
 def _truth_symmetric():
     x = _x()
-    D0 = np.array([0.0, 3e-9, 20e-9, 60e-9, 120e-9, 175e-9])        # central gaps
-    D = D0[:, None] + x[None, :] ** 2 / (2 * RADIUS)                  # up to ~185 nm
+    D0 = np.array([0.0, 3e-9, 20e-9, 60e-9, 120e-9, 175e-9])  # central gaps
+    D = D0[:, None] + x[None, :] ** 2 / (2 * RADIUS)  # up to ~185 nm
     return D
 
 
-DIM = render.Camera(wavelength_first=535e-9, dispersion=0.2e-9, n_px=400, peak_counts=1500.0,
-                    resolution=0.3e-9, read_noise=8.0)
+DIM = render.Camera(
+    wavelength_first=535e-9,
+    dispersion=0.2e-9,
+    n_px=400,
+    peak_counts=1500.0,
+    resolution=0.3e-9,
+    read_noise=8.0,
+)
 
 
-@pytest.mark.parametrize("engine, camera",
-                         [pytest.param("tmm", CAMERA, marks=pytest.mark.slow), ("fast", DIM)],
-                         ids=["tmm-bright", "fast-dim-broad"])
+@pytest.mark.parametrize(
+    "engine, camera",
+    [pytest.param("tmm", CAMERA, marks=pytest.mark.slow), ("fast", DIM)],
+    ids=["tmm-bright", "fast-dim-broad"],
+)
 def test_symmetric_mica_within_half_a_nanometre(tmp_path, engine, camera):
     from ehd_pipeline import load
     from ehd_pipeline.feco import feco_profiles, load_feco_stack
@@ -87,9 +106,12 @@ def test_symmetric_mica_within_half_a_nanometre(tmp_path, engine, camera):
     D = _truth_symmetric()
     assert D.max() < 200e-9
     frames = render.render(D, optics, camera, engine=engine, seed=3)
-    path = _write_stack(tmp_path, frames, np.arange(D.shape[0]) * 0.5,
-                        {"model": "symmetric", "medium": "water",
-                         "silver_thickness": optics.silver_thickness})
+    path = _write_stack(
+        tmp_path,
+        frames,
+        np.arange(D.shape[0]) * 0.5,
+        {"model": "symmetric", "medium": "water", "silver_thickness": optics.silver_thickness},
+    )
     stack = load_feco_stack(path)
     res = feco_profiles(stack)
     h = res.profiles.h
@@ -113,7 +135,7 @@ def test_symmetric_mica_within_half_a_nanometre(tmp_path, engine, camera):
     np.testing.assert_allclose(fp.h, h, equal_nan=True)
     assert fp.metadata["coordinate"] == "lateral"
     assert json.loads(fp.metadata["extra"]["feco_orders"]) == [int(n) for n in res.orders]
-    assert main(["feco", str(path), "-o", str(out)]) == 2     # no silent overwrite
+    assert main(["feco", str(path), "-o", str(out)]) == 2  # no silent overwrite
 
 
 def test_orders_that_enter_after_contact(tmp_path):
@@ -129,10 +151,16 @@ def test_orders_that_enter_after_contact(tmp_path):
     path = tmp_path / "stack.tif"
     tifffile.imwrite(path, frames, photometric="minisblack")
     lam = CAMERA.pixel_wavelengths()
-    side = {"frame_interval": 1.0, "pixel_size": pixel,
-            "interferometer": {"model": "symmetric", "medium": "water",
-                               "silver_thickness": optics.silver_thickness},
-            "calibration": {"pairs": [[p, float(lam[p])] for p in (0, 200, 399)]}}
+    side = {
+        "frame_interval": 1.0,
+        "pixel_size": pixel,
+        "interferometer": {
+            "model": "symmetric",
+            "medium": "water",
+            "silver_thickness": optics.silver_thickness,
+        },
+        "calibration": {"pairs": [[p, float(lam[p])] for p in (0, 200, 399)]},
+    }
     (tmp_path / "stack.feco.yaml").write_text(yaml.safe_dump(side))
     res = feco_profiles(load_feco_stack(path))
     new = sorted(set(res.orders.tolist()) - set(res.info["contact_orders"]))
@@ -150,15 +178,25 @@ def test_soft_film_in_the_stack_within_one_nanometre(tmp_path):
     from ehd_pipeline.feco import feco_profiles, load_feco_stack
 
     films = [{"material": "pdms", "thickness": 1.5e-6}]
-    optics = render.Interferometer(mica_thickness=4.0e-6, medium="tetradecane",
-                                   films=(("pdms", 1.5e-6),))
+    optics = render.Interferometer(
+        mica_thickness=4.0e-6, medium="tetradecane", films=(("pdms", 1.5e-6),)
+    )
     x = _x()
     D0 = np.array([0.0, 8e-9, 45e-9, 110e-9])
     D = D0[:, None] + x[None, :] ** 2 / (2 * RADIUS)
     frames = render.render(D, optics, CAMERA, engine="fast", seed=5)
-    path = _write_stack(tmp_path, frames, np.arange(D.shape[0]) * 1.0,
-                        {"model": "multilayer", "medium": "tetradecane", "mica": "mica",
-                         "silver_thickness": optics.silver_thickness, "films": films})
+    path = _write_stack(
+        tmp_path,
+        frames,
+        np.arange(D.shape[0]) * 1.0,
+        {
+            "model": "multilayer",
+            "medium": "tetradecane",
+            "mica": "mica",
+            "silver_thickness": optics.silver_thickness,
+            "films": films,
+        },
+    )
     res = feco_profiles(load_feco_stack(path))
     h = res.profiles.h
     ok = np.isfinite(h)
@@ -174,8 +212,13 @@ def test_mercury_calibration_end_to_end(tmp_path):
     optics = render.Interferometer(mica_thickness=4.0e-6, medium="water")
     D = _truth_symmetric()[[0, 3]]
     frames = render.render(D, optics, CAMERA, engine="fast", seed=8)
-    path = _write_stack(tmp_path, frames, [0.0, 1.0], {"model": "symmetric", "medium": "water"},
-                        mercury=render.mercury_frame(CAMERA))
+    path = _write_stack(
+        tmp_path,
+        frames,
+        [0.0, 1.0],
+        {"model": "symmetric", "medium": "water"},
+        mercury=render.mercury_frame(CAMERA),
+    )
     res = feco_profiles(load_feco_stack(path))
     ok = np.isfinite(res.profiles.h)
     assert ok.mean() > 0.95
@@ -187,12 +230,14 @@ def _ehd_dimple():
     from ehd_pipeline import solve
     from ehd_pipeline.solver import Scene
 
-    scene = {"probe": {"radius": 5e-3}, "fluid": {"viscosity": 0.194},
-             "wall": {"model": "half_space", "youngs_modulus": 1.0e7, "poisson_ratio": 0.49},
-             "spring": {"stiffness": 165.0},
-             "drive": {"start_separation": 2e-6, "velocity": 1e-5,
-                       "stop": {"central_gap": 50e-9}},
-             "numerics": {"grid_points": 120, "rtol": 1e-5, "r_max": 300e-6}}
+    scene = {
+        "probe": {"radius": 5e-3},
+        "fluid": {"viscosity": 0.194},
+        "wall": {"model": "half_space", "youngs_modulus": 1.0e7, "poisson_ratio": 0.49},
+        "spring": {"stiffness": 165.0},
+        "drive": {"start_separation": 2e-6, "velocity": 1e-5, "stop": {"central_gap": 50e-9}},
+        "numerics": {"grid_points": 120, "rtol": 1e-5, "r_max": 300e-6},
+    }
     res = solve(Scene.from_dict(scene))
     assert res.success, res.message
     return res
@@ -203,7 +248,7 @@ def test_round_trip_of_a_dimpled_ehd_profile(tmp_path):
     from ehd_pipeline.feco import feco_profiles, load_feco_stack
 
     res = _ehd_dimple()
-    pixel, n_slit = 5e-6, 61                       # the slit spans +-150 um, inside the rim
+    pixel, n_slit = 5e-6, 61  # the slit spans +-150 um, inside the rim
     x = (np.arange(n_slit) - n_slit // 2) * pixel
     picks = [k for k in range(res.t.size) if res.h[k][0] < 150e-9][::3][-5:]
     h_true = np.array([np.interp(np.abs(x), res.r, res.h[k]) for k in picks])
@@ -217,9 +262,13 @@ def test_round_trip_of_a_dimpled_ehd_profile(tmp_path):
     path = tmp_path / "stack.tif"
     tifffile.imwrite(path, frames, photometric="minisblack")
     lam = CAMERA.pixel_wavelengths()
-    side = {"frame_times": times, "pixel_size": pixel, "reference_frame": -1,
-            "interferometer": {"model": "symmetric", "medium": 1.45},
-            "calibration": {"pairs": [[p, float(lam[p])] for p in (0, 200, 399)]}}
+    side = {
+        "frame_times": times,
+        "pixel_size": pixel,
+        "reference_frame": -1,
+        "interferometer": {"model": "symmetric", "medium": 1.45},
+        "calibration": {"pairs": [[p, float(lam[p])] for p in (0, 200, 399)]},
+    }
     (tmp_path / "stack.feco.yaml").write_text(yaml.safe_dump(side))
     out = feco_profiles(load_feco_stack(path))
     h = out.profiles.h[:-1]
@@ -228,11 +277,12 @@ def test_round_trip_of_a_dimpled_ehd_profile(tmp_path):
     assert np.abs(h - h_true)[ok].max() < 1e-9
     np.testing.assert_allclose(out.profiles.r, x)
     last = h[-1]
-    assert last[n_slit // 2] > np.nanmin(last) + 10e-9      # the dimple is seen
+    assert last[n_slit // 2] > np.nanmin(last) + 10e-9  # the dimple is seen
     assert out.summary()["warnings"] == []
 
 
 # -- bad input: flagged or refused, never a silent wrong thickness ---------------------------
+
 
 def _approach(n_frames=6, d_max=120e-9):
     x = _x()
@@ -243,9 +293,13 @@ def _approach(n_frames=6, d_max=120e-9):
 def _stack_of(tmp_path, frames, reference=-1):
     from ehd_pipeline.feco import load_feco_stack
 
-    path = _write_stack(tmp_path, frames, np.arange(frames.shape[0]) * 0.1,
-                        {"model": "symmetric", "medium": "water", "silver_thickness": 40e-9},
-                        reference=reference)
+    path = _write_stack(
+        tmp_path,
+        frames,
+        np.arange(frames.shape[0]) * 0.1,
+        {"model": "symmetric", "medium": "water", "silver_thickness": 40e-9},
+        reference=reference,
+    )
     return load_feco_stack(path)
 
 
@@ -256,7 +310,7 @@ def test_blank_and_saturated_frames_are_flagged(tmp_path):
     D = _approach(12, 60e-9)
     optics = render.Interferometer(mica_thickness=4.0e-6, medium="water")
     frames = render.render(D, optics, CAMERA, seed=21)
-    frames[4] = CAMERA.dark                                   # shutter closed: blank
+    frames[4] = CAMERA.dark  # shutter closed: blank
     frames[7] = np.minimum(frames[7].astype(np.int64) * 8, 65535).astype(np.uint16)  # saturated
     res: FecoResult = feco_profiles(_stack_of(tmp_path, frames))
     flags = res.trace.frame_flags if not hasattr(res, "frame_flags") else res.frame_flags
@@ -277,7 +331,7 @@ def test_a_jump_between_frames_gets_its_orders_from_the_fringes(tmp_path):
     from ehd_pipeline.feco import feco_profiles
 
     D = _approach(8, 60e-9)
-    D[:3] += 119e-9        # the first frames: about half a fringe spacing away from the rest
+    D[:3] += 119e-9  # the first frames: about half a fringe spacing away from the rest
     optics = render.Interferometer(mica_thickness=4.0e-6, medium="water")
     frames = render.render(D, optics, CAMERA, seed=22)
     res = feco_profiles(_stack_of(tmp_path, frames))
@@ -306,7 +360,7 @@ def test_a_reference_frame_out_of_contact_is_refused_or_warned_about(tmp_path):
     from ehd_pipeline.errors import FringeError
     from ehd_pipeline.feco import feco_profiles
 
-    D = _approach(3, 30e-9)          # the contact is the last frame; take the first instead
+    D = _approach(3, 30e-9)  # the contact is the last frame; take the first instead
     frames = render.render(D, render.Interferometer(silver_thickness=40e-9), CAMERA, seed=25)
     with pytest.raises(FringeError, match=r"not in contact: .* gap of (2[89]|3[01])\.\d+ "):
         feco_profiles(_stack_of(tmp_path, frames, reference=0))
@@ -322,8 +376,9 @@ def test_missing_calibration_is_an_error(tmp_path):
 
     D = _approach(2, 20e-9)
     frames = render.render(D, render.Interferometer(), CAMERA, seed=24)
-    path = _write_stack(tmp_path, frames, [0.0, 1.0], {"model": "symmetric"},
-                        calibration_pairs=False)
+    path = _write_stack(
+        tmp_path, frames, [0.0, 1.0], {"model": "symmetric"}, calibration_pairs=False
+    )
     with pytest.raises(CalibrationError, match="calibration"):
         feco_profiles(load_feco_stack(path))
 
@@ -334,9 +389,13 @@ def test_cli_figures_and_json(tmp_path, capsys):
 
     D = _approach(3, 30e-9)
     frames = render.render(D, render.Interferometer(silver_thickness=40e-9), CAMERA, seed=25)
-    path = _write_stack(tmp_path, frames, [0.0, 0.1, 0.2],
-                        {"model": "symmetric", "medium": "water", "silver_thickness": 40e-9},
-                        reference=-1)
+    path = _write_stack(
+        tmp_path,
+        frames,
+        [0.0, 0.1, 0.2],
+        {"model": "symmetric", "medium": "water", "silver_thickness": 40e-9},
+        reference=-1,
+    )
     out, figs = tmp_path / "p.h5", tmp_path / "figs"
     assert main(["feco", str(path), "-o", str(out), "--figures", str(figs), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -363,12 +422,17 @@ def test_ehd_load_reads_a_stack_as_film_profiles(tmp_path, capsys):
 
     D = _approach(3, 30e-9)
     frames = render.render(D, render.Interferometer(silver_thickness=40e-9), CAMERA, seed=26)
-    path = _write_stack(tmp_path, frames, [0.0, 0.1, 0.2],
-                        {"model": "symmetric", "medium": "water", "silver_thickness": 40e-9},
-                        reference=-1)
+    path = _write_stack(
+        tmp_path,
+        frames,
+        [0.0, 0.1, 0.2],
+        {"model": "symmetric", "medium": "water", "silver_thickness": 40e-9},
+        reference=-1,
+    )
     # the SFA's own time series beside the stack travel with the profiles
     (tmp_path / "stack.series.csv").write_text(
-        "time [s], motor_position [um], force [mN]\n0.0, 10.0, 0.0\n0.2, 9.5, 0.1\n")
+        "time [s], motor_position [um], force [mN]\n0.0, 10.0, 0.0\n0.2, 9.5, 0.1\n"
+    )
     (fp,) = ehd.load(path, viscosity=1e-3)
     np.testing.assert_allclose(fp.series["motor_position"], [10e-6, 9.5e-6])
     np.testing.assert_allclose(fp.series["force"], [0.0, 1e-4])

@@ -7,6 +7,7 @@ Line k sits at x0 + (alternating spacings s1, s2) + a(t) (row - c)^2 + shift(t)
 (+ a dimple), so a traced position can be compared with the truth of the line
 its label must belong to.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,8 +19,8 @@ from ehd_pipeline.feco import fringes as fr
 from ehd_pipeline.feco.fringes import FringeTrace, Peaks, detect_peaks, trace_fringes
 
 N_ROWS, N_PX = 240, 360
-S1, S2 = 26.0, 32.0                  # alternating fringe spacings [px]
-KS = np.arange(-12, 22)              # physical line ids (consecutive orders)
+S1, S2 = 26.0, 32.0  # alternating fringe spacings [px]
+KS = np.arange(-12, 22)  # physical line ids (consecutive orders)
 
 
 def _profile(cols, x0, fwhm, kind):
@@ -33,8 +34,9 @@ def _profile(cols, x0, fwhm, kind):
     return (np.arctan((cols + 0.5 - x0) / g) - np.arctan((cols - 0.5 - x0) / g)) * g
 
 
-def _render(truth, n_px=N_PX, *, fwhm=4.0, amp=1500.0, bg=300.0, slope=0.3, read=3.0,
-            seed=0, kind="gauss"):
+def _render(
+    truth, n_px=N_PX, *, fwhm=4.0, amp=1500.0, bg=300.0, slope=0.3, read=3.0, seed=0, kind="gauss"
+):
     """One uint16 frame from line centres truth (n_rows, n_lines) [px] (NaN = no line)."""
     rng = np.random.default_rng(seed)
     n_rows = truth.shape[0]
@@ -56,10 +58,10 @@ def _lines(n_t, centre, curv, shift, dimple=None, n_rows=N_ROWS, x0=40.0):
     r = np.arange(n_rows) - centre
     X = np.empty((n_t, n_rows, KS.size))
     for t in range(n_t):
-        prof = curv[t] * r ** 2
+        prof = curv[t] * r**2
         if dimple is not None:
             depth, width = dimple[t]
-            prof = prof + depth * np.exp(-(r / width) ** 2)
+            prof = prof + depth * np.exp(-((r / width) ** 2))
         # fringes at longer wavelength shift a little more (lower order)
         X[t] = x0 + base[None, :] + prof[:, None] + shift[t] * (1 + 0.0005 * base[None, :])
     return X
@@ -118,7 +120,7 @@ def test_position_error_and_bias_on_subpixel_offsets(kind, smooth):
     x_true = 30.3 + 40.0 * np.arange(offsets.size) + offsets
     truth = np.tile(x_true, (n_rows, 1))
     ratios, biases = [], []
-    for amp, bg in ((600.0, 300.0), (4000.0, 50.0)):      # read- and shot-noise dominated
+    for amp, bg in ((600.0, 300.0), (4000.0, 50.0)):  # read- and shot-noise dominated
         im = _render(truth, fwhm=4.0, amp=amp, bg=bg, seed=7, kind=kind)
         p = detect_peaks(im, fringe_width=4.0, smooth_rows=smooth)
         assert isinstance(p, Peaks)
@@ -145,7 +147,7 @@ def test_detect_blank_and_noise_frames():
     rng = np.random.default_rng(3)
     noise = np.clip(rng.poisson(400.0, (256, 360)) + rng.normal(0, 3, (256, 360)), 0, None)
     p = detect_peaks(noise.astype(np.uint16), fringe_width=4.0)
-    assert len(p) <= 3                    # 5 sigma over ~9e4 candidate maxima
+    assert len(p) <= 3  # 5 sigma over ~9e4 candidate maxima
     with pytest.raises(FringeError):
         detect_peaks(np.zeros((4, 4, 4)))
 
@@ -161,7 +163,7 @@ def test_fringe_width_estimate(fwhm):
 def test_saturated_samples_left_out():
     truth = np.tile(30.4 + 40.0 * np.arange(8), (100, 1))
     im = _render(truth, amp=3000.0, bg=200.0, seed=5).astype(np.int64)
-    im = np.minimum(im, 2600).astype(np.uint16)       # flat tops: clipped lines
+    im = np.minimum(im, 2600).astype(np.uint16)  # flat tops: clipped lines
     p = detect_peaks(im, fringe_width=4.0)
     for x0 in truth[0]:
         sel = np.abs(p.position - x0) < 2
@@ -199,9 +201,14 @@ def test_trace_moving_curved_stack_keeps_labels():
 def test_trace_dimple_and_given_centre_row():
     """A dimple: in the earlier frames the centre is further apart than a ring around it."""
     n_t, c = 8, 120
-    depth = np.linspace(18.0, 0.0, n_t)            # reference (last) frame: no dimple
-    X = _lines(n_t, c, np.full(n_t, 0.002), 4.0 * (n_t - 1 - np.arange(n_t)),
-               dimple=[(d, 25.0) for d in depth])
+    depth = np.linspace(18.0, 0.0, n_t)  # reference (last) frame: no dimple
+    X = _lines(
+        n_t,
+        c,
+        np.full(n_t, 0.002),
+        4.0 * (n_t - 1 - np.arange(n_t)),
+        dimple=[(d, 25.0) for d in depth],
+    )
     frames = _stack(X)
     tr = trace_fringes(frames)
     assert abs(tr.centre_row - c) <= 2
@@ -218,7 +225,7 @@ def test_trace_dimple_and_given_centre_row():
 def test_blank_frame_and_jump_are_flagged_and_linking_recovers():
     n_t, c = 9, 110
     shift = 5.0 * (n_t - 1 - np.arange(n_t))
-    shift[5] += 0.5 * (S1 + S2) / 2              # a jump of half a spacing, one frame only
+    shift[5] += 0.5 * (S1 + S2) / 2  # a jump of half a spacing, one frame only
     X = _lines(n_t, c, np.full(n_t, 0.003), shift)
     frames = _stack(X)
     rng = np.random.default_rng(11)

@@ -1,4 +1,5 @@
 """FECO image stacks and their sidecar."""
+
 from __future__ import annotations
 
 import hashlib
@@ -31,6 +32,7 @@ def write_yaml(path, doc):
 
 
 # -- reading -----------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("dtype, high", [(np.uint8, 256), (np.uint16, 65536)])
 def test_multipage_tiff_is_read_exactly_and_memory_mapped(tmp_path, dtype, high):
@@ -81,7 +83,11 @@ def test_png_sequence_natural_order_and_frame_times(tmp_path):
     given = sorted(tmp_path.glob("frame*.png"))
     assert given[2].name == "frame10.png"
     stack = load_feco_stack(given)
-    assert [p.split("/")[-1] for p in stack.sources][:3] == ["frame0.png", "frame1.png", "frame2.png"]
+    assert [p.split("/")[-1] for p in stack.sources][:3] == [
+        "frame0.png",
+        "frame1.png",
+        "frame2.png",
+    ]
     np.testing.assert_array_equal(stack.frames, data)
     np.testing.assert_array_equal(stack.times, times)
     assert len(stack.sha256) == 12 and stack.sha256[0] != stack.sha256[1]
@@ -146,8 +152,15 @@ def test_quality_flags_blank_and_saturated_frames():
     saturated = np.minimum(fringes * 40, 65535) + rng.normal(0, 10, (n_slit, n_px))
     frames = np.clip(np.stack([good, blank, zero, saturated]), 0, 65535).astype(np.uint16)
     frames.setflags(write=False)
-    stack = FecoStack(frames=frames, times=np.arange(4.0), pixel_size=1e-6, bit_depth=16,
-                      sources=(), sha256=(), sidecar={})
+    stack = FecoStack(
+        frames=frames,
+        times=np.arange(4.0),
+        pixel_size=1e-6,
+        bit_depth=16,
+        sources=(),
+        sha256=(),
+        sidecar={},
+    )
     q = [stack.quality(i) for i in range(4)]
     assert q[0].ok and not q[0].blank and q[0].saturated_fraction == 0 and q[0].reason == ""
     assert 7 < q[0].noise < 13
@@ -188,53 +201,101 @@ def test_frames_of_different_shape_or_dtype_name_the_file(tmp_path):
 
 # -- sidecar -----------------------------------------------------------------------
 
+
 def test_sidecar_defaults():
     side = read_sidecar(SIDE)
     assert side["wavelength_axis"] == "x" and side["reference_frame"] == -1
     assert side["centre_row"] is None and side["bits_per_sample"] is None
     assert side["calibration"] is None and side["metadata"] == {}
-    assert side["interferometer"] == {"model": "symmetric", "medium": "water", "mica": "mica",
-                                      "silver_thickness": 45e-9, "backing": "glass"}
-    ideal = read_sidecar({**SIDE, "interferometer": {"model": "symmetric",
-                                                      "silver_thickness": None}})
+    assert side["interferometer"] == {
+        "model": "symmetric",
+        "medium": "water",
+        "mica": "mica",
+        "silver_thickness": 45e-9,
+        "backing": "glass",
+    }
+    ideal = read_sidecar(
+        {**SIDE, "interferometer": {"model": "symmetric", "silver_thickness": None}}
+    )
     assert ideal["interferometer"]["silver_thickness"] is None
-    multi = read_sidecar({**SIDE, "interferometer": {
-        "model": "multilayer", "medium": "tetradecane",
-        "films": [{"material": "pdms", "thickness": 2e-6}]}})["interferometer"]
-    assert multi == {"model": "multilayer", "medium": "tetradecane", "mica": "mica",
-                     "silver_thickness": 45e-9, "films": [{"material": "pdms", "thickness": 2e-6}],
-                     "film_side": "left", "mica_fraction_left": 0.5, "backing": "glass"}
+    multi = read_sidecar(
+        {
+            **SIDE,
+            "interferometer": {
+                "model": "multilayer",
+                "medium": "tetradecane",
+                "films": [{"material": "pdms", "thickness": 2e-6}],
+            },
+        }
+    )["interferometer"]
+    assert multi == {
+        "model": "multilayer",
+        "medium": "tetradecane",
+        "mica": "mica",
+        "silver_thickness": 45e-9,
+        "films": [{"material": "pdms", "thickness": 2e-6}],
+        "film_side": "left",
+        "mica_fraction_left": 0.5,
+        "backing": "glass",
+    }
 
 
 def test_sidecar_yaml_reads_exponents_without_a_dot(tmp_path):
-    (tmp_path / "feco.yaml").write_text("frame_interval: 2e-2\npixel_size: 1e-6\n"
-                                        "metadata: {viscosity: 8.9e-4, fluid: water}\n")
+    (tmp_path / "feco.yaml").write_text(
+        "frame_interval: 2e-2\npixel_size: 1e-6\nmetadata: {viscosity: 8.9e-4, fluid: water}\n"
+    )
     side = read_sidecar(tmp_path / "feco.yaml")
     assert side["pixel_size"] == 1e-6 and side["frame_interval"] == 0.02
     assert side["metadata"] == {"viscosity": 8.9e-4, "fluid": "water"}
 
 
-@pytest.mark.parametrize("doc, pattern", [
-    ({**SIDE, "pixelsize": 1e-6}, r"unknown key pixelsize"),
-    ({"frame_interval": 0.1}, r"missing required key pixel_size"),
-    ({"pixel_size": 1e-6, "frame_interval": -0.1}, r"frame_interval: -0.1 is less than"),
-    ({"pixel_size": 1e-6}, r"exactly one of frame_interval \[s\] or frame_times"),
-    ({**SIDE, "frame_times": [0.0, 1.0]}, r"exactly one of frame_interval"),
-    ({"pixel_size": 1e-6, "frame_times": [0.0, 0.2, 0.1]}, r"frame_times must be strictly increasing"),
-    ({**SIDE, "wavelength_axis": "z"}, r"wavelength_axis: 'z' is not one of"),
-    ({**SIDE, "metadata": {"viscosity": 1e-3, "colour": "red"}}, r"unknown key metadata.colour"),
-    ({**SIDE, "interferometer": {"model": "symmetric", "films": []}},
-     r"unknown key interferometer.films"),
-    ({**SIDE, "interferometer": {"model": "multilayer"}}, r"missing required key interferometer.medium"),
-    ({**SIDE, "interferometer": {"model": "multilayer", "medium": "water",
-                                 "films": [{"material": "pdms"}]}},
-     r"missing required key interferometer.films.0.thickness"),
-    ({**SIDE, "calibration": {"pairs": [[1, 5e-7], [2, 6e-7]], "mercury_image": "hg.tif"}},
-     r"calibration: give exactly one of pairs"),
-    ({**SIDE, "calibration": {"pairs": [[1, 5e-7], [2, 6e-7]], "degree": 0}},
-     r"calibration.degree: 0 is less than the minimum"),
-    ({**SIDE, "pixel_size": "1e-6"}, r"pixel_size: '1e-6' is not of type 'number'.*quotes"),
-])
+@pytest.mark.parametrize(
+    "doc, pattern",
+    [
+        ({**SIDE, "pixelsize": 1e-6}, r"unknown key pixelsize"),
+        ({"frame_interval": 0.1}, r"missing required key pixel_size"),
+        ({"pixel_size": 1e-6, "frame_interval": -0.1}, r"frame_interval: -0.1 is less than"),
+        ({"pixel_size": 1e-6}, r"exactly one of frame_interval \[s\] or frame_times"),
+        ({**SIDE, "frame_times": [0.0, 1.0]}, r"exactly one of frame_interval"),
+        (
+            {"pixel_size": 1e-6, "frame_times": [0.0, 0.2, 0.1]},
+            r"frame_times must be strictly increasing",
+        ),
+        ({**SIDE, "wavelength_axis": "z"}, r"wavelength_axis: 'z' is not one of"),
+        (
+            {**SIDE, "metadata": {"viscosity": 1e-3, "colour": "red"}},
+            r"unknown key metadata.colour",
+        ),
+        (
+            {**SIDE, "interferometer": {"model": "symmetric", "films": []}},
+            r"unknown key interferometer.films",
+        ),
+        (
+            {**SIDE, "interferometer": {"model": "multilayer"}},
+            r"missing required key interferometer.medium",
+        ),
+        (
+            {
+                **SIDE,
+                "interferometer": {
+                    "model": "multilayer",
+                    "medium": "water",
+                    "films": [{"material": "pdms"}],
+                },
+            },
+            r"missing required key interferometer.films.0.thickness",
+        ),
+        (
+            {**SIDE, "calibration": {"pairs": [[1, 5e-7], [2, 6e-7]], "mercury_image": "hg.tif"}},
+            r"calibration: give exactly one of pairs",
+        ),
+        (
+            {**SIDE, "calibration": {"pairs": [[1, 5e-7], [2, 6e-7]], "degree": 0}},
+            r"calibration.degree: 0 is less than the minimum",
+        ),
+        ({**SIDE, "pixel_size": "1e-6"}, r"pixel_size: '1e-6' is not of type 'number'.*quotes"),
+    ],
+)
 def test_sidecar_errors_name_the_key(doc, pattern):
     with pytest.raises(ConfigError, match=pattern):
         read_sidecar(doc)
@@ -242,17 +303,23 @@ def test_sidecar_errors_name_the_key(doc, pattern):
 
 def test_sidecar_checks_against_the_stack(tmp_path):
     path = tmp_path / "s.tif"
-    tifffile.imwrite(path, random_stack(np.random.default_rng(8)), photometric="minisblack")  # 4 frames, 12 rows
+    tifffile.imwrite(
+        path, random_stack(np.random.default_rng(8)), photometric="minisblack"
+    )  # 4 frames, 12 rows
     with pytest.raises(ConfigError, match="frame_times has 3 entries but the stack has 4 frames"):
         load_feco_stack(path, sidecar={"pixel_size": 1e-6, "frame_times": [0.0, 1.0, 2.0]})
     with pytest.raises(ConfigError, match="reference_frame: 4"):
         load_feco_stack(path, sidecar={**SIDE, "reference_frame": 4})
-    assert load_feco_stack(path, sidecar={**SIDE, "reference_frame": -4}).sidecar["reference_frame"] == -4
+    assert (
+        load_feco_stack(path, sidecar={**SIDE, "reference_frame": -4}).sidecar["reference_frame"]
+        == -4
+    )
     with pytest.raises(ConfigError, match="centre_row: 12"):
         load_feco_stack(path, sidecar={**SIDE, "centre_row": 12})
     with pytest.raises(CalibrationError, match="outside the frame's 20 columns"):
-        load_feco_stack(path, sidecar={**SIDE, "calibration": {
-            "pairs": [[0, 540e-9], [100, 560e-9]]}})
+        load_feco_stack(
+            path, sidecar={**SIDE, "calibration": {"pairs": [[0, 540e-9], [100, 560e-9]]}}
+        )
 
 
 def test_sidecar_discovery(tmp_path):
@@ -277,8 +344,10 @@ def test_sidecar_calibration_pairs_and_mercury_image(tmp_path):
     frames.mkdir()
     for i, f in enumerate(data):
         tifffile.imwrite(frames / f"img{i:03d}.tif", f)
-    stack = load_feco_stack(frames, sidecar={**SIDE, "calibration": {
-        "pairs_nm": [[10, 540.0], [300, 560.0], [590, 580.2]]}})
+    stack = load_feco_stack(
+        frames,
+        sidecar={**SIDE, "calibration": {"pairs_nm": [[10, 540.0], [300, 560.0], [590, 580.2]]}},
+    )
     assert stack.calibration is not None and stack.calibration.degree == 1
     assert stack.calibration(300.0) == pytest.approx(560e-9, rel=1e-3)
     assert stack.wavelengths().shape == (600,)
@@ -286,8 +355,10 @@ def test_sidecar_calibration_pairs_and_mercury_image(tmp_path):
     rng = np.random.default_rng(11)
     x = np.arange(600.0)
     start, dispersion = 538e-9, 0.075e-9
-    spec = 500 + sum(a * np.exp(-0.5 * ((x - (w - start) / dispersion) / 1.4) ** 2)
-                     for w, a in zip(MERCURY_LINES, (3000, 1500, 1600)))
+    spec = 500 + sum(
+        a * np.exp(-0.5 * ((x - (w - start) / dispersion) / 1.4) ** 2)
+        for w, a in zip(MERCURY_LINES, (3000, 1500, 1600))
+    )
     hg = np.clip(spec[None, :] + rng.normal(0, 5, (12, 600)), 0, 65535).astype(np.uint16)
     tifffile.imwrite(frames / "hg.tif", hg)
     write_yaml(frames / "feco.yaml", {**SIDE, "calibration": {"mercury_image": "hg.tif"}})
@@ -303,8 +374,9 @@ def test_sidecar_calibration_pairs_and_mercury_image(tmp_path):
 def test_sidecar_is_read_only_and_metadata_kept(tmp_path):
     path = tmp_path / "s.tif"
     tifffile.imwrite(path, random_stack(np.random.default_rng(12)), photometric="minisblack")
-    stack = load_feco_stack(path, sidecar={**SIDE, "metadata": {"radius_of_curvature": 0.02,
-                                                                "fluid": "water"}})
+    stack = load_feco_stack(
+        path, sidecar={**SIDE, "metadata": {"radius_of_curvature": 0.02, "fluid": "water"}}
+    )
     assert stack.sidecar["metadata"]["radius_of_curvature"] == 0.02
     with pytest.raises(TypeError):
         stack.sidecar["pixel_size"] = 1.0

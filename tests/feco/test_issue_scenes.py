@@ -7,6 +7,7 @@ matrix twin of ``tmm``, checked against ``tmm`` itself for these constants below
 Targets of the issue: symmetric max |error| <= 0.5 nm, film <= 1 nm, >= 95 % of points
 resolved, no point more than 5 nm off without a flag, about 99 % within 3 h_err.
 """
+
 from __future__ import annotations
 
 import sys
@@ -46,12 +47,19 @@ def test_twin_matches_tmm_with_the_generator_constants():
     optic = scenes.optics()
     lam = np.linspace(560e-9, 580e-9, 21)
     for D in (0.0, 180e-9):
-        np.testing.assert_allclose(render.spectrum_fast(lam, [D], optic, [2e-9])[0],
-                                   render.spectrum_tmm(lam, D, optic, 2e-9),
-                                   rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(
+            render.spectrum_fast(lam, [D], optic, [2e-9])[0],
+            render.spectrum_tmm(lam, D, optic, 2e-9),
+            rtol=1e-9,
+            atol=1e-12,
+        )
     film = scenes.optics(medium="tetradecane", films=(("pdms", 1.5e-6),))
-    np.testing.assert_allclose(render.spectrum_fast(lam, [40e-9], film)[0],
-                               render.spectrum_tmm(lam, 40e-9, film), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        render.spectrum_fast(lam, [40e-9], film)[0],
+        render.spectrum_tmm(lam, 40e-9, film),
+        rtol=1e-9,
+        atol=1e-12,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -97,11 +105,9 @@ def test_literature_mica_within_model_error_or_flagged(tmp_path, symmetric_frame
 @pytest.mark.slow
 def test_soft_film_in_tetradecane(tmp_path):
     films = (("pdms", 1.5e-6),)
-    D0 = np.array([0.0, 140.0, 120.0, 100.0, 82.0, 66.0, 52.0, 40.0, 29.0, 19.0, 10.0,
-                   4.0]) * 1e-9
+    D0 = np.array([0.0, 140.0, 120.0, 100.0, 82.0, 66.0, 52.0, 40.0, 29.0, 19.0, 10.0, 4.0]) * 1e-9
     D = scenes.truth(D0)
-    frames = scenes.render_stack(D, optic=scenes.optics(medium="tetradecane", films=films),
-                                 seed=4)
+    frames = scenes.render_stack(D, optic=scenes.optics(medium="tetradecane", films=films), seed=4)
     side = scenes.interferometer_block(medium="tetradecane", films=films)
     res = _run(scenes.write_stack(tmp_path, frames, interferometer=side))
     err = _check_targets(res, D, 1.0e-9)
@@ -127,22 +133,31 @@ def test_calibration_degree_by_held_out_residual():
     assert d["degree_selection"] == "held-out" and d["held_out_rms"] > 0
 
 
-@pytest.mark.parametrize("key, value, pattern", [
-    ("medium", -1.47, r"interferometer\.medium: refractive index -1\.47 is impossible"),
-    ("medium", float("nan"), r"interferometer\.medium: refractive index nan"),
-    ("medium", float("inf"), r"interferometer\.medium"),
-    ("mica", {"cauchy": [1.5757, 5.89e5], "wavelength_unit": "nm"},
-     r"interferometer\.mica: refractive index .* impossible"),
-    ("mica", {"cauchy": [1.5757, float("nan")]}, r"interferometer\.mica\.cauchy"),
-    ("mica", {"table": [[500, 1.58], [600, 1.57]]}, r"interferometer\.mica"),
-    ("backing", "unobtainium", r"interferometer\.backing: unknown optical material"),
-])
+@pytest.mark.parametrize(
+    "key, value, pattern",
+    [
+        ("medium", -1.47, r"interferometer\.medium: refractive index -1\.47 is impossible"),
+        ("medium", float("nan"), r"interferometer\.medium: refractive index nan"),
+        ("medium", float("inf"), r"interferometer\.medium"),
+        (
+            "mica",
+            {"cauchy": [1.5757, 5.89e5], "wavelength_unit": "nm"},
+            r"interferometer\.mica: refractive index .* impossible",
+        ),
+        ("mica", {"cauchy": [1.5757, float("nan")]}, r"interferometer\.mica\.cauchy"),
+        ("mica", {"table": [[500, 1.58], [600, 1.57]]}, r"interferometer\.mica"),
+        ("backing", "unobtainium", r"interferometer\.backing: unknown optical material"),
+    ],
+)
 def test_impossible_indices_in_the_sidecar_name_the_key(tmp_path, key, value, pattern):
     from ehd_pipeline.errors import ConfigError
     from ehd_pipeline.feco import read_sidecar
 
-    side = {"frame_interval": 0.5, "pixel_size": 1e-6,
-            "interferometer": {"model": "symmetric", key: value}}
+    side = {
+        "frame_interval": 0.5,
+        "pixel_size": 1e-6,
+        "interferometer": {"model": "symmetric", key: value},
+    }
     path = tmp_path / "s.feco.yaml"
     path.write_text(yaml.safe_dump(side))
     with pytest.raises(ConfigError, match=pattern):
@@ -160,13 +175,16 @@ def test_dispersion_as_data_and_as_callable():
     t = index_from_config({"table": [[450, 1.59], [550, 1.585], [650, 1.58]]}, "mica")
     assert t(np.array([550e-9]))[0] == pytest.approx(1.585)
     gen = scenes.render.cauchy_mica(*scenes.CAUCHY)
-    s = SymmetricInterferometer("water", mica=gen)         # a plain callable
+    s = SymmetricInterferometer("water", mica=gen)  # a plain callable
     assert np.isfinite(s.mirror_phase(lam)).all()
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("medium, films", [("water", ()), ("tetradecane", (("pdms", 1.5e-6),))],
-                         ids=["symmetric", "pdms-film"])
+@pytest.mark.parametrize(
+    "medium, films",
+    [("water", ()), ("tetradecane", (("pdms", 1.5e-6),))],
+    ids=["symmetric", "pdms-film"],
+)
 def test_contact_test_tells_0_from_4_and_25_nm(tmp_path, medium, films):
     """The odd/even statistic D_ref (ehd_pipeline/feco/_contact.py) of the reference frame."""
     from ehd_pipeline.errors import FringeError
@@ -179,12 +197,15 @@ def test_contact_test_tells_0_from_4_and_25_nm(tmp_path, medium, films):
         folder.mkdir()
         side = scenes.interferometer_block(medium=medium, films=films)
         path = scenes.write_stack(folder, frames, interferometer=side)
-        if gap > 0:       # refused by default: every thickness would be off by the gap
+        if gap > 0:  # refused by default: every thickness would be off by the gap
             with pytest.raises(FringeError, match="not in contact"):
                 _run(path)
         res = _run(path, reference_check="warn")
-        got[gap] = (res.info["reference_gap_m"], res.info["reference_gap_err_m"],
-                    res.info["reference_check"])
+        got[gap] = (
+            res.info["reference_gap_m"],
+            res.info["reference_gap_err_m"],
+            res.info["reference_check"],
+        )
     g0, s0, v0 = got[0.0]
     assert v0 == "contact" and abs(g0) < 3 * s0 and s0 < 0.5e-9
     for gap in (4e-9, 25e-9):
@@ -198,12 +219,12 @@ def test_mica_wedge_found_in_the_contact_frame_and_corrected(tmp_path):
     """+-2.5 nm per sheet at the slit ends (the issue: errors up to 6.7 nm, no flag)."""
     D = scenes.truth(scenes.D0_FIRST)
     x = scenes.x_rows()
-    wedge = 2.5e-9 * x / np.abs(x).max()                 # per sheet
+    wedge = 2.5e-9 * x / np.abs(x).max()  # per sheet
     frames = scenes.render_stack(D, seed=1, mica_change=wedge)
     res = _run(scenes.write_stack(tmp_path, frames, reference=0))
     assert res.info["mica_non_uniform"] is True
     lo, hi = res.info["mica_change_range_m"]
-    assert 9e-9 < hi - lo < 11e-9                        # total (both sheets): 10 nm end to end
+    assert 9e-9 < hi - lo < 11e-9  # total (both sheets): 10 nm end to end
     _check_targets(res, D, 0.5e-9)
     assert not (np.abs(res.profiles.h - D) > 5e-9).any()
 
@@ -216,8 +237,11 @@ def test_uniform_mica_is_not_corrected(tmp_path, symmetric_frames):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("second, why", [(45e-9, "double exposure"), (8e-9, "merged fringes")],
-                         ids=["double-exposure", "merged"])
+@pytest.mark.parametrize(
+    "second, why",
+    [(45e-9, "double exposure"), (8e-9, "merged fringes")],
+    ids=["double-exposure", "merged"],
+)
 def test_a_frame_showing_two_states_is_flagged(tmp_path, symmetric_frames, second, why):
     """Frame 6 is the sum of two exposures 45 nm (separate fringes) or 8 nm (blurred into
     one line) apart: flagged, never reported as one of its states (the issue: no flag)."""
@@ -239,8 +263,12 @@ def test_reference_in_a_file_of_its_own(tmp_path, symmetric_frames):
 
     D, frames = symmetric_frames
     tifffile.imwrite(tmp_path / "contact.tif", frames[:1], photometric="minisblack")
-    path = scenes.write_stack(tmp_path, np.ascontiguousarray(frames[1:]), reference=None,
-                              extra={"reference_file": "contact.tif"})
+    path = scenes.write_stack(
+        tmp_path,
+        np.ascontiguousarray(frames[1:]),
+        reference=None,
+        extra={"reference_file": "contact.tif"},
+    )
     res = _run(path)
     assert res.profiles.h.shape == D[1:].shape and res.trace.reference_frame == -1
     assert res.info["reference"]["file"].endswith("contact.tif")
@@ -260,12 +288,17 @@ def test_unpolarised_doublets_one_polarisation_kept(tmp_path):
     the gamma member is traced (the issue: refused)."""
     D = scenes.truth(scenes.D0_FIRST)
     gamma = scenes.optics()
-    beta = render.Interferometer(mica_thickness=gamma.mica_thickness, medium="water",
-                                 mica=render.cauchy_mica(scenes.CAUCHY[0] - 0.0052,
-                                                         scenes.CAUCHY[1]),
-                                 silver=gamma.silver, silver_thickness=gamma.silver_thickness)
-    both = 0.5 * (scenes.render_stack(D, seed=1, optic=gamma).astype(float)
-                  + scenes.render_stack(D, seed=2, optic=beta).astype(float))
+    beta = render.Interferometer(
+        mica_thickness=gamma.mica_thickness,
+        medium="water",
+        mica=render.cauchy_mica(scenes.CAUCHY[0] - 0.0052, scenes.CAUCHY[1]),
+        silver=gamma.silver,
+        silver_thickness=gamma.silver_thickness,
+    )
+    both = 0.5 * (
+        scenes.render_stack(D, seed=1, optic=gamma).astype(float)
+        + scenes.render_stack(D, seed=2, optic=beta).astype(float)
+    )
     frames = np.clip(both, 0, 65535).astype(np.uint16)
     res = _run(scenes.write_stack(tmp_path, frames, reference=0))
     assert res.info["doublets"]["kept"] == "gamma"

@@ -41,9 +41,12 @@ def tmm_peaks(materials, thicknesses, lo=500e-9, hi=660e-9, step=0.25e-9):
     idx = np.flatnonzero((t[1:-1] > t[:-2]) & (t[1:-1] >= t[2:])) + 1
     out = []
     for k in idx:
-        res = minimize_scalar(lambda x: -tmm_transmission(materials, thicknesses, x * 1e-9),
-                              bounds=(grid[k - 1] * 1e9, grid[k + 1] * 1e9), method="bounded",
-                              options={"xatol": 1e-9})
+        res = minimize_scalar(
+            lambda x: -tmm_transmission(materials, thicknesses, x * 1e-9),
+            bounds=(grid[k - 1] * 1e9, grid[k + 1] * 1e9),
+            method="bounded",
+            options={"xatol": 1e-9},
+        )
         out.append(res.x * 1e-9)
     return np.array(out)
 
@@ -79,24 +82,45 @@ def symmetric_spectra():
 
 PDMS = 1.5e-6
 ML_STACK = ["glass", "silver", "mica", "pdms", "tetradecane", "mica", "silver", "glass"]
-ML_D = [0.0, 2e-9, 10e-9, 30e-9, 60e-9, 100e-9, 150e-9, 200e-9, 250e-9, 300e-9, 350e-9, 400e-9,
-        450e-9, 500e-9]
+ML_D = [
+    0.0,
+    2e-9,
+    10e-9,
+    30e-9,
+    60e-9,
+    100e-9,
+    150e-9,
+    200e-9,
+    250e-9,
+    300e-9,
+    350e-9,
+    400e-9,
+    450e-9,
+    500e-9,
+]
 
 
 @pytest.fixture(scope="module")
 def multilayer_spectra():
-    return {d: tmm_peaks(ML_STACK, [SILVER, MICA_HALF, PDMS, d, MICA_HALF, SILVER], 520e-9, 640e-9)
-            for d in ML_D}
+    return {
+        d: tmm_peaks(ML_STACK, [SILVER, MICA_HALF, PDMS, d, MICA_HALF, SILVER], 520e-9, 640e-9)
+        for d in ML_D
+    }
 
 
 # ----------------------------------------------------------------------------- transfer matrix
-@pytest.mark.parametrize("films, side, medium, frac", [
-    ((), "left", "water", 0.5),
-    ((("pdms", 1.5e-6),), "left", "water", 0.5),
-    ((("pdms", 0.8e-6), (1.7, 30e-9)), "right", "tetradecane", 0.3),
-])
+@pytest.mark.parametrize(
+    "films, side, medium, frac",
+    [
+        ((), "left", "water", 0.5),
+        ((("pdms", 1.5e-6),), "left", "water", 0.5),
+        ((("pdms", 0.8e-6), (1.7, 30e-9)), "right", "tetradecane", 0.3),
+    ],
+)
 def test_transmission_equals_tmm(films, side, medium, frac):
-    mi = MultilayerInterferometer(medium=medium, films=films, film_side=side, mica_fraction_left=frac)
+    mi = MultilayerInterferometer(
+        medium=medium, films=films, film_side=side, mica_fraction_left=frac
+    )
     total = 4.1e-6
     lam = np.linspace(450e-9, 700e-9, 9)
     d = np.linspace(0, 300e-9, 9)
@@ -108,8 +132,11 @@ def test_transmission_equals_tmm(films, side, medium, frac):
         right = (film_m[::-1] if side == "right" else []) + ["mica"]
         left_d = [frac * total] + (film_d if side == "left" else [])
         right_d = (film_d[::-1] if side == "right" else []) + [(1 - frac) * total]
-        ref = tmm_transmission(["glass", "silver"] + left + [medium] + right + ["silver", "glass"],
-                               [SILVER] + left_d + [d_i] + right_d + [SILVER], lam_i)
+        ref = tmm_transmission(
+            ["glass", "silver"] + left + [medium] + right + ["silver", "glass"],
+            [SILVER] + left_d + [d_i] + right_d + [SILVER],
+            lam_i,
+        )
         assert abs(t_i - ref) < 1e-10
 
 
@@ -134,7 +161,8 @@ def test_ideal_mirror_equation_orders_and_silver_phase(symmetric_spectra):
     """The textbook ideal-mirror fit gives the same integer orders and an optical mica
     thickness larger by the penetration into the silver (about 2 x 23 nm here)."""
     contact_ideal = SymmetricInterferometer("water", silver_thickness=None).fit_contact(
-        symmetric_spectra[0.0])
+        symmetric_spectra[0.0]
+    )
     contact = SymmetricInterferometer("water").fit_contact(symmetric_spectra[0.0])
     assert np.array_equal(contact.orders, contact_ideal.orders)
     assert 30e-9 < contact_ideal.mica_thickness - contact.mica_thickness < 70e-9
@@ -153,9 +181,12 @@ def test_parity_even_orders_have_the_node(symmetric_spectra):
     mm = refractive_index("mica", lam).real
     mb = mm / mu
     x = orders * np.pi * (1 - mm * lam0 / (refractive_index("mica", lam0).real * lam))
-    s = -((-1.0) ** orders)                   # the other parity
-    swapped = lam / (2 * np.pi * mu) * (x + 2 * np.arctan(s * (1 - mb) * np.sin(x)
-                                                          / ((mb + 1) + s * (mb - 1) * np.cos(x))))
+    s = -((-1.0) ** orders)  # the other parity
+    swapped = (
+        lam
+        / (2 * np.pi * mu)
+        * (x + 2 * np.arctan(s * (1 - mb) * np.sin(x) / ((mb + 1) + s * (mb - 1) * np.cos(x))))
+    )
     assert np.max(np.abs(right - 100e-9)) < 1e-9
     assert np.max(np.abs(swapped - 100e-9)) > 5e-9
 
@@ -205,31 +236,41 @@ def test_transmission_peaks_sit_on_the_phase_condition():
     idx = np.flatnonzero((spec[1:-1] > spec[:-2]) & (spec[1:-1] >= spec[2:])) + 1
     assert idx.size > 5
     for k in idx:
-        res = minimize_scalar(lambda x: -mi.transmission(x * 1e-9, d, t),
-                              bounds=(grid[k - 1] * 1e9, grid[k + 1] * 1e9), method="bounded",
-                              options={"xatol": 1e-10})
+        res = minimize_scalar(
+            lambda x: -mi.transmission(x * 1e-9, d, t),
+            bounds=(grid[k - 1] * 1e9, grid[k + 1] * 1e9),
+            method="bounded",
+            options={"xatol": 1e-10},
+        )
         order = mi.resonance_phase(res.x * 1e-9, d, t) / (2 * np.pi)
         assert abs(order - np.round(order)) < 2e-3
 
 
 @pytest.mark.slow
 def test_resonance_phase_is_smooth_and_monotonic_in_d():
-    mi = MultilayerInterferometer(medium="air", films=(("pdms", 1.5e-6),))   # strongest contrast
+    mi = MultilayerInterferometer(medium="air", films=(("pdms", 1.5e-6),))  # strongest contrast
     lam = np.linspace(400e-9, 800e-9, 2001)[:, None]
     d = np.linspace(-50e-9, 2e-6, 411)[None, :]
     phi = mi.resonance_phase(lam, d, 4e-6)
     assert np.all(np.diff(phi, axis=1) > 0)
-    assert np.max(np.abs(np.diff(phi, axis=0))) < 1.0        # no 2 pi jumps along lambda
-    path = 4 * np.pi * (refractive_index("mica", 550e-9).real * 4e-6
-                        + refractive_index("pdms", 550e-9).real * 1.5e-6) / 550e-9
-    eps = mi.resonance_phase(550e-9, 0.0, 4e-6) - path      # silver phase, ~2 x 0.75 rad
+    assert np.max(np.abs(np.diff(phi, axis=0))) < 1.0  # no 2 pi jumps along lambda
+    path = (
+        4
+        * np.pi
+        * (
+            refractive_index("mica", 550e-9).real * 4e-6
+            + refractive_index("pdms", 550e-9).real * 1.5e-6
+        )
+        / 550e-9
+    )
+    eps = mi.resonance_phase(550e-9, 0.0, 4e-6) - path  # silver phase, ~2 x 0.75 rad
     assert 0.5 < eps < 2.5
 
 
 # ----------------------------------------------------------------------------- Israelachvili
 def ideal_resonance_residual(lam, d, t, mu_medium, mu_mica):
     """E at the right mirror of mirror | mica t/2 | medium d | mica t/2 | mirror, E = 0 at the left."""
-    e, g = 0.0, 1.0                              # (E, dE/dz / k0) just right of the left mirror
+    e, g = 0.0, 1.0  # (E, dE/dz / k0) just right of the left mirror
     for mu, thick in ((mu_mica, t / 2), (mu_medium, d), (mu_mica, t / 2)):
         ph = 2 * np.pi * mu * thick / lam
         e, g = e * np.cos(ph) + g * np.sin(ph) / mu, -e * mu * np.sin(ph) + g * np.cos(ph)
@@ -238,15 +279,23 @@ def ideal_resonance_residual(lam, d, t, mu_medium, mu_mica):
 
 def resonance_track(order, t, d_values, mu_medium, mu_mica):
     """lambda_n(D) of the ideal-mirror cavity, followed continuously from contact."""
-    mm = (lambda lam: refractive_index(mu_mica, lam).real) if isinstance(mu_mica, str) \
+    mm = (
+        (lambda lam: refractive_index(mu_mica, lam).real)
+        if isinstance(mu_mica, str)
         else (lambda lam: mu_mica)
-    md = (lambda lam: refractive_index(mu_medium, lam).real) if isinstance(mu_medium, str) \
+    )
+    md = (
+        (lambda lam: refractive_index(mu_medium, lam).real)
+        if isinstance(mu_medium, str)
         else (lambda lam: mu_medium)
+    )
     lam = brentq(lambda x: 2 * mm(x) * t - order * x, 360e-9, 890e-9, xtol=1e-20)
     out = []
     for d in d_values:
+
         def f(x):
             return ideal_resonance_residual(x, d, t, md(x), mm(x))
+
         lo, hi = lam - 0.2e-9, lam + 3e-9
         while np.sign(f(lo)) == np.sign(f(hi)):
             hi += 1e-9
@@ -255,12 +304,15 @@ def resonance_track(order, t, d_values, mu_medium, mu_mica):
     return np.array(out)
 
 
-@pytest.mark.parametrize("mu_medium, mu_mica, order, d_max", [
-    (1.33, 1.60, 26, 2.0e-6),
-    (1.33, 1.60, 27, 2.0e-6),
-    ("water", "mica", 30, 1.2e-6),
-    ("water", "mica", 31, 1.2e-6),
-])
+@pytest.mark.parametrize(
+    "mu_medium, mu_mica, order, d_max",
+    [
+        (1.33, 1.60, 26, 2.0e-6),
+        (1.33, 1.60, 27, 2.0e-6),
+        ("water", "mica", 30, 1.2e-6),
+        ("water", "mica", 31, 1.2e-6),
+    ],
+)
 def test_israelachvili_branch_continuous_up_to_2um(mu_medium, mu_mica, order, d_max):
     t = 4e-6
     d = np.arange(0, d_max + 1e-12, 10e-9)
@@ -315,27 +367,43 @@ def test_dthickness_dwavelength_matches_finite_difference(symmetric_spectra):
     sym = SymmetricInterferometer("water")
     contact = sym.fit_contact(symmetric_spectra[0.0])
     lam = contact.wavelengths + 10e-9
-    for model, c in ((sym, contact),
-                     (SymmetricInterferometer("water", silver_thickness=None),
-                      contact_orders(symmetric_spectra[0.0])),
-                     (MultilayerInterferometer(medium="water", films=(("pdms", 1e-6),)), None)):
+    for model, c in (
+        (sym, contact),
+        (
+            SymmetricInterferometer("water", silver_thickness=None),
+            contact_orders(symmetric_spectra[0.0]),
+        ),
+        (MultilayerInterferometer(medium="water", films=(("pdms", 1e-6),)), None),
+    ):
         if c is None:
-            c = ContactFit(orders=contact.orders, mica_thickness=3.2e-6, residual=contact.residual,
-                           wavelengths=contact.wavelengths)
+            c = ContactFit(
+                orders=contact.orders,
+                mica_thickness=3.2e-6,
+                residual=contact.residual,
+                wavelengths=contact.wavelengths,
+            )
             orders = np.round(model.resonance_phase(lam, 0.0, 3.2e-6) / (2 * np.pi))
         else:
             orders = c.orders
         got = model.thickness(lam, orders, c)
-        fd = (model.thickness(lam + h, orders, c).thickness
-              - model.thickness(lam - h, orders, c).thickness) / (2 * h)
+        fd = (
+            model.thickness(lam + h, orders, c).thickness
+            - model.thickness(lam - h, orders, c).thickness
+        ) / (2 * h)
         assert np.all(np.isfinite(got.dthickness_dwavelength))
         assert np.allclose(got.dthickness_dwavelength, fd, rtol=1e-5)
 
 
 # ----------------------------------------------------------------------------- contact orders
 def ideal_contact_wavelengths(t, orders, mica="mica"):
-    return np.array([brentq(lambda x: 2 * refractive_index(mica, x).real * t - n * x,
-                            360e-9, 890e-9, xtol=1e-22) for n in orders])
+    return np.array(
+        [
+            brentq(
+                lambda x: 2 * refractive_index(mica, x).real * t - n * x, 360e-9, 890e-9, xtol=1e-22
+            )
+            for n in orders
+        ]
+    )
 
 
 def test_contact_orders_ideal_mirrors():
@@ -360,13 +428,15 @@ def test_contact_orders_reject_gaps_and_too_few():
         contact_orders(lam)
     lam = ideal_contact_wavelengths(t, [28, 27, 26])
     with pytest.raises(FringeError, match="consecutive"):
-        contact_orders(np.r_[lam, 0.5 * (lam[0] + lam[1])])     # a spurious peak
+        contact_orders(np.r_[lam, 0.5 * (lam[0] + lam[1])])  # a spurious peak
     with pytest.raises(FringeError, match="at least 2"):
         contact_orders(lam[:1])
     with pytest.raises(FringeError):
         contact_orders([lam[0], np.nan])
     with pytest.raises(FringeError, match="consecutive"):
-        MultilayerInterferometer(medium="water").fit_contact(lam[[0, 2]].tolist() + [lam[2] + 60e-9])
+        MultilayerInterferometer(medium="water").fit_contact(
+            lam[[0, 2]].tolist() + [lam[2] + 60e-9]
+        )
 
 
 # ----------------------------------------------------------------------------- bad input
@@ -382,24 +452,37 @@ def test_bad_input():
     lam = ideal_contact_wavelengths(t, orders)
     sym = SymmetricInterferometer("water", silver_thickness=None)
     contact = sym.fit_contact(lam)
-    out = sym.thickness([lam[0] + 1e-9, lam[1] + 1e-9, np.nan, lam[2]],
-                        [orders[0], 99, orders[1], 27.5], contact)
+    out = sym.thickness(
+        [lam[0] + 1e-9, lam[1] + 1e-9, np.nan, lam[2]], [orders[0], 99, orders[1], 27.5], contact
+    )
     assert np.isfinite(out.thickness[0])
     assert np.all(np.isnan(out.thickness[1:])) and np.all(np.isnan(out.dthickness_dwavelength[1:]))
     with pytest.raises(ConfigError, match="nm"):
         sym.thickness([1200e-9], [orders[0]], contact)
     mi = MultilayerInterferometer(medium="water")
-    lam = np.array([brentq(lambda x: mi.resonance_phase(x, 0.0, t) - 2 * np.pi * n, 360e-9, 800e-9,
-                           xtol=1e-22, rtol=1e-15)
-                    for n in orders])                   # exact contact fringes of this model
+    lam = np.array(
+        [
+            brentq(
+                lambda x: mi.resonance_phase(x, 0.0, t) - 2 * np.pi * n,
+                360e-9,
+                800e-9,
+                xtol=1e-22,
+                rtol=1e-15,
+            )
+            for n in orders
+        ]
+    )  # exact contact fringes of this model
     c = mi.fit_contact(lam)
     assert np.array_equal(c.orders, orders) and abs(c.mica_thickness - t) < 1e-12
-    got = mi.thickness([lam[0], lam[0], lam[0], lam[0], np.nan],
-                       [orders[0], orders[0] + 1, orders[0] + 40, orders[0] - 1, orders[0]], c)
-    assert abs(got.thickness[0]) < 1e-14                # contact
-    assert 150e-9 < got.thickness[1] < 250e-9           # any integer order: one order up
-    assert np.isnan(got.thickness[2])                   # would need D > 5 um
-    assert np.isnan(got.thickness[3])                   # would need D < -50 nm
+    got = mi.thickness(
+        [lam[0], lam[0], lam[0], lam[0], np.nan],
+        [orders[0], orders[0] + 1, orders[0] + 40, orders[0] - 1, orders[0]],
+        c,
+    )
+    assert abs(got.thickness[0]) < 1e-14  # contact
+    assert 150e-9 < got.thickness[1] < 250e-9  # any integer order: one order up
+    assert np.isnan(got.thickness[2])  # would need D > 5 um
+    assert np.isnan(got.thickness[3])  # would need D < -50 nm
     assert np.isnan(got.thickness[4])
     with pytest.raises(ConfigError, match="354.2-821.1 nm"):
         mi.thickness([900e-9], [10], c)
@@ -410,8 +493,12 @@ def test_multilayer_thickness_speed():
     rng = np.random.default_rng(1)
     lam = rng.uniform(500e-9, 650e-9, (1024, 8))
     orders = np.round(mi.resonance_phase(lam, 100e-9, 4e-6) / (2 * np.pi))
-    c = ContactFit(orders=np.unique(orders).astype(int), mica_thickness=4e-6,
-                   residual=np.zeros(np.unique(orders).size), wavelengths=np.zeros(np.unique(orders).size))
-    got = mi.thickness(lam, orders, c)       # (speed: benchmarks/, not a wall-clock assert)
+    c = ContactFit(
+        orders=np.unique(orders).astype(int),
+        mica_thickness=4e-6,
+        residual=np.zeros(np.unique(orders).size),
+        wavelengths=np.zeros(np.unique(orders).size),
+    )
+    got = mi.thickness(lam, orders, c)  # (speed: benchmarks/, not a wall-clock assert)
     assert got.thickness.shape == lam.shape
     assert np.all(np.isfinite(got.thickness))

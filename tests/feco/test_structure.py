@@ -1,4 +1,5 @@
 """Issue 11, item 7: io reads pixels, feco traces; no import cycle, no cache of traced stacks."""
+
 from __future__ import annotations
 
 import ast
@@ -46,8 +47,11 @@ def test_no_module_level_cache_of_traced_stacks():
 
     assert not hasattr(fs, "traced") and not hasattr(fs, "_TRACED")
     for mod in (fs, prof):
-        caches = [k for k, v in vars(mod).items() if isinstance(v, dict) and k.isupper()
-                  and k not in ("FLAGS",)]
+        caches = [
+            k
+            for k, v in vars(mod).items()
+            if isinstance(v, dict) and k.isupper() and k not in ("FLAGS",)
+        ]
         assert not caches, (mod.__name__, caches)
 
 

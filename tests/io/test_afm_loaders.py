@@ -6,6 +6,7 @@ segment and spring constant. The columns are compared with afmformats' own
 reading of the same file, so the column mapping and the force ->
 deflection conversion are checked against an independent path.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -51,49 +52,133 @@ CASES = [
     Case("fmt-jpk-fd_spot3-0192.jpk-force", "jpk", 1, {0: 2000, 1: 2000}, 0.0434937),
     # PROVENANCE.md says "24060 each" for the map, but curves 2 and 3 are shorter (afmformats
     # reads the same: 3226 and 8210 points); likewise curve 2 of the QI file has 297 + 300
-    Case("fmt-jpk-fd_map2x2_extracted.jpk-force-map", "jpk", 4, {0: 12030, 1: 12030}, 0.0154817,
-         later=({0: 12030, 1: 12030}, {0: 1627, 1: 1599}, {0: 4141, 1: 4069})),
-    Case("fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data", "jpk", 4, {0: 300, 1: 300}, 0.0301141,
-         later=({0: 300, 1: 300}, {0: 297, 1: 300}, {0: 300, 1: 300})),
-    Case("fmt-jpk-fd_single-modified_2023.jpk-force", "jpk", 1, {0: 10000, 1: 10000}, None,
-         {"spring_constant": 0.05}, {"spring constant": 0.05}),
+    Case(
+        "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
+        "jpk",
+        4,
+        {0: 12030, 1: 12030},
+        0.0154817,
+        later=({0: 12030, 1: 12030}, {0: 1627, 1: 1599}, {0: 4141, 1: 4069}),
+    ),
+    Case(
+        "fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data",
+        "jpk",
+        4,
+        {0: 300, 1: 300},
+        0.0301141,
+        later=({0: 300, 1: 300}, {0: 297, 1: 300}, {0: 300, 1: 300}),
+    ),
+    Case(
+        "fmt-jpk-fd_single-modified_2023.jpk-force",
+        "jpk",
+        1,
+        {0: 10000, 1: 10000},
+        None,
+        {"spring_constant": 0.05},
+        {"spring constant": 0.05},
+    ),
     Case("fmt-igor-fd_SiN_FD_plot.ibw", "asylum-ibw", 1, {0: 2016}, 1.1841),
-    Case("fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv", "afm-workshop-csv", 1,
-         {0: 1015, 1: 1015}, None, {"rate": 1000.0}),
-    Case("fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt", "ntmdt-txt", 1,
-         {0: 822, 1: 822}, None, NTMDT_OVERRIDES,
-         {"spring constant": 0.1, "sensitivity": 20.0}),
+    Case(
+        "fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv",
+        "afm-workshop-csv",
+        1,
+        {0: 1015, 1: 1015},
+        None,
+        {"rate": 1000.0},
+    ),
+    Case(
+        "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt",
+        "ntmdt-txt",
+        1,
+        {0: 822, 1: 822},
+        None,
+        NTMDT_OVERRIDES,
+        {"spring constant": 0.1, "sensitivity": 20.0},
+    ),
     Case("fmt-hdf5-fd_version_0.13.3.h5", "afmformats-hdf5", 1, {0: 5396, 1: 2400}, 0.0223007),
     Case("fmt-tab-fd_version_0.13.3.tab", "afmformats-tab", 1, {0: 3146, 1: 882}, 0.0223007),
     # formats and protocols added for issue 9 (values: PROVENANCE.md and the file headers)
-    Case("fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip", "afm-workshop-map", 16,
-         {0: 391, 1: 391}, 0.1, {"spring_constant": 0.1, "sensitivity": 50e-9, "rate": 1000.0},
-         {"spring constant": 0.1, "sensitivity": 50e-9}),
-    Case("fmt-afm-workshop-fd_single_2018-08-01_13.06.09.csv", "afm-workshop-csv", 1,
-         {0: 570, 1: 570}, 0.1, {"spring_constant": 0.1, "sensitivity": 50e-9, "rate": 1000.0},
-         {"spring constant": 0.1, "sensitivity": 50e-9}),
-    Case("fmt-chiaro-txt_AEBP1_Indentation_002.zip", "chiaro-txt", 1, {0: 12664, 1: 1163}, 0.019,
-         unzip=True),
+    Case(
+        "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip",
+        "afm-workshop-map",
+        16,
+        {0: 391, 1: 391},
+        0.1,
+        {"spring_constant": 0.1, "sensitivity": 50e-9, "rate": 1000.0},
+        {"spring constant": 0.1, "sensitivity": 50e-9},
+    ),
+    Case(
+        "fmt-afm-workshop-fd_single_2018-08-01_13.06.09.csv",
+        "afm-workshop-csv",
+        1,
+        {0: 570, 1: 570},
+        0.1,
+        {"spring_constant": 0.1, "sensitivity": 50e-9, "rate": 1000.0},
+        {"spring constant": 0.1, "sensitivity": 50e-9},
+    ),
+    Case(
+        "fmt-chiaro-txt_AEBP1_Indentation_002.zip",
+        "chiaro-txt",
+        1,
+        {0: 12664, 1: 1163},
+        0.019,
+        unzip=True,
+    ),
     # creep compliance: extend, pause at constant force, retract
-    Case("fmt-jpk-cc_pr14-brain-2021.06.30.jpk-force", "jpk", 1, {0: 3000, 1: 3000, 2: 3000},
-         0.061, seg_map=(0, 2, 1)),
+    Case(
+        "fmt-jpk-cc_pr14-brain-2021.06.30.jpk-force",
+        "jpk",
+        1,
+        {0: 3000, 1: 3000, 2: 3000},
+        0.061,
+        seg_map=(0, 2, 1),
+    ),
     # stress relaxation: the header's styles are pause, extend, pause (constant height), retract
-    Case("fmt-jpk-sr_cell1-0008.jpk-force", "jpk", 1, {0: 2048, 1: 1951, 2: 256 + 7680}, 1.0677,
-         seg_map=(2, 0, 2, 1)),
-    Case("fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force", "jpk", 1,
-         {0: 2048, 1: 2048}, 0.05, {"spring_constant": 0.05, "sensitivity": 50e-9},
-         {"spring constant": 0.05, "sensitivity": 50e-9}),
+    Case(
+        "fmt-jpk-sr_cell1-0008.jpk-force",
+        "jpk",
+        1,
+        {0: 2048, 1: 1951, 2: 256 + 7680},
+        1.0677,
+        seg_map=(2, 0, 2, 1),
+    ),
+    Case(
+        "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force",
+        "jpk",
+        1,
+        {0: 2048, 1: 2048},
+        0.05,
+        {"spring_constant": 0.05, "sensitivity": 50e-9},
+        {"spring constant": 0.05, "sensitivity": 50e-9},
+    ),
     Case("fmt-jpk-fd_map0d_extracted.jpk-force-map", "jpk", 1, {0: 12030, 1: 12030}, 0.0154817),
     Case("fmt-jpk-fd_qi-data-2021.04.13.jpk-qi-series", "jpk", 1, {0: 1000, 1: 1000}, 35.028),
-    Case("fmt-jpk-fd_map1d_2016-11-07.jpk-force-map", "jpk", 8, {0: 4649, 1: 5357}, 0.0191082,
-         later=tuple({0: n, 1: 5357} for n in (4744, 5357, 5336, 5357, 5357, 5357, 5357))),
-    Case("fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force", "jpk", 1,
-         {0: 16644, 1: 16292}, 0.0470851),
-    Case("fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26.jpk-force", "jpk", 1,
-         {0: 4096, 1: 4096}, 0.0880603),
+    Case(
+        "fmt-jpk-fd_map1d_2016-11-07.jpk-force-map",
+        "jpk",
+        8,
+        {0: 4649, 1: 5357},
+        0.0191082,
+        later=tuple({0: n, 1: 5357} for n in (4744, 5357, 5336, 5357, 5357, 5357, 5357)),
+    ),
+    Case(
+        "fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force",
+        "jpk",
+        1,
+        {0: 16644, 1: 16292},
+        0.0470851,
+    ),
+    Case(
+        "fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26.jpk-force",
+        "jpk",
+        1,
+        {0: 4096, 1: 4096},
+        0.0880603,
+    ),
     Case("fmt-jpk-fd_single_bad_2017-01-16_1.jpk-force", "jpk", 1, {0: 3750, 1: 3750}, 0.018),
-    Case("fmt-jpk-fd_map_bad_2013-05-27_1.jpk-force-map", "jpk", 1, {0: 12030, 1: 12030},
-         0.0154817),
+    Case(
+        "fmt-jpk-fd_map_bad_2013-05-27_1.jpk-force-map", "jpk", 1, {0: 12030, 1: 12030}, 0.0154817
+    ),
 ]
 IDS = [c.fmt + ":" + c.name.split("_", 1)[1][:24] for c in CASES]
 
@@ -153,11 +238,22 @@ def test_columns_agree_with_afmformats(case, tmp_path):
     assert len(ours) == len(theirs)
     for a, b in zip(ours, theirs):
         # the calibration afmformats reports is ours
-        for key, afm_key in (("spring_constant", "spring constant"), ("sensitivity", "sensitivity")):
+        for key, afm_key in (
+            ("spring_constant", "spring constant"),
+            ("sensitivity", "sensitivity"),
+        ):
             if afm_key in b.metadata:
                 assert a.metadata[key] == pytest.approx(b.metadata[afm_key], rel=1e-12)
-        for key in ("grid_index_x", "grid_index_y", "grid_shape_x", "grid_shape_y",
-                    "grid_size_x", "grid_size_y", "position_x", "position_y"):
+        for key in (
+            "grid_index_x",
+            "grid_index_y",
+            "grid_shape_x",
+            "grid_shape_y",
+            "grid_size_x",
+            "grid_size_y",
+            "position_x",
+            "position_y",
+        ):
             afm_key = key.replace("_", " ")
             if afm_key in b.metadata:
                 assert a.metadata[key] == pytest.approx(b.metadata[afm_key], rel=1e-12), key
@@ -191,8 +287,10 @@ def test_jpk_force_is_deflection_times_spring_constant(shared_afm):
 
 
 def test_grid_metadata_of_maps(shared_afm):
-    for name, shape in [("fmt-jpk-fd_map2x2_extracted.jpk-force-map", (10, 10)),
-                        ("fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data", (128, 128))]:
+    for name, shape in [
+        ("fmt-jpk-fd_map2x2_extracted.jpk-force-map", (10, 10)),
+        ("fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data", (128, 128)),
+    ]:
         curves = ehd.load(shared_afm(name))
         idx = {(c.metadata["grid_index_x"], c.metadata["grid_index_y"]) for c in curves}
         pos = {(c.metadata["position_x"], c.metadata["position_y"]) for c in curves}
@@ -237,8 +335,14 @@ def test_jpk_overrides_rescale_force_and_deflection(shared_afm):
     assert same.metadata["spring_constant"] == k0
 
 
-@pytest.mark.parametrize("name", ["fmt-igor-fd_SiN_FD_plot.ibw", "fmt-hdf5-fd_version_0.13.3.h5",
-                                  "fmt-tab-fd_version_0.13.3.tab"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "fmt-igor-fd_SiN_FD_plot.ibw",
+        "fmt-hdf5-fd_version_0.13.3.h5",
+        "fmt-tab-fd_version_0.13.3.tab",
+    ],
+)
 def test_overrides_where_afmformats_refuses_them(shared_afm, name):
     """afmformats raises NotImplementedError for new calibrations of these; we rescale."""
     path = shared_afm(name)
@@ -299,8 +403,16 @@ def test_ntmdt_names_all_missing_keys_at_once(shared_afm):
     assert curve.height_piezo[0] > curve.height_piezo[821]  # heights decrease on approach
 
 
-@pytest.mark.parametrize("bad", [{"spring_constant": -1.0}, {"sensitivity": float("nan")},
-                                 {"spring_konstant": 0.1}, {"sha256": "x"}, {"rate": "fast"}])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"spring_constant": -1.0},
+        {"sensitivity": float("nan")},
+        {"spring_konstant": 0.1},
+        {"sha256": "x"},
+        {"rate": "fast"},
+    ],
+)
 def test_bad_overrides_are_format_errors(shared_afm, bad):
     with pytest.raises(FormatError) as info:
         ehd.load(shared_afm("fmt-jpk-fd_spot3-0192.jpk-force"), **bad)
@@ -309,8 +421,10 @@ def test_bad_overrides_are_format_errors(shared_afm, bad):
 
 # -- dispatch on shared suffixes and content -------------------------------------
 DETECTORS = {
-    "jpk": jpk.detect_jpk, "asylum-ibw": igor.detect_igor,
-    "afm-workshop-csv": afm_workshop.detect_afm_workshop, "ntmdt-txt": ntmdt.detect_ntmdt,
+    "jpk": jpk.detect_jpk,
+    "asylum-ibw": igor.detect_igor,
+    "afm-workshop-csv": afm_workshop.detect_afm_workshop,
+    "ntmdt-txt": ntmdt.detect_ntmdt,
     "afmformats-hdf5": afmformats_hdf5.detect_afmformats_hdf5,
     "afmformats-tab": afmformats_tab.detect_afmformats_tab,
 }

@@ -4,6 +4,7 @@ These cover what the shared files do not: creep-compliance segment codes,
 per-segment sampling rates, lazy metadata, bad columns and unsupported
 imaging modes.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -14,8 +15,9 @@ from afmformats.meta import LazyMetaValue
 from ehd_pipeline import FormatError, MissingMetadataError
 from ehd_pipeline.io import _afmformats
 
-RECIPE = _afmformats.AfmRecipe(name="synthetic", label="synthetic test format",
-                               maker="nobody", suffix=".syn")
+RECIPE = _afmformats.AfmRecipe(
+    name="synthetic", label="synthetic test format", maker="nobody", suffix=".syn"
+)
 
 
 def _dataset(n=6, **meta):
@@ -25,9 +27,16 @@ def _dataset(n=6, **meta):
         "height (piezo)": np.linspace(2e-6, 1e-6, n),
         "segment": seg,
     }
-    md = {"spring constant": 0.1, "sensitivity": 5e-8, "rate approach": 1000.0,
-          "imaging mode": "force-distance", "enum": 3, "feedback mode": "contact",
-          "path": "/elsewhere/x", "z range": LazyMetaValue(lambda: 1 / 0)}
+    md = {
+        "spring constant": 0.1,
+        "sensitivity": 5e-8,
+        "rate approach": 1000.0,
+        "imaging mode": "force-distance",
+        "enum": 3,
+        "feedback mode": "contact",
+        "path": "/elsewhere/x",
+        "z range": LazyMetaValue(lambda: 1 / 0),
+    }
     md.update(meta)
     return {"data": data, "metadata": md}
 

@@ -15,6 +15,7 @@ test_fmt_jpk_single raw-volt/slot/reader-API tests, test_fmt_igor.test_open_with
 (U3_3 file), test_fmt_workshop issue-17 and precomputed-force files, the custom-class,
 callback and HDF5-export-layout tests of test_mod_* and test_fmt.
 """
+
 from __future__ import annotations
 
 import math
@@ -70,12 +71,22 @@ def _generate_tab_file(path, point_count=None):
     rows; we refuse that as a truncated file (``point_count=8400``), so the mirrored test
     leaves the stale count out.
     """
-    meta = {"curve id": "2016.06.15-10.18.28-00093:6", "date": "2016-06-15", "duration": 4.2,
-            "enum": 0, "feedback mode": "contact", "imaging mode": "force-distance",
-            "rate approach": 2000.0, "rate retract": 2000.0,
-            "sensitivity": 9.120708714532604e-08, "setpoint": 6.000000000000001e-09,
-            "software": "JPK", "spring constant": 0.02230065831827453, "time": "15:52:13.937",
-            "z range": 2.6486991447509974e-05}
+    meta = {
+        "curve id": "2016.06.15-10.18.28-00093:6",
+        "date": "2016-06-15",
+        "duration": 4.2,
+        "enum": 0,
+        "feedback mode": "contact",
+        "imaging mode": "force-distance",
+        "rate approach": 2000.0,
+        "rate retract": 2000.0,
+        "sensitivity": 9.120708714532604e-08,
+        "setpoint": 6.000000000000001e-09,
+        "software": "JPK",
+        "spring constant": 0.02230065831827453,
+        "time": "15:52:13.937",
+        "z range": 2.6486991447509974e-05,
+    }
     import json
 
     if point_count is not None:
@@ -110,8 +121,16 @@ def test_fmt_tab_and_hdf5__test_save_open_with_metadata(tmp_path, fmt):
     """test_fmt_tab/test_fmt_hdf5 test_save_open_with_metadata: the export reads back the same."""
     ours = _load(_export(tmp_path, fmt))[0]
     jpk = _load(SPOT3)[0]
-    for key in ("spring_constant", "sensitivity", "setpoint", "speed_approach", "date",
-                "time_of_day", "position_x", "position_y"):
+    for key in (
+        "spring_constant",
+        "sensitivity",
+        "setpoint",
+        "speed_approach",
+        "date",
+        "time_of_day",
+        "position_x",
+        "position_y",
+    ):
         assert ours.metadata[key] == jpk.metadata[key], key
     # the .tab export keeps 8 significant digits; the HDF5 export is exact
     rtol = 1e-7 if fmt == "tab" else 0
@@ -157,7 +176,7 @@ def test_measured_height_only_tab(tmp_path):
 
 
 # -- test_fmt_workshop.py --------------------------------------------------------
-K, SENS = 20, .01e-6
+K, SENS = 20, 0.01e-6
 
 
 def test_fmt_workshop__test_map_grid():
@@ -239,8 +258,9 @@ def test_fmt_jpk_basic__test_creep_compliance1():
     assert np.sum(c.segment == 2) / c.metadata["rate"] == pytest.approx(3.0, rel=1e-12)
 
 
-@pytest.mark.parametrize("name", [SPOT3, MAP2X2,
-                                  "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force"])
+@pytest.mark.parametrize(
+    "name", [SPOT3, MAP2X2, "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force"]
+)
 def test_fmt_jpk_basic__test_detect_jpk(name):
     assert find_format(shared_file(name)).name == "jpk"
 
@@ -352,7 +372,7 @@ def test_fmt_jpk_single__test_load_jpk():
 
 def test_fmt_jpk_single__test_load_jpk_with_own_metadata():
     with pytest.warns(ehd.errors.PlausibilityWarning):  # 0.05 m/V: a sensitivity 1e6 x usual
-        c = ehd.load(shared_file(MODIFIED), spring_constant=10, sensitivity=.05)[0]
+        c = ehd.load(shared_file(MODIFIED), spring_constant=10, sensitivity=0.05)[0]
     assert _close(c.force[0], -0.2454449015321114)
 
 
@@ -387,15 +407,23 @@ def test_mod_creep_compliance__test_segment():
 def _sr_parts(c):
     pause = c.segment == 2
     t_app = c.time[c.segment == 0][0]
-    return {"prep": pause & (c.time < t_app), "appr": c.segment == 0,
-            "intr": pause & (c.time > t_app), "retr": c.segment == 1}
+    return {
+        "prep": pause & (c.time < t_app),
+        "appr": c.segment == 0,
+        "intr": pause & (c.time > t_app),
+        "retr": c.segment == 1,
+    }
 
 
 def test_mod_stress_relaxation__test_segment():
     c = _load(SR)[0]
     parts = _sr_parts(c)
-    assert {k: int(v.sum()) for k, v in parts.items()} == {"prep": 256, "appr": 2048,
-                                                          "intr": 7680, "retr": 1951}
+    assert {k: int(v.sum()) for k, v in parts.items()} == {
+        "prep": 256,
+        "appr": 2048,
+        "intr": 7680,
+        "retr": 1951,
+    }
     order = [c.time[v][0] for v in parts.values()]
     assert order == sorted(order)
 
@@ -404,10 +432,12 @@ def test_mod_stress_relaxation__test_data_content():
     c = _load(SR)[0]
     p = _sr_parts(c)
     f, t = c.force, c.time
-    for part, force, time in (("prep", -1.1667527118459774e-07, 0.498046875),
-                              ("appr", 1.2185861117864535e-08, 1.499755859375),
-                              ("intr", 2.3613889957445826e-08, 16.998046875),
-                              ("retr", -1.4864363676098427e-07, 32.47607421875)):
+    for part, force, time in (
+        ("prep", -1.1667527118459774e-07, 0.498046875),
+        ("appr", 1.2185861117864535e-08, 1.499755859375),
+        ("intr", 2.3613889957445826e-08, 16.998046875),
+        ("retr", -1.4864363676098427e-07, 32.47607421875),
+    ):
         assert np.mean(f[p[part]]) == pytest.approx(force, rel=1e-12, abs=0), part
         assert np.mean(t[p[part]]) == pytest.approx(time, rel=1e-12, abs=0), part
     assert t[p["retr"]][20] == pytest.approx(32.009765625, rel=1e-12)
@@ -420,29 +450,53 @@ def test_afm_qmap__test_get_coords_and_shape():
     px = [(c.metadata["grid_index_x"], c.metadata["grid_index_y"]) for c in curves]
     assert px == [(0, 0), (9, 0), (9, 9), (0, 9)]
     um = [(c.metadata["position_x"] * 1e6, c.metadata["position_y"] * 1e6) for c in curves]
-    ref = [(31.972656250000004, -753.5351562500001), (571.8359375000001, -753.90625),
-           (571.8359375000001, -213.73046875000003), (31.855468750000004, -213.73046875000003)]
+    ref = [
+        (31.972656250000004, -753.5351562500001),
+        (571.8359375000001, -753.90625),
+        (571.8359375000001, -213.73046875000003),
+        (31.855468750000004, -213.73046875000003),
+    ]
     for (x, y), (rx, ry) in zip(um, ref):
         assert x == pytest.approx(rx, rel=1e-12) and y == pytest.approx(ry, rel=1e-12)
     m = curves[0].metadata
     assert (m["grid_shape_x"], m["grid_shape_y"]) == (10, 10)
     cx, cy = m["extra"]["grid center x"], m["extra"]["grid center y"]
-    extent = [(cx - m["grid_size_x"] / 2) * 1e6, (cx + m["grid_size_x"] / 2) * 1e6,
-              (cy - m["grid_size_y"] / 2) * 1e6, (cy + m["grid_size_y"] / 2) * 1e6]
-    np.testing.assert_allclose(extent, [1.97265625, 601.97265625, -783.53515625,
-                                        -183.53515625000006], rtol=1e-12)
+    extent = [
+        (cx - m["grid_size_x"] / 2) * 1e6,
+        (cx + m["grid_size_x"] / 2) * 1e6,
+        (cy - m["grid_size_y"] / 2) * 1e6,
+        (cy + m["grid_size_y"] / 2) * 1e6,
+    ]
+    np.testing.assert_allclose(
+        extent, [1.97265625, 601.97265625, -783.53515625, -183.53515625000006], rtol=1e-12
+    )
 
 
 # -- test_fmt.py -----------------------------------------------------------------
-@pytest.mark.parametrize("name", [
-    SPOT3, MAP2X2, QI, MODIFIED, IGOR, WS_2018, WS_2020, WS_MAP, NTMDT, TAB, H5,
-    "fmt-jpk-fd_map0d_extracted.jpk-force-map", "fmt-jpk-fd_qi-data-2021.04.13.jpk-qi-series",
-    "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        SPOT3,
+        MAP2X2,
+        QI,
+        MODIFIED,
+        IGOR,
+        WS_2018,
+        WS_2020,
+        WS_MAP,
+        NTMDT,
+        TAB,
+        H5,
+        "fmt-jpk-fd_map0d_extracted.jpk-force-map",
+        "fmt-jpk-fd_qi-data-2021.04.13.jpk-qi-series",
+        "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force",
+    ],
+)
 def test_fmt__test_load_force_distance_modality(name):
     try:
         curves = _load(name)
     except MissingMetadataError:
-        curves = _load(name, spring_constant=20, sensitivity=.01e-6)
+        curves = _load(name, spring_constant=20, sensitivity=0.01e-6)
     for c in curves:
         assert c.metadata["extra"].get("imaging mode", "force-distance") == "force-distance"
         assert set(c.segment_counts) <= {0, 1}

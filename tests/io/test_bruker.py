@@ -1,4 +1,5 @@
 """Bruker Nanoscope reader: the real MultiMode 8 file and synthetic force volumes."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -54,7 +55,7 @@ def test_real_curve_shape(real_curve):
     app = c.segment == 0
     d, f = c.deflection[app], c.force[app]
     n = d.size
-    far, near = d[: n // 4], d[-n // 20:]
+    far, near = d[: n // 4], d[-n // 20 :]
     slope_far = abs(np.polyfit(np.arange(far.size), far, 1)[0])
     slope_near = np.polyfit(np.arange(near.size), near, 1)[0]
     assert slope_near > 0, "deflection must rise on contact at the end of the approach"
@@ -67,7 +68,7 @@ def test_real_curve_shape(real_curve):
     assert 1.2 <= rise_volts < 1.5
     # in contact the tip (height + deflection) moves by less than the base (data.py convention)
     tip = c.tip_position("piezo")[app]
-    ratio = np.polyfit(c.height_piezo[app][-n // 20:], tip[-n // 20:], 1)[0]
+    ratio = np.polyfit(c.height_piezo[app][-n // 20 :], tip[-n // 20 :], 1)[0]
     assert 0 < ratio < 1
     # both stored segments start at the turnaround: deflections there agree within noise
     dr = c.deflection[c.segment == 1]
@@ -132,35 +133,76 @@ def test_real_missing_spring_constant(shared_afm, tmp_path):
 
 
 # -- synthetic files from the same header grammar ------------------------------
-def make_nanoscope(path, curves, *, n_ext, n_ret, grid=None, bpp=4, declared_bpp=2,
-                   defl_scale=0.000375, defl_sens="V 50.00000 nm/V", zsens=10.0,
-                   ramp_volts=100.0, vel=200.0, spring="0.05", extra_lines=(),
-                   data_length=None, header_len=16384):
+def make_nanoscope(
+    path,
+    curves,
+    *,
+    n_ext,
+    n_ret,
+    grid=None,
+    bpp=4,
+    declared_bpp=2,
+    defl_scale=0.000375,
+    defl_sens="V 50.00000 nm/V",
+    zsens=10.0,
+    ramp_volts=100.0,
+    vel=200.0,
+    spring="0.05",
+    extra_lines=(),
+    data_length=None,
+    header_len=16384,
+):
     """Write a Nanoscope force file; ``curves`` (n_curves, n_ext + n_ret) raw LSB in stored order."""
     curves = np.asarray(curves)
-    lines = [r"\*Force file list", r"\Version: 0x09200000", r"\Date: 01:02:03 PM Mon Jan 06 2025",
-             rf"\Data length: {header_len}", r"\*Equipment list", r"\Description: Synthetic",
-             r"\*Scanner list", rf"\@Sens. Zsens: V {zsens:.5f} nm/V",
-             r"\*Ciao scan list", r"\Operating mode: Force", rf"\@Sens. DeflSens: {defl_sens}"]
+    lines = [
+        r"\*Force file list",
+        r"\Version: 0x09200000",
+        r"\Date: 01:02:03 PM Mon Jan 06 2025",
+        rf"\Data length: {header_len}",
+        r"\*Equipment list",
+        r"\Description: Synthetic",
+        r"\*Scanner list",
+        rf"\@Sens. Zsens: V {zsens:.5f} nm/V",
+        r"\*Ciao scan list",
+        r"\Operating mode: Force",
+        rf"\@Sens. DeflSens: {defl_sens}",
+    ]
     image_bytes = b""
     offset = header_len
     if grid is not None:
         nx, ny = grid
         image_bytes = np.zeros(nx * ny, "<i2").tobytes()
-        lines += [r"\*Ciao image list", rf"\Data offset: {offset}", rf"\Data length: {len(image_bytes)}",
-                  r"\Bytes/pixel: 2", rf"\Samps/line: {nx}", rf"\Number of lines: {ny}",
-                  r"\Scan Size: 2000 nm", r"\@2:Image Data: S [Height] " + '"Height"']
+        lines += [
+            r"\*Ciao image list",
+            rf"\Data offset: {offset}",
+            rf"\Data length: {len(image_bytes)}",
+            r"\Bytes/pixel: 2",
+            rf"\Samps/line: {nx}",
+            rf"\Number of lines: {ny}",
+            r"\Scan Size: 2000 nm",
+            r"\@2:Image Data: S [Height] " + '"Height"',
+        ]
         offset += len(image_bytes)
     data = curves.astype(f"<i{bpp}").tobytes()
-    lines += [r"\*Ciao force list", r"\Scan rate: 1", rf"\Forward vel.: {vel}", rf"\Reverse vel.: {vel}",
-              rf"\Samps/line: {n_ext} {n_ret}", r"\Hold Time: 0",
-              r"\*Ciao force image list", rf"\Data offset: {offset}",
-              rf"\Data length: {len(data) if data_length is None else data_length}",
-              rf"\Bytes/pixel: {declared_bpp}", rf"\Samps/line: {n_ext} {n_ret}",
-              rf"\Spring Constant: {spring}", r"\@4:Image Data: S [DeflectionError] " + '"Deflection Error"',
-              rf"\@4:Z scale: V [Sens. DeflSens] ({defl_scale} V/LSB) 2.5 V",
-              rf"\@4:Ramp Size: V [Sens. Zsens] (0.006713765 V/LSB) {ramp_volts} V", *extra_lines,
-              r"\*File list end"]
+    lines += [
+        r"\*Ciao force list",
+        r"\Scan rate: 1",
+        rf"\Forward vel.: {vel}",
+        rf"\Reverse vel.: {vel}",
+        rf"\Samps/line: {n_ext} {n_ret}",
+        r"\Hold Time: 0",
+        r"\*Ciao force image list",
+        rf"\Data offset: {offset}",
+        rf"\Data length: {len(data) if data_length is None else data_length}",
+        rf"\Bytes/pixel: {declared_bpp}",
+        rf"\Samps/line: {n_ext} {n_ret}",
+        rf"\Spring Constant: {spring}",
+        r"\@4:Image Data: S [DeflectionError] " + '"Deflection Error"',
+        rf"\@4:Z scale: V [Sens. DeflSens] ({defl_scale} V/LSB) 2.5 V",
+        rf"\@4:Ramp Size: V [Sens. Zsens] (0.006713765 V/LSB) {ramp_volts} V",
+        *extra_lines,
+        r"\*File list end",
+    ]
     text = ("\r\n".join(lines) + "\r\n").encode("latin-1")
     assert len(text) < header_len
     blob = text + b"\x1a" + b"\x00" * (header_len - len(text) - 1) + image_bytes + data
@@ -211,13 +253,16 @@ def test_two_byte_data_and_units(tmp_path):
     np.testing.assert_allclose(c.deflection[8:], raw[0, 8:] * 0.000375 * 50e-9, rtol=1e-12)
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    (dict(data_length=1000), "Data length"),
-    (dict(spring="abc"), "Spring Constant"),
-    (dict(defl_sens="V 27 furlong/V"), "Sens. DeflSens"),
-    (dict(ramp_volts=-3), "Ramp Size"),
-    (dict(vel=0), "Forward vel."),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(data_length=1000), "Data length"),
+        (dict(spring="abc"), "Spring Constant"),
+        (dict(defl_sens="V 27 furlong/V"), "Sens. DeflSens"),
+        (dict(ramp_volts=-3), "Ramp Size"),
+        (dict(vel=0), "Forward vel."),
+    ],
+)
 def test_bad_headers(tmp_path, kwargs, field):
     raw = _synthetic_curves(1, 8, 8)
     p = make_nanoscope(tmp_path / "bad.spm", raw, n_ext=8, n_ret=8, **kwargs)
@@ -251,9 +296,20 @@ def test_detect(tmp_path):
 def test_parse_ciao():
     v = bruker.parse_ciao("V [Sens. DeflSens] (0.0003750000 V/LSB) 2.500000 V")
     assert (v.kind, v.soft_scale, v.hard_scale, v.hard_scale_unit, v.value, v.unit) == (
-        "V", "Sens. DeflSens", 0.000375, "V/LSB", 2.5, "V")
+        "V",
+        "Sens. DeflSens",
+        0.000375,
+        "V/LSB",
+        2.5,
+        "V",
+    )
     s = bruker.parse_ciao('S [DeflectionError] "Deflection Error"')
-    assert (s.kind, s.soft_scale, s.unit, s.value) == ("S", "DeflectionError", "Deflection Error", None)
+    assert (s.kind, s.soft_scale, s.unit, s.value) == (
+        "S",
+        "DeflectionError",
+        "Deflection Error",
+        None,
+    )
     z = bruker.parse_ciao("V 13.20300 nm/V")
     assert (z.soft_scale, z.hard_scale, z.value, z.unit) == (None, None, 13.203, "nm/V")
     # malformed values raise the project's FormatError (also a ValueError), as documented
@@ -334,11 +390,14 @@ def test_pyfmlab_header_facts(fv_curves, real_curve):
     assert (m["grid_size_x"], m["grid_size_y"]) == (pytest.approx(2e-6), pytest.approx(2e-6))
 
 
-@pytest.mark.parametrize("line, field", [
-    (r"\@Z magnify: C [4:Z scale] 2.000000", "Z magnify"),
-    (r"\@4:Z offset: V [Sens. DeflSens] (0.0003750000 V/LSB) 0.5 V", "Z offset"),
-    (r"\Invert: Inverted", "Invert"),
-])
+@pytest.mark.parametrize(
+    "line, field",
+    [
+        (r"\@Z magnify: C [4:Z scale] 2.000000", "Z magnify"),
+        (r"\@4:Z offset: V [Sens. DeflSens] (0.0003750000 V/LSB) 0.5 V", "Z offset"),
+        (r"\Invert: Inverted", "Invert"),
+    ],
+)
 def test_unverified_scale_fields_are_refused(tmp_path, line, field):
     raw = _synthetic_curves(1, 8, 8)
     p = make_nanoscope(tmp_path / "z.spm", raw, n_ext=8, n_ret=8, extra_lines=(line,))
@@ -351,12 +410,21 @@ def test_channel_chosen_by_name(tmp_path):
     p = make_nanoscope(tmp_path / "two.spm", raw, n_ext=8, n_ret=8)
     blob = p.read_bytes()
     # a second force image list, of the height sensor, listed first
-    height = (r"\*Ciao force image list" "\r\n" r"\Data offset: 16384" "\r\n"
-              rf"\Data length: {raw.size * 4}" "\r\n" r"\Samps/line: 8 8" "\r\n"
-              r'\@4:Image Data: S [ZSensor] "Height Sensor"' "\r\n").encode()
+    height = (
+        r"\*Ciao force image list"
+        "\r\n"
+        r"\Data offset: 16384"
+        "\r\n"
+        rf"\Data length: {raw.size * 4}"
+        "\r\n"
+        r"\Samps/line: 8 8"
+        "\r\n"
+        r'\@4:Image Data: S [ZSensor] "Height Sensor"'
+        "\r\n"
+    ).encode()
     i = blob.index(rb"\*Ciao force image list")
     q = tmp_path / "two_channels.spm"
-    q.write_bytes(blob[:i] + height + blob[i:16384 - len(height)] + blob[16384:])
+    q.write_bytes(blob[:i] + height + blob[i : 16384 - len(height)] + blob[16384:])
     c = bruker.load_bruker(q)[0]
     assert c.metadata["extra"]["channel"] == "Deflection Error"
     assert c.metadata["extra"]["channels"] == "Height Sensor, Deflection Error"

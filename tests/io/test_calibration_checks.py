@@ -6,6 +6,7 @@ naming the likely slip; declared point counts are compared with what was
 read; JPK archives are checked before they are inflated. The inputs are
 edited copies of the real shared instrument files.
 """
+
 from __future__ import annotations
 
 import json
@@ -48,7 +49,7 @@ def test_text_spring_constant_impossible(tmp_path, k):
         ehd.load(_text(tmp_path, k=k))
     msg = str(err.value)
     assert "curve.csv" in msg and "line 1" in msg and "spring_constant" in msg
-    assert "--spring-constant" in msg          # the fix
+    assert "--spring-constant" in msg  # the fix
 
 
 @pytest.mark.parametrize("s", ["-40 nm/V", "0", "1e-300", "1e300"])
@@ -102,12 +103,18 @@ def _tab_with(tmp_path, shared_afm, **edits):
     return p
 
 
-@pytest.mark.parametrize("key, value, ours", [
-    ("sensitivity", "-9.1e-08", "sensitivity"), ("sensitivity", "0.0", "sensitivity"),
-    ("spring constant", "-0.0223", "spring_constant"), ("spring constant", "1e300",
-                                                         "spring_constant"),
-    ("rate approach", "0.0", "rate"), ("rate retract", "-2000.0", "rate"),
-    ("rate approach", "1e-300", "rate")])
+@pytest.mark.parametrize(
+    "key, value, ours",
+    [
+        ("sensitivity", "-9.1e-08", "sensitivity"),
+        ("sensitivity", "0.0", "sensitivity"),
+        ("spring constant", "-0.0223", "spring_constant"),
+        ("spring constant", "1e300", "spring_constant"),
+        ("rate approach", "0.0", "rate"),
+        ("rate retract", "-2000.0", "rate"),
+        ("rate approach", "1e-300", "rate"),
+    ],
+)
 def test_tab_impossible_calibration(tmp_path, shared_afm, key, value, ours):
     with pytest.raises(FormatError) as err:
         ehd.load(_tab_with(tmp_path, shared_afm, **{key: value}))
@@ -164,9 +171,10 @@ def test_jpk_force_multiplier_impossible(tmp_path, shared_afm, value):
 
 def test_jpk_member_larger_than_its_header_is_refused_before_inflating(tmp_path, shared_afm):
     """A channel member inflating far beyond its declared points: refused from the zip directory."""
+
     def edit(name, data):
         if name.endswith("segments/0/channels/vDeflection.dat"):
-            return bytes(64 * 2**20)      # 64 MiB of zeros (~64 kB compressed), 2000 points declared
+            return bytes(64 * 2**20)  # 64 MiB of zeros (~64 kB compressed), 2000 points declared
         return data
 
     p = _rewrite_zip(shared_afm(JPK), tmp_path / JPK, edit)
@@ -174,18 +182,19 @@ def test_jpk_member_larger_than_its_header_is_refused_before_inflating(tmp_path,
     t0 = time.process_time()
     with pytest.raises(FormatError, match=r"vDeflection.dat.*refused before inflating"):
         ehd.load(p)
-    assert time.process_time() - t0 < 1.0   # cost bound: nothing was inflated
+    assert time.process_time() - t0 < 1.0  # cost bound: nothing was inflated
 
 
 def test_aborted_jpk_recording_is_refused(tmp_path, shared_afm):
     """Like nanite's "bad bead" files: 1 of the declared points recorded per segment."""
+
     def edit(name, data):
         if name.endswith("segment-header.properties"):
             data = re.sub(rb"(num-points)=2000", rb"\1=1", data)
             data += b"\nforce-segment-header.settings.segment-settings.num-points=4100\n"
             return data
         if name.endswith(".dat"):
-            return data[:2]              # one 16-bit sample
+            return data[:2]  # one 16-bit sample
         return data
 
     p = _rewrite_zip(shared_afm(JPK), tmp_path / JPK, edit)
@@ -220,8 +229,9 @@ def test_every_error_is_ours(tmp_path):
     assert json.dumps(sorted(_calibration.KEYS))
 
 
-def test_any_zip_member_above_the_cap_is_refused_before_inflating(tmp_path, shared_afm,
-                                                                   monkeypatch):
+def test_any_zip_member_above_the_cap_is_refused_before_inflating(
+    tmp_path, shared_afm, monkeypatch
+):
     """Every zip (not only a JPK channel) is bounded by the absolute member and archive caps."""
     from ehd_pipeline.io import _archive
 
@@ -231,8 +241,11 @@ def test_any_zip_member_above_the_cap_is_refused_before_inflating(tmp_path, shar
         return data + b"\n" * (2 * 2**20) if name == "header.properties" else data
 
     p = _rewrite_zip(shared_afm(JPK), tmp_path / JPK, edit)
-    with pytest.raises(FormatError, match=r"'header.properties' declares \d+ bytes uncompressed, "
-                                          r"more than the cap"):
+    with pytest.raises(
+        FormatError,
+        match=r"'header.properties' declares \d+ bytes uncompressed, "
+        r"more than the cap",
+    ):
         ehd.load(p)
     monkeypatch.setattr(_archive, "ARCHIVE_CAP", 2**20)
     monkeypatch.setattr(_archive, "MEMBER_CAP", 2**30)

@@ -21,6 +21,7 @@ anyway. This is a bound against infinite loops, not a speed requirement;
 hypothesis' own ``deadline`` is off so that a busy machine cannot make
 the test flaky.
 """
+
 from __future__ import annotations
 
 import os
@@ -46,16 +47,22 @@ OVERRIDES = {
     ".csv": {"rate": 1000.0},
 }
 
-FILES = sorted(p.name for p in SHARED_AFM.glob("*") if p.is_file() and p.suffix != ".md") \
-    if SHARED_AFM.is_dir() else ["fmt-jpk-fd_spot3-0192.jpk-force"]  # skips/fails via shared_afm
+FILES = (
+    sorted(p.name for p in SHARED_AFM.glob("*") if p.is_file() and p.suffix != ".md")
+    if SHARED_AFM.is_dir()
+    else ["fmt-jpk-fd_spot3-0192.jpk-force"]
+)  # skips/fails via shared_afm
 
 #: Examples per file and kind of corruption; ``EHD_FUZZ_EXAMPLES=500`` runs a deeper, random
 #: (not derandomized) search locally.
 N_EXAMPLES = int(os.environ.get("EHD_FUZZ_EXAMPLES", "12"))
-FUZZ = settings(max_examples=N_EXAMPLES, deadline=None, derandomize="EHD_FUZZ_EXAMPLES" not in os.environ,
-                database=None,
-                suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                       HealthCheck.too_slow])
+FUZZ = settings(
+    max_examples=N_EXAMPLES,
+    deadline=None,
+    derandomize="EHD_FUZZ_EXAMPLES" not in os.environ,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 
 
 class Hang(KeyboardInterrupt):
@@ -135,14 +142,19 @@ def test_truncated(original, tmp_path, cut):
 
 @pytest.mark.slow  # 11 s over the shared files (4 s for the largest map); the other cases stay fast
 @FUZZ
-@given(edits=st.lists(st.tuples(st.floats(0.0, 1.0, exclude_max=True),
-                                st.binary(min_size=1, max_size=64)), min_size=1, max_size=4))
+@given(
+    edits=st.lists(
+        st.tuples(st.floats(0.0, 1.0, exclude_max=True), st.binary(min_size=1, max_size=64)),
+        min_size=1,
+        max_size=4,
+    )
+)
 def test_overwritten(original, tmp_path, edits):
     path, data, overrides = original
     buf = bytearray(data)
     for where, junk in edits:
         start = int(where * len(buf))
-        buf[start:start + len(junk)] = junk[: len(buf) - start]
+        buf[start : start + len(junk)] = junk[: len(buf) - start]
     check_outcome(_copy(tmp_path, path, bytes(buf)), overrides)
 
 

@@ -12,6 +12,7 @@ Facts used (from the files themselves):
   yields, never by more. So |d tip / d height| <= 1 with tip = height +
   deflection; tip = height - deflection would give a slope above 1.
 """
+
 from __future__ import annotations
 
 import zipfile
@@ -28,8 +29,11 @@ JPK_FILES = [
     "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
 ]
 # the same check on the other real files that have a spring constant
-OTHER_FILES = ["fmt-igor-fd_SiN_FD_plot.ibw", "fmt-hdf5-fd_version_0.13.3.h5",
-               "fmt-tab-fd_version_0.13.3.tab"]
+OTHER_FILES = [
+    "fmt-igor-fd_SiN_FD_plot.ibw",
+    "fmt-hdf5-fd_version_0.13.3.h5",
+    "fmt-tab-fd_version_0.13.3.tab",
+]
 
 
 def _contact_slope(curve, values, height):
@@ -81,4 +85,4 @@ def test_separation_is_positive_out_of_contact(shared_afm):
     tip = curve.tip_position()[appr]
     f = curve.force[appr]
     contact = int(np.argmax(f > f.min() + 0.5 * np.ptp(f)))
-    assert np.all(tip[:contact // 2] - tip[contact] > 0)
+    assert np.all(tip[: contact // 2] - tip[contact] > 0)

@@ -1,4 +1,5 @@
 """Our own JPK archive reader: equal to afmformats where afmformats reads, and the 9-segment map."""
+
 from __future__ import annotations
 
 import warnings
@@ -18,8 +19,10 @@ READ_BY_AFMFORMATS = {
     "fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data": {},
     "fmt-jpk-fd_single-modified_2023.jpk-force": {"spring_constant": 0.05},
     "fmt-jpk-cc_pr14-brain-2021.06.30.jpk-force": {},
-    "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force":
-        {"spring_constant": 0.05, "sensitivity": 50e-9},
+    "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force": {
+        "spring_constant": 0.05,
+        "sensitivity": 50e-9,
+    },
     "fmt-jpk-fd_map0d_extracted.jpk-force-map": {},
     "fmt-jpk-fd_qi-data-2021.04.13.jpk-qi-series": {},
     "fmt-jpk-sr_cell1-0008.jpk-force": {},
@@ -50,11 +53,21 @@ def test_direct_reader_equals_afmformats(name):
         np.testing.assert_allclose(a.force, b["force"], rtol=1e-12, atol=0)
         np.testing.assert_allclose(a.height_piezo, b["height (piezo)"], rtol=1e-12, atol=0)
         if "height (measured)" in b.columns:
-            np.testing.assert_allclose(a.height_measured, b["height (measured)"], rtol=1e-12, atol=0)
+            np.testing.assert_allclose(
+                a.height_measured, b["height (measured)"], rtol=1e-12, atol=0
+            )
         np.testing.assert_allclose(a.time, b["time"], rtol=1e-12, atol=1e-15)
         np.testing.assert_array_equal(a.segment, codes[np.asarray(b["segment"], int)])
-        for key in ("position_x", "position_y", "grid_index_x", "grid_index_y", "grid_shape_x",
-                    "grid_size_x", "setpoint", "speed_approach"):
+        for key in (
+            "position_x",
+            "position_y",
+            "grid_index_x",
+            "grid_index_y",
+            "grid_shape_x",
+            "grid_size_x",
+            "setpoint",
+            "speed_approach",
+        ):
             afm_key = key.replace("_", " ")
             if afm_key in b.metadata:
                 assert a.metadata[key] == pytest.approx(b.metadata[afm_key], rel=1e-12), key
@@ -72,7 +85,9 @@ def test_nine_segment_map_is_read_and_labelled():
     # header: 4 x 4 grid over 5 um; per curve extend 1200, pause 1024, six modulations of
     # 2000, 2000, 4000, 4000, 1000, 4000 points, retract 1200
     assert len(curves) == 16
-    assert _jpk_direct.segment_styles(path) == ("extend", "pause") + ("modulation",) * 6 + ("retract",)
+    assert _jpk_direct.segment_styles(path) == ("extend", "pause") + ("modulation",) * 6 + (
+        "retract",
+    )
     full = 0
     for c in curves:
         m = c.metadata
@@ -86,14 +101,17 @@ def test_nine_segment_map_is_read_and_labelled():
         assert m["grid_size_x"] == pytest.approx(5e-6)
         # segments in time order, back to back (the time column from each duration)
         assert np.all(np.diff(c.time) > 0)
-        assert c.segment_counts[0] < 1200 or c.time[-1] == pytest.approx(0.6 + 0.5 + 0.0666667 + 3.3333333 + 0.2 + 0.6666667
-                                           + 5.0 + 2.0 + 0.6 - 0.6 / 1200, rel=1e-6)
+        assert c.segment_counts[0] < 1200 or c.time[-1] == pytest.approx(
+            0.6 + 0.5 + 0.0666667 + 3.3333333 + 0.2 + 0.6666667 + 5.0 + 2.0 + 0.6 - 0.6 / 1200,
+            rel=1e-6,
+        )
         # the extend approaches the sample (height decreases), the retract leaves it
         h = c.height_piezo
         assert h[c.segment == 0][-1] < h[c.segment == 0][0]
         assert h[c.segment == 1][-1] > h[c.segment == 1][0]
-        assert m["setpoint"] == pytest.approx(1.3357704473718137 * m["sensitivity"]
-                                              * m["spring_constant"], rel=1e-12)
+        assert m["setpoint"] == pytest.approx(
+            1.3357704473718137 * m["sensitivity"] * m["spring_constant"], rel=1e-12
+        )
     assert full >= 1
     cells = {(c.metadata["grid_index_x"], c.metadata["grid_index_y"]) for c in curves}
     assert cells == {(i, j) for i in range(4) for j in range(4)}

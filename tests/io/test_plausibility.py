@@ -1,4 +1,5 @@
 """Load-time plausibility checks: real files pass, scaled copies of them are flagged."""
+
 from __future__ import annotations
 
 import warnings
@@ -13,13 +14,23 @@ from tests.conftest import SHARED_AFM, shared_file
 
 #: Calibration the files lack, supplied as a user would (values of the right order).
 SUPPLIED = {
-    "fmt-afm-workshop-fd_single_2018-08-01_13.06.09.csv": {"spring_constant": 0.1, "sensitivity": 50e-9},
-    "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force":
-        {"spring_constant": 0.05, "sensitivity": 50e-9},
+    "fmt-afm-workshop-fd_single_2018-08-01_13.06.09.csv": {
+        "spring_constant": 0.1,
+        "sensitivity": 50e-9,
+    },
+    "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force": {
+        "spring_constant": 0.05,
+        "sensitivity": 50e-9,
+    },
     "fmt-jpk-fd_single-modified_2023.jpk-force": {"spring_constant": 0.05},
-    "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt":
-        {"spring_constant": 0.05, "sensitivity": 50.0},  # m/A of the DFL current
-    "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip": {"spring_constant": 0.1, "sensitivity": 50e-9},
+    "fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt": {
+        "spring_constant": 0.05,
+        "sensitivity": 50.0,
+    },  # m/A of the DFL current
+    "fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip": {
+        "spring_constant": 0.1,
+        "sensitivity": 50e-9,
+    },
 }
 
 #: The only warnings the shared files deserve, and why.
@@ -50,7 +61,9 @@ def _load(path, **kw):
 
 
 def _checks(curves):
-    return {t.split(":", 1)[0] for c in curves for t in pl.findings_of(c.metadata, calibration=False)}
+    return {
+        t.split(":", 1)[0] for c in curves for t in pl.findings_of(c.metadata, calibration=False)
+    }
 
 
 @pytest.mark.parametrize("name", _shared_names())
@@ -79,19 +92,26 @@ def _patched_copy(src, dst, old: bytes, new: bytes):
 def test_bruker_deflection_x256_is_flagged(tmp_path):
     src = shared_file("20200903_Egel2.0_00023.spm")
     # the hard scale of the deflection, 256 x larger (same length, so the header layout holds)
-    p = _patched_copy(src, tmp_path / "x256.spm", b"@4:Z scale: V [Sens. DeflSens] (0.0003750000",
-                      b"@4:Z scale: V [Sens. DeflSens] (0.0960000000")
+    p = _patched_copy(
+        src,
+        tmp_path / "x256.spm",
+        b"@4:Z scale: V [Sens. DeflSens] (0.0003750000",
+        b"@4:Z scale: V [Sens. DeflSens] (0.0960000000",
+    )
     curves, caught = _load(p)
     assert len(curves) == 256
-    assert all({"setpoint", "compliance"} <= {t.split(":")[0] for t in pl.findings_of(c.metadata)}
-               for c in curves)
+    assert all(
+        {"setpoint", "compliance"} <= {t.split(":")[0] for t in pl.findings_of(c.metadata)}
+        for c in curves
+    )
     assert any("256 of its 256 curves: setpoint" in str(w.message) for w in caught)
 
 
 def test_bruker_sensitivity_x1000_is_flagged(tmp_path):
     src = shared_file("20200904_Egel4-Z1.0_00025.spm")
-    p = _patched_copy(src, tmp_path / "s1000.spm", b"@Sens. DeflSens: V 27.39000",
-                      b"@Sens. DeflSens: V 27390.00")
+    p = _patched_copy(
+        src, tmp_path / "s1000.spm", b"@Sens. DeflSens: V 27.39000", b"@Sens. DeflSens: V 27390.00"
+    )
     curves, caught = _load(p)
     assert _checks(curves) == {"compliance"} and caught
     # the same through an override
@@ -99,9 +119,14 @@ def test_bruker_sensitivity_x1000_is_flagged(tmp_path):
     assert _checks(curves) == {"compliance"}
 
 
-@pytest.mark.parametrize("name", ["fmt-jpk-fd_spot3-0192.jpk-force",
-                                  "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
-                                  "fmt-igor-fd_SiN_FD_plot.ibw"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "fmt-jpk-fd_spot3-0192.jpk-force",
+        "fmt-jpk-fd_map2x2_extracted.jpk-force-map",
+        "fmt-igor-fd_SiN_FD_plot.ibw",
+    ],
+)
 def test_sensitivity_x1000_override_is_flagged(name):
     path = shared_file(name)
     s = ehd.load(path)[0].metadata["sensitivity"]

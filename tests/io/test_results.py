@@ -1,4 +1,5 @@
 """The HDF5 results schema: round trip, atomic writes, no silent overwrite, validation."""
+
 import datetime as dt
 import hashlib
 import json
@@ -11,8 +12,14 @@ import ehd_pipeline
 from ehd_pipeline import EhdError, FilmProfiles, ForceCurve
 from ehd_pipeline.errors import ResultsFileError
 from ehd_pipeline.io import results
-from ehd_pipeline.io.results import (SCHEMA, AnalysisRecord, NamedArray, Parameter,
-                                     read_results, write_results)
+from ehd_pipeline.io.results import (
+    SCHEMA,
+    AnalysisRecord,
+    NamedArray,
+    Parameter,
+    read_results,
+    write_results,
+)
 
 
 def _curve(index=0, with_force=False):
@@ -24,9 +31,15 @@ def _curve(index=0, with_force=False):
         "height_measured": np.linspace(3e-6, 1e-6, n) + rng.normal(0, 1e-10, n),
         "segment": np.repeat([0, 1], n // 2),
     }
-    meta = {"path": f"/data/spot{index}.jpk-force", "sha256": "ab" * 32,
-            "format": "jpk-force", "index": index, "speed_approach": 1.1e-6,
-            "instrument": "NanoWizard", "extra": {"vendor.key": "x", "n": 3}}
+    meta = {
+        "path": f"/data/spot{index}.jpk-force",
+        "sha256": "ab" * 32,
+        "format": "jpk-force",
+        "index": index,
+        "speed_approach": 1.1e-6,
+        "instrument": "NanoWizard",
+        "extra": {"vendor.key": "x", "n": 3},
+    }
     if with_force:  # a file that stores force and no spring constant
         cols["force"] = rng.normal(0, 1e-10, n)
     else:
@@ -41,32 +54,59 @@ def _profiles():
     h = 1e-7 + np.outer(t, r) * 1e-3
     h[1, 3] = np.nan  # an unresolved fringe
     err = np.full_like(h, 2e-10)
-    series = {"time": np.linspace(0, 1.25, 6), "motor_position": np.linspace(0, 1e-6, 6),
-              "force": np.linspace(0, 5e-6, 6)}
-    return FilmProfiles(r, t, h, err, series,
-                        {"radius_of_curvature": 0.014, "viscosity": 0.194, "fluid": "oil",
-                         "path": "/data/sfa.txt", "format": "sfa-text", "index": 0})
+    series = {
+        "time": np.linspace(0, 1.25, 6),
+        "motor_position": np.linspace(0, 1e-6, 6),
+        "force": np.linspace(0, 5e-6, 6),
+    }
+    return FilmProfiles(
+        r,
+        t,
+        h,
+        err,
+        series,
+        {
+            "radius_of_curvature": 0.014,
+            "viscosity": 0.194,
+            "fluid": "oil",
+            "path": "/data/sfa.txt",
+            "format": "sfa-text",
+            "index": 0,
+        },
+    )
 
 
 def _analysis(name="drainage-fit"):
     return AnalysisRecord(
         name=name,
-        parameters={"radius": (5.0e-6, 1.2e-8, "m"), "slip_length": Parameter(2e-9, None, "m"),
-                    "offset": {"value": -1e-11, "stderr": 3e-13, "unit": "N"}},
-        arrays={"model_force": (np.linspace(0, 1e-9, 50), "N"),
-                "field": NamedArray(np.arange(12.0).reshape(3, 4), "Pa"),
-                "mask": (np.array([True, False, True]), "")},
+        parameters={
+            "radius": (5.0e-6, 1.2e-8, "m"),
+            "slip_length": Parameter(2e-9, None, "m"),
+            "offset": {"value": -1e-11, "stderr": 3e-13, "unit": "N"},
+        },
+        arrays={
+            "model_force": (np.linspace(0, 1e-9, 50), "N"),
+            "field": NamedArray(np.arange(12.0).reshape(3, 4), "Pa"),
+            "mask": (np.array([True, False, True]), ""),
+        },
         correlations=[[1.0, 0.3, -0.1], [0.3, 1.0, 0.0], [-0.1, 0.0, 1.0]],
         settings={"model": "drainage", "bounds": {"radius": [0, float("inf")]}},
         stages=["baseline", {"name": "contact", "method": "fit"}],
         statistics={"chisqr": 1.25, "nfev": 42},
-        status="success", message="Fit succeeded.", measurements=[0, 1])
+        status="success",
+        message="Fit succeeded.",
+        measurements=[0, 1],
+    )
 
 
 def _write(path, **kw):
-    return write_results(path, measurements=[_curve(0), _curve(1, with_force=True), _profiles()],
-                         analyses=[_analysis(), _analysis("second")],
-                         configuration={"fit": {"model": "drainage"}, "k": 0.05}, **kw)
+    return write_results(
+        path,
+        measurements=[_curve(0), _curve(1, with_force=True), _profiles()],
+        analyses=[_analysis(), _analysis("second")],
+        configuration={"fit": {"model": "drainage"}, "k": 0.05},
+        **kw,
+    )
 
 
 def test_round_trip_is_exact(tmp_path):
@@ -118,8 +158,10 @@ def test_round_trip_is_exact(tmp_path):
     assert created.utcoffset() == dt.timedelta(0)
     assert abs((dt.datetime.now(dt.timezone.utc) - created).total_seconds()) < 3600
     assert res.configuration == {"fit": {"model": "drainage"}, "k": 0.05}
-    assert res.configuration_sha256 == hashlib.sha256(
-        res.attributes["configuration"].encode()).hexdigest()
+    assert (
+        res.configuration_sha256
+        == hashlib.sha256(res.attributes["configuration"].encode()).hexdigest()
+    )
 
 
 def test_file_layout_units_and_compression(tmp_path):
@@ -136,8 +178,13 @@ def test_file_layout_units_and_compression(tmp_path):
         assert json.loads(g.attrs["metadata_units"])["spring_constant"] == "N/m"
         assert json.loads(g.attrs["extra"]) == {"vendor.key": "x", "n": 3}
         units = {k: g[k].attrs["unit"] for k in g}
-        assert units == {"time": "s", "height_piezo": "m", "height_measured": "m",
-                         "deflection": "m", "segment": ""}
+        assert units == {
+            "time": "s",
+            "height_piezo": "m",
+            "height_measured": "m",
+            "deflection": "m",
+            "segment": "",
+        }
         assert g["time"].compression == "gzip" and g["time"].fletcher32
         assert "force" in h5["raw/1"] and "deflection" not in h5["raw/1"]
         assert h5["raw/1/force"].attrs["unit"] == "N"
@@ -149,8 +196,7 @@ def test_file_layout_units_and_compression(tmp_path):
         assert a["parameters/radius"].attrs["stderr"] == 1.2e-8
         assert np.isnan(a["parameters/slip_length"].attrs["stderr"])
         assert a["arrays/field"].attrs["unit"] == "Pa"
-        assert a.attrs["stages_sha256"] == hashlib.sha256(
-            a.attrs["stages"].encode()).hexdigest()
+        assert a.attrs["stages_sha256"] == hashlib.sha256(a.attrs["stages"].encode()).hexdigest()
 
 
 def test_inputs_are_not_mutated_and_records_are_read_only():
@@ -164,13 +210,19 @@ def test_inputs_are_not_mutated_and_records_are_read_only():
         rec.parameters["new"] = Parameter(1.0)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"name": "a/b"}, "without '/'"),
-    ({"name": "a", "parameters": {"x": (1.0, 2.0)}}, "value, stderr, unit"),
-    ({"name": "a", "arrays": {"s": (np.array(["a"]), "")}}, "numeric"),
-    ({"name": "a", "parameters": {"x": (1, 0, "m")}, "correlations": [[1, 0], [0, 1]]}, "shape"),
-    ({"name": "a", "settings": {"f": object()}}, "JSON"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"name": "a/b"}, "without '/'"),
+        ({"name": "a", "parameters": {"x": (1.0, 2.0)}}, "value, stderr, unit"),
+        ({"name": "a", "arrays": {"s": (np.array(["a"]), "")}}, "numeric"),
+        (
+            {"name": "a", "parameters": {"x": (1, 0, "m")}, "correlations": [[1, 0], [0, 1]]},
+            "shape",
+        ),
+        ({"name": "a", "settings": {"f": object()}}, "JSON"),
+    ],
+)
 def test_bad_analysis_records(kwargs, match):
     with pytest.raises((TypeError, ValueError), match=match):
         AnalysisRecord(**kwargs)
@@ -200,8 +252,9 @@ def test_failure_mid_write_leaves_old_file_intact_and_no_temporary(tmp_path, mon
 
     monkeypatch.setattr(results, "_write_analyses", explode)
     with pytest.raises(RuntimeError, match="simulated"):
-        write_results(path, measurements=[_curve(7), _curve(8)], analyses=[_analysis()],
-                      overwrite=True)
+        write_results(
+            path, measurements=[_curve(7), _curve(8)], analyses=[_analysis()], overwrite=True
+        )
     assert sorted(seen["raw"]) == ["0", "1"]
     assert path.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.h5"]
@@ -224,8 +277,11 @@ def test_interrupt_mid_write_also_cleans_up(tmp_path, monkeypatch):
 
 def test_write_rejects_bad_content(tmp_path):
     with pytest.raises(ResultsFileError, match="unique"):
-        write_results(tmp_path / "a.h5", analyses=[_analysis("x"), _analysis("x")],
-                      measurements=[_curve(0), _curve(1)])
+        write_results(
+            tmp_path / "a.h5",
+            analyses=[_analysis("x"), _analysis("x")],
+            measurements=[_curve(0), _curve(1)],
+        )
     with pytest.raises(ResultsFileError, match="refers to measurement"):
         write_results(tmp_path / "a.h5", analyses=[_analysis("x")], measurements=[_curve(0)])
     with pytest.raises(ResultsFileError, match="expected ForceCurve"):
@@ -237,9 +293,11 @@ def test_write_rejects_bad_content(tmp_path):
 
 def _edit(name):
     """Corruptions of a valid file and the item the error must name."""
+
     def set_attr(obj, key, value):
         def f(h5):
             h5[obj].attrs[key] = value
+
         return f
 
     def delete(obj, key=None):
@@ -248,6 +306,7 @@ def _edit(name):
                 del h5[obj]
             else:
                 del h5[obj].attrs[key]
+
         return f
 
     table = {
@@ -265,12 +324,18 @@ def _edit(name):
         "no kind": (delete("raw/0", "ehd_kind"), "ehd_kind"),
         "bad kind": (set_attr("raw/0", "ehd_kind", "image"), "ehd_kind"),
         # a curve needs a height: piezo or measured (files may record only the latter)
-        "no height": (lambda h5: [h5["raw/0"].pop(n) for n in ("height_piezo", "height_measured")
-                                  if n in h5["raw/0"]], "height_piezo"),
+        "no height": (
+            lambda h5: [
+                h5["raw/0"].pop(n) for n in ("height_piezo", "height_measured") if n in h5["raw/0"]
+            ],
+            "height_piezo",
+        ),
         "unknown column": (lambda h5: h5["raw/0"].create_dataset("volts", data=[1.0]), "volts"),
         "unknown metadata": (set_attr("raw/0", "colour", "red"), "colour"),
-        "metadata unit": (set_attr("raw/0", "metadata_units", '{"spring_constant":"mN/m"}'),
-                          "spring_constant"),
+        "metadata unit": (
+            set_attr("raw/0", "metadata_units", '{"spring_constant":"mN/m"}'),
+            "spring_constant",
+        ),
         "no h": (delete("raw/2/h"), "'h'"),
         "no stderr": (delete("analysis/second/parameters/radius", "stderr"), "stderr"),
         "stages edited": (set_attr("analysis/second", "stages", '["other"]'), "stages_sha256"),
@@ -281,11 +346,34 @@ def _edit(name):
     return table[name]
 
 
-@pytest.mark.parametrize("case", [
-    "no schema", "other schema", "newer version", "no created", "edited config",
-    "bad config json", "no raw", "no analysis", "gap in raw", "wrong unit", "no unit",
-    "no kind", "bad kind", "no height", "unknown column", "unknown metadata", "metadata unit",
-    "no h", "no stderr", "stages edited", "no status", "bad index", "no arrays"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "no schema",
+        "other schema",
+        "newer version",
+        "no created",
+        "edited config",
+        "bad config json",
+        "no raw",
+        "no analysis",
+        "gap in raw",
+        "wrong unit",
+        "no unit",
+        "no kind",
+        "bad kind",
+        "no height",
+        "unknown column",
+        "unknown metadata",
+        "metadata unit",
+        "no h",
+        "no stderr",
+        "stages edited",
+        "no status",
+        "bad index",
+        "no arrays",
+    ],
+)
 def test_schema_validation_names_file_and_item(tmp_path, case):
     path = _write(tmp_path / "out.h5")
     edit, item = _edit(case)
@@ -364,10 +452,14 @@ def test_extra_metadata_that_json_cannot_hold_is_kept_as_text(tmp_path):
 
 
 def test_parameter_roles_bounds_and_start_round_trip(tmp_path):
-    rec = AnalysisRecord("fit-x", parameters={
-        "E": Parameter(1.0e6, 2e4, "Pa", vary=True, min=1e3, max=np.inf, init=3e6),
-        "eta": Parameter(0.01, None, "Pa s", vary=False, init=0.01),
-        "contact": Parameter(2.5e-6, 1e-9, "m")})
+    rec = AnalysisRecord(
+        "fit-x",
+        parameters={
+            "E": Parameter(1.0e6, 2e4, "Pa", vary=True, min=1e3, max=np.inf, init=3e6),
+            "eta": Parameter(0.01, None, "Pa s", vary=False, init=0.01),
+            "contact": Parameter(2.5e-6, 1e-9, "m"),
+        },
+    )
     path = write_results(tmp_path / "p.h5", analyses=[rec])
     back = read_results(path).analyses["fit-x"].parameters
     assert back["E"] == rec.parameters["E"] and back["E"].role == "fitted"
@@ -375,22 +467,29 @@ def test_parameter_roles_bounds_and_start_round_trip(tmp_path):
     assert back["eta"].role == "fixed" and back["eta"].vary is False
     assert np.isnan(back["eta"].min) and back["eta"].init == 0.01
     assert back["contact"].role == "derived" and back["contact"].vary is None
-    with h5py.File(path) as h5:   # what an h5py user sees
+    with h5py.File(path) as h5:  # what an h5py user sees
         a = h5["analysis/fit-x/parameters/E"].attrs
-        assert (a["unit"], a["role"], bool(a["vary"]), a["min"], a["init"]) == \
-            ("Pa", "fitted", True, 1e3, 3e6)
+        assert (a["unit"], a["role"], bool(a["vary"]), a["min"], a["init"]) == (
+            "Pa",
+            "fitted",
+            True,
+            1e3,
+            3e6,
+        )
         assert "vary" not in h5["analysis/fit-x/parameters/contact"].attrs
     with pytest.raises(ValueError, match="vary"):
-        Parameter(1.0, None, "m", min=0.0)   # bounds without saying fitted or fixed
+        Parameter(1.0, None, "m", min=0.0)  # bounds without saying fitted or fixed
 
 
 def test_residual_convention_is_stored_with_the_array(tmp_path):
     data, model = np.array([1.0, 2.0, 4.0]), np.array([1.5, 2.0, 3.0])
-    arrays = results.residual_arrays(data, model, 0.5, "N", data_name="force",
-                                     model_name="model_force", sigma_source="test")
+    arrays = results.residual_arrays(
+        data, model, 0.5, "N", data_name="force", model_name="model_force", sigma_source="test"
+    )
     np.testing.assert_array_equal(arrays["residual"].values, [-1.0, 0.0, 2.0])  # data - model
-    rec = AnalysisRecord("fit-r", arrays={"force": (data, "N"), "model_force": (model, "N"),
-                                          **arrays})
+    rec = AnalysisRecord(
+        "fit-r", arrays={"force": (data, "N"), "model_force": (model, "N"), **arrays}
+    )
     path = write_results(tmp_path / "r.h5", analyses=[rec])
     back = read_results(path).analyses["fit-r"].arrays
     assert back["residual"].attributes["definition"] == "(data - model) / sigma"
@@ -404,18 +503,29 @@ def test_residual_convention_is_stored_with_the_array(tmp_path):
 def test_read_results_gives_dataframes_and_load_gives_the_measurements(tmp_path):
     pd = pytest.importorskip("pandas")
     rec = AnalysisRecord(
-        "fit-x", parameters={"E": Parameter(1.0e6, 2e4, "Pa", vary=True, min=0, max=1e9,
-                                            init=3e6)},
-        arrays={"separation": (np.linspace(0, 1e-7, 5), "m"), "force": (np.ones(5), "N"),
-                "field": (np.zeros((2, 2)), "Pa")},
-        settings={"model": "ehd", "fit_range": [1e-9, None]}, statistics={"chisqr": 4.0},
-        measurements=[0])
+        "fit-x",
+        parameters={"E": Parameter(1.0e6, 2e4, "Pa", vary=True, min=0, max=1e9, init=3e6)},
+        arrays={
+            "separation": (np.linspace(0, 1e-7, 5), "m"),
+            "force": (np.ones(5), "N"),
+            "field": (np.zeros((2, 2)), "Pa"),
+        },
+        settings={"model": "ehd", "fit_range": [1e-9, None]},
+        statistics={"chisqr": 4.0},
+        measurements=[0],
+    )
     path = write_results(tmp_path / "t.h5", measurements=[_curve(0)], analyses=[rec])
     t = ehd_pipeline.read_results(path)
     assert isinstance(t.parameters, pd.DataFrame)
     row = t.parameters.iloc[0]
-    assert (row["analysis"], row["parameter"], row["value"], row["unit"], row["role"],
-            row["init"]) == ("fit-x", "E", 1.0e6, "Pa", "fitted", 3e6)
+    assert (
+        row["analysis"],
+        row["parameter"],
+        row["value"],
+        row["unit"],
+        row["role"],
+        row["init"],
+    ) == ("fit-x", "E", 1.0e6, "Pa", "fitted", 3e6)
     a = t.analyses.set_index("analysis").loc["fit-x"]
     assert a["fit_range_min [m]"] == 1e-9 and np.isnan(a["fit_range_max [m]"])
     assert a["chisqr"] == 4.0
@@ -430,8 +540,16 @@ def test_read_results_gives_dataframes_and_load_gives_the_measurements(tmp_path)
 
 
 def test_further_uncertainty_terms_are_kept_apart_from_the_statistical_error(tmp_path):
-    p = Parameter(1.0e6, 3e3, "Pa", vary=True, min=0, max=np.inf, init=3e6,
-                  uncertainty_terms={"discretisation": 4e3})
+    p = Parameter(
+        1.0e6,
+        3e3,
+        "Pa",
+        vary=True,
+        min=0,
+        max=np.inf,
+        init=3e6,
+        uncertainty_terms={"discretisation": 4e3},
+    )
     assert p.total_stderr == pytest.approx(5e3)
     path = write_results(tmp_path / "u.h5", analyses=[AnalysisRecord("fit", parameters={"E": p})])
     back = read_results(path).analyses["fit"].parameters["E"]

@@ -1,4 +1,5 @@
 """SFA film-profile readers/writers: long and wide CSV, series beside, HDF5."""
+
 from __future__ import annotations
 
 import h5py
@@ -21,11 +22,23 @@ def _profiles(series=True, h_err=True, coordinate="radial"):
     ser = {}
     if series:
         ts = np.linspace(0, 0.2, 11)
-        ser = {"time": ts, "motor_position": 1e-6 * ts, "spring_deflection": 2e-9 * ts,
-               "force": 150.0 * 2e-9 * ts, "central_separation": 200e-9 - 500e-9 * ts}
-    meta = {"spring_constant": 150.0, "radius_of_curvature": R, "fluid": "PDMS oil",
-            "materials": "mica / PDMS", "layer_thickness": 5e-6, "viscosity": 0.97,
-            "coordinate": coordinate, "temperature": 295.15}
+        ser = {
+            "time": ts,
+            "motor_position": 1e-6 * ts,
+            "spring_deflection": 2e-9 * ts,
+            "force": 150.0 * 2e-9 * ts,
+            "central_separation": 200e-9 - 500e-9 * ts,
+        }
+    meta = {
+        "spring_constant": 150.0,
+        "radius_of_curvature": R,
+        "fluid": "PDMS oil",
+        "materials": "mica / PDMS",
+        "layer_thickness": 5e-6,
+        "viscosity": 0.97,
+        "coordinate": coordinate,
+        "temperature": 295.15,
+    }
     return FilmProfiles(r=r, t=t, h=h, h_err=err, series=ser, metadata=meta)
 
 
@@ -40,7 +53,13 @@ def _same(a: FilmProfiles, b: FilmProfiles, rtol=1e-13):
     assert set(a.series) == set(b.series)
     for k in b.series:
         np.testing.assert_allclose(a.series[k], b.series[k], rtol=rtol)
-    for k in ("spring_constant", "radius_of_curvature", "layer_thickness", "viscosity", "temperature"):
+    for k in (
+        "spring_constant",
+        "radius_of_curvature",
+        "layer_thickness",
+        "viscosity",
+        "temperature",
+    ):
         assert a.metadata[k] == pytest.approx(b.metadata[k], rel=1e-15)
     for k in ("fluid", "materials", "coordinate"):
         assert a.metadata[k] == b.metadata[k]
@@ -82,8 +101,9 @@ def test_long_example(tmp_path):
     assert fp.series == {}
 
 
-@pytest.mark.parametrize("kw", [dict(), dict(series=False), dict(h_err=False),
-                                dict(coordinate="lateral")])
+@pytest.mark.parametrize(
+    "kw", [dict(), dict(series=False), dict(h_err=False), dict(coordinate="lateral")]
+)
 def test_long_round_trip(tmp_path, kw):
     fp = _profiles(**kw)
     written = sfa_csv.write_sfa_csv(fp, tmp_path / "rt.csv")
@@ -99,16 +119,21 @@ def test_long_round_trip(tmp_path, kw):
 
 def test_wide_round_trip_and_example(tmp_path):
     fp = _profiles(h_err=False)
-    (p, _) = sfa_csv.write_sfa_csv(fp, tmp_path / "wide.csv", layout="wide", r_unit="mm",
-                                   h_unit="um", time_unit="ms")
+    (p, _) = sfa_csv.write_sfa_csv(
+        fp, tmp_path / "wide.csv", layout="wide", r_unit="mm", h_unit="um", time_unit="ms"
+    )
     assert sfa_csv.detect_sfa_csv(p)
     (back,) = sfa_csv.load_sfa_csv(p)
     _same(back, fp, rtol=1e-12)
     assert back.metadata["format"] == "sfa-csv-wide"
     q = tmp_path / "w2.csv"
-    q.write_text("# h_unit: nm\nt [s] \\ r [um], 0.0, 2.5, 5.0\n0.0, 201.3, , 209.8\n0.05, 187.2, 188.0, nan\n")
+    q.write_text(
+        "# h_unit: nm\nt [s] \\ r [um], 0.0, 2.5, 5.0\n0.0, 201.3, , 209.8\n0.05, 187.2, 188.0, nan\n"
+    )
     (w,) = sfa_csv.load_sfa_csv(q)
-    np.testing.assert_allclose(w.h, np.array([[201.3, np.nan, 209.8], [187.2, 188.0, np.nan]]) * 1e-9)
+    np.testing.assert_allclose(
+        w.h, np.array([[201.3, np.nan, 209.8], [187.2, 188.0, np.nan]]) * 1e-9
+    )
     with pytest.raises(ValueError, match="h_err"):
         sfa_csv.write_sfa_csv(_profiles(), tmp_path / "x.csv", layout="wide")
 
@@ -116,29 +141,38 @@ def test_wide_round_trip_and_example(tmp_path):
 HEADER = "t [s], r [um], h [nm]\n"
 
 
-@pytest.mark.parametrize("body, match", [
-    ("t [s], r [furlong], h [nm]\n0,0,1\n", r"column 'r'.*furlong.*allowed"),
-    ("t [s], r [um], h [nm], colour [nm]\n0,0,1,2\n", r"not an SFA profile header"),
-    (HEADER + "0,0\n", r"line 2: 2 values.*3 columns"),
-    (HEADER + "0,0,1\n0,1,inf\n", r"line 3.*'h'.*infinite"),
-    (HEADER + "0,0,1\nnan,1,2\n", r"line 3.*'t'.*non-finite"),
-    (HEADER + "0,0,1\n0,,2\n", r"line 3.*'r'.*non-finite"),
-    (HEADER + "1,0,1\n0,0,2\n", r"line 3.*time decreases"),
-    (HEADER + "0,0,1\n0,0,2\n", r"line 3.*appears twice"),
-    (HEADER + "0,0,1\n0,1,1\n1,0.5,1\n1,1.5,1\n2,0.25,1\n2,1.25,1\n", r"ragged grid"),
-    (HEADER, r"no data rows"),
-    (HEADER + "0,-1,1\n", r"negative positions.*lateral"),
-    (HEADER + "0,0,abc\n", r"line 2.*'h'.*not a number"),
-    ("# coordinate: polar\n" + HEADER + "0,0,1\n", r"'coordinate' must be 'radial' or 'lateral'"),
-    ("# radius_of_curvature: 2 furlong\n" + HEADER + "0,0,1\n", r"radius_of_curvature.*furlong"),
-    ("t [s] \\ r [um], 0, 1\n0, 1, 2\n", r"h_unit"),
-    ("# h_unit: nm\nt [s] \\ r [um], 0, 1\n0, 1, 2\n0, 1, 2\n", r"line 4.*increase strictly"),
-    ("# h_unit: nm\nt [s] \\ r [um], 1, 0\n0, 1, 2\n", r"strictly increasing"),
-    ("# h_unit: nm\nt [s] \\ r [um], 0, 1\n0, 1, inf\n", r"line 3.*h\(r=1\).*infinite"),
-    ("# h_unit: nm\nt [s] \\ r [um], 0, 1\n0, 1\n", r"line 3: 2 values"),
-    ("# h_unit: parsec\nt [s] \\ r [um], 0, 1\n0, 1, 2\n", r"h_unit.*parsec.*allowed"),
-    ("", r"no header line"),
-])
+@pytest.mark.parametrize(
+    "body, match",
+    [
+        ("t [s], r [furlong], h [nm]\n0,0,1\n", r"column 'r'.*furlong.*allowed"),
+        ("t [s], r [um], h [nm], colour [nm]\n0,0,1,2\n", r"not an SFA profile header"),
+        (HEADER + "0,0\n", r"line 2: 2 values.*3 columns"),
+        (HEADER + "0,0,1\n0,1,inf\n", r"line 3.*'h'.*infinite"),
+        (HEADER + "0,0,1\nnan,1,2\n", r"line 3.*'t'.*non-finite"),
+        (HEADER + "0,0,1\n0,,2\n", r"line 3.*'r'.*non-finite"),
+        (HEADER + "1,0,1\n0,0,2\n", r"line 3.*time decreases"),
+        (HEADER + "0,0,1\n0,0,2\n", r"line 3.*appears twice"),
+        (HEADER + "0,0,1\n0,1,1\n1,0.5,1\n1,1.5,1\n2,0.25,1\n2,1.25,1\n", r"ragged grid"),
+        (HEADER, r"no data rows"),
+        (HEADER + "0,-1,1\n", r"negative positions.*lateral"),
+        (HEADER + "0,0,abc\n", r"line 2.*'h'.*not a number"),
+        (
+            "# coordinate: polar\n" + HEADER + "0,0,1\n",
+            r"'coordinate' must be 'radial' or 'lateral'",
+        ),
+        (
+            "# radius_of_curvature: 2 furlong\n" + HEADER + "0,0,1\n",
+            r"radius_of_curvature.*furlong",
+        ),
+        ("t [s] \\ r [um], 0, 1\n0, 1, 2\n", r"h_unit"),
+        ("# h_unit: nm\nt [s] \\ r [um], 0, 1\n0, 1, 2\n0, 1, 2\n", r"line 4.*increase strictly"),
+        ("# h_unit: nm\nt [s] \\ r [um], 1, 0\n0, 1, 2\n", r"strictly increasing"),
+        ("# h_unit: nm\nt [s] \\ r [um], 0, 1\n0, 1, inf\n", r"line 3.*h\(r=1\).*infinite"),
+        ("# h_unit: nm\nt [s] \\ r [um], 0, 1\n0, 1\n", r"line 3: 2 values"),
+        ("# h_unit: parsec\nt [s] \\ r [um], 0, 1\n0, 1, 2\n", r"h_unit.*parsec.*allowed"),
+        ("", r"no header line"),
+    ],
+)
 def test_csv_bad_inputs(tmp_path, body, match):
     p = tmp_path / "bad.csv"
     p.write_text(body, encoding="utf-8")
@@ -154,13 +188,16 @@ def test_all_nan_rejected(tmp_path):
         sfa_csv.load_sfa_csv(p)
 
 
-@pytest.mark.parametrize("series, match", [
-    ("time [s], motor_position [um]\n0, 1\n1, inf\n", r"line 3.*motor_position.*non-finite"),
-    ("time [s], motor_position [um]\n1, 1\n0, 2\n", r"line 3.*time decreases"),
-    ("motor_position [um]\n1\n", r"missing column 'time'"),
-    ("time [s], colour [um]\n1, 2\n", r"unknown time series.*colour"),
-    ("time [s], force [furlong]\n1, 2\n", r"force.*furlong.*allowed"),
-])
+@pytest.mark.parametrize(
+    "series, match",
+    [
+        ("time [s], motor_position [um]\n0, 1\n1, inf\n", r"line 3.*motor_position.*non-finite"),
+        ("time [s], motor_position [um]\n1, 1\n0, 2\n", r"line 3.*time decreases"),
+        ("motor_position [um]\n1\n", r"missing column 'time'"),
+        ("time [s], colour [um]\n1, 2\n", r"unknown time series.*colour"),
+        ("time [s], force [furlong]\n1, 2\n", r"force.*furlong.*allowed"),
+    ],
+)
 def test_series_bad_inputs(tmp_path, series, match):
     p = tmp_path / "run.csv"
     p.write_text(HEADER + "0,0,1\n")
@@ -194,7 +231,9 @@ def test_detect_csv_is_specific(tmp_path):
 
 
 # -- HDF5 ------------------------------------------------------------------------
-@pytest.mark.parametrize("kw", [dict(), dict(series=False, h_err=False), dict(coordinate="lateral")])
+@pytest.mark.parametrize(
+    "kw", [dict(), dict(series=False, h_err=False), dict(coordinate="lateral")]
+)
 def test_hdf5_round_trip(tmp_path, kw):
     fp = _profiles(**kw)
     p = sfa_hdf5.write_sfa_hdf5(fp, tmp_path / "rt.h5")
@@ -213,8 +252,11 @@ def test_hdf5_units_converted(tmp_path):
         h5.attrs["ehd_format"] = "sfa-profiles"
         h5.attrs["radius_of_curvature"] = 0.02
         h5.attrs["lab"] = "somewhere"
-        for name, data, unit in (("r", [0, 1, 2], "mm"), ("t", [0, 5], "ms"),
-                                 ("h", [[1, 2, np.nan], [3, 4, 5]], "um")):
+        for name, data, unit in (
+            ("r", [0, 1, 2], "mm"),
+            ("t", [0, 5], "ms"),
+            ("h", [[1, 2, np.nan], [3, 4, 5]], "um"),
+        ):
             h5.create_dataset(name, data=np.asarray(data, float)).attrs["unit"] = unit
         g = h5.create_group("series")
         g.create_dataset("time", data=[0.0, 1.0]).attrs["unit"] = "s"
@@ -246,18 +288,21 @@ def _h5(path, **changes):
     return path
 
 
-@pytest.mark.parametrize("change, match", [
-    (dict(drop="h"), r"'/h' is missing"),
-    (dict(unit=("r", "furlong")), r"'/r'.*furlong.*allowed"),
-    (dict(data=("t", [0.0, 0.1, 0.05, 0.2])), r"'/t' is not strictly increasing"),
-    (dict(data=("t", [0.0, np.nan, 0.1, 0.2])), r"'/t' has NaN or inf"),
-    (dict(data=("h", np.full((4, 9), np.inf))), r"'/h' has infinite"),
-    (dict(data=("h", np.ones((3, 9)))), r"'/h' has shape"),
-    (dict(data=("series/force", np.array([np.inf] * 11))), r"'/series/force' has non-finite"),
-    (dict(drop="series/time"), r"no 'time'"),
-    (dict(attr=("coordinate", "polar")), r"'coordinate' must be 'radial' or 'lateral'"),
-    (dict(attr=("spring_constant", "stiff")), r"'spring_constant' must be a number"),
-])
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (dict(drop="h"), r"'/h' is missing"),
+        (dict(unit=("r", "furlong")), r"'/r'.*furlong.*allowed"),
+        (dict(data=("t", [0.0, 0.1, 0.05, 0.2])), r"'/t' is not strictly increasing"),
+        (dict(data=("t", [0.0, np.nan, 0.1, 0.2])), r"'/t' has NaN or inf"),
+        (dict(data=("h", np.full((4, 9), np.inf))), r"'/h' has infinite"),
+        (dict(data=("h", np.ones((3, 9)))), r"'/h' has shape"),
+        (dict(data=("series/force", np.array([np.inf] * 11))), r"'/series/force' has non-finite"),
+        (dict(drop="series/time"), r"no 'time'"),
+        (dict(attr=("coordinate", "polar")), r"'coordinate' must be 'radial' or 'lateral'"),
+        (dict(attr=("spring_constant", "stiff")), r"'spring_constant' must be a number"),
+    ],
+)
 def test_hdf5_bad_inputs(tmp_path, change, match):
     p = _h5(tmp_path / "bad.h5", **change)
     with pytest.raises(FormatError, match=match) as err:
@@ -315,8 +360,9 @@ def test_registry_dispatch(tmp_path):
 
     fp = _profiles()
     (long_csv, _) = sfa_csv.write_sfa_csv(fp, tmp_path / "long.csv")
-    (wide_txt,) = sfa_csv.write_sfa_csv(_profiles(series=False, h_err=False), tmp_path / "wide.txt",
-                                        layout="wide")
+    (wide_txt,) = sfa_csv.write_sfa_csv(
+        _profiles(series=False, h_err=False), tmp_path / "wide.txt", layout="wide"
+    )
     h5 = sfa_hdf5.write_sfa_hdf5(fp, tmp_path / "p.h5")
     curve = _simple_curve()
     afm_txt = text.write_text(curve, tmp_path / "curve.txt")
@@ -335,8 +381,15 @@ def _simple_curve():
     from ehd_pipeline.data import ForceCurve
 
     t = np.linspace(0, 1, 10)
-    return ForceCurve({"time": t, "height_piezo": 1e-6 * (1 - t), "deflection": 1e-9 * t,
-                       "segment": np.zeros(10, int)}, {"spring_constant": 0.1})
+    return ForceCurve(
+        {
+            "time": t,
+            "height_piezo": 1e-6 * (1 - t),
+            "deflection": 1e-9 * t,
+            "segment": np.zeros(10, int),
+        },
+        {"spring_constant": 0.1},
+    )
 
 
 from hypothesis import given, settings, strategies as st  # noqa: E402
@@ -347,23 +400,29 @@ from hypothesis.extra import numpy as hnp  # noqa: E402
 @given(n_t=st.integers(1, 6), n_r=st.integers(1, 6), data=st.data())
 def test_long_csv_round_trip_with_holes(tmp_path_factory, n_t, n_r, data):
     """Random NaN holes survive the long CSV (written as nan, read back as NaN)."""
-    h = data.draw(hnp.arrays(np.float64, (n_t, n_r),
-                             elements=st.floats(1e-9, 1e-6) | st.just(np.nan)))
+    h = data.draw(
+        hnp.arrays(np.float64, (n_t, n_r), elements=st.floats(1e-9, 1e-6) | st.just(np.nan))
+    )
     if np.all(np.isnan(h)):
         h[0, 0] = 1e-7
-    fp = FilmProfiles(r=np.arange(n_r) * 1e-6, t=np.arange(n_t) * 0.1, h=h,
-                      metadata={"coordinate": "radial"})
+    fp = FilmProfiles(
+        r=np.arange(n_r) * 1e-6, t=np.arange(n_t) * 0.1, h=h, metadata={"coordinate": "radial"}
+    )
     (p,) = sfa_csv.write_sfa_csv(fp, tmp_path_factory.mktemp("sfa") / "h.csv")
     (back,) = sfa_csv.load_sfa_csv(p)
     np.testing.assert_allclose(back.h, fp.h, rtol=1e-14)
 
 
 def test_hdf5_extra_metadata_and_datasets(tmp_path):
-    p = FilmProfiles(r=[0.0, 1e-6], t=[0.0, 1.0], h=[[1e-8, 2e-8], [3e-8, np.nan]],
-                     metadata={"coordinate": "radial",
-                               "extra": {"note": "from FECO", "orders": [21, 20]}})
-    out = sfa_hdf5.write_sfa_hdf5(p, tmp_path / "p.h5",
-                                  datasets={"feco/wavelength": (np.full((2, 2, 2), 5e-7), "m")})
+    p = FilmProfiles(
+        r=[0.0, 1e-6],
+        t=[0.0, 1.0],
+        h=[[1e-8, 2e-8], [3e-8, np.nan]],
+        metadata={"coordinate": "radial", "extra": {"note": "from FECO", "orders": [21, 20]}},
+    )
+    out = sfa_hdf5.write_sfa_hdf5(
+        p, tmp_path / "p.h5", datasets={"feco/wavelength": (np.full((2, 2, 2), 5e-7), "m")}
+    )
     back = sfa_hdf5.load_sfa_hdf5(out)[0]
     assert back.metadata["extra"] == {"note": "from FECO", "orders": "[21, 20]"}
     with h5py.File(out) as h5:
@@ -372,7 +431,8 @@ def test_hdf5_extra_metadata_and_datasets(tmp_path):
     with pytest.raises(FormatError, match="shadows a dataset"):
         sfa_hdf5.write_sfa_hdf5(p, tmp_path / "q.h5", datasets={"h": (np.zeros(2), "m")})
     with pytest.raises(FormatError, match="shadows a metadata key"):
-        sfa_hdf5.write_sfa_hdf5(FilmProfiles(r=[0.0], t=[0.0], h=[[1e-8]],
-                                             metadata={"extra": {"viscosity": "1"}}),
-                                tmp_path / "r.h5")
+        sfa_hdf5.write_sfa_hdf5(
+            FilmProfiles(r=[0.0], t=[0.0], h=[[1e-8]], metadata={"extra": {"viscosity": "1"}}),
+            tmp_path / "r.h5",
+        )
     assert not (tmp_path / "q.h5").exists() and not (tmp_path / "r.h5").exists()

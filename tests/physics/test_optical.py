@@ -1,4 +1,5 @@
 """Refractive-index models: literature values, interpolation, errors."""
+
 import numpy as np
 import pytest
 
@@ -8,13 +9,16 @@ from ehd_pipeline.physics.optical import MATERIALS, material_range, refractive_i
 NA_D = 589.2938e-9
 
 
-@pytest.mark.parametrize("material, value, tol", [
-    ("water", 1.3330, 4e-4),          # 20-25 degC handbook value at the sodium D line
-    ("glass", 1.5168, 1e-4),          # N-BK7 n_d
-    ("tetradecane", 1.4290, 1e-4),
-    ("pdms", 1.4118, 1e-4),
-    ("air", 1.000277, 1e-9),
-])
+@pytest.mark.parametrize(
+    "material, value, tol",
+    [
+        ("water", 1.3330, 4e-4),  # 20-25 degC handbook value at the sodium D line
+        ("glass", 1.5168, 1e-4),  # N-BK7 n_d
+        ("tetradecane", 1.4290, 1e-4),
+        ("pdms", 1.4118, 1e-4),
+        ("air", 1.000277, 1e-9),
+    ],
+)
 def test_literature_values_at_sodium_d(material, value, tol):
     n = refractive_index(material, NA_D)
     assert n.shape == ()
@@ -28,7 +32,7 @@ def test_mica_cauchy_and_birefringence():
     b = refractive_index("mica_beta", lam).real
     assert np.allclose(g, 1.5846 + 4.76e5 / (lam * 1e10) ** 2, rtol=0, atol=1e-12)
     assert np.allclose(g - b, 0.0052, atol=1e-12)
-    assert np.all(np.diff(g) < 0)                      # normal dispersion
+    assert np.all(np.diff(g) < 0)  # normal dispersion
     assert np.array_equal(refractive_index("mica", lam), refractive_index("mica_gamma", lam))
 
 
@@ -38,10 +42,10 @@ def test_silver_reproduces_johnson_christy_table_and_is_smooth():
         assert v.real == pytest.approx(n, abs=1e-12) and v.imag == pytest.approx(k, abs=1e-12)
     lam = np.linspace(400e-9, 800e-9, 4001)
     v = refractive_index("silver", lam)
-    assert np.all(np.diff(v.imag) > 0)                 # k grows monotonically in the visible
+    assert np.all(np.diff(v.imag) > 0)  # k grows monotonically in the visible
     assert np.all(v.real > 0) and np.all(v.real < 0.08)
     # continuous first derivative across a table point (PCHIP), unlike a linear interpolant
-    knot, h = 0.5486e-6, 1e-11   # a linear interpolant would jump by 15 % here
+    knot, h = 0.5486e-6, 1e-11  # a linear interpolant would jump by 15 % here
     left = (refractive_index("silver", knot) - refractive_index("silver", knot - h)).imag / h
     right = (refractive_index("silver", knot + h) - refractive_index("silver", knot)).imag / h
     assert abs(left - right) < 1e-2 * abs(left)

@@ -1,4 +1,5 @@
 """Surface forces: Derjaguin consistency, limits, sign conventions, Debye length."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -8,10 +9,15 @@ from scipy.integrate import quad
 from ehd_pipeline.errors import EhdError
 from ehd_pipeline.physics import surface_forces as sf
 from ehd_pipeline.physics.constants import (
-    AVOGADRO, BOLTZMANN, ELEMENTARY_CHARGE, EPSILON_0, ROOM_TEMPERATURE,
-    WATER_RELATIVE_PERMITTIVITY)
+    AVOGADRO,
+    BOLTZMANN,
+    ELEMENTARY_CHARGE,
+    EPSILON_0,
+    ROOM_TEMPERATURE,
+    WATER_RELATIVE_PERMITTIVITY,
+)
 
-LAM = 10e-9                      # Debye length [m]
+LAM = 10e-9  # Debye length [m]
 EPS = WATER_RELATIVE_PERMITTIVITY * EPSILON_0
 MODELS = sf.EDL_MODELS
 
@@ -24,7 +30,8 @@ def test_debye_length_published_values():
     lam = sf.debye_length(np.array([1.0, 4.0]))
     assert lam[0] / lam[1] == pytest.approx(2.0, rel=1e-12)
     assert sf.debye_length(1.0, temperature=4 * ROOM_TEMPERATURE) == pytest.approx(
-        2 * sf.debye_length(1.0), rel=1e-12)
+        2 * sf.debye_length(1.0), rel=1e-12
+    )
     with pytest.raises(EhdError):
         sf.debye_length(0.0)
 
@@ -34,18 +41,27 @@ def test_debye_length_published_values():
 def test_derjaguin_energy_is_integral_of_pressure(model, psi):
     radius = 5e-6
     for D in (0.5e-9, 3e-9, 15e-9, 40e-9):
-        num, _ = quad(lambda h: sf.edl_pressure(h, LAM, *psi, model=model), D, D + 80 * LAM,
-                      epsabs=0.0, epsrel=1e-12, limit=200)
+        num, _ = quad(
+            lambda h: sf.edl_pressure(h, LAM, *psi, model=model),
+            D,
+            D + 80 * LAM,
+            epsabs=0.0,
+            epsrel=1e-12,
+            limit=200,
+        )
         W = sf.edl_energy_per_area(D, LAM, *psi, model=model)
         assert W == pytest.approx(num, rel=1e-9, abs=1e-25)
         F = sf.edl_force_sphere_plane(D, radius, LAM, *psi, model=model)
         assert F == pytest.approx(2 * np.pi * radius * num, rel=1e-9, abs=1e-25)
         # and the pressure is -dW/dD (central difference)
         d = 1e-4 * D
-        dW = (sf.edl_energy_per_area(D + d, LAM, *psi, model=model)
-              - sf.edl_energy_per_area(D - d, LAM, *psi, model=model)) / (2 * d)
-        assert -dW == pytest.approx(sf.edl_pressure(D, LAM, *psi, model=model), rel=1e-6,
-                                    abs=1e-12 * abs(W) / LAM)
+        dW = (
+            sf.edl_energy_per_area(D + d, LAM, *psi, model=model)
+            - sf.edl_energy_per_area(D - d, LAM, *psi, model=model)
+        ) / (2 * d)
+        assert -dW == pytest.approx(
+            sf.edl_pressure(D, LAM, *psi, model=model), rel=1e-6, abs=1e-12 * abs(W) / LAM
+        )
 
 
 def test_vdw_derjaguin_and_signs():
@@ -67,13 +83,13 @@ def test_vdw_derjaguin_and_signs():
 
 @pytest.mark.parametrize("model", MODELS)
 def test_large_distance_exponential_decay(model):
-    psi = (-0.005, -0.008)        # small potentials: all models share one far field
+    psi = (-0.005, -0.008)  # small potentials: all models share one far field
     D = np.array([8, 12, 20]) * LAM
     P = sf.edl_pressure(D, LAM, *psi, model=model)
     P1 = sf.edl_pressure(D + LAM, LAM, *psi, model=model)
     assert P1 / P == pytest.approx(np.full(3, np.exp(-1.0)), rel=1e-3)
     # far field 2 eps kappa^2 psi1 psi2 exp(-kappa D) (linearised, 1:1 electrolyte)
-    far = 2 * EPS / LAM ** 2 * psi[0] * psi[1] * np.exp(-D / LAM)
+    far = 2 * EPS / LAM**2 * psi[0] * psi[1] * np.exp(-D / LAM)
     assert P == pytest.approx(far, rel=3e-3)
     # no overflow / NaN far away or very close
     huge = sf.edl_pressure(np.array([1e-15, 5000 * LAM]), LAM, *psi, model=model)
@@ -105,10 +121,10 @@ def test_constant_potential_limits_at_contact():
     # constant charge diverges like 2 eps psi^2 / D (Gregory 1975)
     psi = 0.02
     W0 = sf.edl_energy_per_area(1e-6 * LAM, LAM, psi, psi, model="constant_potential")
-    assert W0 == pytest.approx(EPS / LAM * psi ** 2, rel=1e-5)
+    assert W0 == pytest.approx(EPS / LAM * psi**2, rel=1e-5)
     D = 1e-4 * LAM
     Wc = sf.edl_energy_per_area(D, LAM, psi, psi, model="constant_charge")
-    assert Wc == pytest.approx(2 * EPS * psi ** 2 / D, rel=1e-3)
+    assert Wc == pytest.approx(2 * EPS * psi**2 / D, rel=1e-3)
 
 
 def test_linear_superposition_saturates_at_64_kT_n():
@@ -123,7 +139,8 @@ def test_linear_superposition_saturates_at_64_kT_n():
     kt_e = BOLTZMANN * ROOM_TEMPERATURE / ELEMENTARY_CHARGE
     g = np.tanh(0.03 / (4 * kt_e))
     assert sf.edl_pressure(D, lam, 0.03, 0.03, model="linear_superposition") == pytest.approx(
-        64 * BOLTZMANN * ROOM_TEMPERATURE * n * g * g * np.exp(-2.0), rel=1e-9)
+        64 * BOLTZMANN * ROOM_TEMPERATURE * n * g * g * np.exp(-2.0), rel=1e-9
+    )
 
 
 def test_constant_charge_from_charges():
@@ -135,14 +152,18 @@ def test_constant_charge_from_charges():
     a = sf.edl_pressure(D, LAM, model="constant_charge", charge_1=s1, charge_2=s2)
     b = sf.edl_pressure(D, LAM, psi1, psi2, model="constant_charge")
     assert a == pytest.approx(b, rel=1e-12)
-    tot = sf.disjoining_pressure(D, hamaker=1e-20, debye_length=LAM, charges=(s1, s2),
-                                 model="constant_charge")
+    tot = sf.disjoining_pressure(
+        D, hamaker=1e-20, debye_length=LAM, charges=(s1, s2), model="constant_charge"
+    )
     assert tot == pytest.approx(b + sf.vdw_pressure(D, 1e-20), rel=1e-12)
-    F = sf.surface_force_sphere_plane(D, 1e-6, hamaker=1e-20, debye_length=LAM,
-                                      potentials=(psi1, psi2), model="constant_charge")
-    assert F == pytest.approx(sf.edl_force_sphere_plane(D, 1e-6, LAM, psi1, psi2,
-                                                        model="constant_charge")
-                              + sf.vdw_force_sphere_plane(D, 1e-6, 1e-20), rel=1e-12)
+    F = sf.surface_force_sphere_plane(
+        D, 1e-6, hamaker=1e-20, debye_length=LAM, potentials=(psi1, psi2), model="constant_charge"
+    )
+    assert F == pytest.approx(
+        sf.edl_force_sphere_plane(D, 1e-6, LAM, psi1, psi2, model="constant_charge")
+        + sf.vdw_force_sphere_plane(D, 1e-6, 1e-20),
+        rel=1e-12,
+    )
 
 
 def test_bad_arguments_raise_value_errors():
@@ -163,10 +184,12 @@ def test_permittivity_relative_or_absolute():
     absolute = sf.edl_pressure(D, LAM, -0.02, -0.03, permittivity=40.0 * EPSILON_0)
     assert absolute == pytest.approx(rel, rel=1e-14)
     # half the permittivity, half the pressure (at fixed Debye length)
-    assert rel == pytest.approx(sf.edl_pressure(D, LAM, -0.02, -0.03, permittivity=80.0) / 2,
-                                rel=1e-14)
+    assert rel == pytest.approx(
+        sf.edl_pressure(D, LAM, -0.02, -0.03, permittivity=80.0) / 2, rel=1e-14
+    )
     assert sf.edl_pressure(D, LAM, -0.02, -0.03) == pytest.approx(
-        sf.edl_pressure(D, LAM, -0.02, -0.03, permittivity=WATER_RELATIVE_PERMITTIVITY))
+        sf.edl_pressure(D, LAM, -0.02, -0.03, permittivity=WATER_RELATIVE_PERMITTIVITY)
+    )
     for bad in (0.5, 0.0, -3.0, np.inf):
         with pytest.raises(EhdError, match="permittivity"):
             sf.edl_pressure(D, LAM, -0.02, -0.03, permittivity=bad)

@@ -1,4 +1,5 @@
 """``ehd solve``: JSON object, HDF5 output (units, scene, atomic), exit codes."""
+
 from __future__ import annotations
 
 import json
@@ -33,15 +34,32 @@ def scene_file(tmp_path):
 def test_json_object(scene_file, capsys):
     assert main(["solve", str(scene_file), "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
-    assert set(obj) == {"success", "status", "message", "final", "counters", "error_estimate",
-                        "wall_time"}
+    assert set(obj) == {
+        "success",
+        "status",
+        "message",
+        "final",
+        "counters",
+        "error_estimate",
+        "wall_time",
+    }
     est = obj["error_estimate"]
     assert est["final_force"] == obj["final"]["force"]
     assert est["force"] == pytest.approx(est["force_grid"] + est["force_time"], rel=1e-12)
-    assert set(obj["final"]) == {"time", "separation", "central_gap", "central_deformation",
-                                 "minimum_gap", "force"}
-    assert set(obj["counters"]) == {"steps", "rhs_evaluations", "jacobian_evaluations",
-                                    "lu_decompositions"}
+    assert set(obj["final"]) == {
+        "time",
+        "separation",
+        "central_gap",
+        "central_deformation",
+        "minimum_gap",
+        "force",
+    }
+    assert set(obj["counters"]) == {
+        "steps",
+        "rhs_evaluations",
+        "jacobian_evaluations",
+        "lu_decompositions",
+    }
     assert obj["success"] is True and obj["status"] == "stop_condition"
     assert obj["final"]["central_gap"] == pytest.approx(50e-9, rel=1e-6)
     assert obj["final"]["force"] > 0 and obj["final"]["central_deformation"] > 0
@@ -79,10 +97,13 @@ def test_invalid_scene_exit_2(tmp_path, capsys):
 
 def test_unsuccessful_run_exit_1(tmp_path, capsys):
     p = tmp_path / "vdw.yaml"
-    p.write_text(SCENE.replace("wall: {model: half_space, youngs_modulus: 1.0e7, "
-                               "poisson_ratio: 0.5}", "wall: {model: rigid}")
-                 .replace("stop: {central_gap: 50.0e-9}", "stop: {central_gap: 0.05e-9}")
-                 + "surface_forces: {hamaker: 1.0e-19}\n")
+    p.write_text(
+        SCENE.replace(
+            "wall: {model: half_space, youngs_modulus: 1.0e7, poisson_ratio: 0.5}",
+            "wall: {model: rigid}",
+        ).replace("stop: {central_gap: 50.0e-9}", "stop: {central_gap: 0.05e-9}")
+        + "surface_forces: {hamaker: 1.0e-19}\n"
+    )
     assert main(["solve", str(p), "--json"]) == 1
     obj = json.loads(capsys.readouterr().out)
     assert obj["success"] is False and obj["status"] in ("contact", "instability")
@@ -92,5 +113,6 @@ def test_unsuccessful_run_exit_1(tmp_path, capsys):
 @pytest.mark.parametrize("name", ["colloid_probe_half_space.yaml", "sfa_layer.yaml"])
 def test_example_scenes_are_valid(name):
     from ehd_pipeline.solver.scene import load_scene
+
     sc = load_scene(SCENES / name)
     assert sc.wall.deformable and sc.spring is not None

@@ -1,4 +1,5 @@
 """Drives (table, turn, stop conditions), surface forces and retraction."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -13,23 +14,30 @@ R, MU = 5e-6, 1e-3
 
 
 def scene(wall=None, drive=None, n=48, rtol=1e-4, **extra):
-    return {"probe": {"radius": R}, "fluid": {"viscosity": MU},
-            "wall": wall or {"model": "rigid"},
-            "drive": drive or {"start_separation": 100e-9, "velocity": 1e-4,
-                               "stop": {"central_gap": 10e-9}},
-            "numerics": {"grid_points": n, "rtol": rtol}, **extra}
+    return {
+        "probe": {"radius": R},
+        "fluid": {"viscosity": MU},
+        "wall": wall or {"model": "rigid"},
+        "drive": drive
+        or {"start_separation": 100e-9, "velocity": 1e-4, "stop": {"central_gap": 10e-9}},
+        "numerics": {"grid_points": n, "rtol": rtol},
+        **extra,
+    }
 
 
-@pytest.mark.parametrize("model", ["constant_potential", "constant_charge",
-                                   "linear_superposition"])
+@pytest.mark.parametrize("model", ["constant_potential", "constant_charge", "linear_superposition"])
 def test_double_layer_and_vdw_force_rigid(model):
     # rigid wall: F = Taylor force + Derjaguin surface force 2 pi R W(D), exactly for
     # the parabolic gap (the solver integrates Pi(h(r)) over r with its analytic tail)
-    forces = {"hamaker": 1e-20, "debye_length": 10e-9, "potentials": [-0.03, -0.05],
-              "model": model}
+    forces = {"hamaker": 1e-20, "debye_length": 10e-9, "potentials": [-0.03, -0.05], "model": model}
     V = 1e-6
-    res = solve(scene(drive={"start_separation": 100e-9, "velocity": V,
-                             "stop": {"central_gap": 5e-9}}, n=64, surface_forces=forces))
+    res = solve(
+        scene(
+            drive={"start_separation": 100e-9, "velocity": V, "stop": {"central_gap": 5e-9}},
+            n=64,
+            surface_forces=forces,
+        )
+    )
     assert res.success and "Pi" in res.profiles
     kw = {k: forces[k] for k in ("hamaker", "debye_length", "potentials", "model")}
     expected = taylor_force(res.D, R, MU, V) + sf.surface_force_sphere_plane(res.D, R, **kw)
@@ -59,15 +67,25 @@ def test_table_drive_equals_velocity_drive():
         assert tab.F[-1] == pytest.approx(vel.F[-1], rel=5e-4)
         assert tab.D[-1] == pytest.approx(vel.D[-1], rel=1e-4)
     for t in ts[1:-1]:
-        assert np.min(np.abs(tab.t - t)) < 1e-12 * t_end      # knots are hit exactly
+        assert np.min(np.abs(tab.t - t)) < 1e-12 * t_end  # knots are hit exactly
 
 
 @pytest.mark.slow
 def test_approach_then_retract_and_negative_pressure():
-    d = {"start_separation": 100e-9, "velocity": 1e-4, "turn": {"central_gap": 10e-9},
-         "retract_velocity": 2e-4, "stop": {"separation": 50e-9}}
-    res = solve(scene(wall={"model": "half_space", "youngs_modulus": 1e6,
-                            "poisson_ratio": 0.5}, drive=d, spring={"stiffness": 1.0}))
+    d = {
+        "start_separation": 100e-9,
+        "velocity": 1e-4,
+        "turn": {"central_gap": 10e-9},
+        "retract_velocity": 2e-4,
+        "stop": {"separation": 50e-9},
+    }
+    res = solve(
+        scene(
+            wall={"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5},
+            drive=d,
+            spring={"stiffness": 1.0},
+        )
+    )
     assert res.success and [e[0] for e in res.events] == ["turn", "stop"]
     i = int(np.flatnonzero(res.t == res.events[0][1])[0])
     assert res.h0[i] == pytest.approx(10e-9, rel=1e-6)
@@ -79,8 +97,9 @@ def test_approach_then_retract_and_negative_pressure():
     assert res.Z[-1] == pytest.approx(res.Z[i] + 2e-4 * (res.t[-1] - res.t[i]), rel=1e-9)
 
 
-@pytest.mark.parametrize("key,value", [("time", 3e-4), ("force", 2e-9),
-                                       ("separation", 30e-9), ("minimum_gap", 30e-9)])
+@pytest.mark.parametrize(
+    "key,value", [("time", 3e-4), ("force", 2e-9), ("separation", 30e-9), ("minimum_gap", 30e-9)]
+)
 def test_stop_conditions_are_hit(key, value):
     d = {"start_separation": 100e-9, "velocity": 1e-4, "stop": {key: value}}
     res = solve(scene(drive=d, spring={"stiffness": 1.0}))
@@ -92,19 +111,27 @@ def test_stop_conditions_are_hit(key, value):
 
 @pytest.mark.slow
 def test_vdw_jump_in_ends_with_a_clear_status():
-    res = solve(scene(drive={"start_separation": 100e-9, "velocity": 1e-6,
-                             "stop": {"central_gap": 0.01e-9}},
-                      wall={"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5},
-                      spring={"stiffness": 0.1}, surface_forces={"hamaker": 1e-19}))
+    res = solve(
+        scene(
+            drive={"start_separation": 100e-9, "velocity": 1e-6, "stop": {"central_gap": 0.01e-9}},
+            wall={"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5},
+            spring={"stiffness": 0.1},
+            surface_forces={"hamaker": 1e-19},
+        )
+    )
     assert not res.success and res.status in ("contact", "instability")
     assert "jump-in" in res.message
     assert np.all(np.isfinite(res.F)) and np.all(res.hmin > 0)
-    assert res.hmin[-1] == pytest.approx(1e-10, rel=1e-3)     # numerics.contact_gap
+    assert res.hmin[-1] == pytest.approx(1e-10, rel=1e-3)  # numerics.contact_gap
 
 
 def test_turn_at_a_time():
-    d = {"start_separation": 100e-9, "velocity": 1e-4, "turn": {"time": 5e-4},
-         "stop": {"time": 8e-4}}
+    d = {
+        "start_separation": 100e-9,
+        "velocity": 1e-4,
+        "turn": {"time": 5e-4},
+        "stop": {"time": 8e-4},
+    }
     res = solve(scene(drive=d, spring={"stiffness": 1.0}))
     assert res.status == "stop_condition" and res.t[-1] == pytest.approx(8e-4, rel=1e-12)
     assert res.events[0][0] == "turn" and res.events[0][1] == pytest.approx(5e-4, rel=1e-9)
@@ -130,17 +157,25 @@ def test_table_drive_below_zero_with_a_spring():
     assert tab.F[-1] == pytest.approx(vel.F[-1], rel=5e-4)
     # without a spring the same table would push the undeformed sphere into the wall
     from ehd_pipeline.errors import SceneError
+
     with pytest.raises(SceneError, match="without a spring"):
         solve(scene(drive=table))
 
 
 # -- stops validated ---------------------------------------------------------------------
 
-@pytest.mark.parametrize("stop,key", [({"separation": 500e-9}, "drive.stop.separation"),
-                                      ({"central_gap": 100e-9}, "drive.stop.central_gap"),
-                                      ({"force": 0.0}, "drive.stop.force")])
+
+@pytest.mark.parametrize(
+    "stop,key",
+    [
+        ({"separation": 500e-9}, "drive.stop.separation"),
+        ({"central_gap": 100e-9}, "drive.stop.central_gap"),
+        ({"force": 0.0}, "drive.stop.force"),
+    ],
+)
 def test_stop_already_passed_at_the_start_is_an_error(stop, key):
     from ehd_pipeline.errors import EhdError, SceneError
+
     d = {"start_separation": 100e-9, "velocity": 1e-4, "stop": stop}
     with pytest.raises(SceneError, match=key.replace(".", r"\.")) as exc:
         solve(scene(drive=d, spring={"stiffness": 1.0}))
@@ -150,8 +185,13 @@ def test_stop_already_passed_at_the_start_is_an_error(stop, key):
 
 def test_turn_already_passed_is_an_error():
     from ehd_pipeline.errors import SceneError
-    d = {"start_separation": 100e-9, "velocity": 1e-4, "turn": {"minimum_gap": 200e-9},
-         "stop": {"separation": 100e-9}}
+
+    d = {
+        "start_separation": 100e-9,
+        "velocity": 1e-4,
+        "turn": {"minimum_gap": 200e-9},
+        "stop": {"separation": 100e-9},
+    }
     with pytest.raises(SceneError, match=r"drive\.turn\.minimum_gap"):
         solve(scene(drive=d))
 
@@ -165,13 +205,16 @@ def test_unreachable_stop_ends_early_with_a_named_status(spring):
     res = solve(scene(drive=d, **extra))
     assert res.status == "unreachable" and not res.success
     assert "central_gap = 1e-09 m" in res.message and "cannot be reached" in res.message
-    assert res.D[-1] < 20e-9 + 10 * 20e-9 * 1.1       # the bound on travel: 10 L, L = 20 nm
+    assert res.D[-1] < 20e-9 + 10 * 20e-9 * 1.1  # the bound on travel: 10 L, L = 20 nm
     assert res.t[-1] < 1e-3 and res.counters.steps < 200
 
 
 def test_prescribed_approach_with_strong_vdw_is_not_called_a_jump_in():
-    res = solve(scene(drive={"start_separation": 100e-9, "velocity": 1e-6,
-                             "stop": {"central_gap": 0.01e-9}},
-                      surface_forces={"hamaker": 1e-19}))
+    res = solve(
+        scene(
+            drive={"start_separation": 100e-9, "velocity": 1e-6, "stop": {"central_gap": 0.01e-9}},
+            surface_forces={"hamaker": 1e-19},
+        )
+    )
     assert res.status == "contact"
     assert "a jump-in)" not in res.message and "no jump-in" in res.message

@@ -5,6 +5,7 @@ finer grid at a far tighter tolerance (the validation cases and a subset of the 
 matrix of benchmarks/stability.py): the estimate's grid and time parts are each compared with
 the true grid error (same rtol-free reference) and the true time error, within a factor 3.
 """
+
 from __future__ import annotations
 
 import functools
@@ -29,24 +30,26 @@ def within3(est, true, floor):
 
 
 def rigid(n, b=0.0, walls="both"):
-    return {"probe": {"radius": 5e-6}, "fluid": {"viscosity": 1e-3, "slip_length": b,
-                                                 "slip": walls},
-            "wall": {"model": "rigid"},
-            "drive": {"start_separation": 400e-9, "velocity": 1e-3,
-                      "stop": {"central_gap": 10e-9}},
-            "numerics": {"grid_points": n}}
+    return {
+        "probe": {"radius": 5e-6},
+        "fluid": {"viscosity": 1e-3, "slip_length": b, "slip": walls},
+        "wall": {"model": "rigid"},
+        "drive": {"start_separation": 400e-9, "velocity": 1e-3, "stop": {"central_gap": 10e-9}},
+        "numerics": {"grid_points": n},
+    }
 
 
-@pytest.mark.parametrize("n,b,walls", [(29, 0.0, "both"), (41, 0.0, "both"),
-                                       (41, 1e-5, "both"), (41, 1e-6, "one")])
+@pytest.mark.parametrize(
+    "n,b,walls", [(29, 0.0, "both"), (41, 0.0, "both"), (41, 1e-5, "both"), (41, 1e-6, "one")]
+)
 def test_rigid_grid_error_against_the_closed_form(n, b, walls):
     res = solve(rigid(n, b, walls))
     est = res.error_estimate
     assert res.success and est is not None
     exact = taylor_force(10e-9, 5e-6, 1e-3, 1e-3) * slip_factor(10e-9, b, walls)
     true = res.F[-1] - exact
-    assert est.force_time == 0.0               # rigid + prescribed: no time error
-    assert est.central_deformation is None     # nothing the scene does not name
+    assert est.force_time == 0.0  # rigid + prescribed: no time error
+    assert est.central_deformation is None  # nothing the scene does not name
     within3(est.force_grid, true, 1e-7 * exact)
     assert est.force == est.force_grid
     assert est.final_force == res.F[-1]
@@ -66,9 +69,14 @@ def test_no_estimate_when_switched_off_or_unsuccessful():
     assert res.status == "max_steps" and res.error_estimate is None
 
 
-@pytest.mark.parametrize("bad,words", [({"target_error": 0.5}, "<= 0.1"),
-                                       ({"target_error": 1e-9}, ">= 1e-06"),
-                                       ({"error_estimate": "yes"}, "true or false")])
+@pytest.mark.parametrize(
+    "bad,words",
+    [
+        ({"target_error": 0.5}, "<= 0.1"),
+        ({"target_error": 1e-9}, ">= 1e-06"),
+        ({"error_estimate": "yes"}, "true or false"),
+    ],
+)
 def test_numerics_keys_validated(bad, words):
     sc = rigid(25)
     sc["numerics"].update(bad)
@@ -86,12 +94,18 @@ CASES = {
 
 def case(name, n, rtol, **num):
     c = CASES[name]
-    return {"probe": {"radius": c["R"]}, "fluid": {"viscosity": MU},
-            "wall": {"model": "half_space", "youngs_modulus": c["E"], "poisson_ratio": 0.5},
-            "spring": {"stiffness": c["k"]},
-            "drive": {"start_separation": c["start"], "velocity": c["v"],
-                      "stop": {"central_gap": 20e-9}},
-            "numerics": {"grid_points": n, "rtol": rtol, "save_profiles": False, **num}}
+    return {
+        "probe": {"radius": c["R"]},
+        "fluid": {"viscosity": MU},
+        "wall": {"model": "half_space", "youngs_modulus": c["E"], "poisson_ratio": 0.5},
+        "spring": {"stiffness": c["k"]},
+        "drive": {
+            "start_separation": c["start"],
+            "velocity": c["v"],
+            "stop": {"central_gap": 20e-9},
+        },
+        "numerics": {"grid_points": n, "rtol": rtol, "save_profiles": False, **num},
+    }
 
 
 def reference(scene_of, n_fine=321, rtol_fine=1e-6):
@@ -104,6 +118,7 @@ def reference(scene_of, n_fine=321, rtol_fine=1e-6):
 
     def rich(qa, qb):
         return qb + (qb - qa) / (rho2 - 1)
+
     return rich(a.F[-1], b.F[-1]), rich(a.w0[-1], b.w0[-1])
 
 
@@ -130,13 +145,16 @@ def case_reference(name):
 def test_validation_cases_estimate_within_a_factor_3(name):
     def scene_of(n, rtol):
         return case(name, n, rtol)
+
     ref = case_reference(name)
     for n, rtol in ((31, 1e-2), (61, 1e-3), (121, 1e-4)):
         res, est = check_components(scene_of, n, rtol, ref)
         true = res.F[-1] - ref[0]
-        if abs(est.force_grid) < 0.3 * abs(est.force_time) or \
-                abs(est.force_time) < 0.3 * abs(est.force_grid) or \
-                est.force_grid * est.force_time > 0:        # no cancellation of the parts
+        if (
+            abs(est.force_grid) < 0.3 * abs(est.force_time)
+            or abs(est.force_time) < 0.3 * abs(est.force_grid)
+            or est.force_grid * est.force_time > 0
+        ):  # no cancellation of the parts
             within3(est.force, true, 5e-5 * ref[0])
 
 
@@ -152,34 +170,42 @@ def test_target_error_is_met(name):
 
 # -- the stability matrix (benchmarks/stability.py scenes), a representative subset -------
 
+
 def _stability_scene(name):
     import importlib.util
     from pathlib import Path
+
     bench = Path(__file__).resolve().parents[2] / "benchmarks"
     path = bench / "stability.py"
-    if str(bench) not in sys.path:     # the benchmark imports its sibling _provenance
+    if str(bench) not in sys.path:  # the benchmark imports its sibling _provenance
         sys.path.insert(0, str(bench))
     spec = importlib.util.spec_from_file_location("_stability_bench", path)
     mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("_stability_bench", mod)     # dataclasses look the module up
+    sys.modules.setdefault("_stability_bench", mod)  # dataclasses look the module up
     spec.loader.exec_module(mod)
     return {c.name: c for c in mod.cases()}[name].scene
 
 
-STABILITY_SUBSET = ["v = 10 mm/s", "layer H = 100 nm, nu = 0.3", "R = 100 um",
-                    "SFA layer H = 5 um, nu = 0.49, turn at 20 nm"]
+STABILITY_SUBSET = [
+    "v = 10 mm/s",
+    "layer H = 100 nm, nu = 0.3",
+    "R = 100 um",
+    "SFA layer H = 5 um, nu = 0.49, turn at 20 nm",
+]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", STABILITY_SUBSET)
 def test_stability_scenes_estimate_within_a_factor_3(name):
     import copy
+
     base = _stability_scene(name)
 
     def scene_of(n, rtol):
         sc = copy.deepcopy(base)
         sc["numerics"] = {"grid_points": n, "rtol": rtol, "save_profiles": False}
         return sc
+
     ref = reference(scene_of, n_fine=241, rtol_fine=1e-6)
     check_components(scene_of, 41, 1e-3, ref, floor=1e-4)
 
@@ -192,8 +218,9 @@ def test_strong_deformation_is_flagged_with_its_estimate():
     res = solve(sc)
     assert res.success
     est = res.error_estimate
-    ref = reference(lambda n, rtol: dict(sc, numerics={"grid_points": n, "rtol": rtol,
-                                                       "save_profiles": False}))
+    ref = reference(
+        lambda n, rtol: dict(sc, numerics={"grid_points": n, "rtol": rtol, "save_profiles": False})
+    )
     true = res.F[-1] / ref[0] - 1
     assert abs(true) > 1e-3
     within3(est.force / ref[0], true, 1e-4)

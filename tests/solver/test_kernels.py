@@ -1,4 +1,5 @@
 """Elastic influence matrices against exact solutions, with convergence orders."""
+
 from __future__ import annotations
 
 import math
@@ -82,7 +83,7 @@ def test_hertz_pressure(kind):
         exact = ref.hertz_displacement(r, a, 1.0, E1, NU0)
         errs.append(np.max(np.abs(w - exact)) / exact[0])
     assert 1.3 < order(errs, ns) < 1.7
-    assert errs[-1] < (5e-4 if kind == "uniform" else 1.5e-3)   # stretched: coarse at r = a
+    assert errs[-1] < (5e-4 if kind == "uniform" else 1.5e-3)  # stretched: coarse at r = a
 
 
 @pytest.mark.parametrize("kind", ["uniform", "stretched"])
@@ -91,7 +92,7 @@ def test_smooth_pressure_second_order(kind):
     errs, ns = [], [50, 100, 200, 400]
     for n in ns:
         r = GRIDS[kind](n, 6.0)
-        w = K.half_space_influence(r) @ np.exp(-r ** 2)
+        w = K.half_space_influence(r) @ np.exp(-(r**2))
         exact = ref.gaussian_pressure_displacement(r, 1.0, 1.0, E1, NU0)
         errs.append(np.max(np.abs(w - exact)) / exact[0])
     assert 1.9 < order(errs, ns) < 2.1
@@ -117,11 +118,11 @@ def test_cache_builds_once_and_is_read_only():
     r = stretched(101, 5e-6)
     r_copy = r.copy()
     G1 = K.half_space_influence(r)
-    G2 = K.half_space_influence(list(r))           # equal grid, other container
+    G2 = K.half_space_influence(list(r))  # equal grid, other container
     info = K.kernel_cache_info()
     assert (info.half_space_builds, info.half_space_hits) == (1, 1)
     assert G1 is G2
-    assert np.array_equal(r, r_copy)               # input not mutated
+    assert np.array_equal(r, r_copy)  # input not mutated
     with pytest.raises(ValueError):
         G1[0, 0] = 1.0
     K.half_space_influence(r * 2)
@@ -136,8 +137,9 @@ def test_cache_builds_once_and_is_read_only():
     assert K.kernel_cache_info().layer_builds == 2
 
 
-@pytest.mark.parametrize("bad", [[0.0, 1.0], [0.1, 1.0, 2.0], [0.0, 2.0, 1.0], [0.0, 1.0, np.nan],
-                                 [[0.0, 1.0, 2.0]]])
+@pytest.mark.parametrize(
+    "bad", [[0.0, 1.0], [0.1, 1.0, 2.0], [0.0, 2.0, 1.0], [0.0, 1.0, np.nan], [[0.0, 1.0, 2.0]]]
+)
 def test_bad_grids_rejected(bad):
     with pytest.raises(EhdError, match="grid"):
         K.half_space_influence(bad)
@@ -155,22 +157,24 @@ def test_bad_layer_parameters_rejected():
 def _C_hyperbolic(q, nu):
     """C(q) straight from the textbook ratio (valid where cosh does not overflow)."""
     k = 3 - 4 * nu
-    return (k * np.sinh(2 * q) - 2 * q) / (k * np.cosh(2 * q) + 2 * q * q + 5 - 12 * nu + 8 * nu ** 2)
+    return (k * np.sinh(2 * q) - 2 * q) / (k * np.cosh(2 * q) + 2 * q * q + 5 - 12 * nu + 8 * nu**2)
 
 
 @pytest.mark.parametrize("nu", [0.0, 0.3, 0.49, 0.5])
 def test_layer_factor(nu):
     q = np.geomspace(1e-2, 30, 200)
     assert K.layer_factor(q, nu) == pytest.approx(_C_hyperbolic(q, nu), rel=1e-12, abs=1e-15)
-    assert K.layer_factor_minus_one(q, nu) == pytest.approx(_C_hyperbolic(q, nu) - 1,
-                                                            rel=1e-10, abs=1e-15)
+    assert K.layer_factor_minus_one(q, nu) == pytest.approx(
+        _C_hyperbolic(q, nu) - 1, rel=1e-10, abs=1e-15
+    )
     # small q: Winkler slope, or (2/3) q^3 when incompressible
     qs = 1e-5
     if nu < 0.5:
-        assert K.layer_factor(qs, nu) == pytest.approx(qs * (1 - 2 * nu) / (2 * (1 - nu) ** 2),
-                                                       rel=1e-4)
+        assert K.layer_factor(qs, nu) == pytest.approx(
+            qs * (1 - 2 * nu) / (2 * (1 - nu) ** 2), rel=1e-4
+        )
     else:
-        assert K.layer_factor(qs, nu) == pytest.approx(2 / 3 * qs ** 3, rel=1e-8)
+        assert K.layer_factor(qs, nu) == pytest.approx(2 / 3 * qs**3, rel=1e-8)
     # huge q: no overflow, no NaN
     big = K.layer_factor_minus_one(np.array([60.0, 1e3, 1e6]), nu)
     assert np.all(np.isfinite(big)) and np.all(np.abs(big) < 1e-40)
@@ -178,26 +182,27 @@ def test_layer_factor(nu):
 
 
 def _gaussian_layer_reference(r, H, nu):
-    phat = lambda k: 0.5 * np.exp(-k * k / 4)          # noqa: E731  (p = exp(-r^2))
-    return ref.layer_displacement_hankel(r, phat, H, E1, nu, k_max=14.0) / (1 - nu ** 2)
+    phat = lambda k: 0.5 * np.exp(-k * k / 4)  # noqa: E731  (p = exp(-r^2))
+    return ref.layer_displacement_hankel(r, phat, H, E1, nu, k_max=14.0) / (1 - nu**2)
 
 
 @pytest.mark.parametrize("method", ["hankel", "local"])
-@pytest.mark.parametrize("H,nu,kind", [(1.0, 0.3, "uniform"), (1.0, 0.5, "stretched"),
-                                       (0.2, 0.3, "stretched")])
+@pytest.mark.parametrize(
+    "H,nu,kind", [(1.0, 0.3, "uniform"), (1.0, 0.5, "stretched"), (0.2, 0.3, "stretched")]
+)
 def test_layer_gaussian_against_hankel_reference(H, nu, kind, method):
     """Exact layer solution (numerical inverse Hankel transform) vs the matrix: 2nd order.
 
     Grids with 60, 120, 240 panels are nested, so the comparison uses common nodes."""
     ns = [60, 120, 240]
     coarse = GRIDS[kind](ns[0] + 1, 6.0)
-    pick = np.array([0, 5, 10, 15])                    # coarse-grid node indices
+    pick = np.array([0, 5, 10, 15])  # coarse-grid node indices
     exact = _gaussian_layer_reference(coarse[pick], H, nu)
     errs = []
     for n in ns:
         r = GRIDS[kind](n + 1, 6.0)
         assert np.allclose(r[pick * (n // ns[0])], coarse[pick], rtol=1e-13, atol=1e-15)
-        w = K.layer_influence(r, H, nu, method=method) @ np.exp(-r ** 2)
+        w = K.layer_influence(r, H, nu, method=method) @ np.exp(-(r**2))
         errs.append(np.max(np.abs(w[pick * (n // ns[0])] - exact)) / exact[0])
     assert 1.8 < order(errs, ns) < 2.2
     assert errs[-1] < 5e-4
@@ -207,7 +212,7 @@ def test_thick_layer_reproduces_half_space():
     """H >> grid: G_layer -> G_half; the leading correction is a uniform shift
     -(2/H) p_hat(0) int_0^inf (1 - C(q)) dq (relative error of that estimate O((a/H)^2))."""
     r = stretched(120, 6.0)
-    p = np.exp(-r ** 2)
+    p = np.exp(-(r**2))
     w_half = K.half_space_influence(r) @ p
     one_minus_c = quad(lambda q: 1 - _C_hyperbolic(q, 0.3), 0, 40, limit=200)[0]
     # p_hat(0) of the piecewise-linear p: int p y dy with the trapezoid-exact formula
@@ -226,14 +231,14 @@ def test_thin_compressible_layer_is_winkler(method):
     """nu = 0.3, H << 1: w = p H (1+nu)(1-2nu)/(E(1-nu)) with relative error O(H^2)."""
     nu = 0.3
     r = stretched(150, 5.0)
-    p = np.exp(-r ** 2)
+    p = np.exp(-(r**2))
     inner = r < 1.5
     errs = []
     for H in (0.08, 0.04):
-        w = (1 - nu ** 2) * (K.layer_influence(r, H, nu, method=method) @ p)   # E = 1
+        w = (1 - nu**2) * (K.layer_influence(r, H, nu, method=method) @ p)  # E = 1
         wink = ref.winkler_displacement(p, H, E1, nu)
         errs.append(np.max(np.abs(w[inner] / wink[inner] - 1)))
-        assert errs[-1] < H ** 2                  # measured 0.26 H^2
+        assert errs[-1] < H**2  # measured 0.26 H^2
     assert errs[0] / errs[1] == pytest.approx(4.0, rel=0.1)
 
 
@@ -242,19 +247,19 @@ def test_thin_incompressible_layer_nu_exactly_half(method):
     """nu = 0.5 exactly, H = 0.05 << 1, grid spacing < H: w = -(H^3/(3G)) lap p; the next term
     of C(q) = (2/3) q^3 (1 - 9 q^2/5) predicts the relative error -14.4 H^2 at r = 0."""
     nu, H = 0.5, 0.05
-    r = uniform(401, 4.0)                          # spacing 0.01 = H/5
-    p = np.exp(-r ** 2)
+    r = uniform(401, 4.0)  # spacing 0.01 = H/5
+    p = np.exp(-(r**2))
     G = K.layer_influence(r, H, nu, method=method)
     assert np.all(np.isfinite(G))
-    w = (1 - nu ** 2) * (G @ p)                    # displacement for E = 1
-    lap = (4 * r ** 2 - 4) * p
+    w = (1 - nu**2) * (G @ p)  # displacement for E = 1
+    lap = (4 * r**2 - 4) * p
     wi = ref.incompressible_layer_displacement(lap, H, ref.shear_modulus(E1, nu))
-    assert w[0] / wi[0] - 1 == pytest.approx(-14.4 * H ** 2, rel=0.1)
-    assert np.max(np.abs(w - wi)) / np.max(np.abs(wi)) < 15 * H ** 2   # measured 13.7 H^2
+    assert w[0] / wi[0] - 1 == pytest.approx(-14.4 * H**2, rel=0.1)
+    assert np.max(np.abs(w - wi)) / np.max(np.abs(wi)) < 15 * H**2  # measured 13.7 H^2
     # and against the exact Hankel solution
     pts = np.array([0.0, 0.5, 1.4])
-    idx = np.searchsorted(r, pts)                  # nodes of the uniform grid
-    exact = _gaussian_layer_reference(r[idx], H, nu) * (1 - nu ** 2)
+    idx = np.searchsorted(r, pts)  # nodes of the uniform grid
+    exact = _gaussian_layer_reference(r[idx], H, nu) * (1 - nu**2)
     assert w[idx] == pytest.approx(exact, rel=2e-3)
 
 
@@ -279,8 +284,9 @@ def test_screening_function_moments(nu):
         assert LL.screening(x, nu) == pytest.approx(1 + x * g, abs=1e-8)
 
 
-@pytest.mark.parametrize("n,H,nu", [(121, 0.05, 0.3), (121, 0.03, 0.5), (200, 0.02, 0.0),
-                                    (61, 0.1, -0.5)])
+@pytest.mark.parametrize(
+    "n,H,nu", [(121, 0.05, 0.3), (121, 0.03, 0.5), (200, 0.02, 0.0), (61, 0.1, -0.5)]
+)
 def test_local_and_hankel_builds_agree(n, H, nu):
     """Two independent exact constructions (Hankel-space correction of the half-space, and the
     real-space screened kernel with exact circle integrals of the hats) agree to 1e-7 of the
@@ -289,14 +295,14 @@ def test_local_and_hankel_builds_agree(n, H, nu):
     Gh = K.layer_influence(r, H, nu, method="hankel")
     Gl = K.layer_influence(r, H, nu, method="local")
     assert np.max(np.abs(Gl - Gh)) < 1e-7 * np.max(np.abs(Gh))
-    p = np.exp(-r ** 2)
+    p = np.exp(-(r**2))
     w = Gh @ p
     assert np.max(np.abs(Gl @ p - w)) < 1e-6 * abs(w[0])
     # banded: zero beyond the layer's range (|m| < 1e-13) up to the quadrature noise of the
     # rows near the axis, which are built in Hankel space (see _layer_local)
     s_c = LL.range_factor(nu)
     far = np.abs(r[:, None] - r[None, :]) > s_c * H + 2 * np.max(np.diff(r))
-    assert np.max(np.abs(Gl[far])) <= 3e-8 * np.max(np.abs(Gh))   # Hankel-block rows: 1e-8
+    assert np.max(np.abs(Gl[far])) <= 3e-8 * np.max(np.abs(Gh))  # Hankel-block rows: 1e-8
 
 
 @pytest.mark.slow

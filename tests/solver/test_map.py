@@ -6,6 +6,7 @@ velocity rises; where the deformation is small it agrees with the first-order cl
 form w0/D = 5.234 eps of physics.reference; points that do not reach 20 nm are kept
 and marked.
 """
+
 from __future__ import annotations
 
 import csv
@@ -36,7 +37,7 @@ def test_stiff_wall_limit(afm):
     assert np.all(afm.w0_over_h0[:, j] > 0)
     np.testing.assert_allclose(afm.force_ratio[:, j], 1.0, atol=5e-4)
     # the rigid force itself is Taylor's at the actual approach speed (self-consistent V)
-    assert np.all(afm.approach_speed < np.asarray(VELOCITIES))      # the spring lags
+    assert np.all(afm.approach_speed < np.asarray(VELOCITIES))  # the spring lags
     assert np.all(afm.approach_speed > 0.5 * np.asarray(VELOCITIES))
 
 
@@ -44,11 +45,11 @@ def test_stiff_wall_limit(afm):
 def test_monotone_in_modulus_and_velocity(afm):
     reached = afm.reached
     w = afm.w0_over_h0
-    for i in range(len(VELOCITIES)):            # falls as E rises
+    for i in range(len(VELOCITIES)):  # falls as E rises
         sel = reached[i]
         assert sel.sum() >= 4
         assert np.all(np.diff(w[i][sel]) < 0)
-    for j in range(len(MODULI)):                # rises with the velocity
+    for j in range(len(MODULI)):  # rises with the velocity
         sel = reached[:, j]
         if sel.sum() >= 2:
             assert np.all(np.diff(w[:, j][sel]) > 0)
@@ -64,9 +65,10 @@ def test_small_deformation_closed_form(afm):
     assert np.all(dev < 3 * sd[small] + 3e-3), dev
     # the closed form itself, recomputed independently for one point
     i, j = VELOCITIES.index(1e-4), MODULI.index(1e8)
-    eps = ref.deformation_parameter(20e-9, 5e-6, dm.WATER_VISCOSITY, afm.approach_speed[i],
-                                    1e8, 0.5)
-    assert sd[i, j] == pytest.approx(3 * math.sqrt(2) * math.pi ** 2 / 8 * eps, rel=1e-12)
+    eps = ref.deformation_parameter(
+        20e-9, 5e-6, dm.WATER_VISCOSITY, afm.approach_speed[i], 1e8, 0.5
+    )
+    assert sd[i, j] == pytest.approx(3 * math.sqrt(2) * math.pi**2 / 8 * eps, rel=1e-12)
 
 
 @pytest.mark.slow
@@ -108,8 +110,11 @@ def test_bad_arguments():
 @pytest.mark.slow
 def test_cli_map(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(dm, "DEFAULT_MODULI", (1e5, 1e9))
-    monkeypatch.setitem(dm.PRESETS, "afm", dm.MapPreset(
-        "afm", 5e-6, 1.0, (1e-4,), 400e-9, "colloid-probe AFM (reduced)"))
+    monkeypatch.setitem(
+        dm.PRESETS,
+        "afm",
+        dm.MapPreset("afm", 5e-6, 1.0, (1e-4,), 400e-9, "colloid-probe AFM (reduced)"),
+    )
     out, table = tmp_path / "map.png", tmp_path / "map.csv"
     assert cli.main(["map", "--preset", "afm", "-o", str(out), "--csv", str(table)]) == 0
     assert out.stat().st_size > 1000

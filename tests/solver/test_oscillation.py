@@ -7,6 +7,7 @@ Reynolds result, Vinogradova's slip factor (published closed form, in
 and a thin incompressible bonded layer. The time-domain route integrates the full
 nonlinear equations (Kelvin-Voigt as an ODE, not a complex modulus).
 """
+
 import math
 
 import numpy as np
@@ -14,8 +15,12 @@ import pytest
 
 from ehd_pipeline.errors import EhdError
 from ehd_pipeline.physics.hydrodynamics import slip_factor
-from ehd_pipeline.solver.oscillation import (crossover_distance, frequency_response,
-                                             rigid_loss, time_domain_response)
+from ehd_pipeline.solver.oscillation import (
+    crossover_distance,
+    frequency_response,
+    rigid_loss,
+    time_domain_response,
+)
 from ehd_pipeline.solver.scene import Scene, SceneError
 
 R_SFA, MU, F = 5e-3, 1e-3, 100.0
@@ -24,9 +29,14 @@ DRIVE = {"start_separation": 1e-6, "velocity": 1e-9, "stop": {"separation": 1e-8
 
 
 def scene(wall, radius=R_SFA, **fluid):
-    return Scene.from_dict({"probe": {"radius": radius},
-                            "fluid": {"viscosity": MU, **fluid},
-                            "wall": wall, "drive": DRIVE})
+    return Scene.from_dict(
+        {
+            "probe": {"radius": radius},
+            "fluid": {"viscosity": MU, **fluid},
+            "wall": wall,
+            "drive": DRIVE,
+        }
+    )
 
 
 HALF = {"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5}
@@ -36,7 +46,7 @@ def test_rigid_wall_is_purely_dissipative():
     D = np.logspace(-9, -6, 13)
     r = frequency_response(scene({"model": "rigid"}), D, frequency=F)
     assert r.success and r.method == "frequency_domain"
-    np.testing.assert_allclose(r.loss, 6 * math.pi * MU * R_SFA ** 2 * OMEGA / D, rtol=2e-5)
+    np.testing.assert_allclose(r.loss, 6 * math.pi * MU * R_SFA**2 * OMEGA / D, rtol=2e-5)
     assert np.all(np.abs(r.storage) <= 1e-9 * r.loss)
     assert r.deformation is None
     assert r.counters["kernel_builds"] == 0
@@ -46,8 +56,7 @@ def test_rigid_wall_is_purely_dissipative():
 @pytest.mark.parametrize("b", [1e-9, 1e-7, 1e-5, 1e-3, 1.0])
 def test_slip_follows_vinogradova(b, walls):
     D = np.logspace(-8, -6, 5)
-    r = frequency_response(scene({"model": "rigid"}, slip_length=b, slip=walls), D,
-                           frequency=F)
+    r = frequency_response(scene({"model": "rigid"}, slip_length=b, slip=walls), D, frequency=F)
     expected = rigid_loss(D, R_SFA, MU, F) * slip_factor(D, b, walls)
     np.testing.assert_allclose(r.loss, expected, rtol=1e-4)
     assert np.all(np.abs(r.storage) <= 1e-9 * r.loss)
@@ -60,9 +69,8 @@ def test_half_space_far_field_asymptote():
     D = Dc * np.array([10.0, 20.0, 40.0])
     r = frequency_response(scene(HALF), D, frequency=F, grid_points=400)
     G0 = rigid_loss(D, R_SFA, MU, F)
-    np.testing.assert_allclose(r.storage / (G0 * (Dc / D) ** 1.5), 9 * math.pi ** 2 / 512,
-                               rtol=3e-4)
-    np.testing.assert_allclose(r.loss, G0, rtol=1e-4)   # G'' correction is second order
+    np.testing.assert_allclose(r.storage / (G0 * (Dc / D) ** 1.5), 9 * math.pi**2 / 512, rtol=3e-4)
+    np.testing.assert_allclose(r.loss, G0, rtol=1e-4)  # G'' correction is second order
 
 
 def test_half_space_master_curve_is_grid_converged_and_scales():
@@ -93,9 +101,12 @@ def test_thin_compressible_layer_winkler_limit():
     E, nu, H = 1e6, 0.3, 1e-7
     M = E * (1 - nu) / ((1 + nu) * (1 - 2 * nu))
     D = np.logspace(-6.5, -5, 4)
-    r = frequency_response(scene({"model": "layer", "youngs_modulus": E, "poisson_ratio": nu,
-                                  "thickness": H}), D, frequency=F)
-    expected = 6 * math.pi * MU ** 2 * OMEGA ** 2 * R_SFA ** 3 * H / (M * D ** 3)
+    r = frequency_response(
+        scene({"model": "layer", "youngs_modulus": E, "poisson_ratio": nu, "thickness": H}),
+        D,
+        frequency=F,
+    )
+    expected = 6 * math.pi * MU**2 * OMEGA**2 * R_SFA**3 * H / (M * D**3)
     np.testing.assert_allclose(r.storage, expected, rtol=3e-4)
 
 
@@ -106,9 +117,15 @@ def test_thin_incompressible_layer_limit():
     R, f, E, H = 50e-6, 1000.0, 1e5, 1e-7
     w = 2 * math.pi * f
     D = np.array([1e-7, 3.16e-7])
-    r = frequency_response(scene({"model": "layer", "youngs_modulus": E, "poisson_ratio": 0.5,
-                                  "thickness": H}, radius=R), D, frequency=f, grid_points=400)
-    expected = 36 * math.pi / 5 * MU ** 2 * w ** 2 * R ** 2 * H ** 3 / (E * D ** 4)
+    r = frequency_response(
+        scene(
+            {"model": "layer", "youngs_modulus": E, "poisson_ratio": 0.5, "thickness": H}, radius=R
+        ),
+        D,
+        frequency=f,
+        grid_points=400,
+    )
+    expected = 36 * math.pi / 5 * MU**2 * w**2 * R**2 * H**3 / (E * D**4)
     np.testing.assert_allclose(r.storage, expected, rtol=0.02)
 
 
@@ -118,11 +135,12 @@ def test_kelvin_voigt_is_a_complex_modulus_at_first_order():
     tau = 1.0 / OMEGA
     Dc = crossover_distance(R_SFA, MU, F, 1e6, 0.5)
     D = np.array([20.0, 40.0]) * Dc
-    kv = frequency_response(scene({**HALF, "retardation_time": tau}), D, frequency=F,
-                            grid_points=400)
+    kv = frequency_response(
+        scene({**HALF, "retardation_time": tau}), D, frequency=F, grid_points=400
+    )
     G0 = rigid_loss(D, R_SFA, MU, F)
-    first = 9 * math.pi ** 2 / 512 * G0 * (Dc / D) ** 1.5
-    c = 1.0 / (1.0 + 1j * OMEGA * tau)        # = (1 - i)/2
+    first = 9 * math.pi**2 / 512 * G0 * (Dc / D) ** 1.5
+    c = 1.0 / (1.0 + 1j * OMEGA * tau)  # = (1 - i)/2
     # the relative size of the second-order terms is ~ (D_c/D)^1.5 < 1.2 %
     np.testing.assert_allclose(kv.storage / first, c.real, rtol=0.03)
     np.testing.assert_allclose((kv.loss - G0) / first, c.imag, rtol=0.03)
@@ -140,27 +158,35 @@ def test_bad_arguments_are_project_errors():
 
 
 def test_scene_oscillation_is_validated_and_round_trips():
-    d = {"probe": {"radius": R_SFA}, "fluid": {"viscosity": MU}, "wall": {"model": "rigid"},
-         "drive": {**DRIVE, "oscillation": {"amplitude": 1e-9, "frequency": F}}}
+    d = {
+        "probe": {"radius": R_SFA},
+        "fluid": {"viscosity": MU},
+        "wall": {"model": "rigid"},
+        "drive": {**DRIVE, "oscillation": {"amplitude": 1e-9, "frequency": F}},
+    }
     sc = Scene.from_dict(d)
     assert sc.drive.oscillation.frequency == F
     assert Scene.from_dict(sc.to_dict()) == sc
-    r = frequency_response(sc, [1e-8])            # frequency from the scene
+    r = frequency_response(sc, [1e-8])  # frequency from the scene
     assert r.frequency == F and r.amplitude == 1e-9
-    for bad, msg in (({"amplitude": 0.0, "frequency": F}, "amplitude"),
-                     ({"amplitude": 1e-9}, "frequency"),
-                     ({"amplitude": 2e-6, "frequency": F}, "smaller than"),
-                     ({"amplitude": 1e-9, "frequency": F, "phase": 1}, "phase"),
-                     ({"amplitude": 1e-9, "frequency": F, "steps_per_period": 3},
-                      "steps_per_period")):
+    for bad, msg in (
+        ({"amplitude": 0.0, "frequency": F}, "amplitude"),
+        ({"amplitude": 1e-9}, "frequency"),
+        ({"amplitude": 2e-6, "frequency": F}, "smaller than"),
+        ({"amplitude": 1e-9, "frequency": F, "phase": 1}, "phase"),
+        ({"amplitude": 1e-9, "frequency": F, "steps_per_period": 3}, "steps_per_period"),
+    ):
         with pytest.raises(SceneError, match=msg):
             Scene.from_dict({**d, "drive": {**DRIVE, "oscillation": bad}})
 
 
 def test_scene_without_oscillation_is_unchanged():
-    d = {"probe": {"radius": 5e-6}, "fluid": {"viscosity": MU}, "wall": {"model": "rigid"},
-         "drive": {"start_separation": 400e-9, "velocity": 1e-4,
-                   "stop": {"separation": 20e-9}}}
+    d = {
+        "probe": {"radius": 5e-6},
+        "fluid": {"viscosity": MU},
+        "wall": {"model": "rigid"},
+        "drive": {"start_separation": 400e-9, "velocity": 1e-4, "stop": {"separation": 20e-9}},
+    }
     assert "oscillation" not in Scene.from_dict(d).to_dict()["drive"]
 
 

@@ -7,6 +7,7 @@ For a rigid wall with a prescribed velocity the gap is known exactly at every
 time, so the only error is the spatial discretisation: it must fall at second
 order in the grid spacing.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,11 +20,13 @@ R, MU, V = 5e-6, 1e-3, 1e-3
 
 
 def rigid_scene(n, **fluid):
-    return {"probe": {"radius": R}, "fluid": {"viscosity": MU, **fluid},
-            "wall": {"model": "rigid"},
-            "drive": {"start_separation": 400e-9, "velocity": V,
-                      "stop": {"central_gap": 10e-9}},
-            "numerics": {"grid_points": n}}
+    return {
+        "probe": {"radius": R},
+        "fluid": {"viscosity": MU, **fluid},
+        "wall": {"model": "rigid"},
+        "drive": {"start_separation": 400e-9, "velocity": V, "stop": {"central_gap": 10e-9}},
+        "numerics": {"grid_points": n},
+    }
 
 
 def max_rel_error(res, factor=1.0):
@@ -63,30 +66,36 @@ def test_slip_factor(walls, b):
 
 # -- slip far from the centre: b from 0 to "infinity" ------------------------------------
 
+
 def reynolds_slip_force(D, b, walls):
     """Independent rigid-wall force per unit approach speed [N s/m] from the slip Reynolds
     equation integrated numerically (scipy quad, not the solver's closed forms):
     r K(h) dp/dr = -6 mu V r^2 with r dr = R dh gives p(h) = 6 mu V R int_h^inf ds/K(s) and
     F = 2 pi R int_D^inf p dh = 12 pi mu V R^2 int_D^inf (s - D)/K(s) ds."""
     # the substitution s = D e^u spreads the decades evenly
-    return 12 * np.pi * MU * R ** 2 * _far_field_quadrature(D, b, walls)[1]
+    return 12 * np.pi * MU * R**2 * _far_field_quadrature(D, b, walls)[1]
 
 
 def _mobility(s, b, walls):
     if b == 0:
-        return s ** 3
+        return s**3
     if walls == "both":
-        return s ** 3 + 6 * b * s ** 2
-    return s ** 3 * (s + 4 * b) / (s + b)
+        return s**3 + 6 * b * s**2
+    return s**3 * (s + 4 * b) / (s + b)
 
 
 def _far_field_quadrature(h, b, walls):
     """I(h) = int_h^inf ds/K and int_h^inf I = int_h^inf (s - h)/K ds by quadrature."""
     from scipy.integrate import quad
+
     kw = {"limit": 400, "epsabs": 0, "epsrel": 1e-12}
     I_ = quad(lambda u: h * np.exp(u) / _mobility(h * np.exp(u), b, walls), 0, 80, **kw)[0]
-    J_ = quad(lambda u: (h * np.exp(u) - h) * h * np.exp(u)
-              / _mobility(h * np.exp(u), b, walls), 0, 80, **kw)[0]
+    J_ = quad(
+        lambda u: (h * np.exp(u) - h) * h * np.exp(u) / _mobility(h * np.exp(u), b, walls),
+        0,
+        80,
+        **kw,
+    )[0]
     return I_, J_
 
 
@@ -96,6 +105,7 @@ def _far_field_quadrature(h, b, walls):
 def test_far_field_functions_against_quadrature(walls, b, h):
     from ehd_pipeline.solver.core import grid_for
     from ehd_pipeline.solver.lubrication import Reynolds
+
     rey = Reynolds(grid_for(rigid_scene(20)), R, b, walls)
     I_, J_ = _far_field_quadrature(h, b, walls)
     gam, dgam, lam, dlam = rey.far_field(h)
@@ -123,5 +133,5 @@ def test_large_slip_far_field(walls):
         for i in (0, -1):
             D = res.D[sel][i]
             ref = reynolds_slip_force(D, b, walls) * V
-            assert closed[i] == pytest.approx(ref, rel=1e-8)    # the two references agree
+            assert closed[i] == pytest.approx(ref, rel=1e-8)  # the two references agree
             assert res.F[sel][i] == pytest.approx(ref, rel=5e-4)

@@ -1,4 +1,5 @@
 """Scene contract: validation messages name the key path and the rule."""
+
 from __future__ import annotations
 
 import copy
@@ -14,10 +15,13 @@ BASE = {
     "fluid": {"viscosity": 1.0e-3, "slip_length": 0.0, "slip": "both"},
     "wall": {"model": "half_space", "youngs_modulus": 1.0e6, "poisson_ratio": 0.5},
     "spring": {"stiffness": 1.0},
-    "drive": {"start_separation": 400.0e-9, "velocity": 1.0e-3,
-              "stop": {"central_gap": 20.0e-9}},
-    "surface_forces": {"hamaker": 1.0e-20, "debye_length": 10.0e-9,
-                       "potentials": [-0.05, -0.05], "model": "constant_potential"},
+    "drive": {"start_separation": 400.0e-9, "velocity": 1.0e-3, "stop": {"central_gap": 20.0e-9}},
+    "surface_forces": {
+        "hamaker": 1.0e-20,
+        "debye_length": 10.0e-9,
+        "potentials": [-0.05, -0.05],
+        "model": "constant_potential",
+    },
     "numerics": {"grid_points": 200, "rtol": 1.0e-6},
 }
 
@@ -43,31 +47,34 @@ def test_issue_example_is_valid_and_round_trips():
     assert sc.to_dict()["surface_forces"]["potentials"] == [-0.05, -0.05]
 
 
-@pytest.mark.parametrize("path,value,words", [
-    ("wall.poisson_ratio", 0.7, "wall.poisson_ratio must be <= 0.5, got 0.7"),
-    ("wall.poisson_ratio", 0.5000001, "wall.poisson_ratio must be <= 0.5"),
-    ("probe.radius", 0.0, "probe.radius must be > 0"),
-    ("probe.radius", -1e-6, "probe.radius must be > 0"),
-    ("fluid.viscosity", -1e-3, "fluid.viscosity must be > 0"),
-    ("fluid.slip_length", -1e-9, "fluid.slip_length must be >= 0"),
-    ("fluid.slip", "three", "fluid.slip must be one of both, one"),
-    ("wall.youngs_modulus", "1 MPa", "wall.youngs_modulus must be a number in SI units (Pa)"),
-    ("wall.model", "plastic", "wall.model must name exactly one of rigid, half_space, layer"),
-    ("wall.youngs_modulus", KeyError, "missing required key(s) 'youngs_modulus'"),
-    ("probe.radius", KeyError, "probe: missing required key(s) 'radius'"),
-    ("spring.stiffness", 0.0, "spring.stiffness must be > 0"),
-    ("drive.velocity", 0.0, "drive.velocity must be non-zero"),
-    ("drive.start_separation", 1e-5, "drive.start_separation must be < probe.radius"),
-    ("drive.stop", KeyError, "missing required key 'stop'"),
-    ("drive.stop", {}, "drive.stop must name at least one of"),
-    ("drive.stop", {"gap": 1e-9}, "drive.stop: unknown key(s) 'gap'"),
-    ("numerics.grid_points", 10, "numerics.grid_points must be >= 16"),
-    ("numerics.grid_points", 100.5, "numerics.grid_points must be an integer"),
-    ("numerics.rtol", 0.5, "numerics.rtol must be <= 0.1"),
-    ("surface_forces.model", "dlvo", "surface_forces.model must be one of"),
-    ("surface_forces.potentials", [0.1], "surface_forces.potentials must be a pair"),
-    ("probe.colour", "red", "probe: unknown key(s) 'colour'"),
-])
+@pytest.mark.parametrize(
+    "path,value,words",
+    [
+        ("wall.poisson_ratio", 0.7, "wall.poisson_ratio must be <= 0.5, got 0.7"),
+        ("wall.poisson_ratio", 0.5000001, "wall.poisson_ratio must be <= 0.5"),
+        ("probe.radius", 0.0, "probe.radius must be > 0"),
+        ("probe.radius", -1e-6, "probe.radius must be > 0"),
+        ("fluid.viscosity", -1e-3, "fluid.viscosity must be > 0"),
+        ("fluid.slip_length", -1e-9, "fluid.slip_length must be >= 0"),
+        ("fluid.slip", "three", "fluid.slip must be one of both, one"),
+        ("wall.youngs_modulus", "1 MPa", "wall.youngs_modulus must be a number in SI units (Pa)"),
+        ("wall.model", "plastic", "wall.model must name exactly one of rigid, half_space, layer"),
+        ("wall.youngs_modulus", KeyError, "missing required key(s) 'youngs_modulus'"),
+        ("probe.radius", KeyError, "probe: missing required key(s) 'radius'"),
+        ("spring.stiffness", 0.0, "spring.stiffness must be > 0"),
+        ("drive.velocity", 0.0, "drive.velocity must be non-zero"),
+        ("drive.start_separation", 1e-5, "drive.start_separation must be < probe.radius"),
+        ("drive.stop", KeyError, "missing required key 'stop'"),
+        ("drive.stop", {}, "drive.stop must name at least one of"),
+        ("drive.stop", {"gap": 1e-9}, "drive.stop: unknown key(s) 'gap'"),
+        ("numerics.grid_points", 10, "numerics.grid_points must be >= 16"),
+        ("numerics.grid_points", 100.5, "numerics.grid_points must be an integer"),
+        ("numerics.rtol", 0.5, "numerics.rtol must be <= 0.1"),
+        ("surface_forces.model", "dlvo", "surface_forces.model must be one of"),
+        ("surface_forces.potentials", [0.1], "surface_forces.potentials must be a pair"),
+        ("probe.colour", "red", "probe: unknown key(s) 'colour'"),
+    ],
+)
 def test_rejections_name_key_and_rule(path, value, words):
     with pytest.raises(SceneError) as exc:
         Scene.from_dict(changed(path, value))
@@ -86,31 +93,56 @@ def test_a_wall_names_exactly_one_model():
     with pytest.raises(SceneError, match=r"wall \(model: rigid\): unknown key"):
         Scene.from_dict(changed("wall", {"model": "rigid", "youngs_modulus": 1e6}))
     with pytest.raises(SceneError, match=r"unknown key\(s\) 'thickness'"):
-        Scene.from_dict(changed("wall", {"model": "half_space", "youngs_modulus": 1e6,
-                                         "poisson_ratio": 0.3, "thickness": 1e-6}))
+        Scene.from_dict(
+            changed(
+                "wall",
+                {
+                    "model": "half_space",
+                    "youngs_modulus": 1e6,
+                    "poisson_ratio": 0.3,
+                    "thickness": 1e-6,
+                },
+            )
+        )
     with pytest.raises(SceneError, match="missing required key.*'thickness'"):
-        Scene.from_dict(changed("wall", {"model": "layer", "youngs_modulus": 1e6,
-                                         "poisson_ratio": 0.3}))
+        Scene.from_dict(
+            changed("wall", {"model": "layer", "youngs_modulus": 1e6, "poisson_ratio": 0.3})
+        )
 
 
 def test_drive_rules():
     with pytest.raises(SceneError, match="retract_velocity is given without drive.turn"):
-        Scene.from_dict(changed("drive", {"start_separation": 1e-7, "velocity": 1e-6,
-                                          "retract_velocity": 1e-6, "stop": {"time": 1.0}}))
+        Scene.from_dict(
+            changed(
+                "drive",
+                {
+                    "start_separation": 1e-7,
+                    "velocity": 1e-6,
+                    "retract_velocity": 1e-6,
+                    "stop": {"time": 1.0},
+                },
+            )
+        )
     with pytest.raises(SceneError, match="table.time must be strictly increasing"):
-        Scene.from_dict(changed("drive", {"table": {"time": [0, 1, 1],
-                                                    "position": [1e-7, 5e-8, 6e-8]}}))
+        Scene.from_dict(
+            changed("drive", {"table": {"time": [0, 1, 1], "position": [1e-7, 5e-8, 6e-8]}})
+        )
     with pytest.raises(SceneError, match="table drive.*unknown key.*'velocity'"):
-        Scene.from_dict(changed("drive", {"table": {"time": [0, 1], "position": [1e-7, 5e-8]},
-                                          "velocity": 1e-6}))
+        Scene.from_dict(
+            changed(
+                "drive", {"table": {"time": [0, 1], "position": [1e-7, 5e-8]}, "velocity": 1e-6}
+            )
+        )
     sc = Scene.from_dict(changed("drive", {"table": {"time": [0, 1], "position": [1e-7, 5e-8]}}))
     assert sc.drive.kind == "table" and sc.drive.start_separation == 1e-7
 
 
 def test_yaml_floats_and_path_in_message(tmp_path):
     p = tmp_path / "s.yaml"
-    p.write_text("probe: {radius: 5.0e-6}\nfluid: {viscosity: 1.0e-3}\nwall: {model: rigid}\n"
-                 "drive: {start_separation: 400e-9, velocity: 1e-3, stop: {central_gap: 2e-8}}\n")
+    p.write_text(
+        "probe: {radius: 5.0e-6}\nfluid: {viscosity: 1.0e-3}\nwall: {model: rigid}\n"
+        "drive: {start_separation: 400e-9, velocity: 1e-3, stop: {central_gap: 2e-8}}\n"
+    )
     sc = load_scene(p)
     assert sc.drive.start_separation == 400e-9 and isinstance(sc.probe.radius, float)
     p.write_text(p.read_text().replace("5.0e-6", "5 um"))
@@ -121,10 +153,13 @@ def test_yaml_floats_and_path_in_message(tmp_path):
 
 
 def test_result_reports_only_what_the_scene_names():
-    rigid = {"probe": {"radius": 5e-6}, "fluid": {"viscosity": 1e-3}, "wall": {"model": "rigid"},
-             "drive": {"start_separation": 100e-9, "velocity": 1e-4,
-                       "stop": {"central_gap": 50e-9}},
-             "numerics": {"grid_points": 32}}
+    rigid = {
+        "probe": {"radius": 5e-6},
+        "fluid": {"viscosity": 1e-3},
+        "wall": {"model": "rigid"},
+        "drive": {"start_separation": 100e-9, "velocity": 1e-4, "stop": {"central_gap": 50e-9}},
+        "numerics": {"grid_points": 32},
+    }
     res = solve(rigid)
     assert set(res.series) == {"t", "D", "F", "h0", "hmin", "r_hmin", "p_min"}
     assert set(res.profiles) == {"h", "p"}
@@ -135,9 +170,12 @@ def test_result_reports_only_what_the_scene_names():
     with pytest.raises(AttributeError, match="surface_forces"):
         res.Pi
     assert res.summary()["final"]["central_deformation"] is None
-    sprung = dict(rigid, spring={"stiffness": 1.0},
-                  wall={"model": "half_space", "youngs_modulus": 1e7, "poisson_ratio": 0.5},
-                  surface_forces={"hamaker": 1e-21})
+    sprung = dict(
+        rigid,
+        spring={"stiffness": 1.0},
+        wall={"model": "half_space", "youngs_modulus": 1e7, "poisson_ratio": 0.5},
+        surface_forces={"hamaker": 1e-21},
+    )
     res = solve(sprung)
     assert {"w0", "Z"} <= set(res.series) and {"w", "Pi"} <= set(res.profiles)
     assert res.h.shape == (res.t.size, res.r.size)
@@ -149,7 +187,7 @@ def test_replace_revalidates_and_keeps_the_rest():
     s2 = sc.replace(**{"wall.youngs_modulus": 2e6, "drive.velocity": 1e-4})
     assert s2.wall.youngs_modulus == 2e6 and s2.drive.velocity == 1e-4
     assert s2.probe == sc.probe and s2.surface_forces == sc.surface_forces
-    assert sc.wall.youngs_modulus == 1e6                  # the original is unchanged
+    assert sc.wall.youngs_modulus == 1e6  # the original is unchanged
     with pytest.raises(SceneError, match="wall.poisson_ratio must be <= 0.5"):
         sc.replace(**{"wall.poisson_ratio": 0.6})
     assert sc.replace(spring=None).spring is None
@@ -180,15 +218,19 @@ def test_constant_acceleration_drive():
         load_scene(changed("drive.acceleration", "1 m/s^2"))
 
 
-@pytest.mark.slow   # > 5 s on the shared 2-core machine
+@pytest.mark.slow  # > 5 s on the shared 2-core machine
 def test_tightest_rtol_runs_and_tighter_is_refused():
     """rtol = 1e-8 (the floor) converges; below it the scene is refused, naming the key."""
-    sc = {"probe": {"radius": 5e-6}, "fluid": {"viscosity": 0.89e-3},
-          "wall": {"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5},
-          "spring": {"stiffness": 1.0},
-          "drive": {"start_separation": 400e-9, "velocity": 1e-3, "stop": {"central_gap": 20e-9}},
-          "numerics": {"grid_points": 48, "rtol": 1e-8}}
+    sc = {
+        "probe": {"radius": 5e-6},
+        "fluid": {"viscosity": 0.89e-3},
+        "wall": {"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5},
+        "spring": {"stiffness": 1.0},
+        "drive": {"start_separation": 400e-9, "velocity": 1e-3, "stop": {"central_gap": 20e-9}},
+        "numerics": {"grid_points": 48, "rtol": 1e-8},
+    }
     from ehd_pipeline.solver import solve
+
     assert solve(sc, error_estimate=False).success
     sc["numerics"]["rtol"] = 1e-9
     with pytest.raises(SceneError, match=r"numerics.rtol must be >= 1e-08"):

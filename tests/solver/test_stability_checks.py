@@ -6,6 +6,7 @@ message that says why; never NaN, never a non-positive gap, the step counters ca
 full matrix (52 scenes, E 1 kPa - 100 GPa, v 1 nm/s - 10 mm/s, R 1 um - 2 cm, layers 10 nm -
 1 mm, tau 1e-6 - 1e3 s, ...) is in reports/stability.md.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -25,12 +26,14 @@ MAX_STEPS = 3000
 
 
 def scene(**over):
-    sc = {"probe": {"radius": 5e-6}, "fluid": {"viscosity": MU},
-          "wall": {"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5},
-          "spring": {"stiffness": 1.0},
-          "drive": {"start_separation": 400e-9, "velocity": 1e-3,
-                    "stop": {"central_gap": 20e-9}},
-          "numerics": {"grid_points": 50, "rtol": 1e-4, "max_steps": MAX_STEPS}}
+    sc = {
+        "probe": {"radius": 5e-6},
+        "fluid": {"viscosity": MU},
+        "wall": {"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5},
+        "spring": {"stiffness": 1.0},
+        "drive": {"start_separation": 400e-9, "velocity": 1e-3, "stop": {"central_gap": 20e-9}},
+        "numerics": {"grid_points": 50, "rtol": 1e-4, "max_steps": MAX_STEPS},
+    }
     for key, value in over.items():
         node = sc
         parts = key.split("__")
@@ -52,7 +55,7 @@ def layer(E, nu, H):
 
 
 VDW = {"hamaker": 1e-19}
-JUMP = {"central_gap": 0.05e-9}      # below numerics.contact_gap: a jump-in must end the run
+JUMP = {"central_gap": 0.05e-9}  # below numerics.contact_gap: a jump-in must end the run
 
 CASES = {
     # name: (scene, expected statuses)
@@ -60,36 +63,70 @@ CASES = {
     "E 1 kPa rim closes": (scene(wall=half(1e3)), ("contact",)),
     "v 1 nm/s": (scene(drive__velocity=1e-9), ("stop_condition",)),
     "v 10 mm/s": (scene(drive__velocity=1e-2), ("stop_condition",)),
-    "SFA R 2 cm": (scene(probe={"radius": 2e-2}, spring={"stiffness": 100.0},
-                         wall=half(5e6), drive__start_separation=1e-6, drive__velocity=1e-7),
-                   ("stop_condition",)),
-    "R 1 um": (scene(probe={"radius": 1e-6}, spring={"stiffness": 0.1},
-                     drive__start_separation=200e-9), ("stop_condition",)),
+    "SFA R 2 cm": (
+        scene(
+            probe={"radius": 2e-2},
+            spring={"stiffness": 100.0},
+            wall=half(5e6),
+            drive__start_separation=1e-6,
+            drive__velocity=1e-7,
+        ),
+        ("stop_condition",),
+    ),
+    "R 1 um": (
+        scene(probe={"radius": 1e-6}, spring={"stiffness": 0.1}, drive__start_separation=200e-9),
+        ("stop_condition",),
+    ),
     "layer 100 nm nu 0.3": (scene(wall=layer(1e6, 0.3, 100e-9)), ("stop_condition",)),
     "layer 1 mm nu 0.5": (scene(wall=layer(1e6, 0.5, 1e-3)), ("stop_condition",)),
     "half-space nu 0": (scene(wall=half(1e6, 0.0)), ("stop_condition",)),
-    "Kelvin-Voigt tau 1e-6 s": (scene(wall=half(1e6, retardation_time=1e-6)),
-                                ("stop_condition",)),
-    "Kelvin-Voigt tau 1e3 s": (scene(wall=half(1e6, retardation_time=1e3)),
-                               ("stop_condition",)),
-    "to 1 nm, E 100 MPa": (scene(wall=half(1e8), drive__velocity=1e-5,
-                                 drive__stop={"central_gap": 1e-9}), ("stop_condition",)),
-    "vdW spring jump-in": (scene(wall={"model": "rigid"}, spring={"stiffness": 0.01},
-                                 drive__velocity=1e-7, drive__start_separation=50e-9,
-                                 drive__stop=JUMP, surface_forces=VDW),
-                           ("contact", "instability")),
-    "vdW soft wall jump-in": (scene(wall=half(1e4), drive__velocity=1e-6,
-                                    drive__start_separation=100e-9, drive__stop=JUMP,
-                                    surface_forces=VDW), ("contact", "instability")),
-    "retract from 20 nm": (scene(drive={"start_separation": 20e-9, "velocity": -1e-3,
-                                        "stop": {"separation": 400e-9}}), ("stop_condition",)),
-    "approach-retract": (scene(wall=half(1e5), drive={"start_separation": 400e-9,
-                                                      "velocity": 1e-4,
-                                                      "turn": {"central_gap": 20e-9},
-                                                      "stop": {"separation": 400e-9}}),
-                         ("stop_condition",)),
-    "step cap": (scene(numerics={"grid_points": 50, "rtol": 1e-4, "max_steps": 20}),
-                 ("max_steps",)),
+    "Kelvin-Voigt tau 1e-6 s": (scene(wall=half(1e6, retardation_time=1e-6)), ("stop_condition",)),
+    "Kelvin-Voigt tau 1e3 s": (scene(wall=half(1e6, retardation_time=1e3)), ("stop_condition",)),
+    "to 1 nm, E 100 MPa": (
+        scene(wall=half(1e8), drive__velocity=1e-5, drive__stop={"central_gap": 1e-9}),
+        ("stop_condition",),
+    ),
+    "vdW spring jump-in": (
+        scene(
+            wall={"model": "rigid"},
+            spring={"stiffness": 0.01},
+            drive__velocity=1e-7,
+            drive__start_separation=50e-9,
+            drive__stop=JUMP,
+            surface_forces=VDW,
+        ),
+        ("contact", "instability"),
+    ),
+    "vdW soft wall jump-in": (
+        scene(
+            wall=half(1e4),
+            drive__velocity=1e-6,
+            drive__start_separation=100e-9,
+            drive__stop=JUMP,
+            surface_forces=VDW,
+        ),
+        ("contact", "instability"),
+    ),
+    "retract from 20 nm": (
+        scene(drive={"start_separation": 20e-9, "velocity": -1e-3, "stop": {"separation": 400e-9}}),
+        ("stop_condition",),
+    ),
+    "approach-retract": (
+        scene(
+            wall=half(1e5),
+            drive={
+                "start_separation": 400e-9,
+                "velocity": 1e-4,
+                "turn": {"central_gap": 20e-9},
+                "stop": {"separation": 400e-9},
+            },
+        ),
+        ("stop_condition",),
+    ),
+    "step cap": (
+        scene(numerics={"grid_points": 50, "rtol": 1e-4, "max_steps": 20}),
+        ("max_steps",),
+    ),
 }
 
 
@@ -102,6 +139,7 @@ def runs():
             res = solve(CASES[name][0])
             cache[name] = (res, conservation(res))
         return cache[name]
+
     return get
 
 
@@ -118,7 +156,7 @@ def test_success_or_honest_status(name, runs):
     # counters capped
     c = res.counters
     assert c.steps <= res.scene.numerics.max_steps
-    assert c.rhs_evaluations < 15 * (c.steps + c.rejected_steps + 1)   # measured <= 10
+    assert c.rhs_evaluations < 15 * (c.steps + c.rejected_steps + 1)  # measured <= 10
     assert c.lu_decompositions <= c.steps + c.rejected_steps + 1
     rtol = res.scene.numerics.rtol
     if res.success:
@@ -134,7 +172,7 @@ def test_status_messages_say_why(runs):
     res, _ = runs("vdW spring jump-in")
     assert "attractive surface forces" in res.message and "jump-in" in res.message
     res, _ = runs("E 1 kPa rim closes")
-    assert "contact_gap" in res.message and res.r_hmin[-1] > 0      # the rim, off the axis
+    assert "contact_gap" in res.message and res.r_hmin[-1] > 0  # the rim, off the axis
     res, _ = runs("step cap")
     assert "max_steps = 20" in res.message
 
@@ -142,8 +180,8 @@ def test_status_messages_say_why(runs):
 def test_retraction_reports_negative_pressure(runs):
     res, _ = runs("retract from 20 nm")
     assert res.success
-    assert res.p_min.min() < 0                # suction: reported, no cavitation model
-    assert res.F[-1] < 0 or res.F.min() < 0   # attractive (pulling) hydrodynamic force
+    assert res.p_min.min() < 0  # suction: reported, no cavitation model
+    assert res.F[-1] < 0 or res.F.min() < 0  # attractive (pulling) hydrodynamic force
     # rigid-limit size: |p| ~ 3 mu R V / h^2 at the start of the retraction
     assert abs(res.p_min.min()) < 3 * MU * 5e-6 * 1e-3 / (20e-9) ** 2 * 1.01
 

@@ -10,6 +10,7 @@ small parameter (which removes the O(eps^2) term), with the discretisation
 error of the force divided out by a rigid run on the same grid (validated
 separately in test_rigid.py).
 """
+
 from __future__ import annotations
 
 import functools
@@ -32,9 +33,14 @@ R, MU, V = 5e-6, 1e-3, 1e-4
 
 
 def prescribed(wall, n=60, rtol=1e-5, start=200e-9, stop=20e-9, **extra):
-    return {"probe": {"radius": R}, "fluid": {"viscosity": MU}, "wall": wall,
-            "drive": {"start_separation": start, "velocity": V, "stop": {"central_gap": stop}},
-            "numerics": {"grid_points": n, "rtol": rtol}, **extra}
+    return {
+        "probe": {"radius": R},
+        "fluid": {"viscosity": MU},
+        "wall": wall,
+        "drive": {"start_separation": start, "velocity": V, "stop": {"central_gap": stop}},
+        "numerics": {"grid_points": n, "rtol": rtol},
+        **extra,
+    }
 
 
 def first_order_coefficient(scene, param, window=2.0):
@@ -57,14 +63,16 @@ def first_order_coefficient(scene, param, window=2.0):
 
 # -- 3. small deformation, half-space -------------------------------------------------
 
+
 @pytest.mark.slow
 def test_small_deformation_half_space():
     E, nu = 1e7, 0.5
     wall = {"model": "half_space", "youngs_modulus": E, "poisson_ratio": nu}
     sc = prescribed(wall, n=60, rtol=1e-5)
     c1, res, sel, eps = first_order_coefficient(
-        sc, lambda D: ref.deformation_parameter(D, R, MU, V, E, nu))
-    assert 1e-4 < eps.max() < 3e-3   # small deformation indeed
+        sc, lambda D: ref.deformation_parameter(D, R, MU, V, E, nu)
+    )
+    assert 1e-4 < eps.max() < 3e-3  # small deformation indeed
     # rtol 1e-5 on forces ~ eps * 7 ~ 1e-2: coefficient good to ~1e-3 relative
     assert c1 == pytest.approx(ref.SMALL_DEFORMATION_FORCE_COEFFICIENT, rel=2e-3)
     # central deformation under the (nearly rigid) pressure: w0/D = 5.234 eps
@@ -83,7 +91,7 @@ def rigid_force_per_speed(scene, D):
     rey = Reynolds(g, R)
     out = []
     for d in np.atleast_1d(D):
-        h = d + g.r ** 2 / (2 * R)
+        h = d + g.r**2 / (2 * R)
         Lp = tridiag_dense(*rey.jacobians(h, np.zeros(g.n))[0])
         p = np.linalg.solve(Lp, -12 * MU * np.asarray(g.volumes))
         out.append(2 * math.pi * (g.weights @ p + R * h[-1] * p[-1]))
@@ -106,8 +114,8 @@ def test_small_deformation_acceleration_coefficient():
     Vw, Dw = 1e-4, 30e-9
     X, Y, EPS = [], [], []
     for x_target, start in ((0.0, 200e-9), (-1.0, 200e-9), (0.5, 55e-9)):
-        a = x_target * Vw ** 2 / Dw
-        v0 = math.sqrt(Vw ** 2 - 2 * a * (start - Dw))      # V^2 = v0^2 + 2 a (Z0 - Z)
+        a = x_target * Vw**2 / Dw
+        v0 = math.sqrt(Vw**2 - 2 * a * (start - Dw))  # V^2 = v0^2 + 2 a (Z0 - Z)
         sc = prescribed(wall, n=60, rtol=1e-6, start=start)
         sc["drive"]["velocity"] = v0
         if a:
@@ -115,14 +123,13 @@ def test_small_deformation_acceleration_coefficient():
         res = solve(sc)
         assert res.success, res.message
         # the drive is the exact quadratic
-        assert np.allclose(res.D, start - v0 * res.t - 0.5 * a * res.t ** 2, rtol=1e-13,
-                           atol=1e-22)
+        assert np.allclose(res.D, start - v0 * res.t - 0.5 * a * res.t**2, rtol=1e-13, atol=1e-22)
         sel = (res.D > 20.5e-9) & (res.D < 41e-9)
         D, V = res.D[sel], v0 + a * res.t[sel]
         assert sel.sum() > 10
         eps = ref.deformation_parameter(D, R, MU, V, E, nu)
         Y.append((1 - res.F[sel] / (V * rigid_force_per_speed(sc, D))) / eps)
-        X.append(D * a / V ** 2)
+        X.append(D * a / V**2)
         EPS.append(eps)
     X, Y, EPS = map(np.concatenate, (X, Y, EPS))
     assert X.min() < -1.5 and X.max() > 0.9 and EPS.max() < 3e-3
@@ -136,13 +143,13 @@ def test_small_deformation_acceleration_coefficient():
 
 # -- 4. layers -------------------------------------------------------------------------
 
+
 @pytest.mark.slow
 def test_thin_compressible_layer_winkler():
-    H, E, nu = 20e-9, 1e6, 0.3          # H / sqrt(2 R D) < 0.05
+    H, E, nu = 20e-9, 1e6, 0.3  # H / sqrt(2 R D) < 0.05
     lam = ref.winkler_compliance(H, E, nu)
     wall = {"model": "layer", "youngs_modulus": E, "poisson_ratio": nu, "thickness": H}
-    c1, res, sel, eps = first_order_coefficient(prescribed(wall),
-                                                lambda D: MU * R * lam * V / D ** 3)
+    c1, res, sel, eps = first_order_coefficient(prescribed(wall), lambda D: MU * R * lam * V / D**3)
     assert c1 == pytest.approx(12 / 5, rel=5e-3)
     # the deformation is local: w0 = Lambda p0 with p0 close to the rigid 3 mu R V / D^2
     p0 = 3 * MU * R * V / res.D[-1] ** 2
@@ -154,11 +161,11 @@ def test_thin_incompressible_layer():
     # w0 = -(H^3/3G) lap p(0) with lap p(0) = -12 mu V / D^3 for the rigid pressure.
     E, nu = 300.0, 0.5
     G = ref.shear_modulus(E, nu)
-    H = 5e-9                            # H / sqrt(2 R D) = 0.011: thin
+    H = 5e-9  # H / sqrt(2 R D) = 0.011: thin
     wall = {"model": "layer", "youngs_modulus": E, "poisson_ratio": nu, "thickness": H}
     res = solve(prescribed(wall, n=100, rtol=1e-5, start=60e-9))
     assert res.success
-    w_thin = 4 * MU * V * H ** 3 / (G * res.D[-1] ** 3)
+    w_thin = 4 * MU * V * H**3 / (G * res.D[-1] ** 3)
     eps = w_thin / res.D[-1]
     assert 1e-4 < eps < 0.05
     # first order in eps plus the O((H/a)^2) = 1e-4 thin-layer correction
@@ -168,8 +175,9 @@ def test_thin_incompressible_layer():
     E = 1e3
     G = ref.shear_modulus(E, nu)
     wall = {"model": "layer", "youngs_modulus": E, "poisson_ratio": nu, "thickness": H}
-    c1, *_ = first_order_coefficient(prescribed(wall, n=160, start=60e-9),
-                                     lambda D: MU * H ** 3 * V / (G * D ** 4))
+    c1, *_ = first_order_coefficient(
+        prescribed(wall, n=160, start=60e-9), lambda D: MU * H**3 * V / (G * D**4)
+    )
     # the next correction is O((H/a)^2 * 20) ~ 4 %: the coefficient is 0.887 here
     assert c1 == pytest.approx(32 / 35, rel=0.06)
 
@@ -177,25 +185,31 @@ def test_thin_incompressible_layer():
 def test_thick_layer_is_half_space():
     E, nu = 1e6, 0.4
     half = {"model": "half_space", "youngs_modulus": E, "poisson_ratio": nu}
-    thick = dict(half, model="layer", thickness=1e-3)      # 1 mm >> sqrt(2 R D) ~ 1 um
+    thick = dict(half, model="layer", thickness=1e-3)  # 1 mm >> sqrt(2 R D) ~ 1 um
     sc = dict(prescribed(half, rtol=1e-4, start=400e-9), spring={"stiffness": 1.0})
     sc["drive"]["velocity"] = 1e-3
     a = solve(sc)
     b = solve(dict(sc, wall=thick))
     assert a.success and b.success
-    assert a.w0[-1] / a.h0[-1] > 0.3            # a real (large) deformation
+    assert a.w0[-1] / a.h0[-1] > 0.3  # a real (large) deformation
     assert b.F[-1] == pytest.approx(a.F[-1], rel=2e-3)
     assert b.w0[-1] == pytest.approx(a.w0[-1], rel=2e-3)
 
 
 # -- 5. Kelvin-Voigt -------------------------------------------------------------------
 
+
 def colloid(wall, n=60, rtol=1e-4, **drive):
     d = {"start_separation": 400e-9, "velocity": 1e-3, "stop": {"central_gap": 20e-9}}
     d.update(drive)
-    return {"probe": {"radius": R}, "fluid": {"viscosity": MU}, "wall": wall,
-            "spring": {"stiffness": 1.0}, "drive": d,
-            "numerics": {"grid_points": n, "rtol": rtol}}
+    return {
+        "probe": {"radius": R},
+        "fluid": {"viscosity": MU},
+        "wall": wall,
+        "spring": {"stiffness": 1.0},
+        "drive": d,
+        "numerics": {"grid_points": n, "rtol": rtol},
+    }
 
 
 @pytest.mark.slow
@@ -203,7 +217,7 @@ def test_kelvin_voigt_limits_and_lag():
     wall = {"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5}
     elastic = solve(colloid(wall))
     rigid = solve(colloid({"model": "rigid"}))
-    t_run = elastic.t[-1]                                  # ~4e-4 s
+    t_run = elastic.t[-1]  # ~4e-4 s
     fast = solve(colloid(dict(wall, retardation_time=1e-6 * t_run)))
     slow = solve(colloid(dict(wall, retardation_time=1e6 * t_run)))
     mid = solve(colloid(dict(wall, retardation_time=0.3 * t_run)))
@@ -225,13 +239,14 @@ def test_kelvin_voigt_limits_and_lag():
 
 # -- 6. conservation -------------------------------------------------------------------
 
+
 def test_reynolds_operator_is_conservative():
     rng = np.random.default_rng(1)
     sc = colloid({"model": "rigid"})
     g = grid_for(sc)
     for b, slip in ((0.0, "both"), (5e-9, "both"), (5e-9, "one")):
         rey = Reynolds(g, R, b, slip)
-        h = 1e-8 + g.r ** 2 / (2 * R) + 1e-9 * rng.random(g.n)
+        h = 1e-8 + g.r**2 / (2 * R) + 1e-9 * rng.random(g.n)
         p = 1e4 * rng.standard_normal(g.n)
         total = rey.apply(h, p).sum()
         inner, outer = rey.fluxes(h, p)
@@ -247,7 +262,7 @@ def volume_balance_residuals(res, sc, restarts):
     rey = Reynolds(g, R, sc["fluid"].get("slip_length", 0.0))
     mu = sc["fluid"]["viscosity"]
     t, h, p = res.t, res.h, res.p
-    u = (h - g.r ** 2 / (2 * R)) @ g.volumes       # volume relative to the parabola
+    u = (h - g.r**2 / (2 * R)) @ g.volumes  # volume relative to the parabola
     outflow = np.array([rey.fluxes(h[n], p[n])[1] for n in range(t.size)]) / (12 * mu)
     err, scale = [], []
     for n in range(1, t.size):
@@ -282,8 +297,9 @@ def test_volume_balance_and_spring_relation():
     F = 2 * math.pi * (p @ g.weights + R * h[:, -1] * p[:, -1])
     assert np.allclose(F, res.F, rtol=1e-13, atol=1e-13 * np.abs(F).max())
     k = 1.0
-    spring_tol = 16 * np.finfo(float).eps * k * (np.abs(res.D) + np.abs(res.Z)) \
-        + 1e-13 * np.abs(F).max()
+    spring_tol = (
+        16 * np.finfo(float).eps * k * (np.abs(res.D) + np.abs(res.Z)) + 1e-13 * np.abs(F).max()
+    )
     assert np.all(np.abs(F - k * (res.D - res.Z)) <= spring_tol)
     # volume balance: BDF rate of the fluid volume = flow through r_max. The scheme
     # restarts with BDF1 (two steps) at the start and at the turn (stepping docs).
@@ -300,11 +316,14 @@ def test_volume_balance_prescribed_table_with_surface_forces():
     """The same on a prescribed motion (table drive, BDF1 restarts at the knots) with a
     disjoining pressure that deforms the wall (the 1x1 projection with Pi(h))."""
     wall = {"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5}
-    sc = {"probe": {"radius": R}, "fluid": {"viscosity": MU}, "wall": wall,
-          "drive": {"table": {"time": [0.0, 1e-3, 2.5e-3], "position": [200e-9, 100e-9, 25e-9]}},
-          "surface_forces": {"hamaker": 1e-20, "debye_length": 10e-9,
-                             "potentials": [-0.05, -0.05]},
-          "numerics": {"grid_points": 60, "rtol": 1e-5}}
+    sc = {
+        "probe": {"radius": R},
+        "fluid": {"viscosity": MU},
+        "wall": wall,
+        "drive": {"table": {"time": [0.0, 1e-3, 2.5e-3], "position": [200e-9, 100e-9, 25e-9]}},
+        "surface_forces": {"hamaker": 1e-20, "debye_length": 10e-9, "potentials": [-0.05, -0.05]},
+        "numerics": {"grid_points": 60, "rtol": 1e-5},
+    }
     res = solve(sc)
     assert res.success, res.message
     t = res.t
@@ -316,6 +335,7 @@ def test_volume_balance_prescribed_table_with_surface_forces():
 
 
 # -- 7. dimple ----------------------------------------------------------------------------
+
 
 @pytest.mark.slow
 def test_dimple_formation():
@@ -336,21 +356,35 @@ def test_dimple_formation():
     assert np.argmax(soft.w[-1]) == 0
 
 
-@pytest.mark.slow   # > 5 s on the shared 2-core machine
+@pytest.mark.slow  # > 5 s on the shared 2-core machine
 def test_under_resolved_incompressible_thin_layer_is_flagged():
     """A 100 nm incompressible layer under an SFA sphere: w0 converges only once the grid
     spacing nears H; a coarse grid still succeeds but its message says why not to trust w0."""
+
     def run(H, n):
-        return solve({"probe": {"radius": 0.02}, "fluid": {"viscosity": 0.89e-3},
-                       "wall": {"model": "layer", "youngs_modulus": 1e6, "poisson_ratio": 0.5,
-                                "thickness": H},
-                       "spring": {"stiffness": 100.0},
-                       "drive": {"start_separation": 1e-6, "velocity": 1e-7,
-                                 "stop": {"central_gap": 20e-9}},
-                       "numerics": {"grid_points": n}})
+        return solve(
+            {
+                "probe": {"radius": 0.02},
+                "fluid": {"viscosity": 0.89e-3},
+                "wall": {
+                    "model": "layer",
+                    "youngs_modulus": 1e6,
+                    "poisson_ratio": 0.5,
+                    "thickness": H,
+                },
+                "spring": {"stiffness": 100.0},
+                "drive": {
+                    "start_separation": 1e-6,
+                    "velocity": 1e-7,
+                    "stop": {"central_gap": 20e-9},
+                },
+                "numerics": {"grid_points": n},
+            }
+        )
+
     coarse, fine = run(100e-9, 40), run(100e-9, 360)
     assert coarse.success and "under-resolved" in coarse.message
     assert "under-resolved" not in fine.message
-    assert coarse.w0[-1] > 2.0 * fine.w0[-1]      # what the warning is about
-    thick = run(40e-6, 40)                          # H far above the spacing: no warning
+    assert coarse.w0[-1] > 2.0 * fine.w0[-1]  # what the warning is about
+    thick = run(40e-6, 40)  # H far above the spacing: no warning
     assert thick.success and "under-resolved" not in thick.message

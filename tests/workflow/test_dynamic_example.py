@@ -1,5 +1,6 @@
 """raw_examples/sfa_dynamic_soft_film: G', G'' (from the nonlinear time-domain solver) ->
 the linear EHD fit of the film's modulus, in the workflow, and its report page."""
+
 from __future__ import annotations
 
 import json
@@ -52,6 +53,6 @@ def test_misspelt_dynamic_parameter_is_refused_before_reading(tmp_path):
     doc = yaml.safe_load((d / "experiment.yaml").read_text())
     doc["analysis"]["free"] = ["youngs_modulus", "slip_lenght"]
     (d / "experiment.yaml").write_text(yaml.safe_dump(doc))
-    (d / "oscillation_50Hz.csv").write_text("not read\n")    # validation comes first
+    (d / "oscillation_50Hz.csv").write_text("not read\n")  # validation comes first
     with pytest.raises(ConfigError, match="slip_lenght"):
         run_analysis(d, "oscillation_50Hz", tmp_path / "out.h5")

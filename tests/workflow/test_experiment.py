@@ -1,4 +1,5 @@
 """experiment.yaml: schema validation errors name the key; runs resolve files; discovery."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,8 +8,12 @@ import pytest
 import yaml
 
 from ehd_pipeline.errors import ConfigError
-from ehd_pipeline.workflow import (discover_experiments, experiment_schema, load_experiment,
-                                   validate_experiment)
+from ehd_pipeline.workflow import (
+    discover_experiments,
+    experiment_schema,
+    load_experiment,
+    validate_experiment,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -43,25 +48,28 @@ def test_valid_document_passes():
     assert validate_experiment(VALID) is VALID
 
 
-@pytest.mark.parametrize("path, value, needle", [
-    ("probe", None, "missing required key probe"),
-    ("probe.radius", None, "missing required key probe.radius"),
-    ("probe.radius", -1.0, "probe.radius"),
-    ("probe.diameter", 1e-5, "unknown key probe.diameter"),
-    ("fluid.viscosity", "water", "fluid.viscosity"),
-    ("fluid.viscosity", 0.0, "fluid.viscosity"),
-    ("instrument", "stm", "instrument"),
-    ("wall.model", "jelly", "wall.model"),
-    ("wall.poisson_ratio", 0.7, "wall.poisson_ratio"),
-    ("metadata.spring_constant", -0.1, "metadata.spring_constant"),
-    ("metadata.colour", "red", "unknown key metadata.colour"),
-    ("analysis.fit_range.max", -1.0, "analysis.fit_range.max"),
-    ("analysis.models", [], "analysis.models"),
-    ("runs.fast.files", [], "runs.fast.files"),
-    ("runs.fast", {"file": ["a.txt"]}, "runs.fast"),
-    ("runs", {}, "runs"),
-    ("colour", "red", "unknown key colour"),
-])
+@pytest.mark.parametrize(
+    "path, value, needle",
+    [
+        ("probe", None, "missing required key probe"),
+        ("probe.radius", None, "missing required key probe.radius"),
+        ("probe.radius", -1.0, "probe.radius"),
+        ("probe.diameter", 1e-5, "unknown key probe.diameter"),
+        ("fluid.viscosity", "water", "fluid.viscosity"),
+        ("fluid.viscosity", 0.0, "fluid.viscosity"),
+        ("instrument", "stm", "instrument"),
+        ("wall.model", "jelly", "wall.model"),
+        ("wall.poisson_ratio", 0.7, "wall.poisson_ratio"),
+        ("metadata.spring_constant", -0.1, "metadata.spring_constant"),
+        ("metadata.colour", "red", "unknown key metadata.colour"),
+        ("analysis.fit_range.max", -1.0, "analysis.fit_range.max"),
+        ("analysis.models", [], "analysis.models"),
+        ("runs.fast.files", [], "runs.fast.files"),
+        ("runs.fast", {"file": ["a.txt"]}, "runs.fast"),
+        ("runs", {}, "runs"),
+        ("colour", "red", "unknown key colour"),
+    ],
+)
 def test_schema_errors_name_the_key(path, value, needle):
     with pytest.raises(ConfigError) as exc:
         validate_experiment(_with(path, value), "exp/experiment.yaml")
@@ -76,13 +84,18 @@ def test_yaml_numbers_without_a_dot_are_numbers_and_quoted_ones_get_a_hint(tmp_p
     (folder / "a.txt").write_text("x")
     (folder / "experiment.yaml").write_text(
         "instrument: afm\nprobe: {radius: 5e-6}\nfluid: {viscosity: 1.0e-3}\n"
-        "runs: {r: {files: [a.txt]}}\n")
+        "runs: {r: {files: [a.txt]}}\n"
+    )
     assert load_experiment(folder).config["probe"]["radius"] == 5e-6
     (folder / "experiment.yaml").write_text(
         "instrument: afm\nprobe: {radius: '5e-6'}\nfluid: {viscosity: 1.0e-3}\n"
-        "runs: {r: {files: [a.txt]}}\n")
-    with pytest.raises(ConfigError, match=r"probe\.radius: '5e-6' is not of type 'number'.*"
-                                          r"remove the quotes"):
+        "runs: {r: {files: [a.txt]}}\n"
+    )
+    with pytest.raises(
+        ConfigError,
+        match=r"probe\.radius: '5e-6' is not of type 'number'.*"
+        r"remove the quotes",
+    ):
         load_experiment(folder)
 
 
@@ -106,13 +119,18 @@ def _write(folder: Path, doc, files=("a.txt", "b.txt")) -> Path:
 
 
 def test_runs_resolve_globs_and_merge_analysis(tmp_path):
-    doc = _with("runs", {"all": {"files": ["*.txt"]},
-                         "one": {"files": ["b.txt"], "analysis": {"fit_range": {"max": 1e-7}}}})
+    doc = _with(
+        "runs",
+        {
+            "all": {"files": ["*.txt"]},
+            "one": {"files": ["b.txt"], "analysis": {"fit_range": {"max": 1e-7}}},
+        },
+    )
     exp = load_experiment(_write(tmp_path / "e1", doc), root=tmp_path)
     assert exp.ident == "e1"
     assert [p.name for p in exp.run("all").files] == ["a.txt", "b.txt"]
     one = exp.run("one")
-    assert one.analysis["fit_range"] == {"min": 1e-9, "max": 1e-7}   # updated key by key
+    assert one.analysis["fit_range"] == {"min": 1e-9, "max": 1e-7}  # updated key by key
     assert one.analysis["models"] == ["drainage+dlvo"]
     with pytest.raises(ConfigError, match="no run named 'nope'"):
         exp.run("nope")
@@ -120,8 +138,9 @@ def test_runs_resolve_globs_and_merge_analysis(tmp_path):
 
 def test_a_pattern_matching_nothing_names_the_key(tmp_path):
     doc = _with("runs", {"r": {"files": ["a.txt", "missing_*.txt"]}})
-    with pytest.raises(ConfigError,
-                       match=r"runs\.r\.files\[1\]: 'missing_\*\.txt' matches no file"):
+    with pytest.raises(
+        ConfigError, match=r"runs\.r\.files\[1\]: 'missing_\*\.txt' matches no file"
+    ):
         load_experiment(_write(tmp_path / "e", doc))
 
 
@@ -150,10 +169,17 @@ def test_discovery_finds_nested_folders_and_skips_hidden(tmp_path):
 
 
 def test_the_raw_examples_are_valid():
-    idents = [load_experiment(f, root=REPO / "raw_examples").ident
-              for f in discover_experiments(REPO / "raw_examples")]
-    assert idents == ["afm_rigid_electrolyte", "afm_soft_pdms", "sfa_dynamic_soft_film",
-                      "sfa_feco_soft_oil", "sfa_soft_layer_oil"]
+    idents = [
+        load_experiment(f, root=REPO / "raw_examples").ident
+        for f in discover_experiments(REPO / "raw_examples")
+    ]
+    assert idents == [
+        "afm_rigid_electrolyte",
+        "afm_soft_pdms",
+        "sfa_dynamic_soft_film",
+        "sfa_feco_soft_oil",
+        "sfa_soft_layer_oil",
+    ]
 
 
 def test_workflow_config_schema_names_the_key(tmp_path):

@@ -1,4 +1,5 @@
 """raw_examples/sfa_feco_soft_oil: raw FECO images -> traced profiles -> EHD fit, in the workflow."""
+
 from __future__ import annotations
 
 import json

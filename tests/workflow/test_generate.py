@@ -1,4 +1,5 @@
 """raw_examples/generate.py: the same seed gives the same bytes; the committed files are current."""
+
 from __future__ import annotations
 
 import hashlib
@@ -25,8 +26,9 @@ def _sha(path: Path) -> str:
 
 
 def _tree(folder: Path) -> dict:
-    return {p.relative_to(folder).as_posix(): _sha(p) for p in sorted(folder.rglob("*"))
-            if p.is_file()}
+    return {
+        p.relative_to(folder).as_posix(): _sha(p) for p in sorted(folder.rglob("*")) if p.is_file()
+    }
 
 
 @pytest.mark.slow
@@ -42,8 +44,9 @@ def test_rigid_experiment_matches_the_committed_files(generate, tmp_path):
         if f.endswith(".txt"):
             x, y = _numbers(folder / f), _numbers(RAW / "afm_rigid_electrolyte" / f)
             assert x.shape == y.shape, f
-            np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-6,
-                                       err_msg=f"{f} is stale: run raw_examples/generate.py")
+            np.testing.assert_allclose(
+                x, y, rtol=1e-4, atol=1e-6, err_msg=f"{f} is stale: run raw_examples/generate.py"
+            )
         else:
             assert new[f] == old[f], f"{f} differs from the committed file"
 
@@ -87,9 +90,14 @@ def test_solver_experiments_are_deterministic_and_current(generate, tmp_path):
             if f.endswith((".csv", ".tsv", ".txt")):
                 x, y = _numbers(tmp_path / "a" / n / f), _numbers(RAW / n / f)
                 assert x.shape == y.shape, f
-                np.testing.assert_allclose(x, y, rtol=2e-3, atol=1e-6, equal_nan=True,
-                                           err_msg=f"{n}/{f} is stale: run raw_examples/"
-                                                   "generate.py")
+                np.testing.assert_allclose(
+                    x,
+                    y,
+                    rtol=2e-3,
+                    atol=1e-6,
+                    equal_nan=True,
+                    err_msg=f"{n}/{f} is stale: run raw_examples/generate.py",
+                )
 
 
 def test_examples_stay_small():
@@ -111,11 +119,16 @@ def test_feco_experiment_is_current(generate, tmp_path):
         # the same seed: the same noise; a newer numpy/scipy may move a count here and there
         assert np.abs(a - b).max() <= 3 and np.mean(a != b) < 0.01, f"{name} is stale"
     for name in ("approach.series.csv",):
-        np.testing.assert_allclose(_numbers(new / name), _numbers(old / name), rtol=2e-3,
-                                   atol=1e-6, err_msg=f"{name} is stale")
+        np.testing.assert_allclose(
+            _numbers(new / name),
+            _numbers(old / name),
+            rtol=2e-3,
+            atol=1e-6,
+            err_msg=f"{name} is stale",
+        )
     for name in ("approach.feco.yaml", "experiment.yaml", "truth.json"):
         x, y = (new / name).read_text(), (old / name).read_text()
-        if x != y:   # frame times come from the solver: equal to 1e-4
+        if x != y:  # frame times come from the solver: equal to 1e-4
             import yaml
 
             fx, fy = yaml.safe_load(x), yaml.safe_load(y)

@@ -3,6 +3,7 @@
 The grid is made of the rigid example's curves (drainage + drag + DLVO, the truth in its
 truth.json) placed on a 2 x 2 grid, one of them cut to 40 points (cannot be preprocessed).
 """
+
 from __future__ import annotations
 
 import json
@@ -22,8 +23,7 @@ TRUTH = json.loads((RIGID / "truth.json").read_text())
 
 def _grid_curves():
     (c,) = ehd.load(RIGID / "silica_v00500nm_s.txt", spring_constant=0.12, probe_radius=5e-6)
-    (fast,) = ehd.load(RIGID / "silica_v02000nm_s.txt", spring_constant=0.12,
-                       probe_radius=5e-6)
+    (fast,) = ehd.load(RIGID / "silica_v02000nm_s.txt", spring_constant=0.12, probe_radius=5e-6)
     grid = dict(grid_shape_x=2, grid_shape_y=2, grid_size_x=2e-6, grid_size_y=2e-6)
     cut = c.replace_columns(**{k: v[:40] for k, v in c.columns.items()})
     curves = []
@@ -36,8 +36,9 @@ def test_map_detection():
     curves = _grid_curves()
     assert is_map(curves, {}) and is_map(curves, {"map": "auto"})
     assert not is_map(curves, {"map": False}) and not is_map(curves[:1], {})
-    plain = [c.with_metadata() for c in ehd.load(RIGID / "silica_v00500nm_s.txt",
-                                                  spring_constant=0.12)]
+    plain = [
+        c.with_metadata() for c in ehd.load(RIGID / "silica_v00500nm_s.txt", spring_constant=0.12)
+    ]
     assert not is_map(plain * 2, {}) and is_map(plain, {"map": True})
 
 
@@ -51,7 +52,7 @@ def test_map_fit_gives_parameter_maps_and_statuses(tmp_path):
     status = rec.arrays["status"].values
     assert status.shape == (2, 2)
     names = [STATUS_CODES[int(s)] for s in status.ravel()]
-    assert names[3] in ("preprocessing_failed", "failed")         # the cut curve
+    assert names[3] in ("preprocessing_failed", "failed")  # the cut curve
     assert all(n in ("ok", "at_physical_bound") for n in names[:3]), rec.message
     A = rec.arrays["hamaker_constant"].values
     dA = rec.arrays["hamaker_constant_stderr"].values
@@ -68,7 +69,11 @@ def test_map_fit_gives_parameter_maps_and_statuses(tmp_path):
     from ehd_pipeline.report.pdf import build_report
 
     out = tmp_path / "map.h5"
-    write_results(out, measurements=_grid_curves(), analyses=[rec],
-                  configuration={"experiment": "map", "run": "test"})
+    write_results(
+        out,
+        measurements=_grid_curves(),
+        analyses=[rec],
+        configuration={"experiment": "map", "run": "test"},
+    )
     outcome = build_report(read_results(out), tmp_path / "map.pdf")
     assert "map:map-drainage+drag+dlvo" in outcome.sections

@@ -1,4 +1,5 @@
 """Per-run PDF reports: only the sections a run has, readable pages, searchable text."""
+
 from __future__ import annotations
 
 import re
@@ -37,7 +38,7 @@ def pdf_text(path: Path) -> str:
 def assert_not_blank(png: Path):
     img = mpimg.imread(png)
     gray = img[..., :3].mean(axis=2)
-    inked = np.mean(gray < 0.9)          # fraction of non-white pixels
+    inked = np.mean(gray < 0.9)  # fraction of non-white pixels
     assert 0.005 < inked < 0.9, f"{png.name}: {inked:.3%} of the page is inked"
 
 
@@ -56,13 +57,24 @@ def sfa_results(tmp_path_factory):
 @pytest.mark.slow
 def test_afm_report_has_the_afm_sections(afm_results, tmp_path):
     out = build_report(afm_results, tmp_path / "r.pdf", png_dir=tmp_path / "png")
-    assert out.sections == ("overview", "curves", "contact",
-                            "fit:fit-drainage+drag+dlvo", "components:fit-drainage+drag+dlvo",
-                            "conservative:fit-drainage+drag+dlvo")
+    assert out.sections == (
+        "overview",
+        "curves",
+        "contact",
+        "fit:fit-drainage+drag+dlvo",
+        "components:fit-drainage+drag+dlvo",
+        "conservative:fit-drainage+drag+dlvo",
+    )
     assert pdf_pages(out.path) == len(out.sections)
     text = pdf_text(out.path)
-    for word in ("hamaker_constant", "surface_potential_1", "drag_coefficient", "sha256",
-                 "silica_v00500nm_s.txt", "constant_compliance"):
+    for word in (
+        "hamaker_constant",
+        "surface_potential_1",
+        "drag_coefficient",
+        "sha256",
+        "silica_v00500nm_s.txt",
+        "constant_compliance",
+    ):
         assert word in text
     sha = read_results(afm_results).configuration_sha256
     assert sha in text
@@ -85,11 +97,22 @@ def test_sfa_report_has_the_sfa_sections(sfa_results, tmp_path):
 def test_long_parameter_tables_continue_on_the_next_page(afm_results, tmp_path):
     res = read_results(afm_results)
     fit = res.analyses["fit-drainage+drag+dlvo"]
-    many = [AnalysisRecord(f"fit-copy{i}", parameters=fit.parameters, status=fit.status,
-                           message=fit.message, measurements=fit.measurements)
-            for i in range(4)]
-    path = write_results(tmp_path / "many.h5", measurements=res.measurements,
-                         analyses=many, configuration=res.configuration)
+    many = [
+        AnalysisRecord(
+            f"fit-copy{i}",
+            parameters=fit.parameters,
+            status=fit.status,
+            message=fit.message,
+            measurements=fit.measurements,
+        )
+        for i in range(4)
+    ]
+    path = write_results(
+        tmp_path / "many.h5",
+        measurements=res.measurements,
+        analyses=many,
+        configuration=res.configuration,
+    )
     out = build_report(path, tmp_path / "many.pdf")
     assert out.sections[0] == "overview" and out.sections[1].startswith("parameters-")
     assert pdf_pages(out.path) == len(out.sections)
@@ -100,11 +123,15 @@ def test_long_parameter_tables_continue_on_the_next_page(afm_results, tmp_path):
 @pytest.mark.slow
 def test_a_run_without_fits_gets_no_fit_pages(afm_results, tmp_path):
     res = read_results(afm_results)
-    unavailable = AnalysisRecord("fit-ehd", status="unavailable",
-                                 message="the EHD fit is not available")
-    path = write_results(tmp_path / "nofit.h5", measurements=res.measurements,
-                         analyses=[res.analyses["preprocess-0"], unavailable],
-                         configuration=res.configuration)
+    unavailable = AnalysisRecord(
+        "fit-ehd", status="unavailable", message="the EHD fit is not available"
+    )
+    path = write_results(
+        tmp_path / "nofit.h5",
+        measurements=res.measurements,
+        analyses=[res.analyses["preprocess-0"], unavailable],
+        configuration=res.configuration,
+    )
     sections = [t for t, _ in report_sections(read_results(path))]
     assert sections == ["overview", "curves", "contact"]
     out = build_report(path, tmp_path / "nofit.pdf")

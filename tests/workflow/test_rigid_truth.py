@@ -8,6 +8,7 @@ separation reference: the generator's wall is at ``contact_height``). Before the
 (per-segment baseline tilts, one zero offset for per-curve contacts, snap-out points with
 filter-biased velocities in the fit) drag pulls reached -21 and A -3.2, psi_1 +3.6.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -42,9 +43,10 @@ def _pull(p, truth):
 def test_velocities_run_recovers_the_truth_within_3_sigma(fit):
     assert fit.status == "success", fit.message
     p = fit.parameters
-    pulls = {"hamaker_constant": _pull(p["hamaker_constant"], TRUTH["hamaker_constant"]),
-             "surface_potential_1": _pull(p["surface_potential_1"],
-                                          TRUTH["surface_potential_1"])}
+    pulls = {
+        "hamaker_constant": _pull(p["hamaker_constant"], TRUTH["hamaker_constant"]),
+        "surface_potential_1": _pull(p["surface_potential_1"], TRUTH["surface_potential_1"]),
+    }
     drags = sorted(k for k in p if k.startswith("drag_coefficient__"))
     assert len(drags) == 4
     for k in drags:
@@ -82,8 +84,9 @@ def _pulls(rec, truth):
     out = {n: _pull(p[n], truth[n]) for n in ("hamaker_constant", "surface_potential_1")}
     for k in (k for k in p if k.startswith("drag_coefficient__")):
         out[k] = _pull(p[k], truth["drag_coefficient"])
-    out["zero_offset"] = _pull(p["zero_offset"],
-                               truth["contact_height"] - rec.settings["separation_reference"])
+    out["zero_offset"] = _pull(
+        p["zero_offset"], truth["contact_height"] - rec.settings["separation_reference"]
+    )
     return out
 
 
@@ -92,14 +95,23 @@ def test_errors_are_honest_over_noise_draws(tmp_path):
     # the same experiment regenerated with other seeds (noise only): every parameter within
     # 3 standard errors, and the pulls scatter like unit normals (before the jump exclusion,
     # seeds 1-5 gave A -4..-8 sigma, psi_1 +10..+14, the zero +10..+14)
-    spec = importlib.util.spec_from_file_location("raw_examples_generate",
-                                                  REPO / "raw_examples" / "generate.py")
+    spec = importlib.util.spec_from_file_location(
+        "raw_examples_generate", REPO / "raw_examples" / "generate.py"
+    )
     generate = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(generate)
     allp, worst = [], []
     for seed in (1, 2, 3, 4, 5):
-        generate.main(["--out", str(tmp_path / str(seed)), "--only", "afm_rigid_electrolyte",
-                       "--seed", str(seed)])
+        generate.main(
+            [
+                "--out",
+                str(tmp_path / str(seed)),
+                "--only",
+                "afm_rigid_electrolyte",
+                "--seed",
+                str(seed),
+            ]
+        )
         ex = tmp_path / str(seed) / "afm_rigid_electrolyte"
         run_analysis(ex, "velocities", tmp_path / f"{seed}.h5")
         rec = read_results(tmp_path / f"{seed}.h5").analyses[MODEL]
@@ -111,6 +123,7 @@ def test_errors_are_honest_over_noise_draws(tmp_path):
     # probability (Bonferroni: |z| < Phi^-1(1 - 0.005/n), 3.6 for the ~30 pulls here; a
     # flat |z| < 3 fails a correct estimator in ~8 % of such seed sets)
     from scipy.stats import norm
+
     bound = float(norm.ppf(1 - 0.005 / len(allp)))
     assert max(abs(v) for v in allp) < bound, (bound, worst)
     rms = float(np.sqrt(np.mean(np.square(allp))))

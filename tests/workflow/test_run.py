@@ -1,4 +1,5 @@
 """run_analysis end to end on a generated example: provenance, truth, honesty, errors."""
+
 from __future__ import annotations
 
 import json
@@ -39,7 +40,7 @@ def test_results_hold_provenance(velocities):
     assert [f["path"] for f in conf["inputs"]] == files
     for f in conf["inputs"]:
         assert f["sha256"] == file_sha256(RIGID / f["path"])
-    for m in res.measurements:   # the override from experiment.yaml reached every curve
+    for m in res.measurements:  # the override from experiment.yaml reached every curve
         assert m.metadata["spring_constant"] == TRUTH["spring_constant"]
         assert m.metadata["sha256"] == file_sha256(RIGID / m.metadata["path"])
     assert any(line.startswith("loading silica_v00500nm_s.txt") for line in lines)
@@ -53,14 +54,15 @@ def test_fit_recovers_the_generator_truth(velocities):
     p = rec.parameters
     psi, a = p["surface_potential_1"], p["hamaker_constant"]
     assert abs(psi.value - TRUTH["surface_potential_1"]) < max(3 * psi.stderr, 0.002)
-    assert abs(a.value - TRUTH["hamaker_constant"]) < max(3 * a.stderr,
-                                                          0.3 * TRUTH["hamaker_constant"])
+    assert abs(a.value - TRUTH["hamaker_constant"]) < max(
+        3 * a.stderr, 0.3 * TRUTH["hamaker_constant"]
+    )
     assert p["hamaker_constant"].unit == "J" and p["surface_potential_1"].unit == "V"
     assert p["radius"].value == TRUTH["radius"] and p["radius"].stderr is None  # fixed
     for kind in ("hydrodynamic", "drag", "conservative"):
         assert f"component_{kind}" in rec.arrays
     assert {"fs_separation", "fs_force", "fs_lower", "fs_upper"} <= set(rec.arrays)
-    for i in range(4):   # contact points by both methods, near the true contact height
+    for i in range(4):  # contact points by both methods, near the true contact height
         pre = res.analyses[f"preprocess-{i}"].parameters
         cc = pre["contact_constant_compliance"]
         # the hard wall decays over 0.2 nm and the fastest curve still drains at contact
@@ -88,8 +90,14 @@ def test_summary_table_has_a_row_per_curve(velocities):
     df = summarise([outcome.path])
     assert len(df) == 4
     assert list(df["source"]) == sorted(p.name for p in RIGID.glob("silica_v*.txt"))
-    for col in ("hamaker_constant [J]", "hamaker_constant_stderr [J]", "chisqr",
-                "contact [m]", "fit_range_min [m]", "drag_coefficient [N s/m]"):
+    for col in (
+        "hamaker_constant [J]",
+        "hamaker_constant_stderr [J]",
+        "chisqr",
+        "contact [m]",
+        "fit_range_min [m]",
+        "drag_coefficient [N s/m]",
+    ):
         assert col in df.columns
     # per-curve parameters land on their own rows
     assert df["drag_coefficient [N s/m]"].nunique() == 4
@@ -120,7 +128,7 @@ def test_a_broken_file_fails_the_run_naming_it(tmp_path):
     with pytest.raises(FormatError, match="silica_v00500nm_s.txt"):
         run_analysis(exp, "slowest", tmp_path / "out.h5")
     assert not (tmp_path / "out.h5").exists()
-    assert not list(tmp_path.glob(".out.h5*"))   # no half-written temporary left
+    assert not list(tmp_path.glob(".out.h5*"))  # no half-written temporary left
 
 
 def test_wrong_instrument_is_a_config_error(tmp_path):
@@ -195,14 +203,14 @@ def test_soft_run_adds_the_ehd_corrected_contact(tmp_path):
     fit, pre = res.analyses["fit-ehd-0"], res.analyses["preprocess-0"]
     assert "youngs_modulus" in fit.parameters and fit.parameters["youngs_modulus"].unit == "Pa"
     assert "ehd" in pre.settings["contact_methods"]
-    if fit.status == "success":   # corrected with the fitted modulus, near the true wall
+    if fit.status == "success":  # corrected with the fitted modulus, near the true wall
         c = pre.parameters["contact_ehd"]
         assert abs(c.value - truth["contact_height"]) < 30e-9 and c.stderr > 0
-    else:                         # said why it was not computed
+    else:  # said why it was not computed
         assert "needs a successful EHD fit" in pre.settings["contact_errors"]["ehd"]
 
 
-@pytest.mark.slow   # about 13 s: preprocessing, one global and three single-curve EHD fits
+@pytest.mark.slow  # about 13 s: preprocessing, one global and three single-curve EHD fits
 def test_soft_multi_speed_run_has_a_global_ehd_fit_near_the_truth(tmp_path):
     soft = REPO / "raw_examples" / "afm_soft_pdms"
     truth = json.loads((soft / "truth.json").read_text())
@@ -236,15 +244,21 @@ def test_symlinked_run_file_to_data_outside_the_folder(tmp_path):
     exp.mkdir()
     shutil.copy(RIGID / "experiment.yaml", exp / "experiment.yaml")
     (exp / "silica_v00500nm_s.txt").symlink_to(target)
-    (exp / "silica_v_again.txt").symlink_to(target)     # a second link: one input
+    (exp / "silica_v_again.txt").symlink_to(target)  # a second link: one input
     loaded = load_experiment(exp)
     assert [p.name for p in loaded.run("slowest").files] == ["silica_v00500nm_s.txt"]
     assert [p.name for p in loaded.run("velocities").files] == ["silica_v00500nm_s.txt"]
     measurements, inputs = load_run(loaded, "slowest")
-    assert inputs == [{"path": "silica_v00500nm_s.txt", "sha256": file_sha256(target),
-                       "bytes": target.stat().st_size, "format": inputs[0]["format"],
-                       "n_measurements": len(measurements),
-                       "target": str(target.resolve())}]
+    assert inputs == [
+        {
+            "path": "silica_v00500nm_s.txt",
+            "sha256": file_sha256(target),
+            "bytes": target.stat().st_size,
+            "format": inputs[0]["format"],
+            "n_measurements": len(measurements),
+            "target": str(target.resolve()),
+        }
+    ]
     assert measurements[0].metadata["path"] == "silica_v00500nm_s.txt"
 
 
@@ -259,8 +273,11 @@ def test_results_file_describes_every_fit_parameter_and_the_residual(velocities)
     p = rec.parameters
     assert p["hamaker_constant"].role == "fitted" and p["surface_potential_2"].role == "fixed"
     assert p["hamaker_constant"].init == cfg["initial"]["hamaker_constant"]
-    assert p["surface_potential_2"].value == p["surface_potential_2"].init == \
-        cfg["fixed"]["surface_potential_2"]
+    assert (
+        p["surface_potential_2"].value
+        == p["surface_potential_2"].init
+        == cfg["fixed"]["surface_potential_2"]
+    )
     for name, q in p.items():
         assert q.role in ("fitted", "fixed"), name
         if q.role == "fitted":
@@ -277,7 +294,7 @@ def test_results_file_describes_every_fit_parameter_and_the_residual(velocities)
     model = rec.arrays[r.attributes["model"]].values
     np.testing.assert_allclose(r.values, (data - model) / sigma, rtol=1e-12, atol=1e-12)
     # chi-square is the sum of the squared stored residuals (the same residual)
-    assert np.sum(r.values ** 2) == pytest.approx(rec.statistics["chisqr"], rel=1e-6)
+    assert np.sum(r.values**2) == pytest.approx(rec.statistics["chisqr"], rel=1e-6)
     fr = cfg["fit_range"]
     assert rec.settings["fit_range"] == [fr["min"], fr["max"]]
     lo, hi = rec.settings["fitted_separation"]
@@ -285,14 +302,23 @@ def test_results_file_describes_every_fit_parameter_and_the_residual(velocities)
     df = summarise([velocities[0].path])
     assert (df["fit_range_min [m]"] == fr["min"]).all()
     assert (df["fit_range_max [m]"] == fr["max"]).all()
-    assert all("surface_potential_2" in f.split() and "hamaker_constant" not in f.split()
-               for f in df["fixed_parameters"])
+    assert all(
+        "surface_potential_2" in f.split() and "hamaker_constant" not in f.split()
+        for f in df["fixed_parameters"]
+    )
 
 
-@pytest.mark.parametrize("key, value, name", [
-    ("free", ["hamaker_konstant", "surface_potential_1", "drag_coefficient", "zero_offset"],
-     "hamaker_konstant"),
-    ("fixed", {"slip_lenght": 0.0, "surface_potential_2": -0.03}, "slip_lenght")])
+@pytest.mark.parametrize(
+    "key, value, name",
+    [
+        (
+            "free",
+            ["hamaker_konstant", "surface_potential_1", "drag_coefficient", "zero_offset"],
+            "hamaker_konstant",
+        ),
+        ("fixed", {"slip_lenght": 0.0, "surface_potential_2": -0.03}, "slip_lenght"),
+    ],
+)
 def test_misspelt_parameter_in_experiment_yaml_fails_the_run(tmp_path, key, value, name):
     """Once a misspelt name gave exit 0 and status success with the parameter held fixed."""
     from ehd_pipeline.errors import ConfigError

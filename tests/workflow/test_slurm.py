@@ -19,6 +19,7 @@ AFM example's slowest run), once with ``snakemake -j 2`` and once with
 ``snakemake --profile profiles/slurm``; every results file must hold the same
 measurements, parameters and arrays.
 """
+
 from __future__ import annotations
 
 import os
@@ -54,8 +55,10 @@ def _install():
     if _have("slurmctld", "slurmd", "munged", "sbatch", "squeue"):
         return None
     if os.geteuid() != 0 or not shutil.which("apt-get"):
-        return "SLURM (slurm-wlm, munge) is not installed and this is not a root session " \
-               "with apt-get to install it"
+        return (
+            "SLURM (slurm-wlm, munge) is not installed and this is not a root session "
+            "with apt-get to install it"
+        )
     env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
     p = _run(["apt-get", "install", "-y", "-q", "slurm-wlm", "munge"], timeout=900, env=env)
     if p.returncode != 0:
@@ -67,23 +70,39 @@ def _install():
 
 
 def _config(host: str, state: Path) -> str:
-    return "\n".join([
-        MARKER,
-        "ClusterName=ehdtest", f"SlurmctldHost={host}",
-        "SlurmctldPort=16817", "SlurmdPort=16818",
-        "AuthType=auth/munge", "CredType=cred/munge",
-        "ProctrackType=proctrack/linuxproc", "TaskPlugin=task/none",
-        "ReturnToService=2", "SlurmUser=root", "SlurmdUser=root",
-        f"SlurmctldPidFile={state}/slurmctld.pid", f"SlurmdPidFile={state}/slurmd.pid",
-        f"SlurmdSpoolDir={state}/spool", f"StateSaveLocation={state}/ctld",
-        f"SlurmctldLogFile={state}/slurmctld.log", f"SlurmdLogFile={state}/slurmd.log",
-        "SchedulerType=sched/backfill", "SelectType=select/cons_tres",
-        "SelectTypeParameters=CR_Core",
-        "AccountingStorageType=accounting_storage/none",
-        "JobAcctGatherType=jobacct_gather/none", "JobCompType=jobcomp/none",
-        "MinJobAge=600", "MpiDefault=none",
-        f"NodeName={host} CPUs={os.cpu_count() or 1} RealMemory=2000 State=UNKNOWN",
-        f"PartitionName=standard Nodes={host} Default=YES MaxTime=INFINITE State=UP", ""])
+    return "\n".join(
+        [
+            MARKER,
+            "ClusterName=ehdtest",
+            f"SlurmctldHost={host}",
+            "SlurmctldPort=16817",
+            "SlurmdPort=16818",
+            "AuthType=auth/munge",
+            "CredType=cred/munge",
+            "ProctrackType=proctrack/linuxproc",
+            "TaskPlugin=task/none",
+            "ReturnToService=2",
+            "SlurmUser=root",
+            "SlurmdUser=root",
+            f"SlurmctldPidFile={state}/slurmctld.pid",
+            f"SlurmdPidFile={state}/slurmd.pid",
+            f"SlurmdSpoolDir={state}/spool",
+            f"StateSaveLocation={state}/ctld",
+            f"SlurmctldLogFile={state}/slurmctld.log",
+            f"SlurmdLogFile={state}/slurmd.log",
+            "SchedulerType=sched/backfill",
+            "SelectType=select/cons_tres",
+            "SelectTypeParameters=CR_Core",
+            "AccountingStorageType=accounting_storage/none",
+            "JobAcctGatherType=jobacct_gather/none",
+            "JobCompType=jobcomp/none",
+            "MinJobAge=600",
+            "MpiDefault=none",
+            f"NodeName={host} CPUs={os.cpu_count() or 1} RealMemory=2000 State=UNKNOWN",
+            f"PartitionName=standard Nodes={host} Default=YES MaxTime=INFINITE State=UP",
+            "",
+        ]
+    )
 
 
 def _munge_running() -> bool:
@@ -131,8 +150,10 @@ def slurm_cluster(tmp_path_factory):
                 break
             time.sleep(1)
         else:
-            pytest.fail(f"the SLURM node did not become idle: {p.stdout} {p.stderr}; "
-                        f"{(state / 'slurmctld.log').read_text()[-1000:]}")
+            pytest.fail(
+                f"the SLURM node did not become idle: {p.stdout} {p.stderr}; "
+                f"{(state / 'slurmctld.log').read_text()[-1000:]}"
+            )
         yield host
     finally:
         for pid_file in started:
@@ -163,25 +184,49 @@ def _workspace(dst: Path) -> Path:
 
 def _snakemake(cwd, *args, timeout=1200):
     env = {k: v for k, v in os.environ.items() if not k.startswith("SLURM_")}
-    return subprocess.run([sys.executable, "-m", "snakemake", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=timeout, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "snakemake", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+    )
 
 
 def test_cluster_run_equals_local_run(slurm_cluster, tmp_path):
     _workspace(tmp_path)
     common = ["--config", "root=ex"]
-    local = _snakemake(tmp_path, "-j", "2", *common, "results=results/local",
-                       "reports=reports/local", "logs=logs/local")
+    local = _snakemake(
+        tmp_path,
+        "-j",
+        "2",
+        *common,
+        "results=results/local",
+        "reports=reports/local",
+        "logs=logs/local",
+    )
     assert local.returncode == 0, local.stderr[-3000:]
-    cluster = _snakemake(tmp_path, "--profile", "profiles/slurm", *common,
-                         "results=results/slurm", "reports=reports/slurm", "logs=logs/slurm")
+    cluster = _snakemake(
+        tmp_path,
+        "--profile",
+        "profiles/slurm",
+        *common,
+        "results=results/slurm",
+        "reports=reports/slurm",
+        "logs=logs/slurm",
+    )
     assert cluster.returncode == 0, cluster.stderr[-3000:]
     # the jobs really went through SLURM
     assert "SLURM jobid" in cluster.stderr + cluster.stdout
-    a = sorted(p.relative_to(tmp_path / "results" / "local")
-               for p in (tmp_path / "results" / "local").rglob("*.h5"))
-    b = sorted(p.relative_to(tmp_path / "results" / "slurm")
-               for p in (tmp_path / "results" / "slurm").rglob("*.h5"))
+    a = sorted(
+        p.relative_to(tmp_path / "results" / "local")
+        for p in (tmp_path / "results" / "local").rglob("*.h5")
+    )
+    b = sorted(
+        p.relative_to(tmp_path / "results" / "slurm")
+        for p in (tmp_path / "results" / "slurm").rglob("*.h5")
+    )
     assert a == b and len(a) == 2
     for rel in a:
         ra = read_results(tmp_path / "results" / "local" / rel)
@@ -192,10 +237,16 @@ def test_cluster_run_equals_local_run(slurm_cluster, tmp_path):
             other = rb.analyses[name]
             assert rec.status == other.status, name
             for p, est in rec.parameters.items():
-                np.testing.assert_allclose(other.parameters[p].value, est.value, rtol=1e-9,
-                                           err_msg=f"{rel}: {name}/{p}")
+                np.testing.assert_allclose(
+                    other.parameters[p].value, est.value, rtol=1e-9, err_msg=f"{rel}: {name}/{p}"
+                )
             for k, arr in rec.arrays.items():
-                np.testing.assert_allclose(other.arrays[k].values, arr.values, rtol=1e-9,
-                                           equal_nan=True, err_msg=f"{rel}: {name}/{k}")
+                np.testing.assert_allclose(
+                    other.arrays[k].values,
+                    arr.values,
+                    rtol=1e-9,
+                    equal_nan=True,
+                    err_msg=f"{rel}: {name}/{k}",
+                )
     for rel in ("dynamic/runs/oscillation_50Hz.pdf", "rigid/runs/slowest.pdf"):
         assert (tmp_path / "reports" / "slurm" / rel).stat().st_size > 10_000

@@ -1,4 +1,5 @@
 """The real Snakefile on a tiny copy of raw_examples: outputs, no-op re-run, --keep-going."""
+
 from __future__ import annotations
 
 import json
@@ -46,18 +47,25 @@ def _text(pdf: bytes) -> str:
 
 
 def _snakemake(cwd: Path, *args) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "snakemake", "-j", "2", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "snakemake", "-j", "2", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
 
 
 def test_workflow_end_to_end(tmp_path):
     shutil.copy(REPO / "Snakefile", tmp_path / "Snakefile")
     shutil.copytree(REPO / "config", tmp_path / "config")
     root = tmp_path / "examples"
-    _experiment(root / "rigid", {"slow": ["silica_v00500nm_s.txt"],
-                                 "fast": ["silica_v30000nm_s.txt"]})
-    _experiment(root / "group" / "other", {"pair": ["silica_v08000nm_s.txt",
-                                                    "silica_v30000nm_s.txt"]})
+    _experiment(
+        root / "rigid", {"slow": ["silica_v00500nm_s.txt"], "fast": ["silica_v30000nm_s.txt"]}
+    )
+    _experiment(
+        root / "group" / "other", {"pair": ["silica_v08000nm_s.txt", "silica_v30000nm_s.txt"]}
+    )
     shutil.copytree(REPO / "raw_examples" / "sfa_soft_layer_oil", root / "sfa")
     broken = root / "rigid" / "silica_v30000nm_s.txt"
     good = broken.read_bytes()
@@ -72,13 +80,13 @@ def test_workflow_end_to_end(tmp_path):
     assert (res_dir / "group" / "other" / "runs" / "pair.h5").is_file()
     assert (res_dir / "group" / "other" / "summary.csv").is_file()
     assert (rep_dir / "group" / "other" / "summary.pdf").is_file()
-    assert not (res_dir / "rigid" / "runs" / "fast.h5").exists()   # no half-written output
+    assert not (res_dir / "rigid" / "runs" / "fast.h5").exists()  # no half-written output
     assert not list(res_dir.rglob("*.tmp")) and not list(res_dir.rglob(".*.h5*"))
-    assert not (res_dir / "rigid" / "summary.csv").exists()         # needs the failed run
+    assert not (res_dir / "rigid" / "summary.csv").exists()  # needs the failed run
     log = (tmp_path / "logs" / "rigid" / "fast.analyse.log").read_text()
     assert "ehd run: error:" in log and "silica_v30000nm_s.txt" in log
     assert "Traceback" not in log
-    assert "fast.analyse.log" in p.stdout + p.stderr   # snakemake points at the log
+    assert "fast.analyse.log" in p.stdout + p.stderr  # snakemake points at the log
 
     # the outputs: fitted parameters near the generator's truth (two velocities decouple
     # drainage from DLVO), reports that open
@@ -97,8 +105,9 @@ def test_workflow_end_to_end(tmp_path):
     sfa = read_results(res_dir / "sfa" / "runs" / "approach.h5")
     assert "youngs_modulus" in sfa.analyses["fit-ehd"].parameters
     # ... and recover the generator's modulus and layer thickness within 3 standard errors
-    sfa_truth = json.loads((REPO / "raw_examples" / "sfa_soft_layer_oil" / "truth.json")
-                           .read_text())
+    sfa_truth = json.loads(
+        (REPO / "raw_examples" / "sfa_soft_layer_oil" / "truth.json").read_text()
+    )
     sfa_fit = sfa.analyses["fit-ehd"]
     assert sfa_fit.status == "success", sfa_fit.message
     for name in ("youngs_modulus", "layer_thickness"):
@@ -114,9 +123,11 @@ def test_workflow_end_to_end(tmp_path):
     p = _snakemake(tmp_path, "--config", f"root={root}")
     assert p.returncode == 0, p.stderr[-3000:]
     jobs = sorted(re.findall(r"^Job \d+: (.+)$", p.stdout + p.stderr, re.M))
-    assert jobs == ["PDF report of run fast of rigid",            # only the missing work
-                    "load -> preprocess -> fit: run fast of rigid",
-                    "summary table of experiment rigid"]
+    assert jobs == [
+        "PDF report of run fast of rigid",  # only the missing work
+        "load -> preprocess -> fit: run fast of rigid",
+        "summary table of experiment rigid",
+    ]
     assert (res_dir / "rigid" / "summary.csv").is_file()
     assert (rep_dir / "rigid" / "runs" / "fast.pdf").is_file()
     text = (res_dir / "rigid" / "summary.csv").read_text()
@@ -134,9 +145,11 @@ def test_a_broken_experiment_yaml_does_not_stop_the_others(tmp_path):
     shutil.copytree(REPO / "config", tmp_path / "config")
     root = tmp_path / "examples"
     _experiment(root / "good", {"slow": ["silica_v00500nm_s.txt"]})
-    for name, body in {"latin1": "name: caf\xe9\n".encode("latin-1"),
-                       "deep": b"[" * 5000 + b"]" * 5000,
-                       "alias": b"a: &x [1]\nb: *x\n"}.items():
+    for name, body in {
+        "latin1": "name: caf\xe9\n".encode("latin-1"),
+        "deep": b"[" * 5000 + b"]" * 5000,
+        "alias": b"a: &x [1]\nb: *x\n",
+    }.items():
         (root / name).mkdir()
         (root / name / "experiment.yaml").write_bytes(body)
     p = _snakemake(tmp_path, "--config", f"root={root}", "-n")
@@ -163,12 +176,17 @@ def test_killed_workflow_resumes_with_a_plain_rerun(tmp_path):
 
     work = _workdir(tmp_path)
     root = work / "examples"
-    _experiment(root / "rigid", {"slow": ["silica_v00500nm_s.txt"],
-                                 "fast": ["silica_v30000nm_s.txt"]})
+    _experiment(
+        root / "rigid", {"slow": ["silica_v00500nm_s.txt"], "fast": ["silica_v30000nm_s.txt"]}
+    )
     runs = work / "results" / "rigid" / "runs"
-    proc = subprocess.Popen([sys.executable, "-m", "snakemake", "-j", "1", "--config",
-                             f"root={root}"], cwd=work, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "snakemake", "-j", "1", "--config", f"root={root}"],
+        cwd=work,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 300
         while not list(runs.glob("*.h5")) and time.monotonic() < deadline:
@@ -178,14 +196,14 @@ def test_killed_workflow_resumes_with_a_plain_rerun(tmp_path):
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    assert list((work / ".snakemake" / "locks").iterdir())      # the killed run's lock
+    assert list((work / ".snakemake" / "locks").iterdir())  # the killed run's lock
     # a killed write's temporary file, as SIGKILL leaves one
     dead = subprocess.Popen(["true"])
     dead.wait()
     stale = runs / f".fast.h5.{socket.gethostname()}.{dead.pid}.0badc0de.tmp"
     stale.write_bytes(b"partial")
 
-    p = _snakemake(work, "--config", f"root={root}")             # the one documented command
+    p = _snakemake(work, "--config", f"root={root}")  # the one documented command
     assert p.returncode == 0, p.stderr[-3000:]
     assert "removed its stale lock" in p.stderr
     for r in ("slow", "fast"):
