@@ -1,4 +1,5 @@
 """Project hygiene: CI runs the README's commands; every benchmark report records its provenance."""
+
 from pathlib import Path
 
 import pytest
@@ -7,9 +8,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_ci_runs_the_readme_test_command():
-    """The last line of ``.ci/run`` (install, ``ruff check .``, pytest) is in the README verbatim."""
+    """The last line of ``.ci/run`` (install, ``ruff check .``, ``ruff format --check .``,
+    pytest) is in the README verbatim."""
     command = (ROOT / ".ci" / "run").read_text().strip().splitlines()[-1]
-    assert "ruff check ." in command and "pytest" in command
+    assert "ruff check ." in command and "ruff format --check ." in command
+    assert "pytest" in command
     assert command in (ROOT / "README.md").read_text().splitlines()
 
 
@@ -38,8 +41,7 @@ def test_every_benchmark_writes_its_report_with_the_provenance_header():
 def test_runner_dry_run_and_arguments(capsys):
     run = _load("run")
     assert run.main(["--dry-run", "--only", "startup", "--", "--repeat", "2"]) == 0
-    assert capsys.readouterr().out.splitlines() == [
-        "== startup: benchmarks/startup.py --repeat 2"]
+    assert capsys.readouterr().out.splitlines() == ["== startup: benchmarks/startup.py --repeat 2"]
     with pytest.raises(SystemExit):  # extra arguments are for exactly one benchmark
         run.main(["--dry-run", "--", "--repeat", "2"])
     with pytest.raises(SystemExit):
@@ -48,8 +50,11 @@ def test_runner_dry_run_and_arguments(capsys):
 
 def test_save_report_puts_commit_command_machine_under_the_title(tmp_path):
     prov = _load("_provenance")
-    out = prov.save_report(tmp_path / "r.md", ["# Title", "", "body"],
-                           argv=[str(ROOT / "benchmarks" / "startup.py"), "--repeat", "3"])
+    out = prov.save_report(
+        tmp_path / "r.md",
+        ["# Title", "", "body"],
+        argv=[str(ROOT / "benchmarks" / "startup.py"), "--repeat", "3"],
+    )
     lines = out.read_text(encoding="utf-8").splitlines()
     assert lines[0] == "# Title" and lines[-1] == "body"
     head = "\n".join(lines[1:7])
