@@ -23,6 +23,8 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from ._columns import SUMMARY_FIRST, SUMMARY_LAST  # noqa: E402
+
 __all__ = [
     "PAGE",
     "overview_lines",
@@ -1278,29 +1280,7 @@ def feco_figure(res, name) -> Figure:
 
 
 # ----------------------------------------------------------------------------- summary
-_SUMMARY_META = {
-    "experiment",
-    "run",
-    "analysis",
-    "model",
-    "status",
-    "source",
-    "curve_index",
-    "fit_range_min [m]",
-    "fit_range_max [m]",
-    "contact_method",
-    "contact [m]",
-    "contact_error [m]",
-    "chisqr",
-    "redchi",
-    "ndata",
-    "message",
-    "sha256",
-    "fixed_parameters",
-    "configuration_sha256",
-    "package_version",
-    "results",
-}
+_SUMMARY_META = frozenset(SUMMARY_FIRST + SUMMARY_LAST)
 _SUMMARY_COLUMNS = ["run", "analysis", "curve", "quantity", "value ± std. error", "unit"]
 _SUMMARY_ROWS = 52  # table rows per (portrait) page
 

@@ -33,6 +33,7 @@ import math
 import pandas as pd
 
 from ..io.results import read_results
+from ..report._columns import SUMMARY_FIRST, SUMMARY_LAST
 
 __all__ = ["summary_rows", "summarise", "write_summary"]
 
@@ -120,31 +121,8 @@ def summary_rows(path) -> list[dict]:
     return rows
 
 
-_FIRST = [
-    "experiment",
-    "run",
-    "analysis",
-    "model",
-    "status",
-    "source",
-    "curve_index",
-    "fit_range_min [m]",
-    "fit_range_max [m]",
-    "contact_method",
-    "contact [m]",
-    "contact_error [m]",
-    "chisqr",
-    "redchi",
-    "ndata",
-]
-_LAST = [
-    "fixed_parameters",
-    "message",
-    "sha256",
-    "configuration_sha256",
-    "package_version",
-    "results",
-]
+_FIRST = list(SUMMARY_FIRST)
+_LAST = list(SUMMARY_LAST)
 
 
 def summarise(results_files) -> pd.DataFrame:
