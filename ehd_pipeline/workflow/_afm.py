@@ -735,6 +735,26 @@ class EhdSettings:
     free: tuple
 
 
+def wall_values(wall, wall_model, cfg) -> dict:
+    """Start or fixed values [SI] of the wall's parameters for a fit of a deformable wall.
+
+    The experiment's ``wall`` block (nominal ``youngs_modulus``, a layer's
+    ``thickness`` as ``layer_thickness``, ``retardation_time``), updated by the
+    run's ``analysis.initial`` and then ``analysis.fixed``. Shared by the EHD fits
+    (:func:`ehd_settings`) and the dynamic fits (:mod:`._dynamic`).
+    """
+    values = {}
+    if "youngs_modulus" in wall:
+        values["youngs_modulus"] = wall["youngs_modulus"]
+    if wall_model == "layer" and "thickness" in wall:
+        values["layer_thickness"] = wall["thickness"]
+    if "retardation_time" in wall:
+        values["retardation_time"] = wall["retardation_time"]
+    values.update(cfg.get("initial", {}))
+    values.update(cfg.get("fixed", {}))
+    return values
+
+
 def ehd_settings(exp, cfg) -> EhdSettings:
     """The wall model, starting/fixed values and free parameters of an EHD fit.
 
@@ -762,18 +782,9 @@ def ehd_settings(exp, cfg) -> EhdSettings:
             f"{exp.sidecar}: the 'ehd' model needs wall.model half_space or "
             f"layer, got {wall_model!r}"
         )
-    values = {}
-    if "youngs_modulus" in wall:
-        values["youngs_modulus"] = wall["youngs_modulus"]
-    if wall_model == "layer" and "thickness" in wall:
-        values["layer_thickness"] = wall["thickness"]
-    if "retardation_time" in wall:
-        values["retardation_time"] = wall["retardation_time"]
-    values.update(cfg.get("initial", {}))
-    values.update(cfg.get("fixed", {}))
     from ..analysis.models import EHD_PARAMETER_NAMES as names
 
-    values = {k: v for k, v in values.items() if k in names}
+    values = {k: v for k, v in wall_values(wall, wall_model, cfg).items() if k in names}
     free = tuple(n for n in cfg.get("free") or () if n in names) or (
         "youngs_modulus",
         "zero_offset",

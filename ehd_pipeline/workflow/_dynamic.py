@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from ..errors import ConfigError
 from ..io.results import AnalysisRecord
+from ._afm import wall_values
 
 
 def _data_record(i, resp) -> AnalysisRecord:
@@ -63,15 +64,7 @@ def analyse(exp, run, responses, log) -> list[AnalysisRecord]:
             f"{exp.sidecar}: the 'dynamic' model needs wall.model half_space "
             f"or layer, got {wall_model!r}"
         )
-    values = {}
-    if "youngs_modulus" in wall:
-        values["youngs_modulus"] = wall["youngs_modulus"]
-    if wall_model == "layer" and "thickness" in wall:
-        values["layer_thickness"] = wall["thickness"]
-    if "retardation_time" in wall:
-        values["retardation_time"] = wall["retardation_time"]
-    values.update(cfg.get("initial", {}))
-    values.update(cfg.get("fixed", {}))
+    values = wall_values(wall, wall_model, cfg)
     free = tuple(cfg.get("free") or ("youngs_modulus", "slip_length"))
     fixed = set(cfg.get("fixed", {}))
     both = fixed & set(free)
