@@ -84,6 +84,7 @@ import numpy as np
 from ..errors import SolverError
 from .grid import make_grid
 from .lubrication import Reynolds, tridiag_dense
+from .system import disjoining_slope
 
 #: Smallest amplitude/distance the time-domain route resolves (see time_domain_response).
 MIN_RELATIVE_AMPLITUDE = 2e-5
@@ -300,7 +301,7 @@ def frequency_response(
                 if h0 is None:
                     status.append("no_static_equilibrium")
                     continue
-            dPi = _dPi(Pi_fn, h0)
+            dPi = disjoining_slope(Pi_fn, h0, 1e-6)
         # scaled unknowns: p = P s, P = 3 mu R omega / D^2 (rigid pressure scale); rows
         # scaled by 1/(omega V_i D)
         P = 3.0 * mu * R * omega / Dj**2
@@ -374,11 +375,6 @@ def _solve(fn):
     return True, x
 
 
-def _dPi(Pi_fn, h):
-    eps = 1e-6
-    return (Pi_fn(h * (1 + eps)) - Pi_fn(h * (1 - eps))) / (2 * eps * h)
-
-
 def _static_equilibrium(D, r2R, cG, Pi_fn, max_iter=60):
     """Gap of the static equilibrium ``w = cG Pi(D + r^2/2R + w)`` (Newton), None if none."""
     n = r2R.size
@@ -388,7 +384,7 @@ def _static_equilibrium(D, r2R, cG, Pi_fn, max_iter=60):
         if np.any(h <= 0) or not np.all(np.isfinite(h)):
             return None
         res = w - cG @ Pi_fn(h)
-        J = np.eye(n) - cG * _dPi(Pi_fn, h)[None, :]
+        J = np.eye(n) - cG * disjoining_slope(Pi_fn, h, 1e-6)[None, :]
         try:
             dw = np.linalg.solve(J, -res)
         except np.linalg.LinAlgError:

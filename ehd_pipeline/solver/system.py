@@ -56,6 +56,12 @@ from .lubrication import Reynolds, tridiag_matvec
 __all__ = ["System", "StepCoefficients", "State"]
 
 
+def disjoining_slope(Pi_fn, h, eps=1e-5):
+    """``dPi/dh`` [Pa/m] of a disjoining pressure ``Pi_fn(h)`` by a central difference
+    with relative step ``eps`` (shared by the time stepping and the oscillatory response)."""
+    return np.asarray((Pi_fn(h * (1 + eps)) - Pi_fn(h * (1 - eps))) / (2 * eps * h), float)
+
+
 class StepCoefficients:
     """BDF data of one step: ``ydot = (alpha0 y - hist)/dt`` for w and D."""
 
@@ -146,9 +152,7 @@ class System:
 
     def Pi_and_slope(self, h):
         Pi = self.Pi_fn(h)
-        eps = 1e-5
-        dPi = (self.Pi_fn(h * (1 + eps)) - self.Pi_fn(h * (1 - eps))) / (2 * eps * h)
-        return np.asarray(Pi, float), np.asarray(dPi, float)
+        return np.asarray(Pi, float), disjoining_slope(self.Pi_fn, h)
 
     def force(self, q, h, p, Pi=None):
         """F [N] from the total stress q (quadrature + analytic tails).

@@ -217,3 +217,26 @@ def test_time_domain_kelvin_voigt_agrees():
     fr = frequency_response(sc, D, frequency=F)
     td = time_domain_response(sc, D, frequency=F, amplitude=1e-3 * D[0], periods=4, discard=2)
     np.testing.assert_allclose(td.G, fr.G, rtol=1e-3)
+
+
+def test_surface_forces_on_a_rigid_wall_add_their_stiffness():
+    """A conservative force adds G' = -dF_s/dD = 2 pi R Pi(D) (Derjaguin) and leaves G''."""
+    sc = Scene.from_dict(
+        {
+            "probe": {"radius": R_SFA},
+            "fluid": {"viscosity": MU},
+            "wall": {"model": "rigid"},
+            "drive": DRIVE,
+            "surface_forces": {
+                "hamaker": 1e-20,
+                "debye_length": 10e-9,
+                "potentials": [-0.05, -0.05],
+            },
+        }
+    )
+    D = np.array([5e-9, 10e-9, 20e-9, 40e-9])
+    r = frequency_response(sc, D, frequency=F)
+    assert r.success
+    Pi = sc.surface_forces.pressure_function()
+    np.testing.assert_allclose(r.storage, 2 * math.pi * R_SFA * Pi(D), rtol=1e-4)
+    np.testing.assert_allclose(r.loss, rigid_loss(D, R_SFA, MU, F), rtol=2e-5)
