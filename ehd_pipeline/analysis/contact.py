@@ -543,7 +543,13 @@ def _power_profile(h, y, p, scale):
     r = np.stack([np.full(cand.size, Sy), Sxy - hc[:, 0] * Sy, d @ y], axis=1)
     ok = G[:, 2, 2] > 0
     coef = np.full((cand.size, 3), np.nan)
-    coef[ok] = np.linalg.solve(G[ok], r[ok][..., None])[..., 0]
+    try:
+        coef[ok] = np.linalg.solve(G[ok], r[ok][..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        # a joint with < 3 independent columns (e.g. repeated heights on a stepped
+        # piezo): the least-squares solution of the normal equations (pseudo-inverse)
+        # still gives that joint's minimum RSS
+        coef[ok] = (np.linalg.pinv(G[ok], hermitian=True) @ r[ok][..., None])[..., 0]
     rss = Syy - np.einsum("ij,ij->i", coef, r)
     rss[~ok | ~(coef[:, 2] > 0)] = np.inf
     return cand, rss, coef

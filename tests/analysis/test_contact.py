@@ -155,6 +155,13 @@ REAL = {
     "fmt-hdf5-fd_version_0.13.3.h5": ({}, True),
     "fmt-tab-fd_version_0.13.3.tab": ({}, True),
     "20200904_Egel4-Z1.0_00025.spm": ({}, True),
+    # the remaining real files with a contact (Chiaro: test_consensus_on_the_chiaro_curve)
+    "fmt-jpk-cc_pr14-brain-2021.06.30.jpk-force": ({}, True),
+    "fmt-jpk-fd_map1d_2016-11-07.jpk-force-map": ({}, True),
+    "fmt-jpk-fd_qi-data-2021.04.13.jpk-qi-series": ({}, True),
+    "fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force": ({}, True),
+    "fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26.jpk-force": ({}, True),
+    "fmt-jpk-sr_cell1-0008.jpk-force": ({}, True),
 }
 
 
@@ -176,7 +183,22 @@ def _check_real_estimate(prep, est):
     assert np.mean(force[est.index : imax + 1]) > 3 * scatter
 
 
-@pytest.mark.parametrize("name", sorted(REAL))
+#: files added to REAL later: their tests take 0.3-0.8 s each, so they run in the slow tier
+SLOW_REAL = {
+    "fmt-jpk-cc_pr14-brain-2021.06.30.jpk-force",
+    "fmt-jpk-fd_map1d_2016-11-07.jpk-force-map",
+    "fmt-jpk-fd_qi-data-2021.04.13.jpk-qi-series",
+    "fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force",
+    "fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26.jpk-force",
+    "fmt-jpk-sr_cell1-0008.jpk-force",
+}
+
+
+def _real_params(names):
+    return [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_REAL else n for n in names]
+
+
+@pytest.mark.parametrize("name", _real_params(sorted(REAL)))
 def test_contact_on_real_files(shared_afm, name):
     overrides, has_contact = REAL[name]
     curves = ehd.load(shared_afm(name), **overrides)
@@ -205,7 +227,7 @@ def test_reserved_methods_are_refused_until_registered(monkeypatch):
         st.validate_pipeline(PRE + [{"stage": "contact", "options": {"method": "future"}}])
 
 
-@pytest.mark.parametrize("name", sorted(n for n, (_, c) in REAL.items() if c))
+@pytest.mark.parametrize("name", _real_params(sorted(n for n, (_, c) in REAL.items() if c)))
 def test_real_contacts_are_stable_under_resampling(shared_afm, name):
     from ehd_pipeline.data import ForceCurve
 
@@ -216,6 +238,25 @@ def test_real_contacts_are_stable_under_resampling(shared_afm, name):
         a = _contact(curve, method).contact
         b = _contact(half, method).contact
         assert abs(a.position - b.position) < 3 * np.hypot(a.uncertainty, b.uncertainty), method
+
+
+def test_consensus_on_the_chiaro_curve(shared_afm):
+    # the stepped piezo of this Chiaro indentation repeats heights: the onset profile's
+    # normal equations were singular at some joints and a raw numpy LinAlgError escaped
+    curve = ehd.load(shared_afm("fmt-chiaro-txt_AEBP1_Indentation_002.zip"))[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ContactWarning)
+        prep = _contact(curve, "consensus")
+    est = prep.contact
+    tip = prep.tip_position[prep.approach]
+    assert tip.min() <= est.position <= tip.max()
+    # the gradual onset of this cell curve: the definitions spread over ~1 um and the
+    # consensus uncertainty covers every usable one
+    usable = set(est.details["positions"]) - set(est.details["excluded"])
+    assert {"onset_fit", "baseline_deviation"} <= usable
+    for name in usable:
+        assert abs(est.details["positions"][name] - est.position) <= est.uncertainty
+    assert est.details["method_spread"] > 0.3e-6
 
 
 # ----------------------------------------------------------------------------- trust
