@@ -223,8 +223,9 @@ def add_arguments(parser) -> None:
         default=[],
         metavar="METHOD",
         help="contact methods (repeatable; the first sets the zero): "
-        "constant_compliance (default), baseline_deviation, drainage_fit, "
-        "ehd, ...",
+        "consensus (default: the compliance line on a hard wall, the onset fit on a "
+        "compliant sample, uncertainty covering both), constant_compliance, onset_fit, "
+        "baseline_deviation, drainage_fit, ehd, ...",
     )
     parser.add_argument(
         "--map",

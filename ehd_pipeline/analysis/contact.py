@@ -219,6 +219,11 @@ class ContactMethod:
 
 
 #: Registered (selectable) contact methods, by name.
+#: The method used when none is named: on a hard wall it reports the compliance line's zero,
+#: on a compliant sample the onset fit, with an uncertainty that covers the other definitions
+#: (see ``consensus`` above).
+DEFAULT_METHOD = "consensus"
+
 CONTACT_METHODS: dict[str, ContactMethod] = {}
 
 #: Method names registered by another module on import -> why they are not selectable
@@ -261,7 +266,7 @@ def get_contact_method(name: str) -> ContactMethod:
 
 def find_contact(
     data: ContactInput,
-    method: str = "constant_compliance",
+    method: str = DEFAULT_METHOD,
     options: Mapping[str, Any] | None = None,
 ) -> ContactEstimate:
     """Run contact method ``method`` with ``options`` (checked against its table)."""

@@ -891,7 +891,7 @@ register_stage(
 _CONTACT_OPTIONS = (
     Option(
         "method",
-        "constant_compliance",
+        _contact.DEFAULT_METHOD,
         "",
         "contact method (ehd_pipeline.analysis.contact)",
         kind="str",

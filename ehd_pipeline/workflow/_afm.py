@@ -184,6 +184,7 @@ def validate_run(exp, run) -> None:
     ConfigError
         Naming the experiment file (or the ``ehd fit`` options), the key and the fix.
     """
+    from ..analysis import contact as ct
     from ..analysis import models as md
 
     where = exp.sidecar
@@ -267,9 +268,7 @@ def validate_run(exp, run) -> None:
         except ConfigError as exc:
             raise ConfigError(f"{where}: analysis: {exc}") from None
     if exp.instrument == "afm":
-        methods = [x for x in cfg.get("contact_methods") or () if x != "ehd"] or [
-            "constant_compliance"
-        ]
+        methods = [x for x in cfg.get("contact_methods") or () if x != "ehd"] or [ct.DEFAULT_METHOD]
         pipeline = _pipeline(cfg, methods)
         try:
             keeps = _keeps_drag(pipeline)
@@ -346,7 +345,7 @@ def _preprocess(exp, run, curves, log):
 
     cfg = run.analysis
     # 'ehd' needs the fitted modulus: it is computed after the EHD fits (_ehd_contacts)
-    methods = [m for m in cfg.get("contact_methods") or () if m != "ehd"] or ["constant_compliance"]
+    methods = [m for m in cfg.get("contact_methods") or () if m != "ehd"] or [ct.DEFAULT_METHOD]
     pipeline = _pipeline(cfg, methods, _method_options(ct, methods[0], exp))
     st.validate_pipeline(pipeline)  # a bad stage list is a configuration error: raise
     records, prepared = [], []
