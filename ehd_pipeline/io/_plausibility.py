@@ -15,7 +15,9 @@ Where the warnings go
 * ``metadata["extra"]["plausibility_warnings"]``: a list of one-line texts
   ``"<check>: <what was found, what was expected, the likely cause>"``,
   kept with the curve, written with its metadata to the HDF5 results
-  (``extra`` is stored as JSON) and shown by ``ehd info``;
+  (``extra`` is stored as JSON) and shown by ``ehd info``; the implausible
+  calibration values (:mod:`ehd_pipeline._calibration`) join the same list as
+  ``"calibration: ..."`` texts;
 * :func:`ehd_pipeline.io.load` raises one :class:`PlausibilityWarning`
   (of :mod:`ehd_pipeline.errors`) per file and check, counting the curves
   concerned (``warnings.simplefilter("error", PlausibilityWarning)`` turns
@@ -140,21 +142,27 @@ def flag(extra: dict, finding: Finding) -> None:
     extra[EXTRA_KEY] = texts
 
 
-#: Key of ``metadata["extra"]`` where the calibration checks (:mod:`ehd_pipeline._calibration`,
-#: applied by :func:`ehd_pipeline.io.load`) keep their implausible-value warnings.
-CALIBRATION_KEY = "warnings"
+#: Check name of the implausible-calibration findings (:mod:`ehd_pipeline._calibration`,
+#: applied by :func:`ehd_pipeline.io.load`), kept in the same list as the others.
+CALIBRATION_CHECK = "calibration"
+#: Key under which results written before the lists were merged kept those findings.
+_LEGACY_CALIBRATION_KEY = "warnings"
 
 
 def findings_of(metadata: Mapping, *, calibration: bool = True) -> list[str]:
     """The warning texts a curve carries (empty when it passed every check).
 
-    With ``calibration`` (default) the implausible-calibration warnings
-    (``extra["warnings"]``) are included after the plausibility ones.
+    With ``calibration`` (default) the implausible-calibration findings
+    (``"calibration: ..."``) are included; without, only the data checks.
     """
     extra = metadata.get("extra") or {}
     texts = list(extra.get(EXTRA_KEY, ()))
-    if calibration:
-        texts += [t for t in extra.get(CALIBRATION_KEY, ()) if t not in texts]
+    legacy = extra.get(_LEGACY_CALIBRATION_KEY) or ()
+    texts += [
+        f"{CALIBRATION_CHECK}: {t}" for t in legacy if f"{CALIBRATION_CHECK}: {t}" not in texts
+    ]
+    if not calibration:
+        texts = [t for t in texts if not t.startswith(f"{CALIBRATION_CHECK}:")]
     return texts
 
 

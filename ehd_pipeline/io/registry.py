@@ -240,9 +240,12 @@ def _flag_implausible(items: list, overrides: dict, notes: list[str], path: Path
 
     Checks the overrides and the values the file itself states (every key of
     :data:`ehd_pipeline._calibration.BOUNDS` a curve's metadata holds that
-    no override replaced); the texts are added to each affected curve's
-    ``metadata["extra"]["warnings"]`` and issued once per load.
+    no override replaced); the texts are added, as ``"calibration: ..."``
+    findings, to each affected curve's ``metadata["extra"]["plausibility_warnings"]``
+    (the one list of load-time warnings) and issued once per load.
     """
+    from ._plausibility import Finding, flag
+
     out = []
     seen = dict.fromkeys(notes)
     for item in items:
@@ -260,9 +263,8 @@ def _flag_implausible(items: list, overrides: dict, notes: list[str], path: Path
                     mine.append(note)
         if mine and hasattr(item, "with_metadata"):
             extra = dict(meta.get("extra") or {})
-            extra["warnings"] = list(extra.get("warnings") or []) + [
-                m for m in mine if m not in (extra.get("warnings") or [])
-            ]
+            for m in mine:
+                flag(extra, Finding("calibration", m))
             item = item.with_metadata(extra=extra)
             seen.update(dict.fromkeys(mine))
         out.append(item)

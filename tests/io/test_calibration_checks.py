@@ -71,7 +71,10 @@ def test_override_unit_slip_is_a_warning_naming_the_slip(shared_afm):
     path = shared_afm(JPK)
     with pytest.warns(PlausibilityWarning, match=r"40 m/V.*nm/V.*4e-08"):
         curves = ehd.load(path, sensitivity=40.0)
-    assert any("nm/V" in w for w in curves[0].metadata["extra"]["warnings"])
+    # kept with the data checks' findings, under one key, as a "calibration" finding
+    texts = curves[0].metadata["extra"]["plausibility_warnings"]
+    assert any(w.startswith("calibration: ") and "nm/V" in w for w in texts)
+    assert "warnings" not in curves[0].metadata["extra"]
     with warnings.catch_warnings():
         warnings.simplefilter("error", PlausibilityWarning)
         ehd.load(path, sensitivity=40e-9)
