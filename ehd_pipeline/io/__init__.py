@@ -5,7 +5,7 @@ One module per file format, each ending in a
 list in :mod:`ehd_pipeline.io.registry` registers them.
 """
 
-from .registry import FormatDescription, find_format, formats, load
+from .registry import FormatDescription, find_format, formats, iter_curves, load
 from .._lazy import lazy_exports
 
 # the results file (h5py) is imported on first use
@@ -22,6 +22,7 @@ __all__ = [
     "FormatDescription",
     "find_format",
     "formats",
+    "iter_curves",
     "load",
     "AnalysisRecord",
     "ResultsFile",

@@ -64,7 +64,14 @@ from ..data import METADATA, ForceCurve, file_sha256
 from ..errors import FormatError, MissingMetadataError
 from ._afmformats import grid_index
 
-__all__ = ["STYLE_CODES", "load_direct", "read_properties", "segment_counts", "segment_styles"]
+__all__ = [
+    "STYLE_CODES",
+    "iter_direct",
+    "load_direct",
+    "read_properties",
+    "segment_counts",
+    "segment_styles",
+]
 
 #: JPK segment style -> our segment code (ehd_pipeline.data.SEGMENT_CODES).
 STYLE_CODES = {"extend": 0, "retract": 1, "pause": 2, "modulation": 3}
@@ -320,11 +327,25 @@ def load_direct(path, overrides: dict) -> list[ForceCurve]:
     FormatError
         A malformed archive, naming the member and key.
     """
+    return list(iter_direct(path, overrides))
+
+
+def iter_direct(path, overrides: dict):
+    """The curves of :func:`load_direct` one at a time (an iterator).
+
+    One curve's members are read per step and its parsed headers are dropped
+    after it, so what is held is one curve plus the archive's directory.
+    """
     path = Path(path)
     arc = _open(path)
-    sha = file_sha256(path)
     try:
-        return [_curve(arc, i, n, overrides, sha) for n, i in enumerate(arc.curves)]
+        sha = file_sha256(path)
+        for n, i in enumerate(arc.curves):
+            yield _curve(arc, i, n, overrides, sha)
+            if arc.indexed:
+                prefix = arc._prefix(i)
+                for name in [k for k in arc._cache if k.startswith(prefix)]:
+                    del arc._cache[name]
     finally:
         arc.close()
 

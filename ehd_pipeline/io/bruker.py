@@ -151,7 +151,15 @@ from ..errors import FormatError, MissingMetadataError
 from ._plausibility import check_curve, flag
 from .registry import FormatDescription
 
-__all__ = ["read_header", "load_bruker", "detect_bruker", "NanoscopeHeader", "CiaoValue", "FORMAT"]
+__all__ = [
+    "read_header",
+    "load_bruker",
+    "iter_bruker",
+    "detect_bruker",
+    "NanoscopeHeader",
+    "CiaoValue",
+    "FORMAT",
+]
 
 _MAGICS = (b"\\*Force file list", b"\\*File list")
 _HEADER_SCAN = 1 << 18  # bytes detect() searches for a force image list
@@ -636,6 +644,18 @@ def _software(version: str | None) -> str | None:
 def load_bruker(path, **overrides) -> list[ForceCurve]:
     """Load every force curve of a Nanoscope force file or force volume.
 
+    The list of :func:`iter_bruker`'s curves (see there for the parameters).
+    """
+    return list(iter_bruker(path, **overrides))
+
+
+def iter_bruker(path, **overrides):
+    """The force curves of a Nanoscope force file or force volume, one at a time.
+
+    The header is checked and the integer words are read (2 or 4 bytes per
+    point) before the first curve; each curve's float columns are built when
+    it is yielded, so a force volume is not held as floats at once.
+
     Parameters
     ----------
     path : str or Path
@@ -645,9 +665,9 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
         ``spring_constant`` [N/m] or ``sensitivity`` [m/V] (the latter is
         then used to convert volts to deflection).
 
-    Returns
-    -------
-    list of ForceCurve
+    Yields
+    ------
+    ForceCurve
         One per curve (grid points of a force volume in row-major order),
         points in time order: approach (segment 0) then retract (segment 1).
 
@@ -709,7 +729,6 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
         raise FormatError(
             f"'\\@4:Z scale' hard scale is in {zscale.hard_scale_unit!r}, expected V/LSB", path
         )
-    volts = raw * zscale.hard_scale
     missing = []
     if "sensitivity" in overrides:
         sens = float(overrides["sensitivity"])
@@ -830,9 +849,8 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
         pitch = (size_xy[0] / grid[0], size_xy[1] / grid[1])
         scan_list = header.section("Ciao scan list") or {}
         origin = tuple(_offset(_get(scan_list, f"{a} Offset"), f"{a} Offset", path) for a in "XY")
-    out = []
     for i in range(n_curves):
-        v = volts[i]
+        v = raw[i] * zscale.hard_scale  # volts
         stored = np.concatenate([v[: ch.n_ext][::-1], v[ch.n_ext :]])
         m = dict(meta)
         m["index"] = i
@@ -852,8 +870,7 @@ def load_bruker(path, **overrides) -> list[ForceCurve]:
         m["extra"] = dict(extra)
         for finding in check_curve(cols, m):
             flag(m["extra"], finding)
-        out.append(ForceCurve(cols, m))
-    return out
+        yield ForceCurve(cols, m)
 
 
 def detect_bruker(path) -> bool:
@@ -875,4 +892,5 @@ FORMAT = FormatDescription(
     detect=detect_bruker,
     loader=load_bruker,
     kind="afm",
+    iterate=iter_bruker,
 )

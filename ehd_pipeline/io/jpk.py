@@ -46,7 +46,7 @@ from ..errors import FormatError
 from . import _afmformats, _archive, _jpk_direct
 from .registry import FormatDescription
 
-__all__ = ["load_jpk", "detect_jpk", "FORMAT"]
+__all__ = ["load_jpk", "iter_jpk", "detect_jpk", "FORMAT"]
 
 SUFFIXES = (".jpk-force", ".jpk-force-map", ".jpk-qi-data", ".jpk-qi-series")
 
@@ -126,6 +126,35 @@ def load_jpk(path, **overrides) -> list:
     return _archive.flag_curves(curves, notes, path)
 
 
+def iter_jpk(path, **overrides):
+    """The curves of a JPK file one at a time (for maps and QI files of any size).
+
+    Read with our own reader (:mod:`ehd_pipeline.io._jpk_direct`, equal to
+    afmformats' values to 1e-12 on every file afmformats reads), one curve's
+    members per step; the archive checks of :func:`load_jpk` run first.
+    ``extra["reader"]`` says which reader read the curve.
+    """
+    notes = _archive.check_archive(path, overrides)
+    styles = _jpk_direct.segment_styles(path)
+    unknown = [st for st in styles if st not in _jpk_direct.STYLE_CODES]
+    if unknown:
+        raise FormatError(
+            f"segment style(s) {unknown} ('force-segment-header.settings.style'); "
+            f"known: {', '.join(_jpk_direct.STYLE_CODES)}",
+            path,
+        )
+    rates = {curve: (rate, note) for curve, rate, note in notes}
+    for n, curve in enumerate(
+        _jpk_direct.iter_direct(path, _afmformats.check_overrides(overrides, path))
+    ):
+        extra = dict(curve.metadata.get("extra") or {})
+        extra["reader"] = "ehd_pipeline JPK reader (curves read one at a time)"
+        fix = {}
+        if n in rates:
+            fix["rate"], extra["rate_source"] = rates[n]
+        yield curve.with_metadata(extra=extra, **fix)
+
+
 def _afmformats_reads(styles) -> bool:
     """afmformats 0.18 reads extend-retract, creep-compliance and stress-relaxation only."""
     return tuple(styles) in (
@@ -171,4 +200,5 @@ FORMAT = FormatDescription(
     detect=detect_jpk,
     loader=load_jpk,
     kind="afm",
+    iterate=iter_jpk,
 )

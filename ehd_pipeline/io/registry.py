@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import importlib
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 from .. import _calibration
 from ..errors import EhdError, FormatError, PlausibilityWarning, UnknownFormatError
 
-__all__ = ["FormatDescription", "FORMAT_MODULES", "formats", "find_format", "load"]
+__all__ = ["FormatDescription", "FORMAT_MODULES", "formats", "find_format", "load", "iter_curves"]
 
 #: Modules (relative to ``ehd_pipeline.io``, or a full name) that each define ``FORMAT``.
 FORMAT_MODULES = (
@@ -64,6 +64,10 @@ class FormatDescription:
     kind : {"afm", "sfa", "dynamic"}
         What the loader yields: force curves, film profiles or a dynamic
         (oscillatory) response.
+    iterate : callable(path, **overrides) -> iterator, optional
+        Yields the file's measurements one at a time, each equal to the
+        loader's (maps: one curve read per step, so a map need not be held
+        at once); :func:`iter_curves` uses it. None: the loader's list.
     """
 
     name: str
@@ -72,6 +76,7 @@ class FormatDescription:
     detect: Callable[[Path], bool]
     loader: Callable[..., list]
     kind: str = "afm"
+    iterate: Callable[..., Iterator] | None = None
 
     def __post_init__(self):
         if not self.name or not isinstance(self.name, str):
@@ -216,6 +221,80 @@ def load(path, **metadata_overrides) -> list:
 
     warn_file(path, items)
     return items
+
+
+def iter_curves(path, **metadata_overrides) -> Iterator:
+    """The measurements of an instrument file one at a time (SI units), as :func:`load`.
+
+    For formats with an ``iterate`` reader (force maps, QI maps, force
+    volumes: JPK, Bruker) one curve is read per step, so a map of any size
+    is never held at once; other formats (the AFM Workshop zip map among
+    them) fall back to :func:`load` and yield from its list. Each item holds
+    :func:`load`'s columns for the same index and its metadata (grid, calibration,
+    per-curve plausibility findings); JPK files are read by our own reader
+    (:mod:`ehd_pipeline.io._jpk_direct`, equal to afmformats' values to
+    1e-12), so descriptive ``extra`` entries only afmformats reports (session
+    id, feedback mode, ...) and ``speed_retract`` are absent. The whole-file
+    check of the grid positions (:func:`~ehd_pipeline.io._plausibility.check_positions`,
+    which needs every curve) is not made. Each warning text is issued once per
+    file; the per-check :class:`PlausibilityWarning` summary when the iteration ends.
+
+    Raises
+    ------
+    FormatError, MissingMetadataError
+        As :func:`load`, when the iteration starts or at the curve that fails.
+    """
+    from ._archive import check_zip_bounds
+    from ._plausibility import EXTRA_KEY, warn_file
+
+    path = Path(path)
+    check_zip_bounds(path)
+    fmt = find_format(path)
+    if fmt.iterate is None:
+        yield from load(path, **metadata_overrides)
+        return
+    unit = _SENSITIVITY_UNITS.get(fmt.name)
+    notes = _check_overrides(metadata_overrides, path, unit)
+    seen, texts = [], {}  # each curve's findings (for the summary at the end); warning texts
+    items = iter(fmt.iterate(path, **metadata_overrides))
+    while True:
+        # warnings are caught around the read only, never while the consumer holds the item
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                item = next(items)
+            except StopIteration:
+                break
+            except EhdError:
+                raise
+            except MemoryError:
+                raise FormatError(
+                    f"{fmt.label}: the file claims more data than fits in memory", path
+                ) from None
+            except (KeyboardInterrupt, SystemExit, GeneratorExit):
+                raise
+            except BaseException as exc:
+                raise FormatError(
+                    f"{fmt.label}: cannot read the file ({type(exc).__name__}: {exc})", path
+                ) from exc
+            (item,) = _flag_implausible([item], metadata_overrides, notes, path, unit)
+        for w in caught:
+            if str(w.message) not in texts:
+                texts[str(w.message)] = w.category
+                if not issubclass(w.category, PlausibilityWarning):
+                    warnings.warn(w.message, w.category, stacklevel=2)
+        found = (item.metadata.get("extra") or {}).get(EXTRA_KEY)
+        seen.append(_MetaOnly({"extra": {EXTRA_KEY: found}} if found else {}))
+        yield item
+    for text, category in texts.items():  # once per file, not once per curve
+        if issubclass(category, PlausibilityWarning):
+            warnings.warn(text, category, stacklevel=2)
+    warn_file(path, seen)
+
+
+@dataclass(frozen=True)
+class _MetaOnly:
+    metadata: dict
 
 
 #: Formats whose ``sensitivity`` is not in m/V (NT-MDT: metres per ampere of DFL signal).
