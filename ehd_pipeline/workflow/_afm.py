@@ -693,8 +693,12 @@ def analyse(exp, run, curves, log) -> list[AnalysisRecord]:
     return analyse_curves(exp, run, curves, log)
 
 
-def analyse_curves(exp, run, curves, log) -> list[AnalysisRecord]:
-    """The records of a run whose curves are fitted together (one global fit per model)."""
+def analyse_curves(exp, run, curves, log, screen=None) -> list[AnalysisRecord]:
+    """The records of a run whose curves are fitted together (one global fit per model).
+
+    ``screen(model, prepared)``: a record that replaces a force model's fit (a named
+    reason not to fit it, see :func:`ehd_pipeline.workflow._map.screen`) or None.
+    """
     cfg = run.analysis
     models = models_of(cfg)
     try:
@@ -720,7 +724,8 @@ def analyse_curves(exp, run, curves, log) -> list[AnalysisRecord]:
                 unavailable(f"fit-{m}", f"the fit models are not available ({exc})", {"model": m})
             )
             continue
-        records.append(_force_fit(exp, run, m, prepared, log))
+        skip = screen(m, prepared) if screen is not None else None
+        records.append(skip if skip is not None else _force_fit(exp, run, m, prepared, log))
     return records
 
 

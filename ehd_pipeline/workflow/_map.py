@@ -24,9 +24,38 @@ index times the grid size over the shape) and ``index`` (the measurement of
 each grid point, -1 for none); statistics: ``grid_shape_x/y``,
 ``grid_size_x/y`` [m], ``n_curves`` and the count of each status.
 
-Memory: the loader returns the file's curves at once (the formats read here
-have no per-curve access), so a map is held in memory while it is fitted;
-the workers share it copy-on-write (fork) and return only numbers.
+Before a force model (``drainage``/``drag``/``dlvo`` ...) is fitted to a curve, its
+points are screened (:func:`screen`); a curve the model cannot describe ends at once
+with a named status instead of a fit that wanders to its evaluation cap:
+
+``compliant_sample``
+    The constant-compliance contact is flagged ``not_hard_wall`` (contact slope below
+    the method's ``hard_wall_ratio`` x k): the sample deforms, so the points at positive
+    separation next to that contact are indentation (and an adhesive retract pulls the
+    sample up beyond it), which a rigid-wall model does not describe. Fit such maps
+    with ``contact_methods: [onset_fit]`` (zero of separation at the onset of the
+    repulsion) and ``segment: approach``, or with the ``ehd`` model.
+``too_few_points``
+    Fewer than ``analysis.map_min_points`` (default 40) points out of contact in the
+    fit range and segments.
+``no_signal``
+    No force beyond the baseline is detected: a linear least-squares fit of the
+    fitted points with a straight baseline per segment plus the shapes of the model's
+    terms (drainage 6 pi mu R^2 (-dD/dt) / D with the measured sphere velocity, van
+    der Waals -R / (6 D^2), double layer exp(-D / lambda_D)) improves the chi-square
+    (scaled by the reduced chi-square when > 1) by less than the 3-sigma quantile of
+    chi-square with one degree per shape, and no shape alone reaches 3 sigma (two-sided,
+    Bonferroni over the shapes): none of the model's terms is identifiable from this
+    curve (at its ramp speed and noise).
+
+Memory and streaming: ``curves`` may be any iterable (a list, or
+:func:`ehd_pipeline.io.iter_curves`, which reads a map file one curve at a time).
+The parent takes curves from it in chunks of ``analysis.map_chunk`` (default 8)
+and keeps at most two chunks per worker in flight (``ProcessPoolExecutor``, fork);
+of every curve it keeps only its grid position and the numbers of its results, so
+what is resident is a few chunks of curves plus the result arrays, whatever the
+map's size (``max_curves_held`` in the record's statistics: the most curves the
+parent held at once).
 """
 
 from __future__ import annotations
@@ -35,9 +64,11 @@ import math
 import os
 import signal
 from collections import Counter
+from collections.abc import Mapping
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..io.results import AnalysisRecord
 
 STATUS_CODES = (
@@ -51,19 +82,188 @@ STATUS_CODES = (
     "at_bounds",
     "stopped_at_cap",
     "not_fitted",
+    "compliant_sample",
+    "too_few_points",
+    "no_signal",
 )
+
+#: Default of ``analysis.map_min_points``: points out of contact a map curve's fit needs.
+MIN_POINTS = 40
+#: Default of ``analysis.map_chunk``: curves per task sent to a worker.
+CHUNK = 8
 
 _STATE = {}
 
 
 def is_map(curves, cfg) -> bool:
-    """Whether a run is fitted as a map (see the module docstring)."""
+    """Whether a run (a list of curves) is fitted as a map (see the module docstring)."""
     flag = cfg.get("map", "auto")
     if flag is True or flag is False:
         return flag
     return len(curves) > 1 and all(
         "grid_index_x" in c.metadata and "grid_index_y" in c.metadata for c in curves
     )
+
+
+def _screen_record(model, status, message, settings) -> AnalysisRecord:
+    return AnalysisRecord(
+        f"fit-{model}",
+        status=status,
+        message=message,
+        settings={"model": model, "screen": settings},
+        measurements=(0,),
+    )
+
+
+def screen(exp, run, model, prep) -> AnalysisRecord | None:
+    """Why a force model is not fitted to one map curve, as a ``fit-<model>`` record
+    with a named status (see the module docstring), or None to fit it.
+
+    ``prep`` is the curve's :class:`~ehd_pipeline.analysis.stages.PreparedCurve`
+    (None when it failed: the fit records that). EHD and dynamic models are not
+    screened.
+    """
+    from . import _afm
+
+    if prep is None or _afm.is_ehd(model) or model == "dynamic":
+        return None
+    from ..analysis import models as md
+
+    cfg = run.analysis
+    parts = set(model.split("+"))
+    est = prep.contact
+    if est is not None and "not_hard_wall" in est.flags:
+        ratio = est.details.get("compliance_ratio")
+        said = f" (contact slope {ratio:.3g} x k)" if isinstance(ratio, float) else ""
+        return _screen_record(
+            model,
+            "compliant_sample",
+            f"the {est.method} contact is not on a hard wall{said}: the sample deforms, so "
+            "the points at positive separation next to it are indentation, which the "
+            f"rigid-wall model {model} does not describe; use contact_methods: [onset_fit] "
+            "and segment: approach, or the ehd model",
+            {"contact_flags": list(est.flags)},
+        )
+    fr = cfg.get("fit_range") or {}
+    lo = max(float(fr.get("min") or 0.0), 0.0)
+    hi = float(fr["max"]) if fr.get("max") is not None else np.inf
+    rows = []
+    for seg in _afm._segments(cfg):
+        m = prep.mask(seg) & (prep.separation > lo) & (prep.separation <= hi)
+        if prep.velocity is not None:
+            m &= np.isfinite(prep.velocity)
+        if np.count_nonzero(m) >= 3:
+            rows.append((seg, m))
+    n_points = sum(int(np.count_nonzero(m)) for _, m in rows)
+    need = int(cfg.get("map_min_points") or MIN_POINTS)
+    if n_points < need:
+        return _screen_record(
+            model,
+            "too_few_points",
+            f"{n_points} points out of contact in the fit range (need {need}, "
+            "analysis.map_min_points)",
+            {"n_points": n_points},
+        )
+    kinds = {md.MODELS[c].kind for c in parts if c in md.MODELS}
+    radius = float(exp.config["probe"]["radius"])
+    shapes = {}
+    if "hydrodynamic" in kinds and prep.velocity is not None:
+        mu = float(exp.config["fluid"]["viscosity"])
+        shapes["drainage"] = lambda d, v: 6 * np.pi * mu * radius**2 * (-v) / d
+    if "conservative" in kinds:
+        if parts & {"dlvo", "vdw"}:
+            shapes["van der Waals"] = lambda d, v: -radius / (6 * d**2)
+        if parts & {"dlvo", "edl"}:
+            lam = _debye(exp, cfg)
+            shapes["double layer"] = lambda d, v: np.exp(-d / lam)
+    if not shapes:
+        return None
+    found = _detect(prep, rows, shapes)
+    if found["detected"]:
+        return None
+    z = ", ".join(f"{k} {v:.2g}" for k, v in found["z"].items())
+    return _screen_record(
+        model,
+        "no_signal",
+        f"no force beyond the baseline on the {n_points} points out of contact: the "
+        f"model's shapes improve chi-square by {found['gain']:.3g} < {found['limit']:.3g} "
+        f"and each alone by z < {found['z_limit']:.3g} (3 sigma over {len(shapes)} "
+        f"shape(s); z: {z}): the terms of {model} are not identifiable from this curve "
+        "at its speed and noise",
+        {k: v for k, v in found.items() if k != "detected"},
+    )
+
+
+def _debye(exp, cfg) -> float:
+    """Debye length [m] for the screen: given, else from the electrolyte, else 10 nm."""
+    for key in ("fixed", "initial"):
+        v = (cfg.get(key) or {}).get("debye_length")
+        if v:
+            return float(v)
+    fluid = exp.config.get("fluid") or {}
+    if fluid.get("electrolyte_concentration"):
+        from ..physics.surface_forces import debye_length
+
+        return float(debye_length(float(fluid["electrolyte_concentration"])))
+    return 1e-8
+
+
+def _detect(prep, rows, shapes) -> dict:
+    """Linear detection of the model's shapes over a straight baseline per segment."""
+    from scipy.stats import chi2, norm
+
+    cols, force, sigma = [], [], []
+    nb = 2 * len(rows)
+    total = sum(int(np.count_nonzero(m)) for _, m in rows)
+    base = np.zeros((total, nb))
+    at = 0
+    for j, (seg, m) in enumerate(rows):
+        k = int(np.count_nonzero(m))
+        d = prep.separation[m]
+        base[at : at + k, 2 * j] = 1.0
+        base[at : at + k, 2 * j + 1] = (d - d.mean()) / max(np.ptp(d), 1e-12)
+        force.append(prep.force[m])
+        sigma.append(np.full(k, max(prep.baseline.scatter(seg), 1e-30)))
+        at += k
+    d = np.concatenate([prep.separation[m] for _, m in rows])
+    v = np.concatenate(
+        [
+            prep.velocity[m] if prep.velocity is not None else np.zeros(np.count_nonzero(m))
+            for _, m in rows
+        ]
+    )
+    for f in shapes.values():
+        cols.append(f(d, v))
+    w = 1.0 / np.concatenate(sigma)
+    y = np.concatenate(force) * w
+    shape = np.column_stack(cols) * w[:, None]
+    shape /= np.maximum(np.abs(shape).max(axis=0), 1e-300)
+    xb = base * w[:, None]
+
+    def chisq(x):
+        coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+        r = y - x @ coef
+        return float(r @ r)
+
+    full = np.hstack([xb, shape])
+    c_full = chisq(full)
+    redchi = max(1.0, c_full / max(y.size - full.shape[1], 1))
+    c_base = chisq(xb)
+    gain = (c_base - c_full) / redchi
+    p3 = 2 * norm.sf(3.0)  # two-sided 3 sigma
+    limit = float(chi2.isf(p3, len(shapes)))
+    z = {}
+    for k, name in enumerate(shapes):
+        z[name] = float(np.sqrt(max(c_base - chisq(np.hstack([xb, shape[:, [k]]])), 0) / redchi))
+    z_limit = float(norm.isf(p3 / 2 / len(shapes)))  # 3 sigma over the k shapes tried
+    return {
+        "detected": bool(gain >= limit or max(z.values()) >= z_limit),
+        "gain": float(gain),
+        "limit": limit,
+        "z": z,
+        "z_limit": z_limit,
+        "redchi": float(redchi),
+    }
 
 
 class _TimeLimit(Exception):
@@ -74,16 +274,38 @@ def _alarm(signum, frame):
     raise _TimeLimit()
 
 
-def _one(i):
-    """Analyse curve i of the map (in a worker): numbers only."""
+def _plain(value):
+    """``value`` with read-only mappings made dicts (a curve crosses to a worker by pickle)."""
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_plain(v) for v in value)
+    return value
+
+
+def _pack(curve):
+    return dict(curve.columns), _plain(curve.metadata)
+
+
+def _chunk(items):
+    """Analyse ``[(i, (columns, metadata)), ...]`` (in a worker): numbers only."""
+    from ..data import ForceCurve
+
+    return [_one(i, ForceCurve(cols, meta)) for i, (cols, meta) in items]
+
+
+def _one(i, curve):
+    """Analyse curve i of the map: numbers only."""
     from . import _afm
 
-    exp, run, curves, limit = (_STATE[k] for k in ("exp", "run", "curves", "limit"))
+    exp, run, limit = (_STATE[k] for k in ("exp", "run", "limit"))
     out = {"i": i, "fits": {}, "contact": (math.nan, math.nan), "status": {}, "message": ""}
     old = signal.signal(signal.SIGALRM, _alarm)
     signal.setitimer(signal.ITIMER_REAL, limit)
     try:
-        records = _afm.analyse_curves(exp, run, [curves[i]], lambda line: None)
+        records = _afm.analyse_curves(
+            exp, run, [curve], lambda line: None, screen=lambda m, p: screen(exp, run, m, p[0])
+        )
     except _TimeLimit:
         out["message"] = f"exceeded the time limit of {limit:g} s"
         out["timeout"] = True
@@ -121,28 +343,97 @@ def _one(i):
     return out
 
 
-def _grid(curves):
-    gx = np.array([int(c.metadata.get("grid_index_x", i)) for i, c in enumerate(curves)])
-    gy = np.array([int(c.metadata.get("grid_index_y", 0)) for c in curves])
-    m0 = curves[0].metadata
-    nx = int(m0.get("grid_shape_x", gx.max() + 1))
-    ny = int(m0.get("grid_shape_y", gy.max() + 1))
+_GRID_KEYS = ("grid_index_x", "grid_index_y", "position_x", "position_y")
+_SHAPE_KEYS = ("grid_shape_x", "grid_shape_y", "grid_size_x", "grid_size_y")
+
+
+def _grid(places, first):
+    """Grid geometry from each curve's ``places`` entry (its grid keys) and the first
+    curve's metadata ``first`` (shape and size)."""
+    gx = np.array([int(m.get("grid_index_x", i)) for i, m in enumerate(places)])
+    gy = np.array([int(m.get("grid_index_y", 0)) for m in places])
+    nx = int(first.get("grid_shape_x", gx.max() + 1))
+    ny = int(first.get("grid_shape_y", gy.max() + 1))
     nx, ny = max(nx, gx.max() + 1), max(ny, gy.max() + 1)
-    sx, sy = m0.get("grid_size_x"), m0.get("grid_size_y")
+    sx, sy = first.get("grid_size_x"), first.get("grid_size_y")
     x = np.full((ny, nx), np.nan)
     y = np.full((ny, nx), np.nan)
-    for i, c in enumerate(curves):
-        px, py = c.metadata.get("position_x"), c.metadata.get("position_y")
+    for i, m in enumerate(places):
+        px, py = m.get("position_x"), m.get("position_y")
         x[gy[i], gx[i]] = px if px is not None else ((gx[i] + 0.5) * sx / nx if sx else gx[i])
         y[gy[i], gx[i]] = py if py is not None else ((gy[i] + 0.5) * sy / ny if sy else gy[i])
     return gx, gy, nx, ny, sx, sy, x, y
 
 
-def analyse_map(exp, run, curves, models, log) -> list[AnalysisRecord]:
-    """The ``map-<model>`` records of a map run (see the module docstring)."""
+def _stream(curves, nproc, chunk, log, n_hint):
+    """Per-curve results of ``curves`` (any iterable), consumed in chunks with at most
+    ``2 * nproc`` chunks in flight; also each curve's grid keys, the first curve's
+    metadata and the most curves held at once."""
     import concurrent.futures as cf
     import multiprocessing as mp
 
+    results, places, first = [], [], {}
+    held = [0, 0]  # now, most
+    n_of = f"/{n_hint}" if n_hint else ""
+
+    def done(outs):
+        for res in outs:
+            results.append(res)
+            k = len(results)
+            if k == n_hint or k % max(1, (n_hint or 500) // 50) == 0:
+                log(f"map {k}{n_of} curves")
+        held[0] -= len(outs)
+
+    def take():
+        for i, c in enumerate(curves):
+            m = c.metadata
+            if i == 0:
+                first.update({k: m[k] for k in _SHAPE_KEYS if k in m})
+            places.append({k: m[k] for k in _GRID_KEYS if k in m})
+            held[0] += 1
+            held[1] = max(held[1], held[0])
+            yield i, c
+
+    if nproc <= 1:
+        for i, c in take():
+            out = _one(i, c)
+            del c
+            done([out])
+    else:
+        # imported once here, not once per worker after the fork
+        from ..analysis import contact, decouple, models, stages  # noqa: F401
+
+        ctx = mp.get_context("fork")
+        with cf.ProcessPoolExecutor(max_workers=nproc, mp_context=ctx) as pool:
+            pending, batch = set(), []
+            for i, c in take():
+                batch.append((i, _pack(c)))
+                del c
+                if len(batch) < chunk:
+                    continue
+                pending.add(pool.submit(_chunk, batch))
+                batch = []
+                while len(pending) >= 2 * nproc:
+                    finished, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+                    for f in finished:
+                        done(f.result())
+            if batch:
+                pending.add(pool.submit(_chunk, batch))
+                batch = []
+            for f in cf.as_completed(pending):
+                done(f.result())
+    results.sort(key=lambda r: r["i"])
+    if results and (not n_hint or len(results) != n_hint):
+        log(f"map {len(results)}/{len(results)} curves")
+    return results, places, first, held[1]
+
+
+def analyse_map(exp, run, curves, models, log, *, n_curves=None) -> list[AnalysisRecord]:
+    """The ``map-<model>`` records of a map run (see the module docstring).
+
+    ``curves``: a list or any iterable of the map's curves (consumed once, in chunks);
+    ``n_curves``: their number for the progress lines when ``curves`` has no length.
+    """
     cfg = run.analysis
     limit = float(cfg.get("map_time_limit", 30.0))
     if "max_nfev" not in cfg:  # a map fits many curves: cap each fit's evaluations
@@ -150,25 +441,20 @@ def analyse_map(exp, run, curves, models, log) -> list[AnalysisRecord]:
         from types import MappingProxyType
 
         run = dataclasses.replace(run, analysis=MappingProxyType({**cfg, "max_nfev": 300}))
-    n = len(curves)
     nproc = int(cfg.get("map_processes") or min(8, len(os.sched_getaffinity(0)) or 1))
-    _STATE.update(exp=exp, run=run, curves=curves, limit=limit)
-    results = []
+    chunk = max(1, int(cfg.get("map_chunk") or CHUNK))
+    n_hint = (
+        n_curves if n_curves is not None else (len(curves) if hasattr(curves, "__len__") else None)
+    )
+    _STATE.update(exp=exp, run=run, limit=limit)
     try:
-        if nproc > 1 and n > 1:
-            ctx = mp.get_context("fork")
-            with cf.ProcessPoolExecutor(max_workers=nproc, mp_context=ctx) as pool:
-                for k, res in enumerate(pool.map(_one, range(n), chunksize=4), 1):
-                    results.append(res)
-                    if k == n or k % max(1, n // 50) == 0:
-                        log(f"map {k}/{n} curves")
-        else:
-            for k in range(n):
-                results.append(_one(k))
-                log(f"map {k + 1}/{n} curves")
+        results, places, first, most_held = _stream(curves, nproc, chunk, log, n_hint)
     finally:
         _STATE.clear()
-    gx, gy, nx, ny, sx, sy, x, y = _grid(curves)
+    n = len(results)
+    if not n:
+        raise ConfigError(f"{exp.sidecar}: the map run has no curve")
+    gx, gy, nx, ny, sx, sy, x, y = _grid(places, first)
     index = np.full((ny, nx), -1, dtype=float)
     for i in range(n):
         index[gy[i], gx[i]] = i
@@ -225,6 +511,7 @@ def analyse_map(exp, run, curves, models, log) -> list[AnalysisRecord]:
             "grid_shape_x": nx,
             "grid_shape_y": ny,
             "n_curves": n,
+            "max_curves_held": most_held,
             **{f"count_{k}": int(v) for k, v in counts.items()},
         }
         if sx:
@@ -245,6 +532,7 @@ def analyse_map(exp, run, curves, models, log) -> list[AnalysisRecord]:
                     "free": free,
                     "time_limit": limit,
                     "processes": nproc,
+                    "chunk": chunk,
                 },
                 status="success" if ok else "failed",
                 message=message,

@@ -7,6 +7,7 @@ truth.json) placed on a 2 x 2 grid, one of them cut to 40 points (cannot be prep
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -77,3 +78,106 @@ def test_map_fit_gives_parameter_maps_and_statuses(tmp_path):
     )
     outcome = build_report(read_results(out), tmp_path / "map.pdf")
     assert "map:map-drainage+drag+dlvo" in outcome.sections
+
+
+def _with(run, **analysis):
+    import dataclasses
+    from types import MappingProxyType
+
+    return dataclasses.replace(run, analysis=MappingProxyType({**run.analysis, **analysis}))
+
+
+@pytest.mark.slow
+def test_map_consumes_curves_as_a_stream():
+    """A map given as a generator: the parent holds a bounded number of curves at once
+    (counted by weak references to every curve the generator made), not the map."""
+    import gc
+    import weakref
+
+    exp = load_experiment(RIGID)
+    # every curve ends at once (too few points for the fit): the test is of the streaming
+    run = _with(exp.run("slowest"), map_processes=2, map_chunk=2, map_min_points=10**9)
+    (c,) = ehd.load(RIGID / "silica_v00500nm_s.txt", spring_constant=0.12, probe_radius=5e-6)
+    grid = dict(grid_shape_x=6, grid_shape_y=4, grid_size_x=6e-6, grid_size_y=4e-6)
+    refs, alive = [], []
+
+    def curves():
+        for i in range(24):
+            gc.collect()
+            alive.append(sum(r() is not None for r in refs))
+            curve = c.with_metadata(index=i, grid_index_x=i % 6, grid_index_y=i // 6, **grid)
+            refs.append(weakref.ref(curve))
+            yield curve
+
+    (rec,) = analyse_map(exp, run, curves(), ["drainage+drag+dlvo"], lambda line: None)
+    bound = 2 * 2 * 2 + 2 + 1  # 2 chunks per worker in flight, the chunk being built, one
+    assert len(refs) == 24 and max(alive) <= bound < 24
+    assert rec.statistics["max_curves_held"] <= bound
+    status = rec.arrays["status"].values
+    assert status.shape == (4, 6)
+    assert {STATUS_CODES[int(s)] for s in status.ravel()} == {"too_few_points"}
+    assert rec.statistics["count_too_few_points"] == 24
+    np.testing.assert_array_equal(rec.arrays["index"].values.ravel(), np.arange(24))
+
+
+def test_map_screen_names_a_curve_without_signal():
+    """Beyond 600 nm the slowest curve holds no force the model could fit: the closed-form
+    Reynolds drainage 6 pi mu R^2 v / D there is below the noise (summed signal < 3 sigma),
+    and the double layer (Debye length 9.6 nm) and van der Waals forces are nil; the screen
+    says 'no_signal' at once. Over the run's own fit range it lets the fit go on."""
+    from ehd_pipeline.workflow import _afm
+    from ehd_pipeline.workflow._map import screen
+
+    exp = load_experiment(RIGID)
+    (c,) = ehd.load(RIGID / "silica_v00500nm_s.txt", spring_constant=0.12, probe_radius=5e-6)
+    model = "drainage+drag+dlvo"
+    run = exp.run("slowest")
+    _, (prep,) = _afm._preprocess(exp, run, [c], lambda line: None)
+    assert screen(exp, run, model, prep) is None
+    far = _with(run, fit_range={"min": 6e-7})
+    _, (prep,) = _afm._preprocess(exp, far, [c], lambda line: None)
+    m = prep.approach & (prep.separation > 6e-7)
+    drainage = 6 * np.pi * 0.00089 * (5e-6) ** 2 * np.abs(prep.velocity[m]) / prep.separation[m]
+    assert np.sqrt(np.sum((drainage / prep.baseline.scatter("approach")) ** 2)) < 3
+    rec = screen(exp, far, model, prep)
+    assert rec is not None and rec.status == "no_signal", rec
+    assert "not identifiable" in rec.message
+
+
+def test_map_of_a_gel_force_volume_ends_fast_as_compliant(shared_afm, tmp_path):
+    """The Bruker force volume indents a hydrogel: the constant-compliance contact slope is
+    ~0.1 k, so the rigid-wall model would be fitted to indentation; each curve ends as
+    'compliant_sample' (read as a stream from the file)."""
+    import itertools
+
+    import yaml
+
+    from ehd_pipeline.io import iter_curves
+
+    fv = shared_afm("20200903_Egel2.0_00023.spm")
+    folder = tmp_path / "fv"
+    folder.mkdir()
+    (folder / fv.name).symlink_to(fv)
+    doc = {
+        "instrument": "afm",
+        "probe": {"radius": 5e-6},
+        "fluid": {"viscosity": 8.9e-4, "temperature": 298.15},
+        "wall": {"model": "rigid"},
+        "analysis": {"map_processes": 1},
+        "runs": {"map": {"files": [fv.name]}},
+    }
+    (folder / "experiment.yaml").write_text(yaml.safe_dump(doc))
+    exp = load_experiment(folder)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the contact and plausibility warnings of a gel
+        (rec,) = analyse_map(
+            exp,
+            exp.run("map"),
+            itertools.islice(iter_curves(fv), 6),
+            ["drainage+drag+dlvo"],
+            lambda line: None,
+            n_curves=6,
+        )
+    assert rec.statistics["count_compliant_sample"] == 6, rec.message
+    assert "indentation" in rec.message and "onset_fit" in rec.message
+    assert np.isfinite(rec.arrays["contact"].values).sum() == 6
