@@ -31,10 +31,12 @@ with a named status instead of a fit that wanders to its evaluation cap:
 ``compliant_sample``
     The constant-compliance contact is flagged ``not_hard_wall`` (contact slope below
     the method's ``hard_wall_ratio`` x k): the sample deforms, so the points at positive
-    separation next to that contact are indentation (and an adhesive retract pulls the
-    sample up beyond it), which a rigid-wall model does not describe. Fit such maps
-    with ``contact_methods: [onset_fit]`` (zero of separation at the onset of the
-    repulsion) and ``segment: approach``, or with the ``ehd`` model.
+    separation next to that contact are indentation; or the contact is the onset of the
+    force on such a sample (``consensus``/``onset_fit``) and the retract is fitted: a
+    compliant sample follows the probe on the retract while it adheres, beyond the
+    approach's onset. A rigid-wall model describes neither. Fit such maps with
+    ``contact_methods: [onset_fit]`` (or ``consensus``) and ``segment: approach``, or
+    with the ``ehd`` model.
 ``too_few_points``
     Fewer than ``analysis.map_min_points`` (default 40) points out of contact in the
     fit range and segments.
@@ -132,17 +134,15 @@ def screen(exp, run, model, prep) -> AnalysisRecord | None:
     cfg = run.analysis
     parts = set(model.split("+"))
     est = prep.contact
-    if est is not None and "not_hard_wall" in est.flags:
-        ratio = est.details.get("compliance_ratio")
-        said = f" (contact slope {ratio:.3g} x k)" if isinstance(ratio, float) else ""
+    why = _compliant(est, _afm._segments(cfg))
+    if why:
         return _screen_record(
             model,
             "compliant_sample",
-            f"the {est.method} contact is not on a hard wall{said}: the sample deforms, so "
-            "the points at positive separation next to it are indentation, which the "
-            f"rigid-wall model {model} does not describe; use contact_methods: [onset_fit] "
-            "and segment: approach, or the ehd model",
-            {"contact_flags": list(est.flags)},
+            f"{why}, which the rigid-wall model {model} does not describe; use "
+            "contact_methods: [onset_fit] (or consensus) with segment: approach, or the "
+            "ehd model",
+            {"contact_method": est.method, "contact_flags": list(est.flags)},
         )
     fr = cfg.get("fit_range") or {}
     lo = max(float(fr.get("min") or 0.0), 0.0)
@@ -192,6 +192,31 @@ def screen(exp, run, model, prep) -> AnalysisRecord | None:
         "at its speed and noise",
         {k: v for k, v in found.items() if k != "detected"},
     )
+
+
+def _compliant(est, segments) -> str:
+    """Why the fitted points of a compliant sample are not out of contact ('' if they are)."""
+    if est is None:
+        return ""
+    if "not_hard_wall" in est.flags:
+        ratio = est.details.get("compliance_ratio")
+        said = f" (contact slope {ratio:.3g} x k)" if isinstance(ratio, float) else ""
+        return (
+            f"the {est.method} contact is not on a hard wall{said}: the sample deforms, so "
+            "the points at positive separation next to it are indentation"
+        )
+    excluded = est.details.get("excluded") or {}
+    if (
+        "retract" in segments
+        and "constant_compliance" in excluded
+        and est.details.get("chosen") in ("onset_fit", "baseline_deviation")
+    ):
+        return (
+            f"the sample is compliant ({est.method}: {excluded['constant_compliance']}): "
+            "on the retract it follows the probe while it adheres, so retract points "
+            "beyond the approach's onset are not out of contact"
+        )
+    return ""
 
 
 def _debye(exp, cfg) -> float:

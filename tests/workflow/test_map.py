@@ -144,10 +144,15 @@ def test_map_screen_names_a_curve_without_signal():
     assert "not identifiable" in rec.message
 
 
-def test_map_of_a_gel_force_volume_ends_fast_as_compliant(shared_afm, tmp_path):
+@pytest.mark.parametrize(
+    "contact, why",
+    [(None, "adheres"), ("constant_compliance", "indentation")],
+)
+def test_map_of_a_gel_force_volume_ends_fast_as_compliant(shared_afm, tmp_path, contact, why):
     """The Bruker force volume indents a hydrogel: the constant-compliance contact slope is
-    ~0.1 k, so the rigid-wall model would be fitted to indentation; each curve ends as
-    'compliant_sample' (read as a stream from the file)."""
+    ~0.1 k. With that contact the rigid-wall model would be fitted to indentation; with the
+    default (consensus: the onset on a compliant sample) to the retract, where the gel
+    follows the adhering probe. Each curve ends as 'compliant_sample' (read as a stream)."""
     import itertools
 
     import yaml
@@ -163,7 +168,7 @@ def test_map_of_a_gel_force_volume_ends_fast_as_compliant(shared_afm, tmp_path):
         "probe": {"radius": 5e-6},
         "fluid": {"viscosity": 8.9e-4, "temperature": 298.15},
         "wall": {"model": "rigid"},
-        "analysis": {"map_processes": 1},
+        "analysis": {"map_processes": 1, **({"contact_methods": [contact]} if contact else {})},
         "runs": {"map": {"files": [fv.name]}},
     }
     (folder / "experiment.yaml").write_text(yaml.safe_dump(doc))
@@ -179,5 +184,5 @@ def test_map_of_a_gel_force_volume_ends_fast_as_compliant(shared_afm, tmp_path):
             n_curves=6,
         )
     assert rec.statistics["count_compliant_sample"] == 6, rec.message
-    assert "indentation" in rec.message and "onset_fit" in rec.message
+    assert why in rec.message and "segment: approach" in rec.message
     assert np.isfinite(rec.arrays["contact"].values).sum() == 6
