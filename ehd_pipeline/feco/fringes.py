@@ -664,8 +664,10 @@ class FringeTrace:
         the window, unresolved, ambiguous, or the frame is flagged "blank"/"lost").
     position_err : ndarray, same shape
         1-sigma statistical error [px] (from :func:`detect_peaks`).
-    reference_frame : int
-        The frame (index >= 0) in which the labels were fixed.
+    reference_frame : int or None
+        The frame (index >= 0) in which the labels were fixed; None when the
+        reference was another file or stack (``feco_profiles(reference=...)``,
+        sidecar ``reference_file``), traced with this one and then dropped.
     centre_row : int
         The row at which labels are fixed and frames are linked in time.
     frame_flags : tuple of str
@@ -691,7 +693,7 @@ class FringeTrace:
     labels: np.ndarray
     position: np.ndarray
     position_err: np.ndarray
-    reference_frame: int
+    reference_frame: int | None
     centre_row: int
     frame_flags: tuple
     n_peaks: np.ndarray

@@ -138,7 +138,9 @@ class FecoResult:
             "resolved_fraction": float(np.isfinite(h).mean()),
             "orders": [int(n) for n in self.orders],
             "mica_thickness_m": float(self.contact.mica_thickness),
-            "reference_frame": int(self.trace.reference_frame),
+            "reference_frame": (
+                None if self.trace.reference_frame is None else int(self.trace.reference_frame)
+            ),
             "centre_row": int(self.trace.centre_row),
             "h_min_m": _nanstat(np.nanmin, h),
             "h_max_m": _nanstat(np.nanmax, h),
@@ -324,7 +326,7 @@ def feco_profiles(
         ``reference_file_frame`` of the sidecar, default 0) or a 2-D frame; default
         the sidecar's ``reference_file`` (a TIFF/PNG beside it) if given, else the
         frame ``reference_frame`` of this stack. An external reference is traced
-        first and dropped from the outputs (``trace.reference_frame`` is then -1,
+        first and dropped from the outputs (``trace.reference_frame`` is then None,
         ``info["reference"]`` names it).
     reference_check : {"flag", "warn"}, optional
         What a reference frame that fails the odd/even contact test
@@ -539,7 +541,7 @@ def feco_profiles(
             n_peaks=trace.n_peaks[1:],
             link_notes=tuple(trace.link_notes[1:]),
             line_chi2=None if lc is None else lc[1:],
-            reference_frame=-1,
+            reference_frame=None,  # no frame of this stack is the reference
         )
         offsets = assignment.offsets[1:]
     else:
@@ -590,7 +592,8 @@ def feco_profiles(
         "feco_sha256": list(getattr(stack, "sha256", ())),
         "feco_mica_thickness_m": float(contact.mica_thickness),
         "feco_orders": [int(n) for n in orders],
-        "feco_reference_frame": -1 if external is not None else ref,
+        "feco_reference_frame": None if external is not None else ref,
+        "feco_reference_file": None if external is None else str(external["file"]),
         "feco_centre_row": c,
         "feco_calibration": cal.to_dict() if hasattr(cal, "to_dict") else None,
         "feco_interferometer": side.get("interferometer")

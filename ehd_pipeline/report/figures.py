@@ -1193,9 +1193,11 @@ def feco_figure(res, name) -> Figure:
     frames = _arr(rec, "frames").astype(int)
     times = _arr(rec, "frame_times")
     cmap = plt.get_cmap("tab10")
+    ref_file = (rec.settings or {}).get("reference_file")
+    first = "frame" if ref_file else "reference (contact) frame"
     for k, (img_key, pos_key, what) in enumerate(
         (
-            ("image_reference", "position_reference", "reference (contact) frame"),
+            ("image_reference", "position_reference", first),
             ("image_frame", "position_frame", "frame"),
         )
     ):
@@ -1256,6 +1258,8 @@ def feco_figure(res, name) -> Figure:
     lines = [
         f"status: {rec.status}: {rec.message}",
         f"orders traced: {', '.join(str(n) for n in orders)}",
+        "reference (contact) frame: "
+        + (f"from {ref_file}" if ref_file else f"frame {frames[0]} of this stack"),
         f"mica thickness (both sheets): {st.get('mica_thickness', float('nan')) * UM:.4f} um",
         f"points resolved: {100 * st.get('resolved_fraction', float('nan')):.1f} %; "
         f"median h_err {st.get('median_h_err', float('nan')) * NM:.3f} nm",

@@ -87,8 +87,12 @@ def _feco_record(i, fp, traced) -> AnalysisRecord | None:
 
     # the FecoResult the run's loading traced (ehd_pipeline.feco.trace_stack), not a cache
     stack, res = traced.stack, traced
-    ref = int(res.trace.reference_frame)
-    other = ref - 1 if ref > 0 else (1 if stack.frames.shape[0] > 1 else 0)
+    n_t = stack.frames.shape[0]
+    external = res.trace.reference_frame is None  # the reference is another file
+    # an external reference's frame is not in this stack: show the first and the last frame
+    ref = 0 if external else int(res.trace.reference_frame)
+    other = (n_t - 1) if external else (ref - 1 if ref > 0 else (1 if n_t > 1 else 0))
+    ref_file = (res.info.get("reference") or {}).get("file") if external else None
     summary = res.summary()
     n_px = stack.frames.shape[2]
     arrays = {
@@ -127,7 +131,8 @@ def _feco_record(i, fp, traced) -> AnalysisRecord | None:
         message=msg,
         settings={
             "orders": summary["orders"],
-            "reference_frame": ref,
+            "reference_frame": None if external else ref,
+            "reference_file": ref_file,
             "flagged_frames": {str(k): v for k, v in summary["flagged_frames"].items()},
         },
         measurements=(i,),

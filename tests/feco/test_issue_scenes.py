@@ -270,7 +270,25 @@ def test_reference_in_a_file_of_its_own(tmp_path, symmetric_frames):
         extra={"reference_file": "contact.tif"},
     )
     res = _run(path)
-    assert res.profiles.h.shape == D[1:].shape and res.trace.reference_frame == -1
+    assert res.profiles.h.shape == D[1:].shape and res.trace.reference_frame is None
+    assert res.summary()["reference_frame"] is None
+    # the report names the reference file and shows this stack's first and last frames
+    # (not frame -1 as "the reference frame")
+    from types import SimpleNamespace
+
+    from ehd_pipeline.report.figures import feco_figure
+    from ehd_pipeline.workflow._sfa import _feco_record
+
+    rec = _feco_record(0, SimpleNamespace(metadata={"format": "feco-stack"}), res)
+    assert rec.settings["reference_frame"] is None
+    assert rec.settings["reference_file"].endswith("contact.tif")
+    assert rec.arrays["frames"].values.tolist() == [0, D.shape[0] - 2]
+    fig = feco_figure(SimpleNamespace(analyses={"feco-0": rec}), "feco-0")
+    texts = [t.get_text() for ax in fig.axes for t in ax.texts] + [
+        ax.get_title() for ax in fig.axes
+    ]
+    assert any("reference (contact) frame: from" in t and "contact.tif" in t for t in texts)
+    assert not any(t.startswith("reference (contact) frame 0") for t in texts)
     assert res.info["reference"]["file"].endswith("contact.tif")
     # every frame of the stack is 180 nm or less away from the contact: the first is a jump
     _check_targets(res, D[1:], 0.5e-9)
