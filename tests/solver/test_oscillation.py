@@ -240,3 +240,37 @@ def test_surface_forces_on_a_rigid_wall_add_their_stiffness():
     Pi = sc.surface_forces.pressure_function()
     np.testing.assert_allclose(r.storage, 2 * math.pi * R_SFA * Pi(D), rtol=1e-4)
     np.testing.assert_allclose(r.loss, rigid_loss(D, R_SFA, MU, F), rtol=2e-5)
+
+
+@pytest.mark.slow
+def test_surface_forces_on_a_soft_wall_static_equilibrium_agrees_in_time():
+    """With surface forces on a deformable wall the linear route oscillates about the static
+    equilibrium w = cG Pi(h) (its own Newton solve); the time-domain solver reaches that state
+    by integrating the full equations from rest. At 0.01 Hz the conservative stiffness
+    dominates: the soft wall lowers it below the rigid 2 pi R Pi(D) by 6-19 %, and the two
+    routes agree on it to 1e-4."""
+    D = np.array([15e-9, 30e-9])
+    f = 0.01
+    for E, drop in ((1e8, 0.05), (3e7, 0.15)):
+        sc = Scene.from_dict(
+            {
+                "probe": {"radius": R_SFA},
+                "fluid": {"viscosity": MU},
+                "wall": {"model": "half_space", "youngs_modulus": E, "poisson_ratio": 0.5},
+                "drive": DRIVE,
+                "surface_forces": {
+                    "hamaker": 1e-20,
+                    "debye_length": 10e-9,
+                    "potentials": [-0.05, -0.05],
+                },
+            }
+        )
+        derjaguin = 2 * math.pi * R_SFA * sc.surface_forces.pressure_function()(D)
+        fr = frequency_response(sc, D, frequency=f)
+        assert fr.success
+        # softer than the rigid wall's conservative stiffness (the static deformation counts)
+        assert fr.storage[0] < (1 - drop) * derjaguin[0]
+        td = time_domain_response(sc, D, frequency=f, amplitude=1e-3 * D.min())
+        assert td.success
+        np.testing.assert_allclose(td.storage, fr.storage, rtol=1e-4)
+        np.testing.assert_allclose(td.loss, fr.loss, atol=5e-4 * np.abs(fr.G).max())
