@@ -40,7 +40,7 @@ import math
 
 from .result import ErrorEstimate
 
-__all__ = ["coarse_points", "estimate_error"]
+__all__ = ["coarse_points", "estimate_error", "richardson_factor"]
 
 
 def coarse_points(n):
@@ -52,12 +52,27 @@ def coarse_points(n):
     return max((n - 1) // 2 + 1, min(n - 4, 25))
 
 
-def _halved(times, restarts):
-    """The times with every step split in two (restart indices mapped along)."""
+def _halved(times, restarts, orders=None):
+    """The times with every step split in two (restart indices mapped along; each half
+    step keeps the order of its step)."""
     out = [times[0]]
     for t0, t1 in itertools.pairwise(times):
         out.extend((t0 + 0.5 * (t1 - t0), t1))
-    return out, {2 * i for i in restarts}
+    ords = None
+    if orders is not None:
+        ords = [orders[0]]
+        for k in orders[1:]:
+            ords.extend((k, k))
+    return out, {2 * i for i in restarts}, ords
+
+
+def richardson_factor(orders):
+    """``e / (Q_A - Q_B)`` for a global time error ``e`` when every step is halved: a step
+    of order ``k`` contributes a global error that halving divides by ``2^k``; with the
+    local errors equidistributed (the step control) the factor is
+    ``1 / mean(1 - 2^-k)`` (4/3 for BDF2 throughout)."""
+    ks = [k for k in orders[1:] if k > 0] or [2]
+    return len(ks) / sum(1.0 - 2.0 ** (-k) for k in ks)
 
 
 def _at_condition(states, key, target):
@@ -87,7 +102,17 @@ def _at_condition(states, key, target):
 
 
 def estimate_error(
-    make_replay, times, restarts, turn_time, final, stop_key, stop_target, n, n_coarse, time_part
+    make_replay,
+    times,
+    restarts,
+    turn_time,
+    final,
+    stop_key,
+    stop_target,
+    n,
+    n_coarse,
+    time_part,
+    orders=None,
 ):
     """Estimate the grid and time errors of a run's final force and central deformation.
 
@@ -107,13 +132,16 @@ def estimate_error(
         Grid sizes of the run and of the coarse replays.
     time_part : bool
         False when the scene has no time error (rigid wall, prescribed drive).
+    orders : sequence of int, optional
+        The BDF order of each of the run's steps (``orders[0]`` for the start); the
+        replays use the same orders. Default: BDF2 (BDF1 after each restart).
 
     Returns
     -------
     ErrorEstimate or None (a replay's Newton iteration failed: no estimate).
     """
     integ, x0, st0 = make_replay(n_coarse)
-    states = integ.replay(x0, st0, times, restarts, turn_time)
+    states = integ.replay(x0, st0, times, restarts, turn_time, orders)
     if states is None:
         return None
     FA, wA = _at_condition(states, stop_key, stop_target)
@@ -123,15 +151,16 @@ def estimate_error(
     ew_grid = (wA - w0) / (rho2 - 1.0) if w0 is not None else None
     eF_time, ew_time = 0.0, (0.0 if w0 is not None else None)
     if time_part and len(times) > 2:
-        tB, rB = _halved(times, restarts)
+        tB, rB, oB = _halved(times, restarts, orders)
         integ, x0, st0 = make_replay(n_coarse)
-        statesB = integ.replay(x0, st0, tB, rB, turn_time)
+        statesB = integ.replay(x0, st0, tB, rB, turn_time, oB)
         if statesB is None:
             return None
         FB, wB = _at_condition(statesB, stop_key, stop_target)
-        eF_time = (FA - FB) * 4.0 / 3.0
+        fac = richardson_factor(orders) if orders is not None else 4.0 / 3.0
+        eF_time = (FA - FB) * fac
         if w0 is not None:
-            ew_time = (wA - wB) * 4.0 / 3.0
+            ew_time = (wA - wB) * fac
     if not all(math.isfinite(v) for v in (eF_grid, eF_time)):
         return None
     return ErrorEstimate(

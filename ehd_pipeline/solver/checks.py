@@ -8,9 +8,9 @@ saved step:
   gap ``h > 0`` everywhere;
 - **volume balance**: the discrete rate of the fluid volume
   :math:`\sum_i V_i h_i` (computed as :math:`\sum_i V_i (D + w_i)`, the part
-  that changes; the BDF formula the integrator used at that step:
-  BDF1 on the two steps after the start, a turn or a drive-table knot, BDF2
-  otherwise; :mod:`.stepping`) equals the flow through ``r_max``
+  that changes; the BDF formula of the order the integrator used at that step,
+  :attr:`SolveResult.step_orders <ehd_pipeline.solver.result.SolveResult>`, through
+  the saved times; :mod:`.stepping`) equals the flow through ``r_max``
   (:meth:`.lubrication.Reynolds.fluxes` divided by ``12 mu``); the residual is
   relative to the largest outflow of the run. The finite-volume operator
   conserves exactly, so the residual measures how well the saved states satisfy
@@ -42,7 +42,7 @@ import numpy as np
 from ..errors import ParameterError
 from .core import grid_for
 from .lubrication import Reynolds
-from .stepping import bdf_coefficients
+from .stepping import bdf_coefficients, bdf_weights
 
 __all__ = ["Conservation", "conservation"]
 
@@ -158,19 +158,23 @@ def conservation(res) -> Conservation:
     u = (D[:, None] + w) @ g.volumes
     u_abs = (np.abs(D)[:, None] + np.abs(w)) @ g.volumes
     outflow = np.array([rey.fluxes(h[n], p[n])[1] for n in range(t.size)]) / (12 * mu)
+    orders = getattr(res, "step_orders", None)
     restarts = _restarts(res, t)
     err, raw = [], []
     for n in range(1, t.size):
-        m = n - max(i for i in restarts if i < n)
         dt = t[n] - t[n - 1]
         if dt <= 0:
             continue
-        if m <= 2:
-            a0, c1, c2 = 1.0, 1.0, 0.0
-        else:
-            a0, c1, c2 = bdf_coefficients((dt, t[n - 1] - t[n - 2]), 2)
-        terms = a0 * u_abs[n] + c1 * u_abs[n - 1] + (abs(c2) * u_abs[n - 2] if c2 else 0.0)
-        rate = (a0 * u[n] - c1 * u[n - 1] - (c2 * u[n - 2] if c2 else 0.0)) / dt
+        if orders is not None:
+            k = int(orders[n])
+            a0, c = bdf_weights([t[n - j] for j in range(k + 1)])
+        else:  # a result without orders: BDF1 twice after each restart, then BDF2
+            m = n - max(i for i in restarts if i < n)
+            k = 1 if m <= 2 else 2
+            a0, c1, c2 = bdf_coefficients((dt, t[n - 1] - t[n - 2]), k)
+            c = [c1, c2][:k]
+        terms = a0 * u_abs[n] + sum(abs(c[j - 1]) * u_abs[n - j] for j in range(1, k + 1))
+        rate = (a0 * u[n] - sum(c[j - 1] * u[n - j] for j in range(1, k + 1))) / dt
         roundoff = 8 * _EPS * (abs(rate) * abs(t[n]) / dt + terms / dt)
         raw.append(abs(rate - outflow[n]))
         err.append(max(raw[-1] - roundoff, 0.0))

@@ -506,7 +506,13 @@ def _solve(scene, save_profiles, t_start, estimate_errors=True, warn_level=None)
         profiles=MappingProxyType(profiles),
         events=tuple(marks),
         error_estimate=estimate,
+        step_orders=_read_only(np.asarray(integ.orders, dtype=int)),
     )
+
+
+def _read_only(a):
+    a.setflags(write=False)
+    return a
 
 
 #: Estimated relative errors above which a result's message carries a warning.
@@ -579,6 +585,7 @@ def _estimate(scene, grid, integ, system, scales, F_scale, ev, final):
         grid.n,
         coarse_points(grid.n),
         system.deformable or system.spring,
+        integ.orders,
     )
 
 

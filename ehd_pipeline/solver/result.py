@@ -183,6 +183,8 @@ class SolveResult:
         time parts); None for an unsuccessful run, with
         ``numerics.error_estimate: false``, or when a replay failed (then
         :attr:`message` says so).
+    step_orders : ndarray of int or None
+        BDF order of the step that led to each saved time (0 for the start).
 
     Built by keyword only.
     """
@@ -198,6 +200,7 @@ class SolveResult:
     profiles: MappingProxyType = field(repr=False)
     events: tuple = ()
     error_estimate: ErrorEstimate | None = None
+    step_orders: np.ndarray | None = field(default=None, repr=False)
 
     def __getattr__(self, name):
         # only called when normal lookup fails

@@ -1,4 +1,4 @@
-r"""Implicit adaptive time integration: variable-step BDF2 with events.
+r"""Implicit adaptive time integration: variable-step, variable-order BDF (1-4) with events.
 
 The EHD system is a stiff index-1 DAE (the pressure is algebraic, the wall
 deformation and, with a spring, the separation are differential; an elastic
@@ -8,16 +8,22 @@ dense Jacobian and LU factors are reused across iterations and steps while
 the iteration converges (rate < 0.5); they are recomputed when it does not or
 when the step size has changed by more than 30 % since the factorisation.
 
-Formulas (step :math:`\Delta = t_{n+1}-t_n`, :math:`\omega = \Delta/\Delta_{n-1}`):
-BDF1 :math:`\dot y = (y_{n+1}-y_n)/\Delta`; variable-step BDF2
-:math:`\dot y = [\frac{1+2\omega}{1+\omega}y_{n+1} - (1+\omega)y_n +
-\frac{\omega^2}{1+\omega}y_{n-1}]/\Delta`. The local error is estimated by
-the difference between the solution and the polynomial extrapolation of
-the previous points (Milne device), scaled to the BDF error constant for the
-actual step ratios; it is measured on the gap ``h`` at every node relative to
-``rtol * h`` and on the force relative to ``rtol * (|F| + F_scale)``. The
-first step after the start (and after a turn or a table knot, where the drive
-velocity jumps) is BDF1 with a small step; BDF2 follows.
+Formulas (:func:`bdf_weights`): BDF of order ``k`` takes
+:math:`\dot y_{n+1}` as the derivative at :math:`t_{n+1}` of the polynomial
+through :math:`(t_{n+1-j}, y_{n+1-j})`, ``j = 0..k`` (variable steps);
+``ydot = (alpha0 y_{n+1} - sum_j c_j y_{n+1-j}) / dt``. The local error of
+order ``j`` is estimated by the difference between the solution and the
+polynomial through the last ``j + 1`` points (Milne device), scaled by the
+error constant for the actual steps,
+:math:`E_j = |y - P_j(t_{n+1})| / (S_j (t_{n+1} - t_{n-j}))`,
+:math:`S_j = \sum_{i<j} 1/(t_{n+1} - t_{n-i})`; it is measured on the gap ``h`` at
+every node relative to ``rtol * h`` and on the force relative to
+``rtol * (|F| + F_scale)``. The order starts at 1 (at the start, and after a
+turn or a table knot, where the drive velocity jumps, with a small step) and
+moves by one to the neighbour order ``k - 1`` or ``k + 1`` whose estimate allows the
+larger next step (``k + 1`` only after ``k + 1`` steps at order ``k``), up to
+:data:`MAX_ORDER`. Besides the error control, a step changes the central
+and the minimum gap by at most :data:`GAP_CHANGE` (relative).
 
 Stop/turn conditions are located exactly: when a condition changes sign
 over a step, the step is recomputed from the same history with the step size
@@ -29,7 +35,8 @@ surface forces pull the gap shut (a van der Waals jump-in faster than the
 solver can follow) and "failure" otherwise; never a negative gap or NaN (an
 iterate with a gap <= 0 or a non-finite value is rejected and the step
 shortened). Global errors measured on the colloid-probe and SFA cases are
-3-8 x ``rtol`` (local error control).
+1-3 x ``rtol`` at rtol = 1e-4 and about 1e-4 at looser rtol, where the gap-change
+limit sets the steps (reports/solver_accuracy.md).
 """
 
 from __future__ import annotations
@@ -47,13 +54,23 @@ _GETRF, _GETRS = get_lapack_funcs(("getrf", "getrs"), (np.empty((2, 2)),))
 
 from .system import StepCoefficients
 
-__all__ = ["Event", "Integrator", "StepEquations", "bdf_coefficients"]
+__all__ = ["Event", "Integrator", "StepEquations", "bdf_coefficients", "bdf_weights"]
+
+#: Highest BDF order (BDF4 is A(73 deg)-stable; BDF5, A(51 deg), took no fewer steps on the
+#: colloid-probe and SFA cases).
+MAX_ORDER = 4
+#: Largest relative change of the central or minimum gap in one step. The final phase of an
+#: approach (gap and force changing fastest) is limited by it at loose rtol: the time error
+#: of the force at the stop was -6e-4 (0.25), -2.5e-4 (0.15), -8e-5 (0.1) on the
+#: colloid-probe case at N = 61 for any rtol from 1e-2 to 1e-4 (BDF4).
+GAP_CHANGE = 0.1
 
 
 def bdf_coefficients(dts, order):
     """``alpha0`` and history weights (for y_n, y_{n-1}) of BDF1/BDF2.
 
     ``dts`` = (current step, previous step). ``ydot = (alpha0 y_{n+1} - c1 y_n - c2 y_{n-1})/dt``.
+    (Any order: :func:`bdf_weights`.)
     """
     if order == 1:
         return 1.0, 1.0, 0.0
@@ -61,17 +78,51 @@ def bdf_coefficients(dts, order):
     return (1 + 2 * w) / (1 + w), 1 + w, -w * w / (1 + w)
 
 
-def _extrapolate(ts, ys, t):
-    """Polynomial extrapolation of values ys at times ts to t (Lagrange)."""
+def bdf_weights(ts):
+    """Variable-step BDF of order ``k = len(ts) - 1`` through the times
+    ``ts = (t_{n+1}, t_n, ..., t_{n+1-k})``: ``(alpha0, c)`` with
+    ``ydot_{n+1} = (alpha0 y_{n+1} - sum_j c_j y_{n+1-j}) / dt``, ``dt = t_{n+1} - t_n``,
+    the derivative at ``t_{n+1}`` of the polynomial through the ``k + 1`` points."""
+    t0 = ts[0]
+    dt = t0 - ts[1]
+    alpha0 = dt * sum(1.0 / (t0 - tm) for tm in ts[1:])
+    c = []
+    for j in range(1, len(ts)):
+        num = 1.0
+        den = 1.0
+        for m in range(1, len(ts)):
+            if m != j:
+                num *= t0 - ts[m]
+                den *= ts[j] - ts[m]
+        den *= ts[j] - t0
+        c.append(-dt * num / den)
+    return alpha0, c
+
+
+def _lagrange(ts, t):
+    """Weights of the polynomial through values at times ``ts`` evaluated at ``t``."""
     m = len(ts)
-    out = 0.0
+    out = []
     for i in range(m):
         li = 1.0
         for j in range(m):
             if j != i:
                 li *= (t - ts[j]) / (ts[i] - ts[j])
-        out = out + li * ys[i]
+        out.append(li)
     return out
+
+
+def _combine(weights, arrays):
+    """sum_i weights_i arrays_i (arrays: numpy arrays or floats)."""
+    out = weights[0] * arrays[0]
+    for wi, ai in zip(weights[1:], arrays[1:]):
+        out = out + wi * ai
+    return out
+
+
+def _extrapolate(ts, ys, t):
+    """Polynomial extrapolation of values ys at times ts to t (Lagrange)."""
+    return _combine(_lagrange(ts, t), ys)
 
 
 class Event:
@@ -109,10 +160,18 @@ class Event:
 
 
 class _Point:
-    __slots__ = ("t", "w", "D", "q", "F", "st")
+    """An accepted state with what the step formulas use; ``e`` is the quantity whose local
+    error is controlled: the deformation ``w`` plus, with a spring, the separation ``D``
+    (a prescribed ``D`` has no error)."""
 
-    def __init__(self, st):
+    __slots__ = ("t", "w", "D", "q", "F", "e", "st")
+
+    def __init__(self, st, spring=True):
         self.t, self.w, self.D, self.q, self.F, self.st = st.t, st.w, st.D, st.q, st.F, st
+        if st.w is None:
+            self.e = st.D if spring else 0.0
+        else:
+            self.e = st.w + st.D if spring else st.w
 
 
 @runtime_checkable
@@ -181,6 +240,10 @@ class Integrator:
         self.times = []
         self.restarts = set()  # indices of self.times after which BDF restarted
         self.turn_time = None
+        self.orders = []  # BDF order of each accepted step (0 for the start)
+        self.max_order = MAX_ORDER
+        # limit on the relative change of the central and minimum gap per step
+        self.gap_change = GAP_CHANGE
         # floored: below ~1e-9 the scaled residual is at the round-off of the operator;
         # 0.1 rtol (was 1e-2 rtol): the same errors on the colloid-probe and SFA cases
         # (changes <= 3 % of the error at N = 121, rtol 1e-3 ... 1e-6), 15 % fewer iterations
@@ -269,14 +332,17 @@ class Integrator:
         message ends the run with status "unreachable".
         """
         s = self.sys
-        pts = [_Point(st0)]
+        pts = [_Point(st0, self.sys.spring)]
         x = x0
         dt = dt0
+        k = 1  # BDF order of the next step
+        same = 0  # accepted steps since the order last changed
         for ev in events:
             if ev.kind != "post_turn":
                 ev.arm(st0)
         turned = False
         self.times = [st0.t]
+        self.orders = [0]
         self.on_step(st0, "start")
         while True:
             if self.steps >= self.max_steps:
@@ -298,13 +364,20 @@ class Integrator:
                 if t + dt >= tb - 1e-9 * dt or t + 1.1 * dt > tb:
                     dt = tb - t
                     landing = tb
-            x_new, st, order, err, co = self._attempt(pts, x, dt)
+            k = min(k, len(pts))
+            x_new, st, co = self._solve_step(pts, x, dt, k)
+            errs = self._errors(pts, st, k) if st is not None else None
+            err = errs[1] if errs is not None else np.inf
             if st is None or err > 1.0:
                 self.rejected += 1
                 if st is None:
                     dt *= 0.25
                 else:
-                    dt *= max(0.2, 0.9 * err ** (-1.0 / (order + 1)))
+                    if k > 2 and errs[0] < err:  # the lower order would have done better
+                        k -= 1
+                        same = 0
+                        err = errs[0]
+                    dt *= max(0.2, 0.9 * err ** (-1.0 / (k + 1)))
                 if dt < min_dt:
                     return self._collapse(pts[-1].st, dt)
                 continue
@@ -323,7 +396,7 @@ class Integrator:
                         hit = (tev, ev)
             if hit is not None:
                 ev = hit[1]
-                x_new, st = self._locate(ev, pts, x, dt, x_new, st)
+                x_new, st = self._locate(ev, pts, x, dt, x_new, st, k)
                 if st is None:
                     return (
                         "failure",
@@ -332,10 +405,11 @@ class Integrator:
                         None,
                     )
             self.steps += 1
-            pts.append(_Point(st))
-            pts = pts[-3:]
+            pts.append(_Point(st, s.spring))
+            pts = pts[-(self.max_order + 2) :]
             x = x_new
             self.times.append(st.t)
+            self.orders.append(k)
             if hit is not None:
                 ev = hit[1]
                 if ev.kind == "contact":
@@ -353,6 +427,7 @@ class Integrator:
                         elif e.kind == "post_turn":
                             e.arm(st)
                     pts = pts[-1:]
+                    k, same = 1, 0
                     dt = max(dt * 1e-3, min_dt * 10)
                     continue
                 self.on_step(st, "stop")
@@ -372,10 +447,26 @@ class Integrator:
             if landing is not None and landing != t_end:
                 pts = pts[-1:]  # drive velocity may jump at a knot: restart BDF1
                 self.restarts.add(len(self.times) - 1)
+                k, same = 1, 0
                 dt = max(dt * 1e-3, min_dt * 10)
                 continue
-            # next step size: error control and a limit on the change of the gap
-            fac = 4.0 if err == 0 else min(4.0, max(0.2, 0.9 * err ** (-1.0 / (order + 1))))
+            # next order and step size: the order (k - 1, k, k + 1) that allows the
+            # largest step; k + 1 only after k + 1 steps at order k
+            same += 1
+            kn = k
+            best = self._factor(errs[1], k)
+            if k > 2 and self._factor(errs[0], k - 1) > best:
+                kn, best = k - 1, self._factor(errs[0], k - 1)
+            elif (
+                errs[2] is not None
+                and k < self.max_order
+                and same > k
+                and self._factor(errs[2], k + 1) > best
+            ):
+                kn, best = k + 1, self._factor(errs[2], k + 1)
+            if kn != k:
+                k, same = kn, 0
+            fac = min(best, self._max_growth(k))
             if 1.0 <= fac < 1.2:
                 fac = 1.0
             dt_new = dt * fac
@@ -383,42 +474,65 @@ class Integrator:
             for a, b in ((p_old.h[0], st.h[0]), (p_old.h.min(), st.h.min())):
                 change = abs(b - a)
                 if change > 0:
-                    dt_new = min(dt_new, dt * 0.25 * min(a, b) / change)
+                    dt_new = min(dt_new, dt * self.gap_change * min(a, b) / change)
             dt = max(dt_new, min_dt * 10)
             if self.max_dt is not None:
                 dt = min(dt, self.max_dt)
 
-    def replay(self, x0, st0, times, restarts=(), turn_time=None):
+    @staticmethod
+    def _factor(err, k):
+        """Step-size factor for an error estimate ``err`` (weighted norm) at order ``k``."""
+        if err is None:
+            return 0.0
+        if err == 0:
+            return 4.0
+        return max(0.2, 0.9 * err ** (-1.0 / (k + 1)))
+
+    @staticmethod
+    def _max_growth(k):
+        """Largest step-size growth per step at order ``k`` (variable-step BDF stays
+        zero-stable under moderate step ratios: BDF2 up to ~2.4, BDF5 ~1.2 for ratios
+        that persist; an occasional larger ratio is harmless)."""
+        return (4.0, 2.0, 2.0, 1.6, 1.4)[k - 1]
+
+    def replay(self, x0, st0, times, restarts=(), turn_time=None, orders=None):
         """Integrate through the given times (no error control, no events).
 
         The BDF history restarts after the indices in ``restarts`` (as the run
-        did), the drive turns at ``turn_time``. A step whose Newton iteration
-        fails is split in two (at most twice). Returns the list of states at
-        ``times`` or None when a step cannot be solved.
+        did), the drive turns at ``turn_time``; step ``i`` (to ``times[i]``) uses
+        the BDF order ``orders[i]`` or less while the history is shorter
+        (default: BDF1 for two steps, then BDF2). A step whose Newton iteration fails is split in two (at most
+        twice). Returns the list of states at ``times`` or None when a step
+        cannot be solved.
         """
         s = self.sys
-        pts = [_Point(st0)]
+        pts = [_Point(st0, self.sys.spring)]
         x = x0
         out = [st0]
+        keep = self.max_order + 2
         for i in range(1, len(times)):
             target = times[i]
+            if orders is None:
+                k = 1 if len(pts) < 3 else 2
+            else:
+                k = min(int(orders[i]), len(pts))
             for _ in range(4):  # at most 3 sub-steps added
                 dt = target - pts[-1].t
-                xn, st, _, _ = self._solve_step(pts, x, dt)
+                xn, st, _ = self._solve_step(pts, x, dt, min(k, len(pts)))
                 if st is None:
-                    xh, sth, _, _ = self._solve_step(pts, x, 0.5 * dt)
+                    xh, sth, _ = self._solve_step(pts, x, 0.5 * dt, 1)
                     if sth is None:
                         return None
-                    pts.append(_Point(sth))
-                    pts = pts[-3:]
+                    pts.append(_Point(sth, s.spring))
+                    pts = pts[-keep:]
                     x = xh
                     continue
                 break
             else:
                 return None
             self.steps += 1
-            pts.append(_Point(st))
-            pts = pts[-3:]
+            pts.append(_Point(st, s.spring))
+            pts = pts[-keep:]
             x = xn
             out.append(st)
             if turn_time is not None and target == turn_time:
@@ -456,73 +570,82 @@ class Integrator:
             None,
         )
 
-    def _coefficients(self, pts, dt):
+    def _coefficients(self, pts, dt, k):
+        """The step's BDF data at order ``k`` (``k <= len(pts)``)."""
         s = self.sys
-        npt = len(pts)
-        order = 1 if npt < 3 else 2
-        if order == 1:
-            a0, c1, c2 = 1.0, 1.0, 0.0
+        tn = pts[-1].t + dt
+        if k == 1:
+            a0, c = 1.0, (1.0,)
         else:
-            a0, c1, c2 = bdf_coefficients((dt, pts[-1].t - pts[-2].t), 2)
+            a0, c = bdf_weights([tn] + [pts[-1 - j].t for j in range(k)])
         hist_w = None
         if s.deformable:
-            hist_w = c1 * pts[-1].w + (c2 * pts[-2].w if c2 else 0.0)
-        hist_D = c1 * pts[-1].D + (c2 * pts[-2].D if c2 else 0.0)
+            hist_w = _combine(c, [pts[-1 - j].w for j in range(k)])
+        hist_D = float(sum(c[j] * pts[-1 - j].D for j in range(k)))
         a, bw = s.kv_coefficients(a0, dt)
-        co = StepCoefficients(pts[-1].t + dt, dt, a0, hist_w, hist_D, a, bw)
-        return co, order
+        return StepCoefficients(tn, dt, a0, hist_w, hist_D, a, bw)
 
-    def _solve_step(self, pts, x, dt):
+    def _solve_step(self, pts, x, dt, k):
+        """One implicit step of order ``k``: (x, state, coefficients); state None on failure."""
         s = self.sys
-        co, order = self._coefficients(pts, dt)
-        ts = [p.t for p in pts]
+        co = self._coefficients(pts, dt, k)
         tn = co.t
-        # predictor for the Newton start
+        # predictor for the Newton start: the polynomial through the last k + 1 points
         if len(pts) >= 2:
-            q = _extrapolate(ts, [p.q for p in pts], tn)
-            x0 = np.concatenate(
-                [q / s.Ps, [_extrapolate(ts, [p.D for p in pts], tn) / s.Hs] if s.spring else []]
-            )
+            use = pts[-(k + 1) :]
+            wts = _lagrange([p.t for p in use], tn)
+            q = _combine(wts, [p.q for p in use])
+            if s.spring:
+                x0 = np.empty(s.nx)
+                x0[:-1] = q / s.Ps
+                x0[-1] = _combine(wts, [p.D for p in use]) / s.Hs
+            else:
+                x0 = q / s.Ps
         else:
             x0 = x.copy()
         xn, st = self._newton(x0, co, pts[-1].st.h[0])
-        return xn, st, order, co
+        return xn, st, co
 
-    def _attempt(self, pts, x, dt):
-        xn, st, order, co = self._solve_step(pts, x, dt)
-        if st is None:
-            return None, None, order, np.inf, co
-        err = self._error(pts, st, dt, order)
-        return xn, st, order, err, co
+    def _errors(self, pts, st, k):
+        """Weighted local-error estimates ``(E_{k-1}, E_k, E_{k+1})`` of a step (None where
+        the history is too short; 1 = the tolerance).
 
-    def _error(self, pts, st, dt, order):
+        ``E_j`` is the local error of BDF-j from the difference between the solution and
+        the polynomial through the last ``j + 1`` points (Milne device), scaled by the
+        error constant for the actual steps: ``(y - P_j) / (S_j (t_{n+1} - t_{n-j}))``,
+        ``S_j = sum_{i<j} 1/(t_{n+1} - t_{n-i})``; measured on the gap ``h`` at every node
+        relative to ``rtol h`` and on the force relative to ``rtol (|F| + F_scale)``.
+        """
         s = self.sys
         npt = len(pts)
         if npt < 2 or not (s.deformable or s.spring):
-            return 0.0
-        ts = [p.t for p in pts]
+            return (0.0 if k > 1 else None), 0.0, None
         tn = st.t
-        if npt == 2:
-            dtp = ts[-1] - ts[-2]
-            fac = dt / (dt + dtp)
-            use = pts[-2:]
-        else:
-            d1, d2 = ts[-1] - ts[-2], ts[-2] - ts[-3]
-            fac = dt * (dt + d1) / ((2 * dt + d1) * (dt + d1 + d2))
-            use = pts[-3:]
-        tu = [p.t for p in use]
-        eh = 0.0
-        if s.deformable:
-            eh = st.w - _extrapolate(tu, [p.w for p in use], tn)
-        if s.spring:
-            eh = eh + (st.D - _extrapolate(tu, [p.D for p in use], tn))
-        eh = fac * np.abs(eh)
-        e1 = float(np.max(eh / (self.rtol * st.h)))
-        eF = fac * abs(st.F - _extrapolate(tu, [p.F for p in use], tn))
-        e2 = eF / (self.rtol * (abs(st.F) + self.F_scale))
-        return max(e1, e2)
+        inv_h = 1.0 / (self.rtol * st.h)
+        inv_F = 1.0 / (self.rtol * (abs(st.F) + self.F_scale))
+        ts = [p.t for p in pts]
+        out = []
+        for j in (k - 1, k, k + 1):
+            if j < 1 or j + 1 > npt:
+                out.append(None)
+                continue
+            use = pts[-(j + 1) :]
+            wts = _lagrange(ts[-(j + 1) :], tn)
+            S = sum(1.0 / (tn - ts[-1 - i]) for i in range(j))
+            fac = 1.0 / (S * (tn - ts[-1 - j]))
+            if s.deformable:
+                e_new = st.w + st.D if s.spring else st.w
+            else:
+                e_new = st.D
+            eh = e_new - _combine(wts, [p.e for p in use])
+            e1 = fac * float(np.abs(eh * inv_h).max())
+            e2 = fac * abs(st.F - _combine(wts, [p.F for p in use])) * inv_F
+            out.append(max(e1, e2))
+        if out[1] is None:  # first step: no estimate
+            out[1] = 0.0
+        return tuple(out)
 
-    def _locate(self, ev, pts, x, dt, xb, stb):
+    def _locate(self, ev, pts, x, dt, xb, stb, k):
         a, ga = 0.0, ev.value(pts[-1].st)
         b = dt
         gb = ev.value(stb)
@@ -538,7 +661,7 @@ class Integrator:
                 c = b - gb * (b - a) / (gb - ga)
             if not (a < c < b):
                 c = 0.5 * (a + b)
-            xc, stc, _, _ = self._solve_step(pts, x, c)
+            xc, stc, _ = self._solve_step(pts, x, c, k)
             if stc is None:
                 return None, None
             gc = ev.value(stc)

@@ -212,15 +212,24 @@ def test_stability_scenes_estimate_within_a_factor_3(name):
 
 @pytest.mark.slow
 def test_strong_deformation_is_flagged_with_its_estimate():
-    """E = 100 kPa (w0/h0 ~ 10) at the default numerics: error ~0.3 %, once silent."""
+    """E = 100 kPa (w0/h0 ~ 10): once 0.3 % off at the default numerics and silent (BDF2);
+    with BDF up to order 4 the default is 8e-5 off (no warning), and a coarse grid whose
+    error exceeds 0.1 % (N = 61, rtol = 1e-3: 0.5 %) is flagged with its estimate."""
     sc = case("colloid probe", 120, 1e-4)
     sc["wall"]["youngs_modulus"] = 1e5
-    res = solve(sc)
-    assert res.success
-    est = res.error_estimate
     ref = reference(
         lambda n, rtol: dict(sc, numerics={"grid_points": n, "rtol": rtol, "save_profiles": False})
     )
+    res = solve(sc)
+    assert res.success
+    true = res.F[-1] / ref[0] - 1
+    assert abs(true) < 1e-3  # the documented ~1e-4 class
+    assert abs(res.error_estimate.force / ref[0]) < 1e-3
+    assert "warning: estimated relative error" not in res.message
+    coarse = dict(sc, numerics={"grid_points": 61, "rtol": 1e-3, "save_profiles": False})
+    res = solve(coarse)
+    assert res.success
+    est = res.error_estimate
     true = res.F[-1] / ref[0] - 1
     assert abs(true) > 1e-3
     within3(est.force / ref[0], true, 1e-4)

@@ -27,7 +27,7 @@ from ehd_pipeline.solver import solve as _solve_with_estimate
 solve = functools.partial(_solve_with_estimate, error_estimate=False)
 from ehd_pipeline.solver.core import grid_for
 from ehd_pipeline.solver.lubrication import Reynolds, tridiag_dense
-from ehd_pipeline.solver.stepping import bdf_coefficients
+from ehd_pipeline.solver.stepping import bdf_weights
 
 R, MU, V = 5e-6, 1e-3, 1e-4
 
@@ -265,15 +265,16 @@ def volume_balance_residuals(res, sc, restarts):
     u = (h - g.r**2 / (2 * R)) @ g.volumes  # volume relative to the parabola
     outflow = np.array([rey.fluxes(h[n], p[n])[1] for n in range(t.size)]) / (12 * mu)
     err, scale = [], []
+    orders = res.step_orders
+    assert orders.shape == t.shape and orders[0] == 0
     for n in range(1, t.size):
         m = n - max(i for i in restarts if i < n)
+        k = int(orders[n])
+        assert 1 <= k <= m  # BDF restarts (order 1) at the start, the turn and the knots
         dt = t[n] - t[n - 1]
-        if m <= 2:
-            a0, c1, c2 = 1.0, 1.0, 0.0
-        else:
-            a0, c1, c2 = bdf_coefficients((dt, t[n - 1] - t[n - 2]), 2)
-        terms = abs(a0 * u[n]) + abs(c1 * u[n - 1]) + (abs(c2 * u[n - 2]) if c2 else 0.0)
-        rate = (a0 * u[n] - c1 * u[n - 1] - (c2 * u[n - 2] if c2 else 0.0)) / dt
+        a0, c = bdf_weights([t[n - j] for j in range(k + 1)])
+        terms = abs(a0 * u[n]) + sum(abs(c[j - 1] * u[n - j]) for j in range(1, k + 1))
+        rate = (a0 * u[n] - sum(c[j - 1] * u[n - j] for j in range(1, k + 1))) / dt
         err.append(abs(rate - outflow[n]))
         scale.append(terms / dt + abs(outflow[n]) * (1 + abs(t[n]) / dt))
     err = np.array(err)
@@ -301,8 +302,8 @@ def test_volume_balance_and_spring_relation():
         16 * np.finfo(float).eps * k * (np.abs(res.D) + np.abs(res.Z)) + 1e-13 * np.abs(F).max()
     )
     assert np.all(np.abs(F - k * (res.D - res.Z)) <= spring_tol)
-    # volume balance: BDF rate of the fluid volume = flow through r_max. The scheme
-    # restarts with BDF1 (two steps) at the start and at the turn (stepping docs).
+    # volume balance: BDF rate of the fluid volume = flow through r_max, with each step's
+    # own order (res.step_orders; BDF1 after the start and the turn, stepping docs).
     i_turn = int(np.flatnonzero(t == res.events[0][1])[0])
     rel, rel_out = volume_balance_residuals(res, sc, (0, i_turn))
     # round-off: measured 3e-13 of the terms (1e-9 of the largest outflow, from the
@@ -331,7 +332,9 @@ def test_volume_balance_prescribed_table_with_surface_forces():
     assert t[i_knot] == pytest.approx(1e-3, rel=1e-12)
     rel, rel_out = volume_balance_residuals(res, sc, (0, i_knot))
     assert rel.max() < 1e-11
-    assert np.median(rel_out) < 1e-10
+    # relative to the largest outflow: 1.5e-10 with BDF up to order 4 (its history weights
+    # scale the cancellation round-off of the small steps after the restarts), 1e-10 with BDF2
+    assert np.median(rel_out) < 3e-10
 
 
 # -- 7. dimple ----------------------------------------------------------------------------
