@@ -1,26 +1,39 @@
-"""Map fits: the shared 256-curve Bruker force volume, curve by curve (writes reports/map_fit.md).
+"""Map fits: the 256-curve Bruker force volume and a synthetic 128 x 128 QI map (writes
+reports/map_fit.md).
 
-Measures, on ``../shared/data/afm/20200903_Egel2.0_00023.spm`` (16 x 16 grid,
-a hydrogel indented by a colloid probe):
+Part 1, ``../shared/data/afm/20200903_Egel2.0_00023.spm`` (16 x 16 grid, a hydrogel
+indented by a colloid probe), read as a stream (:func:`ehd_pipeline.io.iter_curves`):
 
-* loading the file;
-* preprocessing and the contact point of every curve (one process);
-* the whole map run (preprocessing, contact, a drainage+drag+dlvo fit per
-  curve with the map defaults: 300 evaluations and 30 s per curve at most) in
-  ``--processes`` worker processes, with the status counts; process CPU time
-  of the parent and its children, wall time and the peak resident memory.
+* reading the file;
+* preprocessing and the contact point of every curve (one process, the default
+  contact method);
+* the map run (preprocessing, contact, the screen and the drainage+drag+dlvo fit of
+  each curve, map defaults: 300 evaluations and 30 s per curve at most) in
+  ``--processes`` worker processes, for the default analysis and for the approach
+  only (``segment: approach``, the pre-contact part a rigid-wall model could describe
+  on a gel), with the status counts; CPU time of the parent and its workers, wall time.
 
-Target (issue): contact points and fits of the 256 curves in <= 30 s on 2 cores.
-The drainage+DLVO model does not describe an indentation curve, so most fits end
-at their evaluation cap: the time measured is that of honest failures, which is
-what a map of real data costs. Run: ``python benchmarks/map_fit.py [--processes 2]``.
+Part 2, a synthetic 128 x 128 JPK QI map (:mod:`_synthetic_qi`: the real QI file's
+layout and headers, 16 384 pixels, hard-wall contact curves of 600 points with white
+noise and no surface force) written to a temporary folder and run as a map straight
+from the file (stream, ``--processes`` workers, contact method constant_compliance);
+the peak resident memory of the parent plus its workers is sampled every 0.2 s
+(psutil): the sum of their RSS (pages shared after the fork counted once per process,
+an upper bound) and of their PSS (shared pages split between the processes).
+
+Targets (issue): contact points and fits of the 256 curves in <= 30 s on 2 cores; the
+128 x 128 QI map in <= 2 GB resident. The machine is shared: the load average is
+recorded before and after each part. Run: ``python benchmarks/map_fit.py
+[--processes 2] [--qi 128]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -36,80 +49,222 @@ def _cpu():
     return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--processes", type=int, default=2)
-    args = ap.parse_args(argv)
-    import warnings
+def _load():
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
+
+class _Memory:
+    """Peak of sum(RSS) and sum(PSS) of this process and its children, sampled."""
+
+    def __init__(self, every=0.2):
+        import psutil
+
+        self.me = psutil.Process()
+        self.every = every
+        self.rss = self.pss = 0.0
+        self.workers = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _sample(self):
+        procs = [self.me] + self.me.children(recursive=True)
+        rss = pss = 0.0
+        for p in procs:
+            try:
+                info = p.memory_full_info()
+            except Exception:  # noqa: BLE001 - a worker that just ended
+                continue
+            rss += info.rss
+            pss += getattr(info, "pss", info.rss)
+        self.rss, self.pss = max(self.rss, rss), max(self.pss, pss)
+        self.workers = max(self.workers, len(procs) - 1)
+
+    def _run(self):
+        while not self._stop.is_set():
+            self._sample()
+            self._stop.wait(self.every)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self._sample()
+
+
+def _experiment(folder: Path, data: Path, analysis: dict):
     import yaml
 
-    import ehd_pipeline as ehd
-    from ehd_pipeline.workflow import _afm, load_experiment
-    from ehd_pipeline.workflow._map import STATUS_CODES, analyse_map
+    from ehd_pipeline.workflow import load_experiment
 
-    warnings.simplefilter("ignore")
-    t0, c0 = time.perf_counter(), _cpu()
-    curves = ehd.load(FV)
-    t_load, c_load = time.perf_counter() - t0, _cpu() - c0
-    with tempfile.TemporaryDirectory() as d:
-        folder = Path(d) / "fv"
-        folder.mkdir()
-        (folder / FV.name).symlink_to(FV)
-        doc = {
-            "instrument": "afm",
-            "probe": {"radius": 5e-6},
-            "fluid": {"viscosity": 8.9e-4, "temperature": 298.15},
-            "wall": {"model": "rigid"},
-            "analysis": {"map_processes": args.processes},
-            "runs": {"map": {"files": [FV.name]}},
-        }
-        (folder / "experiment.yaml").write_text(yaml.safe_dump(doc))
-        exp = load_experiment(folder)
-        run = exp.run("map")
-        t0, c0 = time.perf_counter(), _cpu()
-        records, _ = _afm._preprocess(exp, run, curves, lambda line: None)
-        t_pre, c_pre = time.perf_counter() - t0, _cpu() - c0
-        ok_pre = sum(r.status == "success" for r in records)
-        t0, c0 = time.perf_counter(), _cpu()
-        (rec,) = analyse_map(exp, run, curves, _afm.models_of(run.analysis), lambda line: None)
-        t_map, c_map = time.perf_counter() - t0, _cpu() - c0
-    rss = (
-        max(
-            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
-            resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,
-        )
-        / 1024
-    )
-    counts = ", ".join(
+    folder.mkdir(parents=True, exist_ok=True)
+    link = folder / data.name
+    if not link.exists():
+        link.symlink_to(data)
+    doc = {
+        "instrument": "afm",
+        "probe": {"radius": 5e-6},
+        "fluid": {"viscosity": 8.9e-4, "temperature": 298.15},
+        "wall": {"model": "rigid"},
+        "analysis": analysis,
+        "runs": {"map": {"files": [data.name]}},
+    }
+    (folder / "experiment.yaml").write_text(yaml.safe_dump(doc))
+    exp = load_experiment(folder)
+    return exp, exp.run("map")
+
+
+def _counts(rec):
+    from ehd_pipeline.workflow._map import STATUS_CODES
+
+    return ", ".join(
         f"{c} {int(rec.statistics[f'count_{c}'])}"
         for c in STATUS_CODES
         if f"count_{c}" in rec.statistics
     )
-    met = "met" if t_pre + t_map <= 30 else "not met"
-    lines = [
-        f"File: `{FV.name}` ({len(curves)} curves, grid "
-        f"{int(rec.statistics['grid_shape_x'])} x {int(rec.statistics['grid_shape_y'])}).",
-        "",
+
+
+def _map(exp, run, source, n):
+    from ehd_pipeline.workflow import _afm
+    from ehd_pipeline.workflow._map import analyse_map
+
+    t0, c0 = time.perf_counter(), _cpu()
+    (rec,) = analyse_map(
+        exp, run, source, _afm.models_of(run.analysis), lambda line: None, n_curves=n
+    )
+    return rec, time.perf_counter() - t0, _cpu() - c0
+
+
+def force_volume(processes: int, d: Path) -> list[str]:
+    import numpy as np
+
+    from ehd_pipeline.io import iter_curves
+    from ehd_pipeline.workflow import _afm
+
+    lines = [f"## 1. The 256-curve Bruker force volume `{FV.name}`", ""]
+    load0 = _load()
+    t0, c0 = time.perf_counter(), _cpu()
+    curves = list(iter_curves(FV))
+    t_load, c_load = time.perf_counter() - t0, _cpu() - c0
+    exp, run = _experiment(d / "fv", FV, {"map_processes": processes})
+    t0, c0 = time.perf_counter(), _cpu()
+    records, prepared = _afm._preprocess(exp, run, curves, lambda line: None)
+    t_pre, c_pre = time.perf_counter() - t0, _cpu() - c0
+    ok_pre = sum(r.status == "success" for r in records)
+    method = records[0].settings.get("contact_method_used")
+    chosen = {
+        p.contact.details.get("chosen", p.contact.method) for p in prepared if p is not None
+    }
+    del curves, records, prepared
+    rows = [
         "| step | wall [s] | CPU [s] (parent + workers) |",
         "|---|---|---|",
-        f"| load | {t_load:.2f} | {c_load:.2f} |",
-        f"| preprocessing + contact, 1 process ({ok_pre} of {len(curves)} curves) | "
-        f"{t_pre:.2f} | {c_pre:.2f} |",
-        f"| map run (preprocessing, contact, fit {rec.name[4:]}), {args.processes} processes "
-        f"| {t_map:.2f} | {c_map:.2f} |",
-        "",
-        f"Statuses of the map fit: {counts}. Peak resident memory of one process: {rss:.0f} MB.",
-        "",
-        f"Target: contact points and fits of the 256 curves in <= 30 s on 2 cores: {met} "
-        f"({t_pre + t_map:.1f} s wall for contact-only plus the full map run; the contact "
-        f"points alone take {t_pre:.1f} s).",
-        "",
-        "Not measured here: the issue's synthetic 128 x 128 QI map in <= 2 GB (the loaders "
-        "return a file's curves at once; the map is held in memory while it is fitted, "
-        "about 8 bytes x 4 columns x points per curve x curves).",
+        f"| read (iter_curves, 256 curves) | {t_load:.2f} | {c_load:.2f} |",
+        f"| preprocessing + contact ({method}: {', '.join(sorted(chosen))}), 1 process, "
+        f"{ok_pre} of 256 curves | {t_pre:.2f} | {c_pre:.2f} |",
     ]
-    write_report(REPORT, "Map fits: the 256-curve Bruker force volume", lines)
+    runs = {}
+    for label, analysis in (
+        ("default analysis (both segments)", {}),
+        ("approach only (segment: approach)", {"segment": "approach"}),
+    ):
+        exp, run = _experiment(d / "fv", FV, {"map_processes": processes, **analysis})
+        rec, t, c = _map(exp, run, iter_curves(FV), 256)
+        runs[label] = (rec, t)
+        rows.append(
+            f"| map run, {label}: preprocessing, contact, screen, fit drainage+drag+dlvo; "
+            f"{processes} processes | {t:.2f} | {c:.2f} |"
+        )
+    lines += [f"Load average before: {load0}; after: {_load()}.", ""] + rows + [""]
+    for label, (rec, t) in runs.items():
+        lines.append(f"- Statuses, {label}: {_counts(rec)}.")
+        fitted = rec.arrays["status"].values == 0
+        notes = []
+        for p in ("zero_offset", "slip_length", "drag_coefficient"):
+            if p in rec.arrays and fitted.any():
+                v = rec.arrays[p].values[fitted]
+                notes.append(f"{p} median {np.median(v):.3g} {rec.arrays[p].unit}")
+        if notes:
+            lines.append(f"  Fitted curves: {'; '.join(notes)}.")
+        lines.append(f"  Message: {rec.message[:900]}")
+    t_default = runs["default analysis (both segments)"][1]
+    met = "met" if t_default <= 30 else "not met"
+    lines += [
+        "",
+        f"Target (contact points and fits of the 256 curves in <= 30 s on 2 cores), default "
+        f"analysis: {met} ({t_default:.1f} s wall for the whole map run; the contact points "
+        f"alone {t_pre:.1f} s in one process).",
+        "",
+    ]
+    return lines
+
+
+def qi_map(processes: int, n: int, d: Path) -> list[str]:
+    from _synthetic_qi import write_synthetic_qi
+
+    from ehd_pipeline.io import iter_curves
+
+    path = d / f"synthetic_{n}x{n}.jpk-qi-data"
+    t0 = time.perf_counter()
+    write_synthetic_qi(path, n, n)
+    t_gen = time.perf_counter() - t0
+    exp, run = _experiment(
+        d / "qi",
+        path,
+        {"map_processes": processes, "contact_methods": ["constant_compliance"]},
+    )
+    load0 = _load()
+    with _Memory() as mem:
+        rec, t, c = _map(exp, run, iter_curves(path), n * n)
+    rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    rss_child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    gb = 1024**3
+    met = "met" if mem.rss <= 2 * gb else "not met"
+    contact = rec.arrays["contact"].values
+    return [
+        f"## 2. A synthetic {n} x {n} JPK QI map ({n * n} curves)",
+        "",
+        f"Written in {t_gen:.0f} s ({path.stat().st_size / 1e6:.0f} MB, the real QI file's "
+        "layout; benchmarks/_synthetic_qi.py). Run as a map straight from the file (stream), "
+        f"{processes} worker processes, chunks of {int(rec.settings['chunk'])} curves. Load "
+        f"average before: {load0}; after: {_load()}.",
+        "",
+        "| quantity | value |",
+        "|---|---|",
+        f"| wall time of the map run | {t:.0f} s ({t / (n * n) * 1e3:.1f} ms per curve) |",
+        f"| CPU time, parent + workers | {c:.0f} s |",
+        f"| peak sum of RSS, parent + {mem.workers} workers (sampled every 0.2 s) | "
+        f"{mem.rss / gb:.3f} GB |",
+        f"| peak sum of PSS, parent + workers | {mem.pss / gb:.3f} GB |",
+        f"| peak RSS of the parent / of the largest worker (ru_maxrss) | {rss_self:.0f} MB / "
+        f"{rss_child:.0f} MB |",
+        f"| most curves the parent held at once | {int(rec.statistics['max_curves_held'])} |",
+        f"| contact points found | {int((contact == contact).sum())} of {n * n} |",
+        "",
+        f"Statuses: {_counts(rec)}. What is run per curve: reading, the preprocessing "
+        "stages, the constant-compliance contact and the fit's screen; these curves hold "
+        "no force out of contact (white noise only), so the screen ends each as "
+        "'no_signal' before a fit (a fit, when it runs, costs 0.3-1.5 s per curve: part 1).",
+        "",
+        f"Target (<= 2 GB resident for the 128 x 128 QI map): {met} "
+        f"({mem.rss / gb:.2f} GB, sum of RSS).",
+    ]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--processes", type=int, default=2)
+    ap.add_argument("--qi", type=int, default=128, help="grid size of the synthetic QI map")
+    args = ap.parse_args(argv)
+    import warnings
+
+    warnings.simplefilter("ignore")
+    with tempfile.TemporaryDirectory() as d:
+        lines = force_volume(args.processes, Path(d))
+        lines += qi_map(args.processes, args.qi, Path(d))
+    write_report(REPORT, "Map fits: a force volume and a synthetic QI map", lines)
     print(REPORT.read_text())
     return 0
 

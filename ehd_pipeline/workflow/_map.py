@@ -42,7 +42,8 @@ with a named status instead of a fit that wanders to its evaluation cap:
     fit range and segments.
 ``no_signal``
     No force beyond the baseline is detected: a linear least-squares fit of the
-    fitted points with a straight baseline per segment plus the shapes of the model's
+    fitted points farther than 3 contact uncertainties from the contact (nearer ones are
+    not known to be out of contact) with a straight baseline per segment plus the shapes of the model's
     terms (drainage 6 pi mu R^2 (-dD/dt) / D with the measured sphere velocity, van
     der Waals -R / (6 D^2), double layer exp(-D / lambda_D)) improves the chi-square
     (scaled by the reduced chi-square when > 1) by less than the 3-sigma quantile of
@@ -147,9 +148,12 @@ def screen(exp, run, model, prep) -> AnalysisRecord | None:
     fr = cfg.get("fit_range") or {}
     lo = max(float(fr.get("min") or 0.0), 0.0)
     hi = float(fr["max"]) if fr.get("max") is not None else np.inf
+    # points within 3 contact uncertainties of the contact are not known to be out of
+    # contact (a cut-off compliance point there looks like a steep surface force)
+    near = 3.0 * float(est.uncertainty) if est is not None else 0.0
     rows = []
     for seg in _afm._segments(cfg):
-        m = prep.mask(seg) & (prep.separation > lo) & (prep.separation <= hi)
+        m = prep.mask(seg) & (prep.separation > max(lo, near)) & (prep.separation <= hi)
         if prep.velocity is not None:
             m &= np.isfinite(prep.velocity)
         if np.count_nonzero(m) >= 3:
@@ -185,7 +189,8 @@ def screen(exp, run, model, prep) -> AnalysisRecord | None:
     return _screen_record(
         model,
         "no_signal",
-        f"no force beyond the baseline on the {n_points} points out of contact: the "
+        f"no force beyond the baseline on the {n_points} points out of contact (beyond 3 "
+        f"contact uncertainties, {near * 1e9:.3g} nm): the "
         f"model's shapes improve chi-square by {found['gain']:.3g} < {found['limit']:.3g} "
         f"and each alone by z < {found['z_limit']:.3g} (3 sigma over {len(shapes)} "
         f"shape(s); z: {z}): the terms of {model} are not identifiable from this curve "

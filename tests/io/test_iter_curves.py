@@ -112,3 +112,41 @@ def test_iter_curves_is_lazy(shared_afm):
     first = next(it)
     assert first.metadata["index"] == 0
     it.close()
+
+
+def _synthetic_qi():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "_synthetic_qi.py"
+    spec = importlib.util.spec_from_file_location("_synthetic_qi", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+def test_synthetic_qi_map_streams_as_afmformats_reads_it(shared_afm, tmp_path):
+    """The benchmark's synthetic QI map (the real QI file's layout, 6 x 5 pixels): afmformats
+    (load) and our stream read the same curves, every grid cell once, at the positions the
+    generator wrote, with the hard-wall contact depth it wrote."""
+    shared_afm("fmt-jpk-fd_2020.02.07-16.29.05.036.jpk-qi-data")  # its template
+    gen = _synthetic_qi()
+    path = gen.write_synthetic_qi(tmp_path / "syn.jpk-qi-data", 6, 5, depth=60e-9)
+    ref = _quiet(load, path)
+    got = _quiet(lambda: list(iter_curves(path)))
+    assert len(ref) == len(got) == 30
+    cells = set()
+    for i, (a, b) in enumerate(zip(ref, got)):
+        for col in a.columns:
+            np.testing.assert_allclose(b.columns[col], a.columns[col], rtol=1e-12, atol=1e-18)
+        for key in GRID:
+            assert b.metadata.get(key) == pytest.approx(a.metadata.get(key)), key
+        gx, gy = b.metadata["grid_index_x"], b.metadata["grid_index_y"]
+        assert (gx, gy) == (i % 6, i // 6)
+        cells.add((gx, gy))
+        assert b.metadata["position_x"] == pytest.approx(-5e-6 + 10e-6 / 6 * (gx + 0.5))
+        assert b.metadata["position_y"] == pytest.approx(-7e-6 + 10e-6 / 5 * (gy + 0.5))
+        d = b.columns["deflection"]
+        assert np.max(d) - np.median(d) == pytest.approx(60e-9, abs=3e-9)
+    assert len(cells) == 30
