@@ -211,8 +211,10 @@ def check_archive(path, overrides: dict | None = None) -> list[tuple[int, str]]:
             props = _properties(zf, info, path)
             _check_factors(props, name, path, overrides)
             m = re.match(r"^(?:index/(\d+)/)?header\.properties$", name)
-            if m:
-                curve_headers[int(m.group(1) or 0)] = props
+            if m:  # only the planned point counts are needed of a curve's header
+                curve_headers[int(m.group(1) or 0)] = {
+                    k: v for k, v in props.items() if k.endswith("-k-length")
+                }
         for info in infos:
             m = _SEGMENT.match(info.filename)
             if not (m and info.filename.endswith("segment-header.properties")):

@@ -50,6 +50,11 @@ with a named status instead of a fit that wanders to its evaluation cap:
     chi-square with one degree per shape, and no shape alone reaches 3 sigma (two-sided,
     Bonferroni over the shapes): none of the model's terms is identifiable from this
     curve (at its ramp speed and noise).
+``drainage_mismatch``
+    A force is detected, but in that joint fit the drainage shape's amplitude (in units
+    of the rigid no-slip Reynolds force, > 0 for any slip length) is negative by more
+    than that 3-sigma limit: the model's hydrodynamic term contradicts the curve (what
+    is detected is a baseline curvature or an unmodelled force).
 
 Memory and streaming: ``curves`` may be any iterable (a list, or
 :func:`ehd_pipeline.io.iter_curves`, which reads a map file one curve at a time).
@@ -88,6 +93,7 @@ STATUS_CODES = (
     "compliant_sample",
     "too_few_points",
     "no_signal",
+    "drainage_mismatch",
 )
 
 #: Default of ``analysis.map_min_points``: points out of contact a map curve's fit needs.
@@ -184,6 +190,20 @@ def screen(exp, run, model, prep) -> AnalysisRecord | None:
         return None
     found = _detect(prep, rows, shapes)
     if found["detected"]:
+        a, da = found["amplitude"].get("drainage", (0.0, np.inf))
+        if a + found["z_limit"] * da < 0:
+            return _screen_record(
+                model,
+                "drainage_mismatch",
+                f"the force out of contact has the drainage shape with amplitude {a:.3g} "
+                f"+/- {da:.2g} of the rigid no-slip Reynolds force 6 pi mu R^2 (-dD/dt) / D "
+                f"(in the joint fit with the surface-force shapes): below zero by more than "
+                f"{found['z_limit']:.3g} sigma, while a drainage force has an amplitude > 0 "
+                "for every slip length; the hydrodynamic term of "
+                f"{model} contradicts this curve (a baseline curvature or an unmodelled "
+                "force, not drainage)",
+                {k: v for k, v in found.items() if k != "detected"},
+            )
         return None
     z = ", ".join(f"{k} {v:.2g}" for k, v in found["z"].items())
     return _screen_record(
@@ -267,7 +287,8 @@ def _detect(prep, rows, shapes) -> dict:
     w = 1.0 / np.concatenate(sigma)
     y = np.concatenate(force) * w
     shape = np.column_stack(cols) * w[:, None]
-    shape /= np.maximum(np.abs(shape).max(axis=0), 1e-300)
+    scale = np.maximum(np.abs(shape).max(axis=0), 1e-300)
+    shape /= scale
     xb = base * w[:, None]
 
     def chisq(x):
@@ -286,7 +307,21 @@ def _detect(prep, rows, shapes) -> dict:
     for k, name in enumerate(shapes):
         z[name] = float(np.sqrt(max(c_base - chisq(np.hstack([xb, shape[:, [k]]])), 0) / redchi))
     z_limit = float(norm.isf(p3 / 2 / len(shapes)))  # 3 sigma over the k shapes tried
+    amplitude = {}  # each shape's coefficient in the joint fit (the drainage's in units of
+    # the rigid no-slip Reynolds force) with its standard error
+    coef, *_ = np.linalg.lstsq(full, y, rcond=None)
+    try:
+        cov = np.linalg.pinv(full.T @ full) * redchi
+    except np.linalg.LinAlgError:
+        cov = np.full((full.shape[1],) * 2, np.nan)
+    for k, name in enumerate(shapes):
+        j = xb.shape[1] + k
+        amplitude[name] = (
+            float(coef[j] / scale[k]),
+            float(np.sqrt(max(cov[j, j], 0.0)) / scale[k]),
+        )
     return {
+        "amplitude": amplitude,
         "detected": bool(gain >= limit or max(z.values()) >= z_limit),
         "gain": float(gain),
         "limit": limit,
