@@ -366,21 +366,32 @@ class Integrator:
                     landing = tb
             k = min(k, len(pts))
             x_new, st, co = self._solve_step(pts, x, dt, k)
-            errs = self._errors(pts, st, k) if st is not None else None
-            err = errs[1] if errs is not None else np.inf
+            err = self._errors(pts, st, (k,))[0] if st is not None else np.inf
+            if err is None:  # first step after a restart: no estimate yet
+                err = 0.0
             if st is None or err > 1.0:
                 self.rejected += 1
                 if st is None:
                     dt *= 0.25
                 else:
-                    if k > 2 and errs[0] < err:  # the lower order would have done better
-                        k -= 1
-                        same = 0
-                        err = errs[0]
+                    if k > 2:  # the lower order would have done better
+                        e_low = self._errors(pts, st, (k - 1,))[0]
+                        if e_low < err:
+                            k, same, err = k - 1, 0, e_low
                     dt *= max(0.2, 0.9 * err ** (-1.0 / (k + 1)))
                 if dt < min_dt:
                     return self._collapse(pts[-1].st, dt)
                 continue
+            # estimates at the neighbour orders, for the choice of the next order
+            e_low, e_high = None, None
+            want = []
+            if k > 2:
+                want.append(k - 1)
+            if same + 1 > k and k < self.max_order:
+                want.append(k + 1)
+            if want:
+                got = dict(zip(want, self._errors(pts, st, want)))
+                e_low, e_high = got.get(k - 1), got.get(k + 1)
             # events
             hit = None
             for ev in events:
@@ -454,16 +465,11 @@ class Integrator:
             # largest step; k + 1 only after k + 1 steps at order k
             same += 1
             kn = k
-            best = self._factor(errs[1], k)
-            if k > 2 and self._factor(errs[0], k - 1) > best:
-                kn, best = k - 1, self._factor(errs[0], k - 1)
-            elif (
-                errs[2] is not None
-                and k < self.max_order
-                and same > k
-                and self._factor(errs[2], k + 1) > best
-            ):
-                kn, best = k + 1, self._factor(errs[2], k + 1)
+            best = self._factor(err, k)
+            if e_low is not None and self._factor(e_low, k - 1) > best:
+                kn, best = k - 1, self._factor(e_low, k - 1)
+            elif e_high is not None and self._factor(e_high, k + 1) > best:
+                kn, best = k + 1, self._factor(e_high, k + 1)
             if kn != k:
                 k, same = kn, 0
             fac = min(best, self._max_growth(k))
@@ -606,26 +612,32 @@ class Integrator:
         xn, st = self._newton(x0, co, pts[-1].st.h[0])
         return xn, st, co
 
-    def _errors(self, pts, st, k):
-        """Weighted local-error estimates ``(E_{k-1}, E_k, E_{k+1})`` of a step (None where
-        the history is too short; 1 = the tolerance).
+    def _errors(self, pts, st, orders):
+        """Weighted local-error estimates ``E_j`` for the orders ``j`` asked (a list like
+        ``orders``; None where the history is too short; 1 = the tolerance).
 
         ``E_j`` is the local error of BDF-j from the difference between the solution and
         the polynomial through the last ``j + 1`` points (Milne device), scaled by the
         error constant for the actual steps: ``(y - P_j) / (S_j (t_{n+1} - t_{n-j}))``,
-        ``S_j = sum_{i<j} 1/(t_{n+1} - t_{n-i})``; measured on the gap ``h`` at every node
-        relative to ``rtol h`` and on the force relative to ``rtol (|F| + F_scale)``.
+        ``S_j = sum_{i<j} 1/(t_{n+1} - t_{n-i})``; measured on the deformation (plus the
+        separation with a spring) at every node relative to ``rtol h`` and on the force
+        relative to ``rtol (|F| + F_scale)``. Without history (the first step) or without
+        a differential unknown (rigid wall, prescribed drive) the estimate is 0.
         """
         s = self.sys
         npt = len(pts)
         if npt < 2 or not (s.deformable or s.spring):
-            return (0.0 if k > 1 else None), 0.0, None
+            return [0.0 for _ in orders]
         tn = st.t
+        if s.deformable:
+            e_new = st.w + st.D if s.spring else st.w
+        else:
+            e_new = st.D
         inv_h = 1.0 / (self.rtol * st.h)
         inv_F = 1.0 / (self.rtol * (abs(st.F) + self.F_scale))
         ts = [p.t for p in pts]
         out = []
-        for j in (k - 1, k, k + 1):
+        for j in orders:
             if j < 1 or j + 1 > npt:
                 out.append(None)
                 continue
@@ -633,17 +645,12 @@ class Integrator:
             wts = _lagrange(ts[-(j + 1) :], tn)
             S = sum(1.0 / (tn - ts[-1 - i]) for i in range(j))
             fac = 1.0 / (S * (tn - ts[-1 - j]))
-            if s.deformable:
-                e_new = st.w + st.D if s.spring else st.w
-            else:
-                e_new = st.D
             eh = e_new - _combine(wts, [p.e for p in use])
-            e1 = fac * float(np.abs(eh * inv_h).max())
+            eh *= inv_h
+            e1 = fac * max(float(eh.max()), -float(eh.min()))
             e2 = fac * abs(st.F - _combine(wts, [p.F for p in use])) * inv_F
             out.append(max(e1, e2))
-        if out[1] is None:  # first step: no estimate
-            out[1] = 0.0
-        return tuple(out)
+        return out
 
     def _locate(self, ev, pts, x, dt, xb, stb, k):
         a, ga = 0.0, ev.value(pts[-1].st)

@@ -65,11 +65,12 @@ def disjoining_slope(Pi_fn, h, eps=1e-5):
 class StepCoefficients:
     """BDF data of one step: ``ydot = (alpha0 y - hist)/dt`` for w and D."""
 
-    __slots__ = ("t", "dt", "alpha0", "hist_w", "hist_D", "a", "bw")
+    __slots__ = ("t", "dt", "alpha0", "hist_w", "hist_D", "a", "bw", "cache")
 
     def __init__(self, t, dt, alpha0, hist_w, hist_D, a, bw):
         self.t, self.dt, self.alpha0 = t, dt, alpha0
         self.hist_w, self.hist_D, self.a, self.bw = hist_w, hist_D, a, bw
+        self.cache = None  # per-step constants of the residual (System.residual)
 
 
 class State:
@@ -138,6 +139,8 @@ class System:
         self._cL = self.row_scale[: self.n] / (12.0 * self.mu)
         self._T = self.rey.T
         self._face_shift = self.rey.face_shift
+        self._face_shift2 = 2.0 * self.rey.face_shift
+        self._T8 = self._T / 8.0  # (2 h_face)^3 / 8 = h_face^3
         # flat indices of the three diagonals of the q-q block of the Jacobian
         d = np.arange(self.n) * (self.nx + 1)
         self._jd, self._ju, self._jl = d, d[:-1] + 1, d[1:] - 1
@@ -202,22 +205,34 @@ class System:
         """
         self.rhs_evaluations += 1
         n = self.n
+        c = co.cache
+        if c is None:  # per step: the drive position and the history part of the rates
+            rs = self._rate_scale
+            hw = None
+            if self.deformable:
+                hw = co.hist_w * (rs / co.dt)
+                if co.bw != 0.0:
+                    hw0 = co.bw * co.hist_w
+                else:
+                    hw0 = None
+            else:
+                hw0 = None
+            c = co.cache = (self.drive.position(co.t), hw, hw0, co.alpha0 / co.dt * rs)
+        Z, hw, hw0, wrate = c
         q = x[:n] * self.Ps
-        Z = self.drive.position(co.t)
         D = float(x[n]) * self.Hs if self.spring else Z
         if self.deformable:
             w = self.cG @ q
             if co.a != 1.0:
                 w *= co.a
-            if co.bw != 0.0:
-                w += co.bw * co.hist_w
+            if hw0 is not None:
+                w += hw0
             h = self.r2R + D
             h += w
         else:
             w = None
             h = self.r2R + D
-        hmin = h.min()
-        if not (hmin > 0.0) or not math.isfinite(h[-1]) or not math.isfinite(float(h.sum())):
+        if not (h.min() > 0.0):  # also NaN; an infinite gap makes the residual non-finite
             return None, None
         if self.Pi_fn is not None:
             Pi = np.asarray(self.Pi_fn(h), float)
@@ -232,14 +247,20 @@ class System:
         if Pi is not None:
             F += float(self.dW @ Pi) + self.R * float(self.W_fn(hN))
         F *= 2.0 * math.pi
-        # Reynolds operator L(h) p (flux differences)
-        hf = h[1:] + h[:-1]
-        hf *= 0.5
-        hf -= self._face_shift
-        Kf = rey.mobility(hf)[0] if rey.b != 0.0 else hf * hf * hf
-        flux = p[1:] - p[:-1]
-        flux *= Kf
-        flux *= self._T
+        # Reynolds operator L(h) p (flux differences); hf2 = twice the face gap
+        hf2 = h[1:] + h[:-1]
+        hf2 -= self._face_shift2
+        if rey.b != 0.0:
+            hf2 *= 0.5
+            Kf = rey.mobility(hf2)[0]
+            flux = p[1:] - p[:-1]
+            flux *= Kf
+            flux *= self._T
+        else:
+            flux = hf2 * hf2
+            flux *= hf2
+            flux *= p[1:] - p[:-1]
+            flux *= self._T8
         L = np.empty(n)
         L[0] = flux[0]
         np.subtract(flux[1:], flux[:-1], out=L[1:-1])
@@ -249,8 +270,8 @@ class System:
         res = np.empty(self.nx)
         rn = res[:n]
         if self.deformable:
-            np.multiply(w, co.alpha0 / co.dt * self._rate_scale, out=rn)
-            rn -= co.hist_w * (self._rate_scale / co.dt)
+            np.multiply(w, wrate, out=rn)
+            rn -= hw
             rn += Ddot * self._rate_scale
         else:
             rn.fill(Ddot * self._rate_scale)
