@@ -60,12 +60,13 @@ CASES = {
 #: (error, time budget [s]) targets for the colloid-probe case
 TARGETS = ((1e-3, 0.02), (1e-2, 0.05))
 
-GRIDS = (31, 41, 61, 81, 120, 161, 241)
+GRIDS = (31, 41, 51, 61, 81, 120, 161, 241)
 RTOLS = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5)
 REF_GRIDS = (200, 400, 800)
 REF_GRIDS_2 = (151, 301, 601)  # independent family for the check of the reference
 REF_RTOL = 1e-7
 BASELINE = "e0b4b12"  # main before issue 12 (today's path, as audited)
+SPEED_TOLS = (1e-2, 3e-3, 1e-3, 3e-4)  # force-error targets of the side-by-side speed table
 
 
 def scene(case, n, rtol, r_max=None):
@@ -439,6 +440,19 @@ def _decode(data):
 BASELINE_USED = [BASELINE]
 
 
+def _speedups(data):
+    """[(force error target, fastest row now, fastest row of the baseline, CPU ratio)] over
+    the targets both paths meet in the sweep."""
+    rows = [r for r in data["rows"] if "t_old" in r]
+    out = []
+    for tol in SPEED_TOLS:
+        new = fastest(rows, "eF", tol)
+        old = [r for r in rows if r["eF_old"] <= tol]
+        old = min(old, key=lambda r: r["t_old"]) if old else None
+        out.append((tol, new, old, old["t_old"] / new["t"] if new and old else None))
+    return out
+
+
 def _speed_lines(case, data):
     """Side-by-side CPU time against the baseline at equal error (markdown lines)."""
     rows = [r for r in data["rows"] if "t_old" in r]
@@ -449,13 +463,10 @@ def _speed_lines(case, data):
         "| fastest baseline (N, rtol) | CPU [s] | its error | speed-up |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for tol in (1e-2, 3e-3, 1e-3, 3e-4):
-        new = fastest(rows, "eF", tol)
-        old = [r for r in rows if r["eF_old"] <= tol]
-        old = min(old, key=lambda r: r["t_old"]) if old else None
+    for tol, new, old, ratio in _speedups(data):
         if new is None or old is None:
             L.append(
-                f"| {tol:.1%} | {'-' if new is None else 'found'} | | | "
+                f"| {tol:.2%} | {'-' if new is None else 'found'} | | | "
                 f"{'-' if old is None else 'found'} | | | - |"
             )
             continue
@@ -463,7 +474,7 @@ def _speed_lines(case, data):
             f"| {tol:.2%} | N = {new['N']}, rtol = {new['rtol']:.0e} | {new['t']:.4f} | "
             f"{new['eF']:.1e} | N = {old['N']}, rtol = {old['rtol']:.0e} | "
             f"{old['t_old']:.4f} | {old['eF_old']:.1e} | "
-            f"**{old['t_old'] / new['t']:.1f}x** |"
+            f"**{ratio:.1f}x** |"
         )
     same = [r["t_old"] / r["t"] for r in rows]
     L.append("")
@@ -673,9 +684,16 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
                     + " |"
                 )
             L.append("")
+        n_s = Numerics().grid_points if Numerics().grid_points in grids else grids[0]
         L.append(
-            "Steps per approach (independent of N): "
-            + ", ".join(f"rtol {x:.0e}: {by[(grids[0], x)]['steps']}" for x in rtols)
+            f"Steps per approach at N = {n_s} (nearly independent of N), now"
+            + (" (baseline)" if "steps_old" in by[(n_s, rtols[0])] else "")
+            + ": "
+            + ", ".join(
+                f"rtol {x:.0e}: {by[(n_s, x)]['steps']}"
+                + (f" ({by[(n_s, x)]['steps_old']})" if "steps_old" in by[(n_s, x)] else "")
+                for x in rtols
+            )
             + ". Load average "
             "during the sweep: " + f"{min(r['load'] for r in rows):.2f} - "
             f"{max(r['load'] for r in rows):.2f}.\n"
@@ -744,13 +762,31 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
             )
         L.append("")
     L.append("## Reading the numbers\n")
+    speed = []
+    for case, data in results.items():
+        ups = [(tol, x) for tol, _, _, x in _speedups(data) if x is not None]
+        if ups:
+            speed.append(
+                f"{case} {min(x for _, x in ups):.1f}-{max(x for _, x in ups):.1f}x ("
+                + ", ".join(f"{tol:.2%}: {x:.1f}x" for tol, x in ups)
+                + ")"
+            )
+    all_ups = [x for data in results.values() for _, _, _, x in _speedups(data) if x is not None]
+    n_met = sum(x >= 5 for x in all_ups)
+    aim = f"met at {n_met} of {len(all_ups)} targets (both cases)"
     L.append(
-        "- The step count depends on rtol only (about x2 per decade: the error control "
-        "acts on the time error), the cost per step on N (dense LU of the N x N Jacobian, "
-        "reused while the simplified Newton iteration converges, and N^2 products with "
-        "the influence matrix).\n"
-        "- The grid error is second order in N, the time error falls roughly like "
-        "rtol^0.7 (about x5 per decade of rtol).\n"
+        "- The integrator is variable-step, variable-order BDF (orders 1-4, "
+        "`SolveResult.step_orders`) with at most a 10 % change of the central and minimum "
+        "gap per step. At loose rtol (1e-2 ... 1e-3) that limit, not the error control, sets "
+        "the steps of the final phase of the approach (gap and force changing fastest), so "
+        "the time error stays near 1e-4 or below there and the step count grows slowly with "
+        "rtol (the steps line under each case: about x1.25 per decade, the baseline's BDF2 "
+        "x2); at rtol 1e-2 it takes more steps than the baseline, whose time error there "
+        "was ~5e-3. The cost per step depends on N (dense LU of the N x N "
+        "Jacobian, reused while the simplified Newton iteration converges, and N^2 products "
+        "with the influence matrix).\n"
+        "- The grid error is second order in N; at the loose tolerances it dominates, so the "
+        "fastest configuration for a target is set mainly by N.\n"
         "- The influence matrix is built once per grid (cached): the *cold* time of a "
         "first call adds the build (milliseconds for a half-space at N <= 240).\n"
         "- The tightest accepted tolerance, `numerics.rtol` = 1e-8, runs on these cases "
@@ -764,15 +800,21 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
         "outside that uncertainty and so is not a discretisation error of this solver; "
         "a model difference (e.g. the exact sphere profile instead of the parabola, an "
         "O(D/R) effect) is the likely cause and is not resolved here.\n"
-        "- Speed: the issue's aim of >= 5x less CPU at equal error is **not reached** "
-        "(the tables above: 1.2-2.2x under a load average of ~10; fused residual, direct "
-        "LAPACK, in-place Jacobian, carried-over Newton rate); what remains is Python "
-        "overhead spread over the residual (~1/3), the Newton loop, the Jacobian and the "
-        "step logic: a compiled kernel (numba: not tried, not in the shared environment) or a "
-        "higher-order BDF are the next steps.\n"
-        "- The error estimate replays the run's steps on a coarse grid (twice, once with "
-        "halved steps) and costs about 1-2x the run: column *t_est* of the JSON; fit loops "
-        "switch it off.\n"
+        f"- Speed at equal force error against `{BASELINE_USED[0]}`: "
+        + ("; ".join(speed) if speed else "no baseline measured")
+        + f". The issue's aim of >= 5x is {aim}. What remains per step is Python and "
+        "numpy call overhead spread over the residual (about a third), the Newton loop, "
+        "the Jacobian and the step logic (about 0.4 ms per step at N = 61); measured and "
+        "not kept: moving the Jacobian to a new alpha0/dt instead of reassembling it "
+        "(fewer Jacobians, but more Newton iterations and a worse error estimate on the "
+        "validation cases), a larger gap-change limit far from the wall (20 % fewer steps, "
+        "but sparser saved series: linear interpolation of F(D) between them 0.5 % off). "
+        "A compiled kernel (numba, which installs here) was not tried: every solving "
+        "subprocess of the test suite and the workflow would pay its import and JIT or "
+        "cache load.\n"
+        "- The error estimate replays the run's steps (with their orders) on a coarse grid "
+        "(twice, once with halved steps) and costs about 1-2x the run: column *t_est* of "
+        "the JSON; fit loops switch it off.\n"
     )
     save_report(REPORT, L)
 
