@@ -47,7 +47,9 @@ def afm_scene(E, tau=None, wall="half_space", H=None):
 def afm_data(E, delta, noise, seed=0, n=150, tau=None):
     res = ehd.solve(afm_scene(E, tau))
     D = np.linspace(300e-9, 20e-9, n)
-    F = np.interp(D, res.D[::-1], res.F[::-1])
+    # monotone cubic between the solver's steps, as the fits interpolate (linear
+    # interpolation is 0.3-0.5 % off between the variable-order BDF's steps)
+    F = PchipInterpolator(res.D[::-1], res.F[::-1])(D)
     rng = np.random.default_rng(seed)
     return D + delta, F + rng.normal(0.0, noise, n)
 
@@ -657,7 +659,7 @@ def multi_speed_curves(E, delta, noise, seed=0, n=120, offsets=(0.0, 0.0, 0.0)):
     for v, off in zip(SPEEDS, offsets):
         res = ehd.solve(afm_scene(E).replace(**{"drive.velocity": v}))
         D = np.linspace(300e-9, 20e-9, n)
-        F = np.interp(D, res.D[::-1], res.F[::-1]) + off + rng.normal(0.0, noise, n)
+        F = PchipInterpolator(res.D[::-1], res.F[::-1])(D) + off + rng.normal(0.0, noise, n)
         out.append(ef.ForceCurveData(D + delta, F, noise, K_AFM, v, R_AFM, f"v={v:g}"))
     return out
 
