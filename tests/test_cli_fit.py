@@ -48,6 +48,10 @@ RIGID_OPTIONS = [
     "3e-9:3e-7",
     "--edl",
     "constant_potential",
+    "--contact-method",
+    "constant_compliance",
+    "--contact-method",
+    "baseline_deviation",
 ]
 
 

@@ -68,6 +68,7 @@ __all__ = [
     "DecouplingResult",
     "fit_global",
     "cross_check",
+    "default_max_nfev",
 ]
 
 SEP = "__"
@@ -360,7 +361,8 @@ def _near_contact(mask, separation, tip, n, polyorder, sigma_tip, contact=None):
     contact point or a jump is biased (a mid-snap-out point came out 20
     standard errors off). A jump is where the tip position departs from its
     local polynomial (the filter's own: ``n`` points, degree ``polyorder``)
-    by more than 5 times what white deflection noise ``sigma_tip`` [m] gives.
+    by more than 5 times what white noise gives: ``sigma_tip`` [m] (the deflection
+    noise), or the robust scatter of the tip about that polynomial where it is larger.
     """
     from scipy.signal import savgol_coeffs, savgol_filter
 
@@ -373,13 +375,27 @@ def _near_contact(mask, separation, tip, n, polyorder, sigma_tip, contact=None):
         bad |= np.asarray(contact, bool)[idx]
     w = n if n % 2 else n - 1
     if sigma_tip > 0 and polyorder < w <= idx.size:
-        for run in np.split(np.arange(idx.size), np.flatnonzero(np.diff(idx) > 1) + 1):
-            if run.size < w:
-                continue
-            x = tip[idx[run]]
-            resid = x - savgol_filter(x, w, polyorder, mode="interp")
-            c0 = savgol_coeffs(w, polyorder)[w // 2]
-            bad[run] |= np.abs(resid) > 5.0 * sigma_tip * np.sqrt(max(1.0 - c0, 1e-12))
+        c0 = savgol_coeffs(w, polyorder)[w // 2]
+        gain = np.sqrt(max(1.0 - c0, 1e-12))  # residual std / white-noise std
+        runs = [
+            r
+            for r in np.split(np.arange(idx.size), np.flatnonzero(np.diff(idx) > 1) + 1)
+            if r.size >= w
+        ]
+        resid = {
+            k: tip[idx[r]] - savgol_filter(tip[idx[r]], w, polyorder, mode="interp")
+            for k, r in enumerate(runs)
+        }
+        if resid:
+            # the tip's own white scatter: a measured (sensor) height adds its noise to the
+            # deflection's, so sigma_tip (from the force baseline) can be far too small
+            # (Asylum SiN file: 10x, and every point looked like a jump); the robust scale
+            # (MAD) of the residuals is not moved by a few jump points
+            allr = np.concatenate(list(resid.values()))
+            mad = 1.4826 * float(np.median(np.abs(allr - np.median(allr))))
+            sigma_tip = max(sigma_tip, mad / gain)
+        for k, run in enumerate(runs):
+            bad[run] |= np.abs(resid[k]) > 5.0 * sigma_tip * gain
     if bad.any():
         near = np.convolve(bad.astype(float), np.ones(2 * n + 1), mode="same") > 0.5
         out[idx[near]] = False
@@ -391,6 +407,7 @@ def _blocks(
 ):
     lo, hi = fit_range
     blocks = []
+    emptied = []  # why each (curve, segment) kept no point, for the error below
     for i, prep in enumerate(curves):
         if not isinstance(prep, PreparedCurve):
             raise FitError(
@@ -430,11 +447,23 @@ def _blocks(
                     contact,
                 )
             )
+            usable = np.count_nonzero(m)
             if lo is not None:
                 m &= prep.separation >= lo
             if hi is not None:
                 m &= prep.separation <= hi
             if np.count_nonzero(m) == 0:
+                seg_mask = prep.mask(seg)
+                d = prep.separation[seg_mask & (prep.separation > 0)]
+                span = (
+                    f"separations {d.min():.3g}-{d.max():.3g} m out of contact"
+                    if d.size
+                    else "no positive separation"
+                )
+                emptied.append(
+                    f"{prep.source} {seg}: {np.count_nonzero(seg_mask)} points, {usable} out "
+                    f"of contact and away from the turn, {span}"
+                )
                 continue
             inputs = {
                 "separation": prep.separation[m],
@@ -460,8 +489,25 @@ def _blocks(
                 )
             )
     if not blocks:
-        raise FitError("no data points in the fit range on the chosen segments")
+        rng = f"[{'-inf' if lo is None else f'{lo:.3g}'}, {'inf' if hi is None else f'{hi:.3g}'}] m"
+        raise FitError(
+            f"no data points in the fit range {rng} on the chosen segments ("
+            + "; ".join(emptied or ["no segment chosen"])
+            + "); widen the fit range (fit_range, --fit-range MIN:MAX), choose other "
+            "segments (--segment), or check the contact point and the approach/retract split"
+        )
     return blocks
+
+
+def default_max_nfev(nvarys: int) -> int:
+    """Default cap on the residual evaluations of a global force fit.
+
+    ``max(2000, 100 (nvarys + 1))``: converging fits of this package take 10-150
+    (28 free parameters over four curves: 117, ``reports/decouple_speed.md``);
+    lmfit's own default, 2000 (nvarys + 1), lets a fit of a model that does not
+    describe the data run for many minutes before it says so.
+    """
+    return max(2000, 100 * (int(nvarys) + 1))
 
 
 def _radius(curves, fixed):
@@ -557,6 +603,9 @@ def fit_global(
         the zero offset's bound).
     max_nfev, max_time : int, float, optional
         Caps on residual evaluations and wall time [s] (status ``stopped_at_cap``).
+        ``max_nfev`` defaults to :func:`default_max_nfev` of the free parameters
+        (a model that cannot describe the data otherwise wanders for 10^5
+        evaluations: an Asylum adhesion curve ran > 9 min).
 
     Returns
     -------
@@ -657,6 +706,8 @@ def fit_global(
         return np.concatenate(out)
 
     units = {n: PARAMETERS[n.split(SEP)[0]].unit for n in params}
+    if max_nfev is None:
+        max_nfev = default_max_nfev(sum(p.vary for p in params.values()))
     run = minimize(
         residual,
         params,

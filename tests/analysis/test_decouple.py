@@ -183,3 +183,26 @@ def test_standard_errors_are_honest_over_noise_draws():
     assert np.mean(np.abs(z) < 2) >= 0.85
     assert np.all(np.abs(z) < 3.5)
     assert np.sqrt(np.mean(z**2)) < 1.4
+
+
+@pytest.mark.slow
+def test_real_curve_the_model_cannot_describe_stops_at_the_default_cap(shared_afm):
+    """The Asylum SiN curve (adhesion, a measured height whose sensor noise is 10x the
+    deflection's): its tip scatter once made every point look like a jump (no point left
+    to fit), and without a cap the fit of a model that does not describe it ran > 9 min."""
+    import warnings
+
+    import ehd_pipeline as ehd
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        curve = ehd.load(shared_afm("fmt-igor-fd_SiN_FD_plot.ibw"))[0]
+        prep = st.run_pipeline(
+            curve, ["force", "split", "baseline", "velocity", "contact", "separation"]
+        )
+        r = dc.fit_global([prep], fixed={"radius": 5e-6, "viscosity": 1e-3})
+    # the noise of the tip is its own: most of the 2016 points stay in the fit
+    assert r.report.ndata > 1500
+    assert r.status == "stopped_at_cap" and not r.success
+    assert r.report.nfev == dc.default_max_nfev(r.report.nvarys) == 2000
+    assert "not an optimum" in r.message
