@@ -30,8 +30,11 @@ recorded before and after each part. Run: ``python benchmarks/map_fit.py
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -154,9 +157,7 @@ def force_volume(processes: int, d: Path) -> list[str]:
     t_pre, c_pre = time.perf_counter() - t0, _cpu() - c0
     ok_pre = sum(r.status == "success" for r in records)
     method = records[0].settings.get("contact_method_used")
-    chosen = {
-        p.contact.details.get("chosen", p.contact.method) for p in prepared if p is not None
-    }
+    chosen = {p.contact.details.get("chosen", p.contact.method) for p in prepared if p is not None}
     del curves, records, prepared
     rows = [
         "| step | wall [s] | CPU [s] (parent + workers) |",
@@ -245,8 +246,10 @@ def qi_map(processes: int, n: int, d: Path) -> list[str]:
         "",
         f"Statuses: {_counts(rec)}. What is run per curve: reading, the preprocessing "
         "stages, the constant-compliance contact and the fit's screen; these curves hold "
-        "no force out of contact (white noise only), so the screen ends each as "
-        "'no_signal' before a fit (a fit, when it runs, costs 0.3-1.5 s per curve: part 1).",
+        "no force out of contact (white noise only), so the screen ends each before a fit "
+        "('no_signal'; a 3-sigma detection by chance is 'drainage_mismatch' or a fit). A "
+        "fit, when it runs, costs 0.3-1.5 s per curve (part 1): fitting all 16 384 would "
+        "take 1.5-7 h on 2 cores, not run here; the memory a fit adds is its worker's.",
         "",
         f"Target (<= 2 GB resident for the 128 x 128 QI map): {met} "
         f"({mem.rss / gb:.2f} GB, sum of RSS).",
@@ -257,13 +260,30 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--qi", type=int, default=128, help="grid size of the synthetic QI map")
+    ap.add_argument("--qi-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     import warnings
 
     warnings.simplefilter("ignore")
+    if args.qi_only:  # part 2 in a fresh interpreter: its memory is the QI map run's alone
+        with tempfile.TemporaryDirectory() as d:
+            print(json.dumps(qi_map(args.processes, args.qi, Path(d))))
+        return 0
     with tempfile.TemporaryDirectory() as d:
         lines = force_volume(args.processes, Path(d))
-        lines += qi_map(args.processes, args.qi, Path(d))
+    out = subprocess.run(
+        [sys.executable, __file__, "--qi-only", "--processes", str(args.processes)]
+        + ["--qi", str(args.qi)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    lines += json.loads(out.stdout.strip().splitlines()[-1])
+    lines += [
+        "",
+        "Part 2 runs in a fresh interpreter (started by this script), so that the memory "
+        "measured is that of the QI map run, not part 1's.",
+    ]
     write_report(REPORT, "Map fits: a force volume and a synthetic QI map", lines)
     print(REPORT.read_text())
     return 0

@@ -404,7 +404,7 @@ def _one(i, curve):
             }
             out["status"][model] = rec.status
             if rec.message and rec.status not in ("success", "ok"):
-                out["message"] = rec.message
+                out["message"] = out.get("preprocess_failed") or rec.message
     return out
 
 
@@ -537,7 +537,7 @@ def analyse_map(exp, run, curves, models, log, *, n_curves=None) -> list[Analysi
                 st = "time_limit"
             elif res.get("error"):
                 st = "failed"
-            elif "preprocess_failed" in res and model not in res["fits"]:
+            elif "preprocess_failed" in res and not res["fits"].get(model):
                 st = "preprocessing_failed"
             else:
                 st = res["status"].get(model, "failed")
