@@ -3,11 +3,14 @@
 One page per ``map-<model>`` record: the contact point and up to five fitted
 parameters (those with a standard error somewhere), each as an image over the
 grid's physical size (um on the axes when the size is recorded, grid indices
-otherwise; NaN cells are blank) with its histogram beside it, and the count of
-every status.
+otherwise; NaN cells are blank) with its histogram beside it, the count of
+every status and the record's message (one curve per status with the reason it was not
+fitted, e.g. the map screen's ``compliant_sample`` or ``no_signal``).
 """
 
 from __future__ import annotations
+
+import textwrap
 
 import numpy as np
 
@@ -73,12 +76,13 @@ def map_figure(res, name):
     counts = ", ".join(f"{c}: {int(st[f'count_{c}'])}" for c in codes if f"count_{c}" in st)
     tx = fig.add_subplot(gs[rows, :])
     tx.axis("off")
-    tx.text(
-        0,
-        0.5,
-        f"status of the {int(st.get('n_curves', 0))} curves: {counts}",
-        fontsize=8,
-        va="center",
-        wrap=True,
+    # the counts, then why curves were not fitted (the record's message names one curve
+    # per status with its reason), wrapped to the page and cut to a few lines
+    why = textwrap.wrap(rec.message or "", 120)
+    text = "\n".join(
+        textwrap.wrap(f"status of the {int(st.get('n_curves', 0))} curves: {counts}", 120)
+        + why[:6]
+        + (["..."] if len(why) > 6 else [])
     )
+    tx.text(0, 0.5, text, fontsize=7, va="center")
     return fig
