@@ -21,6 +21,11 @@ the peak resident memory of the parent plus its workers is sampled every 0.2 s
 (psutil): the sum of their RSS (pages shared after the fork counted once per process,
 an upper bound) and of their PSS (shared pages split between the processes).
 
+Also (``reports/map_fit_gel.md``, alone with ``--gel-only``): what a rigid-wall fit of the
+force volume's curves would fit, from the data (contact slope, the compliance contact's
+distance inside the onset, indentation, the retract's adhesion, the Reynolds force beyond
+the contact's uncertainty against the noise).
+
 Targets (issue): contact points and fits of the 256 curves in <= 30 s on 2 cores; the
 128 x 128 QI map in <= 2 GB resident. The machine is shared: the load average is
 recorded before and after each part. Run: ``python benchmarks/map_fit.py
@@ -43,6 +48,7 @@ from pathlib import Path
 from _provenance import ROOT, write_report
 
 REPORT = ROOT / "reports" / "map_fit.md"
+GEL_REPORT = ROOT / "reports" / "map_fit_gel.md"
 FV = ROOT.parent / "shared" / "data" / "afm" / "20200903_Egel2.0_00023.spm"
 
 
@@ -202,6 +208,65 @@ def force_volume(processes: int, d: Path) -> list[str]:
     return lines
 
 
+def gel_diagnostics(d: Path) -> list[str]:
+    """What a rigid-wall force fit of the force volume's curves would fit (medians over the
+    256 curves, from the data): the contact definitions, the retract's adhesion and the
+    Reynolds drainage force the ramp speed gives beyond the contact's uncertainty."""
+    import numpy as np
+
+    from ehd_pipeline.analysis import contact as ct
+    from ehd_pipeline.analysis import stages as st
+    from ehd_pipeline.io import iter_curves
+    from ehd_pipeline.workflow import _afm
+
+    exp, run = _experiment(d / "fv", FV, {})
+    mu, radius = exp.config["fluid"]["viscosity"], exp.config["probe"]["radius"]
+    rows = {k: [] for k in ("ratio", "cc_inside", "u", "adhesion", "indent", "reynolds", "speed")}
+    for curve in iter_curves(FV):
+        _, (p,) = _afm._preprocess(exp, run, [curve], lambda line: None)
+        if p is None:
+            continue
+        cc = ct.find_contact(st.contact_input(p, "approach"), "constant_compliance")
+        rows["ratio"].append(cc.details["compliance_ratio"])
+        rows["cc_inside"].append(p.contact.position - cc.position)
+        rows["u"].append(p.contact.uncertainty)
+        beyond = p.retract & (p.separation > 0)
+        rows["adhesion"].append(-np.min(p.force[beyond]) if beyond.any() else np.nan)
+        rows["indent"].append(-np.min(p.separation[p.approach]))
+        m = p.approach & (p.separation > 3 * p.contact.uncertainty)
+        f = 6 * np.pi * mu * radius**2 * np.abs(p.velocity[m]) / p.separation[m]
+        rows["reynolds"].append(np.max(f) / p.baseline.scatter("approach") if m.any() else 0)
+        rows["speed"].append(np.median(np.abs(p.piezo_velocity[p.approach])))
+    med = {k: float(np.nanmedian(v)) for k, v in rows.items()}
+    q = {k: np.nanpercentile(v, [10, 90]) for k, v in rows.items()}
+    n = len(rows["ratio"])
+    return [
+        f"## What a rigid-wall fit of `{FV.name}` would fit ({n} curves; median, 10-90 %)",
+        "",
+        f"- Constant-compliance contact slope {med['ratio']:.3g} x k "
+        f"({q['ratio'][0]:.3g}-{q['ratio'][1]:.3g}; a hard wall gives ~1): a compliant "
+        f"sample. Its contact lies {med['cc_inside'] * 1e9:.0f} nm "
+        f"({q['cc_inside'][0] * 1e9:.0f}-{q['cc_inside'][1] * 1e9:.0f} nm) inside the onset "
+        "of the force (the default consensus contact): with it, the points at positive "
+        "separation next to the contact are indentation of the gel.",
+        f"- The approach goes {med['indent'] * 1e9:.0f} nm past the onset (indentation); on "
+        f"the retract the gel pulls on the probe with up to {med['adhesion'] * 1e9:.2f} nN "
+        f"({q['adhesion'][0] * 1e9:.2f}-{q['adhesion'][1] * 1e9:.2f} nN) at positive "
+        "separation (the force's most negative value beyond the onset): the gel follows "
+        "the adhering probe, so retract points at positive separation are not out of "
+        "contact. The map screen names both cases 'compliant_sample'.",
+        f"- Ramp speed {med['speed'] * 1e6:.2f} um/s, probe radius {radius * 1e6:g} um: the "
+        "largest rigid-wall, no-slip Reynolds force 6 pi mu R^2 v / D on the approach points "
+        "farther than 3 contact uncertainties (3 x "
+        f"{med['u'] * 1e9:.0f} nm) from the onset is {med['reynolds']:.2g} x the noise per "
+        f"point ({q['reynolds'][0]:.2g}-{q['reynolds'][1]:.2g}): the drainage term is at "
+        "the noise level there; a fit of the approach alone either detects no force "
+        "('no_signal'), detects one of the wrong sign for drainage ('drainage_mismatch'), or "
+        "fits a baseline curvature with a drainage term whose zero offset and slip length "
+        "wander (part 1: 'stopped_at_cap').",
+    ]
+
+
 def qi_map(processes: int, n: int, d: Path) -> list[str]:
     from _synthetic_qi import write_synthetic_qi
 
@@ -261,6 +326,9 @@ def main(argv=None) -> int:
     ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--qi", type=int, default=128, help="grid size of the synthetic QI map")
     ap.add_argument("--qi-only", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--gel-only", action="store_true", help=f"write only {GEL_REPORT.relative_to(ROOT)}"
+    )
     args = ap.parse_args(argv)
     import warnings
 
@@ -268,6 +336,12 @@ def main(argv=None) -> int:
     if args.qi_only:  # part 2 in a fresh interpreter: its memory is the QI map run's alone
         with tempfile.TemporaryDirectory() as d:
             print(json.dumps(qi_map(args.processes, args.qi, Path(d))))
+        return 0
+    with tempfile.TemporaryDirectory() as d:
+        gel = gel_diagnostics(Path(d))
+    write_report(GEL_REPORT, "Map fits: what the force volume's curves hold", gel)
+    print(GEL_REPORT.read_text())
+    if args.gel_only:
         return 0
     with tempfile.TemporaryDirectory() as d:
         lines = force_volume(args.processes, Path(d))

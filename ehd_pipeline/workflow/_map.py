@@ -286,10 +286,13 @@ def _detect(prep, rows, shapes) -> dict:
         cols.append(f(d, v))
     w = 1.0 / np.concatenate(sigma)
     y = np.concatenate(force) * w
+    # every column scaled to unit norm: the baseline columns (~1/sigma) and the shapes
+    # differ by many decades, which would make the SVD cut-offs drop the shapes
     shape = np.column_stack(cols) * w[:, None]
-    scale = np.maximum(np.abs(shape).max(axis=0), 1e-300)
+    scale = np.maximum(np.linalg.norm(shape, axis=0), 1e-300)
     shape /= scale
     xb = base * w[:, None]
+    xb /= np.maximum(np.linalg.norm(xb, axis=0), 1e-300)
 
     def chisq(x):
         coef, *_ = np.linalg.lstsq(x, y, rcond=None)
@@ -311,9 +314,9 @@ def _detect(prep, rows, shapes) -> dict:
     # the rigid no-slip Reynolds force) with its standard error
     coef, *_ = np.linalg.lstsq(full, y, rcond=None)
     try:
-        cov = np.linalg.pinv(full.T @ full) * redchi
-    except np.linalg.LinAlgError:
-        cov = np.full((full.shape[1],) * 2, np.nan)
+        cov = np.linalg.inv(full.T @ full) * redchi
+    except np.linalg.LinAlgError:  # degenerate shapes: no amplitude is determined
+        cov = np.full((full.shape[1],) * 2, np.inf)
     for k, name in enumerate(shapes):
         j = xb.shape[1] + k
         amplitude[name] = (
