@@ -42,9 +42,9 @@ with a named status instead of a fit that wanders to its evaluation cap:
     fit range and segments.
 ``no_signal``
     No force beyond the baseline is detected: a linear least-squares fit of the
-    fitted points farther than 3 contact uncertainties from the contact (nearer ones are
-    not known to be out of contact) with a straight baseline per segment plus the shapes of the model's
-    terms (drainage 6 pi mu R^2 (-dD/dt) / D with the measured sphere velocity, van
+    fitted points farther than 3 contact uncertainties from the contact (nearer ones
+    are not known to be out of contact) with a straight baseline per segment plus the
+    shapes of the model's terms (drainage 6 pi mu R^2 (-dD/dt) / D with the measured sphere velocity, van
     der Waals -R / (6 D^2), double layer exp(-D / lambda_D)) improves the chi-square
     (scaled by the reduced chi-square when > 1) by less than the 3-sigma quantile of
     chi-square with one degree per shape, and no shape alone reaches 3 sigma (two-sided,

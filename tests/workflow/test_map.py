@@ -168,7 +168,12 @@ def test_map_of_a_gel_force_volume_ends_fast_as_compliant(shared_afm, tmp_path, 
         "probe": {"radius": 5e-6},
         "fluid": {"viscosity": 8.9e-4, "temperature": 298.15},
         "wall": {"model": "rigid"},
-        "analysis": {"map_processes": 1, **({"contact_methods": [contact]} if contact else {})},
+        "analysis": {
+            "map_processes": 1,
+            "map_chunk": 4,
+            "map_min_points": 40,
+            **({"contact_methods": [contact]} if contact else {}),
+        },
         "runs": {"map": {"files": [fv.name]}},
     }
     (folder / "experiment.yaml").write_text(yaml.safe_dump(doc))
