@@ -302,7 +302,7 @@ def check_options(args) -> None:
         Naming the option and the fix.
     """
     from ..analysis import models as md
-    from ..workflow._afm import allowed_parameters, is_ehd
+    from ..workflow._afm import allowed_parameters, solver_model
 
     model = args.model.strip() if args.model else None
     if model:
@@ -310,8 +310,8 @@ def check_options(args) -> None:
             allowed_parameters(model)
         except ConfigError as exc:
             raise ConfigError(f"--model: {exc}") from None
-        ehd = is_ehd(model)
-        if not ehd:
+        comp = solver_model(model)
+        if comp is None:
             wall_only = [
                 f
                 for f, v in (
@@ -324,16 +324,19 @@ def check_options(args) -> None:
             ]
             if wall_only:
                 raise ConfigError(
-                    f"{', '.join(wall_only)} apply to --model ehd only (the EHD "
-                    f"solver), not to --model {model}"
+                    f"{', '.join(wall_only)} apply to --model "
+                    f"{' or '.join(n for n, c in md.MODELS.items() if c.standalone)} only (a "
+                    f"solver model of the registry), not to --model {model}"
                 )
         if args.edl and not any(c in ("dlvo", "edl") for c in model.split("+")):
             raise ConfigError(
                 f"--edl chooses the double-layer form of dlvo or edl; --model {model} has neither"
             )
-    if args.wall == "rigid" and model is not None and is_ehd(model):
+    comp = solver_model(model) if model else None
+    walls = next((o.choices for o in comp.options if o.name == "wall"), None) if comp else None
+    if walls and args.wall is not None and args.wall not in walls:
         raise ConfigError(
-            "--wall rigid cannot deform: --model ehd needs --wall half_space or layer"
+            f"--wall {args.wall} cannot deform: --model {model} needs --wall {' or '.join(walls)}"
         )
     if args.layer_thickness is not None and args.wall not in (None, "layer"):
         raise ConfigError(f"--layer-thickness needs --wall layer, got --wall {args.wall}")

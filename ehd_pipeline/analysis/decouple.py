@@ -16,7 +16,7 @@ share its ``c_i`` and ``B_i`` -- with the approach alone, a constant drag and a
 constant offset cannot be told apart, and the fit says so
 (``status="singular_covariance"``).
 
-The residual of each point is (model - data)/sigma with sigma the baseline
+The residual of each point is (data - model)/sigma with sigma the baseline
 noise of its curve and segment (from the ``baseline`` stage); the
 covariance is scaled by the reduced chi-square (lmfit's default), so the
 standard errors stay honest when the noise estimate is off by a constant
@@ -702,7 +702,7 @@ def fit_global(
                 w = b.weights(dfdv(b, vals), dfdd)
             else:
                 w = b.sigma
-            out.append((f - b.force) / w)
+            out.append((b.force - f) / w)
         return np.concatenate(out)
 
     units = {n: PARAMETERS[n.split(SEP)[0]].unit for n in params}
@@ -720,10 +720,10 @@ def fit_global(
     res = run.result
     sigmas = np.concatenate([np.full(b.force.size, b.sigma) for b in blocks])
     definition = (
-        "(model - data) / w, w = sqrt(sigma^2 (1 - dF/dD / k)^2 + (dF/dv sigma_v)^2) "
+        "(data - model) / w, w = sqrt(sigma^2 (1 - dF/dD / k)^2 + (dF/dv sigma_v)^2) "
         "(effective variance; sigma = baseline noise of the curve's segment)"
         if velocity_noise
-        else "(model - data) / sigma (baseline noise of the curve's segment)"
+        else "(data - model) / sigma (baseline noise of the curve's segment)"
     )
     if res is None:
         report = failed_report(

@@ -19,7 +19,7 @@ length cannot be told apart from G'' alone (free them together only with
 data at D ~ b). The layer thickness is taken from the metadata
 (``layer_thickness``) and fixed unless named free.
 
-Residual: ``(model - data)/sigma`` for G' and G'' stacked, sigma from the
+Residual: ``(data - model)/sigma`` for G' and G'' stacked, sigma from the
 data's ``storage_err``/``loss_err``; without errors, sigma = 1 % of |G| of
 each point (relative weighting, the decades of G'' weigh alike) and the
 covariance is scaled by the reduced chi-square (stated in the message).
@@ -293,7 +293,7 @@ def fit_dynamic_response(
             m = None
         if m is None or not m.success:
             return np.full(2 * D.size, big)
-        return np.concatenate([(m.storage - resp.storage) / s1, (m.loss - resp.loss) / s2])
+        return np.concatenate([(resp.storage - m.storage) / s1, (resp.loss - m.loss) / s2])
 
     run = minimize(
         residual,
@@ -307,7 +307,7 @@ def fit_dynamic_response(
     )
     units = {k: PARAMETERS[k].unit for k in params}
     sigma = np.concatenate([s1, s2])
-    definition = "(model - data) / sigma; G' points, then G''"
+    definition = "(data - model) / sigma; G' points, then G''"
     convention = (
         "G = -F_hat/delta [N/m]: G' > 0 pushes back as the gap closes, G'' > 0 "
         "dissipates; D positive out of contact"
@@ -384,7 +384,7 @@ def to_record(fit: DynamicFit, name: str = "fit-dynamic", *, measurements=()):
         "model_loss": (m.loss, "N/m"),
         "rigid_loss": (fit.rigid_loss, "N/m"),
         "residual": NamedArray(
-            -np.asarray(rep.residual),
+            np.asarray(rep.residual),
             "",
             residual_attributes(
                 "N/m",

@@ -144,11 +144,20 @@ from ..solver import influence_cache_info, solve
 from ..solver.scene import Scene
 from . import contact as _contact
 from . import models as _models
+from ._ehd_settings import (
+    DEFORMATION_THRESHOLD,
+    EHD_WALLS,
+    LOG_SPACE_DEFAULT,
+    POOR_FIT_REDCHI,
+    EhdSettings,
+    ehd_parameters,
+    settings_of,
+)
 from ._options import Option
 from .models import FitReport, ParameterEstimate, ParameterSpec
 
 __all__ = [
-    "EHD_PARAMETER_NAMES",
+    "EhdSettings",
     "LOG_SPACE_DEFAULT",
     "parameter_spec",
     "EhdFitResult",
@@ -158,13 +167,9 @@ __all__ = [
     "ForceCurveData",
     "fit_film_profiles",
     "ehd_contact",
+    "DEFORMATION_THRESHOLD",
+    "POOR_FIT_REDCHI",
 ]
-
-#: The parameters an EHD fit knows (canonical names; defined in the model registry).
-EHD_PARAMETER_NAMES = _models.EHD_PARAMETER_NAMES
-
-#: Parameters fitted as log10 of their SI value by default.
-LOG_SPACE_DEFAULT = ("youngs_modulus", "layer_thickness", "retardation_time", "viscosity")
 
 #: Scene key of each physical parameter.
 _SCENE_KEYS = {
@@ -175,19 +180,13 @@ _SCENE_KEYS = {
 }
 _PHYSICAL = ("youngs_modulus", "layer_thickness", "retardation_time", "viscosity")
 
-#: deformation_signal below which a free modulus is called unidentifiable.
-DEFORMATION_THRESHOLD = 2.0
-#: Reduced chi-square (with a given noise) above which a fit is called a poor fit.
-POOR_FIT_REDCHI = 3.0
-
-
-#: The residuals of the EHD fits.
+#: The residuals of the EHD fits (the package's one convention, data - model).
 _AFM_RESIDUAL = (
-    "(model - data) / sigma; model = the solver's F at D = separation - "
+    f"{_models.RESIDUAL_DEFINITION}; model = the solver's F at D = separation - "
     "zero_offset (PCHIP in D) [+ baseline_offset], sigma = the baseline noise [N]"
 )
 _SFA_RESIDUAL = (
-    "(model - data) / sigma over the finite points h(r, t); model = the solver's "
+    f"{_models.RESIDUAL_DEFINITION} over the finite points h(r, t); model = the solver's "
     "h (PCHIP in t, linear in r), sigma = h_err [m] (its median where not finite; "
     "1 nm when absent)"
 )
@@ -195,15 +194,18 @@ _SFA_RESIDUAL = (
 #: Separator of per-curve parameter names in a global fit (``zero_offset__2``).
 _SEP = "__"
 
+#: Every parameter an EHD fit can have (the registry's ``ehd`` component).
+_ALL_NAMES = ehd_parameters("layer", baseline_offset=True)
+
 
 def parameter_spec(name: str) -> ParameterSpec:
     """The :class:`~ehd_pipeline.analysis.models.ParameterSpec` of an EHD parameter
     (from the model registry, :data:`ehd_pipeline.analysis.models.PARAMETERS`); a
     per-curve name ``<name>__<i>`` of a global fit has the spec of ``<name>``."""
     name = name.split(_SEP)[0]
-    if name in EHD_PARAMETER_NAMES or name == "baseline_offset":
+    if name in _ALL_NAMES:
         return _models.PARAMETERS[name]
-    raise FitError(f"unknown EHD parameter {name!r}; known: {', '.join(EHD_PARAMETER_NAMES)}")
+    raise FitError(f"unknown EHD parameter {name!r}; known: {', '.join(_ALL_NAMES)}")
 
 
 #: What the ``sigma`` setting of a fit means (the residual's ``sigma_source``).
@@ -227,7 +229,7 @@ class EhdFitResult:
         "half_space" or "layer".
     fit : FitReport
         Parameters (canonical names, SI) with standard errors, correlations
-        of the free ones, chi-square, weighted residual (model - data)/sigma,
+        of the free ones, chi-square, weighted residual (data - model)/sigma,
         ``status``/``success``/``message`` (see the module docstring).
     arrays : mapping of str to (ndarray, unit)
         Data, model and rigid-wall prediction (see :func:`fit_force_curve`,
@@ -472,173 +474,6 @@ def _check_names(names, values, free):
         )
 
 
-def _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol, max_time=None):
-    """The fit through the package's one minimiser (:func:`ehd_pipeline.analysis.models.minimize`)."""
-    return _models.minimize(
-        residual,
-        params,
-        method="least_squares",
-        max_nfev=int(max_nfev),
-        max_time=max_time,
-        raises=(SceneError,),
-        diff_step=diff_step,
-        ftol=ftol,
-        xtol=xtol,
-        gtol=1e-10,
-    )
-
-
-def _canonical_report(
-    result,
-    names,
-    free,
-    transforms,
-    units,
-    extra_messages,
-    status_override=None,
-    *,
-    run=None,
-    start=None,
-    bounds=None,
-    sigma=None,
-    residual_definition=_models.RESIDUAL_DEFINITION,
-) -> FitReport:
-    """A FitReport under the canonical names, with an honest status (``start``,
-    ``bounds``: canonical SI start values and bounds of the free parameters)."""
-    internal_of = {n: transforms[n].internal if n in transforms else n for n in free}
-    base = _models.summarize_fit(result, {internal_of[n]: units[n] for n in free})
-    start = dict(start or {})
-    bounds = dict(bounds or {})
-    cap = None if run is None else run.cap
-    covar = base.covariance
-    k = len(free)
-    order = [base.free.index(internal_of[n]) for n in free] if k else []
-    corr = np.full((k, k), np.nan)
-    cov_c = None
-    if covar is not None and k:
-        covar = np.asarray(covar)[np.ix_(order, order)]
-        J = np.array(
-            [transforms[n].scale(result.params[n].value) if n in transforms else 1.0 for n in free]
-        )
-        cov_c = covar * np.outer(J, J)
-        c = np.asarray(base.correlations)[np.ix_(order, order)]
-        if np.all(np.isfinite(c)):
-            corr = c
-    singular = base.status == "singular_covariance" or not np.all(np.isfinite(corr))
-    messages, statuses = [], []
-    if cap is not None:
-        statuses.append("stopped_at_cap")
-        what = "residual evaluations (max_nfev)" if cap == "evaluations" else "wall time (max_time)"
-        messages.append(
-            f"the cap on {what} was reached after {run.nfev} evaluations, before "
-            "convergence: the values are the last ones tried, not an optimum"
-        )
-    elif not result.success:
-        statuses.append("no_convergence")
-        messages.append(f"the minimiser did not converge: {result.message}")
-    if singular and k:
-        statuses.append("singular_covariance")
-        msg = next(
-            (m for m in base.message.split("; ") if "singular" in m),
-            "the covariance matrix is singular; no standard errors",
-        )
-        for n, i in internal_of.items():
-            msg = msg.replace(i, n)
-        messages.append(msg)
-    at_bounds = {}
-    for n in free:
-        est = base.params[internal_of[n]]
-        if est.at_bound:
-            at_bounds[n] = est.at_bound
-    if at_bounds:
-        statuses.append("at_bounds")
-        parts = []
-        for n, side in at_bounds.items():
-            p = result.params[internal_of[n]]
-            b = p.min if side == "minimum" else p.max
-            if n in transforms:
-                b = float(transforms[n].inverse(b))
-            parts.append(f"{n} ({side} {b:g} {units[n]})")
-        messages.append(
-            "parameter(s) at a bound: "
-            + ", ".join(parts)
-            + "; their standard errors are not reliable"
-        )
-    params = {}
-    for n in names:
-        p = result.params[n]
-        se = None
-        if n in free and not singular:
-            se = p.stderr
-            if se is not None and not np.isfinite(se):
-                se = None
-        lo, hi = bounds.get(n, (-np.inf, np.inf)) if n in free else (-np.inf, np.inf)
-        params[n] = ParameterEstimate(
-            name=n,
-            unit=units[n],
-            value=float(p.value),
-            stderr=None if se is None else float(se),
-            vary=n in free,
-            at_bound=at_bounds.get(n),
-            minimum=float(lo),
-            maximum=float(hi),
-            initial=float(start.get(n, p.value)),
-        )
-    poor = []
-    for n in free:
-        if n in at_bounds or singular:
-            continue
-        se = params[n].stderr
-        if se is None or (
-            n in transforms
-            and transforms[n].internal != n
-            and not n.startswith(("zero_offset", "baseline_offset"))
-            and se > abs(params[n].value)
-        ):
-            poor.append(n)
-    if poor:
-        statuses.append("poorly_determined")
-        messages.append(
-            "poorly determined (relative standard error > 100 % or none): " + ", ".join(poor)
-        )
-    for st, msg in extra_messages:
-        statuses.append(st)
-        messages.append(msg)
-    priority = (
-        "failed",
-        "stopped_at_cap",
-        "no_convergence",
-        "solver_failed",
-        "singular_covariance",
-        "unidentifiable",
-        "at_bounds",
-        "poor_fit",
-        "poorly_determined",
-    )
-    status = next((s for s in priority if s in statuses), "ok")
-    if status_override:
-        status = status_override
-    message = "; ".join(messages) if messages else "fit converged; covariance well defined"
-    return FitReport(
-        params=MappingProxyType(params),
-        correlations=corr,
-        free=tuple(free),
-        covariance=cov_c,
-        chisqr=float(result.chisqr),
-        redchi=float(result.redchi),
-        ndata=int(result.ndata),
-        nvarys=int(result.nvarys),
-        nfev=int(result.nfev if run is None else run.nfev),
-        residual=np.asarray(result.residual),
-        status=status,
-        success=status in _models.SUCCESS_STATUSES,
-        message=message,
-        lmfit_result=result,
-        residual_definition=residual_definition,
-        sigma=sigma,
-    )
-
-
 #: The refined numerics of the discretisation check: grid nodes x 2, time tolerance / 4.
 REFINE_GRID, REFINE_RTOL = 2, 0.25
 
@@ -734,37 +569,6 @@ def _poor_fit(result, nominal, threshold):
     ]
 
 
-def _failed(names, start, free, units, message, ndata, sigma=None) -> FitReport:
-    params = {
-        n: ParameterEstimate(
-            name=n,
-            unit=units[n],
-            value=float(start[n]),
-            stderr=None,
-            vary=n in free,
-            initial=float(start[n]),
-        )
-        for n in names
-    }
-    k = len(free)
-    return FitReport(
-        params=MappingProxyType(params),
-        correlations=np.full((k, k), np.nan),
-        free=tuple(free),
-        covariance=None,
-        chisqr=np.nan,
-        redchi=np.nan,
-        ndata=ndata,
-        nvarys=k,
-        nfev=0,
-        residual=np.array([]),
-        status="failed",
-        success=False,
-        message=message,
-        sigma=sigma,
-    )
-
-
 def _start_values(names, values, defaults):
     start = {}
     for n in names:
@@ -783,19 +587,6 @@ def _start_values(names, values, defaults):
     return start
 
 
-def _fit_names(wall, free, values):
-    names = ["youngs_modulus"]
-    if wall == "layer":
-        names.append("layer_thickness")
-    names += ["retardation_time", "zero_offset", "viscosity"]
-    return tuple(names)
-
-
-def _check_wall(wall):
-    if wall not in ("half_space", "layer"):
-        raise ConfigError(f"EHD fit: wall must be 'half_space' or 'layer', got {wall!r}")
-
-
 def _wall_dict(wall, start, poisson_ratio):
     d = {
         "model": wall,
@@ -812,6 +603,212 @@ def _wall_dict(wall, start, poisson_ratio):
 def _cache_delta(before):
     now = influence_cache_info()
     return (max(now["misses"] - before["misses"], 0), max(now["hits"] - before["hits"], 0))
+
+
+# ----------------------------------------------------------------------------- the one fit
+@dataclass(frozen=True, kw_only=True, eq=False)
+class _Setup:
+    """An EHD fit problem as an adapter prepares it for :func:`_fit`.
+
+    ``y``, ``sigma``: the fitted data and their sigma (1-d, SI); ``problems``: one
+    :class:`_Problem` (scene, memoised solves) per run of the solver; ``predict(vals,
+    runs)``: the model at the data from one solve per problem, and per problem whether
+    its run ended before covering the data.
+    """
+
+    names: tuple
+    free: tuple
+    start: Mapping[str, float]
+    bounds: Mapping[str, tuple]
+    y: np.ndarray
+    sigma: np.ndarray
+    nominal: bool
+    problems: Sequence
+    predict: Any
+    residual_definition: str
+    uncovered: str
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class _Outcome:
+    """What :func:`_fit` found (``best_runs`` etc. are None when the fit failed)."""
+
+    report: FitReport
+    settings: dict
+    counters: dict
+    stats: dict
+    best: Mapping[str, float] | None = None
+    best_runs: list | None = None
+    rigid_runs: list | None = None
+    model: np.ndarray | None = None
+    rigid: np.ndarray | None = None
+
+
+def _fit(setup: _Setup, s: EhdSettings) -> _Outcome:
+    """The one EHD fit: one residual, (data - model)/sigma, minimised at the package's
+    one minimiser (:func:`~ehd_pipeline.analysis.models.minimize`), then the best-fit and
+    rigid-wall runs, the findings, the report from the one summariser
+    (:func:`~ehd_pipeline.analysis.models.summarize_fit`) and the discretisation check."""
+    names, free, problems = setup.names, setup.free, setup.problems
+    y, sig = setup.y, setup.sigma
+    units = {n: parameter_spec(n).unit for n in names}
+    bounds = dict(setup.bounds)
+    params, transforms = _make_params(names, dict(setup.start), free, bounds, s.log_space)
+
+    def runs(vals, variant=None, base=None):
+        if variant is None:
+            return [p.solve(vals) for p in problems]
+        return [p.solve(vals, scene=variant(r.scene)) for p, r in zip(problems, base)]
+
+    def residual(pars):
+        vals = {n: pars[n].value for n in names}
+        return (y - setup.predict(vals, runs(vals))[0]) / sig
+
+    cache0 = influence_cache_info()
+    run = _models.minimize(
+        residual,
+        params,
+        method="least_squares",
+        max_nfev=int(s.max_nfev),
+        max_time=s.max_time,
+        raises=(SceneError,),
+        diff_step=s.diff_step,
+        ftol=s.ftol,
+        xtol=s.xtol,
+        gtol=1e-10,
+    )
+    settings = {
+        "model": "ehd",
+        "wall": s.wall,
+        "poisson_ratio": s.poisson_ratio,
+        "free": list(free),
+        "bounds": {k: list(v) for k, v in bounds.items()},
+        "log_space": [n for n in s.log_space if n in free],
+        "fit_range": None if s.fit_range is None else list(s.fit_range),
+        "max_nfev": s.max_nfev,
+        "grid_points": s.grid_points,
+        "rtol": s.rtol,
+    }
+
+    def counters(**more):
+        builds, hits = _cache_delta(cache0)
+        out = {
+            "solver_calls": sum(p.solver_calls for p in problems),
+            "influence_builds": builds,
+            "influence_hits": hits,
+            "nfev": int(run.nfev),
+        }
+        out.update(more)
+        return out
+
+    result = run.result
+    if result is None:
+        report = _models.failed_report(
+            params,
+            units,
+            None,
+            run.error,
+            int(y.size),
+            sigma=sig,
+            residual_definition=setup.residual_definition,
+            names=names,
+            free=free,
+        )
+        return _Outcome(
+            report=report,
+            settings=settings,
+            counters=counters(nfev=0, incomplete_solves=0),
+            stats={},
+        )
+    best = {n: result.params[n].value for n in names}
+    best_runs = runs(best)
+    model_y, incomplete = setup.predict(best, best_runs)
+    rigid_runs = runs(best, lambda sc: sc.replace(wall={"model": "rigid"}), best_runs)
+    rigid_y = setup.predict(best, rigid_runs)[0]
+    failed = [i for i, (r, inc) in enumerate(zip(best_runs, incomplete)) if inc or not r.success]
+    scale = math.sqrt(max(result.redchi, 1e-300)) if setup.nominal else 1.0
+    signal = float(np.sqrt(np.sum(((model_y - rigid_y) / sig) ** 2)) / scale)
+    findings = []
+    if failed:
+        which = "" if len(problems) == 1 else f" of curve(s) {', '.join(map(str, failed))}"
+        r = best_runs[failed[0]]
+        findings.append(
+            (
+                "solver_failed",
+                f"the best-fit solve{which} ended early ({r.status}: {r.message}); the model "
+                f"does not cover {setup.uncovered}",
+            )
+        )
+    if "youngs_modulus" in free and signal < s.deformation_threshold:
+        findings.append(
+            (
+                "unidentifiable",
+                f"the predicted deformation changes the model by only {signal:.3g} noise units "
+                f"(sqrt of the chi-square distance from the rigid-wall prediction, threshold "
+                f"{s.deformation_threshold:g}): youngs_modulus is not identifiable from these "
+                "data (at most a lower bound)",
+            )
+        )
+    findings += _poor_fit(result, setup.nominal, s.poor_fit_redchi)
+    report = _models.summarize_fit(
+        result,
+        units,
+        None,
+        initial=setup.start,
+        cap=run.cap,
+        sigma=sig,
+        nfev=run.nfev,
+        residual_definition=setup.residual_definition,
+        transforms={
+            n: (tr.internal, tr.scale(result.params[n].value))
+            for n, tr in transforms.items()
+            if tr.internal != n
+        },
+        names=names,
+        bounds=bounds,
+        findings=findings,
+        positive=[n for n in free if n in s.log_space],
+    )
+    stats = {
+        "chisqr": report.chisqr,
+        "redchi": report.redchi,
+        "ndata": float(report.ndata),
+        "deformation_signal": signal,
+    }
+    more = {"incomplete_solves": len(failed)}
+    if s.discretisation_check and report.status not in ("failed", "stopped_at_cap"):
+        fine_y = setup.predict(best, runs(best, _refined, best_runs))[0]
+        term = _discretisation(result, free, transforms, (model_y - fine_y) / sig)
+        report = _with_discretisation(report, term, stats, settings, best_runs[0].scene)
+        more["discretisation_solves"] = len(problems)
+    return _Outcome(
+        report=report,
+        settings=settings,
+        counters=counters(**more),
+        stats=stats,
+        best=best,
+        best_runs=best_runs,
+        rigid_runs=rigid_runs,
+        model=model_y,
+        rigid=rigid_y,
+    )
+
+
+def _result(kind, s, out, arrays, stats, settings, best=None) -> EhdFitResult:
+    st = dict(out.stats)
+    st.update(stats)
+    se = dict(out.settings)
+    se.update(settings)
+    return EhdFitResult(
+        kind,
+        s.wall,
+        out.report,
+        MappingProxyType(arrays if out.best is not None else {}),
+        MappingProxyType(out.counters),
+        MappingProxyType(st if out.best is not None else {}),
+        MappingProxyType(se),
+        best,
+    )
 
 
 # ----------------------------------------------------------------------------- AFM
@@ -922,6 +919,182 @@ def _monotone_approach(D, F):
     return D[keep], F[keep]
 
 
+def _afm_fit(curves, radius, s: EhdSettings, *, single, per_curve, baseline, start_separation):
+    """The AFM problem over one or several approaches (one scene per curve, one grid)
+    and its fit; per-curve parameters ``<name>__<i>`` unless ``single``."""
+    curves = list(curves)
+    if not curves:
+        raise FitError("EHD fit: no curves given")
+    values, free = dict(s.values), tuple(s.free)
+    base = ehd_parameters(s.wall, baseline and single)
+    _check_names(base, values, free)
+    if not radius > 0:
+        raise FitError(f"EHD fit: radius must be > 0 m, got {radius!r}")
+    d_cap = 0.1 * radius if s.max_separation is None else float(s.max_separation)
+    data, n_far, nominal = [], 0, False
+    for i, c in enumerate(curves):
+        if not (c.spring_constant > 0 and c.drive_velocity > 0):
+            raise FitError(
+                f"{c.source}: EHD fit: spring_constant [N/m] and drive_velocity [m/s] "
+                f"must be > 0, got {c.spring_constant!r}, {c.drive_velocity!r}"
+            )
+        D = np.asarray(c.separation, float).ravel()
+        F = np.asarray(c.force, float).ravel()
+        if D.shape != F.shape:
+            raise FitError(f"separation and force differ in length ({D.size} vs {F.size})")
+        keep = np.isfinite(D) & np.isfinite(F) & (D > 0)
+        if s.fit_range is not None:
+            keep &= (D >= s.fit_range[0]) & (D <= s.fit_range[1])
+        n_far += int(np.count_nonzero(keep & (D > d_cap)))
+        keep &= D <= d_cap
+        need = len(free) + 3 if single else 3
+        if np.count_nonzero(keep) < need:
+            raise FitError(
+                f"{c.source}: EHD fit: only {np.count_nonzero(keep)} data points with 0 < "
+                f"separation <= {d_cap:g} m in the fit range (curve {i}); need at least {need}"
+            )
+        if c.sigma is None:  # no noise given: a nominal one, errors scaled by chi-square
+            nominal = True
+            sg = np.full(D.shape, 1e-3 * float(np.max(np.abs(F[keep]))) or 1.0)
+        else:
+            sg = np.broadcast_to(np.asarray(c.sigma, float), D.shape)
+        if np.any(~(sg[keep] > 0)):
+            raise FitError(f"{c.source}: sigma must be > 0 everywhere")
+        data.append((D[keep], F[keep], np.array(sg[keep])))
+
+    def named(n, i):
+        return n if single else f"{n}{_SEP}{i}"
+
+    per = (per_curve or single) and "zero_offset" in free
+    off_names = [named("zero_offset", i) for i in range(len(curves))] if per else ["zero_offset"]
+    bl_names = [named("baseline_offset", i) for i in range(len(curves))] if baseline else []
+    names = tuple(n for n in base if n not in ("zero_offset", "baseline_offset"))
+    names += tuple(off_names) + tuple(bl_names)
+    bl_free = bl_names if (not single or "baseline_offset" in free) else []
+    free_all = (
+        tuple(n for n in free if n not in ("zero_offset", "baseline_offset"))
+        + (tuple(off_names) if "zero_offset" in free else ())
+        + tuple(bl_free)
+    )
+    d_min = min(float(d[0].min()) for d in data)
+    d_max = max(float(d[0].max()) for d in data)
+    t_approach = d_max / min(c.drive_velocity for c in curves)
+    defaults = {
+        "youngs_modulus": 1e6,
+        "retardation_time": 0.0,
+        "zero_offset": 0.0,
+        "viscosity": s.viscosity,
+        "baseline_offset": 0.0,
+    }
+    if "retardation_time" in free and "retardation_time" not in values:
+        defaults["retardation_time"] = 0.1 * t_approach
+    start0 = _start_values(tuple(dict.fromkeys(base + ("zero_offset",))), values, defaults)
+    start = {n: start0[n] for n in names if n in start0}
+    for n in off_names + bl_names:
+        start[n] = float(values.get(n, start0.get(n.split(_SEP)[0], 0.0)))
+    given = dict(s.bounds)
+    if per and not single and "zero_offset" in given:
+        b = given.pop("zero_offset")
+        given.update({n: b for n in off_names})
+    f_big = max(float(np.max(np.abs(d[1]))) for d in data)
+    default_bounds = {n: _zero_offset_bounds(d_min) for n in off_names}
+    default_bounds.update({n: (-f_big, f_big) for n in bl_names})
+    bounds = _bounds_for(names, free_all, given, default_bounds)
+    off_lo = min(bounds.get(n, (start[n],) * 2)[0] for n in off_names)
+    off_lo = min(off_lo, min(start[n] for n in off_names))
+    stop = _afm_stop(
+        d_min,
+        None if "zero_offset" in free else max(start[n] for n in off_names),
+        f_big,
+        max(float(np.max(d[2])) for d in data),
+    )
+    S0 = start_separation or 1.5 * (d_max - off_lo)
+    if S0 >= radius:
+        S0 = 0.5 * radius
+    physical = [n for n in _PHYSICAL if n in names]
+    problems = []
+    for c in curves:
+        # the same start and stop for every curve: one grid, one influence matrix
+        sc = Scene.from_dict(
+            {
+                "probe": {"radius": float(radius)},
+                "fluid": {"viscosity": start["viscosity"]},
+                "wall": _wall_dict(s.wall, start, s.poisson_ratio),
+                "spring": {"stiffness": float(c.spring_constant)},
+                "drive": {
+                    "start_separation": float(S0),
+                    "velocity": float(c.drive_velocity),
+                    "stop": stop,
+                },
+                "numerics": {
+                    "grid_points": int(s.grid_points),
+                    "rtol": float(s.rtol),
+                    "save_profiles": False,
+                },
+            }
+        )
+        problems.append(_Problem(sc, physical, save_profiles=False))
+
+    def predict(vals, runs):
+        parts, incomplete = [], []
+        for i, res in enumerate(runs):
+            Dm, Fm = _monotone_approach(np.asarray(res.D), np.asarray(res.F))
+            x = data[i][0] - vals[off_names[i] if per else "zero_offset"]
+            incomplete.append(bool(x.min() < Dm[-1] - 1e-15))
+            xs = np.clip(x, Dm[-1], Dm[0])
+            # monotone cubic in D (linear interpolation between the solver's steps would
+            # add an error of ~ (dD/D)^2 F / 4, about a noise level, that jumps with them)
+            f = PchipInterpolator(Dm[::-1], Fm[::-1])(xs)
+            parts.append(f + vals[bl_names[i]] if bl_names else f)
+        return np.concatenate(parts), incomplete
+
+    setup = _Setup(
+        names=names,
+        free=free_all,
+        start=start,
+        bounds=bounds,
+        y=np.concatenate([d[1] for d in data]),
+        sigma=np.concatenate([d[2] for d in data]),
+        nominal=nominal,
+        problems=problems,
+        predict=predict,
+        residual_definition=_AFM_RESIDUAL,
+        uncovered="the closest data",
+    )
+    out = _fit(setup, s)
+    settings = {
+        "radius": radius,
+        "sigma": "nominal" if nominal else "given",
+        "start_separation": S0,
+        "stop": dict(stop),
+        "max_separation": d_cap,
+        "dropped_far_points": n_far,
+    }
+    return out, setup, data, settings
+
+
+def _afm_arrays(out, setup, data, suffix):
+    """The arrays of an AFM fit: data, model, rigid prediction, residual, sigma; per run
+    ``model_separation<suffix(i)>``, ``model_series_force``, ``model_central_deformation``."""
+    if out.best is None:
+        return {}, {}
+    arrays = {
+        "separation": (np.concatenate([d[0] for d in data]), "m"),
+        "force": (setup.y, "N"),
+        "model_force": (out.model, "N"),
+        "rigid_force": (out.rigid, "N"),
+        "residual": ((setup.y - out.model) / setup.sigma, ""),
+        "sigma": (np.asarray(setup.sigma, float), "N"),
+    }
+    stats = {}
+    for i, br in enumerate(out.best_runs):
+        arrays[f"model_separation{suffix(i)}"] = (np.asarray(br.D), "m")
+        arrays[f"model_series_force{suffix(i)}"] = (np.asarray(br.F), "N")
+        arrays[f"model_central_deformation{suffix(i)}"] = (np.asarray(br.w0), "m")
+        stats[f"central_deformation_at_closest{suffix(i)}"] = float(br.w0[-1])
+    return arrays, stats
+
+
 def fit_force_curve(
     separation,
     force,
@@ -929,29 +1102,15 @@ def fit_force_curve(
     radius: float,
     spring_constant: float,
     drive_velocity: float,
-    viscosity: float | None = None,
     sigma=None,
-    wall: str = "half_space",
-    poisson_ratio: float = 0.5,
-    values: Mapping[str, float] | None = None,
-    free: Sequence[str] = ("youngs_modulus", "zero_offset"),
-    bounds: Mapping[str, tuple] | None = None,
-    log_space: Sequence[str] = LOG_SPACE_DEFAULT,
-    fit_range=None,
     start_separation: float | None = None,
-    max_separation: float | None = None,
-    grid_points: int = 48,
-    rtol: float = 1e-4,
-    max_nfev: int = 60,
-    diff_step: float = 1e-3,
-    ftol: float = 1e-6,
-    xtol: float = 1e-6,
-    max_time: float | None = None,
-    discretisation_check: bool = True,
-    deformation_threshold: float = DEFORMATION_THRESHOLD,
-    poor_fit_redchi: float = POOR_FIT_REDCHI,
+    settings: EhdSettings | None = None,
+    **options,
 ) -> EhdFitResult:
     """Fit the EHD solver to the approach of an AFM force curve.
+
+    A thin adapter of the one EHD fit (the registry's ``ehd`` model, settings
+    :class:`~ehd_pipeline.analysis._ehd_settings.EhdSettings`).
 
     Parameters
     ----------
@@ -961,49 +1120,32 @@ def fit_force_curve(
         ``fit_range`` [m, m] are dropped).
     radius, spring_constant, drive_velocity : float
         Probe radius [m], cantilever stiffness [N/m], base approach speed [m/s] (> 0).
-    viscosity : float, optional
-        [Pa s]; default the registry's (water). Fixed unless in ``free``.
     sigma : float or array_like, optional
         Force noise [N]. Without it the residual is scaled by 1e-3 of the
         largest |force| and only the chi-square-scaled errors mean anything.
-    wall : {"half_space", "layer"}
-    poisson_ratio : float
-    values : mapping, optional
-        Start (free) or fixed values by canonical name; ``youngs_modulus``
-        defaults to 1 MPa, ``retardation_time`` to 0 (elastic; start 0.1 x
-        the approach time when freed), ``zero_offset`` to 0.
-    free : sequence of str
-        Free parameters (canonical names); ``baseline_offset`` [N] (a constant
-        force added to the model: what the far-field baseline correction left,
-        see :func:`fit_force_curves_global`) may be freed (or fixed in
-        ``values``) too.
-    bounds : mapping, optional
-        (min, max) per free parameter; the zero offset defaults to
-        (-max(5 D_min, 50 nm), D_min + max(5 D_min, 50 nm)), D_min the smallest
-        fitted separation: on a soft wall the undeformed separation D = separation -
-        zero_offset of the closest points is negative while the gap stays positive
-        (the run ends at a central gap of 0.2 D_min or at twice the largest force);
-        the baseline offset to +- the largest |force|.
     start_separation : float, optional
         Start of the run [m] (default 1.5 x the largest corrected separation).
-    max_separation : float, optional
-        Points farther out are dropped (default 0.1 x radius: lubrication
-        needs D << R); their number is in ``settings["dropped_far_points"]``.
-    grid_points, rtol : solver numerics (see the Solver section of the README).
-    max_nfev : int
-        Cap on residual evaluations (the solver calls are at most this many).
-    max_time : float, optional
-        Cap on wall time [s]. Either cap ends the fit with status ``stopped_at_cap``.
-    discretisation_check : bool
-        Re-evaluate the best fit with 2 x ``grid_points`` and ``rtol`` / 4 and state the
-        parameter shift that gives (linearised refit) as the discretisation error,
-        separately from the standard error: ``fit.uncertainty_terms["discretisation"]``,
-        ``statistics["discretisation_error_<name>"]`` (one more solve per curve).
-    diff_step, ftol, xtol : least-squares settings (relative step of the
-        Jacobian on the internal variables; tolerances).
-    deformation_threshold, poor_fit_redchi : float
-        Thresholds of the ``unidentifiable`` and ``poor_fit`` findings
-        (module docstring).
+    settings : EhdSettings, optional
+        The fit settings; ``**options`` (the same names: ``wall``, ``viscosity``,
+        ``values``, ``free``, ``bounds``, ``grid_points``, ``max_nfev``, ...)
+        replace single ones. ``values``: start (free) or fixed values by canonical
+        name; ``youngs_modulus`` defaults to 1 MPa, ``retardation_time`` to 0
+        (elastic; start 0.1 x the approach time when freed), ``zero_offset`` to 0.
+        ``free`` may name ``baseline_offset`` [N] (a constant force added to the
+        model: what the far-field baseline correction left, see
+        :func:`fit_force_curves_global`; or fix it in ``values``). ``bounds``: the
+        zero offset defaults to (-max(5 D_min, 50 nm), D_min + max(5 D_min, 50 nm)),
+        D_min the smallest fitted separation: on a soft wall the undeformed
+        separation D = separation - zero_offset of the closest points is negative
+        while the gap stays positive (the run ends at a central gap of 0.2 D_min or
+        at twice the largest force); the baseline offset to +- the largest |force|.
+        ``max_separation``: points farther out are dropped (default 0.1 x radius:
+        lubrication needs D << R); their number is in
+        ``settings["dropped_far_points"]``. ``discretisation_check``: the best fit
+        re-solved with 2 x ``grid_points`` and ``rtol`` / 4; the parameter shift
+        that gives (linearised refit) is the discretisation error, separately from
+        the standard error: ``fit.uncertainty_terms["discretisation"]``,
+        ``statistics["discretisation_error_<name>"]``.
 
     Returns
     -------
@@ -1014,13 +1156,9 @@ def fit_force_curve(
         ``model_separation`` and ``model_series_force`` (the best-fit run: D and F along the approach),
         ``model_central_deformation`` (w0 along the run).
     """
-    _check_wall(wall)
-    values = dict(values or {})
-    free = tuple(free)
-    names = _fit_names(wall, free, values)
-    if "baseline_offset" in free or "baseline_offset" in values:
-        names += ("baseline_offset",)
-    _check_names(names, values, free)
+    s = settings_of(settings, options)
+    values, free = dict(s.values), tuple(s.free)
+    baseline = "baseline_offset" in free or "baseline_offset" in values
     D = np.asarray(separation, float).ravel()
     F = np.asarray(force, float).ravel()
     if D.shape != F.shape:
@@ -1030,215 +1168,22 @@ def fit_force_curve(
             "EHD fit: radius [m], spring_constant [N/m] and drive_velocity [m/s] "
             f"must be > 0, got {radius!r}, {spring_constant!r}, {drive_velocity!r}"
         )
-    keep = np.isfinite(D) & np.isfinite(F) & (D > 0)
-    if fit_range is not None:
-        lo, hi = fit_range
-        keep &= (D >= lo) & (D <= hi)
-    d_cap = 0.1 * radius if max_separation is None else float(max_separation)
-    n_far = int(np.count_nonzero(keep & (D > d_cap)))
-    keep &= D <= d_cap
-    sig = None if sigma is None else np.broadcast_to(np.asarray(sigma, float), D.shape)
-    D, F = D[keep], F[keep]
-    sig = None if sig is None else sig[keep]
-    if D.size < len(free) + 3:
-        raise FitError(
-            f"EHD fit: only {D.size} data points with 0 < separation <= "
-            f"{d_cap:g} m in the fit range; need at least {len(free) + 3}"
-        )
-    nominal = sig is None
-    if nominal:
-        sig = np.full(D.shape, 1e-3 * float(np.max(np.abs(F))) or 1.0)
-    if np.any(~(sig > 0)):
-        raise FitError("sigma must be > 0 everywhere")
-    d_min, d_max = float(D.min()), float(D.max())
-    t_approach = d_max / drive_velocity
-    defaults = {
-        "youngs_modulus": 1e6,
-        "retardation_time": 0.0,
-        "zero_offset": 0.0,
-        "viscosity": viscosity,
-    }
-    if "retardation_time" in free and "retardation_time" not in values:
-        defaults["retardation_time"] = 0.1 * t_approach
-    start = _start_values(names, values, defaults)
-    f_big = float(np.max(np.abs(F)))
-    bounds = _bounds_for(
-        names,
-        free,
-        bounds,
-        {"zero_offset": _zero_offset_bounds(d_min), "baseline_offset": (-f_big, f_big)},
+    curve = ForceCurveData(D, F, sigma, spring_constant, drive_velocity, radius, "force curve")
+    out, setup, data, extra = _afm_fit(
+        [curve],
+        radius,
+        s,
+        single=True,
+        per_curve=False,
+        baseline=baseline,
+        start_separation=start_separation,
     )
-    off_lo, off_hi = bounds.get("zero_offset", (start["zero_offset"],) * 2)
-    stop = _afm_stop(
-        d_min, None if "zero_offset" in free else start["zero_offset"], f_big, float(np.max(sig))
-    )
-    S0 = start_separation or 1.5 * (d_max - min(off_lo, start["zero_offset"]))
-    if S0 >= radius:
-        S0 = 0.5 * radius
-    scene = Scene.from_dict(
-        {
-            "probe": {"radius": float(radius)},
-            "fluid": {"viscosity": start["viscosity"]},
-            "wall": _wall_dict(wall, start, poisson_ratio),
-            "spring": {"stiffness": float(spring_constant)},
-            "drive": {
-                "start_separation": float(S0),
-                "velocity": float(drive_velocity),
-                "stop": stop,
-            },
-            "numerics": {
-                "grid_points": int(grid_points),
-                "rtol": float(rtol),
-                "save_profiles": False,
-            },
-        }
-    )
-    physical = [n for n in _PHYSICAL if n in names]
-    problem = _Problem(scene, physical, save_profiles=False)
-    incomplete = {"n": 0}
-
-    def model(vals, res=None):
-        res = res if res is not None else problem.solve(vals)
-        Dm, Fm = _monotone_approach(np.asarray(res.D), np.asarray(res.F))
-        x = D - vals["zero_offset"]
-        if x.min() < Dm[-1] - 1e-15:
-            incomplete["n"] += 1
-        xs = np.clip(x, Dm[-1], Dm[0])
-        # monotone cubic in D (linear interpolation between the solver's steps would
-        # add an error of ~ (dD/D)^2 F / 4, about a noise level, that jumps with them)
-        return PchipInterpolator(Dm[::-1], Fm[::-1])(xs) + vals.get("baseline_offset", 0.0)
-
-    units = {n: parameter_spec(n).unit for n in names}
-    params, transforms = _make_params(names, start, free, bounds, log_space)
-
-    def residual(pars):
-        vals = {n: pars[n].value for n in names}
-        return (model(vals) - F) / sig
-
-    cache0 = influence_cache_info()
-    run = _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol, max_time)
-    result, err = run.result, run.error
-    builds, hits = _cache_delta(cache0)
-    settings = {
-        "model": "ehd",
-        "data": "force_curve",
-        "wall": wall,
-        "poisson_ratio": poisson_ratio,
-        "free": list(free),
-        "bounds": {k: list(v) for k, v in bounds.items()},
-        "log_space": [n for n in log_space if n in free],
-        "fit_range": (None if fit_range is None else list(fit_range)),
-        "radius": radius,
-        "spring_constant": spring_constant,
-        "drive_velocity": drive_velocity,
-        "sigma": "nominal" if nominal else "given",
-        "max_separation": d_cap,
-        "dropped_far_points": n_far,
-        "max_nfev": max_nfev,
-        "grid_points": grid_points,
-        "rtol": rtol,
-    }
-    counters = {
-        "solver_calls": problem.solver_calls,
-        "influence_builds": builds,
-        "influence_hits": hits,
-    }
-    if result is None:
-        report = _failed(names, start, free, units, err, D.size)
-        counters.update(nfev=0, incomplete_solves=incomplete["n"])
-        return EhdFitResult(
-            "force_curve",
-            wall,
-            report,
-            MappingProxyType({}),
-            MappingProxyType(counters),
-            MappingProxyType({}),
-            MappingProxyType(settings),
-        )
-    best = {n: result.params[n].value for n in names}
-    best_res = problem.solve(best)
-    incomplete["n"] = 0
-    model_f = model(best, best_res)
-    best_incomplete = incomplete["n"] > 0
-    rigid_scene = best_res.scene.replace(wall={"model": "rigid"})
-    rigid_res = problem.solve(best, scene=rigid_scene)
-    rigid_f = model(best, rigid_res)
-    counters["solver_calls"] = problem.solver_calls
-    counters["influence_builds"], counters["influence_hits"] = _cache_delta(cache0)
-    counters["nfev"] = int(run.nfev)
-    counters["incomplete_solves"] = int(incomplete["n"])
-    scale = 1.0 if not nominal else math.sqrt(max(result.redchi, 1e-300))
-    signal = float(np.sqrt(np.sum(((model_f - rigid_f) / sig) ** 2)) / scale)
-    extra = []
-    if best_incomplete or not best_res.success:
-        extra.append(
-            (
-                "solver_failed",
-                f"the best-fit solve ended early ({best_res.status}: "
-                f"{best_res.message}); the model does not cover the closest data",
-            )
-        )
-    if "youngs_modulus" in free and signal < deformation_threshold:
-        extra.append(
-            (
-                "unidentifiable",
-                (
-                    f"the predicted deformation changes the model by only {signal:.3g} noise units "
-                    f"(sqrt of the chi-square distance from the rigid-wall prediction, threshold "
-                    f"{deformation_threshold:g}): youngs_modulus is not identifiable from these data "
-                    f"(at most a lower bound)"
-                ),
-            )
-        )
-    extra += _poor_fit(result, nominal, poor_fit_redchi)
-    report = _canonical_report(
-        result,
-        names,
-        free,
-        transforms,
-        units,
-        extra,
-        run=run,
-        start=start,
-        bounds=bounds,
-        sigma=np.array(sig),
-        residual_definition=_AFM_RESIDUAL,
-    )
-    stats = {
-        "chisqr": report.chisqr,
-        "redchi": report.redchi,
-        "ndata": float(report.ndata),
-        "deformation_signal": signal,
-        "central_deformation_at_closest": float(best_res.w0[-1]),
-    }
-    if discretisation_check and report.status not in ("failed", "stopped_at_cap"):
-        fine = problem.solve(best, scene=_refined(best_res.scene))
-        term = _discretisation(result, free, transforms, (model(best, fine) - model_f) / sig)
-        report = _with_discretisation(report, term, stats, settings, best_res.scene)
-        counters["solver_calls"] = problem.solver_calls
-        counters["influence_builds"], counters["influence_hits"] = _cache_delta(cache0)
-        counters["discretisation_solves"] = 1
-    settings["scene"] = best_res.scene.to_dict()
-    arrays = {
-        "separation": (D, "m"),
-        "force": (F, "N"),
-        "model_force": (model_f, "N"),
-        "rigid_force": (rigid_f, "N"),
-        "residual": ((F - model_f) / sig, ""),
-        "sigma": (np.asarray(sig, float), "N"),
-        "model_separation": (np.asarray(best_res.D), "m"),
-        "model_series_force": (np.asarray(best_res.F), "N"),
-        "model_central_deformation": (np.asarray(best_res.w0), "m"),
-    }
-    return EhdFitResult(
-        "force_curve",
-        wall,
-        report,
-        MappingProxyType(arrays),
-        MappingProxyType(counters),
-        MappingProxyType(stats),
-        MappingProxyType(settings),
-        best_res,
+    extra.update(data="force_curve", spring_constant=spring_constant, drive_velocity=drive_velocity)
+    arrays, stats = _afm_arrays(out, setup, data, lambda i: "")
+    if out.best_runs:
+        extra["scene"] = out.best_runs[0].scene.to_dict()
+    return _result(
+        "force_curve", s, out, arrays, stats, extra, out.best_runs[0] if out.best_runs else None
     )
 
 
@@ -1246,29 +1191,15 @@ def fit_force_curves_global(
     curves: Sequence[ForceCurveData],
     *,
     radius: float,
-    viscosity: float | None = None,
-    wall: str = "half_space",
-    poisson_ratio: float = 0.5,
-    values: Mapping[str, float] | None = None,
-    free: Sequence[str] = ("youngs_modulus", "zero_offset"),
     zero_offset: str = "shared",
     baseline_offset: bool = False,
-    bounds: Mapping[str, tuple] | None = None,
-    log_space: Sequence[str] = LOG_SPACE_DEFAULT,
-    fit_range=None,
-    max_separation: float | None = None,
-    grid_points: int = 48,
-    rtol: float = 1e-4,
-    max_nfev: int = 80,
-    diff_step: float = 1e-3,
-    ftol: float = 1e-6,
-    xtol: float = 1e-6,
-    max_time: float | None = None,
-    discretisation_check: bool = True,
-    deformation_threshold: float = DEFORMATION_THRESHOLD,
-    poor_fit_redchi: float = POOR_FIT_REDCHI,
+    settings: EhdSettings | None = None,
+    **options,
 ) -> EhdFitResult:
     r"""One EHD fit over the approaches of several curves of a run (several speeds).
+
+    A thin adapter of the one EHD fit (the registry's ``ehd`` model, settings
+    :class:`~ehd_pipeline.analysis._ehd_settings.EhdSettings`).
 
     Why a global fit: on one curve the modulus and the zero of separation are
     nearly degenerate (a softer wall and a contact further in both lower the
@@ -1312,9 +1243,7 @@ def fit_force_curves_global(
         speed-dependent constant force error near the wall, which biases E and
         the zero unless fitted. A constant does not mimic the 1/D drainage or
         the deformation, so it costs little precision.
-    viscosity, wall, poisson_ratio, values, free, bounds, log_space, fit_range,
-    max_separation, grid_points, rtol, max_nfev, diff_step, ftol, xtol,
-    deformation_threshold, poor_fit_redchi
+    settings, **options
         As in :func:`fit_force_curve` (``free`` names canonical parameters;
         with ``"per_curve"`` a free ``zero_offset`` becomes one per curve).
 
@@ -1338,292 +1267,44 @@ def fit_force_curves_global(
     fit). The solves are memoised per curve by the physical parameters: a
     change of a zero offset only shifts the data axis.
     """
-    _check_wall(wall)
+    s = settings_of(settings, options)
     if zero_offset not in ("shared", "per_curve"):
         raise ConfigError(f"zero_offset must be 'shared' or 'per_curve', got {zero_offset!r}")
     curves = list(curves)
-    if not curves:
-        raise FitError("global EHD fit: no curves given")
-    values = dict(values or {})
-    free = tuple(free)
-    base_names = _fit_names(wall, free, values)
-    _check_names(base_names, values, free)
-    if not radius > 0:
-        raise FitError(f"global EHD fit: radius must be > 0 m, got {radius!r}")
-    d_cap = 0.1 * radius if max_separation is None else float(max_separation)
-    data, n_far = [], 0
-    for i, c in enumerate(curves):
-        if not (c.spring_constant > 0 and c.drive_velocity > 0):
-            raise FitError(
-                f"{c.source}: spring_constant [N/m] and drive_velocity [m/s] must "
-                f"be > 0, got {c.spring_constant!r}, {c.drive_velocity!r}"
-            )
-        D = np.asarray(c.separation, float).ravel()
-        F = np.asarray(c.force, float).ravel()
-        sg = np.broadcast_to(np.asarray(c.sigma, float), D.shape)
-        keep = np.isfinite(D) & np.isfinite(F) & (D > 0)
-        if fit_range is not None:
-            lo, hi = fit_range
-            keep &= (D >= lo) & (D <= hi)
-        n_far += int(np.count_nonzero(keep & (D > d_cap)))
-        keep &= D <= d_cap
-        if np.count_nonzero(keep) < 3:
-            raise FitError(
-                f"{c.source}: only {np.count_nonzero(keep)} points with 0 < "
-                f"separation <= {d_cap:g} m in the fit range (curve {i})"
-            )
-        if np.any(~(sg[keep] > 0)):
-            raise FitError(f"{c.source}: sigma must be > 0 everywhere")
-        data.append((D[keep], F[keep], np.array(sg[keep])))
-    per = zero_offset == "per_curve" and "zero_offset" in free
-    off_names = [f"zero_offset{_SEP}{i}" for i in range(len(curves))] if per else ["zero_offset"]
-    bl_names = [f"baseline_offset{_SEP}{i}" for i in range(len(curves))] if baseline_offset else []
-    names = tuple(n for n in base_names if n != "zero_offset") + tuple(off_names) + tuple(bl_names)
-    free_all = (
-        tuple(n for n in free if n != "zero_offset")
-        + (tuple(off_names) if "zero_offset" in free else ())
-        + tuple(bl_names)
+    missing = [c.source for c in curves if c.sigma is None]
+    if missing:
+        raise FitError(f"global EHD fit: give the force noise sigma [N] of {', '.join(missing)}")
+    out, setup, data, extra = _afm_fit(
+        curves,
+        radius,
+        s,
+        single=False,
+        per_curve=zero_offset == "per_curve",
+        baseline=bool(baseline_offset),
+        start_separation=None,
     )
-    d_min = min(float(d[0].min()) for d in data)
-    d_max = max(float(d[0].max()) for d in data)
-    t_approach = d_max / min(c.drive_velocity for c in curves)
-    defaults = {
-        "youngs_modulus": 1e6,
-        "retardation_time": 0.0,
-        "zero_offset": 0.0,
-        "viscosity": viscosity,
-    }
-    if "retardation_time" in free and "retardation_time" not in values:
-        defaults["retardation_time"] = 0.1 * t_approach
-    start0 = _start_values(base_names, values, defaults)
-    start = {n: start0[n] for n in base_names if n != "zero_offset"}
-    for n in off_names:
-        start[n] = float(values.get(n, start0["zero_offset"]))
-    for n in bl_names:
-        start[n] = float(values.get(n, 0.0))
-    given = dict(bounds or {})
-    if per and "zero_offset" in given:
-        b = given.pop("zero_offset")
-        given.update({n: b for n in off_names})
-    off_default = _zero_offset_bounds(d_min)
-    f_big = max(float(np.max(np.abs(d[1]))) for d in data)
-    bl_default = {n: (-f_big, f_big) for n in bl_names}
-    bounds = _bounds_for(
-        names, free_all, given, {**{n: off_default for n in off_names}, **bl_default}
+    extra.update(
+        data="force_curves",
+        zero_offset=zero_offset,
+        baseline_offset=bool(baseline_offset),
+        spring_constants=[c.spring_constant for c in curves],
+        drive_velocities=[c.drive_velocity for c in curves],
+        sources=[c.source for c in curves],
     )
-    off_lo = min(bounds.get(n, (start[n],) * 2)[0] for n in off_names)
-    off_lo = min(off_lo, min(start[n] for n in off_names))
-    stop = _afm_stop(
-        d_min,
-        None if "zero_offset" in free else max(start[n] for n in off_names),
-        f_big,
-        max(float(np.max(d[2])) for d in data),
-    )
-    S0 = 1.5 * (d_max - off_lo)
-    if S0 >= radius:
-        S0 = 0.5 * radius
-    physical = [n for n in _PHYSICAL if n in names]
-    problems = []
-    for c in curves:
-        # the same start and stop for every curve: one grid, one influence matrix
-        sc = Scene.from_dict(
-            {
-                "probe": {"radius": float(radius)},
-                "fluid": {"viscosity": start["viscosity"]},
-                "wall": _wall_dict(wall, start, poisson_ratio),
-                "spring": {"stiffness": float(c.spring_constant)},
-                "drive": {
-                    "start_separation": float(S0),
-                    "velocity": float(c.drive_velocity),
-                    "stop": stop,
-                },
-                "numerics": {
-                    "grid_points": int(grid_points),
-                    "rtol": float(rtol),
-                    "save_profiles": False,
-                },
-            }
+    arrays, stats = _afm_arrays(out, setup, data, lambda i: f"_{i}")
+    if out.best_runs:
+        arrays["curve_index"] = (
+            np.concatenate([np.full(d[0].size, i) for i, d in enumerate(data)]),
+            "",
         )
-        problems.append(_Problem(sc, physical, save_profiles=False))
-    incomplete = {"n": 0}
-
-    def offset(vals, i):
-        return vals[off_names[i] if per else "zero_offset"]
-
-    def model_i(vals, i, res=None):
-        res = res if res is not None else problems[i].solve(vals)
-        Dm, Fm = _monotone_approach(np.asarray(res.D), np.asarray(res.F))
-        x = data[i][0] - offset(vals, i)
-        if x.min() < Dm[-1] - 1e-15:
-            incomplete["n"] += 1
-        xs = np.clip(x, Dm[-1], Dm[0])
-        out = PchipInterpolator(Dm[::-1], Fm[::-1])(xs)
-        return out + vals[bl_names[i]] if bl_names else out
-
-    units = {n: parameter_spec(n).unit for n in names}
-    params, transforms = _make_params(names, start, free_all, bounds, log_space)
-    F_all = np.concatenate([d[1] for d in data])
-    S_all = np.concatenate([d[2] for d in data])
-
-    def residual(pars):
-        vals = {n: pars[n].value for n in names}
-        m = np.concatenate([model_i(vals, i) for i in range(len(data))])
-        return (m - F_all) / S_all
-
-    cache0 = influence_cache_info()
-    run = _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol, max_time)
-    result, err = run.result, run.error
-    settings = {
-        "model": "ehd",
-        "data": "force_curves",
-        "wall": wall,
-        "poisson_ratio": poisson_ratio,
-        "free": list(free_all),
-        "zero_offset": zero_offset,
-        "baseline_offset": bool(baseline_offset),
-        "bounds": {k: list(v) for k, v in bounds.items()},
-        "log_space": [n for n in log_space if n in free],
-        "fit_range": (None if fit_range is None else list(fit_range)),
-        "radius": radius,
-        "spring_constants": [c.spring_constant for c in curves],
-        "drive_velocities": [c.drive_velocity for c in curves],
-        "sources": [c.source for c in curves],
-        "sigma": "given",
-        "start_separation": S0,
-        "stop": dict(stop),
-        "max_separation": d_cap,
-        "dropped_far_points": n_far,
-        "max_nfev": max_nfev,
-        "grid_points": grid_points,
-        "rtol": rtol,
-    }
-
-    def calls():
-        return sum(p.solver_calls for p in problems)
-
-    if result is None:
-        builds, hits = _cache_delta(cache0)
-        report = _failed(names, start, free_all, units, err, int(F_all.size))
-        counters = {
-            "solver_calls": calls(),
-            "influence_builds": builds,
-            "influence_hits": hits,
-            "nfev": 0,
-            "incomplete_solves": incomplete["n"],
-        }
-        return EhdFitResult(
-            "force_curves",
-            wall,
-            report,
-            MappingProxyType({}),
-            MappingProxyType(counters),
-            MappingProxyType({}),
-            MappingProxyType(settings),
-        )
-    best = {n: result.params[n].value for n in names}
-    incomplete["n"] = 0
-    best_runs, model_parts, rigid_parts, failed = [], [], [], []
-    for i in range(len(data)):
-        br = problems[i].solve(best)
-        before = incomplete["n"]
-        model_parts.append(model_i(best, i, br))
-        if incomplete["n"] > before or not br.success:
-            failed.append(i)
-        rr = problems[i].solve(best, scene=br.scene.replace(wall={"model": "rigid"}))
-        rigid_parts.append(model_i(best, i, rr))
-        best_runs.append(br)
-    model_f, rigid_f = np.concatenate(model_parts), np.concatenate(rigid_parts)
-    builds, hits = _cache_delta(cache0)
-    counters = {
-        "solver_calls": calls(),
-        "influence_builds": builds,
-        "influence_hits": hits,
-        "nfev": int(run.nfev),
-        "incomplete_solves": len(failed),
-    }
-    signal = float(np.sqrt(np.sum(((model_f - rigid_f) / S_all) ** 2)))
-    extra = []
-    if failed:
-        extra.append(
-            (
-                "solver_failed",
-                "the best-fit solve of curve(s) "
-                f"{', '.join(map(str, failed))} ended early; the model does not cover "
-                "their closest data",
-            )
-        )
-    if "youngs_modulus" in free and signal < deformation_threshold:
-        extra.append(
-            (
-                "unidentifiable",
-                (
-                    f"the predicted deformation changes the model by only {signal:.3g} noise units "
-                    f"(threshold {deformation_threshold:g}): youngs_modulus is not identifiable from "
-                    f"these data (at most a lower bound)"
-                ),
-            )
-        )
-    extra += _poor_fit(result, False, poor_fit_redchi)
-    report = _canonical_report(
-        result,
-        names,
-        free_all,
-        transforms,
-        units,
-        extra,
-        run=run,
-        start=start,
-        bounds=bounds,
-        sigma=S_all,
-        residual_definition=_AFM_RESIDUAL,
-    )
-    stats = {
-        "chisqr": report.chisqr,
-        "redchi": report.redchi,
-        "ndata": float(report.ndata),
-        "deformation_signal": signal,
-        "n_curves": float(len(data)),
-    }
-    if discretisation_check and report.status not in ("failed", "stopped_at_cap"):
-        fine_f = np.concatenate(
-            [
-                model_i(best, i, problems[i].solve(best, scene=_refined(best_runs[i].scene)))
-                for i in range(len(data))
-            ]
-        )
-        term = _discretisation(result, free_all, transforms, (fine_f - model_f) / S_all)
-        report = _with_discretisation(report, term, stats, settings, best_runs[0].scene)
-        counters["solver_calls"] = calls()
-        counters["influence_builds"], counters["influence_hits"] = _cache_delta(cache0)
-        counters["discretisation_solves"] = len(data)
-    arrays = {
-        "separation": (np.concatenate([d[0] for d in data]), "m"),
-        "force": (F_all, "N"),
-        "model_force": (model_f, "N"),
-        "rigid_force": (rigid_f, "N"),
-        "residual": ((F_all - model_f) / S_all, ""),
-        "sigma": (np.asarray(S_all, float), "N"),
-        "curve_index": (np.concatenate([np.full(d[0].size, i) for i, d in enumerate(data)]), ""),
-        "velocity": (
+        arrays["velocity"] = (
             np.concatenate([np.full(d[0].size, c.drive_velocity) for d, c in zip(data, curves)]),
             "m/s",
-        ),
-    }
-    for i, br in enumerate(best_runs):
-        arrays[f"model_separation_{i}"] = (np.asarray(br.D), "m")
-        arrays[f"model_series_force_{i}"] = (np.asarray(br.F), "N")
-        arrays[f"model_central_deformation_{i}"] = (np.asarray(br.w0), "m")
-        stats[f"central_deformation_at_closest_{i}"] = float(br.w0[-1])
-    settings["scene"] = best_runs[0].scene.to_dict()
-    return EhdFitResult(
-        "force_curves",
-        wall,
-        report,
-        MappingProxyType(arrays),
-        MappingProxyType(counters),
-        MappingProxyType(stats),
-        MappingProxyType(settings),
-        best_runs[0],
+        )
+        stats["n_curves"] = float(len(data))
+        extra["scene"] = out.best_runs[0].scene.to_dict()
+    return _result(
+        "force_curves", s, out, arrays, stats, extra, out.best_runs[0] if out.best_runs else None
     )
 
 
@@ -1716,30 +1397,15 @@ def _rigid_offset_estimate(h_c, tt, zz, v_init, lead_in, radius, mu, k):
 def fit_film_profiles(
     profiles,
     *,
-    wall: str = "half_space",
     radius: float | None = None,
     spring_constant: float | None = None,
-    viscosity: float | None = None,
     drive_velocity: float | None = None,
     motor_sign: float = 1.0,
-    poisson_ratio: float = 0.5,
-    values: Mapping[str, float] | None = None,
-    free: Sequence[str] = ("youngs_modulus", "zero_offset"),
-    bounds: Mapping[str, tuple] | None = None,
-    log_space: Sequence[str] = LOG_SPACE_DEFAULT,
     time_range=None,
     r_range=None,
     lead_in: float = 0.25,
-    grid_points: int = 48,
-    rtol: float = 1e-4,
-    max_nfev: int = 60,
-    diff_step: float = 1e-3,
-    ftol: float = 1e-6,
-    xtol: float = 1e-6,
-    max_time: float | None = None,
-    discretisation_check: bool = True,
-    deformation_threshold: float = DEFORMATION_THRESHOLD,
-    poor_fit_redchi: float = POOR_FIT_REDCHI,
+    settings: EhdSettings | None = None,
+    **options,
 ) -> EhdFitResult:
     """Fit the EHD solver to SFA film profiles h(r, t) (see the module docstring).
 
@@ -1750,26 +1416,24 @@ def fit_film_profiles(
         ``motor_position`` vs ``time`` (unless ``drive_velocity`` is given),
         metadata ``radius_of_curvature``, ``spring_constant``, ``viscosity``,
         ``layer_thickness`` (used when not given here), ``coordinate``.
-    wall : {"half_space", "layer"}
-    radius, spring_constant, viscosity : float, optional
-        [m], [N/m], [Pa s]; default: the profiles' metadata.
+    radius, spring_constant : float, optional
+        [m], [N/m]; default: the profiles' metadata (and the viscosity [Pa s], unless
+        the settings give it).
     drive_velocity : float, optional
         Constant approach speed of the drive [m/s] (> 0 approaches), instead of
         the motor series.
     motor_sign : {1, -1}
         +1: the motor position points away from the wall (decreases on approach).
-    values, free, bounds, log_space
-        As in :func:`fit_force_curve`; the zero offset is the distance of the
-        actual drive from the nominal one (module docstring), started at the
-        rigid-wall estimate unless given.
+    settings, **options
+        As in :func:`fit_force_curve` (a thin adapter of the same one EHD fit); the
+        zero offset is the distance of the actual drive from the nominal one (module
+        docstring), started at the rigid-wall estimate unless given.
     time_range : (float, float), optional
         Profiles fitted [s]; ``r_range``: (min, max) of |r| fitted [m].
     lead_in : float
         Minimum lead-in distance of the run before the first profile, in
         units of h_c(t_0) (used when the drive approaches at t_0; longer when
         the transient needs it, see the module docstring).
-    grid_points, rtol, max_nfev, diff_step, ftol, xtol
-        As in :func:`fit_force_curve`.
 
     Returns
     -------
@@ -1787,12 +1451,13 @@ def fit_film_profiles(
         ``measured_dimple_onset_time`` [s] (NaN: never), chi-square,
         ``deformation_signal``.
     """
-    _check_wall(wall)
+    s = settings_of(settings, options)
+    wall = s.wall
     if motor_sign not in (1, -1, 1.0, -1.0):
         raise ConfigError(f"motor_sign must be +1 or -1, got {motor_sign!r}")
-    values = dict(values or {})
-    free = tuple(free)
-    names = _fit_names(wall, free, values)
+    values = dict(s.values)
+    free = tuple(s.free)
+    names = ehd_parameters(wall)
     _check_names(names, values, free)
     meta = profiles.metadata
     source = meta.get("path", "?")
@@ -1800,7 +1465,7 @@ def fit_film_profiles(
     spring_constant = (
         spring_constant if spring_constant is not None else meta.get("spring_constant")
     )
-    viscosity = viscosity if viscosity is not None else meta.get("viscosity")
+    viscosity = s.viscosity if s.viscosity is not None else meta.get("viscosity")
     missing = [
         n
         for n, v in (("radius_of_curvature", radius), ("spring_constant", spring_constant))
@@ -1877,7 +1542,7 @@ def fit_film_profiles(
     start = _start_values(names, values, defaults)
     d0 = start["zero_offset"]
     half = max(0.5 * h_c, 0.5 * abs(d0))
-    bounds = _bounds_for(names, free, bounds, {"zero_offset": (d0 - half, d0 + half)})
+    bounds = _bounds_for(names, free, s.bounds, {"zero_offset": (d0 - half, d0 + half)})
     off_lo, off_hi = bounds.get("zero_offset", (d0, d0))
     L = 0.0
     if v_init > 0:
@@ -1932,17 +1597,21 @@ def fit_film_profiles(
         {
             "probe": {"radius": float(radius)},
             "fluid": {"viscosity": start["viscosity"]},
-            "wall": _wall_dict(wall, start, poisson_ratio),
+            "wall": _wall_dict(wall, start, s.poisson_ratio),
             "spring": {"stiffness": float(spring_constant)},
             "drive": drive,
-            "numerics": {"grid_points": int(grid_points), "rtol": float(rtol), "r_max": r_max},
+            "numerics": {
+                "grid_points": int(s.grid_points),
+                "rtol": float(s.rtol),
+                "r_max": r_max,
+            },
         }
     )
     physical = [n for n in _PHYSICAL if n in names]
     problem = _Problem(
         scene, physical, save_profiles=True, scene_for=scene_for, key_names=("zero_offset",)
     )
-    state = {"W": None, "incomplete": 0}
+    state = {"W": None}
 
     @dataclass(frozen=True)
     class _Profiles:
@@ -1970,32 +1639,27 @@ def fit_film_profiles(
             Ht = np.repeat(hp[:1], tq.size, axis=0)
         return _Profiles(Ht @ state["W"], bool(incomplete), ts, idx, tq)
 
-    def model(vals):
-        m = model_full(problem.solve(vals))
-        if m.incomplete:
-            state["incomplete"] += 1
-        return m.h
+    def predict(vals, runs):
+        m = model_full(runs[0])
+        return m.h[mask], [m.incomplete]
 
-    units = {n: parameter_spec(n).unit for n in names}
-    params, transforms = _make_params(names, start, free, bounds, log_space)
     hm, sm = h[mask], sig[mask]
-
-    def residual(pars):
-        vals = {n: pars[n].value for n in names}
-        return (model(vals)[mask] - hm) / sm
-
-    cache0 = influence_cache_info()
-    run = _run_minimizer(residual, params, max_nfev, diff_step, ftol, xtol, max_time)
-    result, err = run.result, run.error
-    builds, hits = _cache_delta(cache0)
-    settings = {
-        "model": "ehd",
+    setup = _Setup(
+        names=names,
+        free=free,
+        start=start,
+        bounds=bounds,
+        y=hm,
+        sigma=sm,
+        nominal=nominal,
+        problems=[problem],
+        predict=predict,
+        residual_definition=_SFA_RESIDUAL,
+        uncovered="the last profiles",
+    )
+    out = _fit(setup, s)
+    extra = {
         "data": "film_profiles",
-        "wall": wall,
-        "poisson_ratio": poisson_ratio,
-        "free": list(free),
-        "bounds": {k: list(v) for k, v in bounds.items()},
-        "log_space": [n for n in log_space if n in free],
         "coordinate": coord,
         "radius": float(radius),
         "spring_constant": float(spring_constant),
@@ -2008,39 +1672,12 @@ def fit_film_profiles(
         "time_range": None if time_range is None else list(time_range),
         "r_range": None if r_range is None else list(r_range),
         "sigma": "nominal" if nominal else "h_err",
-        "max_nfev": max_nfev,
-        "grid_points": grid_points,
-        "rtol": rtol,
     }
-    counters = {
-        "solver_calls": problem.solver_calls,
-        "influence_builds": builds,
-        "influence_hits": hits,
-    }
-    if result is None:
-        report = _failed(names, start, free, units, err, int(mask.sum()))
-        counters.update(nfev=0, incomplete_solves=state["incomplete"])
-        return EhdFitResult(
-            "film_profiles",
-            wall,
-            report,
-            MappingProxyType({}),
-            MappingProxyType(counters),
-            MappingProxyType({}),
-            MappingProxyType(settings),
-        )
-    best = {n: result.params[n].value for n in names}
-    best_res = problem.solve(best)
+    if out.best is None:
+        return _result("film_profiles", s, out, {}, {}, extra)
+    best_res, rigid_res = out.best_runs[0], out.rigid_runs[0]
     best_m = model_full(best_res)
-    model_h, best_incomplete, ts, idx, tq = (
-        best_m.h,
-        best_m.incomplete,
-        best_m.times,
-        best_m.index,
-        best_m.query,
-    )
-    rigid_scene = best_res.scene.replace(wall={"model": "rigid"})
-    rigid_res = problem.solve(best, scene=rigid_scene)
+    model_h, ts, idx, tq = best_m.h, best_m.times, best_m.index, best_m.query
     rigid_m = model_full(rigid_res)
     rigid_h, ts_r, idx_r, tq_r = rigid_m.h, rigid_m.times, rigid_m.index, rigid_m.query
     rigid_h0 = np.interp(tq_r, ts_r, np.asarray(rigid_res.h0)[idx_r])
@@ -2050,46 +1687,6 @@ def fit_film_profiles(
     rigid_show = np.array(rigid_h, float)
     rigid_show[rigid_over] = np.nan
     rigid_h0 = np.where(rigid_over, np.nan, rigid_h0)
-    counters["solver_calls"] = problem.solver_calls
-    counters["influence_builds"], counters["influence_hits"] = _cache_delta(cache0)
-    counters["nfev"] = int(run.nfev)
-    counters["incomplete_solves"] = int(state["incomplete"])
-    scale = 1.0 if not nominal else math.sqrt(max(result.redchi, 1e-300))
-    signal = float(np.sqrt(np.sum(((model_h - rigid_h)[mask] / sm) ** 2)) / scale)
-    extra = []
-    if best_incomplete or not best_res.success:
-        extra.append(
-            (
-                "solver_failed",
-                f"the best-fit solve ended early ({best_res.status}: "
-                f"{best_res.message}); the model does not cover the last profiles",
-            )
-        )
-    if "youngs_modulus" in free and signal < deformation_threshold:
-        extra.append(
-            (
-                "unidentifiable",
-                (
-                    f"the predicted deformation changes the model by only {signal:.3g} noise units "
-                    f"(threshold {deformation_threshold:g}): youngs_modulus is not identifiable from "
-                    f"these data (at most a lower bound)"
-                ),
-            )
-        )
-    extra += _poor_fit(result, nominal, poor_fit_redchi)
-    report = _canonical_report(
-        result,
-        names,
-        free,
-        transforms,
-        units,
-        extra,
-        run=run,
-        start=start,
-        bounds=bounds,
-        sigma=sm,
-        residual_definition=_SFA_RESIDUAL,
-    )
 
     def series_at(name):
         return np.interp(tq, ts, np.asarray(getattr(best_res, name))[idx])
@@ -2113,25 +1710,14 @@ def fit_film_profiles(
         return float(t[hit[0]]) if hit.size else float("nan")
 
     stats = {
-        "chisqr": report.chisqr,
-        "redchi": report.redchi,
-        "ndata": float(report.ndata),
-        "deformation_signal": signal,
         "model_dimple_onset_time": onset(model_dimpled),
         "measured_dimple_onset_time": onset(measured_dimpled),
     }
-    if discretisation_check and report.status not in ("failed", "stopped_at_cap"):
-        fine_h = model_full(problem.solve(best, scene=_refined(best_res.scene))).h
-        term = _discretisation(result, free, transforms, (fine_h - model_h)[mask] / sm)
-        report = _with_discretisation(report, term, stats, settings, best_res.scene)
-        counters["solver_calls"] = problem.solver_calls
-        counters["influence_builds"], counters["influence_hits"] = _cache_delta(cache0)
-        counters["discretisation_solves"] = 1
     res_full = np.full(h.shape, np.nan)
     res_full[mask] = (hm - model_h[mask]) / sm
     sig_full = np.full(h.shape, np.nan)
     sig_full[mask] = sm
-    settings["scene"] = best_res.scene.to_dict()
+    extra["scene"] = best_res.scene.to_dict()
     arrays = {
         "t": (t, "s"),
         "r": (r, "m"),
@@ -2147,16 +1733,7 @@ def fit_film_profiles(
         "model_dimpled": (model_dimpled, ""),
         "measured_dimpled": (measured_dimpled, ""),
     }
-    return EhdFitResult(
-        "film_profiles",
-        wall,
-        report,
-        MappingProxyType(arrays),
-        MappingProxyType(counters),
-        MappingProxyType(stats),
-        MappingProxyType(settings),
-        best_res,
-    )
+    return _result("film_profiles", s, out, arrays, stats, extra, best_res)
 
 
 # ----------------------------------------------------------------------------- contact point
@@ -2219,7 +1796,8 @@ def ehd_contact(
         )
     if base_method == "ehd":
         raise ConfigError("contact method 'ehd': base_method cannot be 'ehd' itself")
-    _check_wall(wall)
+    if wall not in EHD_WALLS:
+        raise ConfigError(f"contact method 'ehd': wall must be one of {EHD_WALLS}, got {wall!r}")
     if wall == "layer" and layer_thickness is None:
         raise ConfigError("contact method 'ehd': wall 'layer' needs the option layer_thickness [m]")
     apparent = _contact.find_contact(data, base_method)

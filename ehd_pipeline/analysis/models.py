@@ -44,9 +44,19 @@ Components (kind in brackets):
 ``tilt`` [baseline]
     A residual linear baseline ``baseline_slope`` [N/m] x (data separation).
 
+``ehd`` [hydrodynamic, standalone]
+    The EHD solver (drainage on a deformable wall, ``wall``: half_space or layer):
+    fitted on its own, not summed with other components. Its settings are one
+    dataclass (:class:`~ehd_pipeline.analysis._ehd_settings.EhdSettings`, the
+    component's ``settings``) and its fits live in the module named by the
+    component's ``fitter`` (:mod:`ehd_pipeline.analysis.ehd_fit`, imported only when
+    used: the registry stays free of the solver).
+
 Formulas are imported from :mod:`ehd_pipeline.physics` (never re-implemented
-here). Further models plug in by :func:`register_model`; a model for the EHD
-solver does so with kind ``"hydrodynamic"``.
+here). Further models plug in by :func:`register_model`.
+
+Residual: every fit of the package minimises and reports
+``(data - model) / sigma`` (:data:`RESIDUAL_DEFINITION`, the results file's convention).
 """
 
 from __future__ import annotations
@@ -86,6 +96,9 @@ __all__ = [
     "minimize",
     "MinimizerRun",
     "SUCCESS_STATUSES",
+    "RESIDUAL_DEFINITION",
+    "standalone_model",
+    "model_parameter_names",
 ]
 
 #: Inputs a component may use -> unit.
@@ -428,17 +441,6 @@ def check_parameter(name: str, value, where: str = "", allowed=None) -> float:
     return PARAMETERS[base].check(value, where)
 
 
-#: Parameters of the EHD solver model (:mod:`ehd_pipeline.analysis.ehd_fit`; a free
-#: ``baseline_offset`` may be added), kept in the registry so that settings are checked
-#: without importing the solver.
-EHD_PARAMETER_NAMES = (
-    "youngs_modulus",
-    "layer_thickness",
-    "retardation_time",
-    "zero_offset",
-    "viscosity",
-)
-
 KINDS = ("hydrodynamic", "drag", "conservative", "baseline")
 
 
@@ -450,22 +452,34 @@ class ModelComponent:
     ----------
     name : str
     kind : {"hydrodynamic", "drag", "conservative", "baseline"}
-    function : callable(inputs: dict, params: dict, **options) -> ndarray
+    function : callable(inputs: dict, params: dict, **options) -> ndarray, or None
         ``inputs["separation"]`` is the corrected separation. Returns force [N].
+        None for a standalone model (it is evaluated by its fitter).
     parameters : callable(**options) -> tuple of str
         Canonical parameter names it uses (may depend on its options).
     inputs : tuple of str
     options : tuple of Option
     doc : str
+    standalone : bool
+        Fitted on its own by ``fitter`` (e.g. the EHD solver), never summed with
+        other components in a :class:`ForceModel`.
+    fitter : str
+        Module that fits a standalone model (imported by :meth:`fitting_module` only
+        when a fit runs).
+    settings : type or None
+        The dataclass of a standalone model's fit settings (built by keyword).
     """
 
     name: str
     kind: str
-    function: Callable[..., np.ndarray]
+    function: Callable[..., np.ndarray] | None
     parameters: Callable[..., tuple[str, ...]]
     inputs: tuple[str, ...]
     options: tuple[Option, ...] = ()
     doc: str = ""
+    standalone: bool = False
+    fitter: str = ""
+    settings: Any = None
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -473,6 +487,30 @@ class ModelComponent:
         bad = [i for i in self.inputs if i not in INPUTS]
         if bad:
             raise ValueError(f"model {self.name!r}: unknown inputs {bad}")
+        if self.standalone != bool(self.fitter) or (self.function is None) != self.standalone:
+            raise ValueError(
+                f"model {self.name!r}: a standalone model has a fitter and no force "
+                "function; a summed component has a function and no fitter"
+            )
+
+    def fitting_module(self):
+        """The module that fits this standalone model (imported now)."""
+        import importlib
+
+        return importlib.import_module(self.fitter)
+
+    def all_parameters(self) -> tuple[str, ...]:
+        """Every canonical parameter the model can have over its option choices."""
+        variants = [{}]
+        for o in self.options:
+            choices = o.choices if o.choices else ((False, True) if o.kind == "bool" else ())
+            if choices:
+                variants = [dict(v, **{o.name: c}) for v in variants for c in choices]
+        names: list[str] = []
+        for v in variants:
+            opts = resolve_options(self.options, v, f"model {self.name!r}")
+            names.extend(n for n in self.parameters(**opts) if n not in names)
+        return tuple(names)
 
 
 #: Registered components, by name.
@@ -496,6 +534,31 @@ def register_model(component: ModelComponent) -> ModelComponent:
         raise ValueError(f"model {component.name!r}: non-canonical parameters {unknown}")
     MODELS[component.name] = component
     return component
+
+
+def standalone_model(model: str) -> ModelComponent | None:
+    """The registered standalone component if ``model`` (a model string such as
+    ``"ehd"`` or ``"drainage+dlvo"``) is one, else None.
+
+    Raises
+    ------
+    ConfigError
+        A standalone component combined with others (``"ehd+vdw"``).
+    """
+    parts = [c.strip() for c in str(model).split("+")]
+    alone = [c for c in parts if c in MODELS and MODELS[c].standalone]
+    if not alone:
+        return None
+    if len(parts) > 1:
+        _parse_components(parts)  # names the standalone component
+    return MODELS[alone[0]]
+
+
+def model_parameter_names(model: str) -> tuple[str, ...] | None:
+    """Every canonical parameter a standalone ``model`` can have (None for a sum of
+    components, whose names depend on the options: :class:`ForceModel`)."""
+    comp = standalone_model(model)
+    return None if comp is None else comp.all_parameters()
 
 
 def _approach_speed(inputs, name):
@@ -713,8 +776,10 @@ register_model(
 
 
 # ----------------------------------------------------------------------------- fit reports
-#: What the residual of every fit is (stored with each :class:`FitReport`).
-RESIDUAL_DEFINITION = "(model - data) / sigma"
+#: What the residual of every fit is (stored with each :class:`FitReport`): the one
+#: convention of the package, that of the results file
+#: (:data:`ehd_pipeline.io.results.RESIDUAL_DEFINITION`).
+RESIDUAL_DEFINITION = "(data - model) / sigma"
 #: The sign conventions of the data every force fit sees.
 SIGN_CONVENTION = (
     "force positive = repulsive; separation positive out of contact (D = tip "
@@ -879,6 +944,21 @@ def parameter_record(est, fit=None):
 SINGULAR_CORRELATION = 0.9999
 
 
+#: Statuses of a fit, most severe first: the status is the first of its findings here.
+STATUS_PRIORITY = (
+    "failed",
+    "stopped_at_cap",
+    "no_convergence",
+    "solver_failed",
+    "singular_covariance",
+    "unidentifiable",
+    "at_bounds",
+    "poor_fit",
+    "poorly_determined",
+    "at_physical_bound",
+)
+
+
 def summarize_fit(
     result,
     units: Mapping[str, str],
@@ -892,49 +972,72 @@ def summarize_fit(
     nfev: int | None = None,
     residual_definition: str = RESIDUAL_DEFINITION,
     sign_convention: str = SIGN_CONVENTION,
+    transforms: Mapping[str, tuple[str, float]] | None = None,
+    names: Sequence[str] | None = None,
+    bounds: Mapping[str, tuple] | None = None,
+    findings: Sequence[tuple[str, str]] = (),
+    positive: Sequence[str] = (),
 ) -> FitReport:
-    """A :class:`FitReport` from an lmfit ``MinimizerResult``, with an honest status.
+    """A :class:`FitReport` from an lmfit ``MinimizerResult``, with an honest status: the
+    one summariser of every fit of the package (force models, EHD, dynamic).
 
     ``scales`` maps each lmfit parameter name to the factor that turns its
     (scaled) value into SI; the report is in SI units. ``initial``: start
     values (lmfit units) by name; ``held``: parameters :func:`minimize` held on
     their physical limit (name -> "minimum"/"maximum"); ``cap``: the cap that stopped the minimiser
     ("evaluations" or "wall_time"); ``sigma``: the sigma of the residual [SI].
+
+    Reparametrised fits: ``transforms`` maps a reported (canonical) name to
+    ``(internal, derivative)``: the free lmfit variable it is computed from (the
+    canonical one is an lmfit expression of it, in SI) and d(SI value)/d(internal)
+    at the optimum (e.g. E ln 10 for ``log10_youngs_modulus``); the canonical name
+    replaces the internal one in ``free``, the covariance and the bounds messages.
+    ``names``: the lmfit names reported (default all); ``bounds``: SI bounds of
+    reported names (default the lmfit bounds x scale). ``findings``: further
+    (status, message) pairs of the caller (e.g. ``unidentifiable``); ``positive``:
+    free parameters called ``poorly_determined`` when their standard error exceeds
+    their value. The status is the first of all findings in :data:`STATUS_PRIORITY`.
     """
     params = result.params
+    transforms = dict(transforms or {})
+    canon = {internal: name for name, (internal, _) in transforms.items()}
+    deriv = {internal: float(d) for _, (internal, d) in transforms.items()}
     scales = {n: float((scales or {}).get(n, 1.0)) for n in params}
     initial = dict(initial or {})
     held = dict(held or {})
-    free = tuple(n for n in result.var_names if n not in held)
+    bounds = dict(bounds or {})
+    free_int = tuple(n for n in result.var_names if n not in held)
+    free = tuple(canon.get(n, n) for n in free_int)
     covar = getattr(result, "covar", None)
     n = len(free)
-    messages = []
-    status = "ok"
+    messages, statuses = [], []
     corr = np.full((n, n), np.nan)
     if covar is not None:
-        sv = np.array([scales[f] for f in free])
+        sv = np.array([deriv.get(f, scales[f]) for f in free_int])
         covar = np.array(covar, float) * np.outer(sv, sv)
         d = np.sqrt(np.abs(np.diag(covar)))
         if np.all(np.isfinite(covar)) and np.all(d > 0):
             corr = covar / np.outer(d, d)
     if cap is not None:
-        status = "stopped_at_cap"
+        statuses.append("stopped_at_cap")
+        what = "residual evaluations (max_nfev)" if cap == "evaluations" else "wall time (max_time)"
         messages.append(
-            f"stopped at the {cap} cap before convergence ({result.message}); the "
-            "values are the last ones tried, not an optimum"
+            f"the cap on {what} was reached after {result.nfev if nfev is None else nfev} "
+            f"evaluations, before convergence ({result.message}): the values are the last "
+            "ones tried, not an optimum"
         )
     elif not result.success:
-        status = "no_convergence"
+        statuses.append("no_convergence")
         messages.append(f"the minimiser did not converge: {result.message}")
     at_bounds = {}
-    for name in free:
+    for name in free_int:
         p = params[name]
         span = p.max - p.min if np.isfinite(p.max - p.min) else max(abs(p.value), 1e-300)
         tol = 1e-6 * span
         if np.isfinite(p.min) and p.value - p.min <= tol:
-            at_bounds[name] = "minimum"
+            at_bounds[canon.get(name, name)] = "minimum"
         elif np.isfinite(p.max) and p.max - p.value <= tol:
-            at_bounds[name] = "maximum"
+            at_bounds[canon.get(name, name)] = "maximum"
     singular = covar is None or not np.all(np.isfinite(corr))
     worst = None
     if not singular and n > 1:
@@ -944,8 +1047,7 @@ def summarize_fit(
             singular = True
             worst = (free[i], free[j], corr[i, j])
     if singular and n > 0:
-        if status == "ok":
-            status = "singular_covariance"
+        statuses.append("singular_covariance")
         if worst is not None:
             messages.append(
                 f"the covariance is (nearly) singular: {worst[0]} and {worst[1]} "
@@ -957,22 +1059,25 @@ def summarize_fit(
                 "the covariance matrix is singular (some parameter is not "
                 "identifiable from these data); no standard errors"
             )
+
+    def bound_of(k, side):
+        if k in bounds:
+            return bounds[k][0 if side == "minimum" else 1]
+        p = params[k]
+        return (p.min if side == "minimum" else p.max) * scales[k]
+
     if at_bounds:
-        if status == "ok":
-            status = "at_bounds"
+        statuses.append("at_bounds")
         messages.append(
             "parameter(s) at a bound: "
             + ", ".join(
-                f"{k} ({v} {(params[k].min if v == 'minimum' else params[k].max) * scales[k]:g} "
-                f"{units.get(k, '')})"
-                for k, v in at_bounds.items()
+                f"{k} ({v} {bound_of(k, v):g} {units.get(k, '')})" for k, v in at_bounds.items()
             )
             + "; their standard errors are not reliable"
         )
     held_side = {name: f"physical_{side}" for name, side in held.items()}
     if held:
-        if status == "ok":
-            status = "at_physical_bound"
+        statuses.append("at_physical_bound")
         messages.append(
             "parameter(s) resting on a physical limit: "
             + ", ".join(f"{k} = {params[k].value * scales[k]:g} {units.get(k, '')}" for k in held)
@@ -980,29 +1085,60 @@ def summarize_fit(
             "with it held there, so their standard errors are conditional on it; none for it"
         )
     estimates = {}
-    for name, p in params.items():
-        stderr = p.stderr if (p.vary or p.expr) and not singular and name not in held else None
+    reported = tuple(names) if names is not None else tuple(params)
+    for name in reported:
+        p = params[name]
+        internal = transforms[name][0] if name in transforms else name
+        q = params[internal]
+        sc = 1.0 if name in transforms else scales[name]
+        vary = bool(q.vary) or name in held
+        stderr = q.stderr if (q.vary or p.expr) and not singular and name not in held else None
+        if name in transforms and stderr is not None:
+            stderr = stderr * deriv[internal]
+        elif stderr is not None:
+            stderr = stderr * sc
         if stderr is not None and not np.isfinite(stderr):
             stderr = None
-        sc = scales[name]
-        vary = bool(p.vary) or name in held
-        lo = p.min * sc if vary else -np.inf
-        hi = p.max * sc if vary else np.inf
+        if name in bounds and vary:
+            lo, hi = bounds[name]
+        else:
+            lo = q.min * sc if vary and name not in transforms else -np.inf
+            hi = q.max * sc if vary and name not in transforms else np.inf
         init = initial.get(name, p.init_value if p.init_value is not None else p.value)
         estimates[name] = ParameterEstimate(
             name=name,
             unit=units.get(name, ""),
             value=float(p.value) * sc,
-            stderr=None if stderr is None else float(stderr) * sc,
+            stderr=None if stderr is None else float(stderr),
             vary=vary,
             at_bound=held_side.get(name, at_bounds.get(name)),
-            expr=p.expr,
+            expr=None if name in transforms else p.expr,
             minimum=float(lo),
             maximum=float(hi),
             initial=float(init) * sc,
         )
+    if not singular:
+        poor = [
+            k
+            for k in free
+            if k in estimates
+            and k not in at_bounds
+            and (
+                estimates[k].stderr is None
+                or (k in positive and estimates[k].stderr > abs(estimates[k].value))
+            )
+        ]
+        if poor:
+            statuses.append("poorly_determined")
+            messages.append(
+                "poorly determined (relative standard error > 100 % or none): " + ", ".join(poor)
+            )
+    for st, msg in findings:
+        statuses.append(st)
+        messages.append(msg)
     if extra_message:
         messages.append(extra_message)
+    status = next((s for s in STATUS_PRIORITY if s in statuses), "ok")
     message = "; ".join(messages) if messages else "fit converged; covariance well defined"
     resid = np.asarray(
         getattr(result, "residual", None) if getattr(result, "residual", None) is not None else [],
@@ -1042,24 +1178,30 @@ def failed_report(
     sigma=None,
     residual_definition: str = RESIDUAL_DEFINITION,
     sign_convention: str = SIGN_CONVENTION,
+    names: Sequence[str] | None = None,
+    free: Sequence[str] | None = None,
 ) -> FitReport:
-    """A :class:`FitReport` with status "failed" (the minimiser raised)."""
+    """A :class:`FitReport` with status "failed" (the minimiser raised); ``names``: the
+    lmfit names reported (default all), ``free``: the free ones (default the varying
+    lmfit parameters; a reparametrised fit names its canonical parameters)."""
     scales = scales or {}
     estimates = {}
-    for n, p in params.items():
+    free = tuple(n for n, p in params.items() if p.vary) if free is None else tuple(free)
+    for n in params if names is None else names:
+        p = params[n]
         sc = scales.get(n, 1.0)
+        vary = bool(p.vary) or n in free
         estimates[n] = ParameterEstimate(
             name=n,
             unit=units.get(n, ""),
             value=float(p.value) * sc,
             stderr=None,
-            vary=bool(p.vary),
-            expr=p.expr,
+            vary=vary,
+            expr=p.expr if names is None else None,
             minimum=float(p.min * sc) if p.vary else -np.inf,
             maximum=float(p.max * sc) if p.vary else np.inf,
             initial=float(p.value) * sc,
         )
-    free = tuple(n for n, p in params.items() if p.vary)
     k = len(free)
     return FitReport(
         params=MappingProxyType(estimates),
@@ -1243,6 +1385,13 @@ def _parse_components(components) -> tuple[str, ...]:
         raise ConfigError(
             f"unknown model component(s) {', '.join(map(repr, unknown))}; "
             f"known: {', '.join(MODELS)}"
+        )
+    alone = [c for c in components if MODELS[c].standalone]
+    if alone:
+        raise ConfigError(
+            f"model {alone[0]!r} is a model of its own ({MODELS[alone[0]].doc}); it does "
+            "not combine with other components and is fitted by "
+            f"{MODELS[alone[0]].fitter}"
         )
     if len(set(components)) != len(components):
         raise ConfigError(f"a model component is listed twice in {'+'.join(components)}")
@@ -1451,7 +1600,7 @@ class ForceModel:
         max_nfev: int | None = None,
         max_time: float | None = None,
     ) -> FitReport:
-        """Weighted least-squares fit of ``data`` [N] (residual (model - data)/sigma).
+        """Weighted least-squares fit of ``data`` [N] (residual (data - model)/sigma).
 
         ``max_nfev`` / ``max_time`` [s] cap the residual evaluations and the wall
         time (status ``stopped_at_cap``). Returns a :class:`FitReport` in SI
@@ -1468,7 +1617,7 @@ class ForceModel:
 
         def residual(pars):
             v = {n: val * scales[n] for n, val in pars.valuesdict().items()}
-            return (self.evaluate(arrays, v) - y) / s
+            return (y - self.evaluate(arrays, v)) / s
 
         run = minimize(
             residual,
@@ -1504,3 +1653,7 @@ def _inside(v, lo, hi):
     if np.isfinite(hi) and v >= hi:
         return hi - max(abs(hi) * 1e-3, 1e-12)
     return v
+
+
+# the EHD solver model (settings dataclass and registration; no solver import)
+from . import _ehd_settings  # noqa: E402,F401

@@ -64,14 +64,26 @@ _POTENTIALS = ("surface_potential_1", "surface_potential_2")
 _CHARGES = ("surface_charge_1", "surface_charge_2")
 
 
+#: The default model of SFA runs: the EHD solver (film profiles).
+DEFAULT_SFA_MODEL = "ehd"
+
+
 def models_of(cfg, instrument: str = "afm") -> list[str]:
-    """The models of a run's analysis block (default: :data:`DEFAULT_MODEL` / ``ehd``)."""
-    return list(cfg.get("models") or ([DEFAULT_MODEL] if instrument == "afm" else ["ehd"]))
+    """The models of a run's analysis block (default: :data:`DEFAULT_MODEL` /
+    :data:`DEFAULT_SFA_MODEL`)."""
+    return list(
+        cfg.get("models") or ([DEFAULT_MODEL] if instrument == "afm" else [DEFAULT_SFA_MODEL])
+    )
 
 
-def is_ehd(model: str) -> bool:
-    """True for the EHD solver model (``ehd``)."""
-    return model.split("+") == ["ehd"]
+def solver_model(model: str):
+    """The registered standalone component (:class:`~ehd_pipeline.analysis.models.
+    ModelComponent` with ``standalone``, e.g. the EHD solver) that ``model`` names, or None
+    for a sum of force components (or a model the registry does not hold, such as
+    ``dynamic``)."""
+    from ..analysis import models as md
+
+    return md.standalone_model(model)
 
 
 def _named(cfg):
@@ -118,20 +130,15 @@ def allowed_parameters(model: str) -> tuple[str, ...]:
     ConfigError
         Unknown or overlapping components.
     """
-    if is_ehd(model):
-        from ..analysis.models import EHD_PARAMETER_NAMES
+    from ..analysis import models as md
 
-        return tuple(EHD_PARAMETER_NAMES) + ("baseline_offset",)
+    comp = md.standalone_model(model)  # a standalone one combined: ConfigError naming it
+    if comp is not None:
+        return comp.all_parameters()
     if model == "dynamic":
         from ..analysis.dynamic_fit import DYNAMIC_PARAMETERS
 
         return DYNAMIC_PARAMETERS
-    if "ehd" in model.split("+"):
-        raise ConfigError(
-            f"model {model!r}: 'ehd' is a model of its own (the EHD solver); it "
-            "does not combine with other components"
-        )
-    from ..analysis import models as md
 
     parts = model.split("+")
     md.ForceModel(parts)  # unknown or overlapping components: ConfigError naming them
@@ -197,13 +204,9 @@ def validate_run(exp, run) -> None:
         except ConfigError as exc:
             raise ConfigError(f"{where}: analysis.models: {exc}") from None
         allowed.extend(n for n in names if n not in allowed)
-        if is_ehd(m):
-            wall = (exp.config.get("wall") or {}).get("model", "half_space")
-            if wall not in ("half_space", "layer"):
-                raise ConfigError(
-                    f"{where}: the 'ehd' model needs wall.model half_space or "
-                    f"layer (--wall), got {wall!r}"
-                )
+        comp = solver_model(m)
+        if comp is not None:
+            wall_settings(exp, comp)  # a wall it cannot fit: ConfigError
         elif m == "dynamic":
             if exp.instrument != "sfa":
                 raise ConfigError(
@@ -261,7 +264,7 @@ def validate_run(exp, run) -> None:
             f"{where}: analysis.edl_model (--edl) needs a model with a double "
             f"layer (dlvo or edl), got {', '.join(models)}"
         )
-    force_models = [m for m in models if not is_ehd(m) and m != "dynamic"]
+    force_models = [m for m in models if solver_model(m) is None and m != "dynamic"]
     for m in force_models:
         try:
             md.ForceModel(m.split("+"), model_options(md, m, cfg, fluid))
@@ -309,7 +312,7 @@ def _pipeline(cfg, methods, contact_options=None):
     # their baseline_offset)
     from ..analysis import models as md
 
-    force = [m for m in models_of(cfg) if not is_ehd(m)]
+    force = [m for m in models_of(cfg) if solver_model(m) is None]
     # EHD fits too: with a tilt per segment the approach's tilt took up the far-field
     # drainage tail (110 pN at 1.5 um, 100 um/s, R 10 um in water) and biased E by +60 %
     # on a bonded layer (tests/analysis/test_fit_validation_ehd.py)
@@ -651,11 +654,11 @@ def _force_fit(exp, run, model_name, prepared, log):
 
 def _fit_residual(report, force, model, plain_sigma) -> dict:
     """``residual`` and ``sigma`` as the fit weighted them: the minimiser's own residual
-    (sign turned to data - model) and the per-point sigma it divided by (with the
+    (data - model, the one convention) and the per-point sigma it divided by (with the
     effective-variance weights, sigma_F (1 - F'/k) and the velocity noise, not the plain
     baseline noise ``plain_sigma``), so that the squares of the stored residual sum to the
     stored chi-square."""
-    resid = -np.asarray(report.residual, float)
+    resid = np.asarray(report.residual, float)
     diff = np.asarray(force, float) - np.asarray(model, float)
     if resid.shape != diff.shape:  # a failed fit has no residual: the plain noise
         return residual_arrays(
@@ -711,10 +714,11 @@ def analyse_curves(exp, run, curves, log, screen=None) -> list[AnalysisRecord]:
         ]
     records, prepared = _preprocess(exp, run, curves, log)
     for m in models:
-        if is_ehd(m):
-            fits = _ehd_fit(exp, run, m, prepared, log)
+        comp = solver_model(m)
+        if comp is not None:
+            fits = _solver_fits(exp, run, m, comp, prepared, log)
             records.extend(fits)
-            if "ehd" in (cfg.get("contact_methods") or ()):
+            if "ehd" in (cfg.get("contact_methods") or ()):  # the contact method 'ehd'
                 records = _ehd_contacts(exp, records, fits, prepared, log)
             continue
         try:
@@ -727,16 +731,6 @@ def analyse_curves(exp, run, curves, log, screen=None) -> list[AnalysisRecord]:
         skip = screen(m, prepared) if screen is not None else None
         records.append(skip if skip is not None else _force_fit(exp, run, m, prepared, log))
     return records
-
-
-@dataclasses.dataclass(frozen=True)
-class EhdSettings:
-    """What :func:`ehd_settings` found (see there)."""
-
-    wall: dict
-    model: str
-    values: dict
-    free: tuple
 
 
 def wall_values(wall, wall_model, cfg) -> dict:
@@ -759,64 +753,72 @@ def wall_values(wall, wall_model, cfg) -> dict:
     return values
 
 
-def ehd_settings(exp, cfg) -> EhdSettings:
-    """The wall model, starting/fixed values and free parameters of an EHD fit.
+def wall_settings(exp, comp) -> str:
+    """The experiment's wall model for the standalone model ``comp`` (its ``wall`` option's
+    choices), or :class:`ConfigError` naming the key."""
+    wall_model = (exp.config.get("wall") or {}).get("model", "half_space")
+    opt = next((o for o in comp.options if o.name == "wall"), None)
+    if opt is not None and wall_model not in opt.choices:
+        raise ConfigError(
+            f"{exp.sidecar}: the {comp.name!r} model needs wall.model (--wall) "
+            f"{' or '.join(opt.choices)}, got {wall_model!r}"
+        )
+    return wall_model
 
-    From the experiment's ``wall`` (nominal modulus, thickness, retardation
-    time) updated by the run's ``analysis.initial`` and ``analysis.fixed``;
-    ``analysis.free`` (default: modulus and zero offset). Shared by the AFM and
-    the SFA runs.
 
-    Returns
-    -------
-    EhdSettings
-        ``wall`` (the experiment's wall mapping), ``model`` (half_space or
-        layer), ``values`` (parameter name -> value [SI], EHD parameters
-        only) and ``free`` (tuple of names).
+def solver_settings(exp, cfg, comp):
+    """The fit settings (``comp.settings``, e.g.
+    :class:`~ehd_pipeline.analysis._ehd_settings.EhdSettings`) of the standalone model
+    ``comp`` for a run: the wall model, the start/fixed values of its parameters from the
+    experiment's ``wall`` block updated by ``analysis.initial`` and ``analysis.fixed``
+    (:func:`wall_values`), ``analysis.free`` (default: the settings' default), the
+    experiment's viscosity and Poisson ratio and ``analysis.grid_points``. Shared by the
+    AFM and the SFA runs.
 
     Raises
     ------
     ConfigError
-        The wall model cannot deform (the 'ehd' model needs half_space or layer).
+        The wall model cannot deform.
     """
+    wall_model = wall_settings(exp, comp)
     wall = dict(exp.config.get("wall", {}))
-    wall_model = wall.get("model", "half_space")
-    if wall_model not in ("half_space", "layer"):
-        raise ConfigError(
-            f"{exp.sidecar}: the 'ehd' model needs wall.model half_space or "
-            f"layer, got {wall_model!r}"
-        )
-    from ..analysis.models import EHD_PARAMETER_NAMES as names
-
+    names = comp.all_parameters()
     values = {k: v for k, v in wall_values(wall, wall_model, cfg).items() if k in names}
-    free = tuple(n for n in cfg.get("free") or () if n in names) or (
-        "youngs_modulus",
-        "zero_offset",
-    )
-    return EhdSettings(wall, wall_model, values, free)
+    kw = {
+        "wall": wall_model,
+        "poisson_ratio": wall.get("poisson_ratio", 0.5),
+        "viscosity": exp.config["fluid"]["viscosity"],
+        "values": values,
+    }
+    free = tuple(n for n in cfg.get("free") or () if n in names)
+    if free:
+        kw["free"] = free
+    if cfg.get("grid_points"):
+        kw["grid_points"] = int(cfg["grid_points"])
+    return comp.settings(**kw)
 
 
-def _ehd_fit(exp, run, model_name, prepared, log) -> list[AnalysisRecord]:
-    """EHD fits of the approach of each curve
-    (:func:`ehd_pipeline.analysis.ehd_fit.fit_force_curve`)."""
+def _solver_fits(exp, run, model_name, comp, prepared, log) -> list[AnalysisRecord]:
+    """Fits of the standalone model ``comp`` (the registry's EHD solver model) to the
+    approach of each curve, and the global fit over the speeds when the run has two or
+    more (its ``fitter`` module: ``fit_force_curve``, ``fit_force_curves_global``,
+    ``force_curve_data``)."""
     try:
-        from ..analysis import ehd_fit as ef
+        ef = comp.fitting_module()
     except ImportError as exc:
         return [
             unavailable(
                 f"fit-{model_name}",
-                f"the EHD fit of force curves (ehd_pipeline.analysis.ehd_fit) is not available "
+                f"the fit of the {model_name!r} model ({comp.fitter}) is not available "
                 f"({exc}); no modulus was estimated",
                 {"model": model_name},
                 measurements=tuple(i for i, p in enumerate(prepared) if p is not None),
             )
         ]
     cfg = run.analysis
-    st = ehd_settings(exp, cfg)
-    wall, wall_model, values, free = st.wall, st.model, st.values, st.free
     fr = cfg.get("fit_range", {})
     fit_range = (fr.get("min", 0.0), fr.get("max", np.inf))
-    numerics = {"grid_points": int(cfg["grid_points"])} if cfg.get("grid_points") else {}
+    settings = solver_settings(exp, cfg, comp)
     records = []
     ok = [i for i, p in enumerate(prepared) if p is not None]
     speeds = set()
@@ -826,21 +828,7 @@ def _ehd_fit(exp, run, model_name, prepared, log) -> list[AnalysisRecord]:
         except EhdError:
             pass
     if len(ok) >= 2 and len(speeds) >= 2:
-        records.append(
-            _ehd_global(
-                exp,
-                model_name,
-                prepared,
-                ok,
-                fit_range,
-                wall,
-                wall_model,
-                values,
-                free,
-                numerics,
-                log,
-            )
-        )
+        records.append(_global_fit(exp, ef, model_name, prepared, ok, fit_range, settings, log))
     for i, prep in enumerate(prepared):
         name = f"fit-{model_name}-{i}"
         if prep is None:
@@ -855,7 +843,7 @@ def _ehd_fit(exp, run, model_name, prepared, log) -> list[AnalysisRecord]:
             continue
         data = ef.force_curve_data(prep, fit_range)
         log(
-            f"EHD fit ({wall_model}) of curve {i + 1}/{len(prepared)}: "
+            f"{model_name} fit ({settings.wall}) of curve {i + 1}/{len(prepared)}: "
             f"v = {data.drive_velocity:.3g} m/s"
         )
         res = ef.fit_force_curve(
@@ -864,16 +852,12 @@ def _ehd_fit(exp, run, model_name, prepared, log) -> list[AnalysisRecord]:
             radius=exp.config["probe"]["radius"],
             spring_constant=data.spring_constant,
             drive_velocity=data.drive_velocity,
-            viscosity=exp.config["fluid"]["viscosity"],
             sigma=data.sigma,
-            wall=wall_model,
-            poisson_ratio=wall.get("poisson_ratio", 0.5),
-            values=values,
-            free=free + ("baseline_offset",),
-            **numerics,
+            settings=settings,
+            free=settings.free + ("baseline_offset",),
         )
         log(
-            f"EHD fit of curve {i + 1}: {res.fit.ndata} points fitted, {res.nfev} "
+            f"{model_name} fit of curve {i + 1}: {res.fit.ndata} points fitted, {res.nfev} "
             f"evaluations: {res.status}"
         )
         rec = res.to_record(
@@ -898,37 +882,27 @@ def _with_fit_range(rec, fit_range, separations) -> AnalysisRecord:
     return dataclasses.replace(rec, settings=settings)
 
 
-def _ehd_global(
-    exp, model_name, prepared, used, fit_range, wall, wall_model, values, free, numerics, log
-) -> AnalysisRecord:
-    """The global EHD fit over the run's curves at several speeds
-    (:func:`ehd_pipeline.analysis.ehd_fit.fit_force_curves_global`): shared modulus (and
+def _global_fit(exp, ef, model_name, prepared, used, fit_range, settings, log) -> AnalysisRecord:
+    """The global fit over the run's curves at several speeds
+    (``fit_force_curves_global`` of the model's fitter module): shared modulus (and
     layer thickness, retardation time) and one zero offset for the run. The separations
     are put in one frame, tip position minus the apparent contact of the first curve
     (the curves of a run share the spot and the undeformed wall; each curve's own
     apparent contact moves with the speed by the deformation)."""
-    from ..analysis import ehd_fit as ef
-
     name = f"fit-{model_name}-global"
     ref = float(prepared[used[0]].contact.position)
     data = [ef.force_curve_data(prepared[i], fit_range, reference=ref) for i in used]
     log(
-        f"global EHD fit ({wall_model}) over {len(data)} curves at speeds "
+        f"global {model_name} fit ({settings.wall}) over {len(data)} curves at speeds "
         + ", ".join(f"{d.drive_velocity:.3g}" for d in data)
         + " m/s"
     )
     res = ef.fit_force_curves_global(
-        data,
-        radius=exp.config["probe"]["radius"],
-        viscosity=exp.config["fluid"]["viscosity"],
-        wall=wall_model,
-        poisson_ratio=wall.get("poisson_ratio", 0.5),
-        values=values,
-        free=free,
-        baseline_offset=True,
-        **numerics,
+        data, radius=exp.config["probe"]["radius"], settings=settings, baseline_offset=True
     )
-    log(f"global EHD fit: {res.fit.ndata} points fitted, {res.nfev} evaluations: {res.status}")
+    log(
+        f"global {model_name} fit: {res.fit.ndata} points fitted, {res.nfev} evaluations: {res.status}"
+    )
     rec = res.to_record(
         name,
         stages=[{"stage": s.name, "options": dict(s.options)} for s in prepared[used[0]].stages],

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from ..errors import ConfigError
 from ..io.results import AnalysisRecord
-from ._afm import ehd_settings, is_ehd, models_of, unavailable
+from ._afm import models_of, solver_model, solver_settings, unavailable
 
 
 def _profile_record(i, fp) -> AnalysisRecord:
@@ -47,30 +47,22 @@ def _profile_record(i, fp) -> AnalysisRecord:
     )
 
 
-def _fit(exp, run, model_name, i, fp, log) -> AnalysisRecord:
-    from ..analysis import ehd_fit as ef
-
-    cfg = run.analysis
-    st = ehd_settings(exp, cfg)
-    wall, wall_model, values, free = st.wall, st.model, st.values, st.free
-    times = cfg.get("times")
+def _fit(exp, run, model_name, ef, settings, i, fp, log) -> AnalysisRecord:
+    """The fit of film profiles by the standalone model's fitter module ``ef``
+    (``fit_film_profiles``) with the run's ``settings``."""
+    times = run.analysis.get("times")
     time_range = (min(times), max(times)) if times else None
     log(
-        f"EHD fit ({wall_model}) of {fp.t.size} profiles x {fp.r.size} positions, free: "
-        f"{', '.join(free)}"
+        f"{model_name} fit ({settings.wall}) of {fp.t.size} profiles x {fp.r.size} positions, "
+        f"free: {', '.join(settings.free)}"
     )
     res = ef.fit_film_profiles(
-        fp,
-        wall=wall_model,
-        radius=exp.config["probe"]["radius"],
-        viscosity=exp.config["fluid"]["viscosity"],
-        poisson_ratio=wall.get("poisson_ratio", 0.5),
-        values=values,
-        free=free,
-        time_range=time_range,
-        **({"grid_points": int(cfg["grid_points"])} if cfg.get("grid_points") else {}),
+        fp, radius=exp.config["probe"]["radius"], time_range=time_range, settings=settings
     )
-    log(f"EHD fit: {res.fit.ndata} points h(r, t) fitted, {res.nfev} evaluations: {res.status}")
+    log(
+        f"{model_name} fit: {res.fit.ndata} points h(r, t) fitted, {res.nfev} evaluations: "
+        f"{res.status}"
+    )
     return res.to_record(f"fit-{model_name}" + (f"-{i}" if i else ""), measurements=(i,))
 
 
@@ -152,23 +144,33 @@ def analyse(exp, run, profiles, log, traces=None) -> list[AnalysisRecord]:
             log(f"FECO tracing of {fp.metadata['path']}: {rec.message}")
             records.append(rec)
     for m in models_of(run.analysis, "sfa"):
-        if not is_ehd(m):
+        comp = solver_model(m)
+        if comp is None:
             raise ConfigError(
-                f"{exp.sidecar}: analysis.models: SFA runs support the model 'ehd' only, got {m!r}"
+                f"{exp.sidecar}: analysis.models: SFA runs support the solver model(s) "
+                f"{', '.join(sfa_models())} only, got {m!r}"
             )
         try:
-            from ..analysis import ehd_fit  # noqa: F401
+            ef = comp.fitting_module()
         except ImportError as exc:
             records.append(
                 unavailable(
                     f"fit-{m}",
-                    f"the EHD fit of SFA film profiles is not available ({exc}); no "
-                    "modulus was estimated",
+                    f"the fit of SFA film profiles by the {m!r} model is not available ({exc}); "
+                    "no modulus was estimated",
                     {"model": m},
                     tuple(range(len(profiles))),
                 )
             )
             continue
+        settings = solver_settings(exp, run.analysis, comp)
         for i, fp in enumerate(profiles):
-            records.append(_fit(exp, run, m, i, fp, log))
+            records.append(_fit(exp, run, m, ef, settings, i, fp, log))
     return records
+
+
+def sfa_models() -> list[str]:
+    """The registered standalone models (they fit film profiles)."""
+    from ..analysis import models as md
+
+    return [n for n, c in md.MODELS.items() if c.standalone]

@@ -42,6 +42,8 @@ def _option_sets(component):
 
 def _cases():
     for name, comp in md.MODELS.items():
+        if comp.standalone:  # fitted by its own module, never summed (test below)
+            continue
         for opts in _option_sets(comp):
             if (
                 name in ("edl", "dlvo")
@@ -81,6 +83,40 @@ def test_every_registered_model_has_canonical_parameters_and_finite_defaults(nam
     # every parameter gets an lmfit parameter (scaled), free ones within bounds
     params = model.make_params(values)
     assert set(params) == set(model.param_names)
+
+
+def test_the_ehd_solver_is_a_standalone_registered_model():
+    comp = md.MODELS["ehd"]
+    assert comp.standalone and comp.function is None and md.standalone_model("ehd") is comp
+    assert md.standalone_model("drainage+dlvo") is None
+    names = comp.all_parameters()
+    assert set(names) == {
+        "youngs_modulus",
+        "layer_thickness",
+        "retardation_time",
+        "zero_offset",
+        "viscosity",
+        "baseline_offset",
+    }
+    assert all(n in md.PARAMETERS for n in names)
+    assert "layer_thickness" not in comp.parameters(wall="half_space", baseline_offset=False)
+    # it does not combine with force components, and says which module fits it
+    for bad in (lambda: md.ForceModel("ehd"), lambda: md.standalone_model("ehd+vdw")):
+        with pytest.raises(ConfigError, match="model of its own.*ehd_fit"):
+            bad()
+    # its settings: one dataclass, checked on construction, naming the setting
+    s = comp.settings(grid_points=32, values={"youngs_modulus": 2e5})
+    assert s.grid_points == 32 and s.values["youngs_modulus"] == 2e5
+    for kw, word in (
+        ({"wall": "rigid"}, "wall"),
+        ({"grid_points": 2.5}, "grid_points"),
+        ({"rtol": 0.0}, "rtol"),
+        ({"viscosity": -1e-3}, "viscosity"),
+    ):
+        with pytest.raises(ConfigError, match=word):
+            comp.settings(**kw)
+    with pytest.raises(ConfigError, match="unknown setting.*grid_pionts"):
+        s.with_options(grid_pionts=3)
 
 
 def test_missing_parameters_and_inputs_are_named_at_once():
@@ -323,7 +359,7 @@ def test_fit_report_carries_bounds_initial_values_and_the_residual_definition():
     r = rep.params["radius"]
     assert not r.vary and r.initial == 5e-6 and r.minimum == -np.inf
     assert (
-        rep.residual_definition == "(model - data) / sigma" and "repulsive" in rep.sign_convention
+        rep.residual_definition == "(data - model) / sigma" and "repulsive" in rep.sign_convention
     )
     assert np.all(np.asarray(rep.sigma) == 1e-12)
     with pytest.raises(TypeError):
