@@ -21,21 +21,29 @@ __all__ = ["EhdSettings", "EHD_WALLS", "LOG_SPACE_DEFAULT", "ehd_parameters"]
 EHD_WALLS = ("half_space", "layer")
 #: Parameters fitted as log10 of their SI value by default.
 LOG_SPACE_DEFAULT = ("youngs_modulus", "layer_thickness", "retardation_time", "viscosity")
+#: Iterations allowed by the default evaluation cap (see ``EhdSettings.max_nfev``).
+ITERATIONS_CAP = 20
 #: deformation_signal below which a free modulus is called unidentifiable.
 DEFORMATION_THRESHOLD = 2.0
 #: Reduced chi-square (with a given noise) above which a fit is called a poor fit.
 POOR_FIT_REDCHI = 3.0
 
 
-def ehd_parameters(wall: str = "half_space", baseline_offset: bool = False) -> tuple[str, ...]:
-    """Canonical parameters of an EHD fit (``layer_thickness`` for a layer; the constant
-    force ``baseline_offset`` [N] of a force curve when asked for)."""
+def ehd_parameters(
+    wall: str = "half_space", baseline_offset: bool = False, tilt: bool = False
+) -> tuple[str, ...]:
+    """Canonical parameters of an EHD fit (``layer_thickness`` for a layer; for a force
+    curve, when asked for, the constant force ``baseline_offset`` [N] and the residual
+    baseline tilt ``baseline_slope`` [N/m] x data separation that the preprocessing's
+    far-field baseline left)."""
     names = ["youngs_modulus"]
     if wall == "layer":
         names.append("layer_thickness")
     names += ["retardation_time", "zero_offset", "viscosity"]
     if baseline_offset:
         names.append("baseline_offset")
+    if tilt:
+        names.append("baseline_slope")
     return tuple(names)
 
 
@@ -95,8 +103,11 @@ class EhdSettings:
         radius: lubrication needs D << R).
     grid_points, rtol : int, float
         Solver numerics of the fit (grid nodes, time-stepping tolerance).
-    max_nfev : int
-        Cap on residual evaluations (the solver calls are at most this many).
+    max_nfev : int or None
+        Cap on residual evaluations (the solver calls are at most this many); default
+        :data:`ITERATIONS_CAP` iterations of the two-point Jacobian, 20 x (free
+        parameters + 1) (evaluations that change only a zero offset or a baseline term
+        reuse a solve, so the cap scales with the parameters, not the solver cost).
     max_time : float or None
         Cap on wall time [s]. Either cap ends the fit with status ``stopped_at_cap``.
     diff_step, ftol, xtol : float
@@ -120,7 +131,7 @@ class EhdSettings:
     max_separation: float | None = None
     grid_points: int = 48
     rtol: float = 1e-4
-    max_nfev: int = 80
+    max_nfev: int | None = None
     max_time: float | None = None
     diff_step: float = 1e-3
     ftol: float = 1e-6
@@ -161,7 +172,8 @@ class EhdSettings:
             )
         put(self, "grid_points", _number("grid_points", self.grid_points, 16, integer=True))
         put(self, "rtol", _number("rtol", self.rtol, 0.0, 0.1, lo_open=True))
-        put(self, "max_nfev", _number("max_nfev", self.max_nfev, 1, integer=True))
+        if self.max_nfev is not None:
+            put(self, "max_nfev", _number("max_nfev", self.max_nfev, 1, integer=True))
         if self.max_time is not None:
             put(self, "max_time", _number("max_time", self.max_time, 0.0, lo_open=True))
         for n in ("diff_step", "ftol", "xtol"):
@@ -191,9 +203,13 @@ class EhdSettings:
             )
         return dataclasses.replace(self, **options) if options else self
 
-    def parameters(self, baseline_offset: bool = False) -> tuple[str, ...]:
+    def parameters(self, baseline_offset: bool = False, tilt: bool = False) -> tuple[str, ...]:
         """The canonical parameters of a fit with these settings."""
-        return ehd_parameters(self.wall, baseline_offset)
+        return ehd_parameters(self.wall, baseline_offset, tilt)
+
+    def evaluation_cap(self, n_free: int) -> int:
+        """``max_nfev``, or its default for ``n_free`` free parameters."""
+        return int(self.max_nfev or ITERATIONS_CAP * (n_free + 1))
 
     def to_dict(self) -> dict:
         """JSON-ready settings (stored with the fit)."""
@@ -228,6 +244,13 @@ _models.register_model(
                 False,
                 "",
                 "a constant force offset per force curve (what the baseline left)",
+                kind="bool",
+            ),
+            Option(
+                "tilt",
+                False,
+                "",
+                "a residual linear baseline per force curve (what the baseline's tilt left)",
                 kind="bool",
             ),
         ),

@@ -183,7 +183,8 @@ _PHYSICAL = ("youngs_modulus", "layer_thickness", "retardation_time", "viscosity
 #: The residuals of the EHD fits (the package's one convention, data - model).
 _AFM_RESIDUAL = (
     f"{_models.RESIDUAL_DEFINITION}; model = the solver's F at D = separation - "
-    "zero_offset (PCHIP in D) [+ baseline_offset], sigma = the baseline noise [N]"
+    "zero_offset (PCHIP in D) [+ baseline_offset + baseline_slope x separation], sigma = the "
+    "baseline noise [N]"
 )
 _SFA_RESIDUAL = (
     f"{_models.RESIDUAL_DEFINITION} over the finite points h(r, t); model = the solver's "
@@ -195,7 +196,7 @@ _SFA_RESIDUAL = (
 _SEP = "__"
 
 #: Every parameter an EHD fit can have (the registry's ``ehd`` component).
-_ALL_NAMES = ehd_parameters("layer", baseline_offset=True)
+_ALL_NAMES = ehd_parameters("layer", baseline_offset=True, tilt=True)
 
 
 def parameter_spec(name: str) -> ParameterSpec:
@@ -395,6 +396,14 @@ def _transform(name, log_space):
     if name == "zero_offset" or name.startswith("zero_offset" + _SEP):
         return _Transform(
             f"{name}_nm", lambda v: v * 1e9, f"{name}_nm*1e-9", lambda v: 1e-9, lambda x: x * 1e-9
+        )
+    if name.startswith("baseline_slope"):  # fitted in pN/um
+        return _Transform(
+            f"{name}_pN_per_um",
+            lambda v: v * 1e6,
+            f"{name}_pN_per_um*1e-6",
+            lambda v: 1e-6,
+            lambda x: x * 1e-6,
         )
     if name.startswith("baseline_offset"):
         return _Transform(
@@ -669,7 +678,7 @@ def _fit(setup: _Setup, s: EhdSettings) -> _Outcome:
         residual,
         params,
         method="least_squares",
-        max_nfev=int(s.max_nfev),
+        max_nfev=s.evaluation_cap(len(free)),
         max_time=s.max_time,
         raises=(SceneError,),
         diff_step=s.diff_step,
@@ -685,7 +694,7 @@ def _fit(setup: _Setup, s: EhdSettings) -> _Outcome:
         "bounds": {k: list(v) for k, v in bounds.items()},
         "log_space": [n for n in s.log_space if n in free],
         "fit_range": None if s.fit_range is None else list(s.fit_range),
-        "max_nfev": s.max_nfev,
+        "max_nfev": s.evaluation_cap(len(free)),
         "grid_points": s.grid_points,
         "rtol": s.rtol,
     }
@@ -919,14 +928,16 @@ def _monotone_approach(D, F):
     return D[keep], F[keep]
 
 
-def _afm_fit(curves, radius, s: EhdSettings, *, single, per_curve, baseline, start_separation):
+def _afm_fit(
+    curves, radius, s: EhdSettings, *, single, per_curve, baseline, tilt, start_separation
+):
     """The AFM problem over one or several approaches (one scene per curve, one grid)
     and its fit; per-curve parameters ``<name>__<i>`` unless ``single``."""
     curves = list(curves)
     if not curves:
         raise FitError("EHD fit: no curves given")
     values, free = dict(s.values), tuple(s.free)
-    base = ehd_parameters(s.wall, baseline and single)
+    base = ehd_parameters(s.wall, baseline and single, tilt and single)
     _check_names(base, values, free)
     if not radius > 0:
         raise FitError(f"EHD fit: radius must be > 0 m, got {radius!r}")
@@ -968,13 +979,17 @@ def _afm_fit(curves, radius, s: EhdSettings, *, single, per_curve, baseline, sta
     per = (per_curve or single) and "zero_offset" in free
     off_names = [named("zero_offset", i) for i in range(len(curves))] if per else ["zero_offset"]
     bl_names = [named("baseline_offset", i) for i in range(len(curves))] if baseline else []
-    names = tuple(n for n in base if n not in ("zero_offset", "baseline_offset"))
-    names += tuple(off_names) + tuple(bl_names)
+    sl_names = [named("baseline_slope", i) for i in range(len(curves))] if tilt else []
+    per_curve_kinds = ("zero_offset", "baseline_offset", "baseline_slope")
+    names = tuple(n for n in base if n not in per_curve_kinds)
+    names += tuple(off_names) + tuple(bl_names) + tuple(sl_names)
     bl_free = bl_names if (not single or "baseline_offset" in free) else []
+    sl_free = sl_names if (not single or "baseline_slope" in free) else []
     free_all = (
-        tuple(n for n in free if n not in ("zero_offset", "baseline_offset"))
+        tuple(n for n in free if n not in per_curve_kinds)
         + (tuple(off_names) if "zero_offset" in free else ())
         + tuple(bl_free)
+        + tuple(sl_free)
     )
     d_min = min(float(d[0].min()) for d in data)
     d_max = max(float(d[0].max()) for d in data)
@@ -985,12 +1000,13 @@ def _afm_fit(curves, radius, s: EhdSettings, *, single, per_curve, baseline, sta
         "zero_offset": 0.0,
         "viscosity": s.viscosity,
         "baseline_offset": 0.0,
+        "baseline_slope": 0.0,
     }
     if "retardation_time" in free and "retardation_time" not in values:
         defaults["retardation_time"] = 0.1 * t_approach
     start0 = _start_values(tuple(dict.fromkeys(base + ("zero_offset",))), values, defaults)
     start = {n: start0[n] for n in names if n in start0}
-    for n in off_names + bl_names:
+    for n in off_names + bl_names + sl_names:
         start[n] = float(values.get(n, start0.get(n.split(_SEP)[0], 0.0)))
     given = dict(s.bounds)
     if per and not single and "zero_offset" in given:
@@ -999,6 +1015,7 @@ def _afm_fit(curves, radius, s: EhdSettings, *, single, per_curve, baseline, sta
     f_big = max(float(np.max(np.abs(d[1]))) for d in data)
     default_bounds = {n: _zero_offset_bounds(d_min) for n in off_names}
     default_bounds.update({n: (-f_big, f_big) for n in bl_names})
+    default_bounds.update({n: (-f_big / d_max, f_big / d_max) for n in sl_names})
     bounds = _bounds_for(names, free_all, given, default_bounds)
     off_lo = min(bounds.get(n, (start[n],) * 2)[0] for n in off_names)
     off_lo = min(off_lo, min(start[n] for n in off_names))
@@ -1045,7 +1062,11 @@ def _afm_fit(curves, radius, s: EhdSettings, *, single, per_curve, baseline, sta
             # monotone cubic in D (linear interpolation between the solver's steps would
             # add an error of ~ (dD/D)^2 F / 4, about a noise level, that jumps with them)
             f = PchipInterpolator(Dm[::-1], Fm[::-1])(xs)
-            parts.append(f + vals[bl_names[i]] if bl_names else f)
+            if bl_names:
+                f = f + vals[bl_names[i]]
+            if sl_names:
+                f = f + vals[sl_names[i]] * data[i][0]
+            parts.append(f)
         return np.concatenate(parts), incomplete
 
     setup = _Setup(
@@ -1159,6 +1180,7 @@ def fit_force_curve(
     s = settings_of(settings, options)
     values, free = dict(s.values), tuple(s.free)
     baseline = "baseline_offset" in free or "baseline_offset" in values
+    tilt = "baseline_slope" in free or "baseline_slope" in values
     D = np.asarray(separation, float).ravel()
     F = np.asarray(force, float).ravel()
     if D.shape != F.shape:
@@ -1176,6 +1198,7 @@ def fit_force_curve(
         single=True,
         per_curve=False,
         baseline=baseline,
+        tilt=tilt,
         start_separation=start_separation,
     )
     extra.update(data="force_curve", spring_constant=spring_constant, drive_velocity=drive_velocity)
@@ -1193,6 +1216,7 @@ def fit_force_curves_global(
     radius: float,
     zero_offset: str = "shared",
     baseline_offset: bool = False,
+    baseline_slope: bool = False,
     settings: EhdSettings | None = None,
     **options,
 ) -> EhdFitResult:
@@ -1243,6 +1267,13 @@ def fit_force_curves_global(
         speed-dependent constant force error near the wall, which biases E and
         the zero unless fitted. A constant does not mimic the 1/D drainage or
         the deformation, so it costs little precision.
+    baseline_slope : bool
+        Fit a residual linear baseline per curve too (``baseline_slope__<i>`` [N/m] x
+        the data separation). The preprocessing's tilt comes from a far-field region
+        with noise: its random error is a force error linear in separation and common
+        to all fitted points of the curve (a few pN over a micron with 10 pN noise),
+        which the fit's covariance does not see unless the slope is fitted; left out,
+        the stated error of E was ~1.4 x too small over noise draws.
     settings, **options
         As in :func:`fit_force_curve` (``free`` names canonical parameters;
         with ``"per_curve"`` a free ``zero_offset`` becomes one per curve).
@@ -1281,12 +1312,14 @@ def fit_force_curves_global(
         single=False,
         per_curve=zero_offset == "per_curve",
         baseline=bool(baseline_offset),
+        tilt=bool(baseline_slope),
         start_separation=None,
     )
     extra.update(
         data="force_curves",
         zero_offset=zero_offset,
         baseline_offset=bool(baseline_offset),
+        baseline_slope=bool(baseline_slope),
         spring_constants=[c.spring_constant for c in curves],
         drive_velocities=[c.drive_velocity for c in curves],
         sources=[c.source for c in curves],

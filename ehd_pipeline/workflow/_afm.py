@@ -32,12 +32,15 @@ Records written (see the README section "Experiment folders"):
     the global fit (:func:`~ehd_pipeline.analysis.ehd_fit.fit_force_curves_global`):
     shared modulus and one zero offset for the run, separations in one frame (tip
     position minus the first curve's apparent contact) and a constant force offset per
-    curve (``baseline_offset__<i>``: the far-field baseline still holds drainage force);
+    curve (``baseline_offset__<i>``: the far-field baseline still holds drainage force) and a
+    residual tilt per curve (``baseline_slope__<i>``: the random error of the far-field
+    tilt, linear in separation and common to all points of a curve);
     the arrays of the per-curve
     record concatenated with ``curve_index`` (measurement index) and ``velocity``,
     and the best-fit runs ``model_separation_<i>``, ``model_central_deformation_<i>``
     per measurement index. The EHD-corrected contacts then use its modulus.
-``fit-ehd-<i>`` (model ``ehd``, one per curve, with a free ``baseline_offset`` too)
+``fit-ehd-<i>`` (model ``ehd``, one per curve, with a free ``baseline_offset`` and
+``baseline_slope`` too)
     what :meth:`~ehd_pipeline.analysis.ehd_fit.EhdFitResult.to_record`
     stores: ``separation``, ``force``, ``model_force``, ``rigid_force``,
     ``residual`` (weighted), ``model_central_deformation``, ...
@@ -271,7 +274,7 @@ def validate_run(exp, run) -> None:
         except ConfigError as exc:
             raise ConfigError(f"{where}: analysis: {exc}") from None
     if exp.instrument == "afm":
-        methods = [x for x in cfg.get("contact_methods") or () if x != "ehd"] or [ct.DEFAULT_METHOD]
+        methods = contact_methods(cfg, ct)
         pipeline = _pipeline(cfg, methods)
         try:
             keeps = _keeps_drag(pipeline)
@@ -297,6 +300,29 @@ def unavailable(name: str, message: str, settings=None, measurements=()) -> Anal
         settings=dict(settings or {}),
         measurements=tuple(measurements),
     )
+
+
+#: The contact method that sets the separation frame of a run fitted by solver models
+#: only (the EHD fit), unless the run names one: the fit finds the undeformed wall itself
+#: (its zero offset), it needs a frame in which the deformed approach keeps separation > 0
+#: down to the closest point; the compliance line is there, the onset of the force on a
+#: soft wall (the consensus default) lies microns out and would leave the fit only the far
+#: field (E at its bound on the issue's 200 kPa half-space).
+SOLVER_FRAME_METHOD = "constant_compliance"
+
+
+def contact_methods(cfg, ct) -> list[str]:
+    """The contact methods of the preprocessing, the first of which sets the separation
+    (``analysis.contact_methods`` without ``ehd``, which needs the fitted modulus and is
+    computed after the EHD fits, :func:`_ehd_contacts`); default the package's
+    (``consensus``), or :data:`SOLVER_FRAME_METHOD` when every model of the run is a solver
+    model."""
+    given = [m for m in cfg.get("contact_methods") or () if m != "ehd"]
+    if given:
+        return given
+    models = models_of(cfg)
+    solver_only = bool(models) and all(solver_model(m) is not None for m in models)
+    return [SOLVER_FRAME_METHOD if solver_only else ct.DEFAULT_METHOD]
 
 
 def _pipeline(cfg, methods, contact_options=None):
@@ -347,8 +373,7 @@ def _preprocess(exp, run, curves, log):
     from ..analysis import stages as st
 
     cfg = run.analysis
-    # 'ehd' needs the fitted modulus: it is computed after the EHD fits (_ehd_contacts)
-    methods = [m for m in cfg.get("contact_methods") or () if m != "ehd"] or [ct.DEFAULT_METHOD]
+    methods = contact_methods(cfg, ct)
     pipeline = _pipeline(cfg, methods, _method_options(ct, methods[0], exp))
     st.validate_pipeline(pipeline)  # a bad stage list is a configuration error: raise
     records, prepared = [], []
@@ -854,7 +879,7 @@ def _solver_fits(exp, run, model_name, comp, prepared, log) -> list[AnalysisReco
             drive_velocity=data.drive_velocity,
             sigma=data.sigma,
             settings=settings,
-            free=settings.free + ("baseline_offset",),
+            free=settings.free + ("baseline_offset", "baseline_slope"),
         )
         log(
             f"{model_name} fit of curve {i + 1}: {res.fit.ndata} points fitted, {res.nfev} "
@@ -898,7 +923,11 @@ def _global_fit(exp, ef, model_name, prepared, used, fit_range, settings, log) -
         + " m/s"
     )
     res = ef.fit_force_curves_global(
-        data, radius=exp.config["probe"]["radius"], settings=settings, baseline_offset=True
+        data,
+        radius=exp.config["probe"]["radius"],
+        settings=settings,
+        baseline_offset=True,
+        baseline_slope=True,
     )
     log(
         f"global {model_name} fit: {res.fit.ndata} points fitted, {res.nfev} evaluations: {res.status}"

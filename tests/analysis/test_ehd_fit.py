@@ -589,14 +589,19 @@ def test_afm_ehd_fit_on_a_real_quasi_static_curve_is_honest(shared_afm):
         viscosity=1e-3,
         sigma=d.sigma,
     )
-    # an indentation of a gel is not EHD drainage: either the deformation is not measurable
-    # or (the zero offset may now pass the smallest separation, as on a soft wall) the
-    # best fit presses into the wall until the model's gap closes before the data end
-    assert out.status in ("unidentifiable", "solver_failed") and not out.success, out.message
+    # an indentation of a gel is not EHD drainage: either the deformation is not measurable,
+    # or (the zero offset may pass the smallest separation, as on a soft wall) the best fit
+    # presses into the wall until the model's gap closes before the data end, or it ends on
+    # the zero offset's bound with a reduced chi-square that says the model misfits (with
+    # the consensus contact's frame); never a success
+    assert out.status in ("unidentifiable", "solver_failed", "at_bounds") and not out.success
     if out.status == "unidentifiable":
         assert out.statistics["deformation_signal"] < 1
-    else:
+    elif out.status == "solver_failed":
         assert "does not cover the closest data" in out.message
+    else:
+        assert "zero_offset" in out.message and "poor_fit" not in out.message
+        assert out.fit.redchi > 3 and "does not describe these data" in out.message
     assert out.counters["influence_builds"] <= 2  # the fit's grid, the refined check's
     assert np.all(np.isfinite(out.arrays["model_force"][0]))
 

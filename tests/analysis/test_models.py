@@ -97,6 +97,7 @@ def test_the_ehd_solver_is_a_standalone_registered_model():
         "zero_offset",
         "viscosity",
         "baseline_offset",
+        "baseline_slope",
     }
     assert all(n in md.PARAMETERS for n in names)
     assert "layer_thickness" not in comp.parameters(wall="half_space", baseline_offset=False)
