@@ -13,7 +13,12 @@ Cases (synthetic data made by the solver, known truth, white noise):
    radii. Target <= 30 s.
 4. Honest standard errors: N noise draws of case 1 (48 nodes); the fraction of the
    estimates within 1 (2) standard errors of the truth should be about 68 % (95 %).
-5. The examples as ``ehd fit`` / ``ehd run`` runs them (``run_analysis``): the
+5. Blind recovery on the issue's soft half-space (200 kPa, R 10 um, k 0.5 N/m, water, 10 pN
+   noise, 20 and 100 um/s; truth from the solver at 120 nodes and rtol 1e-6, approach and
+   retract with baseline offset and tilt, written as afmformats .tab files by
+   tests/analysis/_truth.py), preprocessed and fitted as ``ehd fit`` does (global fit,
+   automatic numerics): the z-values of E against its total uncertainty over noise draws.
+6. The examples as ``ehd fit`` / ``ehd run`` runs them (``run_analysis``): the
    3-velocity AFM run ``raw_examples/afm_soft_pdms`` (run ``speeds``: the global fit, the
    three per-curve fits, the EHD contacts) and the SFA layer run
    ``raw_examples/sfa_soft_layer_oil`` (280 grid nodes). Target <= 10 s each on 2 cores.
@@ -24,6 +29,7 @@ Wall times are on a shared 2-core machine (upper bounds).
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -123,8 +129,83 @@ def sfa_profiles(n_t=50, n_r=31):
 RAW = Path(__file__).resolve().parents[1] / "raw_examples"
 
 
+def blind_soft_wall(seeds):
+    """Case 5: z-values of E on the issue's soft half-space, fitted blind (global fit)."""
+    import importlib.util
+    import os
+    import sys
+    import warnings
+
+    from ehd_pipeline.analysis import contact as ct
+    from ehd_pipeline.analysis import stages as st
+    from ehd_pipeline.workflow import _afm
+
+    path = Path(__file__).resolve().parents[1] / "tests" / "analysis" / "_truth.py"
+    spec = importlib.util.spec_from_file_location("_ehd_tests_truth", path)
+    T = importlib.util.module_from_spec(spec)
+    sys.modules["_ehd_tests_truth"] = T
+    spec.loader.exec_module(T)
+    truth = T.EhdTruth()
+    method = _afm.contact_methods({"models": ["ehd"]}, ct)[0]
+    pipe = _afm._pipeline({"models": ["ehd"]}, [method], {})
+    rows, zs, t_all = [], [], time.perf_counter()
+    for seed in seeds:
+        with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            preps = []
+            for j, v in enumerate((20e-6, 100e-6)):
+                f = T.write_tab(T.ehd_truth_curve(truth, v), Path(tmp) / f"e{j}.tab", seed + j)
+                preps.append(st.run_pipeline(ehd.load(os.fspath(f))[0], pipe))
+            ref = float(preps[0].contact.position)
+            data = [ef.force_curve_data(p, (0.0, np.inf), reference=ref) for p in preps]
+            clear_influence_cache()
+            out, wt = timed(
+                lambda: ef.fit_force_curves_global(
+                    data,
+                    radius=truth.radius,
+                    viscosity=truth.viscosity,
+                    baseline_offset=True,
+                    baseline_slope=True,
+                )
+            )
+        e, tot = out.value("youngs_modulus"), out.fit.total_uncertainty("youngs_modulus")
+        z = (e - truth.youngs_modulus) / tot
+        zs.append(z)
+        c = out.counters
+        rows.append(
+            f"| {seed} | {out.status} | {e:.4g} | {out.stderr('youngs_modulus'):.2g} | "
+            f"{out.fit.uncertainty_terms['discretisation']['youngs_modulus']:.2g} | {z:+.2f} | "
+            f"{out.fit.redchi:.3f} | {c['nfev']} | {c['solver_calls']} | "
+            f"{out.settings['numerics_passes']} | {wt:.1f} |"
+        )
+        print(rows[-1], flush=True)
+    zs = np.asarray(zs)
+    return [
+        "",
+        f"## Blind recovery on the soft half-space ({len(seeds)} noise draws, "
+        f"{time.perf_counter() - t_all:.0f} s)",
+        "",
+        "The issue's 200 kPa half-space, R 10 um, k 0.5 N/m, water, 10 pN noise, 20 and "
+        "100 um/s; truth from the solver at 120 nodes, rtol 1e-6 (tests/analysis/_truth.py), "
+        "preprocessed as `ehd fit` does (constant-compliance frame, common far-field tilt) "
+        "and fitted globally with a baseline offset and tilt per curve, automatic numerics "
+        "(grids of each pass listed). z = (E - 200 kPa) / total uncertainty (statistical "
+        "and discretisation in quadrature).",
+        "",
+        "| seed | status | E [Pa] | stat. | discr. | z | redchi | nfev | solver calls | "
+        "grids | wall [s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+        *rows,
+        "",
+        f"rms z = {np.sqrt(np.mean(zs**2)):.2f}, mean z = {np.mean(zs):+.2f}; within 1 sigma "
+        f"{np.mean(np.abs(zs) <= 1):.0%}, within 2 sigma {np.mean(np.abs(zs) <= 2):.0%} "
+        "(expected about 1, 0, 68 %, 95 %).",
+        "",
+    ]
+
+
 def example_runs():
-    """Case 5: the examples through run_analysis (what ``ehd fit``/``ehd run`` do)."""
+    """Case 6: the examples through run_analysis (what ``ehd fit``/``ehd run`` do)."""
     from ehd_pipeline.io.results import read_results
     from ehd_pipeline.workflow import run_analysis
 
@@ -132,9 +213,9 @@ def example_runs():
         "",
         "## The examples as `ehd run` / `ehd fit` run them",
         "",
-        "| run | wall time [s] | main fit | status | nfev | solver calls | E [Pa] "
-        "(stat.) (discretisation) |",
-        "|---|---|---|---|---|---|---|",
+        "| run | wall time [s] | main fit | status | nfev | solver calls (main fit) | solver "
+        "calls (all fits) | E [Pa] (stat.) (discretisation) | load average |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for folder, run, main in (
         ("afm_soft_pdms", "speeds", "fit-ehd-global"),
@@ -145,14 +226,19 @@ def example_runs():
             t = time.perf_counter()
             out = run_analysis(RAW / folder, run, Path(tmp) / "out.h5")
             wt = time.perf_counter() - t
-            rec = read_results(out.path).analyses[main]
+            recs = read_results(out.path).analyses
+            rec = recs[main]
         e = rec.parameters["youngs_modulus"]
         st = rec.statistics
         disc = st.get("discretisation_error_youngs_modulus", float("nan"))
+        calls = sum(
+            int(r.statistics.get("solver_calls", 0)) for k, r in recs.items() if k.startswith("fit")
+        )
+        load = " ".join(f"{x:.1f}" for x in os.getloadavg())
         lines.append(
             f"| {folder} / {run} | {wt:.1f} | {main} | {rec.status} | "
-            f"{int(st.get('nfev', 0))} | {int(st.get('solver_calls', 0))} | "
-            f"{e.value:.4g} +- {e.stderr or float('nan'):.2g} +- {disc:.2g} |"
+            f"{int(st.get('nfev', 0))} | {int(st.get('solver_calls', 0))} | {calls} | "
+            f"{e.value:.4g} +- {e.stderr or float('nan'):.2g} +- {disc:.2g} | {load} |"
         )
         print(lines[-1])
     lines += [
@@ -164,22 +250,9 @@ def example_runs():
     return lines
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--draws", type=int, default=60)
-    args = ap.parse_args()
-    lines = [
-        "# EHD fits: speed, cost counters, honest errors",
-        "",
-        "Shared 2-core machine: wall times are upper bounds. Synthetic data from the solver "
-        "with known truth and white noise. "
-        "`nfev` = residual evaluations (capped by `max_nfev`), `solver calls` include the "
-        "rigid-wall prediction (evaluations differing only in the zero offset reuse a solve), "
-        "`builds` = influence matrices built during the fit (cache cleared before).",
-        "",
-        "| case | wall time [s] | status | nfev | solver calls | builds | parameters |",
-        "|---|---|---|---|---|---|---|",
-    ]
+def synthetic_cases(args):
+    """Cases 1-4 (report lines)."""
+    lines = []
     truth = {"youngs_modulus": 1e6, "zero_offset": 2e-9}
     for grid in (48, 120):
         D, F, noise = afm_curve({"model": "half_space", "E": 1e6}, grid=grid)
@@ -214,6 +287,7 @@ def main():
             values={"youngs_modulus": 2e6, "layer_thickness": 2e-6},
             free=("youngs_modulus", "layer_thickness", "zero_offset"),
             max_nfev=80,
+            grid_points=48,  # the data's grid (self-consistent synthetic data)
         )
     )
     lines.append(
@@ -234,6 +308,7 @@ def main():
             values={"youngs_modulus": 1.5e6},
             free=("youngs_modulus", "layer_thickness", "zero_offset"),
             max_nfev=80,
+            grid_points=48,  # the data's grid (self-consistent synthetic data)
         )
     )
     lines.append(
@@ -271,6 +346,7 @@ def main():
             viscosity=MU,
             sigma=noise,
             values={"youngs_modulus": 2e6},
+            grid_points=48,
         )
         nfevs.append(out.nfev)
         for n, tv in truth.items():
@@ -306,6 +382,30 @@ def main():
         "linearised errors are optimistic by that factor.",
         "",
     ]
+    return lines
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--draws", type=int, default=60)
+    ap.add_argument("--blind", type=int, default=10, help="noise draws of case 5")
+    ap.add_argument("--only-examples", action="store_true", help="cases 5 and 6 only")
+    args = ap.parse_args()
+    lines = [
+        "# EHD fits: speed, cost counters, honest errors",
+        "",
+        "Shared 2-core machine: wall times are upper bounds. Synthetic data from the solver "
+        "with known truth and white noise. "
+        "`nfev` = residual evaluations (capped by `max_nfev`), `solver calls` include the "
+        "rigid-wall prediction (evaluations differing only in the zero offset reuse a solve), "
+        "`builds` = influence matrices built during the fit (cache cleared before).",
+        "",
+        "| case | wall time [s] | status | nfev | solver calls | builds | parameters |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    if not args.only_examples:
+        lines += synthetic_cases(args)
+    lines += blind_soft_wall(range(11, 11 + 10 * args.blind, 10))
     lines += example_runs()
     save_report(REPORT, lines)
     print("\n".join(lines[-8:]))

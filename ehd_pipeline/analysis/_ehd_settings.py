@@ -21,6 +21,15 @@ __all__ = ["EhdSettings", "EHD_WALLS", "LOG_SPACE_DEFAULT", "ehd_parameters"]
 EHD_WALLS = ("half_space", "layer")
 #: Parameters fitted as log10 of their SI value by default.
 LOG_SPACE_DEFAULT = ("youngs_modulus", "layer_thickness", "retardation_time", "viscosity")
+#: Automatic numerics (``EhdSettings.grid_points`` None): the first grid, the largest,
+#: the discretisation term / standard error above which the fit is repeated on a finer
+#: grid, and the grid used when there is no discretisation check to judge by. On the
+#: issue's soft half-space (10 pN noise) 32 nodes give a discretisation term of E of a few
+#: % of its standard error (48 nodes: 1-3 %) at 0.7 x the cost per solve.
+AUTO_GRID_FIRST = 32
+AUTO_GRID_MAX = 160
+AUTO_GRID_RATIO = 0.3
+AUTO_GRID_UNCHECKED = 48
 #: Iterations allowed by the default evaluation cap (see ``EhdSettings.max_nfev``).
 ITERATIONS_CAP = 20
 #: deformation_signal below which a free modulus is called unidentifiable.
@@ -101,8 +110,14 @@ class EhdSettings:
     max_separation : float or None
         Force curves: points farther out [m] are dropped (default 0.1 x the probe
         radius: lubrication needs D << R).
-    grid_points, rtol : int, float
-        Solver numerics of the fit (grid nodes, time-stepping tolerance).
+    grid_points : int or None
+        Solver grid nodes of the fit; None (default): chosen from the noise, starting at
+        :data:`AUTO_GRID_FIRST` nodes and refined (x 1.5, up to :data:`AUTO_GRID_MAX`)
+        while the discretisation term of a free parameter exceeds
+        :data:`AUTO_GRID_RATIO` of its standard error (without the discretisation check:
+        :data:`AUTO_GRID_UNCHECKED`).
+    rtol : float
+        Time-stepping tolerance of the fit's solves.
     max_nfev : int or None
         Cap on residual evaluations (the solver calls are at most this many); default
         :data:`ITERATIONS_CAP` iterations of the two-point Jacobian, 20 x (free
@@ -129,7 +144,7 @@ class EhdSettings:
     log_space: tuple[str, ...] = LOG_SPACE_DEFAULT
     fit_range: Any = None
     max_separation: float | None = None
-    grid_points: int = 48
+    grid_points: int | None = None
     rtol: float = 1e-4
     max_nfev: int | None = None
     max_time: float | None = None
@@ -170,7 +185,8 @@ class EhdSettings:
                 "max_separation",
                 _number("max_separation", self.max_separation, 0.0, lo_open=True),
             )
-        put(self, "grid_points", _number("grid_points", self.grid_points, 16, integer=True))
+        if self.grid_points is not None:
+            put(self, "grid_points", _number("grid_points", self.grid_points, 16, integer=True))
         put(self, "rtol", _number("rtol", self.rtol, 0.0, 0.1, lo_open=True))
         if self.max_nfev is not None:
             put(self, "max_nfev", _number("max_nfev", self.max_nfev, 1, integer=True))
@@ -206,6 +222,12 @@ class EhdSettings:
     def parameters(self, baseline_offset: bool = False, tilt: bool = False) -> tuple[str, ...]:
         """The canonical parameters of a fit with these settings."""
         return ehd_parameters(self.wall, baseline_offset, tilt)
+
+    def grid(self) -> int:
+        """The grid nodes of the fit's first pass."""
+        if self.grid_points is not None:
+            return int(self.grid_points)
+        return AUTO_GRID_FIRST if self.discretisation_check else AUTO_GRID_UNCHECKED
 
     def evaluation_cap(self, n_free: int) -> int:
         """``max_nfev``, or its default for ``n_free`` free parameters."""

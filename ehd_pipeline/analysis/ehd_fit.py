@@ -145,6 +145,8 @@ from ..solver.scene import Scene
 from . import contact as _contact
 from . import models as _models
 from ._ehd_settings import (
+    AUTO_GRID_MAX,
+    AUTO_GRID_RATIO,
     DEFORMATION_THRESHOLD,
     EHD_WALLS,
     LOG_SPACE_DEFAULT,
@@ -359,6 +361,11 @@ class _Problem:
 
     def key(self, values):
         return tuple(float(values[n]) for n in self.key_names if n in values)
+
+    def renumber(self, grid_points: int):
+        """Use ``grid_points`` nodes from now on (the memoised solves are dropped)."""
+        self.scene = self.scene.replace(**{"numerics.grid_points": int(grid_points)})
+        self._memo.clear()
 
     def solve(self, values: Mapping[str, float], scene: Scene | None = None):
         key = ("scene", scene) if scene is not None else self.key(values)
@@ -653,16 +660,58 @@ class _Outcome:
     rigid: np.ndarray | None = None
 
 
+def _too_coarse(report: FitReport) -> float:
+    """The largest discretisation term / standard error of the free parameters, over
+    :data:`AUTO_GRID_RATIO` (> 1: the grid is too coarse for the noise level)."""
+    term = dict(report.uncertainty_terms.get("discretisation", {}))
+    ratios = [
+        v / report.params[n].stderr
+        for n, v in term.items()
+        if report.params[n].stderr is not None and report.params[n].stderr > 0
+    ]
+    return max(ratios, default=0.0) / AUTO_GRID_RATIO
+
+
 def _fit(setup: _Setup, s: EhdSettings) -> _Outcome:
-    """The one EHD fit: one residual, (data - model)/sigma, minimised at the package's
-    one minimiser (:func:`~ehd_pipeline.analysis.models.minimize`), then the best-fit and
-    rigid-wall runs, the findings, the report from the one summariser
-    (:func:`~ehd_pipeline.analysis.models.summarize_fit`) and the discretisation check."""
+    """The one EHD fit (:func:`_fit_once`) with the numerics chosen from the noise: with
+    ``grid_points`` unset (automatic), a fit on the coarse grid of
+    :meth:`EhdSettings.grid` whose discretisation term (the refined re-solve at the end)
+    exceeds :data:`AUTO_GRID_RATIO` of a standard error is repeated from its optimum on a
+    grid finer by the factor that second-order convergence says is needed (x 1.2, at least
+    1.5), up to :data:`AUTO_GRID_MAX` nodes (``settings["numerics_passes"]``: the grids
+    used)."""
+    out = _fit_once(setup, s, setup.start)
+    grids = [setup.problems[0].scene.numerics.grid_points]
+    nfev = out.counters["nfev"]
+    while (
+        s.grid_points is None
+        and out.best is not None
+        and _too_coarse(out.report) > 1.0
+        and grids[-1] < AUTO_GRID_MAX
+    ):
+        factor = max(1.5, 1.2 * math.sqrt(_too_coarse(out.report)))
+        grids.append(min(int(math.ceil(factor * grids[-1])), AUTO_GRID_MAX))
+        for p in setup.problems:
+            p.renumber(grids[-1])
+        out = _fit_once(setup, s, {n: out.best[n] for n in setup.names})
+        nfev += out.counters["nfev"]
+        out.counters["nfev"] = nfev
+    out.settings["grid_points"] = grids[-1]
+    out.settings["numerics_passes"] = grids
+    return out
+
+
+def _fit_once(setup: _Setup, s: EhdSettings, start) -> _Outcome:
+    """One pass of the one EHD fit: one residual, (data - model)/sigma, minimised at the
+    package's one minimiser (:func:`~ehd_pipeline.analysis.models.minimize`) from
+    ``start``, then the best-fit and rigid-wall runs, the findings, the report from the one
+    summariser (:func:`~ehd_pipeline.analysis.models.summarize_fit`) and the
+    discretisation check."""
     names, free, problems = setup.names, setup.free, setup.problems
     y, sig = setup.y, setup.sigma
     units = {n: parameter_spec(n).unit for n in names}
     bounds = dict(setup.bounds)
-    params, transforms = _make_params(names, dict(setup.start), free, bounds, s.log_space)
+    params, transforms = _make_params(names, dict(start), free, bounds, s.log_space)
 
     def runs(vals, variant=None, base=None):
         if variant is None:
@@ -695,7 +744,7 @@ def _fit(setup: _Setup, s: EhdSettings) -> _Outcome:
         "log_space": [n for n in s.log_space if n in free],
         "fit_range": None if s.fit_range is None else list(s.fit_range),
         "max_nfev": s.evaluation_cap(len(free)),
-        "grid_points": s.grid_points,
+        "grid_points": problems[0].scene.numerics.grid_points,
         "rtol": s.rtol,
     }
 
@@ -1044,7 +1093,7 @@ def _afm_fit(
                     "stop": stop,
                 },
                 "numerics": {
-                    "grid_points": int(s.grid_points),
+                    "grid_points": s.grid(),
                     "rtol": float(s.rtol),
                     "save_profiles": False,
                 },
@@ -1634,7 +1683,7 @@ def fit_film_profiles(
             "spring": {"stiffness": float(spring_constant)},
             "drive": drive,
             "numerics": {
-                "grid_points": int(s.grid_points),
+                "grid_points": s.grid(),
                 "rtol": float(s.rtol),
                 "r_max": r_max,
             },

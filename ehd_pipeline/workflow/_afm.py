@@ -852,8 +852,11 @@ def _solver_fits(exp, run, model_name, comp, prepared, log) -> list[AnalysisReco
             speeds.add(round(ef.force_curve_data(prepared[i], fit_range).drive_velocity, 12))
         except EhdError:
             pass
+    starts = {}
     if len(ok) >= 2 and len(speeds) >= 2:
-        records.append(_global_fit(exp, ef, model_name, prepared, ok, fit_range, settings, log))
+        glob = _global_fit(exp, ef, model_name, prepared, ok, fit_range, settings, log)
+        records.append(glob)
+        starts = _starts_from_global(glob, prepared, settings)
     for i, prep in enumerate(prepared):
         name = f"fit-{model_name}-{i}"
         if prep is None:
@@ -878,7 +881,7 @@ def _solver_fits(exp, run, model_name, comp, prepared, log) -> list[AnalysisReco
             spring_constant=data.spring_constant,
             drive_velocity=data.drive_velocity,
             sigma=data.sigma,
-            settings=settings,
+            settings=settings.with_options(values=starts[i]) if i in starts else settings,
             free=settings.free + ("baseline_offset", "baseline_slope"),
         )
         log(
@@ -892,6 +895,38 @@ def _solver_fits(exp, run, model_name, comp, prepared, log) -> list[AnalysisReco
         )
         records.append(_with_fit_range(rec, fit_range, [data.separation]))
     return records
+
+
+def _starts_from_global(glob, prepared, settings) -> dict:
+    """Start values of each curve's own fit from a successful global fit (measurement
+    index -> values [SI]): its modulus (and the other free shared parameters), its zero
+    offset moved from the common frame (tip position - reference) to the curve's own
+    (tip position - the curve's contact), and the curve's baseline offset and tilt. A
+    start within a standard error of the curve's optimum saves most of its iterations."""
+    if not glob.success:
+        return {}
+    p = glob.parameters
+    ref = float(glob.settings["separation_reference"])
+    shared = {
+        n: p[n].value
+        for n in settings.free
+        if n in p and n != "zero_offset" and p[n].value is not None
+    }
+    out = {}
+    for i in glob.measurements:
+        shift = float(prepared[i].contact.position) - ref  # sep_global = sep_own + shift
+        v = dict(settings.values)
+        v.update(shared)
+        if "zero_offset" in settings.free and "zero_offset" in p:
+            v["zero_offset"] = p["zero_offset"].value - shift
+        slope = p.get(f"baseline_slope__{i}")
+        if slope is not None:
+            v["baseline_slope"] = slope.value
+        off = p.get(f"baseline_offset__{i}")
+        if off is not None:
+            v["baseline_offset"] = off.value + (slope.value * shift if slope is not None else 0.0)
+        out[i] = v
+    return out
 
 
 def _with_fit_range(rec, fit_range, separations) -> AnalysisRecord:

@@ -1,7 +1,8 @@
 """EHD model fits: synthetic data from the solver with known truth plus noise.
 
-Data and fits use small grids (48 nodes) and loose tolerances; each fit takes
-about a second. The synthetic data come from the solver itself (the
+Data and fits use small grids (48 nodes, given explicitly: the fits' automatic numerics
+would refine towards the continuum, away from these 48-node data) and loose tolerances;
+each fit takes about a second. The synthetic data come from the solver itself (the
 project's own generator), so these tests check the fitting machinery
 (parameter recovery within standard errors, honest status, cost counters),
 not the solver's accuracy (tests/solver does that).
@@ -120,6 +121,7 @@ def test_afm_half_space_recovers_modulus_and_offset_with_matrix_built_once():
         sigma=noise,
         values={"youngs_modulus": 2e6},
         max_nfev=60,
+        grid_points=48,
     )
     assert out.status == "ok", out.message
     assert out.success
@@ -165,6 +167,7 @@ def test_afm_stiff_wall_modulus_is_reported_unidentifiable():
         sigma=noise,
         values={"youngs_modulus": 1e7},
         max_nfev=40,
+        grid_points=48,
     )
     assert not out.success
     assert out.status in ("unidentifiable", "at_bounds", "poorly_determined", "singular_covariance")
@@ -194,6 +197,7 @@ def test_afm_nfev_cap_is_honest():
         sigma=noise,
         values={"youngs_modulus": 1e7},
         max_nfev=4,
+        grid_points=48,
     )
     assert out.status == "stopped_at_cap"
     assert not out.success
@@ -214,6 +218,7 @@ def test_afm_wall_time_cap_is_a_named_status():
         sigma=noise,
         values={"youngs_modulus": 1e7},
         max_time=1e-6,
+        grid_points=48,
     )
     assert out.status == "stopped_at_cap" and "max_time" in out.message
     assert out.nfev == 1
@@ -234,6 +239,7 @@ def test_afm_fixed_modulus_fits_only_the_offset():
         sigma=noise,
         values={"youngs_modulus": 1e6},
         free=("zero_offset",),
+        grid_points=48,
     )
     assert out.status == "ok", out.message
     assert out.params["youngs_modulus"].stderr is None and not out.params["youngs_modulus"].vary
@@ -279,6 +285,7 @@ def test_afm_kelvin_voigt_recovers_retardation_time():
         values={"youngs_modulus": 1.5e6, "retardation_time": 5e-5},
         free=("youngs_modulus", "retardation_time"),
         max_nfev=60,
+        grid_points=48,
     )
     assert out.status in ("ok", "poorly_determined"), out.message
     within(out.value("youngs_modulus"), 1e6, out.stderr("youngs_modulus"))
@@ -297,6 +304,7 @@ def test_sfa_layer_recovers_modulus_and_thickness(sfa_truth):
         free=("youngs_modulus", "layer_thickness", "zero_offset"),
         values={"youngs_modulus": 1.5e6},
         max_nfev=60,
+        grid_points=48,
     )
     assert out.kind == "film_profiles"
     assert out.status == "ok", out.message
@@ -383,7 +391,9 @@ def test_sfa_measured_two_speed_drive_runs_as_a_table():
         {"radius_of_curvature": 1e-2, "spring_constant": 200.0, "viscosity": 0.05},
     )
     clear_influence_cache()
-    out = ef.fit_film_profiles(fp, motor_sign=-1, values={"youngs_modulus": 6e6}, max_nfev=40)
+    out = ef.fit_film_profiles(
+        fp, motor_sign=-1, values={"youngs_modulus": 6e6}, max_nfev=40, grid_points=48
+    )
     assert out.settings["drive"] == "table"
     # the zero offset moves the drive, yet the grid (and the matrix) stays the same
     assert out.counters["influence_builds"] == 2 < out.counters["solver_calls"]  # + refined
@@ -401,6 +411,7 @@ def _half_space_sfa_fit(fp, **kw):
         values={"youngs_modulus": 2e6},
         max_nfev=40,
         **kw,
+        grid_points=48,
     )
 
 
@@ -567,6 +578,7 @@ def test_afm_misfit_with_given_noise_is_a_poor_fit():
         sigma=noise,
         values={"youngs_modulus": 1e6},
         free=("zero_offset",),
+        grid_points=48,
     )
     assert out.status == "poor_fit" and not out.success
     assert "reduced chi-square" in out.message
@@ -588,6 +600,7 @@ def test_afm_ehd_fit_on_a_real_quasi_static_curve_is_honest(shared_afm):
         drive_velocity=d.drive_velocity,
         viscosity=1e-3,
         sigma=d.sigma,
+        grid_points=48,
     )
     # an indentation of a gel is not EHD drainage: either the deformation is not measurable,
     # or (the zero offset may pass the smallest separation, as on a soft wall) the best fit
@@ -644,6 +657,7 @@ def test_sfa_kelvin_voigt_half_space_recovers_modulus_and_retardation_time():
         free=("youngs_modulus", "retardation_time", "zero_offset"),
         values={"youngs_modulus": 5e6, "retardation_time": 1.0},
         max_nfev=60,
+        grid_points=48,
     )
     assert out.status == "ok", out.message
     within(out.value("youngs_modulus"), E, out.stderr("youngs_modulus"))
@@ -684,6 +698,7 @@ def test_afm_single_curve_modulus_offset_degeneracy_is_reported_honestly():
         sigma=noise,
         values={"youngs_modulus": 3e6},
         max_nfev=60,
+        grid_points=48,
     )
     corr = out.correlation("youngs_modulus", "zero_offset")
     assert abs(corr) > 0.9, corr  # the degeneracy is visible in the report
@@ -713,6 +728,7 @@ def test_afm_global_multi_speed_fit_recovers_modulus_and_shared_zero():
         values={"youngs_modulus": 3e6},
         baseline_offset=True,
         max_nfev=80,
+        grid_points=48,
     )
     assert out.status == "ok", out.message
     within(out.value("youngs_modulus"), 1e6, out.stderr("youngs_modulus"))
@@ -740,6 +756,7 @@ def test_afm_global_multi_speed_fit_recovers_modulus_and_shared_zero():
         values={"youngs_modulus": 3e6},
         zero_offset="per_curve",
         max_nfev=60,
+        grid_points=48,
     )
     assert {f"zero_offset__{i}" for i in range(3)} <= set(per.params)
     rec = per.to_record("fit-ehd")
@@ -760,6 +777,7 @@ def test_afm_single_curve_baseline_offset_is_fitted():
         sigma=noise,
         values={"youngs_modulus": 3e6},
         free=("youngs_modulus", "zero_offset", "baseline_offset"),
+        grid_points=48,
     )
     assert out.status == "ok", out.message
     within(out.value("baseline_offset"), -5e-11, out.stderr("baseline_offset"))

@@ -21,13 +21,13 @@ EHD_HALF_SPACE = T.EhdTruth()
 EHD_LAYER = T.EhdTruth(layer_thickness=5e-6)
 
 
-def _ehd_cli_fit(tmp_path, capsys, truth, speeds, extra=()):
+def _ehd_cli_fit(tmp_path, capsys, truth, speeds, extra=(), seed=11):
     import json
 
     from ehd_pipeline.cli import main
 
     files = [
-        T.write_tab(T.ehd_truth_curve(truth, v), tmp_path / f"ehd_{j}.tab", seed=11 + j)
+        T.write_tab(T.ehd_truth_curve(truth, v), tmp_path / f"ehd_{j}.tab", seed=seed + j)
         for j, v in enumerate(speeds)
     ]
     wall = "half_space" if truth.layer_thickness is None else "layer"
@@ -73,3 +73,44 @@ def test_blind_ehd_recovery_on_a_bonded_layer(tmp_path, capsys):
     z = _z(doc["parameters"], truth.youngs_modulus)
     assert abs(z) < 2, (z, doc["status"], doc["parameters"]["youngs_modulus"])
     assert doc["success"], doc["message"]
+
+
+def _total_z(rec, truth_value, name="youngs_modulus"):
+    """(value - truth) / total uncertainty (statistical and discretisation in quadrature)."""
+    p = rec.parameters[name]
+    assert p.stderr is not None and p.stderr > 0, (rec.name, rec.status, rec.message)
+    assert "discretisation" in p.uncertainty_terms, rec.name  # the refined-grid re-solve
+    total = (p.stderr**2 + sum(v**2 for v in p.uncertainty_terms.values())) ** 0.5
+    return (p.value - truth_value) / total
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [21, 41])
+def test_blind_ehd_recovery_on_the_soft_half_space_at_both_speeds(tmp_path, capsys, seed):
+    """The issue's soft wall at 20 and 100 um/s (truth: 120 nodes, rtol 1e-6; the fit: its
+    automatic numerics from 32 nodes, rtol 1e-4), fitted blind from .tab files: the global
+    fit over both speeds and the 100 um/s curve's own fit recover E within 2 total standard
+    uncertainties (statistical and discretisation), converged (not at the cap), with the
+    baseline terms the preprocessing leaves (an offset, and a tilt whose far-field estimate
+    carries a random error common to all points of a curve) fitted per curve. The 20 um/s
+    curve alone barely determines E (E and the zero offset are nearly degenerate): within 2
+    of its error bar or flagged as such. Two fixed noise draws; the coverage over more
+    (benchmarks/ehd_fit.py, reports/ehd_fit.md) is the statistical check."""
+    from ehd_pipeline.io.results import read_results
+
+    truth = EHD_HALF_SPACE
+    rc, doc = _ehd_cli_fit(tmp_path, capsys, truth, (20e-6, 100e-6), seed=seed)
+    assert rc == 0 and doc["analysis"] == "fit-ehd-global", doc["message"]
+    res = read_results(tmp_path / "ehd.h5")
+    for name in ("fit-ehd-global", "fit-ehd-1", "fit-ehd-0"):  # both speeds; 100; 20 um/s
+        rec = res.analyses[name]
+        assert {"baseline_offset", "baseline_slope"} <= {k.split("__")[0] for k in rec.parameters}
+        if name == "fit-ehd-0" and rec.status in ("unidentifiable", "poorly_determined"):
+            assert "youngs_modulus" in rec.message
+            continue
+        assert rec.status == "success", (name, rec.status, rec.message)
+        assert rec.statistics["redchi"] < 1.5, name  # the model describes the data
+        z = _total_z(rec, truth.youngs_modulus)
+        assert abs(z) < 2, (name, z, rec.parameters["youngs_modulus"])
+    # the two speeds together pin E to a few %
+    assert res.analyses["fit-ehd-global"].parameters["youngs_modulus"].stderr < 0.05 * 200e3
