@@ -79,6 +79,16 @@ def models_of(cfg, instrument: str = "afm") -> list[str]:
     )
 
 
+def is_solver_model(model: str) -> bool:
+    """True when ``model`` is a standalone solver model of the registry (:func:`solver_model`)."""
+    return solver_model(model) is not None
+
+
+#: The former name of :func:`is_solver_model` (the EHD solver is the registry's one
+#: solver model), kept for callers.
+is_ehd = is_solver_model
+
+
 def solver_model(model: str):
     """The registered standalone component (:class:`~ehd_pipeline.analysis.models.
     ModelComponent` with ``standalone``, e.g. the EHD solver) that ``model`` names, or None

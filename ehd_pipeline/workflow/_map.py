@@ -134,7 +134,7 @@ def screen(exp, run, model, prep) -> AnalysisRecord | None:
     """
     from . import _afm
 
-    if prep is None or _afm.is_ehd(model) or model == "dynamic":
+    if prep is None or _afm.is_solver_model(model) or model == "dynamic":
         return None
     from ..analysis import models as md
 
