@@ -10,7 +10,7 @@ analysis:
   models: [ehd]
   free: [youngs_modulus, zero_offset]
   grid_points: 280
-  times: [78.24, 187.18]
+  times: [78.24, 187.19]
 runs:
   approach:
     files: [approach.tif]
