@@ -701,6 +701,39 @@ def _fit(setup: _Setup, s: EhdSettings) -> _Outcome:
     return out
 
 
+def _cheap_prefit(setup: _Setup, s: EhdSettings, start):
+    """``start`` with the free parameters that need no new solve (those outside every
+    problem's memo key: an AFM zero offset, baseline offsets and tilts) fitted at the start
+    values of the others: one solve per problem, the rest interpolation. The full fit then
+    starts at their conditional optimum instead of at zero."""
+    keyed = set().union(*(p.key_names for p in setup.problems))
+    cheap = [n for n in setup.free if n not in keyed]
+    if not cheap or len(cheap) == len(setup.free):
+        return start
+    names = setup.names
+    params, _ = _make_params(names, dict(start), cheap, dict(setup.bounds), s.log_space)
+
+    def residual(pars):
+        vals = {n: pars[n].value for n in names}
+        runs = [p.solve(vals) for p in setup.problems]
+        return (setup.y - setup.predict(vals, runs)[0]) / setup.sigma
+
+    run = _models.minimize(
+        residual,
+        params,
+        method="least_squares",
+        max_nfev=20 * (len(cheap) + 1),
+        raises=(SceneError,),
+        ftol=1e-4,
+        xtol=1e-4,
+    )
+    if run.result is None:
+        return start
+    out = dict(start)
+    out.update({n: float(run.result.params[n].value) for n in cheap})
+    return out
+
+
 def _fit_once(setup: _Setup, s: EhdSettings, start) -> _Outcome:
     """One pass of the one EHD fit: one residual, (data - model)/sigma, minimised at the
     package's one minimiser (:func:`~ehd_pipeline.analysis.models.minimize`) from
@@ -711,6 +744,8 @@ def _fit_once(setup: _Setup, s: EhdSettings, start) -> _Outcome:
     y, sig = setup.y, setup.sigma
     units = {n: parameter_spec(n).unit for n in names}
     bounds = dict(setup.bounds)
+    cache0 = influence_cache_info()  # the pre-fit's solves count too
+    start = _cheap_prefit(setup, s, dict(start))
     params, transforms = _make_params(names, dict(start), free, bounds, s.log_space)
 
     def runs(vals, variant=None, base=None):
@@ -722,7 +757,6 @@ def _fit_once(setup: _Setup, s: EhdSettings, start) -> _Outcome:
         vals = {n: pars[n].value for n in names}
         return (y - setup.predict(vals, runs(vals))[0]) / sig
 
-    cache0 = influence_cache_info()
     run = _models.minimize(
         residual,
         params,
