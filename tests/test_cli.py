@@ -386,7 +386,7 @@ def test_info_hides_metadata_derived_from_placeholders(shared_afm):
 
 
 # -- import cost: the parser build and ``import ehd_pipeline`` stay light ------------------
-HEAVY = ("numpy", "scipy", "h5py", "lmfit", "matplotlib", "pandas")
+HEAVY = ("numpy", "scipy", "h5py", "lmfit", "matplotlib", "pandas", "numba")
 
 
 def _imported_heavy(code: str) -> dict:

@@ -55,6 +55,8 @@ from .lubrication import Reynolds, tridiag_matvec
 
 __all__ = ["System", "StepCoefficients", "State"]
 
+_EMPTY = np.empty(0)
+
 
 def disjoining_slope(Pi_fn, h, eps=1e-5):
     """``dPi/dh`` [Pa/m] of a disjoining pressure ``Pi_fn(h)`` by a central difference
@@ -144,6 +146,16 @@ class System:
         # flat indices of the three diagonals of the q-q block of the Jacobian
         d = np.arange(self.n) * (self.nx + 1)
         self._jd, self._ju, self._jl = d, d[:-1] + 1, d[1:] - 1
+        # compiled residual and Jacobian (numba, :mod:`._kernels_nb`) where they cover the
+        # scene exactly: no slip, no surface forces; the numpy code below otherwise
+        self._nb = None
+        if self.rey.b == 0.0 and self.Pi_fn is None:
+            from . import _kernels_nb
+
+            if _kernels_nb.available():
+                self._nb = _kernels_nb
+                self._nb_cG = self.cG if self.cG is not None else np.empty((0, 0))
+                self._nb_k = float(self.k) if self.spring else 1.0
 
     # -- helpers -------------------------------------------------------
     def kv_coefficients(self, alpha0, dt):
@@ -219,6 +231,8 @@ class System:
                 hw0 = None
             c = co.cache = (self.drive.position(co.t), hw, hw0, co.alpha0 / co.dt * rs)
         Z, hw, hw0, wrate = c
+        if self._nb is not None:
+            return self._residual_nb(x, co, Z, hw, hw0, wrate)
         q = x[:n] * self.Ps
         D = float(x[n]) * self.Hs if self.spring else Z
         if self.deformable:
@@ -281,6 +295,38 @@ class System:
         if not math.isfinite(float(res.sum())):
             return None, None
         return res, State(co.t, q, p, h, w, D, Z, F, Pi)
+
+    def _residual_nb(self, x, co, Z, hw, hw0, wrate):
+        """:meth:`residual` by the compiled kernel (no slip, no surface forces)."""
+        ok, res, q, h, w, D, F = self._nb.residual_noslip(
+            x,
+            self.n,
+            self.spring,
+            self.deformable,
+            self.Ps,
+            self.Hs,
+            float(Z),
+            self._nb_cG,
+            float(co.a),
+            _EMPTY if hw0 is None else hw0,
+            self.r2R,
+            self._face_shift2,
+            self._T8,
+            self.beta,
+            self._cL,
+            self.Wq,
+            self.R,
+            float(wrate),
+            _EMPTY if hw is None else hw,
+            float(co.alpha0),
+            float(co.hist_D),
+            float(co.dt),
+            self._rate_scale,
+            self._nb_k,
+        )
+        if not ok:
+            return None, None
+        return res, State(co.t, q, q, h, w if self.deformable else None, D, Z, F, None)
 
     def balances(self, st, co):
         r"""Unscaled global balances of a state: volume ``S`` and spring ``P``.
@@ -411,6 +457,30 @@ class System:
         """
         self.jacobian_evaluations += 1
         n, nx = self.n, self.nx
+        if self._nb is not None:
+            return self._nb.jacobian_noslip(
+                st.h,
+                st.p,
+                n,
+                self.spring,
+                self.deformable,
+                self._nb_cG,
+                float(co.a),
+                self.Ps,
+                self.Hs,
+                12.0 * self.mu,
+                self.row_scale[:n],
+                self._rate_scale,
+                float(co.alpha0),
+                float(co.dt),
+                self._T,
+                self._face_shift,
+                self.beta,
+                self.V,
+                self.Wq,
+                self.R,
+                self._nb_k,
+            )
         mu12 = 12.0 * self.mu
         Ps = self.Ps
         rs = self.row_scale[:n]

@@ -1,0 +1,220 @@
+r"""Compiled (numba) kernels of :class:`.system.System`: residual and Jacobian of one step.
+
+They cover the common path exactly: no slip (``K = h^3``, far field ``gamma = 2 h_N^2``,
+``lambda = h_N``) and no surface forces (``q = p``), an elastic or Kelvin-Voigt wall or a
+rigid one, a spring or a prescribed motion. Every other scene uses the numpy code of
+:mod:`.system` (the reference: ``tests/solver/test_kernels_nb.py`` compares both on
+random states to round-off). The operations are those of the numpy code in the same
+order, so results differ by round-off only (matrix products may sum in another order).
+
+Imported lazily by :class:`.system.System` (never at the import of the package: numba's
+import costs ~0.3 s); compiled on the first call and cached on disk (``cache=True``, in
+``__pycache__`` beside this module). ``EHD_NO_NUMBA=1`` in the environment, or numba not
+importable, selects the numpy code everywhere (:func:`available`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+__all__ = ["available", "residual_noslip", "jacobian_noslip"]
+
+try:  # numba is optional: without it the numpy code runs
+    if os.environ.get("EHD_NO_NUMBA", "").strip() not in ("", "0"):
+        raise ImportError("EHD_NO_NUMBA is set")
+    from numba import njit
+
+    _HAVE = True
+except ImportError:  # pragma: no cover - depends on the environment
+    _HAVE = False
+
+    def njit(*args, **kwargs):
+        return lambda f: f
+
+
+def available():
+    """True when the compiled kernels can be used (numba importable, ``EHD_NO_NUMBA`` unset)."""
+    return _HAVE
+
+
+@njit(cache=True)
+def residual_noslip(
+    x,
+    n,
+    spring,
+    deformable,
+    Ps,
+    Hs,
+    Z,
+    cG,
+    a,
+    hw0,
+    r2R,
+    shift2,
+    T8,
+    beta,
+    cL,
+    Wq,
+    R,
+    wrate,
+    hw,
+    alpha0,
+    hist_D,
+    dt,
+    rate_scale,
+    k,
+):
+    """Scaled residual and fields of one step (no slip, no surface forces).
+
+    ``hw0`` and ``hw`` are arrays of length ``n`` or of length 0 (no history part of the
+    deformation / no deformable wall). Returns ``(ok, res, q, h, w, D, F)``; ``ok`` is
+    False for an impossible iterate (a gap <= 0, NaN, a non-finite residual).
+    """
+    q = x[:n] * Ps
+    D = x[n] * Hs if spring else Z
+    h = r2R + D
+    if deformable:
+        w = cG @ q
+        if a != 1.0:
+            w *= a
+        if hw0.size > 0:
+            w += hw0
+        h += w
+    else:
+        w = np.empty(0)
+    res = np.empty(n + (1 if spring else 0))
+    hmin = h[0]
+    for i in range(1, n):
+        if h[i] < hmin:
+            hmin = h[i]
+    if not (hmin > 0.0):
+        return False, res, q, h, w, D, 0.0
+    hN = h[n - 1]
+    pN = q[n - 1]
+    gam = 2.0 * hN * hN
+    lam = hN
+    F = 0.0
+    for i in range(n):
+        F += Wq[i] * q[i]
+    F = F + R * lam * pN
+    F *= 2.0 * math.pi
+    prev = 0.0
+    Ddot = (alpha0 * D - hist_D) / dt
+    base = Ddot * rate_scale
+    tot = 0.0
+    for i in range(n):
+        if i < n - 1:
+            hf2 = h[i + 1] + h[i]
+            hf2 -= shift2[i]
+            fl = hf2 * hf2
+            fl *= hf2
+            fl *= q[i + 1] - q[i]
+            fl *= T8[i]
+        else:
+            fl = 0.0
+        if i == 0:
+            L = fl
+        elif i < n - 1:
+            L = fl - prev
+        else:
+            L = -beta * gam * pN - prev
+        L *= cL[i]
+        prev = fl
+        if deformable:
+            r = w[i] * wrate
+            r -= hw[i]
+            r += base
+        else:
+            r = base
+        r -= L
+        res[i] = r
+        tot += r
+    if spring:
+        res[n] = (D - Z - F / k) / Hs
+        tot += res[n]
+    if not math.isfinite(tot):
+        return False, res, q, h, w, D, F
+    return True, res, q, h, w, D, F
+
+
+@njit(cache=True)
+def jacobian_noslip(
+    h, p, n, spring, deformable, cG, a, Ps, Hs, mu12, rs, rate_scale, alpha0, dt, T, face_shift,
+    beta, V, Wq, R, k
+):  # fmt: skip
+    """Scaled dense Jacobian of the residual (no slip, no surface forces), as
+    :meth:`.system.System.jacobian`."""
+    nx = n + (1 if spring else 0)
+    J = np.empty((nx, nx))
+    # Reynolds tridiagonals: Lp (d/dp) and M = -Lh (d/dh)
+    g = np.empty(n - 1)
+    dfl = np.empty(n - 1)
+    for i in range(n - 1):
+        hf = 0.5 * (h[i + 1] + h[i]) - face_shift[i]
+        g[i] = T[i] * hf**3
+        dfl[i] = T[i] * 0.5 * (3.0 * hf**2) * (p[i + 1] - p[i])
+    hN = h[n - 1]
+    gam = 2.0 * hN * hN
+    dgam = 4.0 * hN
+    Lp1 = np.zeros(n)
+    Lh1 = np.zeros(n)
+    for i in range(n - 1):
+        Lp1[i] -= g[i]
+        Lh1[i] += dfl[i]
+    for i in range(1, n):
+        Lp1[i] -= g[i - 1]
+        Lh1[i] -= dfl[i - 1]
+    Lp1[n - 1] -= beta * gam
+    Lh1[n - 1] += -beta * p[n - 1] * dgam
+    # M = -Lh: lower -(-dfl) = dfl, diag -Lh1, upper -dfl
+    c = Ps / mu12
+    if deformable:
+        fa = a * Ps / mu12
+        add = (alpha0 / dt) * a * Ps * rate_scale
+        for i in range(n):
+            f = fa * rs[i]
+            d = -Lh1[i] * f
+            d += add
+            for j in range(n):
+                J[i, j] = cG[i, j] * d
+            if i < n - 1:
+                u = -dfl[i] * f
+                for j in range(n):
+                    J[i, j] += u * cG[i + 1, j]
+            if i > 0:
+                lo = dfl[i - 1] * f
+                for j in range(n):
+                    J[i, j] += lo * cG[i - 1, j]
+    else:
+        for i in range(n):
+            for j in range(n):
+                J[i, j] = 0.0
+    for i in range(n):
+        J[i, i] -= Lp1[i] * rs[i] * c
+    for i in range(n - 1):
+        J[i, i + 1] -= g[i] * rs[i] * c
+        J[i + 1, i] -= g[i] * rs[i + 1] * c
+    if spring:
+        for i in range(n):
+            m = -Lh1[i] * 1.0
+            if i < n - 1:
+                m += -dfl[i] * 1.0
+            if i > 0:
+                m += dfl[i - 1] * 1.0
+            J[i, n] = (V[i] * alpha0 / dt + m / mu12) * rs[i] * Hs
+        pm = p[n - 1]
+        lam = hN
+        dF_dhm = 2 * math.pi * R * (pm * 1.0 - lam * 0.0 - 0.0)
+        sc = Ps / Hs
+        for j in range(n):
+            dq = 2 * math.pi * Wq[j]
+            if j == n - 1:
+                dq += 2 * math.pi * R * lam
+            if deformable:
+                dq += (dF_dhm * a) * cG[n - 1, j]
+            J[n, j] = -dq / k * sc
+        J[n, n] = 1.0 - dF_dhm / k
+    return J
