@@ -79,6 +79,20 @@ RECIPE = _afmformats.AfmRecipe(
 )
 
 
+def _checked(path, overrides):
+    """The archive's notes (sizes, factors, aborted segments checked) and segment styles."""
+    notes = _archive.check_archive(path, overrides)
+    styles = _jpk_direct.segment_styles(path)
+    unknown = [st for st in styles if st not in _jpk_direct.STYLE_CODES]
+    if unknown:
+        raise FormatError(
+            f"segment style(s) {unknown} ('force-segment-header.settings.style'); "
+            f"known: {', '.join(_jpk_direct.STYLE_CODES)}",
+            path,
+        )
+    return notes, styles
+
+
 def load_jpk(path, **overrides) -> list:
     """Load every curve of a JPK ``.jpk-force``, ``.jpk-force-map`` or ``.jpk-qi-data`` file.
 
@@ -104,15 +118,7 @@ def load_jpk(path, **overrides) -> list:
     FormatError
         The archive is not a readable JPK file.
     """
-    notes = _archive.check_archive(path, overrides)  # sizes, factors, aborted segments
-    styles = _jpk_direct.segment_styles(path)
-    unknown = [st for st in styles if st not in _jpk_direct.STYLE_CODES]
-    if unknown:
-        raise FormatError(
-            f"segment style(s) {unknown} ('force-segment-header.settings.style'); "
-            f"known: {', '.join(_jpk_direct.STYLE_CODES)}",
-            path,
-        )
+    notes, styles = _checked(path, overrides)
     if _afmformats_reads(styles):
         curves = _afmformats.load(
             path,
@@ -134,15 +140,7 @@ def iter_jpk(path, **overrides):
     members per step; the archive checks of :func:`load_jpk` run first.
     ``extra["reader"]`` says which reader read the curve.
     """
-    notes = _archive.check_archive(path, overrides)
-    styles = _jpk_direct.segment_styles(path)
-    unknown = [st for st in styles if st not in _jpk_direct.STYLE_CODES]
-    if unknown:
-        raise FormatError(
-            f"segment style(s) {unknown} ('force-segment-header.settings.style'); "
-            f"known: {', '.join(_jpk_direct.STYLE_CODES)}",
-            path,
-        )
+    notes, _ = _checked(path, overrides)
     rates = {curve: (rate, note) for curve, rate, note in notes}
     for n, curve in enumerate(
         _jpk_direct.iter_direct(path, _afmformats.check_overrides(overrides, path))
