@@ -218,3 +218,119 @@ def jacobian_noslip(
             J[n, j] = -dq / k * sc
         J[n, n] = 1.0 - dF_dhm / k
     return J
+
+
+@njit(cache=True)
+def lu_solve(lu, piv, b):
+    """``A^-1 b`` from LAPACK ``getrf`` factors ``lu`` and 0-based pivots ``piv`` (as
+    ``getrs``; the sums may round differently)."""
+    n = b.size
+    y = b.copy()
+    for i in range(n):
+        j = piv[i]
+        if j != i:
+            t = y[i]
+            y[i] = y[j]
+            y[j] = t
+    for i in range(1, n):
+        s = y[i]
+        for j in range(i):
+            s -= lu[i, j] * y[j]
+        y[i] = s
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for j in range(i + 1, n):
+            s -= lu[i, j] * y[j]
+        y[i] = s / lu[i, i]
+    return y
+
+
+@njit(cache=True)
+def newton_noslip(
+    x, res, lu, piv, inv_wts, eta, fresh, residual_tol, newton_tol, rargs
+):  # fmt: skip
+    """The simplified Newton iterations of :meth:`.stepping.Integrator._newton` (at most 12,
+    factors ``lu, piv`` fixed) with the residual :func:`residual_noslip` (``rargs``: its
+    arguments after ``x``).
+
+    Returns ``(converged, x, res, q, h, w, D, F, eta, iterations, residuals)``; not
+    converged when the iteration diverges, slows (rate >= 0.9 with fresh factors, 0.3 with
+    old ones), leaves the feasible set or runs out of iterations.
+    """
+    prev = -1.0
+    dx_ok = False
+    nrm = np.inf
+    iters = 0
+    nres = 0
+    q = np.empty(0)
+    h = np.empty(0)
+    w = np.empty(0)
+    D = 0.0
+    F = 0.0
+    have = False
+    for _ in range(12):
+        if dx_ok:
+            rmax = 0.0
+            for i in range(res.size):
+                a = abs(res[i])
+                if a > rmax or a != a:
+                    rmax = a
+            if rmax <= residual_tol or nrm < 1e-6 * newton_tol:
+                return True, x, res, q, h, w, D, F, eta, iters, nres, have
+        dx = lu_solve(lu, piv, res)
+        iters += 1
+        s = 0.0
+        for i in range(dx.size):
+            dx[i] = -dx[i]
+            v = dx[i] * inv_wts[i]
+            s += v * v
+        nrm = math.sqrt(s / dx.size)
+        if not math.isfinite(nrm):
+            break
+        xn = x + dx
+        nres += 1
+        ok, rn, qn, hn, wn, Dn, Fn = residual_noslip(xn, *rargs)
+        if not ok:
+            break
+        x, res, q, h, w, D, F = xn, rn, qn, hn, wn, Dn, Fn
+        have = True
+        if prev >= 0.0:
+            rate = nrm / prev if prev > 0 else 0.0
+            if rate >= (0.9 if fresh else 0.3):
+                break
+            eta = rate / (1 - rate)
+        dx_ok = nrm * eta < newton_tol
+        prev = nrm
+    return False, x, res, q, h, w, D, F, eta, iters, nres, have
+
+
+@njit(cache=True)
+def lincomb(wts, arrs):
+    """``sum_j wts[j] arrs[j]`` for a tuple of arrays of one length (as
+    :func:`.stepping._combine`, element by element in the same order)."""
+    a0 = arrs[0]
+    out = np.empty(a0.size)
+    for i in range(a0.size):
+        acc = wts[0] * a0[i]
+        for j in range(1, len(arrs)):
+            acc = acc + wts[j] * arrs[j][i]
+        out[i] = acc
+    return out
+
+
+@njit(cache=True)
+def milne_max(e_new, wts, arrs, inv_h):
+    """``max_i |(e_new - sum_j wts[j] arrs[j]) inv_h|`` (the gap part of
+    :meth:`.stepping.Integrator._errors`)."""
+    m = 0.0
+    for i in range(e_new.size):
+        acc = wts[0] * arrs[0][i]
+        for j in range(1, len(arrs)):
+            acc = acc + wts[j] * arrs[j][i]
+        v = e_new[i] - acc
+        v *= inv_h[i]
+        if v > m:
+            m = v
+        elif -v > m:
+            m = -v
+    return m

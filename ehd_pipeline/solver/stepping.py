@@ -184,7 +184,9 @@ class StepEquations(Protocol):
     [m], the surface-force pressure ``Pi_fn`` (None without surface forces) and the
     ``drive`` (``turn(t)`` after a turn condition). Methods: the scaled residual and
     state of one implicit step, its Jacobian, the conservation projection, the
-    Kelvin-Voigt coefficients and the disjoining pressure with its slope.
+    Kelvin-Voigt coefficients and the disjoining pressure with its slope; optionally the
+    compiled Newton iterations (``newton_nb``, returning None where not available) and
+    the compiled ``kernels`` module (None: numpy code).
     """
 
     n: int
@@ -195,6 +197,8 @@ class StepEquations(Protocol):
     Hs: float
     Pi_fn: Callable | None
     drive: Any
+    #: the compiled kernels (:mod:`._kernels_nb`) the system uses, or None (numpy code)
+    kernels: Any
 
     def residual(self, x: np.ndarray, co: StepCoefficients) -> tuple: ...
 
@@ -205,6 +209,9 @@ class StepEquations(Protocol):
     def kv_coefficients(self, alpha0: float, dt: float) -> tuple: ...
 
     def Pi_and_slope(self, h: np.ndarray) -> tuple: ...
+
+    def newton_nb(self, x, res, co, lu, piv, inv_wts, eta, fresh, residual_tol, newton_tol):
+        """Compiled Newton iterations of a step, or None (then :meth:`residual` is used)."""
 
 
 class Integrator:
@@ -248,6 +255,8 @@ class Integrator:
         # 0.1 rtol (was 1e-2 rtol): the same errors on the colloid-probe and SFA cases
         # (changes <= 3 % of the error at N = 121, rtol 1e-3 ... 1e-6), 15 % fewer iterations
         self.residual_tol = max(1e-1 * self.rtol, 1e-9)
+        # compiled linear combinations (numba) when the system uses its compiled kernels
+        self._nbk = getattr(system, "kernels", None)
 
     # -- Newton --------------------------------------------------------
     def _weights(self, x, h0):
@@ -294,6 +303,21 @@ class Integrator:
             nrm = np.inf
             if fresh:
                 self._eta = max(self._eta, 1e-16) ** 0.8
+            nb = getattr(s, "newton_nb", None)
+            out = None
+            if nb is not None:
+                out = nb(
+                    x, res, co, *self._lu, inv_wts, self._eta, fresh, self.residual_tol,
+                    self.newton_tol,
+                )  # fmt: skip
+            if out is not None:  # the compiled iterations (same rules as below)
+                conv, x, res, st_n, self._eta, iters = out
+                self.newton_iterations += iters
+                if conv:
+                    return s.conserve(x, st_n, co)
+                if fresh:
+                    return None, None
+                continue
             for it in range(12):
                 if dx_ok and (
                     np.abs(res).max() <= self.residual_tol or nrm < 1e-6 * self.newton_tol
@@ -586,7 +610,11 @@ class Integrator:
             a0, c = bdf_weights([tn] + [pts[-1 - j].t for j in range(k)])
         hist_w = None
         if s.deformable:
-            hist_w = _combine(c, [pts[-1 - j].w for j in range(k)])
+            ws = tuple(pts[-1 - j].w for j in range(k))
+            if self._nbk is not None:
+                hist_w = self._nbk.lincomb(tuple(c), ws)
+            else:
+                hist_w = _combine(c, ws)
         hist_D = float(sum(c[j] * pts[-1 - j].D for j in range(k)))
         a, bw = s.kv_coefficients(a0, dt)
         return StepCoefficients(tn, dt, a0, hist_w, hist_D, a, bw)
@@ -600,7 +628,10 @@ class Integrator:
         if len(pts) >= 2:
             use = pts[-(k + 1) :]
             wts = _lagrange([p.t for p in use], tn)
-            q = _combine(wts, [p.q for p in use])
+            if self._nbk is not None:
+                q = self._nbk.lincomb(tuple(wts), tuple(p.q for p in use))
+            else:
+                q = _combine(wts, [p.q for p in use])
             if s.spring:
                 x0 = np.empty(s.nx)
                 x0[:-1] = q / s.Ps
@@ -645,9 +676,12 @@ class Integrator:
             wts = _lagrange(ts[-(j + 1) :], tn)
             S = sum(1.0 / (tn - ts[-1 - i]) for i in range(j))
             fac = 1.0 / (S * (tn - ts[-1 - j]))
-            eh = e_new - _combine(wts, [p.e for p in use])
-            eh *= inv_h
-            e1 = fac * max(float(eh.max()), -float(eh.min()))
+            if self._nbk is not None and s.deformable:
+                e1 = fac * self._nbk.milne_max(e_new, tuple(wts), tuple(p.e for p in use), inv_h)
+            else:
+                eh = e_new - _combine(wts, [p.e for p in use])
+                eh *= inv_h
+                e1 = fac * max(float(eh.max()), -float(eh.min()))
             e2 = fac * abs(st.F - _combine(wts, [p.F for p in use])) * inv_F
             out.append(max(e1, e2))
         return out

@@ -67,12 +67,13 @@ def disjoining_slope(Pi_fn, h, eps=1e-5):
 class StepCoefficients:
     """BDF data of one step: ``ydot = (alpha0 y - hist)/dt`` for w and D."""
 
-    __slots__ = ("t", "dt", "alpha0", "hist_w", "hist_D", "a", "bw", "cache")
+    __slots__ = ("t", "dt", "alpha0", "hist_w", "hist_D", "a", "bw", "cache", "nb_args")
 
     def __init__(self, t, dt, alpha0, hist_w, hist_D, a, bw):
         self.t, self.dt, self.alpha0 = t, dt, alpha0
         self.hist_w, self.hist_D, self.a, self.bw = hist_w, hist_D, a, bw
         self.cache = None  # per-step constants of the residual (System.residual)
+        self.nb_args = None  # the same for the compiled kernel
 
 
 class State:
@@ -148,12 +149,12 @@ class System:
         self._jd, self._ju, self._jl = d, d[:-1] + 1, d[1:] - 1
         # compiled residual and Jacobian (numba, :mod:`._kernels_nb`) where they cover the
         # scene exactly: no slip, no surface forces; the numpy code below otherwise
-        self._nb = None
+        self.kernels = None
         if self.rey.b == 0.0 and self.Pi_fn is None:
             from . import _kernels_nb
 
             if _kernels_nb.available():
-                self._nb = _kernels_nb
+                self.kernels = _kernels_nb
                 self._nb_cG = self.cG if self.cG is not None else np.empty((0, 0))
                 self._nb_k = float(self.k) if self.spring else 1.0
 
@@ -231,7 +232,7 @@ class System:
                 hw0 = None
             c = co.cache = (self.drive.position(co.t), hw, hw0, co.alpha0 / co.dt * rs)
         Z, hw, hw0, wrate = c
-        if self._nb is not None:
+        if self.kernels is not None:
             return self._residual_nb(x, co, Z, hw, hw0, wrate)
         q = x[:n] * self.Ps
         D = float(x[n]) * self.Hs if self.spring else Z
@@ -296,10 +297,9 @@ class System:
             return None, None
         return res, State(co.t, q, p, h, w, D, Z, F, Pi)
 
-    def _residual_nb(self, x, co, Z, hw, hw0, wrate):
-        """:meth:`residual` by the compiled kernel (no slip, no surface forces)."""
-        ok, res, q, h, w, D, F = self._nb.residual_noslip(
-            x,
+    def _nb_args(self, co, Z, hw, hw0, wrate):
+        """The arguments after ``x`` of :func:`._kernels_nb.residual_noslip` for a step."""
+        return (
             self.n,
             self.spring,
             self.deformable,
@@ -324,9 +324,39 @@ class System:
             self._rate_scale,
             self._nb_k,
         )
+
+    def _residual_nb(self, x, co, Z, hw, hw0, wrate):
+        """:meth:`residual` by the compiled kernel (no slip, no surface forces)."""
+        if co.nb_args is None:
+            co.nb_args = self._nb_args(co, Z, hw, hw0, wrate)
+        ok, res, q, h, w, D, F = self.kernels.residual_noslip(x, *co.nb_args)
         if not ok:
             return None, None
         return res, State(co.t, q, q, h, w if self.deformable else None, D, Z, F, None)
+
+    def newton_nb(self, x, res, co, lu, piv, inv_wts, eta, fresh, residual_tol, newton_tol):
+        """The simplified Newton iterations of one step by the compiled kernel
+        (:func:`._kernels_nb.newton_noslip`), or None when the kernel does not cover the
+        scene (then the integrator iterates with :meth:`residual`).
+
+        Returns ``(converged, x, state, eta, iterations)``; ``state`` is None when no
+        iterate was feasible.
+        """
+        if self.kernels is None:
+            return None
+        c = co.cache
+        if co.nb_args is None:
+            co.nb_args = self._nb_args(co, *c)
+        out = self.kernels.newton_noslip(
+            x, res, lu, piv, inv_wts, float(eta), fresh, residual_tol, newton_tol, co.nb_args
+        )
+        conv, x, res, q, h, w, D, F, eta, iters, nres, have = out
+        self.rhs_evaluations += nres
+        st = None
+        if have:
+            Z = c[0]
+            st = State(co.t, q, q, h, w if self.deformable else None, D, Z, F, None)
+        return conv, x, res, st, eta, iters
 
     def balances(self, st, co):
         r"""Unscaled global balances of a state: volume ``S`` and spring ``P``.
@@ -457,8 +487,8 @@ class System:
         """
         self.jacobian_evaluations += 1
         n, nx = self.n, self.nx
-        if self._nb is not None:
-            return self._nb.jacobian_noslip(
+        if self.kernels is not None:
+            return self.kernels.jacobian_noslip(
                 st.h,
                 st.p,
                 n,

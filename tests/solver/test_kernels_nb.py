@@ -75,14 +75,14 @@ def random_step(s, g, rng, spring):
 
 def both_paths(s, x, co):
     """(residual, state, Jacobian) by the kernel and by the numpy code."""
-    assert s._nb is not None
+    assert s.kernels is not None
     out = []
-    for nb in (s._nb, None):
-        s._nb = nb
+    for nb in (s.kernels, None):
+        s.kernels = nb
         co.cache = None
         res, st = s.residual(x, co)
         out.append((res, st, s.jacobian(st, co)))
-    s._nb = _kernels_nb
+    s.kernels = _kernels_nb
     return out
 
 
@@ -135,16 +135,19 @@ def test_impossible_iterate_rejected():
 @pytest.mark.parametrize("kw", [dict(slip=1e-8), dict(forces=True)])
 def test_uncovered_scenes_use_the_numpy_code(kw):
     s, _ = system_for(wall=WALLS["half_space"], **kw)
-    assert s._nb is None
+    assert s.kernels is None
 
 
-def test_whole_approach_same_as_numpy_code(monkeypatch):
-    sc = Scene.from_dict(scene_dict(WALLS["half_space"], n=31))
+@pytest.mark.parametrize("wall", ["half_space", "kelvin_voigt"])
+def test_whole_approach_same_as_numpy_code(monkeypatch, wall):
+    sc = Scene.from_dict(scene_dict(WALLS[wall], n=31))
     fast = solve(sc, error_estimate=False)
     monkeypatch.setattr(_kernels_nb, "available", lambda: False)
     ref = solve(sc, error_estimate=False)
     assert fast.success and ref.success
-    assert fast.counters.steps == ref.counters.steps
+    # the compiled Newton iterations follow the same rules: the same cost counters
+    for c in ("steps", "rejected_steps", "rhs_evaluations", "newton_iterations"):
+        assert getattr(fast.counters, c) == getattr(ref.counters, c), c
     assert fast.final["force"] == pytest.approx(ref.final["force"], rel=1e-9)
     assert fast.final["central_deformation"] == pytest.approx(
         ref.final["central_deformation"], rel=1e-9
