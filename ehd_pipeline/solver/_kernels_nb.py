@@ -334,3 +334,85 @@ def milne_max(e_new, wts, arrs, inv_h):
         elif -v > m:
             m = -v
     return m
+
+
+@njit(cache=True)
+def conserve_noslip(
+    x, q, h, w, D, Z, F, n, spring, deformable, a, alpha0, hist_w, hist_D, dt, Vsum, V,
+    VcG_last, cG_lastcol, beta, mu12, R, Wq, k, Ps, Hs
+):  # fmt: skip
+    """One projection of :meth:`.system.System.conserve` (no slip, no surface forces).
+
+    Returns ``(changed, x, q, h, w, D, F)``; ``changed`` False leaves the inputs.
+    """
+    Ddot = (alpha0 * D - hist_D) / dt
+    vol = Vsum * Ddot
+    if deformable:
+        s = 0.0
+        for i in range(n):
+            s += V[i] * (alpha0 * w[i] - hist_w[i])
+        vol += s / dt
+    hN = h[n - 1]
+    pN = q[n - 1]
+    gam = 2.0 * hN * hN
+    dgam = 4.0 * hN
+    lam = hN
+    out = -beta * gam * pN / mu12
+    S = vol - out
+    dPhi_dh = -beta * pN * dgam
+    dPhi_dp = -beta * gam
+    if deformable:
+        dhN_q = a * cG_lastcol[n - 1]
+        dvol_q = (alpha0 / dt) * a * VcG_last
+    else:
+        dhN_q = 0.0
+        dvol_q = 0.0
+    dpN_q = 1.0
+    S_q = dvol_q - (dPhi_dh * dhN_q + dPhi_dp * dpN_q) / mu12
+    if not spring:
+        if S_q == 0.0 or not math.isfinite(S_q):
+            return False, x, q, h, w, D, F
+        dqN = -S / S_q
+        dD = 0.0
+    else:
+        P = D - Z - F / k
+        S_D = (alpha0 / dt) * Vsum - dPhi_dh / mu12
+        F_q = Wq[n - 1] + R * (pN * dhN_q + lam * dpN_q)
+        F_D = R * pN
+        c2pk = 2.0 * math.pi / k
+        a11, a12 = S_q, S_D
+        a21, a22 = -c2pk * F_q, 1.0 - c2pk * F_D
+        det = a11 * a22 - a12 * a21
+        if det == 0.0 or not math.isfinite(det):
+            return False, x, q, h, w, D, F
+        dqN = (-S * a22 + P * a12) / det
+        dD = (-P * a11 + S * a21) / det
+    qn = q.copy()
+    qn[n - 1] += dqN
+    hn = h.copy()
+    wn = w
+    shift = deformable and dqN != 0.0
+    if shift:
+        wn = w.copy()
+    hmin = np.inf
+    for i in range(n):
+        hi = hn[i] + dD if dD != 0.0 else hn[i]
+        if shift:
+            c = a * cG_lastcol[i]
+            hi = hi + c * dqN
+            wn[i] = wn[i] + c * dqN
+        hn[i] = hi
+        if hi < hmin:
+            hmin = hi
+    if not math.isfinite(hn[n - 1]) or not (hmin > 0.0):
+        return False, x, q, h, w, D, F
+    Fn = 0.0
+    for i in range(n):
+        Fn += Wq[i] * qn[i]
+    Fn = Fn + R * hn[n - 1] * qn[n - 1]
+    Fn = 2.0 * math.pi * Fn
+    xn = x.copy()
+    xn[n - 1] += dqN / Ps
+    if spring:
+        xn[n] += dD / Hs
+    return True, xn, qn, hn, wn, D + dD, Fn

@@ -401,6 +401,39 @@ class System:
         """
         n = self.n
         mu12 = 12.0 * self.mu
+        if self.kernels is not None and max_iter == 1:
+            ok, xn, q, h, w, D, F = self.kernels.conserve_noslip(
+                x,
+                st.q,
+                st.h,
+                _EMPTY if st.w is None else st.w,
+                float(st.D),
+                float(st.Z),
+                float(st.F),
+                n,
+                self.spring,
+                self.deformable,
+                float(co.a),
+                float(co.alpha0),
+                _EMPTY if co.hist_w is None else co.hist_w,
+                float(co.hist_D),
+                float(co.dt),
+                self.Vsum,
+                self.V,
+                0.0 if self.VcG is None else float(self.VcG[-1]),
+                _EMPTY if self.cG_lastcol is None else self.cG_lastcol,
+                self.beta,
+                mu12,
+                self.R,
+                self.Wq,
+                self._nb_k,
+                self.Ps,
+                self.Hs,
+            )
+            if not ok:
+                return x, st
+            w = w if self.deformable else None
+            return xn, State(st.t, q, q, h, w, D, st.Z, F, None)
         for _ in range(max_iter):
             S, P, _ = self.balances(st, co)
             hN, pN = float(st.h[-1]), float(st.p[-1])

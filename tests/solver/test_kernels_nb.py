@@ -107,6 +107,37 @@ def test_kernel_matches_numpy_code(wall, spring):
         assert np.max(np.abs(J1 - J0)) <= 1e-12 * np.abs(J0).max()
 
 
+@pytest.mark.parametrize("wall", list(WALLS))
+@pytest.mark.parametrize("spring", [True, False])
+def test_conservation_projection_matches_numpy_code(wall, spring):
+    s, g = system_for(wall=WALLS[wall], spring=spring)
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        x, co = random_step(s, g, rng, spring)
+        res, st = s.residual(x, co)
+        Sb = abs(s.balances(st, co)[0])  # the imbalance before the projection
+        x1, s1 = s.conserve(x, st, co)
+        s.kernels = None
+        x0, s0 = s.conserve(x, st, co)
+        S0, P0, mag = s.balances(s0, co)
+        s.kernels = _kernels_nb
+        S1, P1, _ = s.balances(s1, co)
+        # the same remaining imbalance (one linearised projection from a random state)
+        assert abs(S1 - S0) <= 1e-9 * (mag + Sb)
+        if P0 is not None:
+            assert abs(P1 - P0) <= 1e-12 * abs(s0.D)
+        assert np.max(np.abs(x1 - x0)) <= 1e-12 * np.abs(x0).max()
+        for f in ("q", "h"):
+            a1, a0 = getattr(s1, f), getattr(s0, f)
+            assert np.max(np.abs(a1 - a0)) <= 1e-12 * np.abs(a0).max()
+        assert s1.F == pytest.approx(s0.F, rel=1e-12)
+        assert s1.D == pytest.approx(s0.D, rel=1e-14)
+        if s0.w is not None:
+            assert np.max(np.abs(s1.w - s0.w)) <= 1e-12 * np.abs(s0.w).max()
+        else:
+            assert s1.w is None
+
+
 @pytest.mark.parametrize("wall", ["half_space", "kelvin_voigt", "rigid"])
 def test_kernel_jacobian_matches_finite_differences(wall):
     s, g = system_for(wall=WALLS[wall], spring=True)
