@@ -304,6 +304,21 @@ def newton_noslip(
     return False, x, res, q, h, w, D, F, eta, iters, nres, have
 
 
+#: number of terms of :func:`lincomb` and :func:`milne_max` (BDF order 4 + 1): one compiled
+#: signature (each cached signature costs ~30 ms to load in a new process)
+NTERMS = 5
+
+
+def pad(wts, arrs):
+    """``(weights, arrays)`` padded to :data:`NTERMS` terms with zero weights (a zero term
+    adds an exact zero: the sum is unchanged to the last bit)."""
+    m = NTERMS - len(arrs)
+    return (
+        tuple(float(w) for w in wts) + (0.0,) * m,
+        tuple(arrs) + (arrs[0],) * m,
+    )
+
+
 @njit(cache=True)
 def lincomb(wts, arrs):
     """``sum_j wts[j] arrs[j]`` for a tuple of arrays of one length (as

@@ -612,7 +612,7 @@ class Integrator:
         if s.deformable:
             ws = tuple(pts[-1 - j].w for j in range(k))
             if self._nbk is not None:
-                hist_w = self._nbk.lincomb(tuple(c), ws)
+                hist_w = self._nbk.lincomb(*self._nbk.pad(c, ws))
             else:
                 hist_w = _combine(c, ws)
         hist_D = float(sum(c[j] * pts[-1 - j].D for j in range(k)))
@@ -629,7 +629,7 @@ class Integrator:
             use = pts[-(k + 1) :]
             wts = _lagrange([p.t for p in use], tn)
             if self._nbk is not None:
-                q = self._nbk.lincomb(tuple(wts), tuple(p.q for p in use))
+                q = self._nbk.lincomb(*self._nbk.pad(wts, [p.q for p in use]))
             else:
                 q = _combine(wts, [p.q for p in use])
             if s.spring:
@@ -677,7 +677,8 @@ class Integrator:
             S = sum(1.0 / (tn - ts[-1 - i]) for i in range(j))
             fac = 1.0 / (S * (tn - ts[-1 - j]))
             if self._nbk is not None and s.deformable:
-                e1 = fac * self._nbk.milne_max(e_new, tuple(wts), tuple(p.e for p in use), inv_h)
+                wp, ep = self._nbk.pad(wts, [p.e for p in use])
+                e1 = fac * self._nbk.milne_max(e_new, wp, ep, inv_h)
             else:
                 eh = e_new - _combine(wts, [p.e for p in use])
                 eh *= inv_h
