@@ -400,26 +400,20 @@ def _transform(name, log_space):
             lambda v: v * math.log(10.0),
             lambda x: 10.0**x,
         )
-    if name == "zero_offset" or name.startswith("zero_offset" + _SEP):
-        return _Transform(
-            f"{name}_nm", lambda v: v * 1e9, f"{name}_nm*1e-9", lambda v: 1e-9, lambda x: x * 1e-9
-        )
-    if name.startswith("baseline_slope"):  # fitted in pN/um
-        return _Transform(
-            f"{name}_pN_per_um",
-            lambda v: v * 1e6,
-            f"{name}_pN_per_um*1e-6",
-            lambda v: 1e-6,
-            lambda x: x * 1e-6,
-        )
-    if name.startswith("baseline_offset"):
-        return _Transform(
-            f"{name}_pN",
-            lambda v: v * 1e12,
-            f"{name}_pN*1e-12",
-            lambda v: 1e-12,
-            lambda x: x * 1e-12,
-        )
+    # linear parameters in units of their typical size: nm, pN, pN/um
+    for prefix, unit, factor in (
+        ("zero_offset", "nm", 1e9),
+        ("baseline_offset", "pN", 1e12),
+        ("baseline_slope", "pN_per_um", 1e6),
+    ):
+        if name == prefix or name.startswith(prefix + _SEP):
+            return _Transform(
+                f"{name}_{unit}",
+                lambda v, f=factor: v * f,
+                f"{name}_{unit}*{1.0 / factor:g}",
+                lambda v, f=factor: 1.0 / f,
+                lambda x, f=factor: x / f,
+            )
     return _Transform(name, lambda v: v, "", lambda v: 1.0, lambda x: x)
 
 
