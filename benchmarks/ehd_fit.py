@@ -157,7 +157,7 @@ def blind_soft_wall(seeds):
                 f = T.write_tab(T.ehd_truth_curve(truth, v), Path(tmp) / f"e{j}.tab", seed + j)
                 preps.append(st.run_pipeline(ehd.load(os.fspath(f))[0], pipe))
             ref = float(preps[0].contact.position)
-            data = [ef.force_curve_data(p, (0.0, np.inf), reference=ref) for p in preps]
+            data = [ef.force_curve_data(p, (-np.inf, np.inf), reference=ref) for p in preps]
             clear_influence_cache()
             out, wt = timed(
                 lambda: ef.fit_force_curves_global(

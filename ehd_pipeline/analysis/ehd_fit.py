@@ -953,7 +953,11 @@ def force_curve_data(prep, fit_range=None, reference: float | None = None) -> Fo
             f"{prep.source}: EHD fit needs the approach speed: run the 'velocity' "
             "stage or give the metadata 'speed_approach' [m/s]"
         )
-    keep = sep > 0
+    # the whole approach (within fit_range): on a soft wall the apparent contact of the
+    # preprocessing lies inside the EHD deformation, and the points beyond it (separation
+    # < 0 here, tens of nm at 20-100 um/s on 200 kPa) carry most of the information on E;
+    # dropped, E's error grew ~35 x and the fit's scatter depended on the noisy contact
+    keep = np.isfinite(sep)
     if fit_range is not None:
         lo, hi = fit_range
         keep &= (sep >= lo) & (sep <= hi)
@@ -968,6 +972,10 @@ def force_curve_data(prep, fit_range=None, reference: float | None = None) -> Fo
     )
 
 
+#: Smallest central-gap stop of an AFM run [m] (below it continuum lubrication fails).
+MIN_STOP_GAP = 1e-9
+
+
 def _zero_offset_bounds(d_min):
     """Default bounds [m] of the AFM zero offset delta (D = separation - delta).
 
@@ -975,9 +983,10 @@ def _zero_offset_bounds(d_min):
     (the apex is pressed into the wall while the film, the gap h = D + w, stays
     positive: -38 nm at 100 um/s on 200 kPa with a 10 nm film), so the upper bound
     is not held below the smallest separation ``d_min``: (-max(5 d_min, 50 nm),
-    d_min + max(5 d_min, 50 nm))."""
-    reach = max(5.0 * d_min, 50e-9)
-    return (-reach, d_min + reach)
+    d_min + max(5 d_min, 50 nm)); a ``d_min`` <= 0 (data beyond the apparent contact)
+    gives (d_min - reach, d_min + reach), reach = max(5 |d_min|, 50 nm)."""
+    reach = max(5.0 * abs(d_min), 50e-9)
+    return (min(-reach, d_min - reach), d_min + reach)
 
 
 def _afm_stop(d_min, fixed_offset, f_big, sigma):
@@ -991,6 +1000,9 @@ def _afm_stop(d_min, fixed_offset, f_big, sigma):
         gap = 0.2 * d_min
     else:
         gap = max(0.9 * (d_min - fixed_offset), 0.05 * d_min)
+    # data beyond the apparent contact (d_min <= 0) say nothing of the smallest gap: the
+    # force stop ends the run, the gap stop at 1 nm only guards continuum lubrication
+    gap = gap if gap >= MIN_STOP_GAP else MIN_STOP_GAP
     return {"central_gap": float(gap), "force": float(2.0 * f_big + 5.0 * sigma)}
 
 
@@ -1030,7 +1042,7 @@ def _afm_fit(
         F = np.asarray(c.force, float).ravel()
         if D.shape != F.shape:
             raise FitError(f"separation and force differ in length ({D.size} vs {F.size})")
-        keep = np.isfinite(D) & np.isfinite(F) & (D > 0)
+        keep = np.isfinite(D) & np.isfinite(F)
         if s.fit_range is not None:
             keep &= (D >= s.fit_range[0]) & (D <= s.fit_range[1])
         n_far += int(np.count_nonzero(keep & (D > d_cap)))

@@ -852,7 +852,8 @@ def _solver_fits(exp, run, model_name, comp, prepared, log) -> list[AnalysisReco
         ]
     cfg = run.analysis
     fr = cfg.get("fit_range", {})
-    fit_range = (fr.get("min", 0.0), fr.get("max", np.inf))
+    # the whole approach unless analysis.fit_range limits it (the zero offset is fitted)
+    fit_range = (fr.get("min", -np.inf), fr.get("max", np.inf))
     settings = solver_settings(exp, cfg, comp)
     records = []
     ok = [i for i, p in enumerate(prepared) if p is not None]

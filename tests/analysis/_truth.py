@@ -486,7 +486,12 @@ def ehd_truth_curve(truth: EhdTruth, speed: float) -> Curve:
         ]
     )
     Z = np.interp(t, res.t, res.Z)  # base position relative to the undeformed wall
-    F = np.interp(t, res.t, res.F)
+    # monotone cubic in time (linear interpolation between the solver's steps biased a fit
+    # of E by ~0.05 %, 0.7 of its error with the whole approach fitted)
+    from scipy.interpolate import PchipInterpolator
+
+    tu, iu = np.unique(np.asarray(res.t), return_index=True)
+    F = PchipInterpolator(tu, np.asarray(res.F)[iu])(t)
     D = Z + F / truth.spring_constant  # apex relative to the undeformed wall
     seg = (t > t_turn).astype(int)
     return Curve(

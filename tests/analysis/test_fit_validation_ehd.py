@@ -88,29 +88,26 @@ def _total_z(rec, truth_value, name="youngs_modulus"):
 @pytest.mark.parametrize("seed", [21, 41])
 def test_blind_ehd_recovery_on_the_soft_half_space_at_both_speeds(tmp_path, capsys, seed):
     """The issue's soft wall at 20 and 100 um/s (truth: 120 nodes, rtol 1e-6; the fit: its
-    automatic numerics from 32 nodes, rtol 1e-4), fitted blind from .tab files: the global
-    fit over both speeds and the 100 um/s curve's own fit recover E within 2 total standard
-    uncertainties (statistical and discretisation), converged (not at the cap), with the
-    baseline terms the preprocessing leaves (an offset, and a tilt whose far-field estimate
-    carries a random error common to all points of a curve) fitted per curve. The 20 um/s
-    curve alone barely determines E (E and the zero offset are nearly degenerate): within 2
-    of its error bar or flagged as such. Two fixed noise draws; the coverage over more
-    (benchmarks/ehd_fit.py, reports/ehd_fit.md) is the statistical check."""
+    automatic numerics from 32 nodes, rtol 1e-4), fitted blind from .tab files over the
+    whole approach (the points beyond the apparent contact carry most of the information
+    on E): the global fit over both speeds recovers E within 2 total standard uncertainties
+    (statistical and discretisation), converged, with the baseline terms the preprocessing
+    leaves (an offset, and a tilt whose far-field estimate carries a random error common
+    to all points of a curve) fitted per curve; E to better than 0.2 %. Each speed's own fit
+    (E and the zero offset nearly degenerate on one curve) within 3 of its total error bar.
+    Two fixed noise draws; the coverage over more is in reports/ehd_fit.md."""
     from ehd_pipeline.io.results import read_results
 
     truth = EHD_HALF_SPACE
     rc, doc = _ehd_cli_fit(tmp_path, capsys, truth, (20e-6, 100e-6), seed=seed)
     assert rc == 0 and doc["analysis"] == "fit-ehd-global", doc["message"]
     res = read_results(tmp_path / "ehd.h5")
-    for name in ("fit-ehd-global", "fit-ehd-1", "fit-ehd-0"):  # both speeds; 100; 20 um/s
+    for name, k in (("fit-ehd-global", 2.0), ("fit-ehd-0", 3.0), ("fit-ehd-1", 3.0)):
         rec = res.analyses[name]
         assert {"baseline_offset", "baseline_slope"} <= {k.split("__")[0] for k in rec.parameters}
-        if name == "fit-ehd-0" and rec.status in ("unidentifiable", "poorly_determined"):
-            assert "youngs_modulus" in rec.message
-            continue
         assert rec.status == "success", (name, rec.status, rec.message)
         assert rec.statistics["redchi"] < 1.5, name  # the model describes the data
         z = _total_z(rec, truth.youngs_modulus)
-        assert abs(z) < 2, (name, z, rec.parameters["youngs_modulus"])
-    # the two speeds together pin E to a few %
-    assert res.analyses["fit-ehd-global"].parameters["youngs_modulus"].stderr < 0.05 * 200e3
+        assert abs(z) < k, (name, z, rec.parameters["youngs_modulus"])
+    e = res.analyses["fit-ehd-global"].parameters["youngs_modulus"]
+    assert e.stderr < 2e-3 * truth.youngs_modulus
