@@ -438,6 +438,7 @@ def _decode(data):
 
 
 BASELINE_USED = [BASELINE]
+KERNELS_USED = [None]  # whether the solver timed used the compiled kernels (set by main)
 
 
 def _speedups(data):
@@ -802,16 +803,25 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
         "O(D/R) effect) is the likely cause and is not resolved here.\n"
         f"- Speed at equal force error against `{BASELINE_USED[0]}`: "
         + ("; ".join(speed) if speed else "no baseline measured")
-        + f". The issue's aim of >= 5x is {aim}. What remains per step is Python and "
-        "numpy call overhead spread over the residual (about a third), the Newton loop, "
-        "the Jacobian and the step logic (about 0.4 ms per step at N = 61); measured and "
-        "not kept: moving the Jacobian to a new alpha0/dt instead of reassembling it "
-        "(fewer Jacobians, but more Newton iterations and a worse error estimate on the "
-        "validation cases), a larger gap-change limit far from the wall (20 % fewer steps, "
-        "but sparser saved series: linear interpolation of F(D) between them 0.5 % off). "
-        "A compiled kernel (numba, which installs here) was not tried: every solving "
-        "subprocess of the test suite and the workflow would pay its import and JIT or "
-        "cache load.\n"
+        + f". The issue's aim of >= 5x is {aim}. "
+        + (
+            "The solver path measured here uses the compiled kernels (numba, "
+            "`ehd_pipeline/solver/_kernels_nb.py`: residual, Jacobian, the simplified Newton "
+            "iterations with the LU solve, the volume/spring projection and the BDF "
+            "combinations, for scenes without slip and surface forces; the numpy code "
+            "otherwise or with `EHD_NO_NUMBA=1`, equal to round-off). What remains per step "
+            "is the Python step logic (order and step-size choice, events, the state "
+            "objects, the LU factorisation call). The kernels' cold start (compilation "
+            "without the on-disk cache, cache load in every new process) is measured in "
+            "`reports/solver_coldstart.md` (`benchmarks/solver_coldstart.py`). "
+            if KERNELS_USED[0]
+            else "This run used the numpy code (numba not importable or `EHD_NO_NUMBA` set). "
+        )
+        + "Measured and not kept: moving the Jacobian to a new alpha0/dt instead of "
+        "reassembling it (fewer Jacobians, but more Newton iterations and a worse error "
+        "estimate on the validation cases), a larger gap-change limit far from the wall "
+        "(20 % fewer steps, but sparser saved series: linear interpolation of F(D) between "
+        "them 0.5 % off).\n"
         "- The error estimate replays the run's steps (with their orders) on a coarse grid "
         "(twice, once with halved steps) and costs about 1-2x the run: column *t_est* of "
         "the JSON; fit loops switch it off.\n"
@@ -833,10 +843,14 @@ def main(argv=None):
         help="re-render the report and plot from reports/solver_accuracy.json",
     )
     args = ap.parse_args(argv)
+    from ehd_pipeline.solver import _kernels_nb  # imports numba: not at the import of this
+
     if args.from_json:
         saved = json.loads(DATA.read_text(encoding="utf-8"))
         results = {case: _decode(d) for case, d in saved["results"].items()}
         BASELINE_USED[0] = saved.get("baseline", BASELINE)
+        # older JSON without the key: this environment's setting
+        KERNELS_USED[0] = saved.get("kernels", _kernels_nb.available())
         plot(results)
         write_report(
             results,
@@ -850,6 +864,7 @@ def main(argv=None):
         return
     t0 = time.perf_counter()
     BASELINE_USED[0] = args.baseline
+    KERNELS_USED[0] = _kernels_nb.available()
     load_start = os.getloadavg()
     results = {}
     for case in CASES:
@@ -870,6 +885,7 @@ def main(argv=None):
                 "elapsed": elapsed,
                 "written": written,
                 "baseline": args.baseline,
+                "kernels": KERNELS_USED[0],
             },
             indent=1,
         ),

@@ -43,6 +43,12 @@ The disjoining pressure deforms the wall (it is part of the normal stress
 Residual rows are scaled by :math:`V_i H_*/T_*` and :math:`H_*`, unknowns by
 :math:`P_*` and :math:`H_*` (gap scale ``H*``, time scale ``T* = H*/V*``,
 pressure scale :math:`P_* = 12\mu R V_*/H_*^2`), for conditioning.
+
+Compiled kernels: for scenes without slip and without surface forces the residual, the
+Jacobian, the Newton iterations and the projection run as numba kernels
+(:mod:`._kernels_nb`, ``System.kernels``; the same operations, equal to round-off); this
+numpy code is the reference and runs for every other scene, without numba, or with
+``EHD_NO_NUMBA=1``.
 """
 
 from __future__ import annotations
