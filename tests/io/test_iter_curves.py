@@ -88,7 +88,7 @@ def test_iter_curves_holds_one_curve_at_a_time(shared_afm, name):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PlausibilityWarning)
         for i, curve in enumerate(iter_curves(shared_afm(name))):
-            if i % 16 == 0:
+            if i % 64 == 0:
                 gc.collect()
             held.append(sum(r() is not None for r in refs))  # earlier curves still alive
             refs.append(weakref.ref(curve))
