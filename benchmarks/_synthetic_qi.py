@@ -12,11 +12,12 @@ big-endian int32 channels ``height``, ``vDeflection``, ``measuredHeight``,
 own headers (the grid size in ``header.properties`` set to ``nx`` x ``ny``): pixel ``i``
 takes the headers and height words of real pixel ``i % 4`` at its own grid position, and a
 synthetic deflection: a flat baseline with Gaussian noise (``noise`` [m]) and a hard-wall
-contact (slope 1: deflection = contact height - piezo height beyond it) ``depth`` [m]
-before the turning point, with the extend setpoint written to match it. The words are
-encoded with the file's own encoder and conversion factors (``shared-data/header.properties``:
-height volts = raw x m + o, nominal = volts x m + o, calibrated = nominal x m; deflection
-volts = raw x m + o, distance = volts x sensitivity). Members are compressed as in the real
+contact (slope 1: deflection = contact height - measured height beyond it; the measured
+height, the z sensor, is the one the preprocessing uses) ``depth`` [m] before the turning
+point, with the extend setpoint written to match it. The words are decoded and encoded with
+the file's own encoder and conversion factors (``shared-data/header.properties``: measured
+height absolute = raw x m + o, nominal = absolute x m + o; deflection volts = raw x m + o,
+distance = volts x sensitivity). Members are compressed as in the real
 file. Nothing of the package's reader is used to write it (afmformats reads the result).
 """
 
@@ -78,19 +79,20 @@ def write_synthetic_qi(
     cx, cy = _num(general, pre + "xcenter"), _num(general, pre + "ycenter")
     general = _set(general, pre + "ilength", nx)
     general = _set(general, pre + "jlength", ny)
-    # the channels' encodings: lcd-info.0 = height, lcd-info.1 = vDeflection (as the file says)
-    assert _prop(shared, "lcd-info.0.channel.name") == "height"
+    # the channels' encodings (lcd-info.N blocks, as the file names them)
     assert _prop(shared, "lcd-info.1.channel.name") == "vDeflection"
+    # the contact is placed against the measured height (the z sensor), which the
+    # preprocessing uses when a curve has one: lcd-info.2, absolute -> nominal
+    assert _prop(shared, "lcd-info.2.channel.name") == "measuredHeight"
     h_enc = (
-        _num(shared, "lcd-info.0.encoder.scaling.multiplier"),
-        _num(shared, "lcd-info.0.encoder.scaling.offset"),
+        _num(shared, "lcd-info.2.encoder.scaling.multiplier"),
+        _num(shared, "lcd-info.2.encoder.scaling.offset"),
     )
-    conv = "lcd-info.0.conversion-set.conversion."
+    conv = "lcd-info.2.conversion-set.conversion."
     h_nom = (
         _num(shared, conv + "nominal.scaling.multiplier"),
         _num(shared, conv + "nominal.scaling.offset"),
     )
-    h_cal = _num(shared, conv + "calibrated.scaling.multiplier")
     d_enc = (
         _num(shared, "lcd-info.1.encoder.scaling.multiplier"),
         _num(shared, "lcd-info.1.encoder.scaling.offset"),
@@ -110,9 +112,9 @@ def write_synthetic_qi(
     pixels = sorted({int(m.group(1)) for n in members if (m := re.match(r"index/(\d+)/", n))})
 
     def height(p, seg):
-        raw = np.frombuffer(members[f"index/{p}/segments/{seg}/channels/height.dat"][0], ">i4")
-        volts = raw * h_enc[0] + h_enc[1]
-        return (volts * h_nom[0] + h_nom[1]) * h_cal
+        name = f"index/{p}/segments/{seg}/channels/measuredHeight.dat"
+        raw = np.frombuffer(members[name][0], ">i4")
+        return (raw * h_enc[0] + h_enc[1]) * h_nom[0] + h_nom[1]
 
     turn = {p: float(np.min(height(p, 0))) for p in pixels}
     pos = "quantitative-imaging-series.header.position."
