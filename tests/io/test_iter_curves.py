@@ -147,6 +147,6 @@ def test_synthetic_qi_map_streams_as_afmformats_reads_it(shared_afm, tmp_path):
         cells.add((gx, gy))
         assert b.metadata["position_x"] == pytest.approx(-5e-6 + 10e-6 / 6 * (gx + 0.5))
         assert b.metadata["position_y"] == pytest.approx(-7e-6 + 10e-6 / 5 * (gy + 0.5))
-        d = b.columns["deflection"]
+        d = b.columns["deflection"][b.columns["segment"] == 0]  # the depth is the approach's
         assert np.max(d) - np.median(d) == pytest.approx(60e-9, abs=3e-9)
     assert len(cells) == 30
