@@ -390,7 +390,20 @@ class Integrator:
                     landing = tb
             k = min(k, len(pts))
             x_new, st, co = self._solve_step(pts, x, dt, k)
-            err = self._errors(pts, st, (k,))[0] if st is not None else np.inf
+            # the estimate at order k and, in the same pass, at the neighbour orders (for
+            # the choice of the next order, or of a lower one after a rejection)
+            want = []
+            if k > 2:
+                want.append(k - 1)
+            if same + 1 > k and k < self.max_order:
+                want.append(k + 1)
+            got = {}
+            if st is not None:
+                errs = self._errors(pts, st, [k] + want)
+                err = errs[0]
+                got = dict(zip(want, errs[1:]))
+            else:
+                err = np.inf
             if err is None:  # first step after a restart: no estimate yet
                 err = 0.0
             if st is None or err > 1.0:
@@ -399,23 +412,14 @@ class Integrator:
                     dt *= 0.25
                 else:
                     if k > 2:  # the lower order would have done better
-                        e_low = self._errors(pts, st, (k - 1,))[0]
+                        e_low = got[k - 1]
                         if e_low < err:
                             k, same, err = k - 1, 0, e_low
                     dt *= max(0.2, 0.9 * err ** (-1.0 / (k + 1)))
                 if dt < min_dt:
                     return self._collapse(pts[-1].st, dt)
                 continue
-            # estimates at the neighbour orders, for the choice of the next order
-            e_low, e_high = None, None
-            want = []
-            if k > 2:
-                want.append(k - 1)
-            if same + 1 > k and k < self.max_order:
-                want.append(k + 1)
-            if want:
-                got = dict(zip(want, self._errors(pts, st, want)))
-                e_low, e_high = got.get(k - 1), got.get(k + 1)
+            e_low, e_high = got.get(k - 1), got.get(k + 1)
             # events
             hit = None
             for ev in events:
