@@ -160,6 +160,8 @@ def screen(exp, run, model, prep) -> AnalysisRecord | None:
     rows = []
     for seg in _afm._segments(cfg):
         m = prep.mask(seg) & (prep.separation > max(lo, near)) & (prep.separation <= hi)
+        if est is not None and seg != est.segment:
+            m &= _beyond_own_contact(prep, seg)
         if prep.velocity is not None:
             m &= np.isfinite(prep.velocity)
         if np.count_nonzero(m) >= 3:
@@ -242,6 +244,24 @@ def _compliant(est, segments) -> str:
             "beyond the approach's onset are not out of contact"
         )
     return ""
+
+
+def _beyond_own_contact(prep, seg) -> np.ndarray:
+    """Points of ``seg`` beyond its own hard-wall contact (3 of its uncertainties; all points
+    when the segment has no compliance line): on a hard wall the retract's compliance line
+    can lie nm beyond the approach's contact (measured-height hysteresis), and its points in
+    contact there would look like a strong surface force."""
+    from ..analysis import contact as ct
+    from ..analysis import stages as st
+    from ..errors import EhdError
+
+    try:
+        own = ct.find_contact(st.contact_input(prep, seg), "constant_compliance")
+    except (EhdError, ValueError):
+        return np.ones(prep.separation.shape, bool)
+    if "not_hard_wall" in own.flags:
+        return np.ones(prep.separation.shape, bool)
+    return prep.tip_position > own.position + 3.0 * own.uncertainty
 
 
 def _debye(exp, cfg) -> float:
