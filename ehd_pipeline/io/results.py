@@ -683,9 +683,13 @@ def _write_dynamic(group, resp: DynamicResponse):
             _dataset(group, name, values, unit)
 
 
-def _write_raw(h5, measurements):
+def _write_raw(h5, measurements, path) -> int:
+    """Write the measurements one at a time (an iterator is never listed); their number."""
     raw = h5.create_group("raw")
+    n = 0
     for i, m in enumerate(measurements):
+        _check_measurement(i, m, path)
+        n += 1
         g = raw.create_group(str(i), track_order=True)  # keeps the metadata order
         if isinstance(m, ForceCurve):
             _write_curve(g, m)
@@ -693,6 +697,26 @@ def _write_raw(h5, measurements):
             _write_dynamic(g, m)
         else:
             _write_profiles(g, m)
+    return n
+
+
+def _check_measurement(i, m, path):
+    if not isinstance(m, (ForceCurve, FilmProfiles, DynamicResponse)):
+        raise ResultsFileError(
+            f"measurement {i} is a {type(m).__name__}, expected "
+            "ForceCurve, FilmProfiles or DynamicResponse",
+            path,
+        )
+
+
+def _check_indices(analyses, n, path):
+    for rec in analyses:
+        bad = [i for i in rec.measurements if i >= n]
+        if bad:
+            raise ResultsFileError(
+                f"analysis {rec.name!r} refers to measurement(s) {bad}, but the file holds {n}",
+                path,
+            )
 
 
 def _write_analyses(h5, analyses):
@@ -748,8 +772,10 @@ def write_results(
     ----------
     path : str or Path
         The output file (``.h5``). Its folder is created if needed.
-    measurements : iterable of ForceCurve or FilmProfiles
-        Raw measurements, stored under ``/raw/0``, ``/raw/1``, ... in order.
+    measurements : iterable of ForceCurve, FilmProfiles or DynamicResponse
+        Raw measurements, stored under ``/raw/0``, ``/raw/1``, ... in order; an
+        iterator (e.g. a map's curves read as a stream) is written one item at a
+        time, never listed.
     analyses : iterable of AnalysisRecord
         Stored under ``/analysis/<name>``; names must be unique.
     configuration : mapping, optional
@@ -775,14 +801,10 @@ def write_results(
             "(command line: --force) to replace it",
             path,
         )
-    measurements = list(measurements)
-    for i, m in enumerate(measurements):
-        if not isinstance(m, (ForceCurve, FilmProfiles, DynamicResponse)):
-            raise ResultsFileError(
-                f"measurement {i} is a {type(m).__name__}, expected "
-                "ForceCurve, FilmProfiles or DynamicResponse",
-                path,
-            )
+    sized = isinstance(measurements, (list, tuple))
+    if sized:  # checked before the file is made; an iterator is checked as it is written
+        for i, m in enumerate(measurements):
+            _check_measurement(i, m, path)
     analyses = list(analyses)
     names = set()
     for rec in analyses:
@@ -795,13 +817,8 @@ def write_results(
                 f"two analyses are named {rec.name!r}; names must be unique", path
             )
         names.add(rec.name)
-        bad = [i for i in rec.measurements if i >= len(measurements)]
-        if bad:
-            raise ResultsFileError(
-                f"analysis {rec.name!r} refers to measurement(s) {bad}, but "
-                f"the file holds {len(measurements)}",
-                path,
-            )
+    if sized:
+        _check_indices(analyses, len(measurements), path)
     try:
         config_json = canonical_json(dict(configuration or {}))
     except (TypeError, ValueError) as exc:
@@ -818,7 +835,8 @@ def write_results(
             h5.attrs["configuration_sha256"] = hashlib.sha256(
                 config_json.encode("utf-8")
             ).hexdigest()
-            _write_raw(h5, measurements)
+            n = _write_raw(h5, measurements, path)
+            _check_indices(analyses, n, path)  # (an error here discards the file)
             _write_analyses(h5, analyses)
     return path
 

@@ -25,6 +25,14 @@ message saying what is missing; nothing is estimated in its place. A fit
 that runs but fails (no convergence, parameters at bounds) keeps the fitter's
 status. Only unreadable inputs and invalid configuration raise: the run then
 fails with the error naming the file and the fix.
+
+Map runs are streamed
+---------------------
+An AFM run that is a map (:func:`ehd_pipeline.workflow._map.is_map`, decided on
+its first two curves) is read twice with :func:`ehd_pipeline.io.iter_curves`,
+never held at once: the first pass feeds the per-curve fits in chunks, the
+second writes each raw curve into the results file as it is read (a file whose
+SHA-256 changed between the passes is an error; nothing is written then).
 """
 
 from __future__ import annotations
@@ -36,7 +44,7 @@ from pathlib import Path
 
 from ..data import DynamicResponse, FilmProfiles, ForceCurve, file_sha256
 from ..errors import ConfigError, FormatError, MissingMetadataError
-from ..io import find_format, load
+from ..io import find_format, iter_curves, load
 from ..io.results import AnalysisRecord, read_results, write_results
 from .experiment import Experiment, load_experiment
 
@@ -165,6 +173,81 @@ def load_run(
     return measurements, inputs
 
 
+def _with_hint(exc: MissingMetadataError, path, exp) -> MissingMetadataError:
+    return MissingMetadataError(
+        exc.keys,
+        path,
+        hint=f"add them under 'metadata' in {exp.sidecar} (SI units, e.g. spring_constant: 0.1)",
+    )
+
+
+def iter_run(exp: Experiment, run: str, inputs: list, *, expect=None, log=None):
+    """The force curves of an AFM run one at a time, with provenance, as :func:`load_run`.
+
+    ``inputs`` receives each file's entry (as :func:`load_run`'s) once its last
+    curve was yielded; with ``expect`` (the entries of an earlier pass) a file
+    whose SHA-256 differs from it is a :class:`FormatError`.
+    """
+    r = exp.run(run)
+    overrides = _overrides(exp)
+    for k, path in enumerate(r.files):
+        rel = path.relative_to(exp.folder).as_posix()
+        if log:
+            log(f"reading {rel} (streamed)")
+        fmt = find_format(path).name
+        sha = file_sha256(path)
+        if expect is not None and (k >= len(expect) or expect[k]["sha256"] != sha):
+            raise FormatError(
+                "the file changed while the run was analysed (its SHA-256 differs "
+                "between the analysis and the writing of the results); run again",
+                path,
+            )
+        n = 0
+        try:
+            for m in iter_curves(path, **overrides):
+                if not isinstance(m, ForceCurve):
+                    raise ConfigError(
+                        f"{path}: holds {type(m).__name__} data but {exp.sidecar} says "
+                        "instrument: afm (set 'instrument' to sfa or move the file)"
+                    )
+                if m.missing_metadata():
+                    raise MissingMetadataError(m.missing_metadata(), path)
+                yield m.with_metadata(path=rel, sha256=sha, format=fmt, index=n)
+                n += 1
+        except MissingMetadataError as exc:
+            raise _with_hint(exc, path, exp) from None
+        if not n:
+            raise FormatError("the file holds no measurement", path)
+        entry = {"path": rel, "sha256": sha, "bytes": path.stat().st_size, "format": fmt}
+        entry["n_measurements"] = n
+        if path.is_symlink() or path.resolve() != path:
+            entry["target"] = str(path.resolve())
+        inputs.append(entry)
+
+
+def _streamed_map(exp, run, log):
+    """The analyses and inputs of a map run read as a stream, or None (not a map)."""
+    import itertools
+
+    from . import _afm, _map
+
+    if exp.instrument != "afm":
+        return None
+    cfg = exp.run(run).analysis
+    if cfg.get("map", "auto") is False:
+        return None
+    inputs: list = []
+    stream = iter_run(exp, run, inputs, log=log)
+    head = list(itertools.islice(stream, 2))
+    if not _map.is_map(head, cfg):
+        stream.close()
+        return None
+    records = _map.analyse_map(
+        exp, exp.run(run), itertools.chain(head, stream), _afm.models_of(cfg), log
+    )
+    return records, inputs
+
+
 def run_configuration(experiment, run: str, inputs) -> dict:
     """The configuration stored (and hashed) with a run's results."""
     exp = _as_experiment(experiment)
@@ -247,11 +330,19 @@ def run_analysis(
     from ._afm import validate_run
 
     validate_run(exp, exp.run(run))  # every setting checked before a file is read
-    traces: dict = {}
-    measurements, inputs = load_run(exp, run, log, traces=traces)
-    log(f"{len(measurements)} measurement(s) from {len(inputs)} file(s)")
-    analyses = _analyse(exp, run, measurements, log, traces)
-    traces.clear()  # the traced stacks are not kept beyond the run
+    streamed = _streamed_map(exp, run, log)
+    if streamed is not None:  # a map: read again while writing, never held at once
+        analyses, inputs = streamed
+        n_measurements = sum(e["n_measurements"] for e in inputs)
+        log(f"{n_measurements} curves of a map from {len(inputs)} file(s)")
+        measurements = iter_run(exp, run, [], expect=inputs)
+    else:
+        traces: dict = {}
+        measurements, inputs = load_run(exp, run, log, traces=traces)
+        n_measurements = len(measurements)
+        log(f"{n_measurements} measurement(s) from {len(inputs)} file(s)")
+        analyses = _analyse(exp, run, measurements, log, traces)
+        traces.clear()  # the traced stacks are not kept beyond the run
     configuration = run_configuration(exp, run, inputs)
     log(f"writing {output}")
     write_results(
@@ -267,7 +358,7 @@ def run_analysis(
         log(f"analysis {name}: {rec.status}" + (f" ({rec.message})" if rec.message else ""))
     return RunOutcome(
         path=output,
-        n_measurements=len(measurements),
+        n_measurements=n_measurements,
         statuses=statuses,
         configuration_sha256=res.configuration_sha256,
         seconds=time.perf_counter() - t0,

@@ -266,13 +266,33 @@ def test_failure_mid_write_leaves_old_file_intact_and_no_temporary(tmp_path, mon
 
 
 def test_interrupt_mid_write_also_cleans_up(tmp_path, monkeypatch):
-    def interrupt(h5, measurements):
+    def interrupt(h5, measurements, path):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(results, "_write_raw", interrupt)
     with pytest.raises(KeyboardInterrupt):
         write_results(tmp_path / "x.h5", measurements=[_curve()])
     assert list(tmp_path.iterdir()) == []
+
+
+def test_measurements_from_an_iterator_are_written_one_at_a_time(tmp_path):
+    """A generator (a map read as a stream) is consumed while the file is written; a bad
+    item or an analysis index beyond the count found at the end leaves no file."""
+    made = []
+
+    def gen(n, bad_at=None):
+        for i in range(n):
+            made.append(i)
+            yield np.zeros(3) if i == bad_at else _curve(i)
+
+    out = write_results(tmp_path / "a.h5", measurements=gen(3), analyses=[_analysis("x")])
+    assert len(read_results(out).measurements) == 3 and made == [0, 1, 2]
+    with pytest.raises(ResultsFileError, match="measurement 1 is a ndarray"):
+        write_results(tmp_path / "b.h5", measurements=gen(3, bad_at=1))
+    rec = AnalysisRecord("y", measurements=(5,))
+    with pytest.raises(ResultsFileError, match="refers to measurement"):
+        write_results(tmp_path / "c.h5", measurements=gen(2), analyses=[rec])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.h5"]
 
 
 def test_write_rejects_bad_content(tmp_path):

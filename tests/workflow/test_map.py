@@ -191,3 +191,69 @@ def test_map_of_a_gel_force_volume_ends_fast_as_compliant(shared_afm, tmp_path, 
     assert rec.statistics["count_compliant_sample"] == 6, rec.message
     assert why in rec.message and "segment: approach" in rec.message
     assert np.isfinite(rec.arrays["contact"].values).sum() == 6
+
+
+def _map_experiment(tmp_path, source, **analysis):
+    import yaml
+
+    folder = tmp_path / "exp"
+    folder.mkdir()
+    (folder / source.name).symlink_to(source)
+    doc = {
+        "instrument": "afm",
+        "probe": {"radius": 5e-6},
+        "fluid": {"viscosity": 8.9e-4, "temperature": 298.15},
+        "wall": {"model": "rigid"},
+        "analysis": {"map_processes": 1, "map_chunk": 2, **analysis},
+        "runs": {"map": {"files": [source.name]}},
+    }
+    (folder / "experiment.yaml").write_text(yaml.safe_dump(doc))
+    return load_experiment(folder)
+
+
+def test_a_map_run_is_streamed_from_file_to_results(shared_afm, tmp_path, monkeypatch):
+    """run_analysis reads a map twice with iter_curves (fits, then the raw curves into the
+    results file) and never through load_run, which lists every curve."""
+    from ehd_pipeline.io.results import read_results
+    from ehd_pipeline.workflow import run as wr
+
+    src = shared_afm("fmt-jpk-fd_map2x2_extracted.jpk-force-map")
+    exp = _map_experiment(tmp_path, src)
+
+    def listed(*a, **k):
+        raise AssertionError("a map run was loaded whole")
+
+    monkeypatch.setattr(wr, "load_run", listed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        out = wr.run_analysis(exp, "map", tmp_path / "map.h5")
+    assert out.n_measurements == 4
+    res = read_results(out.path)
+    assert len(res.measurements) == 4
+    sha = ehd.data.file_sha256(src)
+    assert [m.metadata["sha256"] for m in res.measurements] == [sha] * 4
+    assert [m.metadata["index"] for m in res.measurements] == [0, 1, 2, 3]
+    (name,) = [n for n in res.analyses if n.startswith("map-")]
+    # (4 curves extracted from a 10 x 10 map: placed on its grid)
+    assert np.count_nonzero(res.analyses[name].arrays["index"].values >= 0) == 4
+    assert res.configuration["inputs"][0]["n_measurements"] == 4
+
+
+def test_a_map_file_changed_between_the_passes_writes_nothing(shared_afm, tmp_path, monkeypatch):
+    from ehd_pipeline.errors import FormatError
+    from ehd_pipeline.workflow import run as wr
+
+    exp = _map_experiment(tmp_path, shared_afm("fmt-jpk-fd_map2x2_extracted.jpk-force-map"))
+    calls = []
+
+    def sha(path):
+        calls.append(path)
+        return f"sha-{len(calls)}"
+
+    monkeypatch.setattr(wr, "file_sha256", sha)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(FormatError, match="changed while the run was analysed"):
+            wr.run_analysis(exp, "map", tmp_path / "map.h5")
+    assert not (tmp_path / "map.h5").exists()
+    assert not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
