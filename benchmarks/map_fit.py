@@ -146,6 +146,37 @@ def _map(exp, run, source, n):
     return rec, time.perf_counter() - t0, _cpu() - c0
 
 
+class _Record:
+    """The map record's statistics, settings and arrays, read from the results file
+    without its raw curves (read_results would load all of them)."""
+
+    def __init__(self, h5, name):
+        import numpy as np
+
+        g = h5["analysis"][name]
+        self.statistics = json.loads(g.attrs["statistics"])
+        self.settings = json.loads(g.attrs["settings"])
+        self.arrays = {
+            k: type("A", (), {"values": np.asarray(v)})() for k, v in g["arrays"].items()
+        }
+
+
+def _workflow_map(exp, path, out):
+    """The map run as a user runs it (``ehd run``/``ehd fit --map``): run_analysis streams
+    the file twice (fits; raw curves into the results file)."""
+    import h5py
+
+    from ehd_pipeline.workflow import run_analysis
+
+    t0, c0 = time.perf_counter(), _cpu()
+    run_analysis(exp, "map", out, overwrite=True)
+    t, c = time.perf_counter() - t0, _cpu() - c0
+    with h5py.File(out, "r") as h5:
+        (name,) = [k for k in h5["analysis"] if k.startswith("map-")]
+        rec = _Record(h5, name)
+    return rec, t, c
+
+
 def force_volume(processes: int, d: Path) -> list[str]:
     import numpy as np
 
@@ -270,8 +301,6 @@ def gel_diagnostics(d: Path) -> list[str]:
 def qi_map(processes: int, n: int, d: Path) -> list[str]:
     from _synthetic_qi import write_synthetic_qi
 
-    from ehd_pipeline.io import iter_curves
-
     path = d / f"synthetic_{n}x{n}.jpk-qi-data"
     t0 = time.perf_counter()
     write_synthetic_qi(path, n, n)
@@ -283,7 +312,7 @@ def qi_map(processes: int, n: int, d: Path) -> list[str]:
     )
     load0 = _load()
     with _Memory() as mem:
-        rec, t, c = _map(exp, run, iter_curves(path), n * n)
+        rec, t, c = _workflow_map(exp, path, d / "qi.h5")
     rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     rss_child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     gb = 1024**3
@@ -293,13 +322,16 @@ def qi_map(processes: int, n: int, d: Path) -> list[str]:
         f"## 2. A synthetic {n} x {n} JPK QI map ({n * n} curves)",
         "",
         f"Written in {t_gen:.0f} s ({path.stat().st_size / 1e6:.0f} MB, the real QI file's "
-        "layout; benchmarks/_synthetic_qi.py). Run as a map straight from the file (stream), "
+        "layout; benchmarks/_synthetic_qi.py). Run as a user runs it (`run_analysis`, what "
+        "`ehd run` and `ehd fit --map` call): the file streamed twice, once for the fits "
+        "and once while its raw curves are written into the HDF5 results, "
         f"{processes} worker processes, chunks of {int(rec.settings['chunk'])} curves. Load "
         f"average before: {load0}; after: {_load()}.",
         "",
         "| quantity | value |",
         "|---|---|",
-        f"| wall time of the map run | {t:.0f} s ({t / (n * n) * 1e3:.1f} ms per curve) |",
+        f"| wall time of the map run, results file included | {t:.0f} s "
+        f"({t / (n * n) * 1e3:.1f} ms per curve) |",
         f"| CPU time, parent + workers | {c:.0f} s |",
         f"| peak sum of RSS, parent + {mem.workers} workers (sampled every 0.2 s) | "
         f"{mem.rss / gb:.3f} GB |",
