@@ -136,12 +136,7 @@ def load_run(
             else:
                 items = list(load(path, **overrides))
         except MissingMetadataError as exc:
-            raise MissingMetadataError(
-                exc.keys,
-                path,
-                hint="add them under 'metadata' in "
-                f"{exp.sidecar} (SI units, e.g. spring_constant: 0.1)",
-            ) from None
+            raise _with_hint(exc, path, exp) from None
         if not items:
             raise FormatError("the file holds no measurement", path)
         sha = file_sha256(path)
@@ -160,17 +155,22 @@ def load_run(
             if traced is not None:
                 traces[len(measurements)] = traced
             measurements.append(m.with_metadata(**fill))
-        entry = {
-            "path": rel,
-            "sha256": sha,
-            "bytes": path.stat().st_size,
-            "format": fmt,
-            "n_measurements": len(items),
-        }
-        if path.is_symlink() or path.resolve() != path:
-            entry["target"] = str(path.resolve())  # where a symlinked file's data live
-        inputs.append(entry)
+        inputs.append(_input_entry(path, rel, sha, fmt, len(items)))
     return measurements, inputs
+
+
+def _input_entry(path, rel, sha, fmt, n) -> dict:
+    """A run's record of one input file (stored in the results' configuration)."""
+    entry = {
+        "path": rel,
+        "sha256": sha,
+        "bytes": path.stat().st_size,
+        "format": fmt,
+        "n_measurements": n,
+    }
+    if path.is_symlink() or path.resolve() != path:
+        entry["target"] = str(path.resolve())  # where a symlinked file's data live
+    return entry
 
 
 def _with_hint(exc: MissingMetadataError, path, exp) -> MissingMetadataError:
@@ -218,11 +218,7 @@ def iter_run(exp: Experiment, run: str, inputs: list, *, expect=None, log=None):
             raise _with_hint(exc, path, exp) from None
         if not n:
             raise FormatError("the file holds no measurement", path)
-        entry = {"path": rel, "sha256": sha, "bytes": path.stat().st_size, "format": fmt}
-        entry["n_measurements"] = n
-        if path.is_symlink() or path.resolve() != path:
-            entry["target"] = str(path.resolve())
-        inputs.append(entry)
+        inputs.append(_input_entry(path, rel, sha, fmt, n))
 
 
 def _streamed_map(exp, run, log):
