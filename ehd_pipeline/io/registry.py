@@ -202,25 +202,41 @@ def load(path, **metadata_overrides) -> list:
     fmt = find_format(path)
     unit = _SENSITIVITY_UNITS.get(fmt.name)
     notes = _check_overrides(metadata_overrides, path, unit)
-    try:
+    with _reader_errors(fmt, path):
         items = fmt.loader(path, **metadata_overrides)
         items = _flag_implausible(items, metadata_overrides, notes, path, unit)
-    except EhdError:
-        raise
-    except MemoryError:
-        raise FormatError(
-            f"{fmt.label}: the file claims more data than fits in memory (corrupt header?)", path
-        ) from None
-    except (KeyboardInterrupt, SystemExit, GeneratorExit):
-        raise
-    except BaseException as exc:  # afmformats' errors derive from BaseException
-        raise FormatError(
-            f"{fmt.label}: cannot read the file ({type(exc).__name__}: {exc})", path
-        ) from exc
     from ._plausibility import warn_file
 
     warn_file(path, items)
     return items
+
+
+class _reader_errors:
+    """Context of a format's reader: its failures become :class:`FormatError` naming the
+    file (an :class:`EhdError` and interrupts pass unchanged; afmformats' errors derive
+    from BaseException)."""
+
+    def __init__(self, fmt, path):
+        self.fmt, self.path = fmt, path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if exc is None or isinstance(exc, (EhdError, KeyboardInterrupt, SystemExit, GeneratorExit)):
+            return False
+        if isinstance(exc, MemoryError):
+            raise FormatError(
+                f"{self.fmt.label}: the file claims more data than fits in memory "
+                "(corrupt header?)",
+                self.path,
+            ) from None
+        raise FormatError(
+            f"{self.fmt.label}: cannot read the file ({type(exc).__name__}: {exc})", self.path
+        ) from exc
+
+
+_END = object()  # the end of a reader's iteration
 
 
 def iter_curves(path, **metadata_overrides) -> Iterator:
@@ -261,22 +277,10 @@ def iter_curves(path, **metadata_overrides) -> Iterator:
         # warnings are caught around the read only, never while the consumer holds the item
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            try:
-                item = next(items)
-            except StopIteration:
+            with _reader_errors(fmt, path):
+                item = next(items, _END)
+            if item is _END:
                 break
-            except EhdError:
-                raise
-            except MemoryError:
-                raise FormatError(
-                    f"{fmt.label}: the file claims more data than fits in memory", path
-                ) from None
-            except (KeyboardInterrupt, SystemExit, GeneratorExit):
-                raise
-            except BaseException as exc:
-                raise FormatError(
-                    f"{fmt.label}: cannot read the file ({type(exc).__name__}: {exc})", path
-                ) from exc
             (item,) = _flag_implausible([item], metadata_overrides, notes, path, unit)
         for w in caught:
             if str(w.message) not in texts:
