@@ -53,11 +53,9 @@ from .models import (
     FitReport,
     ForceModel,
     ParameterEstimate,
-    failed_report,
-    minimize,
-    physical_limits,
+    default_max_nfev,
+    fit_residual,
     scale_of,
-    summarize_fit,
 )
 from .stages import PreparedCurve
 
@@ -499,17 +497,6 @@ def _blocks(
     return blocks
 
 
-def default_max_nfev(nvarys: int) -> int:
-    """Default cap on the residual evaluations of a global force fit.
-
-    ``max(2000, 100 (nvarys + 1))``: converging fits of this package take 10-150
-    (28 free parameters over four curves: 117, ``reports/decouple_speed.md``);
-    lmfit's own default, 2000 (nvarys + 1), lets a fit of a model that does not
-    describe the data run for many minutes before it says so.
-    """
-    return max(2000, 100 * (int(nvarys) + 1))
-
-
 def _radius(curves, fixed):
     if fixed.get("radius") is not None:
         return fixed
@@ -603,7 +590,7 @@ def fit_global(
         the zero offset's bound).
     max_nfev, max_time : int, float, optional
         Caps on residual evaluations and wall time [s] (status ``stopped_at_cap``).
-        ``max_nfev`` defaults to :func:`default_max_nfev` of the free parameters
+        ``max_nfev`` defaults to :func:`~.models.default_max_nfev` of the free parameters
         (a model that cannot describe the data otherwise wanders for 10^5
         evaluations: an Asylum adhesion curve ran > 9 min).
 
@@ -706,18 +693,6 @@ def fit_global(
         return np.concatenate(out)
 
     units = {n: PARAMETERS[n.split(SEP)[0]].unit for n in params}
-    if max_nfev is None:
-        max_nfev = default_max_nfev(sum(p.vary for p in params.values()))
-    run = minimize(
-        residual,
-        params,
-        method="leastsq",
-        nan_policy="raise",
-        max_nfev=max_nfev,
-        max_time=max_time,
-        physical=physical_limits(params, scales),
-    )
-    res = run.result
     sigmas = np.concatenate([np.full(b.force.size, b.sigma) for b in blocks])
     definition = (
         "(data - model) / w, w = sqrt(sigma^2 (1 - dF/dD / k)^2 + (dF/dv sigma_v)^2) "
@@ -725,28 +700,19 @@ def fit_global(
         if velocity_noise
         else "(data - model) / sigma (baseline noise of the curve's segment)"
     )
-    if res is None:
-        report = failed_report(
-            params,
-            units,
-            scales,
-            f"global {run.error}",
-            sum(b.force.size for b in blocks),
-            sigma=sigmas,
-            residual_definition=definition,
-        )
-    else:
-        report = summarize_fit(
-            res,
-            units,
-            scales,
-            initial=run.initial,
-            held=run.held,
-            cap=run.cap,
-            sigma=sigmas,
-            nfev=run.nfev,
-            residual_definition=definition,
-        )
+    report = fit_residual(
+        residual,
+        params,
+        units,
+        scales,
+        ndata=sum(b.force.size for b in blocks),
+        sigma=sigmas,
+        max_nfev=max_nfev,
+        max_time=max_time,
+        residual_definition=definition,
+        failure_prefix="global ",
+    )
+    res = report.lmfit_result  # the lmfit result (None: the residual raised)
     final = {n: p.value for n, p in report.params.items()}
     kinds = {c: MODELS[c].kind for c in model.components}
     comps = []

@@ -95,6 +95,8 @@ __all__ = [
     "check_parameter",
     "minimize",
     "MinimizerRun",
+    "default_max_nfev",
+    "fit_residual",
     "SUCCESS_STATUSES",
     "RESIDUAL_DEFINITION",
     "standalone_model",
@@ -968,6 +970,8 @@ def summarize_fit(
     initial: Mapping[str, float] | None = None,
     held: Mapping[str, str] | None = None,
     cap: str | None = None,
+    cap_limit: float | None = None,
+    cap_hint: str | None = None,
     sigma=None,
     nfev: int | None = None,
     residual_definition: str = RESIDUAL_DEFINITION,
@@ -985,7 +989,10 @@ def summarize_fit(
     (scaled) value into SI; the report is in SI units. ``initial``: start
     values (lmfit units) by name; ``held``: parameters :func:`minimize` held on
     their physical limit (name -> "minimum"/"maximum"); ``cap``: the cap that stopped the minimiser
-    ("evaluations" or "wall_time"); ``sigma``: the sigma of the residual [SI].
+    ("evaluations" or "wall_time"), ``cap_limit`` its value (evaluations or [s];
+    :attr:`MinimizerRun.max_nfev` / ``max_time``) and ``cap_hint`` how to raise it
+    (default: the ``max_nfev`` / ``max_time`` keyword of the fit); ``sigma``: the sigma
+    of the residual [SI].
 
     Reparametrised fits: ``transforms`` maps a reported (canonical) name to
     ``(internal, derivative)``: the free lmfit variable it is computed from (the
@@ -1020,11 +1027,18 @@ def summarize_fit(
             corr = covar / np.outer(d, d)
     if cap is not None:
         statuses.append("stopped_at_cap")
-        what = "residual evaluations (max_nfev)" if cap == "evaluations" else "wall time (max_time)"
+        key = "max_nfev" if cap == "evaluations" else "max_time"
+        what = "residual evaluations" if key == "max_nfev" else "wall time"
+        if cap_limit is None:
+            what += f" ({key})"
+        else:
+            limit = f"{int(cap_limit)}" if key == "max_nfev" else f"{cap_limit:g} s"
+            what += f" ({key} = {limit})"
         messages.append(
             f"the cap on {what} was reached after {result.nfev if nfev is None else nfev} "
             f"evaluations, before convergence ({result.message}): the values are the last "
-            "ones tried, not an optimum"
+            f"ones tried, not an optimum; {cap_hint or f'raise the fit keyword {key}'} if "
+            "the fit needs more (a model that cannot describe the data may never converge)"
         )
     elif not result.success:
         statuses.append("no_convergence")
@@ -1244,6 +1258,10 @@ class MinimizerRun:
         Residual evaluations of all passes.
     seconds : float
         Wall time of all passes [s].
+    max_nfev : int
+        The cap on evaluations applied (given, or :func:`default_max_nfev`).
+    max_time : float or None
+        The cap on wall time applied [s] (None: none).
     """
 
     result: Any
@@ -1253,6 +1271,15 @@ class MinimizerRun:
     initial: Mapping[str, float]
     nfev: int
     seconds: float
+    max_nfev: int
+    max_time: float | None = None
+
+    @property
+    def cap_limit(self) -> float | None:
+        """The value of the cap that stopped the run (``cap``), else None."""
+        if self.cap == "evaluations":
+            return self.max_nfev
+        return self.max_time if self.cap == "wall_time" else None
 
 
 def physical_limits(
@@ -1267,6 +1294,18 @@ def physical_limits(
         sc = float((scales or {}).get(n, 1.0))
         out[n] = (spec.physical_minimum / sc, spec.physical_maximum / sc)
     return out
+
+
+def default_max_nfev(nvarys: int) -> int:
+    """Default cap on the residual evaluations of a fit (:func:`minimize` with
+    ``max_nfev=None``).
+
+    ``max(2000, 100 (nvarys + 1))``: converging force fits of this package take 10-150
+    (28 free parameters over four curves: 117, ``reports/decouple_speed.md``);
+    lmfit's own default, 2000 (nvarys + 1), lets a fit of a model that does not
+    describe the data run for many minutes before it says so.
+    """
+    return max(2000, 100 * (int(nvarys) + 1))
 
 
 def minimize(
@@ -1290,7 +1329,9 @@ def minimize(
     method : str
         lmfit method ("leastsq" or "least_squares").
     max_nfev : int, optional
-        Cap on residual evaluations (all passes together).
+        Cap on residual evaluations (all passes together); default
+        :func:`default_max_nfev` of the free parameters (the EHD and dynamic fits
+        pass their own).
     max_time : float, optional
         Cap on wall time [s] (checked after each evaluation).
     physical : mapping of str to (float, float), optional
@@ -1309,13 +1350,16 @@ def minimize(
 
     t0 = time.perf_counter()
     initial = {n: float(p.value) for n, p in params.items()}
+    if max_nfev is None:
+        max_nfev = default_max_nfev(sum(bool(p.vary) for p in params.values()))
+    max_nfev = int(max_nfev)
     state = {"n": 0, "cap": None}
 
     def stop(pars, it, resid, *args, **kw):
         if state["cap"] is not None:  # lmfit's re-evaluation after the abort
             return True
         state["n"] += 1
-        if max_nfev is not None and state["n"] >= max_nfev:
+        if state["n"] >= max_nfev:
             state["cap"] = "evaluations"
             return True
         if max_time is not None and time.perf_counter() - t0 > max_time:
@@ -1365,6 +1409,75 @@ def minimize(
         initial=MappingProxyType(initial),
         nfev=state["n"],
         seconds=time.perf_counter() - t0,
+        max_nfev=max_nfev,
+        max_time=max_time,
+    )
+
+
+#: How to raise each cap of a force fit (:func:`fit_residual`), named in its message.
+FORCE_CAP_HINTS = MappingProxyType(
+    {
+        "evaluations": "raise max_nfev (the keyword of ForceModel.fit and decouple.fit_global; "
+        "'analysis: max_nfev:' in the experiment file or the 'ehd fit --config' file)",
+        "wall_time": "raise max_time [s] (the keyword of ForceModel.fit and decouple.fit_global)",
+    }
+)
+
+
+def fit_residual(
+    residual,
+    params: lmfit.Parameters,
+    units: Mapping[str, str],
+    scales: Mapping[str, float],
+    *,
+    ndata: int,
+    sigma=None,
+    max_nfev: int | None = None,
+    max_time: float | None = None,
+    residual_definition: str = RESIDUAL_DEFINITION,
+    failure_prefix: str = "",
+) -> FitReport:
+    """The one force fit: :func:`minimize` of ``residual`` (lmfit "leastsq", NaN raises,
+    the parameters' physical limits from :func:`physical_limits`) summarised by
+    :func:`summarize_fit` (:func:`failed_report` when the residual raised).
+
+    Shared by :meth:`ForceModel.fit` and :func:`~.decouple.fit_global`. ``max_nfev``
+    defaults to :func:`default_max_nfev` of the free parameters; a fit stopped by either
+    cap has status ``stopped_at_cap`` and a message naming the cap and how to raise it.
+    ``ndata``: the points fitted (for the failed report); ``sigma`` [N]: the sigma of the
+    residual; ``failure_prefix``: put before the failure message (e.g. "global ").
+    """
+    run = minimize(
+        residual,
+        params,
+        method="leastsq",
+        nan_policy="raise",
+        max_nfev=max_nfev,
+        max_time=max_time,
+        physical=physical_limits(params, scales),
+    )
+    if run.result is None:
+        return failed_report(
+            params,
+            units,
+            scales,
+            f"{failure_prefix}{run.error}",
+            ndata,
+            sigma=sigma,
+            residual_definition=residual_definition,
+        )
+    return summarize_fit(
+        run.result,
+        units,
+        scales,
+        initial=run.initial,
+        held=run.held,
+        cap=run.cap,
+        cap_limit=run.cap_limit,
+        cap_hint=FORCE_CAP_HINTS.get(run.cap),
+        sigma=sigma,
+        nfev=run.nfev,
+        residual_definition=residual_definition,
     )
 
 
@@ -1603,8 +1716,9 @@ class ForceModel:
         """Weighted least-squares fit of ``data`` [N] (residual (data - model)/sigma).
 
         ``max_nfev`` / ``max_time`` [s] cap the residual evaluations and the wall
-        time (status ``stopped_at_cap``). Returns a :class:`FitReport` in SI
-        units; a failure is a status, not an exception.
+        time (status ``stopped_at_cap``, the message names the cap); ``max_nfev``
+        defaults to :func:`default_max_nfev` of the free parameters. Returns a
+        :class:`FitReport` in SI units; a failure is a status, not an exception.
         """
         y = np.asarray(data, float)
         arrays = {k: np.asarray(inputs[k], float) for k in self.inputs if k in inputs}
@@ -1619,27 +1733,15 @@ class ForceModel:
             v = {n: val * scales[n] for n, val in pars.valuesdict().items()}
             return (y - self.evaluate(arrays, v)) / s
 
-        run = minimize(
+        return fit_residual(
             residual,
             params,
-            method="leastsq",
-            nan_policy="raise",
-            max_nfev=max_nfev,
-            max_time=max_time,
-            physical=physical_limits(params, scales),
-        )
-        sig = None if sigma is None else np.array(s)
-        if run.result is None:
-            return failed_report(params, self.units(), scales, run.error, y.size, sigma=sig)
-        return summarize_fit(
-            run.result,
             self.units(),
             scales,
-            initial=run.initial,
-            held=run.held,
-            cap=run.cap,
-            sigma=sig,
-            nfev=run.nfev,
+            ndata=y.size,
+            sigma=None if sigma is None else np.array(s),
+            max_nfev=max_nfev,
+            max_time=max_time,
         )
 
 

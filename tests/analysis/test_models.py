@@ -345,6 +345,49 @@ def test_caps_on_evaluations_end_with_a_named_status():
     assert rep.nfev == 3
 
 
+def test_a_single_curve_fit_that_cannot_converge_stops_at_the_default_cap():
+    """DLVO with both potentials, the Hamaker constant, the Debye length and the zero offset
+    free, fitted to pure noise: the potentials trade along a valley (their product is all
+    the data see) and leastsq wanders (measured: still not converged after 20000
+    evaluations). Without a default cap ForceModel.fit ran uncapped; now it stops at
+    default_max_nfev and says so, naming the cap and how to raise it; an explicit larger
+    cap is honoured exactly."""
+    sep = np.geomspace(1e-9, 100e-9, 300)
+    noise = np.random.default_rng(1).normal(0.0, 1e-10, sep.size)
+    model = md.ForceModel(["dlvo"])
+    free = ("hamaker_constant", "debye_length", "surface_potential_1", "surface_potential_2")
+    kw = dict(fixed={"radius": 5e-6}, free=free + ("zero_offset",), sigma=1e-11)
+    rep = model.fit(noise, {"separation": sep}, **kw)
+    cap = md.default_max_nfev(5)
+    assert rep.nvarys == 5 and cap == 2000
+    assert rep.status == "stopped_at_cap" and not rep.success
+    assert rep.nfev == cap
+    assert f"max_nfev = {cap}" in rep.message and "analysis: max_nfev:" in rep.message
+    more = model.fit(noise, {"separation": sep}, max_nfev=cap + 500, **kw)
+    assert more.status == "stopped_at_cap" and more.nfev == cap + 500
+    assert f"max_nfev = {cap + 500}" in more.message
+
+
+def test_minimize_applies_the_default_cap_and_keeps_an_explicit_one():
+    """The cap lives in the one minimiser: None -> default_max_nfev of the free parameters
+    (an explicit cap, as the EHD and dynamic fits pass, is kept as given)."""
+    import lmfit
+
+    params = lmfit.Parameters()
+    for n in "abc":
+        params.add(n, value=1.0)
+    params["c"].set(vary=False)
+
+    def residual(p):
+        return np.array([p["a"].value - 2.0, p["b"].value + 1.0, 0.0])
+
+    run = md.minimize(residual, params)
+    assert run.max_nfev == md.default_max_nfev(2) and run.cap is None and run.cap_limit is None
+    assert md.minimize(residual, params, max_nfev=7).max_nfev == 7
+    capped = md.minimize(residual, params, max_nfev=2)
+    assert capped.cap == "evaluations" and capped.nfev == 2 and capped.cap_limit == 2
+
+
 def test_fit_report_carries_bounds_initial_values_and_the_residual_definition():
     model = md.ForceModel(["vdw"])
     y = model.evaluate({"separation": D}, model.defaults(radius=5e-6, hamaker_constant=3e-20))
