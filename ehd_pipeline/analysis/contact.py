@@ -94,7 +94,20 @@ __all__ = [
     "find_contact",
     "ONSET_EXPONENTS",
     "CONSENSUS_METHODS",
+    "DETAIL_CHOSEN",
+    "DETAIL_EXCLUDED",
+    "DETAIL_COMPLIANCE_RATIO",
 ]
+
+#: Key of :attr:`ContactEstimate.details` of a ``consensus`` estimate: the definition whose
+#: position is reported (read through :attr:`ContactEstimate.chosen`).
+DETAIL_CHOSEN = "chosen"
+#: Key of a ``consensus`` estimate's details: definitions not applicable -> the reason
+#: (read through :attr:`ContactEstimate.excluded`).
+DETAIL_EXCLUDED = "excluded"
+#: Key of a ``constant_compliance`` estimate's details: the contact slope over the spring
+#: constant (read through :attr:`ContactEstimate.compliance_ratio`).
+DETAIL_COMPLIANCE_RATIO = "compliance_ratio"
 
 
 @dataclass(frozen=True, eq=False)
@@ -160,7 +173,10 @@ class ContactEstimate:
     segment : str
         The segment it was found on.
     details : mapping
-        Method-specific numbers (SI), e.g. the compliance slope.
+        Method-specific numbers (SI), e.g. the compliance slope. The keys other modules
+        read are constants (:data:`DETAIL_CHOSEN`, :data:`DETAIL_EXCLUDED`,
+        :data:`DETAIL_COMPLIANCE_RATIO`) read through the properties ``chosen``,
+        ``excluded`` and ``compliance_ratio``.
     flags : tuple of str
         Doubts about this estimate (each also issued as a
         :class:`~ehd_pipeline.errors.ContactWarning`): ``"not_hard_wall"``,
@@ -184,6 +200,24 @@ class ContactEstimate:
                 f"(position {self.position!r} m, uncertainty {self.uncertainty!r} m)"
             )
         object.__setattr__(self, "details", MappingProxyType(dict(self.details)))
+
+    @property
+    def chosen(self) -> str | None:
+        """``consensus``: the definition whose position is reported (None for the others)."""
+        return self.details.get(DETAIL_CHOSEN)
+
+    @property
+    def excluded(self) -> Mapping[str, str]:
+        """``consensus``: definitions not applicable to this curve -> the reason (e.g.
+        ``constant_compliance`` on a compliant sample); empty for the other methods."""
+        return MappingProxyType(dict(self.details.get(DETAIL_EXCLUDED) or {}))
+
+    @property
+    def compliance_ratio(self) -> float | None:
+        """``constant_compliance``: the contact slope over the spring constant (None for the
+        others)."""
+        ratio = self.details.get(DETAIL_COMPLIANCE_RATIO)
+        return None if ratio is None else float(ratio)
 
     def to_dict(self) -> dict:
         return {
@@ -402,7 +436,7 @@ def _constant_compliance(
         data.segment,
         {
             "slope": float(slope),
-            "compliance_ratio": ratio,
+            DETAIL_COMPLIANCE_RATIO: ratio,
             "hard_wall": hard,
             "fit_points": int(npts),
             "standard_error": se,
@@ -952,7 +986,7 @@ def _consensus(data: ContactInput, methods: str, prefer: str, agreement: float):
         if name == "constant_compliance" and not hard:
             excluded[name] = (
                 f"not a contact definition on this compliant sample (contact "
-                f"slope {est.details['compliance_ratio']:.3g} x k)"
+                f"slope {est.compliance_ratio:.3g} x k)"
             )
         elif hard and name in ("onset_fit", "baseline_deviation"):
             excluded[name] = (
@@ -1011,12 +1045,12 @@ def _consensus(data: ContactInput, methods: str, prefer: str, agreement: float):
         best.index,
         data.segment,
         {
-            "chosen": chosen,
+            DETAIL_CHOSEN: chosen,
             "own_uncertainty": float(best.uncertainty),
             "method_spread": float(spread),
             "positions": {n: float(e.position) for n, e in runs.items()},
             "uncertainties": {n: float(e.uncertainty) for n, e in runs.items()},
-            "excluded": excluded,
+            DETAIL_EXCLUDED: excluded,
             "failed": failed,
             "disagreeing": disagree,
         },

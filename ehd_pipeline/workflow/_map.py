@@ -226,17 +226,17 @@ def _compliant(est, segments) -> str:
     if est is None:
         return ""
     if "not_hard_wall" in est.flags:
-        ratio = est.details.get("compliance_ratio")
-        said = f" (contact slope {ratio:.3g} x k)" if isinstance(ratio, float) else ""
+        ratio = est.compliance_ratio
+        said = f" (contact slope {ratio:.3g} x k)" if ratio is not None else ""
         return (
             f"the {est.method} contact is not on a hard wall{said}: the sample deforms, so "
             "the points at positive separation next to it are indentation"
         )
-    excluded = est.details.get("excluded") or {}
+    excluded = est.excluded  # named attributes of the consensus estimate (analysis.contact)
     if (
         "retract" in segments
         and "constant_compliance" in excluded
-        and est.details.get("chosen") in ("onset_fit", "baseline_deviation")
+        and est.chosen in ("onset_fit", "baseline_deviation")
     ):
         return (
             f"the sample is compliant ({est.method}: {excluded['constant_compliance']}): "

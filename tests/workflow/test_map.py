@@ -193,6 +193,41 @@ def test_map_of_a_gel_force_volume_ends_fast_as_compliant(shared_afm, tmp_path, 
     assert np.isfinite(rec.arrays["contact"].values).sum() == 6
 
 
+@pytest.mark.parametrize(
+    "source",
+    ["20200904_Egel4-Z1.0_00025.spm", "raw_examples/afm_soft_pdms/pdms_v02000nm_s.tsv"],
+)
+def test_the_compliant_verdict_rests_on_the_consensus_details(request, source):
+    """The map screen's 'compliant_sample' verdict on a consensus contact reads two of its
+    details (analysis.contact: the definitions excluded, the one chosen) through named
+    attributes: on a real hydrogel curve (Bruker, ~0.1 k contact slope) and on the soft
+    PDMS example the retract is called compliant; with either detail missing it is not, so
+    a key renamed at one end (the verdict silently off) fails here."""
+    import dataclasses
+
+    from ehd_pipeline.analysis import contact as ct
+    from ehd_pipeline.analysis import stages as st
+    from ehd_pipeline.workflow._map import _compliant
+
+    if source.startswith("raw_examples"):
+        path = REPO / source
+    else:
+        path = request.getfixturevalue("shared_afm")(source)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the contact warnings of a compliant sample
+        prep = st.run_pipeline(ehd.load(path)[0], ["force", "split", "baseline"])
+        est = ct.find_contact(st.contact_input(prep), "consensus")
+    assert est.chosen == "onset_fit" == est.details[ct.DETAIL_CHOSEN]
+    assert "constant_compliance" in est.excluded
+    assert dict(est.excluded) == est.details[ct.DETAIL_EXCLUDED]
+    why = _compliant(est, ("approach", "retract"))
+    assert "compliant" in why and est.excluded["constant_compliance"] in why
+    assert _compliant(est, ("approach",)) == ""  # the approach onset is out of contact
+    for key in (ct.DETAIL_EXCLUDED, ct.DETAIL_CHOSEN):
+        details = {k: v for k, v in est.details.items() if k != key}
+        assert _compliant(dataclasses.replace(est, details=details), ("retract",)) == ""
+
+
 def _map_experiment(tmp_path, source, **analysis):
     import yaml
 
