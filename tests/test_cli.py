@@ -119,10 +119,25 @@ def test_info_reports_bad_files_and_continues(fake, tmp_path, capsys):
     d_missing, d_unknown, d_good = _json_lines(cap.out)
     assert "not found" in d_missing["error"] and "unknown file format" in d_unknown["error"]
     assert d_good["curves"][0]["n_points"] == 5
-    errors = cap.err.strip().splitlines()
+    *errors, last = cap.err.strip().splitlines()
     assert len(errors) == 2 and all(e.startswith("ehd info: error: ") for e in errors)
     assert str(missing) in errors[0] and str(unknown) in errors[1]
+    assert last.startswith("ehd info: 2 of 3 files could not be read and were skipped")
+    assert last.endswith(f"{missing}, {unknown}") and str(good) not in last
     assert "Traceback" not in cap.err
+
+
+def test_info_on_a_globbed_data_folder_skips_its_notes(shared_afm, capsys):
+    """`ehd info folder/*` on the real data folder: its PROVENANCE.md is named as skipped with
+    the reason, the instrument file beside it is described, the exit status is 2."""
+    notes = shared_afm("PROVENANCE.md")
+    ibw = shared_afm("fmt-igor-fd_SiN_FD_plot.ibw")
+    assert main(["info", str(notes), str(ibw)]) == 2
+    cap = capsys.readouterr()
+    assert f"{ibw}: asylum-ibw" in cap.out and "2016 points" in cap.out
+    error, last = cap.err.strip().splitlines()
+    assert error.startswith(f"ehd info: error: {notes}: unknown file format (suffix '.md'")
+    assert "1 of 2 files could not be read and were skipped" in last and str(notes) in last
 
 
 def test_debug_shows_the_exception(tmp_path):

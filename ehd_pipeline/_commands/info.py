@@ -25,9 +25,11 @@ they do not change the exit status.
 A dynamic response has ``"kind": "dynamic_response"``, ``frequency`` [Hz],
 ``amplitude`` [m] and ``has_errors``.
 Film profiles have ``"kind": "film_profiles"``, ``n_t``, ``n_r`` and
-``series`` instead of segments. A file that cannot be read at all gives
-``{"path": ..., "error": "..."}`` (and the message on stderr); the exit
-status is then 2, otherwise 0.
+``series`` instead of segments. A file that cannot be read at all (not found, an
+unknown format such as a ``PROVENANCE.md`` caught by a folder glob, a corrupt file)
+gives ``{"path": ..., "error": "..."}`` (and the message on stderr) and is skipped:
+the other files are still described, and when several files were named a last
+stderr line lists the skipped ones. The exit status is then 2, otherwise 0.
 """
 
 from __future__ import annotations
@@ -228,7 +230,7 @@ def _print_text(d) -> None:
 
 def run(args) -> int:
     overrides = metadata_overrides(args)
-    status = 0
+    skipped = []
     for path in args.files:
         try:
             d = describe(path, overrides)
@@ -238,10 +240,16 @@ def run(args) -> int:
             print(f"ehd info: error: {exc}", file=sys.stderr)
             if args.json:
                 print(json.dumps({"path": str(path), "error": str(exc)}), flush=True)
-            status = 2
+            skipped.append(str(path))
             continue
         if args.json:
             print(json.dumps(d), flush=True)
         else:
             _print_text(d)
-    return status
+    if skipped and len(args.files) > 1:
+        print(
+            f"ehd info: {len(skipped)} of {len(args.files)} files could not be read and were "
+            f"skipped (reasons above; exit status 2): {', '.join(skipped)}",
+            file=sys.stderr,
+        )
+    return 2 if skipped else 0
