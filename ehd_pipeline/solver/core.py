@@ -98,6 +98,29 @@ class _Drive:
             return -(d.velocity + d.acceleration * t)
         return -d.velocity
 
+    def loop_arrays(self):
+        """``(drv, tk, zk)`` of the compiled loop's drive (:func:`._loop_nb._position`), or
+        None for an oscillating drive (the Python loop runs it)."""
+        d = self.d
+        if d.oscillation is not None:
+            return None
+        nan = math.nan
+        if d.kind == "table":
+            drv = np.array([1.0, 0.0, 0.0, nan, 0.0, nan, 0.0])
+            return drv, np.asarray(self.tk, float), np.asarray(self.zk, float)
+        drv = np.array(
+            [
+                0.0,
+                float(d.start_separation),
+                float(d.velocity),
+                nan if d.acceleration is None else float(d.acceleration),
+                0.0 if d.retract_velocity is None else float(d.retract_velocity),
+                nan if self.t_turn is None else float(self.t_turn),
+                0.0 if self.z_turn is None else float(self.z_turn),
+            ]
+        )
+        return drv, np.zeros(1), np.zeros(1)
+
     @property
     def speed_scale(self):
         d = self.d
@@ -678,6 +701,8 @@ def _reach_bound(scene, drive, st0):
             f"t = {st.t:.6g} s, separation {st.D:.6g} m, central gap {st.h[0]:.6g} m"
         )
 
+    # the same test in numbers, for the compiled loop (:mod:`._loop_nb`)
+    bound.limits = (D0, h00, travel_max, t_max)
     return bound
 
 

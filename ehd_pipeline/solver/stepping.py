@@ -42,6 +42,7 @@ limit sets the steps (reports/solver_accuracy.md).
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
@@ -64,6 +65,10 @@ MAX_ORDER = 4
 #: of the force at the stop was -6e-4 (0.25), -2.5e-4 (0.15), -8e-5 (0.1) on the
 #: colloid-probe case at N = 61 for any rtol from 1e-2 to 1e-4 (BDF4).
 GAP_CHANGE = 0.1
+#: Run :meth:`Integrator.run` in the compiled loop (:mod:`._loop_nb`) where it covers the
+#: scene (``EHD_NO_COMPILED_LOOP=1``, or False here, keeps the Python loop; the tests
+#: compare both).
+USE_COMPILED_LOOP = os.environ.get("EHD_NO_COMPILED_LOOP", "").strip() in ("", "0")
 
 
 def bdf_coefficients(dts, order):
@@ -185,8 +190,10 @@ class StepEquations(Protocol):
     ``drive`` (``turn(t)`` after a turn condition). Methods: the scaled residual and
     state of one implicit step, its Jacobian, the conservation projection, the
     Kelvin-Voigt coefficients and the disjoining pressure with its slope; optionally the
-    compiled Newton iterations (``newton_nb``, returning None where not available) and
-    the compiled ``kernels`` module (None: numpy code).
+    compiled Newton iterations (``newton_nb``, returning None where not available), the
+    compiled ``kernels`` module (None: numpy code) and the constants of the compiled loop
+    (``loop_args``, None where it does not cover the system; the drive then needs
+    ``loop_arrays()``).
     """
 
     n: int
@@ -199,6 +206,9 @@ class StepEquations(Protocol):
     drive: Any
     #: the compiled kernels (:mod:`._kernels_nb`) the system uses, or None (numpy code)
     kernels: Any
+    #: cost counters of the residual and Jacobian (the compiled loop adds its own to them)
+    rhs_evaluations: int
+    jacobian_evaluations: int
 
     def residual(self, x: np.ndarray, co: StepCoefficients) -> tuple: ...
 
@@ -212,6 +222,10 @@ class StepEquations(Protocol):
 
     def newton_nb(self, x, res, co, lu, piv, inv_wts, eta, fresh, residual_tol, newton_tol):
         """Compiled Newton iterations of a step, or None (then :meth:`residual` is used)."""
+
+    def loop_args(self) -> tuple | None:
+        """The constants of the compiled loop (:func:`._loop_nb.run_loop`), or None (the
+        Python loop runs)."""
 
 
 class Integrator:
@@ -354,7 +368,13 @@ class Integrator:
 
         ``bound(state)``, when given, is called after each accepted step: a
         message ends the run with status "unreachable".
+
+        Where the compiled loop covers the system, the drive, the events and the bound
+        (:meth:`_compiled_loop`), the same integration runs there (:mod:`._loop_nb`).
         """
+        loop = self._compiled_loop(events, bound)
+        if loop is not None:
+            return self._run_compiled(loop, x0, st0, dt0, events, breakpoints, t_end, min_dt, bound)
         s = self.sys
         pts = [_Point(st0, self.sys.spring)]
         x = x0
@@ -512,6 +532,182 @@ class Integrator:
             dt = max(dt_new, min_dt * 10)
             if self.max_dt is not None:
                 dt = min(dt, self.max_dt)
+
+    def _compiled_loop(self, events, bound):
+        """``(system constants, drive arrays)`` for :func:`._loop_nb.run_loop`, or None when
+        the Python loop must run: :data:`USE_COMPILED_LOOP` off, numba or its LAPACK binding
+        missing, a system the compiled kernels do not cover (slip, surface forces), an
+        oscillating drive, a bound or event the loop does not know."""
+        if not USE_COMPILED_LOOP:
+            return None
+        from . import _loop_nb
+
+        if not _loop_nb.available():
+            return None
+        s = self.sys
+        args = getattr(s, "loop_args", None)
+        arrays = getattr(getattr(s, "drive", None), "loop_arrays", None)
+        if args is None or arrays is None:
+            return None
+        if bound is not None and getattr(bound, "limits", None) is None:
+            return None
+        if any(ev.key not in _loop_nb.KEYS or ev.kind not in _loop_nb.KINDS for ev in events):
+            return None
+        P = args()
+        drive = arrays()
+        if P is None or drive is None:
+            return None
+        return P, drive
+
+    def _run_compiled(self, loop, x0, st0, dt0, events, breakpoints, t_end, min_dt, bound):
+        """:meth:`run` by the compiled loop: the same steps, counters and states; the
+        accepted states reach ``on_step`` in order, in batches."""
+        from . import _loop_nb as L
+        from .system import State
+
+        P, (drv, tk, zk) = loop
+        s = self.sys
+        n, nx = s.n, s.nx
+        keep = self.max_order + 2
+        hist = (
+            np.empty(keep),
+            np.empty(keep),
+            np.empty(keep),
+            np.empty(keep),
+            np.zeros((keep, n)),
+            np.zeros((keep, n)),
+            np.zeros((keep, n)),
+            np.zeros((keep, n)),
+        )
+        hT, hD, hF, hZ, hQ, hW, hH, hE = hist
+        hT[0], hD[0], hF[0], hZ[0] = st0.t, st0.D, st0.F, st0.Z
+        hQ[0], hH[0] = st0.q, st0.h
+        if s.deformable:
+            hW[0] = st0.w
+            hE[0] = _Point(st0, s.spring).e
+        for ev in events:
+            if ev.kind != "post_turn":
+                ev.arm(st0)
+        self.times = [st0.t]
+        self.orders = [0]
+        self.on_step(st0, "start")
+        nan = math.nan
+        ctl = np.array(
+            [
+                self.rtol,
+                self.F_scale,
+                self.residual_tol,
+                self.newton_tol,
+                self.gap_change,
+                min_dt,
+                nan if self.max_dt is None else self.max_dt,
+                nan if t_end is None else t_end,
+                dt0,
+                self._eta,
+                nan,
+            ],
+            dtype=float,
+        )
+        ist = np.array([self.max_steps, self.max_order, 1, 0, 0, 1, 0, -1], dtype=np.int64)
+        cnt = np.array(
+            [
+                self.steps,
+                self.rejected,
+                self.lu_decompositions,
+                self.newton_iterations,
+                s.rhs_evaluations,
+                s.jacobian_evaluations,
+            ],
+            dtype=np.int64,
+        )
+        ev_arrays = (
+            np.array([L.KEYS[ev.key] for ev in events], dtype=np.int64),
+            np.array([ev.target for ev in events], dtype=float),
+            np.array([L.KINDS[ev.kind] for ev in events], dtype=np.int64),
+            np.array([ev.scale for ev in events], dtype=float),
+        )
+        eref = np.array([0.0 if ev.ref is None else ev.ref for ev in events], dtype=float)
+        bnd = np.zeros(5)
+        if bound is not None:
+            bnd[0] = 1.0
+            bnd[1:] = [float(v) for v in bound.limits]
+        cap = int(min(256, self.max_steps + 1))
+        buf = (
+            np.empty(cap),
+            np.empty(cap),
+            np.empty(cap),
+            np.empty(cap),
+            np.empty((cap, n)),
+            np.empty((cap, n)),
+            np.empty((cap, n)),
+        )
+        bT, bD, bZ, bF, bQ, bH, bW = buf
+        bord = np.empty(cap, dtype=np.int64)
+        bkind = np.empty(cap, dtype=np.int64)
+        brst = np.empty(cap, dtype=np.bool_)
+        lu = np.empty((nx, nx), order="F")
+        pv = np.empty(nx, dtype=np.int32)
+        x = np.array(x0, dtype=float)
+        bps = np.asarray(list(breakpoints), dtype=float)
+        last = st0
+        kinds = L.RECORD_KINDS
+        while True:
+            code, nrec = L.run_loop(
+                P, drv, tk, zk, hist, x, lu, pv, ctl, ist, cnt, ev_arrays, eref, bps, bnd, buf,
+                bord, bkind, brst,
+            )  # fmt: skip
+            for i in range(nrec):
+                q = bQ[i].copy()
+                w = bW[i].copy() if s.deformable else None
+                st = State(float(bT[i]), q, q, bH[i].copy(), w, float(bD[i]), float(bZ[i]),
+                           float(bF[i]), None)  # fmt: skip
+                self.times.append(st.t)
+                self.orders.append(int(bord[i]))
+                kind = kinds[bkind[i]]
+                self.on_step(st, kind)
+                if kind == "turn":
+                    self.turn_time = st.t
+                if brst[i]:
+                    self.restarts.add(len(self.times) - 1)
+                last = st
+            if code != L.BUFFER_FULL:
+                break
+        (self.steps, self.rejected, self.lu_decompositions, self.newton_iterations) = (
+            int(v) for v in cnt[:4]
+        )
+        s.rhs_evaluations, s.jacobian_evaluations = int(cnt[4]), int(cnt[5])
+        self._eta = float(ctl[L.C_ETA])
+        self._lu = (lu, pv) if ist[L.I_LUVALID] else None
+        self._lu_dt = float(ctl[L.C_LUDT])
+        for ev, ref in zip(events, eref):
+            ev.ref = None if ref == 0.0 else float(ref)
+        if self.turn_time is not None:
+            s.drive.turn(self.turn_time)
+        ev = events[ist[L.I_EVENT]] if ist[L.I_EVENT] >= 0 else None
+        if code == L.MAX_STEPS:
+            return (
+                "max_steps",
+                f"the run stopped after numerics.max_steps = "
+                f"{self.max_steps} steps at t = {last.t:.6g} s",
+                last,
+                None,
+            )
+        if code == L.COLLAPSE:
+            return self._collapse(last, float(ctl[L.C_DT]))
+        if code == L.LOCATE_FAILED:
+            return (
+                "failure",
+                f"could not locate the condition {ev.name} after t = {last.t:.6g} s",
+                last,
+                None,
+            )
+        if code == L.CONTACT:
+            return ("contact", None, last, ev)
+        if code == L.STOP:
+            return ("stop_condition", None, last, ev)
+        if code == L.UNREACHABLE:
+            return ("unreachable", bound(last), last, None)
+        return ("finished", None, last, None)
 
     @staticmethod
     def _factor(err, k):

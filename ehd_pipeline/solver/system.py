@@ -164,6 +164,39 @@ class System:
                 self._nb_cG = self.cG if self.cG is not None else np.empty((0, 0))
                 self._nb_k = float(self.k) if self.spring else 1.0
 
+    def loop_args(self):
+        """The constants of the compiled integrator loop (:func:`._loop_nb.run_loop`), or
+        None when its kernels do not cover the scene (slip, surface forces, no numba)."""
+        if self.kernels is None:
+            return None
+        n = self.n
+        return (
+            n,
+            self.spring,
+            self.deformable,
+            self.Ps,
+            self.Hs,
+            self._nb_cG,
+            self.r2R,
+            self._face_shift2,
+            self._T8,
+            self.beta,
+            self._cL,
+            self.Wq,
+            self.R,
+            self._rate_scale,
+            self._nb_k,
+            float(self.tau),
+            12.0 * self.mu,
+            np.ascontiguousarray(self.row_scale[:n]),
+            self._T,
+            self._face_shift,
+            self.V,
+            self.Vsum,
+            0.0 if self.VcG is None else float(self.VcG[-1]),
+            _EMPTY if self.cG_lastcol is None else self.cG_lastcol,
+        )
+
     # -- helpers -------------------------------------------------------
     def kv_coefficients(self, alpha0, dt):
         """(a, b) of ``w = a cG q + b w_hist`` for this step."""
