@@ -69,6 +69,8 @@ GAP_CHANGE = 0.1
 #: scene (``EHD_NO_COMPILED_LOOP=1``, or False here, keeps the Python loop; the tests
 #: compare both).
 USE_COMPILED_LOOP = os.environ.get("EHD_NO_COMPILED_LOOP", "").strip() in ("", "0")
+#: accepted states the compiled loop records before it returns them to ``on_step``
+_RECORD_BATCH = 256
 
 
 def bdf_coefficients(dts, order):
@@ -631,7 +633,7 @@ class Integrator:
         if bound is not None:
             bnd[0] = 1.0
             bnd[1:] = [float(v) for v in bound.limits]
-        cap = int(min(256, self.max_steps + 1))
+        cap = int(min(_RECORD_BATCH, self.max_steps + 1))
         buf = (
             np.empty(cap),
             np.empty(cap),

@@ -1,0 +1,189 @@
+"""The compiled integrator loop (``_loop_nb.run_loop``) against the Python loop of
+``stepping.Integrator.run``: the same steps, orders, counters, events and fields, to the
+last bit, on every drive, stop, wall and ending the compiled loop covers; the scenes it
+does not cover run the Python loop.
+
+The Python loop is itself checked against closed forms and converged references in the
+other solver tests; this file checks that the compiled loop is the same algorithm."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ehd_pipeline.solver import _loop_nb, solve, stepping
+from ehd_pipeline.solver.scene import Scene
+
+pytestmark = pytest.mark.skipif(
+    not _loop_nb.available(), reason="numba (or its LAPACK binding) not importable"
+)
+
+R = 5e-6
+WALLS = {
+    "rigid": {"model": "rigid"},
+    "half_space": {"model": "half_space", "youngs_modulus": 1e5, "poisson_ratio": 0.5},
+    "kelvin_voigt": {
+        "model": "half_space",
+        "youngs_modulus": 1e5,
+        "poisson_ratio": 0.3,
+        "retardation_time": 1e-4,
+    },
+    "layer": {"model": "layer", "youngs_modulus": 1e6, "poisson_ratio": 0.4, "thickness": 1e-6},
+}
+APPROACH = {"start_separation": 100e-9, "velocity": 1e-4, "stop": {"central_gap": 10e-9}}
+
+
+def scene(wall="half_space", spring=True, drive=APPROACH, n=25, **numerics):
+    d = {
+        "probe": {"radius": R},
+        "fluid": {"viscosity": 1e-3},
+        "wall": WALLS[wall],
+        "drive": drive,
+        "numerics": {"grid_points": n, "rtol": 1e-3, "save_profiles": True, **numerics},
+    }
+    if spring:
+        d["spring"] = {"stiffness": 0.5}
+    return Scene.from_dict(d)
+
+
+def both(monkeypatch, sc, estimate=False):
+    """(compiled, python) results of a scene; asserts that the compiled loop ran."""
+    calls = []
+    real = _loop_nb.run_loop
+
+    def counted(*a):
+        calls.append(1)
+        return real(*a)
+
+    monkeypatch.setattr(_loop_nb, "run_loop", counted)
+    fast = solve(sc, error_estimate=estimate)
+    assert calls, "the compiled loop did not run"
+    monkeypatch.setattr(stepping, "USE_COMPILED_LOOP", False)
+    ref = solve(sc, error_estimate=estimate)
+    monkeypatch.setattr(stepping, "USE_COMPILED_LOOP", True)
+    return fast, ref
+
+
+def assert_same(fast, ref):
+    assert fast.status == ref.status
+    assert fast.message == ref.message
+    assert fast.counters == ref.counters
+    assert fast.events == ref.events
+    np.testing.assert_array_equal(fast.step_orders, ref.step_orders)
+    assert set(fast.series) == set(ref.series)
+    for k in ref.series:
+        np.testing.assert_array_equal(fast.series[k], ref.series[k], err_msg=k)
+    assert set(fast.profiles) == set(ref.profiles)
+    for k in ref.profiles:
+        np.testing.assert_array_equal(fast.profiles[k], ref.profiles[k], err_msg=k)
+
+
+@pytest.mark.parametrize("wall", sorted(WALLS))
+@pytest.mark.parametrize("spring", [True, False])
+def test_approach_to_a_stop(monkeypatch, wall, spring):
+    fast, ref = both(monkeypatch, scene(wall, spring))
+    assert ref.status == "stop_condition"
+    assert_same(fast, ref)
+
+
+def test_error_estimate_and_its_replays_unchanged(monkeypatch):
+    """The replays of the error estimate start from what the run recorded (times, orders,
+    restarts): the same estimate with either loop."""
+    fast, ref = both(monkeypatch, scene(), estimate=True)
+    assert_same(fast, ref)
+    assert fast.error_estimate == ref.error_estimate
+
+
+@pytest.mark.parametrize(
+    "drive",
+    [
+        # turn at a gap, retract at another speed, stop at a separation (post-turn event)
+        {
+            "start_separation": 100e-9,
+            "velocity": 1e-4,
+            "retract_velocity": 2e-4,
+            "turn": {"central_gap": 10e-9},
+            "stop": {"separation": 60e-9},
+        },
+        # turn at a time, stop on the force after the turn
+        {
+            "start_separation": 100e-9,
+            "velocity": 1e-4,
+            "turn": {"time": 8e-4},
+            "stop": {"force": 1e-11},
+        },
+        # constant acceleration to a minimum-gap stop
+        {
+            "start_separation": 100e-9,
+            "velocity": 5e-5,
+            "acceleration": 0.2,
+            "stop": {"minimum_gap": 12e-9},
+        },
+        # a table with kinks (BDF restarts at the knots) that ends at its last time
+        {"table": {"time": [0.0, 4e-4, 6e-4, 1e-3], "position": [100e-9, 60e-9, 60e-9, 30e-9]}},
+        # the same table cut by a time stop
+        {
+            "table": {"time": [0.0, 4e-4, 6e-4, 1e-3], "position": [100e-9, 60e-9, 60e-9, 30e-9]},
+            "stop": {"time": 7e-4},
+        },
+    ],
+    ids=["turn_gap", "turn_time_force_stop", "acceleration", "table", "table_time_stop"],
+)
+@pytest.mark.parametrize("spring", [True, False])
+def test_drives_and_events(monkeypatch, drive, spring):
+    fast, ref = both(monkeypatch, scene(drive=drive, spring=spring))
+    assert ref.success, ref.message
+    assert_same(fast, ref)
+
+
+def test_contact_unreachable_and_max_steps(monkeypatch):
+    # contact: the gap closes below numerics.contact_gap before the stop
+    deep = dict(APPROACH, stop={"central_gap": 1e-9})
+    fast, ref = both(monkeypatch, scene("rigid", spring=False, drive=deep, contact_gap=3e-9))
+    assert ref.status == "contact"
+    assert_same(fast, ref)
+    # unreachable: retracting from 20 nm toward a 1 nm gap (the bound on the travel)
+    away = {"start_separation": 20e-9, "velocity": -1e-4, "stop": {"central_gap": 1e-9}}
+    fast, ref = both(monkeypatch, scene(drive=away))
+    assert ref.status == "unreachable"
+    assert_same(fast, ref)
+    # max_steps
+    fast, ref = both(monkeypatch, scene(max_steps=7))
+    assert ref.status == "max_steps"
+    assert_same(fast, ref)
+
+
+def test_record_batches(monkeypatch):
+    """A run longer than the compiled loop's record buffers returns to Python to empty
+    them and resumes: the same run."""
+    monkeypatch.setattr(stepping, "_RECORD_BATCH", 5)
+    fast, ref = both(monkeypatch, scene("kelvin_voigt"))
+    assert ref.counters.steps > 20
+    assert_same(fast, ref)
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        {"fluid": {"viscosity": 1e-3, "slip_length": 5e-9}},
+        {"surface_forces": {"hamaker": 1e-20}},
+        {
+            "drive": dict(
+                APPROACH,
+                oscillation={"amplitude": 1e-9, "frequency": 1e3},
+                stop={"time": 2e-3},
+            )
+        },
+    ],
+    ids=["slip", "surface_forces", "oscillation"],
+)
+def test_uncovered_scenes_run_the_python_loop(monkeypatch, extra):
+    d = scene().to_dict()
+    d.update(extra)
+
+    def refuse(*a):
+        raise AssertionError("the compiled loop ran a scene it does not cover")
+
+    monkeypatch.setattr(_loop_nb, "run_loop", refuse)
+    res = solve(Scene.from_dict(d), error_estimate=False)
+    assert res.counters.steps > 0
