@@ -73,12 +73,51 @@ def _position(t, drv, tk, zk):
     ``drv`` = (kind 0 velocity / 1 table, start, velocity, acceleration (NaN: none),
     retract velocity, turn time (NaN: none), position at the turn)."""
     if drv[0] == 1.0:
-        return np.interp(t, tk, zk)
+        return _interp(t, tk, zk)
     if not math.isnan(drv[5]) and t > drv[5]:
         return drv[6] + drv[4] * (t - drv[5])
     if not math.isnan(drv[3]):
         return drv[1] - (drv[2] + 0.5 * drv[3] * t) * t
     return drv[1] - drv[2] * t
+
+
+@njit(cache=True)
+def _interp(x, xp, fp):
+    """``np.interp(x, xp, fp)`` for a scalar ``x`` (numpy's formulas, in its order: the
+    same result to the last bit; a loop instead of numba's ``np.interp``, which costs
+    seconds to compile)."""
+    m = xp.size
+    if x > xp[m - 1]:
+        return fp[m - 1]
+    if x < xp[0]:
+        return fp[0]
+    lo, hi = 0, m - 1  # largest j with xp[j] <= x
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    j = m - 1 if xp[m - 1] <= x else lo
+    if j == m - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    r = slope * (x - xp[j]) + fp[j]
+    if math.isnan(r):
+        r = slope * (x - xp[j + 1]) + fp[j + 1]
+        if math.isnan(r) and fp[j] == fp[j + 1]:
+            r = fp[j]
+    return r
+
+
+@njit(cache=True)
+def _amin(a):
+    """The smallest element of a non-empty 1-d array (a loop: cheaper to compile)."""
+    m = a[0]
+    for i in range(1, a.size):
+        if a[i] < m:
+            m = a[i]
+    return m
 
 
 @njit(cache=True)
@@ -101,7 +140,7 @@ def _value(key, target, t, h, D, F):
     if key == 0:
         v = h[0]
     elif key == 1:
-        v = h.min()
+        v = _amin(h)
     elif key == 2:
         v = D
     elif key == 3:
@@ -236,7 +275,9 @@ def _solve_step(P, drv, tk, zk, hT, hD, hQ, hW, hH, npt, x, dt, k, lu, pv, ctl, 
                 h0a, q0, n, spring, deformable, cG, a, Ps, Hs, mu12, rowsc, rate_scale, a0, dt,
                 T, face_shift, beta, V, Wq, R, kspr,
             )  # fmt: skip
-            lu[:, :] = J
+            for i in range(nx):
+                for j in range(nx):
+                    lu[i, j] = J[i, j]
             info = _GETRF(_KIND_D, nx, nx, lu.ctypes, nx, pv.ctypes)
             for i in range(nx):
                 pv[i] -= 1  # 0-based, as scipy's getrf returns them
@@ -327,17 +368,10 @@ def _error(j, npt, tn, h, w, D, F, hT, hD, hF, hE, deformable, spring, rtol, F_s
 @njit(cache=True)
 def _push(hT, hD, hF, hZ, hQ, hW, hH, hE, npt, keep, t, q, h, w, D, F, Z, deformable, spring):
     """Append an accepted state to the history (at most ``keep`` points); returns npt."""
+    n = q.size
     if npt == keep:
         for r in range(keep - 1):
-            hT[r] = hT[r + 1]
-            hD[r] = hD[r + 1]
-            hF[r] = hF[r + 1]
-            hZ[r] = hZ[r + 1]
-            hQ[r, :] = hQ[r + 1, :]
-            hH[r, :] = hH[r + 1, :]
-            if deformable:
-                hW[r, :] = hW[r + 1, :]
-                hE[r, :] = hE[r + 1, :]
+            _copy_row(hT, hD, hF, hZ, hQ, hW, hH, hE, r + 1, r, n)
         i = keep - 1
     else:
         i = npt
@@ -346,27 +380,34 @@ def _push(hT, hD, hF, hZ, hQ, hW, hH, hE, npt, keep, t, q, h, w, D, F, Z, deform
     hD[i] = D
     hF[i] = F
     hZ[i] = Z
-    hQ[i, :] = q
-    hH[i, :] = h
+    for j in range(n):
+        hQ[i, j] = q[j]
+        hH[i, j] = h[j]
     if deformable:
-        hW[i, :] = w
-        for j in range(w.size):
+        for j in range(n):
+            hW[i, j] = w[j]
             hE[i, j] = w[j] + D if spring else w[j]
     return npt
 
 
 @njit(cache=True)
+def _copy_row(hT, hD, hF, hZ, hQ, hW, hH, hE, src, dst, n):
+    """History point ``src`` copied to ``dst``."""
+    hT[dst] = hT[src]
+    hD[dst] = hD[src]
+    hF[dst] = hF[src]
+    hZ[dst] = hZ[src]
+    for j in range(n):
+        hQ[dst, j] = hQ[src, j]
+        hW[dst, j] = hW[src, j]
+        hH[dst, j] = hH[src, j]
+        hE[dst, j] = hE[src, j]
+
+
+@njit(cache=True)
 def _restart(hT, hD, hF, hZ, hQ, hW, hH, hE, npt):
     """Keep only the last point of the history (BDF restarts at order 1)."""
-    last = npt - 1
-    hT[0] = hT[last]
-    hD[0] = hD[last]
-    hF[0] = hF[last]
-    hZ[0] = hZ[last]
-    hQ[0, :] = hQ[last, :]
-    hW[0, :] = hW[last, :]
-    hH[0, :] = hH[last, :]
-    hE[0, :] = hE[last, :]
+    _copy_row(hT, hD, hF, hZ, hQ, hW, hH, hE, npt - 1, 0, hQ.shape[1])
     return 1
 
 
@@ -526,15 +567,17 @@ def run_loop(
         npt = _push(hT, hD, hF, hZ, hQ, hW, hH, hE, npt, keep, tn, q, h, w, D, F, Z,
                     deformable, spring)  # fmt: skip
         ist[I_NPT] = npt
-        x[:] = xn
+        for j in range(x.size):
+            x[j] = xn[j]
         bT[nrec] = tn
         bD[nrec] = D
         bZ[nrec] = Z
         bF[nrec] = F
-        bQ[nrec, :] = q
-        bH[nrec, :] = h
-        if deformable:
-            bW[nrec, :] = w
+        for j in range(q.size):
+            bQ[nrec, j] = q[j]
+            bH[nrec, j] = h[j]
+            if deformable:
+                bW[nrec, j] = w[j]
         bord[nrec] = k
         bkind[nrec] = 0
         brst[nrec] = False
@@ -597,8 +640,8 @@ def run_loop(
             fac = 1.0
         dt_new = dt * fac
         po = npt - 2
-        hmin_old = hH[po].min()
-        hmin_new = h.min()
+        hmin_old = _amin(hH[po])
+        hmin_new = _amin(h)
         for pair in range(2):
             if pair == 0:
                 av, bv = hH[po, 0], h[0]

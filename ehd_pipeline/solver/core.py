@@ -417,6 +417,30 @@ def _solve(scene, save_profiles, t_start, estimate_errors=True, warn_level=None)
         if kind in ("turn", "stop", "contact"):
             marks.append((kind, st.t))
 
+    def record_batch(t, D, Z, F, q, h, w, kinds):
+        """``on_step`` for a batch of accepted states from the compiled loop (arrays with
+        one row per state; the rows are copied, the caller reuses its buffers)."""
+        rec["t"].extend(t.tolist())
+        rec["D"].extend(D.tolist())
+        rec["Z"].extend(Z.tolist())
+        rec["F"].extend(F.tolist())
+        rec["h0"].extend(h[:, 0].tolist())
+        i = np.argmin(h, axis=1)
+        rec["hmin"].extend(h[np.arange(i.size), i].tolist())
+        rec["r_hmin"].extend(np.asarray(grid.r)[i].tolist())
+        rec["p_min"].extend(q.min(axis=1).tolist())
+        if w is not None:
+            rec["w0"].extend(w[:, 0].tolist())
+        if save:
+            prof["h"].extend(np.array(h))
+            prof["p"].extend(np.array(q))
+            if w is not None:
+                prof["w"].extend(np.array(w))
+        marks.extend(
+            (k, tk) for k, tk in zip(kinds, t.tolist()) if k in ("turn", "stop", "contact")
+        )
+
+    on_step.batch = record_batch
     n = grid.n
     x0 = np.zeros(system.nx)
     if system.spring:

@@ -127,6 +127,18 @@ def _combine(weights, arrays):
     return out
 
 
+def _record_state(buf, i, deformable):
+    """The state in row ``i`` of the compiled loop's record buffers (copied)."""
+    from .system import State
+
+    bT, bD, bZ, bF, bQ, bH, bW = buf
+    q = bQ[i].copy()
+    w = bW[i].copy() if deformable else None
+    return State(
+        float(bT[i]), q, q, bH[i].copy(), w, float(bD[i]), float(bZ[i]), float(bF[i]), None
+    )
+
+
 def _extrapolate(ts, ys, t):
     """Polynomial extrapolation of values ys at times ts to t (Lagrange)."""
     return _combine(_lagrange(ts, t), ys)
@@ -565,7 +577,6 @@ class Integrator:
         """:meth:`run` by the compiled loop: the same steps, counters and states; the
         accepted states reach ``on_step`` in order, in batches."""
         from . import _loop_nb as L
-        from .system import State
 
         P, (drv, tk, zk) = loop
         s = self.sys
@@ -653,16 +664,25 @@ class Integrator:
         bps = np.asarray(list(breakpoints), dtype=float)
         last = st0
         kinds = L.RECORD_KINDS
+        batch = getattr(self.on_step, "batch", None)
         while True:
             code, nrec = L.run_loop(
                 P, drv, tk, zk, hist, x, lu, pv, ctl, ist, cnt, ev_arrays, eref, bps, bnd, buf,
                 bord, bkind, brst,
             )  # fmt: skip
-            for i in range(nrec):
-                q = bQ[i].copy()
-                w = bW[i].copy() if s.deformable else None
-                st = State(float(bT[i]), q, q, bH[i].copy(), w, float(bD[i]), float(bZ[i]),
-                           float(bF[i]), None)  # fmt: skip
+            if nrec and batch is not None:  # on_step for the whole batch at once
+                batch(bT[:nrec], bD[:nrec], bZ[:nrec], bF[:nrec], bQ[:nrec], bH[:nrec],
+                      bW[:nrec] if s.deformable else None, [kinds[j] for j in bkind[:nrec]])  # fmt: skip
+                first = len(self.times)
+                self.times.extend(bT[:nrec].tolist())
+                self.orders.extend(bord[:nrec].tolist())
+                self.restarts.update((first + np.flatnonzero(brst[:nrec])).tolist())
+                turns = np.flatnonzero(bkind[:nrec] == 1)
+                if turns.size:
+                    self.turn_time = float(bT[turns[-1]])
+                last = _record_state(buf, nrec - 1, s.deformable)
+            for i in range(nrec if batch is None else 0):
+                st = _record_state(buf, i, s.deformable)
                 self.times.append(st.t)
                 self.orders.append(int(bord[i]))
                 kind = kinds[bkind[i]]

@@ -187,3 +187,14 @@ def test_uncovered_scenes_run_the_python_loop(monkeypatch, extra):
     monkeypatch.setattr(_loop_nb, "run_loop", refuse)
     res = solve(Scene.from_dict(d), error_estimate=False)
     assert res.counters.steps > 0
+
+
+def test_interp_is_numpy_interp():
+    """The loop's table interpolation equals ``np.interp`` bit for bit (at knots, between
+    them, outside the table, on flat and repeated segments)."""
+    rng = np.random.default_rng(3)
+    tk = np.array([0.0, 1e-4, 1e-4, 3e-4, 7e-4, 1e-3])
+    zk = np.array([100e-9, 80e-9, 70e-9, 70e-9, 20e-9, 35e-9])
+    xs = np.concatenate([tk, rng.uniform(-1e-4, 1.1e-3, 400), [-1.0, 2.0]])
+    for x in xs:
+        assert _loop_nb._interp(float(x), tk, zk) == np.interp(x, tk, zk), x
