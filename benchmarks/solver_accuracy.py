@@ -439,6 +439,7 @@ def _decode(data):
 
 BASELINE_USED = [BASELINE]
 KERNELS_USED = [None]  # whether the solver timed used the compiled kernels (set by main)
+LOOP_USED = [None]  # whether it used the compiled integrator loop (set by main)
 
 
 def _speedups(data):
@@ -805,15 +806,22 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
         + ("; ".join(speed) if speed else "no baseline measured")
         + f". The issue's aim of >= 5x is {aim}. "
         + (
-            "The solver path measured here uses the compiled kernels (numba, "
-            "`ehd_pipeline/solver/_kernels_nb.py`: residual, Jacobian, the simplified Newton "
-            "iterations with the LU solve, the volume/spring projection and the BDF "
-            "combinations, for scenes without slip and surface forces; the numpy code "
-            "otherwise or with `EHD_NO_NUMBA=1`, equal to round-off). What remains per step "
-            "is the Python step logic (order and step-size choice, events, the state "
-            "objects, the LU factorisation call). The kernels' cold start (compilation "
-            "without the on-disk cache, cache load in every new process) is measured in "
-            "`reports/solver_coldstart.md` (`benchmarks/solver_coldstart.py`). "
+            "The solver path measured here runs the compiled integrator loop (numba, "
+            "`ehd_pipeline/solver/_loop_nb.py`: the whole variable-order BDF loop with its "
+            "error control, the simplified Newton iterations, the LU factorisation (LAPACK "
+            "dgetrf), the volume/spring projection, the events and the step-size and order "
+            "choice; the same steps, counters and fields as the Python loop bit for bit, "
+            "`tests/solver/test_loop_nb.py`) on the compiled kernels of "
+            "`ehd_pipeline/solver/_kernels_nb.py`, for scenes without slip, surface forces "
+            "or an oscillating drive (the Python loop otherwise or with "
+            "`EHD_NO_COMPILED_LOOP=1`; the numpy code with `EHD_NO_NUMBA=1`). The cost per "
+            "approach now grows with N (the dense LU of the Jacobian and the N^2 products "
+            "with the influence matrix) instead of being set by Python per step. The cold "
+            "start (compilation without the on-disk cache, cache load in every new process) "
+            "is measured in `reports/solver_coldstart.md` (`benchmarks/solver_coldstart.py`). "
+            if LOOP_USED[0]
+            else "The solver path measured here uses the compiled kernels (numba, "
+            "`ehd_pipeline/solver/_kernels_nb.py`) with the Python integrator loop. "
             if KERNELS_USED[0]
             else "This run used the numpy code (numba not importable or `EHD_NO_NUMBA` set). "
         )
@@ -843,7 +851,7 @@ def main(argv=None):
         help="re-render the report and plot from reports/solver_accuracy.json",
     )
     args = ap.parse_args(argv)
-    from ehd_pipeline.solver import _kernels_nb  # imports numba: not at the import of this
+    from ehd_pipeline.solver import _kernels_nb, _loop_nb, stepping  # imports numba
 
     if args.from_json:
         saved = json.loads(DATA.read_text(encoding="utf-8"))
@@ -851,6 +859,7 @@ def main(argv=None):
         BASELINE_USED[0] = saved.get("baseline", BASELINE)
         # older JSON without the key: this environment's setting
         KERNELS_USED[0] = saved.get("kernels", _kernels_nb.available())
+        LOOP_USED[0] = saved.get("compiled_loop", False)
         plot(results)
         write_report(
             results,
@@ -865,6 +874,7 @@ def main(argv=None):
     t0 = time.perf_counter()
     BASELINE_USED[0] = args.baseline
     KERNELS_USED[0] = _kernels_nb.available()
+    LOOP_USED[0] = _loop_nb.available() and stepping.USE_COMPILED_LOOP
     load_start = os.getloadavg()
     results = {}
     for case in CASES:
@@ -886,6 +896,7 @@ def main(argv=None):
                 "written": written,
                 "baseline": args.baseline,
                 "kernels": KERNELS_USED[0],
+                "compiled_loop": LOOP_USED[0],
             },
             indent=1,
         ),

@@ -1,5 +1,5 @@
-"""Cold start of the compiled solver kernels (numba): first solve without and with the on-disk
-cache, against the numpy code (writes reports/solver_coldstart.md).
+"""Cold start of the compiled solver (numba kernels and integrator loop): first solve without
+and with the on-disk cache, against the numpy code (writes reports/solver_coldstart.md).
 
 Each variant runs as a fresh process, ``--repeat`` times round-robin: import of the solver,
 then the colloid-probe approach of ``benchmarks/solver_accuracy.py`` (N = 51, rtol = 1e-2: the
@@ -8,8 +8,9 @@ system, ``time.process_time``) of the import, of the first solve (JIT compilatio
 load, numba's import, the influence matrix) and of the third (steady state).
 
 - *numba, no cache*: ``NUMBA_CACHE_DIR`` set to an empty temporary folder (as the first
-  solving process of a fresh clone, e.g. CI);
+  solving process of a fresh clone, e.g. CI): the kernels and the compiled loop compile;
 - *numba, cached*: the same folder again (every later process);
+- *numba kernels, Python loop*: ``EHD_NO_COMPILED_LOOP=1``, cached;
 - *numpy code*: ``EHD_NO_NUMBA=1``.
 
 Run: ``python benchmarks/solver_coldstart.py [--repeat N]``.
@@ -41,8 +42,9 @@ for i in range(3):
     res = sa.run("colloid probe", 51, 1e-2)
     out[f"solve{{i}}"] = time.process_time() - t0
 out["first"] = out["import"] + out["solve0"]
-from ehd_pipeline.solver import _kernels_nb
+from ehd_pipeline.solver import _kernels_nb, _loop_nb, stepping
 out["numba"] = _kernels_nb.available() and "numba" in sys.modules
+out["loop"] = _loop_nb.available() and stepping.USE_COMPILED_LOOP
 out["F"] = res.final["force"]
 print(json.dumps(out))
 """
@@ -64,11 +66,19 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
     load0 = os.getloadavg()
-    rows = {"numba, no cache": [], "numba, cached": [], "numpy code": []}
+    rows = {
+        "numba, no cache": [],
+        "numba, cached": [],
+        "numba kernels, Python loop": [],
+        "numpy code": [],
+    }
     for _ in range(args.repeat):
         with tempfile.TemporaryDirectory() as tmp:
             rows["numba, no cache"].append(child({"NUMBA_CACHE_DIR": tmp}))
             rows["numba, cached"].append(child({"NUMBA_CACHE_DIR": tmp}))
+            rows["numba kernels, Python loop"].append(
+                child({"NUMBA_CACHE_DIR": tmp, "EHD_NO_COMPILED_LOOP": "1"})
+            )
         rows["numpy code"].append(child({"EHD_NO_NUMBA": "1"}))
     load1 = os.getloadavg()
     med = statistics.median
@@ -87,8 +97,8 @@ def main(argv=None):
         "median (min):",
         "",
         "| variant | import of the solver | first solve | import + first solve | third solve "
-        "| kernels used |",
-        "|---|---|---|---|---|---|",
+        "| kernels used | compiled loop used |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name, rs in rows.items():
 
@@ -98,7 +108,8 @@ def main(argv=None):
 
         L.append(
             f"| {name} | {cell('import')} | {cell('solve0')} | {cell('first')} | {cell('solve2')} | "
-            f"{'yes' if all(r['numba'] for r in rs) else 'no'} |"
+            f"{'yes' if all(r['numba'] for r in rs) else 'no'} | "
+            f"{'yes' if all(r['loop'] for r in rs) else 'no'} |"
         )
     forces = {name: rs[0]["F"] for name, rs in rows.items()}
     f0 = forces["numpy code"]
@@ -108,14 +119,17 @@ def main(argv=None):
     npf = med([r["first"] for r in rows["numpy code"]])
     L += [
         "",
-        f"- Import + first solve of a process without the cache (it compiles the kernels): "
+        f"- Import + first solve of a process without the cache (it compiles the kernels "
+        f"and the loop): "
         f"{nc - npf:.2f} s more than with the numpy code; with the cache (every "
-        f"later process: `__pycache__` beside `ehd_pipeline/solver/_kernels_nb.py`, or "
+        f"later process: `__pycache__` beside `ehd_pipeline/solver/_kernels_nb.py` and "
+        f"`_loop_nb.py`, or "
         f"`NUMBA_CACHE_DIR`) {ca - npf:+.2f} s (numba's import and the cache load).",
         "- `import ehd_pipeline` and `ehd --help` do not import numba (it is imported when "
         "the first solver system is built; `tests/test_cli.py` checks the CLI imports).",
-        f"- Final force of the three variants: largest relative difference {dev:.1e} "
-        "(the kernels reproduce the numpy code to round-off).",
+        f"- Final force of the four variants: largest relative difference {dev:.1e} "
+        "(the kernels reproduce the numpy code to round-off; the compiled loop is the "
+        "Python loop, bit for bit: `tests/solver/test_loop_nb.py`).",
     ]
     save_report(REPORT, L)
     print("\n".join(L))

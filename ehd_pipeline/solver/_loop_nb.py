@@ -27,7 +27,7 @@ import numpy as np
 
 from . import _kernels_nb as _k
 
-__all__ = ["available", "run_loop"]
+__all__ = ["available", "replay_loop", "run_loop"]
 
 try:  # numba's LAPACK binding (internal API, guarded: without it the Python loop runs)
     if not _k.available():
@@ -53,9 +53,11 @@ KEYS = {"central_gap": 0, "minimum_gap": 1, "separation": 2, "force": 3, "time":
 KINDS = {"stop": 0, "post_turn": 1, "turn": 2, "contact": 3}
 #: record kinds of the buffers (``on_step``'s ``kind``)
 RECORD_KINDS = ("step", "turn", "stop", "contact")
-#: indices of the float control array ``ctl``
+#: the float control array ``ctl``: its entries and their indices ``C_*``
+CONTROLS = ("rtol", "F_scale", "residual_tol", "newton_tol", "gap_change", "min_dt", "max_dt",
+            "t_end", "dt", "eta", "lu_dt")  # fmt: skip
 (C_RTOL, C_FSCALE, C_RESTOL, C_NEWTOL, C_GAPCH, C_MINDT, C_MAXDT, C_TEND, C_DT, C_ETA,
- C_LUDT) = range(11)  # fmt: skip
+ C_LUDT) = range(len(CONTROLS))  # fmt: skip
 #: indices of the integer state array ``ist``
 I_MAXSTEPS, I_MAXORDER, I_K, I_SAME, I_TURNED, I_NPT, I_LUVALID, I_EVENT = range(8)
 #: indices of the counters ``cnt``
@@ -656,3 +658,75 @@ def run_loop(
         ctl[C_DT] = dt
         ist[I_K] = k
         ist[I_SAME] = same
+
+
+@njit(cache=True)
+def replay_loop(
+    P, drv, tk, zk, hist, x, lu, pv, ctl, ist, cnt, times, restart, turn_time, orders, buf
+):
+    """Integrate through the given times without error control or events
+    (:meth:`.stepping.Integrator.replay`): step ``i`` to ``times[i]`` at order
+    ``orders[i]`` (``orders`` empty: BDF1 for two steps, then BDF2) or less while the
+    history is shorter; a step whose Newton iteration fails is preceded by BDF1 half steps
+    (at most three); the history restarts after the steps flagged in ``restart``; the drive
+    turns at ``turn_time`` (NaN: never). The state of step ``i`` goes to row ``i`` of
+    ``buf`` = (t, D, Z, F, q, h, w). Returns the number of steps done: ``times.size - 1``,
+    or less when a step could not be solved."""
+    hT, hD, hF, hZ, hQ, hW, hH, hE = hist
+    bT, bD, bZ, bF, bQ, bH, bW = buf
+    spring = P[1]
+    deformable = P[2]
+    keep = ist[I_MAXORDER] + 2
+    for i in range(1, times.size):
+        target = times[i]
+        npt = ist[I_NPT]
+        if orders.size == 0:
+            k = 1 if npt < 3 else 2
+        else:
+            k = min(orders[i], npt)
+        done = False
+        for _ in range(4):  # at most 3 sub-steps added
+            npt = ist[I_NPT]
+            dt = target - hT[npt - 1]
+            ok, xn, q, h, w, D, F, Z = _solve_step(
+                P, drv, tk, zk, hT, hD, hQ, hW, hH, npt, x, dt, min(k, npt), lu, pv, ctl, ist,
+                cnt,
+            )  # fmt: skip
+            if not ok:
+                okh, xh, qh, hh, wh, Dh, Fh, Zh = _solve_step(
+                    P, drv, tk, zk, hT, hD, hQ, hW, hH, npt, x, 0.5 * dt, 1, lu, pv, ctl, ist,
+                    cnt,
+                )  # fmt: skip
+                if not okh:
+                    return i - 1
+                ist[I_NPT] = _push(hT, hD, hF, hZ, hQ, hW, hH, hE, npt, keep,
+                                   hT[npt - 1] + 0.5 * dt, qh, hh, wh, Dh, Fh, Zh, deformable,
+                                   spring)  # fmt: skip
+                for j in range(x.size):
+                    x[j] = xh[j]
+                continue
+            done = True
+            break
+        if not done:
+            return i - 1
+        cnt[N_STEPS] += 1
+        tn = hT[ist[I_NPT] - 1] + dt
+        ist[I_NPT] = _push(hT, hD, hF, hZ, hQ, hW, hH, hE, ist[I_NPT], keep, tn, q, h, w, D, F,
+                           Z, deformable, spring)  # fmt: skip
+        for j in range(x.size):
+            x[j] = xn[j]
+        bT[i] = tn
+        bD[i] = D
+        bZ[i] = Z
+        bF[i] = F
+        for j in range(q.size):
+            bQ[i, j] = q[j]
+            bH[i, j] = h[j]
+            if deformable:
+                bW[i, j] = w[j]
+        if target == turn_time:
+            drv[6] = _position(target, drv, tk, zk)
+            drv[5] = target
+        if restart[i]:
+            ist[I_NPT] = _restart(hT, hD, hF, hZ, hQ, hW, hH, hE, ist[I_NPT])
+    return times.size - 1

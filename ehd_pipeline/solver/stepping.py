@@ -139,6 +139,12 @@ def _record_state(buf, i, deformable):
     )
 
 
+def _record_buffers(m, n):
+    """Record buffers of the compiled loop for ``m`` states of ``n`` nodes:
+    (t, D, Z, F, q, h, w)."""
+    return tuple(np.empty(m) for _ in range(4)) + tuple(np.zeros((m, n)) for _ in range(3))
+
+
 def _extrapolate(ts, ys, t):
     """Polynomial extrapolation of values ys at times ts to t (Lagrange)."""
     return _combine(_lagrange(ts, t), ys)
@@ -573,24 +579,16 @@ class Integrator:
             return None
         return P, drive
 
-    def _run_compiled(self, loop, x0, st0, dt0, events, breakpoints, t_end, min_dt, bound):
-        """:meth:`run` by the compiled loop: the same steps, counters and states; the
-        accepted states reach ``on_step`` in order, in batches."""
+    def _loop_state(self, st0, min_dt, dt0, t_end):
+        """The compiled loop's history (``st0`` as its one point), controls, integer state,
+        counters (this integrator's and its system's so far) and LU arrays."""
         from . import _loop_nb as L
 
-        P, (drv, tk, zk) = loop
         s = self.sys
         n, nx = s.n, s.nx
         keep = self.max_order + 2
-        hist = (
-            np.empty(keep),
-            np.empty(keep),
-            np.empty(keep),
-            np.empty(keep),
-            np.zeros((keep, n)),
-            np.zeros((keep, n)),
-            np.zeros((keep, n)),
-            np.zeros((keep, n)),
+        hist = tuple(np.empty(keep) for _ in range(4)) + tuple(
+            np.zeros((keep, n)) for _ in range(4)
         )
         hT, hD, hF, hZ, hQ, hW, hH, hE = hist
         hT[0], hD[0], hF[0], hZ[0] = st0.t, st0.D, st0.F, st0.Z
@@ -598,29 +596,18 @@ class Integrator:
         if s.deformable:
             hW[0] = st0.w
             hE[0] = _Point(st0, s.spring).e
-        for ev in events:
-            if ev.kind != "post_turn":
-                ev.arm(st0)
-        self.times = [st0.t]
-        self.orders = [0]
-        self.on_step(st0, "start")
         nan = math.nan
-        ctl = np.array(
-            [
-                self.rtol,
-                self.F_scale,
-                self.residual_tol,
-                self.newton_tol,
-                self.gap_change,
-                min_dt,
-                nan if self.max_dt is None else self.max_dt,
-                nan if t_end is None else t_end,
-                dt0,
-                self._eta,
-                nan,
-            ],
-            dtype=float,
-        )
+        ctl = np.full(len(L.CONTROLS), nan)
+        ctl[L.C_RTOL] = self.rtol
+        ctl[L.C_FSCALE] = self.F_scale
+        ctl[L.C_RESTOL] = self.residual_tol
+        ctl[L.C_NEWTOL] = self.newton_tol
+        ctl[L.C_GAPCH] = self.gap_change
+        ctl[L.C_MINDT] = min_dt
+        ctl[L.C_MAXDT] = nan if self.max_dt is None else self.max_dt
+        ctl[L.C_TEND] = nan if t_end is None else t_end
+        ctl[L.C_DT] = dt0
+        ctl[L.C_ETA] = self._eta
         ist = np.array([self.max_steps, self.max_order, 1, 0, 0, 1, 0, -1], dtype=np.int64)
         cnt = np.array(
             [
@@ -633,6 +620,36 @@ class Integrator:
             ],
             dtype=np.int64,
         )
+        lu = np.empty((nx, nx), order="F")
+        pv = np.empty(nx, dtype=np.int32)
+        return hist, ctl, ist, cnt, lu, pv
+
+    def _loop_counters(self, cnt, ctl, ist, lu, pv):
+        """Take the compiled loop's counters, Newton rate factor and LU factors back."""
+        from . import _loop_nb as L
+
+        (self.steps, self.rejected, self.lu_decompositions, self.newton_iterations) = (
+            int(v) for v in cnt[:4]
+        )
+        self.sys.rhs_evaluations, self.sys.jacobian_evaluations = int(cnt[4]), int(cnt[5])
+        self._eta = float(ctl[L.C_ETA])
+        self._lu = (lu, pv) if ist[L.I_LUVALID] else None
+        self._lu_dt = float(ctl[L.C_LUDT])
+
+    def _run_compiled(self, loop, x0, st0, dt0, events, breakpoints, t_end, min_dt, bound):
+        """:meth:`run` by the compiled loop: the same steps, counters and states; the
+        accepted states reach ``on_step`` in order, in batches."""
+        from . import _loop_nb as L
+
+        P, (drv, tk, zk) = loop
+        s = self.sys
+        for ev in events:
+            if ev.kind != "post_turn":
+                ev.arm(st0)
+        self.times = [st0.t]
+        self.orders = [0]
+        self.on_step(st0, "start")
+        hist, ctl, ist, cnt, lu, pv = self._loop_state(st0, min_dt, dt0, t_end)
         ev_arrays = (
             np.array([L.KEYS[ev.key] for ev in events], dtype=np.int64),
             np.array([ev.target for ev in events], dtype=float),
@@ -645,21 +662,11 @@ class Integrator:
             bnd[0] = 1.0
             bnd[1:] = [float(v) for v in bound.limits]
         cap = int(min(_RECORD_BATCH, self.max_steps + 1))
-        buf = (
-            np.empty(cap),
-            np.empty(cap),
-            np.empty(cap),
-            np.empty(cap),
-            np.empty((cap, n)),
-            np.empty((cap, n)),
-            np.empty((cap, n)),
-        )
+        buf = _record_buffers(cap, s.n)
         bT, bD, bZ, bF, bQ, bH, bW = buf
         bord = np.empty(cap, dtype=np.int64)
         bkind = np.empty(cap, dtype=np.int64)
         brst = np.empty(cap, dtype=np.bool_)
-        lu = np.empty((nx, nx), order="F")
-        pv = np.empty(nx, dtype=np.int32)
         x = np.array(x0, dtype=float)
         bps = np.asarray(list(breakpoints), dtype=float)
         last = st0
@@ -694,13 +701,7 @@ class Integrator:
                 last = st
             if code != L.BUFFER_FULL:
                 break
-        (self.steps, self.rejected, self.lu_decompositions, self.newton_iterations) = (
-            int(v) for v in cnt[:4]
-        )
-        s.rhs_evaluations, s.jacobian_evaluations = int(cnt[4]), int(cnt[5])
-        self._eta = float(ctl[L.C_ETA])
-        self._lu = (lu, pv) if ist[L.I_LUVALID] else None
-        self._lu_dt = float(ctl[L.C_LUDT])
+        self._loop_counters(cnt, ctl, ist, lu, pv)
         for ev, ref in zip(events, eref):
             ev.ref = None if ref == 0.0 else float(ref)
         if self.turn_time is not None:
@@ -755,8 +756,12 @@ class Integrator:
         the BDF order ``orders[i]`` or less while the history is shorter
         (default: BDF1 for two steps, then BDF2). A step whose Newton iteration fails is split in two (at most
         twice). Returns the list of states at ``times`` or None when a step
-        cannot be solved.
+        cannot be solved. Runs in the compiled loop where it covers the system
+        (:func:`._loop_nb.replay_loop`; the same states).
         """
+        loop = self._compiled_loop((), None)
+        if loop is not None:
+            return self._replay_compiled(loop, x0, st0, times, restarts, turn_time, orders)
         s = self.sys
         pts = [_Point(st0, self.sys.spring)]
         x = x0
@@ -792,6 +797,33 @@ class Integrator:
             if i in restarts:
                 pts = pts[-1:]
         return out
+
+    def _replay_compiled(self, loop, x0, st0, times, restarts, turn_time, orders):
+        """:meth:`replay` by the compiled loop."""
+        from . import _loop_nb as L
+
+        P, (drv, tk, zk) = loop
+        s = self.sys
+        hist, ctl, ist, cnt, lu, pv = self._loop_state(st0, math.nan, 1e-4, None)
+        times = np.asarray(times, dtype=float)
+        m = times.size
+        restart = np.zeros(m, dtype=np.bool_)
+        for i in restarts:
+            if 0 <= i < m:
+                restart[i] = True
+        ords = np.empty(0, dtype=np.int64) if orders is None else np.asarray(orders, np.int64)
+        buf = _record_buffers(m, s.n)
+        x = np.array(x0, dtype=float)
+        done = L.replay_loop(
+            P, drv, tk, zk, hist, x, lu, pv, ctl, ist, cnt, times, restart,
+            math.nan if turn_time is None else float(turn_time), ords, buf,
+        )  # fmt: skip
+        self._loop_counters(cnt, ctl, ist, lu, pv)
+        if done < m - 1:
+            return None
+        if turn_time is not None and turn_time in times[1:]:
+            s.drive.turn(float(turn_time))
+        return [st0] + [_record_state(buf, i, s.deformable) for i in range(1, m)]
 
     def _collapse(self, st, dt):
         s = self.sys

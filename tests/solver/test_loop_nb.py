@@ -86,12 +86,73 @@ def test_approach_to_a_stop(monkeypatch, wall, spring):
     assert_same(fast, ref)
 
 
-def test_error_estimate_and_its_replays_unchanged(monkeypatch):
-    """The replays of the error estimate start from what the run recorded (times, orders,
-    restarts): the same estimate with either loop."""
-    fast, ref = both(monkeypatch, scene(), estimate=True)
+TURN = {
+    "start_separation": 100e-9,
+    "velocity": 1e-4,
+    "retract_velocity": 2e-4,
+    "turn": {"central_gap": 10e-9},
+    "stop": {"separation": 60e-9},
+}
+TABLE = {"table": {"time": [0.0, 4e-4, 6e-4, 1e-3], "position": [100e-9, 60e-9, 60e-9, 30e-9]}}
+
+
+@pytest.mark.parametrize(
+    "wall, drive", [("half_space", APPROACH), ("kelvin_voigt", TURN), ("layer", TABLE)]
+)
+def test_error_estimate_and_its_replays_unchanged(monkeypatch, wall, drive):
+    """The error estimate's replays (compiled too: ``replay_loop``) follow the run's
+    times, orders, restarts and turn: the same estimate with either loop."""
+    fast, ref = both(monkeypatch, scene(wall, drive=drive), estimate=True)
     assert_same(fast, ref)
+    assert fast.error_estimate is not None
     assert fast.error_estimate == ref.error_estimate
+
+
+@pytest.mark.parametrize("stride", [6, 8])
+def test_replay_states_same_as_python(monkeypatch, stride):
+    """``Integrator.replay`` gives the same states (or the same None) from both loops,
+    through steps several times the run's: with every 6th time some full steps fail and
+    BDF1 half steps are inserted (counted below on the Python loop), with every 8th a step
+    cannot be solved and the replay returns None."""
+    sc = scene("half_space")
+    res = solve(sc, error_estimate=False)
+    times = [0.0] + list(res.series["t"][stride::stride])
+    real = stepping.Integrator.replay
+    real_step = stepping.Integrator._solve_step
+
+    def states(flag):
+        monkeypatch.setattr(stepping, "USE_COMPILED_LOOP", flag)
+        seen = {"failed": 0}
+
+        def counted_step(self, *a):
+            out = real_step(self, *a)
+            seen["failed"] += out[1] is None
+            return out
+
+        def spy(self, x0, st0, ts, *a, **k):
+            monkeypatch.setattr(stepping.Integrator, "_solve_step", counted_step)
+            seen["out"] = real(self, x0, st0, times)
+            monkeypatch.setattr(stepping.Integrator, "_solve_step", real_step)
+            seen["cost"] = (self.steps, self.sys.rhs_evaluations, self.lu_decompositions)
+            return seen["out"]
+
+        monkeypatch.setattr(stepping.Integrator, "replay", spy)
+        solve(sc, error_estimate=True)
+        monkeypatch.setattr(stepping.Integrator, "replay", real)
+        return seen
+
+    fast, ref = states(True), states(False)
+    assert ref["failed"] > 0  # the Python loop met failing steps
+    assert fast["failed"] == 0  # the compiled loop did not call the Python step
+    assert fast["cost"] == ref["cost"]
+    if stride == 8:
+        assert ref["out"] is None and fast["out"] is None
+        return
+    assert ref["out"] is not None and len(fast["out"]) == len(ref["out"]) == len(times)
+    for a, b in zip(fast["out"], ref["out"]):
+        assert (a.t, a.D, a.F, a.Z) == (b.t, b.D, b.F, b.Z)
+        np.testing.assert_array_equal(a.h, b.h)
+        np.testing.assert_array_equal(a.q, b.q)
 
 
 @pytest.mark.parametrize(
