@@ -693,9 +693,10 @@ def replay_loop(
                 cnt,
             )  # fmt: skip
             if not ok:
+                # order 1 as min(k, 1), an int64: a literal 1 would compile _solve_step again
                 okh, xh, qh, hh, wh, Dh, Fh, Zh = _solve_step(
-                    P, drv, tk, zk, hT, hD, hQ, hW, hH, npt, x, 0.5 * dt, 1, lu, pv, ctl, ist,
-                    cnt,
+                    P, drv, tk, zk, hT, hD, hQ, hW, hH, npt, x, 0.5 * dt, min(k, 1), lu, pv, ctl,
+                    ist, cnt,
                 )  # fmt: skip
                 if not okh:
                     return i - 1
