@@ -7,8 +7,8 @@ operation for operation, so a run gives the same steps, counters and fields as t
 loop (to round-off; ``tests/solver/test_loop_nb.py`` compares both). It covers what the
 compiled kernels of :mod:`._kernels_nb` cover (no slip, no surface forces) with a drive
 the loop can evaluate itself: constant velocity (with an optional constant acceleration
-and a turn) or a table of positions, no oscillation. Every other scene runs the Python
-loop.
+and a turn) or a table of positions, either with an oscillation. Every other scene runs
+the Python loop.
 
 The LU factorisation is LAPACK's ``dgetrf`` through numba's own LAPACK binding (the one
 behind ``np.linalg.inv``; the same library and routine as ``scipy.linalg`` uses, so the
@@ -70,10 +70,11 @@ def available():
 
 
 @njit(cache=True)
-def _position(t, drv, tk, zk):
-    """Drive position Z(t) [m] (:meth:`.core._Drive.position` without oscillation).
+def _base_position(t, drv, tk, zk):
+    """Drive position Z(t) [m] without the oscillation (:meth:`.core._Drive._base_position`).
     ``drv`` = (kind 0 velocity / 1 table, start, velocity, acceleration (NaN: none),
-    retract velocity, turn time (NaN: none), position at the turn)."""
+    retract velocity, turn time (NaN: none), position at the turn, oscillation amplitude
+    (0: none), oscillation frequency)."""
     if drv[0] == 1.0:
         return _interp(t, tk, zk)
     if not math.isnan(drv[5]) and t > drv[5]:
@@ -81,6 +82,16 @@ def _position(t, drv, tk, zk):
     if not math.isnan(drv[3]):
         return drv[1] - (drv[2] + 0.5 * drv[3] * t) * t
     return drv[1] - drv[2] * t
+
+
+@njit(cache=True)
+def _position(t, drv, tk, zk):
+    """Drive position Z(t) [m] (:meth:`.core._Drive.position`): the base motion plus
+    ``A sin(2 pi f t)``."""
+    z = _base_position(t, drv, tk, zk)
+    if drv[7] != 0.0:
+        z += drv[7] * math.sin(2.0 * math.pi * drv[8] * t)
+    return z
 
 
 @njit(cache=True)
@@ -593,7 +604,7 @@ def run_loop(
             if kind == 2:  # turn: the drive turns, BDF restarts at order 1
                 bkind[nrec - 1] = 1
                 brst[nrec - 1] = True
-                drv[6] = _position(tn, drv, tk, zk)
+                drv[6] = _base_position(tn, drv, tk, zk)
                 drv[5] = tn
                 ist[I_TURNED] = 1
                 for e in range(nev):
@@ -726,7 +737,7 @@ def replay_loop(
             if deformable:
                 bW[i, j] = w[j]
         if target == turn_time:
-            drv[6] = _position(target, drv, tk, zk)
+            drv[6] = _base_position(target, drv, tk, zk)
             drv[5] = target
         if restart[i]:
             ist[I_NPT] = _restart(hT, hD, hF, hZ, hQ, hW, hH, hE, ist[I_NPT])

@@ -99,14 +99,13 @@ class _Drive:
         return -d.velocity
 
     def loop_arrays(self):
-        """``(drv, tk, zk)`` of the compiled loop's drive (:func:`._loop_nb._position`), or
-        None for an oscillating drive (the Python loop runs it)."""
+        """``(drv, tk, zk)`` of the compiled loop's drive (:func:`._loop_nb._position`)."""
         d = self.d
-        if d.oscillation is not None:
-            return None
         nan = math.nan
+        osc = d.oscillation
+        amp, freq = (0.0, 0.0) if osc is None else (float(osc.amplitude), float(osc.frequency))
         if d.kind == "table":
-            drv = np.array([1.0, 0.0, 0.0, nan, 0.0, nan, 0.0])
+            drv = np.array([1.0, 0.0, 0.0, nan, 0.0, nan, 0.0, amp, freq])
             return drv, np.asarray(self.tk, float), np.asarray(self.zk, float)
         drv = np.array(
             [
@@ -117,6 +116,8 @@ class _Drive:
                 0.0 if d.retract_velocity is None else float(d.retract_velocity),
                 nan if self.t_turn is None else float(self.t_turn),
                 0.0 if self.z_turn is None else float(self.z_turn),
+                amp,
+                freq,
             ]
         )
         return drv, np.zeros(1), np.zeros(1)

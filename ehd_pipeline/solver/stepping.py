@@ -556,8 +556,8 @@ class Integrator:
     def _compiled_loop(self, events, bound):
         """``(system constants, drive arrays)`` for :func:`._loop_nb.run_loop`, or None when
         the Python loop must run: :data:`USE_COMPILED_LOOP` off, numba or its LAPACK binding
-        missing, a system the compiled kernels do not cover (slip, surface forces), an
-        oscillating drive, a bound or event the loop does not know."""
+        missing, a system the compiled kernels do not cover (slip, surface forces), a
+        drive without ``loop_arrays``, a bound or event the loop does not know."""
         if not USE_COMPILED_LOOP:
             return None
         from . import _loop_nb

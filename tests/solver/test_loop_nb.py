@@ -187,8 +187,36 @@ def test_replay_states_same_as_python(monkeypatch, stride):
             "table": {"time": [0.0, 4e-4, 6e-4, 1e-3], "position": [100e-9, 60e-9, 60e-9, 30e-9]},
             "stop": {"time": 7e-4},
         },
+        # an oscillation on an approach (the step capped by steps_per_period)
+        dict(
+            APPROACH,
+            oscillation={"amplitude": 2e-9, "frequency": 5e3, "steps_per_period": 32},
+            stop={"time": 6e-4},
+        ),
+        # on a turn (the turn position is the base motion's, without the oscillation)
+        {
+            "start_separation": 100e-9,
+            "velocity": 1e-4,
+            "turn": {"central_gap": 15e-9},
+            "stop": {"separation": 40e-9},
+            "oscillation": {"amplitude": 2e-9, "frequency": 5e3, "steps_per_period": 32},
+        },
+        # on a table
+        {
+            "table": {"time": [0.0, 4e-4, 8e-4], "position": [100e-9, 50e-9, 50e-9]},
+            "oscillation": {"amplitude": 2e-9, "frequency": 5e3, "steps_per_period": 32},
+        },
     ],
-    ids=["turn_gap", "turn_time_force_stop", "acceleration", "table", "table_time_stop"],
+    ids=[
+        "turn_gap",
+        "turn_time_force_stop",
+        "acceleration",
+        "table",
+        "table_time_stop",
+        "oscillation",
+        "oscillating_turn",
+        "oscillating_table",
+    ],
 )
 @pytest.mark.parametrize("spring", [True, False])
 def test_drives_and_events(monkeypatch, drive, spring):
@@ -228,15 +256,8 @@ def test_record_batches(monkeypatch):
     [
         {"fluid": {"viscosity": 1e-3, "slip_length": 5e-9}},
         {"surface_forces": {"hamaker": 1e-20}},
-        {
-            "drive": dict(
-                APPROACH,
-                oscillation={"amplitude": 1e-9, "frequency": 1e3},
-                stop={"time": 2e-3},
-            )
-        },
     ],
-    ids=["slip", "surface_forces", "oscillation"],
+    ids=["slip", "surface_forces"],
 )
 def test_uncovered_scenes_run_the_python_loop(monkeypatch, extra):
     d = scene().to_dict()
