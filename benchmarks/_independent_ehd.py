@@ -86,7 +86,9 @@ def _kernel(r, s, diff):
     return s / tot * special.ellipkm1(m1)
 
 
-def sinh_grid(n_elements: int, r_max: float, r_core: float) -> np.ndarray:
+def sinh_grid(
+    n_elements: int, r_max: float, r_core: float, extend_to: float | None = None
+) -> np.ndarray:
     """Nodes ``r = r_core sinh(beta xi)`` on a uniform ``xi`` in [0, 1], ``r(1) = r_max``.
 
     Parameters
@@ -98,11 +100,21 @@ def sinh_grid(n_elements: int, r_max: float, r_core: float) -> np.ndarray:
     r_core : float
         Length [m] below which the spacing is nearly uniform (``beta r_core/n``); beyond
         it the spacing grows geometrically.
+    extend_to : float, optional
+        Continue the same mapping and ``xi`` step beyond ``r_max`` up to this radius [m]
+        (the last node moved onto it): the nodes up to ``r_max`` are unchanged, so a
+        larger domain is compared on the same inner grid.
     """
     beta = math.asinh(r_max / r_core)
     xi = np.linspace(0.0, 1.0, n_elements + 1)
     r = r_core * np.sinh(beta * xi)
     r[-1] = r_max
+    if extend_to is not None and extend_to > r_max:
+        xi_end = math.asinh(extend_to / r_core) / beta
+        extra = max(1, round((xi_end - 1.0) * n_elements))
+        outer = r_core * np.sinh(beta * (1.0 + np.arange(1, extra + 1) / n_elements))
+        outer[-1] = extend_to
+        r = np.concatenate([r, outer])
     return r
 
 
@@ -272,6 +284,7 @@ def solve(
     rtol: float = 1e-10,
     matrix: np.ndarray | None = None,
     method: str = "BDF",
+    grid: np.ndarray | None = None,
 ) -> Result:
     """Approach from rest to ``h(0) = h_stop``; return the force and central deformation.
 
@@ -292,6 +305,10 @@ def solve(
     method : str
         Implicit ``solve_ivp`` method: "BDF" (default; variable order 1-5) or "Radau"
         (order 5), both with the analytic Jacobian.
+    grid : ndarray, optional
+        Explicit nodes [m] (``grid[0] = 0``, ``grid[-1]`` the outer radius) instead of
+        ``sinh_grid(n_elements, r_max, r_core)``; ``n_elements`` and ``r_max`` are then
+        taken from it.
 
     Returns
     -------
@@ -303,7 +320,11 @@ def solve(
         The integration failed or ended before the stop gap was reached.
     """
     r_core = case.contact_length if r_core is None else r_core
-    r = sinh_grid(n_elements, r_max, r_core)
+    if grid is None:
+        r = sinh_grid(n_elements, r_max, r_core)
+    else:
+        r = np.asarray(grid, dtype=float)
+        n_elements, r_max = r.size - 1, float(r[-1])
     n = n_elements  # unknowns p_0 .. p_{n-1}; p_n = 0
     if math.isinf(case.youngs_modulus):
         raise ValueError(
