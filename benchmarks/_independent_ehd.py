@@ -318,6 +318,12 @@ def solve(
     ------
     RuntimeError
         The integration failed or ended before the stop gap was reached.
+
+    Notes
+    -----
+    With a spring, ``A = G C + (2 pi/k) q q^T`` tends to a rank-one matrix as
+    ``E -> inf``; the rigid limit is approached with ``E`` up to about 1e12 Pa here
+    (1e13 Pa with k = 1 N/m fails on 400 elements for lack of conditioning).
     """
     r_core = case.contact_length if r_core is None else r_core
     if grid is None:

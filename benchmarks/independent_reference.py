@@ -6,22 +6,24 @@ with different numerics: P1 Galerkin in ``r``, tanh-sinh/Gauss quadrature of the
 Boussinesq kernel, ``solve_ivp`` BDF with an analytic Jacobian) on nested ``sinh``
 grids. Per case:
 
-* grids N = 100, 200, 400, 800 elements (family A, core length ``sqrt(2 R h_stop)/2``)
-  -> observed order from (200, 400, 800) and Richardson extrapolation with the
-  theoretical order 2;
-* a second grid family (core length ``sqrt(2 R h_stop)``, N = 100, 200, 400);
+* grids N = 100, 200, ..., 1600 elements (family A, core length ``sqrt(2 R h_stop)/2``)
+  -> observed orders from successive triples and Richardson extrapolation with the
+  theoretical order 2 from the two finest;
+* a second grid family (core length ``sqrt(2 R h_stop)``, N = 200, 400, 800);
 * the outer radius doubled (the same grid continued outwards; Richardson from
-  N = 100, 200, 400 at both radii);
-* the time tolerance: BDF rtol 1e-10 against Radau rtol 1e-11 at N = 200.
+  N = 200, 400 at both radii);
+* the time tolerance: BDF rtol 1e-10 against Radau rtol 1e-11 at N = 200;
+* closed-form checks of the pieces (disc and Hertz deflections, rigid-wall Taylor
+  force with prescribed motion and with a spring).
 
-The uncertainty (relative) is the sum of |extrapolated(200, 400, 800) -
-extrapolated(100, 200, 400)|, the family difference, the domain change and the
+The uncertainty (relative) is the sum of |extrapolated(800, 1600) -
+extrapolated(400, 800)|, the family difference, the domain change and the
 time-tolerance change. Results go to ``reports/independent_reference.md`` and
 ``reports/independent_reference.json``, with the comparison against
 ``reports/solver_accuracy.json`` (the project's self-referenced values).
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/independent_reference.py`` (about 5 min
-of CPU on one core).
+Run: ``OMP_NUM_THREADS=1 python benchmarks/independent_reference.py`` (several
+minutes of CPU on one core; ``--grids 100 200 400 800`` for about one minute).
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
+
+import numpy as np  # noqa: E402
 
 import _independent_ehd as ind  # noqa: E402
 from _provenance import save_report  # noqa: E402
@@ -104,30 +108,45 @@ class _Runner:
         return res
 
 
-def study(case: ind.Case, grids=(100, 200, 400, 800)) -> dict:
-    """The convergence study of one case; returns its numbers (relative uncertainties)."""
+def study(case: ind.Case, grids=(100, 200, 400, 800, 1600)) -> dict:
+    """The convergence study of one case; returns its numbers (relative uncertainties).
+
+    Family A on every grid; family B (twice the core length) on the three grids below
+    the finest, compared with family A extrapolated from the same two finest of them;
+    the doubled domain on the three coarsest (the domain effect does not depend on the
+    resolution at this level); Radau at rtol/10 on the second grid.
+    """
     run = _Runner(case)
     t0 = time.process_time()
     a = {n: run.run(n) for n in grids}
-    b = {n: run.run(n, core=1.0) for n in grids[:3]}
-    dom = {n: run.run(n, rmax=2 * R_MAX_FACTOR) for n in grids[:3]}
+    grids_b = grids[-4:-1]
+    b = {n: run.run(n, core=1.0) for n in grids_b}
+    grids_d = grids[:3]
+    dom = {n: run.run(n, rmax=2 * R_MAX_FACTOR) for n in grids_d}
     n_t = grids[1]
     tight = run.run(n_t, rtol=RTOL / 10, method="Radau")
-    out = {"case": case.__dict__, "runs": run.runs}
+    out = {
+        "case": case.__dict__,
+        "grids": list(grids),
+        "grids_family_b": list(grids_b),
+        "grids_domain": list(grids_d),
+        "grid_time": n_t,
+        "runs": run.runs,
+    }
     for key in ("F", "w0"):
         attr = "force" if key == "F" else "w0"
-        va = [getattr(a[n], attr) for n in grids]
-        order = _order(*va[-3:])
-        order_coarse = _order(*va[:3])
-        best = _richardson(va[-2], va[-1])
-        prev = _richardson(va[-3], va[-2])
-        best_observed = _richardson(va[-2], va[-1], order)
-        vb = [getattr(b[n], attr) for n in grids[:3]]
-        fam_b = _richardson(vb[-2], vb[-1])
-        fam_a_same = _richardson(va[1], va[2])  # the same N as family B
-        vd = [getattr(dom[n], attr) for n in grids[:3]]
-        dom_change = _richardson(vd[-2], vd[-1]) - fam_a_same
-        time_change = getattr(tight, attr) - va[1]
+        va = {n: getattr(a[n], attr) for n in grids}
+        seq = [va[n] for n in grids]
+        orders = [_order(*seq[i : i + 3]) for i in range(len(seq) - 2)]
+        best = _richardson(seq[-2], seq[-1])
+        prev = _richardson(seq[-3], seq[-2])
+        best_observed = _richardson(seq[-2], seq[-1], orders[-1])
+        fam_b = _richardson(getattr(b[grids_b[-2]], attr), getattr(b[grids_b[-1]], attr))
+        fam_a_same = _richardson(va[grids_b[-2]], va[grids_b[-1]])
+        dom_change = _richardson(
+            getattr(dom[grids_d[-2]], attr), getattr(dom[grids_d[-1]], attr)
+        ) - _richardson(va[grids_d[-2]], va[grids_d[-1]])
+        time_change = getattr(tight, attr) - va[n_t]
         parts = {
             "extrapolation": abs(best - prev) / abs(best),
             "grid_family": abs(fam_b - fam_a_same) / abs(best),
@@ -138,15 +157,111 @@ def study(case: ind.Case, grids=(100, 200, 400, 800)) -> dict:
             "value": best,
             "uncertainty_rel": sum(parts.values()),
             "uncertainty_parts_rel": parts,
-            "order": order,
-            "order_coarse": order_coarse,
-            "richardson_correction_rel": (best - va[-1]) / best,
+            "orders": orders,
+            "order": orders[-1],
+            "richardson_correction_rel": (best - seq[-1]) / best,
+            "finest": seq[-1],
             "observed_order_extrapolation": best_observed,
             "family_b_extrapolation": fam_b,
-            "values_family_a": dict(zip(map(str, grids), va)),
+            "values_family_a": {str(n): v for n, v in va.items()},
         }
     out["cpu_s"] = time.process_time() - t0
     return out
+
+
+def checks() -> list[dict]:
+    """The solver's pieces against closed forms (a subset of the tests, with numbers)."""
+    from scipy import special
+    from scipy.integrate import solve_ivp
+
+    rows = []
+    e, nu, a, p0 = 2e6, 0.3, 1.5e-6, 1e4
+    r = ind.sinh_grid(60, a, 0.2 * a)
+    out = np.array([1.3, 2.0, 5.0]) * a
+    w = ind.influence_matrix(r, e, nu, at=np.concatenate([r, out])) @ np.full(r.size, p0)
+    pref = 4 * (1 - nu**2) * p0 / (math.pi * e)
+    m = (a / out) ** 2
+    exact = np.concatenate(
+        [
+            pref * a * special.ellipe((r / a) ** 2),
+            pref * out * (special.ellipe(m) - (1 - m) * special.ellipk(m)),
+        ]
+    )
+    rows.append(
+        {
+            "check": "uniform disc p0 on r < a (60 elements; inside, rim, outside; "
+            "w(0) = 2(1-nu^2) p0 a/E)",
+            "max_rel_error": float(np.max(np.abs(w / exact - 1))),
+        }
+    )
+    for n in (40, 160, 640):
+        r = ind.sinh_grid(n, a, 10 * a)
+        p = p0 * np.sqrt(np.clip(1 - (r / a) ** 2, 0, None))
+        w = ind.influence_matrix(r, e, nu) @ p
+        ex = (1 - nu**2) * math.pi * p0 * (2 * a**2 - r**2) / (4 * a * e)
+        rows.append(
+            {
+                "check": f"Hertz pressure, P1 interpolant on {n} elements (r <= a)",
+                "max_rel_error": float(np.max(np.abs(w / ex - 1))),
+            }
+        )
+    rigid = dict(
+        radius=5e-6,
+        viscosity=0.89e-3,
+        youngs_modulus=1e12,
+        poisson_ratio=0.5,
+        velocity=1e-3,
+        start_separation=400e-9,
+        stop_gap=20e-9,
+    )
+    for k in (math.inf, 1.0):
+        case = ind.Case("rigid", stiffness=k, **rigid)
+        drag = 6 * math.pi * case.viscosity * case.radius**2
+        if math.isinf(k):
+            ref_force = None
+        else:
+
+            def dd(t, d):
+                return -k * (d - case.start_separation + case.velocity * t) * d / drag
+
+            def hit(t, d):
+                return d[0] - case.stop_gap
+
+            hit.terminal = True
+            sol = solve_ivp(
+                dd,
+                (0, 1),
+                [case.start_separation],
+                method="Radau",
+                rtol=1e-12,
+                atol=1e-20,
+                events=hit,
+            )
+            ref_force = k * (
+                case.stop_gap - case.start_separation + case.velocity * sol.t_events[0][0]
+            )
+        errs = []
+        for n in (100, 200, 400):
+            res = ind.solve(
+                case, n, 1e4 * case.contact_length, r_core=0.5 * case.contact_length, rtol=1e-8
+            )
+            ref = drag * case.velocity / res.separation if ref_force is None else ref_force
+            errs.append(res.force / ref - 1)
+        label = (
+            "prescribed D = Z0 - v t: F = 6 pi mu R^2 v / D"
+            if ref_force is None
+            else "spring k = 1 N/m: Taylor ODE for D solved apart"
+        )
+        rows.append(
+            {
+                "check": f"rigid wall (E = 1e12 Pa), {label}; N = 100, 200, 400 -> "
+                "Richardson(200, 400)",
+                "errors": errs,
+                "max_rel_error": abs(_richardson(errs[1], errs[2])),
+                "order": _order(*errs),
+            }
+        )
+    return rows
 
 
 def _project_reference() -> dict | None:
@@ -167,7 +282,11 @@ def _project_reference() -> dict | None:
 
 
 def compare(mine: dict, proj: dict | None) -> dict:
-    """Relative differences (independent / project - 1) in units of the combined uncertainty."""
+    """Relative differences (independent / project - 1) in units of the combined uncertainty.
+
+    Also the finest independent grid *without* extrapolation against the project's
+    value (what a fine-grid value of a second-order scheme taken as converged shows).
+    """
     if not proj:
         return {}
     cmp = {}
@@ -183,11 +302,14 @@ def compare(mine: dict, proj: dict | None) -> dict:
             "combined_uncertainty_rel": comb,
             "sigmas": diff / comb,
             "agree": abs(diff) <= 2.0 * comb,
+            "finest_unextrapolated_relative_difference": mine[key]["finest"] / proj[key] - 1.0,
         }
     return cmp
 
 
-def _lines(results: dict, proj: dict | None, wall: float) -> list[str]:
+def _lines(results: dict, proj: dict | None, check_rows: list[dict], wall: float) -> list[str]:
+    any_res = next(iter(results.values()))
+    grids = any_res["grids"]
     lines = [
         "# Independent reference for the solver benchmarks",
         "",
@@ -195,83 +317,105 @@ def _lines(results: dict, proj: dict | None, wall: float) -> list[str]:
         "`benchmarks/_independent_ehd.py` (P1 Galerkin Reynolds equation, Boussinesq "
         "matrix by Gauss-Legendre / tanh-sinh quadrature of the elliptic kernel, "
         "`solve_ivp` BDF with an analytic Jacobian, the stop located by an event on the "
-        "dense output; it imports nothing from `ehd_pipeline`). One process, "
+        "dense output; it imports nothing from `ehd_pipeline` and was written without "
+        "reading the project's solver). One process, "
         f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}; "
         f"total CPU time {wall:.0f} s.",
         "",
         "Model: water mu = 0.89e-3 Pa s, no slip, half-space (nu = 0.5), a spring, "
         "from rest at Z0 to the stop h(0) = 20 nm; grids `r = c sinh(beta xi)` on "
-        f"[0, r_max] with r_max = {R_MAX_FACTOR:g} sqrt(2 R h_stop) and p(r_max) = 0.",
+        f"[0, r_max] with r_max = {R_MAX_FACTOR:g} sqrt(2 R h_stop) and p(r_max) = 0 "
+        "(family A: c = sqrt(2 R h_stop)/2; family B: c = sqrt(2 R h_stop)). "
+        f"Time: BDF, rtol {RTOL:g}, atol 1e-3 rtol x the Taylor pressure scale.",
         "",
-        "Uncertainty (relative) = |extrapolated(200, 400, 800) - extrapolated(100, 200, "
-        "400)| + |grid family B - family A| + |outer radius doubled| + |time tolerance "
-        "tightened| (a sum of the absolute changes, not a root-sum-square).",
+        f"Value = Richardson extrapolation (order 2) of family A from N = {grids[-2]}, "
+        f"{grids[-1]}. Uncertainty (relative) = |that - extrapolation from N = "
+        f"{grids[-3]}, {grids[-2]}| + |family B - family A (N = "
+        f"{any_res['grids_family_b'][-2]}, {any_res['grids_family_b'][-1]})| + "
+        f"|outer radius doubled (same inner grid, N = {any_res['grids_domain'][-2]}, "
+        f"{any_res['grids_domain'][-1]})| + |Radau rtol {RTOL / 10:g} - BDF rtol {RTOL:g} "
+        f"(N = {any_res['grid_time']})|: a sum of absolute changes, not a root-sum-square.",
         "",
     ]
     verdicts = []
+    body = []
     for name, res in results.items():
-        lines += [f"## {name}", ""]
+        body += [f"## {name}", ""]
         c = res["case"]
-        lines += [
+        body += [
             f"R = {c['radius']:g} m, k = {c['stiffness']:g} N/m, v = {c['velocity']:g} m/s, "
             f"E = {c['youngs_modulus']:g} Pa, nu = {c['poisson_ratio']:g}, "
             f"Z0 = {c['start_separation']:g} m, h_stop = {c['stop_gap']:g} m "
             f"(CPU {res['cpu_s']:.0f} s).",
             "",
-            "| run | N | core c / sqrt(2Rh) | r_max / sqrt(2Rh) | rtol | method | F [N] | "
-            "w0 [m] | steps | CPU [s] |",
+            "| run | elements | core c / sqrt(2Rh) | r_max / sqrt(2Rh) | rtol | method | "
+            "F [N] | w0 [m] | steps | CPU [s] |",
             "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for i, row in enumerate(res["runs"]):
-            lines.append(
+            body.append(
                 f"| {i + 1} | {row['elements']} | {row['core']:g} | {row['rmax_factor']:g} | "
                 f"{row['rtol']:g} | {row['method']} | {row['F']:.10e} | {row['w0']:.10e} | "
                 f"{row['steps']} | {row['cpu_matrix'] + row['cpu_solve']:.1f} |"
             )
-        lines += [
+        body += [
             "",
-            "| quantity | value | uncertainty (rel) | observed order (200,400,800) | "
-            "order (100,200,400) | Richardson correction (rel) | extrapolation / "
-            "family / domain / time (rel) |",
-            "|---|---|---|---|---|---|---|",
+            "| quantity | value | uncertainty (rel) | observed orders (successive grid "
+            "triples of family A) | Richardson correction (rel) | extrapolation / family / "
+            "domain / time (rel) |",
+            "|---|---|---|---|---|---|",
         ]
         for key, unit in (("F", "N"), ("w0", "m")):
             q = res[key]
             p = q["uncertainty_parts_rel"]
-            lines.append(
+            body.append(
                 f"| {key} | {q['value']:.9e} {unit} | {q['uncertainty_rel']:.1e} | "
-                f"{q['order']:.3f} | {q['order_coarse']:.3f} | "
+                f"{', '.join(f'{o:.3f}' for o in q['orders'])} | "
                 f"{q['richardson_correction_rel']:.2e} | {p['extrapolation']:.1e} / "
                 f"{p['grid_family']:.1e} / {p['domain']:.1e} / {p['time']:.1e} |"
             )
-        lines.append("")
+        body.append("")
         cmp = res.get("comparison", {})
         if cmp:
-            lines += [
+            body += [
                 "Comparison with the project's reference (`reports/solver_accuracy.json`):",
                 "",
                 "| quantity | project | project unc. (rel) | independent / project - 1 | "
-                "combined unc. (rel) | difference / combined | agree (within 2) |",
-                "|---|---|---|---|---|---|---|",
+                "combined unc. (rel) | difference / combined | agree (within 2) | "
+                f"finest grid N = {grids[-1]} unextrapolated / project - 1 |",
+                "|---|---|---|---|---|---|---|---|",
             ]
             for key, q in cmp.items():
-                lines.append(
+                body.append(
                     f"| {key} | {q['project']:.9e} | {q['project_uncertainty_rel']:.1e} | "
                     f"{q['relative_difference']:+.2e} | {q['combined_uncertainty_rel']:.1e} | "
-                    f"{q['sigmas']:+.1f} | {'yes' if q['agree'] else 'NO'} |"
+                    f"{q['sigmas']:+.1f} | {'yes' if q['agree'] else 'NO'} | "
+                    f"{q['finest_unextrapolated_relative_difference']:+.2e} |"
                 )
                 verdicts.append(
-                    f"{name} {key}: {q['relative_difference']:+.1e} = "
-                    f"{q['sigmas']:+.1f} combined uncertainties -> "
-                    f"{'agree' if q['agree'] else 'DISAGREE'}"
+                    f"{name} {key}: independent {res[key]['value']:.8e} +- "
+                    f"{res[key]['uncertainty_rel']:.1e} (rel), project {q['project']:.8e} "
+                    f"+- {q['project_uncertainty_rel']:.1e}: difference "
+                    f"{q['relative_difference']:+.1e} = {q['sigmas']:+.1f} combined "
+                    f"uncertainties -> {'agree' if q['agree'] else 'DISAGREE'}"
                 )
-            lines.append("")
+            body.append("")
         else:
-            lines += ["No project reference found for this case.", ""]
-    if verdicts:
-        first = lines.index("## " + next(iter(results)))
-        lines[first:first] = ["## Summary", "", *[f"- {v}" for v in verdicts], ""]
-    return lines
+            body += ["No project reference found for this case.", ""]
+    lines += ["## Summary", ""]
+    lines += [f"- {v}" for v in verdicts] or ["- no project reference to compare with"]
+    lines += ["", "## Checks of the independent solver against closed forms", ""]
+    lines += ["| check | max relative error | observed order |", "|---|---|---|"]
+    for row in check_rows:
+        order = f"{row['order']:.2f}" if "order" in row else ""
+        lines.append(f"| {row['check']} | {row['max_rel_error']:.1e} | {order} |")
+    lines += [
+        "",
+        "The same checks (coarser, fast) are the tests "
+        "`tests/solver/test_independent_reference.py`.",
+        "",
+    ]
+    return lines + body
 
 
 def main(argv=None) -> int:
@@ -279,17 +423,18 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--grids",
         type=int,
-        nargs=4,
-        default=[100, 200, 400, 800],
+        nargs="+",
+        default=[100, 200, 400, 800, 1600],
         metavar="N",
-        help="four element counts, each twice the previous (default 100 200 400 800)",
+        help="at least four element counts, each twice the previous (default 100 200 400 800 1600)",
     )
     args = ap.parse_args(argv)
     grids = tuple(args.grids)
-    if any(b != 2 * a for a, b in zip(grids, grids[1:])):
-        ap.error("each grid must have twice the elements of the previous one")
+    if len(grids) < 4 or any(b != 2 * a for a, b in zip(grids, grids[1:])):
+        ap.error("give at least four grids, each with twice the elements of the previous")
     t0 = time.process_time()
     proj = _project_reference()
+    check_rows = checks()
     results = {}
     for case in (ind.COLLOID, ind.SFA):
         res = study(case, grids)
@@ -297,10 +442,19 @@ def main(argv=None) -> int:
         results[case.name] = res
     wall = time.process_time() - t0
     JSON.write_text(
-        json.dumps({"results": results, "project_reference": proj, "cpu_s": wall}, indent=1) + "\n",
+        json.dumps(
+            {
+                "results": results,
+                "checks": check_rows,
+                "project_reference": proj,
+                "cpu_s": wall,
+            },
+            indent=1,
+        )
+        + "\n",
         encoding="utf-8",
     )
-    out = save_report(REPORT, _lines(results, proj, wall))
+    out = save_report(REPORT, _lines(results, proj, check_rows, wall))
     print(f"wrote {out} and {JSON}")
     return 0
 
