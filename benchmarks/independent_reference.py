@@ -43,6 +43,7 @@ sys.path.insert(0, str(HERE))
 import numpy as np  # noqa: E402
 
 import _independent_ehd as ind  # noqa: E402
+import _provenance  # noqa: E402
 from _provenance import save_report  # noqa: E402
 
 REPORT = ROOT / "reports" / "independent_reference.md"
@@ -277,6 +278,7 @@ def _project_reference() -> dict | None:
                 "F_uncertainty_rel": ref.get("F_uncertainty"),
                 "w0": ref["w0"],
                 "w0_uncertainty_rel": ref.get("w0_uncertainty"),
+                "domain_check_rel": ref.get("domain_check"),  # [F, w0]: r_max doubled
             }
     return refs
 
@@ -295,14 +297,19 @@ def compare(mine: dict, proj: dict | None) -> dict:
             continue
         diff = mine[key]["value"] / proj[key] - 1.0
         comb = math.hypot(mine[key]["uncertainty_rel"], proj[f"{key}_uncertainty_rel"])
+        dom = proj.get("domain_check_rel") or [None, None]
         cmp[key] = {
             "project": proj[key],
+            "project_domain_change_rel": dom[0 if key == "F" else 1],
             "project_uncertainty_rel": proj[f"{key}_uncertainty_rel"],
             "relative_difference": diff,
             "combined_uncertainty_rel": comb,
             "sigmas": diff / comb,
             "agree": abs(diff) <= 2.0 * comb,
             "finest_unextrapolated_relative_difference": mine[key]["finest"] / proj[key] - 1.0,
+            "unextrapolated_relative_difference": {
+                n: v / proj[key] - 1.0 for n, v in mine[key]["values_family_a"].items()
+            },
         }
     return cmp
 
@@ -404,7 +411,13 @@ def _lines(results: dict, proj: dict | None, check_rows: list[dict], wall: float
             body += ["No project reference found for this case.", ""]
     lines += ["## Summary", ""]
     lines += [f"- {v}" for v in verdicts] or ["- no project reference to compare with"]
-    lines += ["", "## Checks of the independent solver against closed forms", ""]
+    lines += [
+        "",
+        *_findings(results),
+        "",
+        "## Checks of the independent solver against closed forms",
+        "",
+    ]
     lines += ["| check | max relative error | observed order |", "|---|---|---|"]
     for row in check_rows:
         order = f"{row['order']:.2f}" if "order" in row else ""
@@ -418,6 +431,79 @@ def _lines(results: dict, proj: dict | None, check_rows: list[dict], wall: float
     return lines + body
 
 
+def _findings(results: dict) -> list[str]:
+    """What the comparison says, in words, from this run's numbers."""
+    out = ["## Findings", ""]
+    cmps = {name: res.get("comparison", {}) for name, res in results.items()}
+    if not any(cmps.values()):
+        return out + ["- No project reference was found: nothing compared."]
+    agree = all(q["agree"] for c in cmps.values() for q in c.values())
+    out.append(
+        "- The independent converged values "
+        + ("agree" if agree else "do NOT all agree")
+        + " with the project's reference within 2 combined uncertainties (table above)."
+    )
+    for name, cmp in cmps.items():
+        if not cmp:
+            continue
+        mine = results[name]
+        worst = max(
+            cmp,
+            key=lambda k: abs(cmp[k]["relative_difference"]) / mine[k]["uncertainty_rel"],
+        )
+        q = cmp[worst]
+        ratio = abs(q["relative_difference"]) / mine[worst]["uncertainty_rel"]
+        text = (
+            f"- {name}: the largest difference is {worst} "
+            f"{q['relative_difference']:+.1e}, {ratio:.1f} x the independent uncertainty "
+            f"({mine[worst]['uncertainty_rel']:.1e}) and "
+            f"{abs(q['relative_difference']) / q['project_uncertainty_rel']:.2f} x the "
+            f"project's stated one ({q['project_uncertainty_rel']:.1e})"
+        )
+        if ratio > 2.0 and abs(q["relative_difference"]) <= 2 * q["project_uncertainty_rel"]:
+            dom = q.get("project_domain_change_rel")
+            similar = dom is not None and 1 / 3 <= abs(q["relative_difference"] / dom) <= 3
+            doms = (
+                ", ".join(
+                    f"{k} {cmp[k]['project_domain_change_rel']:.1e}"
+                    for k in cmp
+                    if cmp[k].get("project_domain_change_rel") is not None
+                )
+                if similar
+                else ""
+            )
+            text += (
+                ": within the project's stated uncertainty, which is the larger of the two "
+                "(the project's value is the less precise one, not in conflict)"
+                + (
+                    f"; the project's own doubling of its outer radius changes {doms} "
+                    "(reports/solver_accuracy.md), the same size as these differences, "
+                    "so its finite domain / far-field treatment is a plausible source "
+                    "(not verified here: that treatment is in the solver code this "
+                    "check deliberately did not read)"
+                    if doms
+                    else ""
+                )
+            )
+        out.append(text + ".")
+    colloid = cmps.get(ind.COLLOID.name, {}).get("F")
+    if colloid:
+        rows = ", ".join(
+            f"N = {n}: {d:+.2e}" for n, d in colloid["unextrapolated_relative_difference"].items()
+        )
+        out.append(
+            "- The audit's '1.4e-4 above an independent converged value' (colloid-probe F) "
+            "is not reproduced by the extrapolated independent value. The independent "
+            "solver's UNextrapolated family-A values lie below the project's reference by "
+            f"{rows} (second-order convergence from below): a fine-grid value of a "
+            "second-order scheme taken as converged without extrapolation shows a "
+            "difference of the audit's size at several hundred elements. This is a "
+            "possible explanation of the audit's number, not a demonstrated one (its "
+            "method is unknown)."
+        )
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
@@ -428,7 +514,15 @@ def main(argv=None) -> int:
         metavar="N",
         help="at least four element counts, each twice the previous (default 100 200 400 800 1600)",
     )
+    ap.add_argument(
+        "--compare-only",
+        action="store_true",
+        help="reuse reports/independent_reference.json (no solving) and redo only the "
+        "comparison with the current reports/solver_accuracy.json",
+    )
     args = ap.parse_args(argv)
+    if args.compare_only:
+        return _compare_only()
     grids = tuple(args.grids)
     if len(grids) < 4 or any(b != 2 * a for a, b in zip(grids, grids[1:])):
         ap.error("give at least four grids, each with twice the elements of the previous")
@@ -448,6 +542,12 @@ def main(argv=None) -> int:
                 "checks": check_rows,
                 "project_reference": proj,
                 "cpu_s": wall,
+                "run": {
+                    "commit": _provenance.commit(),
+                    "command": _provenance.command(),
+                    "machine": _provenance.machine(),
+                    "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                },
             },
             indent=1,
         )
@@ -455,6 +555,29 @@ def main(argv=None) -> int:
         encoding="utf-8",
     )
     out = save_report(REPORT, _lines(results, proj, check_rows, wall))
+    print(f"wrote {out} and {JSON}")
+    return 0
+
+
+def _compare_only() -> int:
+    data = json.loads(JSON.read_text(encoding="utf-8"))
+    proj = _project_reference()
+    results = data["results"]
+    for res in results.values():
+        res["comparison"] = compare(res, (proj or {}).get(res["case"]["name"]))
+    data["project_reference"] = proj
+    JSON.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    lines = _lines(results, proj, data["checks"], data["cpu_s"])
+    run = data.get("run", {})
+    lines.insert(
+        2,
+        "(Comparison redone with `--compare-only` against the current "
+        "`reports/solver_accuracy.json`; the independent numbers are those of the run "
+        f"`{run.get('command', '?')}` at commit `{run.get('commit', '?')}`, "
+        f"{run.get('date', '?')}, on {run.get('machine', '?')}.)",
+    )
+    lines.insert(3, "")
+    out = save_report(REPORT, lines)
     print(f"wrote {out} and {JSON}")
     return 0
 
