@@ -526,6 +526,55 @@ def _estimate_lines(case, data):
     return L
 
 
+INDEPENDENT = ROOT / "reports" / "independent_reference.json"  # benchmarks/independent_reference.py
+
+
+def _reference_reading(results):
+    """The reading of the reference: this solver's own checks, and the independent
+    implementation's values (``reports/independent_reference.json``) where they exist."""
+    text = (
+        "- The reference is that of the solver's model (parabolic gap D + r^2/2R, "
+        "lubrication, half-space, a spring, from rest): three extrapolations of this solver "
+        "(a second grid family, twice the outer radius, a tighter rtol) agree with it to the "
+        "stated uncertainty. "
+    )
+    if not INDEPENDENT.exists():
+        return text + "(No independent reference found: run benchmarks/independent_reference.py.)\n"
+    ind = json.loads(INDEPENDENT.read_text(encoding="utf-8"))["results"]
+    parts = []
+    low800 = None
+    for case, data in results.items():
+        if case not in ind:
+            continue
+        ref = data["ref"]
+        dF = ind[case]["F"]["value"] / ref["F"] - 1
+        dw = ind[case]["w0"]["value"] / ref["w0"] - 1
+        parts.append(
+            f"{case}: {dF:+.1e} (F, stated uncertainty {ref['F_uncertainty']:.1e}), "
+            f"{dw:+.1e} (w0, {ref['w0_uncertainty']:.1e})"
+        )
+        fam = ind[case]["F"].get("values_family_a", {})
+        if case == "colloid probe" and "800" in fam:
+            low800 = fam["800"] / ref["F"] - 1
+    text += (
+        "An independent implementation of the same model, written without reading this "
+        "solver (`benchmarks/_independent_ehd.py`: P1 Galerkin Reynolds equation, Boussinesq "
+        "matrix by Gauss-Legendre and tanh-sinh quadrature, scipy's BDF with an event; "
+        "`reports/independent_reference.md`), gives extrapolated values that differ from "
+        "this reference by " + "; ".join(parts) + ". "
+    )
+    if low800 is not None:
+        text += (
+            "The difference of 1.4e-4 against another converged value reported in issue 12 "
+            "for the colloid probe is not reproduced; the independent solver's own "
+            f"unextrapolated F at N = 800 lies {abs(low800):.2e} "
+            f"{'below' if low800 < 0 else 'above'} the reference (second-order convergence), "
+            "so a fine-grid value taken as converged without extrapolation shows a difference "
+            "of that size (a possible explanation; the audit's method is not known)."
+        )
+    return text + "\n"
+
+
 def write_report(results, load_start, load_end, quick, elapsed, now):
     L = []
     L.append("# Solver error, error estimate and CPU time\n")
@@ -794,15 +843,8 @@ def write_report(results, load_start, load_end, quick, elapsed, now):
         "- The tightest accepted tolerance, `numerics.rtol` = 1e-8, runs on these cases "
         "(tests/solver/test_scene.py); the reference uses rtol = 1e-7 and checks it "
         "against 2e-8.\n"
-        "- The reference is that of the solver's model (parabolic gap D + r^2/2R, "
-        "lubrication, half-space on a finite domain with a rigid far field): three "
-        "independent extrapolations (a second grid family, twice the outer radius, a "
-        "tighter rtol) agree with it to the stated uncertainty. A difference of ~1e-4 "
-        "against another solver (reported in issue 12 for the colloid probe) is far "
-        "outside that uncertainty and so is not a discretisation error of this solver; "
-        "a model difference (e.g. the exact sphere profile instead of the parabola, an "
-        "O(D/R) effect) is the likely cause and is not resolved here.\n"
-        f"- Speed at equal force error against `{BASELINE_USED[0]}`: "
+        + _reference_reading(results)
+        + f"- Speed at equal force error against `{BASELINE_USED[0]}`: "
         + ("; ".join(speed) if speed else "no baseline measured")
         + f". The issue's aim of >= 5x is {aim}. "
         + (
