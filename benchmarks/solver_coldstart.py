@@ -3,9 +3,10 @@ and with the on-disk cache, against the numpy code (writes reports/solver_coldst
 
 Each variant runs as a fresh process, ``--repeat`` times round-robin: import of the solver,
 then the colloid-probe approach of ``benchmarks/solver_accuracy.py`` (N = 51, rtol = 1e-2: the
-0.1 % force-error point) solved three times; recorded are the process CPU times (user +
-system, ``time.process_time``) of the import, of the first solve (JIT compilation or cache
-load, numba's import, the influence matrix) and of the third (steady state).
+0.1 % force-error point) solved three times, then twice with the error estimate; recorded are
+the process CPU times (user + system, ``time.process_time``) of the import, of the first solve
+(JIT compilation or cache load, numba's import, the influence matrix), of the third (steady
+state) and of the two with the estimate (the first compiles or loads the replays).
 
 - *numba, no cache*: ``NUMBA_CACHE_DIR`` set to an empty temporary folder (as the first
   solving process of a fresh clone, e.g. CI): the kernels and the compiled loop compile;
@@ -42,6 +43,12 @@ for i in range(3):
     res = sa.run("colloid probe", 51, 1e-2)
     out[f"solve{{i}}"] = time.process_time() - t0
 out["first"] = out["import"] + out["solve0"]
+t0 = time.process_time()  # the first solve with the error estimate: its replays compile
+sa.run("colloid probe", 51, 1e-2, estimate=True)
+out["est0"] = time.process_time() - t0
+t0 = time.process_time()
+sa.run("colloid probe", 51, 1e-2, estimate=True)
+out["est1"] = time.process_time() - t0
 from ehd_pipeline.solver import _kernels_nb, _loop_nb, stepping
 out["numba"] = _kernels_nb.available() and "numba" in sys.modules
 out["loop"] = _loop_nb.available() and stepping.USE_COMPILED_LOOP
@@ -93,12 +100,12 @@ def main(argv=None):
         + " (2 cores shared with other work: CPU times are inflated under load).",
         "",
         "Colloid-probe approach of `benchmarks/solver_accuracy.py` at N = 51, rtol = 1e-2, "
-        "solved three times per process. CPU seconds (user + system of the process), "
+        "solved three times per process, then twice with the error estimate. CPU seconds (user + system of the process), "
         "median (min):",
         "",
         "| variant | import of the solver | first solve | import + first solve | third solve "
-        "| kernels used | compiled loop used |",
-        "|---|---|---|---|---|---|---|",
+        "| first solve with error estimate | second | kernels used | compiled loop used |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, rs in rows.items():
 
@@ -108,6 +115,7 @@ def main(argv=None):
 
         L.append(
             f"| {name} | {cell('import')} | {cell('solve0')} | {cell('first')} | {cell('solve2')} | "
+            f"{cell('est0')} | {cell('est1')} | "
             f"{'yes' if all(r['numba'] for r in rs) else 'no'} | "
             f"{'yes' if all(r['loop'] for r in rs) else 'no'} |"
         )
@@ -125,6 +133,12 @@ def main(argv=None):
         f"later process: `__pycache__` beside `ehd_pipeline/solver/_kernels_nb.py` and "
         f"`_loop_nb.py`, or "
         f"`NUMBA_CACHE_DIR`) {ca - npf:+.2f} s (numba's import and the cache load).",
+        f"- The first solve with an error estimate (`solve(..., error_estimate=True)`, the "
+        f"default of `numerics.error_estimate`) in a process without the cache compiles the "
+        f"replays too: "
+        f"{med([r['est0'] - r['est1'] for r in rows['numba, no cache']]):.2f} s more than "
+        f"the second one; cached "
+        f"{med([r['est0'] - r['est1'] for r in rows['numba, cached']]):+.2f} s.",
         "- `import ehd_pipeline` and `ehd --help` do not import numba (it is imported when "
         "the first solver system is built; `tests/test_cli.py` checks the CLI imports).",
         f"- Final force of the four variants: largest relative difference {dev:.1e} "
