@@ -404,6 +404,28 @@ def _push(hT, hD, hF, hZ, hQ, hW, hH, hE, npt, keep, t, q, h, w, D, F, Z, deform
 
 
 @njit(cache=True)
+def _accept(hist, buf, row, npt, keep, x, xn, t, q, h, w, D, F, Z, deformable, spring, cnt):
+    """Accept a step: count it, append it to the history, take its unknowns into ``x`` and
+    write its state to row ``row`` of the record buffers. Returns the history's size."""
+    hT, hD, hF, hZ, hQ, hW, hH, hE = hist
+    bT, bD, bZ, bF, bQ, bH, bW = buf
+    cnt[N_STEPS] += 1
+    npt = _push(hT, hD, hF, hZ, hQ, hW, hH, hE, npt, keep, t, q, h, w, D, F, Z, deformable, spring)
+    for j in range(x.size):
+        x[j] = xn[j]
+    bT[row] = t
+    bD[row] = D
+    bZ[row] = Z
+    bF[row] = F
+    for j in range(q.size):
+        bQ[row, j] = q[j]
+        bH[row, j] = h[j]
+        if deformable:
+            bW[row, j] = w[j]
+    return npt
+
+
+@njit(cache=True)
 def _copy_row(hT, hD, hF, hZ, hQ, hW, hH, hE, src, dst, n):
     """History point ``src`` copied to ``dst``."""
     hT[dst] = hT[src]
@@ -444,7 +466,7 @@ def run_loop(
     """
     hT, hD, hF, hZ, hQ, hW, hH, hE = hist
     ekey, etarget, ekind, escale = ev
-    bT, bD, bZ, bF, bQ, bH, bW = buf
+    cap = buf[0].size
     spring = P[1]
     deformable = P[2]
     rtol = ctl[C_RTOL]
@@ -455,7 +477,6 @@ def run_loop(
     keep = max_order + 2
     t_end = ctl[C_TEND]
     has_end = not math.isnan(t_end)
-    cap = bT.size
     nrec = 0
     nev = ekey.size
     while True:
@@ -576,21 +597,9 @@ def run_loop(
             xn, q, h, w, D, F, Z, dt_ev = best
             tn = t + dt_ev
         # accept
-        cnt[N_STEPS] += 1
-        npt = _push(hT, hD, hF, hZ, hQ, hW, hH, hE, npt, keep, tn, q, h, w, D, F, Z,
-                    deformable, spring)  # fmt: skip
+        npt = _accept(hist, buf, nrec, npt, keep, x, xn, tn, q, h, w, D, F, Z, deformable, spring,
+                      cnt)  # fmt: skip
         ist[I_NPT] = npt
-        for j in range(x.size):
-            x[j] = xn[j]
-        bT[nrec] = tn
-        bD[nrec] = D
-        bZ[nrec] = Z
-        bF[nrec] = F
-        for j in range(q.size):
-            bQ[nrec, j] = q[j]
-            bH[nrec, j] = h[j]
-            if deformable:
-                bW[nrec, j] = w[j]
         bord[nrec] = k
         bkind[nrec] = 0
         brst[nrec] = False
@@ -684,7 +693,6 @@ def replay_loop(
     ``buf`` = (t, D, Z, F, q, h, w). Returns the number of steps done: ``times.size - 1``,
     or less when a step could not be solved."""
     hT, hD, hF, hZ, hQ, hW, hH, hE = hist
-    bT, bD, bZ, bF, bQ, bH, bW = buf
     spring = P[1]
     deformable = P[2]
     keep = ist[I_MAXORDER] + 2
@@ -721,21 +729,9 @@ def replay_loop(
             break
         if not done:
             return i - 1
-        cnt[N_STEPS] += 1
         tn = hT[ist[I_NPT] - 1] + dt
-        ist[I_NPT] = _push(hT, hD, hF, hZ, hQ, hW, hH, hE, ist[I_NPT], keep, tn, q, h, w, D, F,
-                           Z, deformable, spring)  # fmt: skip
-        for j in range(x.size):
-            x[j] = xn[j]
-        bT[i] = tn
-        bD[i] = D
-        bZ[i] = Z
-        bF[i] = F
-        for j in range(q.size):
-            bQ[i, j] = q[j]
-            bH[i, j] = h[j]
-            if deformable:
-                bW[i, j] = w[j]
+        ist[I_NPT] = _accept(hist, buf, i, ist[I_NPT], keep, x, xn, tn, q, h, w, D, F, Z,
+                             deformable, spring, cnt)  # fmt: skip
         if target == turn_time:
             drv[6] = _base_position(target, drv, tk, zk)
             drv[5] = target
