@@ -18,18 +18,8 @@ pytestmark = pytest.mark.skipif(
     not _loop_nb.available(), reason="numba (or its LAPACK binding) not importable"
 )
 
-R = 5e-6
-WALLS = {
-    "rigid": {"model": "rigid"},
-    "half_space": {"model": "half_space", "youngs_modulus": 1e5, "poisson_ratio": 0.5},
-    "kelvin_voigt": {
-        "model": "half_space",
-        "youngs_modulus": 1e5,
-        "poisson_ratio": 0.3,
-        "retardation_time": 1e-4,
-    },
-    "layer": {"model": "layer", "youngs_modulus": 1e6, "poisson_ratio": 0.4, "thickness": 1e-6},
-}
+from .test_kernels_nb import R, WALLS  # the same four walls as the kernels' tests
+
 APPROACH = {"start_separation": 100e-9, "velocity": 1e-4, "stop": {"central_gap": 10e-9}}
 
 
