@@ -183,3 +183,15 @@ def test_whole_approach_same_as_numpy_code(monkeypatch, wall):
     assert fast.final["central_deformation"] == pytest.approx(
         ref.final["central_deformation"], rel=1e-9
     )
+
+
+def test_the_compiled_loop_is_available_where_the_kernels_are():
+    """With numba importable the compiled loop must be too (its LAPACK binding is numba's
+    internal one): otherwise the solver silently runs the slower Python loop and the loop's
+    own tests skip."""
+    import os
+
+    from ehd_pipeline.solver import _loop_nb, stepping
+
+    assert _loop_nb.available()
+    assert stepping.USE_COMPILED_LOOP or "EHD_NO_COMPILED_LOOP" in os.environ
