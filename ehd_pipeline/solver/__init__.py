@@ -2,7 +2,8 @@
 
 ``solve(scene) -> SolveResult`` (:mod:`.core`); the scene contract is in
 :mod:`.scene`; the numerical method in :mod:`.grid`, :mod:`.lubrication`,
-:mod:`.system`, :mod:`.stepping`; the elastic kernels in :mod:`.kernels`.
+:mod:`.system`, :mod:`.stepping`; the elastic kernels in :mod:`.kernels`; the compiled
+(numba) kernels and integrator loop in :mod:`._kernels_nb` and :mod:`._loop_nb`.
 """
 
 from .._lazy import lazy_exports

@@ -37,6 +37,12 @@ iterate with a gap <= 0 or a non-finite value is rejected and the step
 shortened). Global errors measured on the colloid-probe and SFA cases are
 1-3 x ``rtol`` at rtol = 1e-4 and about 1e-4 at looser rtol, where the gap-change
 limit sets the steps (reports/solver_accuracy.md).
+
+Compiled loop: where the system has compiled kernels (no slip, no surface forces; see
+:mod:`.system`), :meth:`Integrator.run` and :meth:`Integrator.replay` run the same algorithm
+compiled (:mod:`._loop_nb`, numba): the same steps, counters and states to the last bit
+(``tests/solver/test_loop_nb.py``). The code here is the reference and runs every other
+scene, and all scenes with ``EHD_NO_COMPILED_LOOP=1`` (:data:`USE_COMPILED_LOOP`).
 """
 
 from __future__ import annotations
