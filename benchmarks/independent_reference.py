@@ -170,6 +170,66 @@ def study(case: ind.Case, grids=(100, 200, 400, 800, 1600)) -> dict:
     return out
 
 
+#: (outer radius in units of sqrt(2 R Z0), rtol) of the project's solver: its reference
+#: configuration first (its default r_max = 12 sqrt(2 R Z0), rtol 1e-7)
+PROJECT_CONFIGS = ((12, 1e-7), (48, 1e-7), (12, 1e-8), (48, 1e-8))
+PROJECT_GRIDS = (200, 400, 800)
+
+
+def project_sweep(case: ind.Case) -> list[dict]:
+    """The project's solver (public API only) at larger outer radii and a tighter rtol.
+
+    Richardson (order 2) from ``PROJECT_GRIDS[-2:]`` as in the project's reference, for
+    each of ``PROJECT_CONFIGS``: shows which of the project's settings its reference
+    depends on at the level of the differences found. The independent solver does not
+    use this.
+    """
+    from ehd_pipeline.solver import solve
+    from ehd_pipeline.solver.scene import Scene
+
+    base = math.sqrt(2.0 * case.radius * case.start_separation)
+    rows = []
+    for factor, rtol in PROJECT_CONFIGS:
+        vals = {}
+        t0 = time.process_time()
+        for n in PROJECT_GRIDS:
+            scene = Scene.from_dict(
+                {
+                    "probe": {"radius": case.radius},
+                    "fluid": {"viscosity": case.viscosity},
+                    "wall": {
+                        "model": "half_space",
+                        "youngs_modulus": case.youngs_modulus,
+                        "poisson_ratio": case.poisson_ratio,
+                    },
+                    "spring": {"stiffness": case.stiffness},
+                    "drive": {
+                        "start_separation": case.start_separation,
+                        "velocity": case.velocity,
+                        "stop": {"central_gap": case.stop_gap},
+                    },
+                    "numerics": {
+                        "grid_points": n,
+                        "rtol": rtol,
+                        "r_max": factor * base,
+                        "save_profiles": False,
+                    },
+                }
+            )
+            res = solve(scene, error_estimate=False)
+            if not res.success:
+                raise RuntimeError(f"project solver, {case.name}, N={n}: {res.message}")
+            vals[n] = (float(res.F[-1]), float(res.w0[-1]))
+        row = {"r_max_factor": factor, "rtol": rtol, "cpu_s": time.process_time() - t0}
+        for i, key in enumerate(("F", "w0")):
+            seq = [vals[n][i] for n in PROJECT_GRIDS]
+            row[key] = _richardson(seq[-2], seq[-1])
+            row[f"{key}_order"] = _order(*seq)
+        rows.append(row)
+        print(f"  project solver {case.name}: r_max {factor} rtol {rtol:g}: {row}", flush=True)
+    return rows
+
+
 def checks() -> list[dict]:
     """The solver's pieces against closed forms (a subset of the tests, with numbers)."""
     from scipy import special
@@ -409,6 +469,34 @@ def _lines(results: dict, proj: dict | None, check_rows: list[dict], wall: float
             body.append("")
         else:
             body += ["No project reference found for this case.", ""]
+        sweep = res.get("project_sweep")
+        if sweep:
+            body += [
+                "The project's solver (public API, `ehd_pipeline.solver.solve`) extrapolated "
+                f"as its reference is (Richardson from N = {PROJECT_GRIDS[-2]}, "
+                f"{PROJECT_GRIDS[-1]}), at its default outer radius 12 sqrt(2 R Z0) and "
+                "larger, and at its reference rtol 1e-7 and tighter; the difference to the "
+                "independent value in units of the independent uncertainty:",
+                "",
+                "| r_max / sqrt(2 R Z0) | rtol | F [N] | project / independent - 1 | "
+                "/ indep. unc. | w0 [m] | project / independent - 1 | / indep. unc. | "
+                "order (F) | CPU [s] |",
+                "|---|---|---|---|---|---|---|---|---|---|",
+            ]
+            for row in sweep:
+                cells = []
+                for key in ("F", "w0"):
+                    d = row[key] / res[key]["value"] - 1.0
+                    cells += [
+                        f"{row[key]:.9e}",
+                        f"{d:+.2e}",
+                        f"{d / res[key]['uncertainty_rel']:+.1f}",
+                    ]
+                body.append(
+                    f"| {row['r_max_factor']:g} | {row['rtol']:g} | {' | '.join(cells)} | "
+                    f"{row['F_order']:.3f} | {row['cpu_s']:.0f} |"
+                )
+            body.append("")
     lines += ["## Summary", ""]
     lines += [f"- {v}" for v in verdicts] or ["- no project reference to compare with"]
     lines += [
@@ -486,6 +574,35 @@ def _findings(results: dict) -> list[str]:
                 )
             )
         out.append(text + ".")
+    for name, res in results.items():
+        sweep = res.get("project_sweep")
+        if not sweep:
+            continue
+        first, last = sweep[0], sweep[-1]
+        parts = []
+        for key in ("F", "w0"):
+            d0 = first[key] / res[key]["value"] - 1.0
+            d1 = last[key] / res[key]["value"] - 1.0
+            parts.append(
+                f"{key} {d0:+.1e} -> {d1:+.1e} ({abs(d1) / res[key]['uncertainty_rel']:.1f} x "
+                "the independent uncertainty)"
+            )
+        shrinks = all(
+            abs(last[k] / res[k]["value"] - 1) < abs(first[k] / res[k]["value"] - 1) / 3
+            for k in ("F", "w0")
+        )
+        out.append(
+            f"- {name}, the project's solver from its reference settings (r_max "
+            f"{first['r_max_factor']:g} sqrt(2 R Z0), rtol {first['rtol']:g}) to r_max "
+            f"{last['r_max_factor']:g} sqrt(2 R Z0), rtol {last['rtol']:g}: difference to "
+            f"the independent value {'; '.join(parts)}"
+            + (
+                ": the difference comes from the project's outer radius and time "
+                "tolerance, not from a discrepancy in the model or the spatial scheme."
+                if shrinks
+                else ": it does not shrink by 3 with these settings."
+            )
+        )
     colloid = cmps.get(ind.COLLOID.name, {}).get("F")
     if colloid:
         rows = ", ".join(
@@ -515,6 +632,11 @@ def main(argv=None) -> int:
         help="at least four element counts, each twice the previous (default 100 200 400 800 1600)",
     )
     ap.add_argument(
+        "--no-project-solver",
+        action="store_true",
+        help="skip the runs of the project's solver at larger r_max / tighter rtol",
+    )
+    ap.add_argument(
         "--compare-only",
         action="store_true",
         help="reuse reports/independent_reference.json (no solving) and redo only the "
@@ -533,6 +655,8 @@ def main(argv=None) -> int:
     for case in (ind.COLLOID, ind.SFA):
         res = study(case, grids)
         res["comparison"] = compare(res, (proj or {}).get(case.name))
+        if not args.no_project_solver:
+            res["project_sweep"] = project_sweep(case)
         results[case.name] = res
     wall = time.process_time() - t0
     JSON.write_text(
