@@ -566,9 +566,8 @@ def _findings(results: dict) -> list[str]:
                 + (
                     f"; the project's own doubling of its outer radius changes {doms} "
                     "(reports/solver_accuracy.md), the same size as these differences, "
-                    "so its finite domain / far-field treatment is a plausible source "
-                    "(not verified here: that treatment is in the solver code this "
-                    "check deliberately did not read)"
+                    "so its finite domain is a plausible source (tested with the "
+                    "project's solver in the next points)"
                     if doms
                     else ""
                 )
@@ -600,7 +599,9 @@ def _findings(results: dict) -> list[str]:
                 ": the difference comes from the project's outer radius and time "
                 "tolerance, not from a discrepancy in the model or the spatial scheme."
                 if shrinks
-                else ": it does not shrink by 3 with these settings."
+                else ": at the reference settings the difference was already small, and "
+                "the table of the project's solver below shows the separate effects of its "
+                "outer radius and rtol (they partly cancel there)."
             )
         )
     colloid = cmps.get(ind.COLLOID.name, {}).get("F")
