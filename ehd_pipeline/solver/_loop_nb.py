@@ -43,6 +43,7 @@ except Exception:  # pragma: no cover - depends on the environment / numba versi
 
 njit = _k.njit
 _KIND_D = ord("d")  # LAPACK kind code of float64
+_EPS = float(np.finfo(np.float64).eps)  # as System.residual_floor
 
 #: return codes of :func:`run_loop`
 BUFFER_FULL, MAX_STEPS, COLLAPSE, LOCATE_FAILED, CONTACT, STOP, UNREACHABLE, FINISHED, TURN = range(
@@ -280,6 +281,8 @@ def _solve_step(P, drv, tk, zk, hT, hD, hQ, hW, hH, npt, x, dt, k, lu, pv, ctl, 
         inv_wts[i] = 1.0 / wq
     if spring:
         inv_wts[n] = 1.0 / (rtol * hH[last, 0] / Hs)
+    # the residual tolerance, or the round-off of the rows (System.residual_floor)
+    tol = max(ctl[C_RESTOL], 4.0 * _EPS * abs(hist_D) / dt * rate_scale)
     for attempt in range(2):
         fresh = False
         if ist[I_LUVALID] == 0 or attempt == 1 or abs(dt / ctl[C_LUDT] - 1) > 0.3:
@@ -304,7 +307,7 @@ def _solve_step(P, drv, tk, zk, hT, hD, hQ, hW, hH, npt, x, dt, k, lu, pv, ctl, 
         if fresh:
             ctl[C_ETA] = max(ctl[C_ETA], 1e-16) ** 0.8
         out = _k.newton_noslip(
-            x0, res0, lu, pv, inv_wts, ctl[C_ETA], fresh, ctl[C_RESTOL], ctl[C_NEWTOL],
+            x0, res0, lu, pv, inv_wts, ctl[C_ETA], fresh, tol, ctl[C_NEWTOL],
             (n, spring, deformable, Ps, Hs, Z, cG, a, hw0, r2R, shift2, T8, beta, cL, Wq, R,
              wrate, hw, a0, hist_D, dt, rate_scale, kspr),
         )  # fmt: skip

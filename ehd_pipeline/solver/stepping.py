@@ -249,6 +249,10 @@ class StepEquations(Protocol):
     def newton_nb(self, x, res, co, lu, piv, inv_wts, eta, fresh, residual_tol, newton_tol):
         """Compiled Newton iterations of a step, or None (then :meth:`residual` is used)."""
 
+    def residual_floor(self, co: StepCoefficients) -> float:
+        """The round-off level of the scaled residual rows of a step (a Newton tolerance
+        below it cannot be met)."""
+
     def loop_args(self) -> tuple | None:
         """The constants of the compiled loop (:func:`._loop_nb.run_loop`), or None (the
         Python loop runs)."""
@@ -316,15 +320,17 @@ class Integrator:
         theta/(1 - theta) is carried over from the previous iterations, so one
         iteration can suffice) and the scaled residual (the error of dh/dt
         relative to the velocity scale) is below ``residual_tol``
-        (``0.1 rtol``); the converged step is then projected
-        onto the exact volume and spring balances (:meth:`.System.conserve`),
-        so both hold to round-off at every accepted step.
+        (``0.1 rtol``), or below the round-off of the residual rows where that is larger
+        (:meth:`.System.residual_floor`: tiny steps at a tight rtol); the converged step is
+        then projected onto the exact volume and spring balances
+        (:meth:`.System.conserve`), so both hold to round-off at every accepted step.
         """
         s = self.sys
         res0, st0 = s.residual(x0, co)
         if res0 is None:
             return None, None
         inv_wts = 1.0 / self._weights(x0, h0)
+        tol = max(self.residual_tol, s.residual_floor(co))
         for attempt in range(2):
             fresh = False
             x, res, st = x0, res0, st0
@@ -347,7 +353,7 @@ class Integrator:
             out = None
             if nb is not None:
                 out = nb(
-                    x, res, co, *self._lu, inv_wts, self._eta, fresh, self.residual_tol,
+                    x, res, co, *self._lu, inv_wts, self._eta, fresh, tol,
                     self.newton_tol,
                 )  # fmt: skip
             if out is not None:  # the compiled iterations (same rules as below)
@@ -359,9 +365,7 @@ class Integrator:
                     return None, None
                 continue
             for it in range(12):
-                if dx_ok and (
-                    np.abs(res).max() <= self.residual_tol or nrm < 1e-6 * self.newton_tol
-                ):
+                if dx_ok and (np.abs(res).max() <= tol or nrm < 1e-6 * self.newton_tol):
                     return s.conserve(x, st, co)
                 dx, info = _GETRS(self._lu[0], self._lu[1], res)
                 dx = -dx

@@ -62,6 +62,7 @@ from .lubrication import Reynolds, tridiag_matvec
 __all__ = ["System", "StepCoefficients", "State"]
 
 _EMPTY = np.empty(0)
+_EPS = float(np.finfo(float).eps)  # 2.2e-16
 
 
 def disjoining_slope(Pi_fn, h, eps=1e-5):
@@ -198,6 +199,16 @@ class System:
         )
 
     # -- helpers -------------------------------------------------------
+    def residual_floor(self, co):
+        """Round-off level of the scaled Reynolds rows of a step: ``4 eps |hist_D| / dt``
+        in the rows' units (the BDF rate of the separation, ``(alpha0 D - hist_D)/dt``,
+        takes the difference of two numbers of size ``|hist_D|/dt``; at a tight rtol with
+        a tiny step near the start, where D is large and dt small, it dominates: measured
+        on the colloid probe at N = 50, rtol 1e-8, the residual stalled at 0.15-1 x this
+        level and the step size collapsed). The Newton tolerance of the step is the larger
+        of this and ``0.1 rtol``."""
+        return 4.0 * _EPS * abs(co.hist_D) / co.dt * self._rate_scale
+
     def kv_coefficients(self, alpha0, dt):
         """(a, b) of ``w = a cG q + b w_hist`` for this step."""
         if self.tau > 0.0:

@@ -218,20 +218,27 @@ def test_constant_acceleration_drive():
         load_scene(changed("drive.acceleration", "1 m/s^2"))
 
 
-@pytest.mark.slow  # > 5 s on the shared 2-core machine
-def test_tightest_rtol_runs_and_tighter_is_refused():
-    """rtol = 1e-8 (the floor) converges; below it the scene is refused, naming the key."""
+@pytest.mark.parametrize("n", [31, 48, 50, 81, 200])
+def test_tightest_rtol_runs_and_tighter_is_refused(n):
+    """rtol = 1e-8 (the floor) converges on every grid, and agrees with rtol = 2e-8; below
+    it the scene is refused, naming the key. (N = 50 used to fail: in the tiny first steps
+    the residual's round-off, from the separation rate, exceeded 0.1 rtol and the step size
+    collapsed; the Newton tolerance is now floored at that round-off.)"""
     sc = {
         "probe": {"radius": 5e-6},
         "fluid": {"viscosity": 0.89e-3},
         "wall": {"model": "half_space", "youngs_modulus": 1e6, "poisson_ratio": 0.5},
         "spring": {"stiffness": 1.0},
         "drive": {"start_separation": 400e-9, "velocity": 1e-3, "stop": {"central_gap": 20e-9}},
-        "numerics": {"grid_points": 48, "rtol": 1e-8},
+        "numerics": {"grid_points": n, "rtol": 1e-8},
     }
     from ehd_pipeline.solver import solve
 
-    assert solve(sc, error_estimate=False).success
+    tight = solve(sc, error_estimate=False)
+    assert tight.success, tight.message
+    sc["numerics"]["rtol"] = 2e-8
+    loose = solve(sc, error_estimate=False)
+    assert tight.final["force"] == pytest.approx(loose.final["force"], rel=2e-6)
     sc["numerics"]["rtol"] = 1e-9
     with pytest.raises(SceneError, match=r"numerics.rtol must be >= 1e-08"):
         Scene.from_dict(sc)
