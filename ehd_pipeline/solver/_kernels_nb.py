@@ -40,6 +40,49 @@ def available():
     return _HAVE
 
 
+#: the one-line notice written to stderr when the solver's compiled code is being built
+COMPILE_NOTICE = (
+    "ehd_pipeline: compiling the solver's numba code for this installation (once, up to "
+    "about 30 s; later runs load it from the cache)\n"
+)
+
+
+class _CompileNotice:
+    """A numba compile-event listener: the first time numba compiles (not: loads from its
+    cache) a function of :mod:`ehd_pipeline.solver`, say so once on stderr, since the first
+    solve of an installation is otherwise silent for ~30 s (reports/solver_coldstart.md)."""
+
+    def __init__(self, stream=None):
+        self.stream = stream
+        self.said = False
+
+    def on_start(self, ev):
+        if self.said:
+            return
+        disp = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+        module = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
+        if module.startswith("ehd_pipeline.solver"):
+            import sys
+
+            self.said = True
+            (self.stream or sys.stderr).write(COMPILE_NOTICE)
+
+    def on_end(self, ev):
+        pass
+
+
+if _HAVE:  # pragma: no branch - depends on the environment
+    try:
+        from numba.core import event as _event
+
+        class _Listener(_CompileNotice, _event.Listener):
+            pass
+
+        _event.register("numba:compile", _Listener())
+    except Exception:  # pragma: no cover - an older/newer numba without the event API
+        pass
+
+
 @njit(cache=True)
 def residual_noslip(
     x,

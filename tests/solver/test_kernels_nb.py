@@ -195,3 +195,23 @@ def test_the_compiled_loop_is_available_where_the_kernels_are():
 
     assert _loop_nb.available()
     assert stepping.USE_COMPILED_LOOP or "EHD_NO_COMPILED_LOOP" in os.environ
+
+
+def test_compilation_is_announced_once(monkeypatch):
+    """The first numba compilation of a solver function (not a cache load, not another
+    package's function) writes one line to stderr; later ones stay silent."""
+    import io
+    import types
+
+    notice = _kernels_nb._CompileNotice(io.StringIO())
+
+    def event(module):
+        disp = types.SimpleNamespace(py_func=types.SimpleNamespace(__module__=module))
+        return types.SimpleNamespace(data={"dispatcher": disp, "args": ()}, is_start=True)
+
+    notice.on_start(event("somebody_else.module"))
+    assert notice.stream.getvalue() == ""
+    notice.on_start(event("ehd_pipeline.solver._loop_nb"))
+    notice.on_start(event("ehd_pipeline.solver._kernels_nb"))
+    assert notice.stream.getvalue() == _kernels_nb.COMPILE_NOTICE
+    assert "once" in _kernels_nb.COMPILE_NOTICE and "cache" in _kernels_nb.COMPILE_NOTICE
