@@ -4,7 +4,7 @@ The same variable-step, variable-order BDF (1-4) with error control, the same si
 Newton iterations with reused LU factors, the same projection, the same event location
 (Illinois) and the same step-size and order rules as :class:`.stepping.Integrator`,
 operation for operation, so a run gives the same steps, counters and fields as the Python
-loop (to round-off; ``tests/solver/test_loop_nb.py`` compares both). It covers what the
+loop, bit for bit (``tests/solver/test_loop_nb.py`` compares both). It covers what the
 compiled kernels of :mod:`._kernels_nb` cover (no slip, no surface forces) with a drive
 the loop can evaluate itself: constant velocity (with an optional constant acceleration
 and a turn) or a table of positions, either with an oscillation. Every other scene runs
@@ -46,9 +46,7 @@ _KIND_D = ord("d")  # LAPACK kind code of float64
 _EPS = float(np.finfo(np.float64).eps)  # as System.residual_floor
 
 #: return codes of :func:`run_loop`
-BUFFER_FULL, MAX_STEPS, COLLAPSE, LOCATE_FAILED, CONTACT, STOP, UNREACHABLE, FINISHED, TURN = range(
-    9
-)
+BUFFER_FULL, MAX_STEPS, COLLAPSE, LOCATE_FAILED, CONTACT, STOP, UNREACHABLE, FINISHED = range(8)
 #: event keys and kinds (as :class:`.stepping.Event`)
 KEYS = {"central_gap": 0, "minimum_gap": 1, "separation": 2, "force": 3, "time": 4}
 KINDS = {"stop": 0, "post_turn": 1, "turn": 2, "contact": 3}
@@ -166,15 +164,15 @@ def _value(key, target, t, h, D, F):
 
 @njit(cache=True)
 def _reached(ref, g):
+    """``Event.reached``: the sign of ``g`` differs from the armed sign ``ref`` (0: unarmed)."""
     if ref == 0.0:
         return False
     return g == 0.0 or math.copysign(1.0, g) != ref
 
 
 @njit(cache=True)
-def _factor(valid, err, k):
-    if not valid:
-        return 0.0
+def _factor(err, k):
+    """Step-size factor for an error estimate at order ``k`` (``Integrator._factor``)."""
     if err == 0:
         return 4.0
     return max(0.2, 0.9 * err ** (-1.0 / (k + 1)))
@@ -652,11 +650,11 @@ def run_loop(
         # next order and step size
         same += 1
         kn = k
-        best_f = _factor(True, err, k)
-        if lo_ok and _factor(True, e_low, k - 1) > best_f:
-            kn, best_f = k - 1, _factor(True, e_low, k - 1)
-        elif hi_ok and _factor(True, e_high, k + 1) > best_f:
-            kn, best_f = k + 1, _factor(True, e_high, k + 1)
+        best_f = _factor(err, k)
+        if lo_ok and _factor(e_low, k - 1) > best_f:
+            kn, best_f = k - 1, _factor(e_low, k - 1)
+        elif hi_ok and _factor(e_high, k + 1) > best_f:
+            kn, best_f = k + 1, _factor(e_high, k + 1)
         if kn != k:
             k, same = kn, 0
         growth = 4.0 if k == 1 else (2.0 if k <= 3 else (1.6 if k == 4 else 1.4))
