@@ -26,6 +26,7 @@ import math
 import numpy as np
 
 from . import _kernels_nb as _k
+from .system import roundoff_floor
 
 __all__ = ["available", "replay_loop", "run_loop"]
 
@@ -43,7 +44,8 @@ except Exception:  # pragma: no cover - depends on the environment / numba versi
 
 njit = _k.njit
 _KIND_D = ord("d")  # LAPACK kind code of float64
-_EPS = float(np.finfo(np.float64).eps)  # as System.residual_floor
+#: the Newton tolerance's round-off floor: the numpy code's own function, compiled
+_roundoff_floor = njit(cache=True)(roundoff_floor)
 
 #: return codes of :func:`run_loop`
 BUFFER_FULL, MAX_STEPS, COLLAPSE, LOCATE_FAILED, CONTACT, STOP, UNREACHABLE, FINISHED = range(8)
@@ -280,7 +282,7 @@ def _solve_step(P, drv, tk, zk, hT, hD, hQ, hW, hH, npt, x, dt, k, lu, pv, ctl, 
     if spring:
         inv_wts[n] = 1.0 / (rtol * hH[last, 0] / Hs)
     # the residual tolerance, or the round-off of the rows (System.residual_floor)
-    tol = max(ctl[C_RESTOL], 4.0 * _EPS * abs(hist_D) / dt * rate_scale)
+    tol = max(ctl[C_RESTOL], _roundoff_floor(hist_D, dt, rate_scale))
     for attempt in range(2):
         fresh = False
         if ist[I_LUVALID] == 0 or attempt == 1 or abs(dt / ctl[C_LUDT] - 1) > 0.3:

@@ -59,10 +59,21 @@ import numpy as np
 
 from .lubrication import Reynolds, tridiag_matvec
 
-__all__ = ["System", "StepCoefficients", "State"]
+__all__ = ["System", "StepCoefficients", "State", "roundoff_floor"]
 
 _EMPTY = np.empty(0)
 _EPS = float(np.finfo(float).eps)  # 2.2e-16
+
+
+def roundoff_floor(hist_D, dt, rate_scale):
+    """Round-off level of the scaled Reynolds rows of a step: ``4 eps |hist_D| / dt`` times
+    the rows' rate scale ``T*/H*`` (the BDF rate of the separation, ``(alpha0 D -
+    hist_D)/dt``, takes the difference of two numbers of size ``|hist_D|/dt``; at a tight
+    rtol with a tiny step near the start, where D is large and dt small, it dominates:
+    measured on the colloid probe at N = 50, rtol 1e-8, the residual stalled at 0.15-1 x
+    this level and the step size collapsed). Plain arithmetic: the compiled loop
+    (:mod:`._loop_nb`) compiles this same function."""
+    return 4.0 * _EPS * abs(hist_D) / dt * rate_scale
 
 
 def disjoining_slope(Pi_fn, h, eps=1e-5):
@@ -200,14 +211,9 @@ class System:
 
     # -- helpers -------------------------------------------------------
     def residual_floor(self, co):
-        """Round-off level of the scaled Reynolds rows of a step: ``4 eps |hist_D| / dt``
-        in the rows' units (the BDF rate of the separation, ``(alpha0 D - hist_D)/dt``,
-        takes the difference of two numbers of size ``|hist_D|/dt``; at a tight rtol with
-        a tiny step near the start, where D is large and dt small, it dominates: measured
-        on the colloid probe at N = 50, rtol 1e-8, the residual stalled at 0.15-1 x this
-        level and the step size collapsed). The Newton tolerance of the step is the larger
-        of this and ``0.1 rtol``."""
-        return 4.0 * _EPS * abs(co.hist_D) / co.dt * self._rate_scale
+        """Round-off level of the scaled Reynolds rows of a step (:func:`roundoff_floor`);
+        the Newton tolerance of the step is the larger of this and ``0.1 rtol``."""
+        return roundoff_floor(co.hist_D, co.dt, self._rate_scale)
 
     def kv_coefficients(self, alpha0, dt):
         """(a, b) of ``w = a cG q + b w_hist`` for this step."""
