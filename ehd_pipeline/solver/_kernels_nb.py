@@ -91,10 +91,7 @@ def residual_noslip(
     deformable,
     Ps,
     Hs,
-    Z,
     cG,
-    a,
-    hw0,
     r2R,
     shift2,
     T8,
@@ -102,15 +99,21 @@ def residual_noslip(
     cL,
     Wq,
     R,
+    rate_scale,
+    k,
+    Z,
+    a,
+    hw0,
     wrate,
     hw,
     alpha0,
     hist_D,
     dt,
-    rate_scale,
-    k,
 ):
     """Scaled residual and fields of one step (no slip, no surface forces).
+
+    The arguments after ``x``: the system's constants (``n`` ... ``k``,
+    ``System._nb_const``), then the step's (``Z`` ... ``dt``).
 
     ``hw0`` and ``hw`` are arrays of length ``n`` or of length 0 (no history part of the
     deformation / no deformable wall). Returns ``(ok, res, q, h, w, D, F)``; ``ok`` is

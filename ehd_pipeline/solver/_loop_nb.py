@@ -264,10 +264,9 @@ def _solve_step(P, drv, tk, zk, hT, hD, hQ, hW, hH, npt, x, dt, k, lu, pv, ctl, 
     # Newton (stepping.Integrator._newton)
     fail = (False, x, empty, empty, empty, 0.0, 0.0, Z)
     cnt[N_RHS] += 1
-    ok, res0, q0, h0a, w0a, D0, F0 = _k.residual_noslip(
-        x0, n, spring, deformable, Ps, Hs, Z, cG, a, hw0, r2R, shift2, T8, beta, cL, Wq, R,
-        wrate, hw, a0, hist_D, dt, rate_scale, kspr,
-    )  # fmt: skip
+    rargs = (n, spring, deformable, Ps, Hs, cG, r2R, shift2, T8, beta, cL, Wq, R, rate_scale,
+             kspr, Z, a, hw0, wrate, hw, a0, hist_D, dt)  # fmt: skip
+    ok, res0, q0, h0a, w0a, D0, F0 = _k.residual_noslip(x0, *rargs)
     if not ok:
         return fail
     xmax = 0.0
@@ -307,9 +306,7 @@ def _solve_step(P, drv, tk, zk, hT, hD, hQ, hW, hH, npt, x, dt, k, lu, pv, ctl, 
         if fresh:
             ctl[C_ETA] = max(ctl[C_ETA], 1e-16) ** 0.8
         out = _k.newton_noslip(
-            x0, res0, lu, pv, inv_wts, ctl[C_ETA], fresh, tol, ctl[C_NEWTOL],
-            (n, spring, deformable, Ps, Hs, Z, cG, a, hw0, r2R, shift2, T8, beta, cL, Wq, R,
-             wrate, hw, a0, hist_D, dt, rate_scale, kspr),
+            x0, res0, lu, pv, inv_wts, ctl[C_ETA], fresh, tol, ctl[C_NEWTOL], rargs,
         )  # fmt: skip
         conv, xn, _, qn, hn, wn, Dn, Fn, eta, iters, nres, _ = out
         ctl[C_ETA] = eta

@@ -175,32 +175,34 @@ class System:
                 self.kernels = _kernels_nb
                 self._nb_cG = self.cG if self.cG is not None else np.empty((0, 0))
                 self._nb_k = float(self.k) if self.spring else 1.0
+                # the system's part of the compiled residual's arguments (the step's follow)
+                self._nb_const = (
+                    self.n,
+                    self.spring,
+                    self.deformable,
+                    self.Ps,
+                    self.Hs,
+                    self._nb_cG,
+                    self.r2R,
+                    self._face_shift2,
+                    self._T8,
+                    self.beta,
+                    self._cL,
+                    self.Wq,
+                    self.R,
+                    self._rate_scale,
+                    self._nb_k,
+                )
 
     def loop_args(self):
         """The constants of the compiled integrator loop (:func:`._loop_nb.run_loop`), or
         None when its kernels do not cover the scene (slip, surface forces, no numba)."""
         if self.kernels is None:
             return None
-        n = self.n
-        return (
-            n,
-            self.spring,
-            self.deformable,
-            self.Ps,
-            self.Hs,
-            self._nb_cG,
-            self.r2R,
-            self._face_shift2,
-            self._T8,
-            self.beta,
-            self._cL,
-            self.Wq,
-            self.R,
-            self._rate_scale,
-            self._nb_k,
+        return self._nb_const + (
             float(self.tau),
             12.0 * self.mu,
-            np.ascontiguousarray(self.row_scale[:n]),
+            np.ascontiguousarray(self.row_scale[: self.n]),
             self._T,
             self._face_shift,
             self.V,
@@ -355,30 +357,15 @@ class System:
 
     def _nb_args(self, co, Z, hw, hw0, wrate):
         """The arguments after ``x`` of :func:`._kernels_nb.residual_noslip` for a step."""
-        return (
-            self.n,
-            self.spring,
-            self.deformable,
-            self.Ps,
-            self.Hs,
+        return self._nb_const + (
             float(Z),
-            self._nb_cG,
             float(co.a),
             _EMPTY if hw0 is None else hw0,
-            self.r2R,
-            self._face_shift2,
-            self._T8,
-            self.beta,
-            self._cL,
-            self.Wq,
-            self.R,
             float(wrate),
             _EMPTY if hw is None else hw,
             float(co.alpha0),
             float(co.hist_D),
             float(co.dt),
-            self._rate_scale,
-            self._nb_k,
         )
 
     def _residual_nb(self, x, co, Z, hw, hw0, wrate):
