@@ -396,31 +396,11 @@ def _solve(scene, save_profiles, t_start, estimate_errors=True, warn_level=None)
     prof = {k: [] for k in ("h", "p", "w", "Pi")}
     marks = []
 
-    def on_step(st, kind):
-        rec["t"].append(st.t)
-        rec["D"].append(st.D)
-        rec["Z"].append(st.Z)
-        rec["F"].append(st.F)
-        rec["h0"].append(st.h[0])
-        i = int(np.argmin(st.h))
-        rec["hmin"].append(st.h[i])
-        rec["r_hmin"].append(grid.r[i])
-        rec["p_min"].append(float(st.p.min()))
-        if st.w is not None:
-            rec["w0"].append(st.w[0])
-        if save:
-            prof["h"].append(st.h)
-            prof["p"].append(st.p)
-            if st.w is not None:
-                prof["w"].append(st.w)
-            if st.Pi is not None:
-                prof["Pi"].append(st.Pi)
-        if kind in ("turn", "stop", "contact"):
-            marks.append((kind, st.t))
-
-    def record_batch(t, D, Z, F, q, h, w, kinds):
-        """``on_step`` for a batch of accepted states from the compiled loop (arrays with
-        one row per state; the rows are copied, the caller reuses its buffers)."""
+    def record_batch(t, D, Z, F, q, h, w, kinds, p=None, Pi=None):
+        """Record accepted states: arrays with one row per state (``p`` the hydrodynamic
+        pressure, default ``q``: no surface forces; ``w``, ``Pi`` None where the scene has
+        none). The rows are copied: the compiled loop reuses its buffers."""
+        p = q if p is None else p
         rec["t"].extend(t.tolist())
         rec["D"].extend(D.tolist())
         rec["Z"].extend(Z.tolist())
@@ -429,17 +409,30 @@ def _solve(scene, save_profiles, t_start, estimate_errors=True, warn_level=None)
         i = np.argmin(h, axis=1)
         rec["hmin"].extend(h[np.arange(i.size), i].tolist())
         rec["r_hmin"].extend(np.asarray(grid.r)[i].tolist())
-        rec["p_min"].extend(q.min(axis=1).tolist())
+        rec["p_min"].extend(p.min(axis=1).tolist())
         if w is not None:
             rec["w0"].extend(w[:, 0].tolist())
         if save:
             prof["h"].extend(np.array(h))
-            prof["p"].extend(np.array(q))
+            prof["p"].extend(np.array(p))
             if w is not None:
                 prof["w"].extend(np.array(w))
+            if Pi is not None:
+                prof["Pi"].extend(np.array(Pi))
         marks.extend(
             (k, tk) for k, tk in zip(kinds, t.tolist()) if k in ("turn", "stop", "contact")
         )
+
+    def on_step(st, kind):
+        """Record one accepted state (the Python loop), as a batch of one."""
+
+        def row(a):
+            return None if a is None else np.asarray(a)[None]
+
+        record_batch(
+            np.array([st.t]), np.array([st.D]), np.array([st.Z]), np.array([st.F]),
+            row(st.q), row(st.h), row(st.w), (kind,), p=row(st.p), Pi=row(st.Pi),
+        )  # fmt: skip
 
     on_step.batch = record_batch
     n = grid.n
