@@ -12,6 +12,8 @@ from ehd_pipeline.solver.core import _Drive, grid_for, influence_matrix
 from ehd_pipeline.solver.scene import Scene
 from ehd_pipeline.solver.system import StepCoefficients, System
 
+from .test_system import fd_jacobian
+
 pytestmark = pytest.mark.skipif(
     not _kernels_nb.available(), reason="numba not importable or EHD_NO_NUMBA set"
 )
@@ -144,13 +146,7 @@ def test_kernel_jacobian_matches_finite_differences(wall):
     x, co = random_step(s, g, np.random.default_rng(2), True)
     res, st = s.residual(x, co)
     J = s.jacobian(st, co)
-    Jfd = np.zeros_like(J)
-    for j in range(x.size):
-        dx = 1e-6 * max(abs(x[j]), 1e-3)
-        xp, xm = x.copy(), x.copy()
-        xp[j] += dx
-        xm[j] -= dx
-        Jfd[:, j] = (s.residual(xp, co)[0] - s.residual(xm, co)[0]) / (2 * dx)
+    Jfd = fd_jacobian(s, x, co)
     assert np.max(np.abs(J - Jfd)) < 1e-5 * np.abs(Jfd).max()
 
 

@@ -62,15 +62,21 @@ def test_jacobian_matches_finite_differences(wall, spring, slip):
     )
     res, st = s.residual(x, co)
     J = s.jacobian(st, co)
-    Jfd = np.zeros_like(J)
+    Jfd = fd_jacobian(s, x, co)
+    scale = np.abs(Jfd).max()
+    assert np.max(np.abs(J - Jfd)) < 1e-5 * scale
+
+
+def fd_jacobian(s, x, co):
+    """Central-difference Jacobian of ``s.residual`` at ``x`` (relative step 1e-6)."""
+    cols = []
     for j in range(x.size):
         dx = 1e-6 * max(abs(x[j]), 1e-3)
         xp, xm = x.copy(), x.copy()
         xp[j] += dx
         xm[j] -= dx
-        Jfd[:, j] = (s.residual(xp, co)[0] - s.residual(xm, co)[0]) / (2 * dx)
-    scale = np.abs(Jfd).max()
-    assert np.max(np.abs(J - Jfd)) < 1e-5 * scale
+        cols.append((s.residual(xp, co)[0] - s.residual(xm, co)[0]) / (2 * dx))
+    return np.stack(cols, axis=1)
 
 
 def test_grid_geometry():
