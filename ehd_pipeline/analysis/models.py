@@ -44,6 +44,12 @@ Components (kind in brackets):
 ``tilt`` [baseline]
     A residual linear baseline ``baseline_slope`` [N/m] x (data separation).
 
+``hertz``, ``sneddon_sphere``, ``cone``, ``pyramid``, ``flat_punch``, ``jkr``, ``dmt`` [indentation]
+    Contact mechanics after contact (:mod:`ehd_pipeline.analysis._indentation_models`,
+    formulas in :mod:`ehd_pipeline.physics.contact_mechanics`): the force of a rigid
+    indenter at depth ``zero_offset - D``; they see the *signed* corrected separation
+    (negative in contact) and combine with ``baseline`` and ``tilt`` only.
+
 ``ehd`` [hydrodynamic, standalone]
     The EHD solver (drainage on a deformable wall, ``wall``: half_space or layer):
     fitted on its own, not summed with other components. Its settings are one
@@ -404,6 +410,54 @@ PARAMETERS = MappingProxyType(
                 1e-3,
                 _POS,
             ),
+            # indentation (contact mechanics after contact, analysis/indentation.py)
+            _p(
+                "poisson_ratio",
+                "",
+                0.5,
+                -1.0,
+                0.5,
+                False,
+                "Poisson ratio of the indented sample (given, not fitted)",
+                1.0,
+                (-1.0, 0.5),
+            ),
+            _p(
+                "half_angle",
+                "rad",
+                None,
+                1e-3,
+                1.5,
+                False,
+                "indenter half angle: a cone's half opening angle, a pyramid's axis-to-face "
+                "angle",
+                1.0,
+                (0.0, np.pi / 2),
+                True,
+            ),
+            _p(
+                "sample_thickness",
+                "m",
+                None,
+                1e-9,
+                1e-1,
+                False,
+                "thickness of the indented sample on its rigid support (bottom effect)",
+                1e-6,
+                _POS,
+                True,
+            ),
+            _p(
+                "work_of_adhesion",
+                "J/m^2",
+                0.0,
+                0.0,
+                10.0,
+                True,
+                "work of adhesion (JKR, DMT), 2 x the surface energy of like surfaces",
+                1e-3,
+                _POS,
+            ),
         )
     }
 )
@@ -443,7 +497,7 @@ def check_parameter(name: str, value, where: str = "", allowed=None) -> float:
     return PARAMETERS[base].check(value, where)
 
 
-KINDS = ("hydrodynamic", "drag", "conservative", "baseline")
+KINDS = ("hydrodynamic", "drag", "conservative", "baseline", "indentation")
 
 
 @dataclass(frozen=True)
@@ -1508,6 +1562,17 @@ def _parse_components(components) -> tuple[str, ...]:
         )
     if len(set(components)) != len(components):
         raise ConfigError(f"a model component is listed twice in {'+'.join(components)}")
+    indenters = [c for c in components if MODELS[c].kind == "indentation"]
+    if len(indenters) > 1:
+        raise ConfigError(
+            f"model components {' and '.join(indenters)} are two indentation models; use one"
+        )
+    if indenters and any(MODELS[c].kind not in ("indentation", "baseline") for c in components):
+        raise ConfigError(
+            f"the indentation model {indenters[0]} describes the curve after contact; it "
+            "combines with baseline and tilt only (fit drainage and surface forces out of "
+            "contact with their own model)"
+        )
     for pair in _CONFLICTS:
         if pair <= set(components):
             raise ConfigError(
@@ -1597,14 +1662,19 @@ class ForceModel:
         """
         arrays = self._check(inputs, params)
         p = {n: float(params[n]) for n in self.param_names}
+        signed = arrays
         if "separation" in arrays:
-            arrays["separation"] = np.maximum(
-                arrays["separation"] - p["zero_offset"], MIN_SEPARATION
-            )
+            # an indentation component sees the signed separation (negative in contact:
+            # the indentation is its negative); every other one a positive separation
+            raw = arrays["separation"] - p["zero_offset"]
+            signed = {**arrays, "separation": raw}
+            arrays["separation"] = np.maximum(raw, MIN_SEPARATION)
         out = {}
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             for c in self.components:
-                out[c] = np.asarray(MODELS[c].function(arrays, p, **self.options[c]), float)
+                comp = MODELS[c]
+                given = signed if comp.kind in ("indentation", "baseline") else arrays
+                out[c] = np.asarray(comp.function(given, p, **self.options[c]), float)
         total = np.sum(list(out.values()), axis=0)
         if by_component:
             out["total"] = total
@@ -1756,6 +1826,9 @@ def _inside(v, lo, hi):
         return hi - max(abs(hi) * 1e-3, 1e-12)
     return v
 
+
+# the indentation models (contact mechanics; registered from their own module)
+from . import _indentation_models  # noqa: E402,F401
 
 # the EHD solver model (settings dataclass and registration; no solver import)
 from . import _ehd_settings  # noqa: E402,F401

@@ -74,10 +74,15 @@ def test_every_registered_model_has_canonical_parameters_and_finite_defaults(nam
         assert spec.minimum < spec.maximum
         if spec.default is not None:
             assert spec.minimum <= spec.default <= spec.maximum
-    # only the radius has no default (a silent default radius would be wrong)
+    # only the geometry (radius, half angle, sample thickness) and, of an indentation
+    # model, the modulus have no default (a silent default would be wrong)
     needs = [p for p in model.param_names if md.PARAMETERS[p].default is None]
-    assert needs in ([], ["radius"])
-    values = model.defaults(radius=5e-6) if needs else model.defaults()
+    no_default = {"radius", "youngs_modulus", "half_angle", "sample_thickness"}
+    assert set(needs) <= no_default
+    if "youngs_modulus" in needs:
+        assert md.MODELS[name].kind == "indentation"
+    given = {"radius": 5e-6, "youngs_modulus": 1e4, "half_angle": 0.3, "sample_thickness": 5e-6}
+    values = model.defaults(**{n: given[n] for n in needs})
     out = model.evaluate(INPUTS, values)
     assert out.shape == D.shape and np.all(np.isfinite(out))
     # every parameter gets an lmfit parameter (scaled), free ones within bounds
