@@ -1,7 +1,7 @@
 """Adaptation of afmformats datasets to :class:`~ehd_pipeline.data.ForceCurve` (private).
 
 The format modules ``jpk``, ``igor``, ``afm_workshop``, ``ntmdt``,
-``afmformats_hdf5`` and ``afmformats_tab`` read their files with the
+``chiaro``, ``afmformats_hdf5`` and ``afmformats_tab`` read their files with the
 `afmformats <https://afmformats.readthedocs.io>`_ recipe loaders and hand
 the datasets (``{"data": columns, "metadata": dict}``) to :func:`load`
 here, which
@@ -153,6 +153,12 @@ class AfmRecipe:
         Applied to afmformats' metadata of each curve before it is mapped
         onto ours, for recipes that hand over values in the file's own
         units (Optics11 Chiaro: set-point in uN, speeds in um/s).
+    dropped_columns : mapping of str to str, or None
+        afmformats columns (its names) not taken over, each with the
+        reason, which every curve records in
+        ``metadata["extra"]["dropped_columns"]`` (Optics11 Chiaro: its
+        "height (measured)" is the instrument's indentation depth, not a
+        height).
     """
 
     name: str
@@ -167,6 +173,7 @@ class AfmRecipe:
     before: Callable[[pathlib.Path], None] | None = None
     after: Callable[[pathlib.Path], None] | None = None
     fix_metadata: Callable[[dict], dict] | None = None
+    dropped_columns: Mapping[str, str] | None = None
 
 
 def recipe_loader(maker: str, suffix: str) -> Callable:
@@ -367,9 +374,12 @@ def _convert(
             )
 
     cols: dict[str, np.ndarray] = {}
+    dropped = dict(recipe.dropped_columns or {})
     for afm_name, ours in COLUMN_MAP.items():
-        if afm_name in data and ours != "segment":
+        if afm_name in data and ours != "segment" and afm_name not in dropped:
             cols[ours] = _column(data, afm_name, path)
+    if dropped:
+        extra["dropped_columns"] = {k: v for k, v in dropped.items() if k in data}
     if "segment" in data:
         cols["segment"] = _segments(data, afm_meta.get("imaging mode"), path, segment_codes)
     if "force" not in data:

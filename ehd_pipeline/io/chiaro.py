@@ -10,12 +10,45 @@ It is read with afmformats' recipe (maker "Optics11 Life", suffix
 ``.txt``); a ``.zip`` with exactly one such ``.txt`` member is unpacked to
 a temporary folder first (the member's size is checked before inflating).
 
+The columns (checked on ``fmt-chiaro-txt_AEBP1_Indentation_002``)
+-----------------------------------------------------------------
+* ``Piezo`` [nm]: the piezo (cantilever base) position, increasing towards
+  the sample (here 65 nm -> 88 um at the peak load, then back).
+* ``Cantilever`` [nm]: the cantilever deflection, positive under a
+  repulsive load; ``Load`` [uN] = ``k`` x ``Cantilever`` (to the 1 pN the
+  load is printed with, i.e. 0.026 nm of deflection at k = 0.019 N/m).
+* ``Indentation`` [nm]: **not a height**, but the instrument's own
+  indentation depth: max(0, Piezo - Cantilever - c), with c the tip
+  displacement at the contact point the Chiaro software chose (to 1e-6
+  nm, the printed precision). It is 0 for every point out of contact and
+  depends on that contact point, so it carries no height information of
+  its own.
+
+afmformats maps Load -> ``force`` (uN -> N), -Piezo -> ``height (piezo)``,
+-Indentation -> ``height (measured)`` (nm -> m) and computes ``tip
+position`` = -Piezo + Cantilever [m]. Taking its ``height (measured)`` as
+our measured height made :meth:`ForceCurve.tip_position` (which prefers a
+measured height) equal to the deflection alone out of contact: up to
+75.7 um away from afmformats' tip position, and the contact point
+meaningless. The loader therefore drops that column (recorded in
+``metadata["extra"]["dropped_columns"]``).
+
 What the curves hold
 --------------------
+* ``height_piezo`` [m] = -Piezo x 1e-9 (away from the sample, our
+  convention; equal to afmformats' ``height (piezo)``), and **no**
+  ``height_measured``: the analysis (``height: auto``) uses the piezo
+  height. ``tip_position()`` = height_piezo + deflection = (-Piezo +
+  Load / k) x 1e-9 equals afmformats' ``tip position`` with the same sign
+  and zero, to the 0.026 nm the printed load allows.
 * ``deflection`` [m] = force / ``k`` (the file's spring constant),
-  ``height_piezo`` and ``height_measured`` [m] as afmformats reads them
-  (heights pointing away from the sample), ``time`` [s], segments 0
-  (approach, up to the maximum load) and 1 (retract).
+  ``time`` [s], segments 0 (approach, up to and including the maximum
+  load) and 1 (retract), as afmformats splits them.
+* ``metadata["extra"]["instrument contact tip position"]`` [m]: where the
+  Chiaro software put the contact, as a tip position in our convention
+  (-c x 1e-9; the indentation column is max(0, that - tip position)),
+  so what the dropped column said is kept; absent when the indentation is
+  0 throughout.
 * afmformats hands over the profile values in the file's units: the loader
   converts ``setpoint`` (``Max load``, uN -> N) and the piezo speeds (um/s
   -> m/s), and drops afmformats' ``z range`` (it is the header's ``Piezo
@@ -30,6 +63,8 @@ from __future__ import annotations
 import tempfile
 import zipfile
 from pathlib import Path
+
+import numpy as np
 
 from ..data import file_sha256
 from ..errors import FormatError
@@ -59,7 +94,40 @@ RECIPE = _afmformats.AfmRecipe(
     maker="Optics11 Life",
     suffix=".txt",
     fix_metadata=_si_metadata,
+    dropped_columns={
+        "height (measured)": (
+            "the export's 'Indentation (nm)' column (afmformats' height (measured)) is the "
+            "instrument's indentation depth past its own contact point (0 out of contact), "
+            "not a height: the piezo height is used"
+        ),
+    },
 )
+
+#: afmformats-style metadata key of the instrument's contact (see the module docstring).
+CONTACT_KEY = "instrument contact tip position"
+
+
+def _with_instrument_contact(loader):
+    """afmformats' loader, adding the Chiaro's contact point (a tip position [m]) to the metadata.
+
+    In contact, afmformats' ``height (measured)`` (-Indentation) equals its
+    ``tip position`` minus the contact tip position; out of contact it is 0.
+    """
+
+    def load(path, meta_override=None):
+        datasets = loader(path, meta_override=meta_override)
+        for dd in datasets if isinstance(datasets, list) else ():
+            data = dd.get("data") if isinstance(dd, dict) else None
+            if not data or "height (measured)" not in data or "tip position" not in data:
+                continue
+            ind = np.asarray(data["height (measured)"], dtype=float)
+            tip = np.asarray(data["tip position"], dtype=float)
+            touch = (ind != 0) & np.isfinite(ind) & np.isfinite(tip)
+            if ind.shape == tip.shape and np.any(touch):
+                dd["metadata"][CONTACT_KEY] = float(np.median(tip[touch] - ind[touch]))
+        return datasets
+
+    return load
 
 
 def _member(path: Path) -> zipfile.ZipInfo:
@@ -101,7 +169,7 @@ def load_chiaro(path, **overrides) -> list:
         Not a Chiaro export, or a corrupt one.
     """
     path = Path(path)
-    loader = _afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix)
+    loader = _with_instrument_contact(_afmformats.recipe_loader(RECIPE.maker, RECIPE.suffix))
     if not zipfile.is_zipfile(path):
         return _afmformats.load(path, RECIPE, loader, overrides)
     info = _member(path)

@@ -241,8 +241,6 @@ def test_real_contacts_are_stable_under_resampling(shared_afm, name):
 
 
 def test_consensus_on_the_chiaro_curve(shared_afm):
-    # the stepped piezo of this Chiaro indentation repeats heights: the onset profile's
-    # normal equations were singular at some joints and a raw numpy LinAlgError escaped
     curve = ehd.load(shared_afm("fmt-chiaro-txt_AEBP1_Indentation_002.zip"))[0]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ContactWarning)
@@ -250,13 +248,30 @@ def test_consensus_on_the_chiaro_curve(shared_afm):
     est = prep.contact
     tip = prep.tip_position[prep.approach]
     assert tip.min() <= est.position <= tip.max()
-    # the gradual onset of this cell curve: the definitions spread over ~1 um and the
-    # consensus uncertainty covers every usable one
+    # the gradual onset of this cell curve: the definitions spread over ~2.6 um and the
+    # consensus uncertainty covers every usable one, and the contact the Chiaro software chose
     usable = set(est.details["positions"]) - set(est.details["excluded"])
     assert {"onset_fit", "baseline_deviation"} <= usable
     for name in usable:
         assert abs(est.details["positions"][name] - est.position) <= est.uncertainty
     assert est.details["method_spread"] > 0.3e-6
+    instrument = curve.metadata["extra"]["instrument contact tip position"]
+    assert abs(est.position - instrument) <= est.uncertainty
+
+
+def test_consensus_on_repeated_heights(shared_afm):
+    # the Chiaro's indentation depth taken as a height (what the loader once did) is 0 for
+    # 11 503 points: the onset profile's normal equations were singular at some joints and a
+    # raw numpy LinAlgError escaped. Rebuilt from the curve: -Indentation = min(0, tip - c)
+    curve = ehd.load(shared_afm("fmt-chiaro-txt_AEBP1_Indentation_002.zip"))[0]
+    c = curve.metadata["extra"]["instrument contact tip position"]
+    flat = curve.replace_columns(height_measured=np.minimum(0.0, curve.tip_position() - c))
+    assert flat.height_measured.size - np.unique(flat.height_measured).size > 10_000
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ContactWarning)
+        prep = _contact(flat, "consensus")
+    tip = prep.tip_position[prep.approach]
+    assert tip.min() <= prep.contact.position <= tip.max()
 
 
 # ----------------------------------------------------------------------------- trust

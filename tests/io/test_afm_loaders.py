@@ -260,7 +260,9 @@ def test_columns_agree_with_afmformats(case, tmp_path):
         np.testing.assert_allclose(a.force, b["force"], rtol=1e-12, atol=0)
         if "height (piezo)" in b:
             np.testing.assert_array_equal(a.height_piezo, b["height (piezo)"])
-            if "height (measured)" in b:
+            if "height (measured)" in a.metadata["extra"].get("dropped_columns", {}):
+                assert a.height_measured is None  # Chiaro: it is the indentation depth
+            elif "height (measured)" in b:
                 np.testing.assert_array_equal(a.height_measured, b["height (measured)"])
         else:  # the only height is the z sensor's: it becomes height_piezo
             np.testing.assert_array_equal(a.height_piezo, b["height (measured)"])

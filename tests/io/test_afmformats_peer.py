@@ -233,8 +233,12 @@ def test_fmt_chiaro_txt__test_chairo_txt_detect():
 
 def test_fmt_chiaro_txt__test_chairo_txt_data_columns():
     c = _load(CHIARO)[0]
-    for col in ("force", "height_piezo", "height_measured", "time", "segment", "tip_position"):
+    for col in ("force", "height_piezo", "time", "segment", "tip_position"):
         assert col in c.available_columns
+    # afmformats' "height (measured)" is the export's Indentation column, not a height:
+    # dropped (io/chiaro.py; tests/io/test_chiaro.py)
+    assert "height_measured" not in c.available_columns
+    assert "height (measured)" in c.metadata["extra"]["dropped_columns"]
 
 
 def test_fmt_chiaro_txt__test_chairo_txt_metadata():
