@@ -36,6 +36,7 @@ curves the project loader's ``height_piezo`` is used as height.  After
 contact point is at 0; ``tip_offset`` (the absolute tip position of that
 estimate) is recorded so that ``cp_abs = contact_point + tip_offset``.
 """
+
 import argparse
 import json
 import math
@@ -59,8 +60,12 @@ NU = 0.5
 R_DEFAULT = 10e-6
 CONE_ALPHA = 25.0  # nanite's default half-opening angle for hertz_cone [deg]
 POC_METHOD = "deviation_from_baseline"  # nanite's default POC method
-STD_PREPROC = ["compute_tip_position", "correct_force_offset",
-               "correct_tip_offset", "correct_split_approach_retract"]
+STD_PREPROC = [
+    "compute_tip_position",
+    "correct_force_offset",
+    "correct_tip_offset",
+    "correct_split_approach_retract",
+]
 RAW_PREPROC = ["compute_tip_position"]
 
 # Calibrations supplied where the file has none.  They are the values the
@@ -72,21 +77,33 @@ WS_CAL = {"spring constant": 20.0, "sensitivity": 0.01e-6}
 # name -> settings.  "models": extra models fitted with the standard
 # preprocessing ("sneddon_spher", "hertz_cone").
 FILES = [
-    dict(name="fmt-jpk-fd_spot3-0192.jpk-force",
-         models=["sneddon_spher", "hertz_cone"]),
-    dict(name="fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29"
-              ".jpk-force", models=["sneddon_spher", "hertz_cone"]),
-    dict(name="fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26"
-              ".jpk-force", models=["sneddon_spher", "hertz_cone"]),
-    dict(name="fmt-jpk-cc_pr14-brain-2021.06.30.jpk-force",
-         modality="creep-compliance", models=["sneddon_spher"]),
-    dict(name="fmt-jpk-sr_cell1-0008.jpk-force",
-         modality="stress-relaxation", models=["sneddon_spher"]),
-    dict(name="fmt-jpk-fd_single-modified_2023.jpk-force",
-         meta_override={"spring constant": 12.0},
-         calibration_note="spring constant absent from file; 12 N/m "
-                          "supplied, as afmformats' test_fmt_jpk_single "
-                          "does", models=[]),
+    dict(name="fmt-jpk-fd_spot3-0192.jpk-force", models=["sneddon_spher", "hertz_cone"]),
+    dict(
+        name="fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force",
+        models=["sneddon_spher", "hertz_cone"],
+    ),
+    dict(
+        name="fmt-jpk-fd_single_tilted-baseline-shift-adyp_2023-06-26.jpk-force",
+        models=["sneddon_spher", "hertz_cone"],
+    ),
+    dict(
+        name="fmt-jpk-cc_pr14-brain-2021.06.30.jpk-force",
+        modality="creep-compliance",
+        models=["sneddon_spher"],
+    ),
+    dict(
+        name="fmt-jpk-sr_cell1-0008.jpk-force",
+        modality="stress-relaxation",
+        models=["sneddon_spher"],
+    ),
+    dict(
+        name="fmt-jpk-fd_single-modified_2023.jpk-force",
+        meta_override={"spring constant": 12.0},
+        calibration_note="spring constant absent from file; 12 N/m "
+        "supplied, as afmformats' test_fmt_jpk_single "
+        "does",
+        models=[],
+    ),
     dict(name="fmt-jpk-fd_map0d_extracted.jpk-force-map", models=[]),
     dict(name="fmt-jpk-fd_map1d_2016-11-07.jpk-force-map", models=[]),
     dict(name="fmt-jpk-fd_map2x2_extracted.jpk-force-map", models=[]),
@@ -94,55 +111,63 @@ FILES = [
     dict(name="fmt-jpk-fd_qi-data-2021.04.13.jpk-qi-series", models=[]),
     dict(name="fmt-hdf5-fd_version_0.13.3.h5", models=["sneddon_spher"]),
     dict(name="fmt-tab-fd_version_0.13.3.tab", models=["sneddon_spher"]),
-    dict(name="fmt-igor-fd_SiN_FD_plot.ibw", models=[],
-         note="no approach/retract split in the file: nanite fits segment 0 "
-              "(all points)"),
-    dict(name="fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv",
-         meta_override={"spring constant": WS_CAL["spring constant"]},
-         calibration_note="force column already in N; spring constant "
-                          "(needed for tip position) not in file: 20 N/m "
-                          "supplied (afmformats' test value)", models=[]),
-    dict(name="fmt-afm-workshop-fd_single_2018-08-01_13.06.09.csv",
-         meta_override=WS_CAL,
-         calibration_note="k = 20 N/m and sensitivity = 10 nm/V supplied "
-                          "(afmformats' test values)", models=[]),
-    dict(name="fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip",
-         meta_override=WS_CAL,
-         calibration_note="k = 20 N/m and sensitivity = 10 nm/V supplied "
-                          "(afmformats' test values)", models=[]),
-    dict(name="fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_"
-              "Height_51.txt",
-         meta_override={"spring constant": 0.055, "sensitivity": 61.0},
-         calibration_note="k = 0.055 N/m and sensitivity = 61 m/A "
-                          "supplied (afmformats' test_fmt_ntmdt_txt values)",
-         models=[]),
-    dict(name="fmt-chiaro-txt_AEBP1_Indentation_002.zip", unzip=True,
-         radius="header", models=["sneddon_spher"]),
+    dict(
+        name="fmt-igor-fd_SiN_FD_plot.ibw",
+        models=[],
+        note="no approach/retract split in the file: nanite fits segment 0 (all points)",
+    ),
+    dict(
+        name="fmt-afm-workshop-fd_single_2020-02-14_13.41.25.csv",
+        meta_override={"spring constant": WS_CAL["spring constant"]},
+        calibration_note="force column already in N; spring constant "
+        "(needed for tip position) not in file: 20 N/m "
+        "supplied (afmformats' test value)",
+        models=[],
+    ),
+    dict(
+        name="fmt-afm-workshop-fd_single_2018-08-01_13.06.09.csv",
+        meta_override=WS_CAL,
+        calibration_note="k = 20 N/m and sensitivity = 10 nm/V supplied (afmformats' test values)",
+        models=[],
+    ),
+    dict(
+        name="fmt-afm-workshop-fd_mapping_16_2018-08-01_13.07.zip",
+        meta_override=WS_CAL,
+        calibration_note="k = 20 N/m and sensitivity = 10 nm/V supplied (afmformats' test values)",
+        models=[],
+    ),
+    dict(
+        name="fmt-ntmdt-txt-fd_2015_01_17_gel4-0,1_mQ_adh_6B_Curve_DFL_Height_51.txt",
+        meta_override={"spring constant": 0.055, "sensitivity": 61.0},
+        calibration_note="k = 0.055 N/m and sensitivity = 61 m/A "
+        "supplied (afmformats' test_fmt_ntmdt_txt values)",
+        models=[],
+    ),
+    dict(
+        name="fmt-chiaro-txt_AEBP1_Indentation_002.zip",
+        unzip=True,
+        radius="header",
+        models=["sneddon_spher"],
+    ),
     # recordings nanite's tests call bad: fitted, but flagged
-    dict(name="fmt-jpk-fd_single_bad_2017-01-16_1.jpk-force", bad=True,
-         models=[]),
-    dict(name="fmt-jpk-fd_map_bad_2013-05-27_1.jpk-force-map", bad=True,
-         models=[]),
+    dict(name="fmt-jpk-fd_single_bad_2017-01-16_1.jpk-force", bad=True, models=[]),
+    dict(name="fmt-jpk-fd_map_bad_2013-05-27_1.jpk-force-map", bad=True, models=[]),
 ]
 
 NOT_FITTED = {
-    "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force":
-        "afmformats raises MissingMetaDataError \"Missing meta data: "
-        "'['spring constant', 'sensitivity']'\"; it is a calibration curve "
-        "on a hard substrate (no indentation to fit), so no calibration is "
-        "invented for it",
-    "map-data-2021.11.05-17.37.44.432.jpk-force-map":
-        "afmformats 0.18.7 raises FileFormatNotSupportedError \"Could not "
-        "determine file format recipe\" (9-segment protocol), so nanite "
-        "cannot open it",
-    "20200904_Egel4-Z1.0_00025.spm":
-        "nanite/afmformats: ValueError \"Unsupported file extension\"; "
-        "fitted instead by nanite on the project loader's export and by "
-        "PyFMLab (see bruker_peers.json)",
-    "20200903_Egel2.0_00023.spm":
-        "nanite/afmformats: ValueError \"Unsupported file extension\"; "
-        "fitted instead by nanite on the project loader's export and by "
-        "PyFMLab (see bruker_peers.json)",
+    "fmt-jpk-cl_calibration_force-save-2015.02.04-11.25.21.294.jpk-force": 'afmformats raises MissingMetaDataError "Missing meta data: '
+    "'['spring constant', 'sensitivity']'\"; it is a calibration curve "
+    "on a hard substrate (no indentation to fit), so no calibration is "
+    "invented for it",
+    "map-data-2021.11.05-17.37.44.432.jpk-force-map": 'afmformats 0.18.7 raises FileFormatNotSupportedError "Could not '
+    'determine file format recipe" (9-segment protocol), so nanite '
+    "cannot open it",
+    "20200904_Egel4-Z1.0_00025.spm": 'nanite/afmformats: ValueError "Unsupported file extension"; '
+    "fitted instead by nanite on the project loader's export and by "
+    "PyFMLab (see bruker_peers.json)",
+    "20200903_Egel2.0_00023.spm": 'nanite/afmformats: ValueError "Unsupported file extension"; '
+    "fitted instead by nanite on the project loader's export and by "
+    "PyFMLab (see bruker_peers.json)",
 }
 
 
@@ -158,14 +183,18 @@ def versions():
     import afmformats
     import lmfit
     import nanite
-    out = {"nanite": nanite.__version__,
-           "afmformats": afmformats.__version__,
-           "lmfit": lmfit.__version__, "numpy": np.__version__,
-           "python": sys.version.split()[0]}
+
+    out = {
+        "nanite": nanite.__version__,
+        "afmformats": afmformats.__version__,
+        "lmfit": lmfit.__version__,
+        "numpy": np.__version__,
+        "python": sys.version.split()[0],
+    }
     try:
         from importlib.metadata import version
-        out["nanite-model-sneddon-spher"] = version(
-            "nanite-model-sneddon-spher")
+
+        out["nanite-model-sneddon-spher"] = version("nanite-model-sneddon-spher")
         out["pyfmreader_dynamo"] = version("pyfmreader_dynamo")
         out["pyfmrheo_dynamo"] = version("pyfmrheo_dynamo")
     except Exception:  # noqa: BLE001
@@ -179,6 +208,7 @@ def _as_force_distance(ds, approach_seg=0, retract_seg=1):
     retract segments of a curve; for creep-compliance / stress-relaxation
     curves the pauses are dropped."""
     import nanite
+
     seg = np.asarray(ds["segment"])
     keep = (seg == approach_seg) | (seg == retract_seg)
     data = {}
@@ -196,6 +226,7 @@ def _as_force_distance(ds, approach_seg=0, retract_seg=1):
 
 def _clean_meta(md):
     import afmformats.meta as am
+
     known = set(am.DEF_ALL)
     return {k: v for k, v in md.items() if k in known}
 
@@ -204,6 +235,7 @@ def open_curves(spec, tmpdir):
     """Return (list of Indentation, path used, notes)"""
     import afmformats
     import nanite
+
     path = DATA / spec["name"]
     notes = []
     if spec.get("unzip"):
@@ -222,8 +254,7 @@ def open_curves(spec, tmpdir):
             notes.append("float32 columns cast to float64")
             curves = [_as_force_distance(c) for c in curves]
         return curves, path, notes
-    data = afmformats.load_data(path, modality=modality,
-                                meta_override=mo or None)
+    data = afmformats.load_data(path, modality=modality, meta_override=mo or None)
     out = []
     for ds in data:
         seg = np.asarray(ds["segment"])
@@ -232,9 +263,11 @@ def open_curves(spec, tmpdir):
         else:  # stress-relaxation: pause, approach, pause, retract
             segs = sorted(set(seg.tolist()))
             app, ret = (1, 3) if len(segs) == 4 else (segs[0], segs[-1])
-        notes.append(f"{modality}: segments {app} (approach) and {ret} "
-                     f"(retract) kept as a force-distance curve; pauses "
-                     f"dropped")
+        notes.append(
+            f"{modality}: segments {app} (approach) and {ret} "
+            f"(retract) kept as a force-distance curve; pauses "
+            f"dropped"
+        )
         out.append(_as_force_distance(ds, app, ret))
     return out, path, notes
 
@@ -243,9 +276,10 @@ def model_params(idnt, model_key, R):
     # not idnt.get_initial_fit_parameters: that returns the previous
     # fit's params_initial, which nanite keeps across preprocessing changes
     from nanite.fit import guess_initial_parameters
-    params = guess_initial_parameters(idnt, model_key=model_key,
-                                      common_ancillaries=True,
-                                      model_ancillaries=False)
+
+    params = guess_initial_parameters(
+        idnt, model_key=model_key, common_ancillaries=True, model_ancillaries=False
+    )
     if "R" in params:
         params["R"].set(value=R, vary=False)
     if "alpha" in params:
@@ -255,16 +289,30 @@ def model_params(idnt, model_key, R):
     return params
 
 
-def nanite_fit(idnt, model_key, R, preprocessing, poc_method=POC_METHOD,
-               cp_initial=None, cp_vary=True, baseline_vary=True):
+def nanite_fit(
+    idnt,
+    model_key,
+    R,
+    preprocessing,
+    poc_method=POC_METHOD,
+    cp_initial=None,
+    cp_vary=True,
+    baseline_vary=True,
+):
     """Fit one curve; return the record"""
     options = {}
     if "correct_tip_offset" in preprocessing:
         options = {"correct_tip_offset": {"method": poc_method}}
-    rec = {"model": model_key, "preprocessing": list(preprocessing),
-           "preprocessing_options": options, "segment": "approach",
-           "range": "full approach (range_x=(0, 0), absolute)",
-           "weight_cp": False, "nu": NU, "baseline_vary": baseline_vary}
+    rec = {
+        "model": model_key,
+        "preprocessing": list(preprocessing),
+        "preprocessing_options": options,
+        "segment": "approach",
+        "range": "full approach (range_x=(0, 0), absolute)",
+        "weight_cp": False,
+        "nu": NU,
+        "baseline_vary": baseline_vary,
+    }
     with warnings.catch_warnings(record=True) as wrn:
         warnings.simplefilter("always")
         idnt.apply_preprocessing(preprocessing, options=options)
@@ -280,29 +328,37 @@ def nanite_fit(idnt, model_key, R, preprocessing, poc_method=POC_METHOD,
         if not baseline_vary:
             params["baseline"].set(value=0)
         cp0 = params["contact_point"].value
-        idnt.fit_model(model_key=model_key, params_initial=params,
-                       range_x=(0, 0), range_type="absolute",
-                       x_axis="tip position", y_axis="force",
-                       segment="approach", weight_cp=False)
+        idnt.fit_model(
+            model_key=model_key,
+            params_initial=params,
+            range_x=(0, 0),
+            range_type="absolute",
+            x_axis="tip position",
+            y_axis="force",
+            segment="approach",
+            weight_cp=False,
+        )
     fp = idnt.fit_properties
     pf = fp["params_fitted"]
     offset = float(np.median(tip_abs - tip_shifted))
-    rec.update({
-        "R": _f(pf["R"].value) if "R" in pf else None,
-        "alpha_deg": _f(pf["alpha"].value) if "alpha" in pf else None,
-        "E": _f(pf["E"].value), "E_stderr": _f(pf["E"].stderr),
-        "contact_point": _f(pf["contact_point"].value),
-        "contact_point_stderr": _f(pf["contact_point"].stderr),
-        "tip_offset": _f(offset),
-        "contact_point_abs": _f(pf["contact_point"].value + offset),
-        "baseline": _f(pf["baseline"].value),
-        "chi_sqr": _f(fp.get("chi_sqr")),
-        "n_fit": int(np.sum(np.asarray(idnt["fit range"], dtype=bool))),
-        "cp_initial": _f(cp0),
-        "success": bool(fp.get("success", False)),
-    })
-    msgs = sorted({f"{w.category.__name__}: {str(w.message)[:160]}"
-                   for w in wrn})
+    rec.update(
+        {
+            "R": _f(pf["R"].value) if "R" in pf else None,
+            "alpha_deg": _f(pf["alpha"].value) if "alpha" in pf else None,
+            "E": _f(pf["E"].value),
+            "E_stderr": _f(pf["E"].stderr),
+            "contact_point": _f(pf["contact_point"].value),
+            "contact_point_stderr": _f(pf["contact_point"].stderr),
+            "tip_offset": _f(offset),
+            "contact_point_abs": _f(pf["contact_point"].value + offset),
+            "baseline": _f(pf["baseline"].value),
+            "chi_sqr": _f(fp.get("chi_sqr")),
+            "n_fit": int(np.sum(np.asarray(idnt["fit range"], dtype=bool))),
+            "cp_initial": _f(cp0),
+            "success": bool(fp.get("success", False)),
+        }
+    )
+    msgs = sorted({f"{w.category.__name__}: {str(w.message)[:160]}" for w in wrn})
     if msgs:
         rec["warnings"] = msgs
     return rec
@@ -311,11 +367,14 @@ def nanite_fit(idnt, model_key, R, preprocessing, poc_method=POC_METHOD,
 def curve_info(idnt):
     seg = np.asarray(idnt["segment"])
     md = idnt.metadata
-    return {"n_points": int(seg.size), "n_approach": int(np.sum(seg == 0)),
-            "spring_constant": _f(md.get("spring constant")),
-            "height_column": ("height (measured)"
-                              if "height (measured)" in idnt.columns_innate
-                              else "height (piezo)")}
+    return {
+        "n_points": int(seg.size),
+        "n_approach": int(np.sum(seg == 0)),
+        "spring_constant": _f(md.get("spring constant")),
+        "height_column": (
+            "height (measured)" if "height (measured)" in idnt.columns_innate else "height (piezo)"
+        ),
+    }
 
 
 def chiaro_header(path):
@@ -354,7 +413,8 @@ def run_nanite_files(quick=False):
                 entry["bad_recording"] = (
                     "nanite's tests call this recording bad: the values are "
                     "what nanite returns, NOT references; a fit of ours "
-                    "should refuse or flag this curve")
+                    "should refuse or flag this curve"
+                )
             try:
                 curves, path, notes = open_curves(spec, tmpdir)
             except BaseException as exc:  # afmformats errors are Base
@@ -379,14 +439,16 @@ def run_nanite_files(quick=False):
                         rec = nanite_fit(idnt, mk, R, pre)
                         rec["config"] = label
                     except BaseException as exc:
-                        rec = {"model": mk, "config": label,
-                               "error": f"{type(exc).__name__}: {exc}"}
+                        rec = {
+                            "model": mk,
+                            "config": label,
+                            "error": f"{type(exc).__name__}: {exc}",
+                        }
                     crec["fits"].append(rec)
                 entry["curves"].append(crec)
             entry["seconds"] = round(time.perf_counter() - t0, 2)
             results.append(entry)
-            print(f"{name}: {len(entry['curves'])} curve(s) "
-                  f"{entry['seconds']} s", file=sys.stderr)
+            print(f"{name}: {len(entry['curves'])} curve(s) {entry['seconds']} s", file=sys.stderr)
     return results
 
 
@@ -394,24 +456,34 @@ def self_check_spot3():
     """Reproduce nanite's test_indent.test_fitting (E = 14741.96 Pa)"""
     import nanite
     import nanite.model
+
     idnt = nanite.IndentationGroup(DATA / FILES[0]["name"])[0]
     idnt.apply_preprocessing(["compute_tip_position"])
     inparams = nanite.model.model_hertz_paraboloidal.get_parameter_defaults()
     inparams["baseline"].vary = True
     inparams["contact_point"].set(1.8e-5)
-    idnt.fit_model(model_key="hertz_para", params_initial=inparams,
-                   range_x=(0, 0), range_type="absolute",
-                   x_axis="tip position", y_axis="force",
-                   segment="approach", weight_cp=False)
+    idnt.fit_model(
+        model_key="hertz_para",
+        params_initial=inparams,
+        range_x=(0, 0),
+        range_type="absolute",
+        x_axis="tip position",
+        y_axis="force",
+        segment="approach",
+        weight_cp=False,
+    )
     pf = idnt.fit_properties["params_fitted"]
-    return {"test": "tests/test_indent.py::test_fitting (first fit)",
-            "E": pf["E"].value, "contact_point": pf["contact_point"].value,
-            "expected_E": 14741.958242422093,
-            "expected_contact_point": 1.8029310201193193e-05,
-            "reproduced": bool(
-                abs(pf["E"].value - 14741.958242422093) < 1
-                and abs(pf["contact_point"].value
-                        - 1.8029310201193193e-05) < 1e-11)}
+    return {
+        "test": "tests/test_indent.py::test_fitting (first fit)",
+        "E": pf["E"].value,
+        "contact_point": pf["contact_point"].value,
+        "expected_E": 14741.958242422093,
+        "expected_contact_point": 1.8029310201193193e-05,
+        "reproduced": bool(
+            abs(pf["E"].value - 14741.958242422093) < 1
+            and abs(pf["contact_point"].value - 1.8029310201193193e-05) < 1e-11
+        ),
+    }
 
 
 # ---------------------------------------------------------------- Bruker
@@ -421,6 +493,7 @@ BRUKER = ["20200904_Egel4-Z1.0_00025.spm", "20200903_Egel2.0_00023.spm"]
 def export_bruker(out_npz):
     """Run under the PROJECT's python: export curves via ehd_pipeline"""
     import ehd_pipeline
+
     arrays = {}
     for fi, name in enumerate(BRUKER):
         curves = ehd_pipeline.load(str(DATA / name))
@@ -433,22 +506,29 @@ def export_bruker(out_npz):
             arrays[pre + "segment"] = np.asarray(col["segment"])
             arrays[pre + "time"] = np.asarray(col["time"])
             arrays[pre + "k"] = np.array(c.metadata["spring_constant"])
-    arrays["ehd_pipeline_version"] = np.array(
-        getattr(ehd_pipeline, "__version__", "unknown"))
+    arrays["ehd_pipeline_version"] = np.array(getattr(ehd_pipeline, "__version__", "unknown"))
     np.savez_compressed(out_npz, **arrays)
 
 
 def bruker_indentation(npz, fi, ci, name):
     import nanite
+
     pre = f"f{fi}_c{ci}_"
     k = float(npz[pre + "k"])
     h = npz[pre + "height"]
     d = npz[pre + "deflection"]
-    data = {"height (measured)": h, "force": k * d,
-            "segment": npz[pre + "segment"].astype(int),
-            "time": npz[pre + "time"]}
-    md = {"spring constant": k, "path": pathlib.Path(name),
-          "imaging mode": "force-distance", "enum": ci}
+    data = {
+        "height (measured)": h,
+        "force": k * d,
+        "segment": npz[pre + "segment"].astype(int),
+        "time": npz[pre + "time"],
+    }
+    md = {
+        "spring constant": k,
+        "path": pathlib.Path(name),
+        "imaging mode": "force-distance",
+        "enum": ci,
+    }
     return nanite.Indentation(data=data, metadata=_clean_meta(md))
 
 
@@ -483,14 +563,29 @@ def pyfmlab_fit(zheight, vdeflection, k, R):
 
 PYFMLAB_PARAMS = {
     # PyFMGUI's defaults (pyfmgui/const.py, AnalysisParams/HertzFitParams)
-    "curve_seg": "extend", "correct_tilt": False,
-    "offset_type": "percentage", "min_offset": 0.0, "max_offset": 0.20,
-    "poc_method": "RoV", "poc_win": 350e-9, "sigma": 0,
-    "downsample_flag": False, "pts_downsample": 300,
-    "contact_model": "paraboloid", "auto_init_E0": True, "E0": 1000,
-    "d0": 0.0, "f0": 0.0, "slope": 0.0, "fit_line": False,
-    "fit_range_type": "full", "min_ind": None, "max_ind": None,
-    "min_force": None, "max_force": None, "poisson": 0.5,
+    "curve_seg": "extend",
+    "correct_tilt": False,
+    "offset_type": "percentage",
+    "min_offset": 0.0,
+    "max_offset": 0.20,
+    "poc_method": "RoV",
+    "poc_win": 350e-9,
+    "sigma": 0,
+    "downsample_flag": False,
+    "pts_downsample": 300,
+    "contact_model": "paraboloid",
+    "auto_init_E0": True,
+    "E0": 1000,
+    "d0": 0.0,
+    "f0": 0.0,
+    "slope": 0.0,
+    "fit_line": False,
+    "fit_range_type": "full",
+    "min_ind": None,
+    "max_ind": None,
+    "min_force": None,
+    "max_force": None,
+    "poisson": 0.5,
 }
 
 
@@ -502,8 +597,8 @@ def pyfmlab_record(zext, defl, k, R):
     curves from the project loader zext = -height_piezo, so the constant
     is 0 and cp_abs is directly comparable with nanite's.
     """
-    from pyfmrheo.utils.force_curves import (correct_offset,
-                                             get_poc_RoV_method)
+    from pyfmrheo.utils.force_curves import correct_offset, get_poc_RoV_method
+
     z = np.array(zext, float)
     d = np.array(defl, float)
     dz = z.max() - z.min()
@@ -511,14 +606,23 @@ def pyfmlab_record(zext, defl, k, R):
     rov = get_poc_RoV_method(z, d_corr, PYFMLAB_PARAMS["poc_win"])
     hm = pyfmlab_fit(z, d, k, R)
     center_x = rov[0] - rov[1]
-    cp_ext = hm.delta0 + center_x           # in z - d
-    return {"E": _f(hm.E0), "delta0": _f(hm.delta0), "f0": _f(hm.f0),
-            "poc_RoV_z": _f(rov[0]), "poc_RoV_tip": _f(-(rov[0] - rov[1])),
-            "contact_point_abs": _f(-cp_ext), "redchi": _f(hm.redchi),
-            "Rsquared": _f(hm.Rsquared), "sse": _f(np.sum(hm.SE)),
-            "n_fit": int(np.size(hm.SE)), "R": R, "nu": 0.5,
-            "model": "paraboloid (Hertz)",
-            "delta0_moved_from_RoV_init": bool(abs(hm.delta0) > 0)}
+    cp_ext = hm.delta0 + center_x  # in z - d
+    return {
+        "E": _f(hm.E0),
+        "delta0": _f(hm.delta0),
+        "f0": _f(hm.f0),
+        "poc_RoV_z": _f(rov[0]),
+        "poc_RoV_tip": _f(-(rov[0] - rov[1])),
+        "contact_point_abs": _f(-cp_ext),
+        "redchi": _f(hm.redchi),
+        "Rsquared": _f(hm.Rsquared),
+        "sse": _f(np.sum(hm.SE)),
+        "n_fit": int(np.size(hm.SE)),
+        "R": R,
+        "nu": 0.5,
+        "model": "paraboloid (Hertz)",
+        "delta0_moved_from_RoV_init": bool(abs(hm.delta0) > 0),
+    }
 
 
 def run_bruker(project_python, with_pyfmlab=True, fv_limit=None):
@@ -526,62 +630,92 @@ def run_bruker(project_python, with_pyfmlab=True, fv_limit=None):
     with tempfile.TemporaryDirectory() as tmp:
         npz_path = pathlib.Path(tmp) / "bruker.npz"
         env = dict(os.environ, PYTHONPATH=str(REPO))
-        cmd = [project_python, str(pathlib.Path(__file__).resolve()),
-               "--export-bruker", str(npz_path)]
+        cmd = [
+            project_python,
+            str(pathlib.Path(__file__).resolve()),
+            "--export-bruker",
+            str(npz_path),
+        ]
         subprocess.run(cmd, check=True, env=env, cwd=str(REPO))
         npz = dict(np.load(npz_path, allow_pickle=False))
-    out["exported_by"] = ("ehd_pipeline.load (project loader), version "
-                          f"{npz['ehd_pipeline_version']}")
+    out["exported_by"] = (
+        f"ehd_pipeline.load (project loader), version {npz['ehd_pipeline_version']}"
+    )
     for fi, name in enumerate(BRUKER):
         n = int(npz[f"f{fi}_n"])
         if fv_limit:
             n = min(n, fv_limit)
         R_hdr = bruker_tip_radius(name)
         R = R_hdr if R_hdr else R_DEFAULT
-        fentry = {"file": name, "n_curves": n, "R_used": R,
-                  "R_source": ("NanoScope header '\\Tip Radius: 20' [nm]"
-                               if R_hdr else "default 10 um (header has "
-                               "no tip radius)"),
-                  "hertz_para_note": "E scales exactly as R**-0.5 for "
-                                     "hertz_para: E(R2) = E(R) * "
-                                     "sqrt(R / R2)",
-                  "curves": []}
+        fentry = {
+            "file": name,
+            "n_curves": n,
+            "R_used": R,
+            "R_source": (
+                "NanoScope header '\\Tip Radius: 20' [nm]"
+                if R_hdr
+                else "default 10 um (header has no tip radius)"
+            ),
+            "hertz_para_note": "E scales exactly as R**-0.5 for "
+            "hertz_para: E(R2) = E(R) * "
+            "sqrt(R / R2)",
+            "curves": [],
+        }
         for ci in range(n):
             idnt = bruker_indentation(npz, fi, ci, name)
             crec = {"index": ci}
             # nanite, raw (test-style) and standard preprocessing
-            for pre, label in [(RAW_PREPROC, "raw"),
-                               (STD_PREPROC, "standard")]:
+            for pre, label in [(RAW_PREPROC, "raw"), (STD_PREPROC, "standard")]:
                 r = nanite_fit(idnt, "hertz_para", R, pre)
                 crec[f"nanite_{label}"] = {
-                    k: r[k] for k in ("E", "E_stderr", "contact_point_abs",
-                                      "baseline", "chi_sqr", "n_fit",
-                                      "cp_initial", "tip_offset")}
+                    k: r[k]
+                    for k in (
+                        "E",
+                        "E_stderr",
+                        "contact_point_abs",
+                        "baseline",
+                        "chi_sqr",
+                        "n_fit",
+                        "cp_initial",
+                        "tip_offset",
+                    )
+                }
             # nanite POC methods: contact estimate and E with cp fixed
-            idnt.apply_preprocessing(["compute_tip_position",
-                                      "correct_force_offset"])
+            idnt.apply_preprocessing(["compute_tip_position", "correct_force_offset"])
             tip = np.array(idnt["tip position"])
             force = np.array(idnt["force"])
             from nanite import poc
+
             pocs = {}
             for meth in POC_NAMES:
                 try:
                     idx = int(poc.compute_poc(force, meth))
                     cp = float(tip[idx])
-                    rf = nanite_fit(idnt, "hertz_para", R,
-                                    ["compute_tip_position",
-                                     "correct_force_offset"],
-                                    cp_initial=cp, cp_vary=False,
-                                    baseline_vary=False)
-                    rv = nanite_fit(idnt, "hertz_para", R,
-                                    ["compute_tip_position",
-                                     "correct_force_offset"],
-                                    cp_initial=cp, cp_vary=True,
-                                    baseline_vary=True)
-                    pocs[meth] = {"index": idx, "cp": _f(cp),
-                                  "E_cp_fixed": rf["E"],
-                                  "E_cp_free": rv["E"],
-                                  "cp_free": rv["contact_point_abs"]}
+                    rf = nanite_fit(
+                        idnt,
+                        "hertz_para",
+                        R,
+                        ["compute_tip_position", "correct_force_offset"],
+                        cp_initial=cp,
+                        cp_vary=False,
+                        baseline_vary=False,
+                    )
+                    rv = nanite_fit(
+                        idnt,
+                        "hertz_para",
+                        R,
+                        ["compute_tip_position", "correct_force_offset"],
+                        cp_initial=cp,
+                        cp_vary=True,
+                        baseline_vary=True,
+                    )
+                    pocs[meth] = {
+                        "index": idx,
+                        "cp": _f(cp),
+                        "E_cp_fixed": rf["E"],
+                        "E_cp_free": rv["E"],
+                        "cp_free": rv["contact_point_abs"],
+                    }
                 except BaseException as exc:
                     pocs[meth] = {"error": f"{type(exc).__name__}: {exc}"}
             crec["nanite_poc"] = pocs
@@ -595,11 +729,15 @@ def run_bruker(project_python, with_pyfmlab=True, fv_limit=None):
                 crec["pyfmlab_on_loader"] = pf
                 # nanite's E with the contact fixed where PyFMLab puts it
                 for key in ("poc_RoV_tip", "contact_point_abs"):
-                    rf = nanite_fit(idnt, "hertz_para", R,
-                                    ["compute_tip_position",
-                                     "correct_force_offset"],
-                                    cp_initial=pf[key], cp_vary=False,
-                                    baseline_vary=True)
+                    rf = nanite_fit(
+                        idnt,
+                        "hertz_para",
+                        R,
+                        ["compute_tip_position", "correct_force_offset"],
+                        cp_initial=pf[key],
+                        cp_vary=False,
+                        baseline_vary=True,
+                    )
                     pf[f"nanite_E_cp_fixed_at_{key}"] = rf["E"]
                     pf[f"nanite_chi_sqr_cp_fixed_at_{key}"] = rf["chi_sqr"]
             fentry["curves"].append(crec)
@@ -610,21 +748,26 @@ def run_bruker(project_python, with_pyfmlab=True, fv_limit=None):
     return out
 
 
-POC_NAMES = ["deviation_from_baseline", "fit_constant_line",
-             "fit_constant_polynomial", "fit_line_polynomial",
-             "frechet_direct_path", "gradient_zero_crossing"]
+POC_NAMES = [
+    "deviation_from_baseline",
+    "fit_constant_line",
+    "fit_constant_polynomial",
+    "fit_line_polynomial",
+    "frechet_direct_path",
+    "gradient_zero_crossing",
+]
 
 
 def pyfmlab_native():
     """PyFMLab end to end: its own reader (pyfmreader) + doHertzFit"""
     from pyfmreader import loadfile
+
     res = {}
     for name in BRUKER:
         f = loadfile(str(DATA / name))
         md = f.filemetadata
         c = f.getcurve(0)
-        c.preprocess_force_curve(md["defl_sens_nmbyV"] / 1e9,
-                                 md["height_channel_key"])
+        c.preprocess_force_curve(md["defl_sens_nmbyV"] / 1e9, md["height_channel_key"])
         seg = c.extend_segments[0][1]
         d = np.array(seg.vdeflection)
         rise = float(np.mean(d[-10:]) - np.mean(d[:100]))
@@ -633,13 +776,16 @@ def pyfmlab_native():
             rec = pyfmlab_record(seg.zheight, d, md["spring_const_Nbym"], R)
         except Exception as exc:  # noqa: BLE001
             rec = {"error": f"{type(exc).__name__}: {exc}"}
-        rec.update({"curve": 0, "approach_deflection_rise_m": rise,
-                    "trigger_expected_rise_m": 1.2 * md["defl_sens_nmbyV"]
-                    * 1e-9,
-                    "contact_point_coordinate":
-                        "-(z - d) in PyFMReader's coordinate (z = 0 at the "
-                        "start of the approach, increasing); not the same "
-                        "origin as the loader-based values"})
+        rec.update(
+            {
+                "curve": 0,
+                "approach_deflection_rise_m": rise,
+                "trigger_expected_rise_m": 1.2 * md["defl_sens_nmbyV"] * 1e-9,
+                "contact_point_coordinate": "-(z - d) in PyFMReader's coordinate (z = 0 at the "
+                "start of the approach, increasing); not the same "
+                "origin as the loader-based values",
+            }
+        )
         if rise > 10 * 1.2 * md["defl_sens_nmbyV"] * 1e-9:
             rec["invalid"] = (
                 "pyfmreader reads this force volume's deflection "
@@ -647,7 +793,8 @@ def pyfmlab_native():
                 "than the 1.2 V trigger allows (the 32-bit force-volume "
                 "samples are scaled as if they were the single-curve "
                 "encoding); E from PyFMLab's own reader is meaningless "
-                "here")
+                "here"
+            )
         res[name] = rec
     return res
 
@@ -655,8 +802,7 @@ def pyfmlab_native():
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--export-bruker", help=argparse.SUPPRESS)
-    ap.add_argument("--project-python",
-                    default="/work/main/.venv/bin/python")
+    ap.add_argument("--project-python", default="/work/main/.venv/bin/python")
     ap.add_argument("--out", default=str(REPO / "tests" / "data" / "peers"))
     ap.add_argument("--skip-bruker", action="store_true")
     ap.add_argument("--skip-files", action="store_true")
@@ -667,38 +813,51 @@ def main():
         return
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    command = ("/tmp/peer-venv/bin/python benchmarks/peer_indentation.py "
-               + " ".join(sys.argv[1:])).strip()
-    header = {"command": command, "versions": versions(),
-              "data_dir": "../shared/data/afm (relative to repo root)",
-              "coordinate": (
-                  "contact points in nanite's 'tip position' [m] = height "
-                  "+ force/k, height axis pointing away from the sample; "
-                  "contact_point is in the preprocessed axis (shifted by "
-                  "correct_tip_offset in the 'standard' config), "
-                  "contact_point_abs = contact_point + tip_offset is in the "
-                  "un-shifted axis"),
-              "configs": {
-                  "raw": "preprocessing [compute_tip_position] only "
-                         "(as in nanite's tests/test_indent.py); baseline "
-                         "free; initial cp = tip position at nanite's "
-                         "deviation_from_baseline POC",
-                  "standard": "preprocessing " + ", ".join(STD_PREPROC)
-                              + f" (correct_tip_offset method {POC_METHOD}"
-                              "); baseline free; initial cp 0"},
-              "fit": "lmfit leastsq, weight_cp=False, full approach "
-                     "segment, nu=0.5; hertz_cone alpha=25 deg (nanite "
-                     "default)"}
+    command = (
+        "/tmp/peer-venv/bin/python benchmarks/peer_indentation.py " + " ".join(sys.argv[1:])
+    ).strip()
+    header = {
+        "command": command,
+        "versions": versions(),
+        "data_dir": "../shared/data/afm (relative to repo root)",
+        "coordinate": (
+            "contact points in nanite's 'tip position' [m] = height "
+            "+ force/k, height axis pointing away from the sample; "
+            "contact_point is in the preprocessed axis (shifted by "
+            "correct_tip_offset in the 'standard' config), "
+            "contact_point_abs = contact_point + tip_offset is in the "
+            "un-shifted axis"
+        ),
+        "configs": {
+            "raw": "preprocessing [compute_tip_position] only "
+            "(as in nanite's tests/test_indent.py); baseline "
+            "free; initial cp = tip position at nanite's "
+            "deviation_from_baseline POC",
+            "standard": "preprocessing "
+            + ", ".join(STD_PREPROC)
+            + f" (correct_tip_offset method {POC_METHOD}"
+            "); baseline free; initial cp 0",
+        },
+        "fit": "lmfit leastsq, weight_cp=False, full approach "
+        "segment, nu=0.5; hertz_cone alpha=25 deg (nanite "
+        "default)",
+    }
     if not args.skip_files:
-        res = {**header, "self_check": self_check_spot3(),
-               "files": run_nanite_files(),
-               "not_fitted": NOT_FITTED}
+        res = {
+            **header,
+            "self_check": self_check_spot3(),
+            "files": run_nanite_files(),
+            "not_fitted": NOT_FITTED,
+        }
         with open(out / "nanite_indentation.json", "w") as fd:
             json.dump(res, fd, indent=1, allow_nan=False)
             fd.write("\n")
     if not args.skip_bruker:
-        res = {**header, "pyfmlab_params": PYFMLAB_PARAMS,
-               **run_bruker(args.project_python, fv_limit=args.fv_limit)}
+        res = {
+            **header,
+            "pyfmlab_params": PYFMLAB_PARAMS,
+            **run_bruker(args.project_python, fv_limit=args.fv_limit),
+        }
         with open(out / "bruker_peers.json", "w") as fd:
             json.dump(res, fd, indent=1, allow_nan=False)
             fd.write("\n")
