@@ -477,7 +477,13 @@ def test_unknown_model_component(tmp_path, capsys):
     ],
 )
 def test_missing_essentials_name_the_option(tmp_path, capsys, drop, message):
-    opts = {"--radius": "5e-6", "--viscosity": "1e-3", "--spring-constant": "0.12"}
+    """A model named with a drainage term needs the viscosity before anything is read."""
+    opts = {
+        "--radius": "5e-6",
+        "--viscosity": "1e-3",
+        "--spring-constant": "0.12",
+        "--model": "drainage+drag+dlvo",
+    }
     opts.pop(drop)
     rc, _, err = _fit(
         [RIGID_FILES[0], "-o", tmp_path / "x.h5", *[x for kv in opts.items() for x in kv]], capsys

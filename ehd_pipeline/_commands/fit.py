@@ -31,7 +31,7 @@ Options (SI units) and the keys they set:
 
 ``--json`` prints one JSON object (the step log goes to standard error):
 ``{"analysis", "model", "output", "parameters": {name: {"value", "stderr",
-"unit", "fixed"}}, "chisqr", "redchi", "ndata", "success", "status",
+"unit", "fixed" (or "derived": a value computed from the fitted ones)}}, "chisqr", "redchi", "ndata", "success", "status",
 "message", "fits": {record name: {...the same keys...}}}``; the top level is
 the run's main fit (``fit-<model>``, or ``fit-ehd-global`` for EHD fits over
 several speeds, or the only fit). Exit status 0 when that fit succeeded, 1
@@ -442,13 +442,33 @@ def build_document(args, paths) -> tuple[dict, str]:
         doc.pop("analysis")
     # essentials first, naming the option (the schema would name only the key)
     also = " (or {} in " + str(args.config) + ")" if args.config else ""
-    for key, field_, what, option in (
-        ("probe", "radius", "probe radius", "--radius R [m]"),
-        ("fluid", "viscosity", "viscosity", "--viscosity MU [Pa s]"),
+    from ..workflow._afm import _needs_viscosity
+
+    named = (doc.get("analysis") or {}).get("models")
+    if not named:  # the default: the AFM force model unless the sample is indented
+        named = ["ehd"] if doc["instrument"] == "sfa" else []
+    missing = []
+    for key, field_, what, option, needed in (
+        ("probe", "radius", "probe radius", "--radius R [m]", True),
+        (
+            "fluid",
+            "viscosity",
+            "viscosity",
+            "--viscosity MU [Pa s]",
+            any(_needs_viscosity(m) for m in named),
+        ),
     ):
         block = doc.get(key)
-        if block is None or (isinstance(block, dict) and field_ not in block):
-            raise ConfigError(f"no {what}: give {option}" + also.format(f"{key}.{field_}"))
+        if needed and (block is None or (isinstance(block, dict) and field_ not in block)):
+            missing.append((what, option, f"{key}.{field_}"))
+    if missing:  # all at once
+        raise ConfigError(
+            "no "
+            + " and no ".join(w for w, _, _ in missing)
+            + ": give "
+            + " and ".join(o for _, o, _ in missing)
+            + also.format(", ".join(k for _, _, k in missing))
+        )
     names = [n for n, _ in args.fix] + list(args.free)
     doc["runs"] = {RUN_NAME: {"files": ["placeholder"]}}
     validate(doc)
@@ -484,7 +504,7 @@ def build_experiment(args):
     )
     return _FitExperiment(
         folder=folder,
-        config=MappingProxyType(doc),
+        config=MappingProxyType({"fluid": {}, **doc}),
         runs=MappingProxyType({RUN_NAME: run}),
         ident=folder.name,
         source=source,
@@ -518,7 +538,9 @@ def fit_summary(rec) -> dict:
     params = {}
     for name, p in rec.parameters.items():
         entry = {"value": _number(p.value), "stderr": _number(p.stderr), "unit": p.unit}
-        if vary and name in vary:
+        if p.role == "derived" and p.vary is None:
+            entry["derived"] = True
+        elif vary and name in vary:
             entry["fixed"] = not vary[name]
         elif free:
             entry["fixed"] = name not in free

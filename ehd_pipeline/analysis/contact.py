@@ -108,6 +108,10 @@ DETAIL_EXCLUDED = "excluded"
 #: Key of a ``constant_compliance`` estimate's details: the contact slope over the spring
 #: constant (read through :attr:`ContactEstimate.compliance_ratio`).
 DETAIL_COMPLIANCE_RATIO = "compliance_ratio"
+#: Key of :attr:`ContactEstimate.details`: ``consensus``: whether its constant-compliance
+#: line is a hard wall (None when that method found no line), read through
+#: :attr:`ContactEstimate.compliant`.
+DETAIL_HARD_WALL = "hard_wall"
 
 
 @dataclass(frozen=True, eq=False)
@@ -218,6 +222,17 @@ class ContactEstimate:
         others)."""
         ratio = self.details.get(DETAIL_COMPLIANCE_RATIO)
         return None if ratio is None else float(ratio)
+
+    @property
+    def compliant(self) -> str:
+        """Why the contact is on a compliant (indented) sample, or '' when it is not known
+        to be: the constant-compliance line is flagged ``not_hard_wall`` (its slope below the
+        method's ``hard_wall_ratio`` x k), directly or inside ``consensus``."""
+        ratio = self.compliance_ratio
+        said = f" (contact slope {ratio:.3g} x k)" if ratio is not None else ""
+        if "not_hard_wall" in self.flags or self.details.get(DETAIL_HARD_WALL) is False:
+            return f"the compliance line of the {self.method} contact is not a hard wall{said}"
+        return ""
 
     def to_dict(self) -> dict:
         return {
@@ -999,6 +1014,15 @@ def _consensus(data: ContactInput, methods: str, prefer: str, agreement: float):
     if prefer == "auto":
         prefer = "constant_compliance" if hard else "onset_fit"
     chosen = prefer if prefer in usable else next(iter(usable), None)
+    if chosen is None and cc is not None and not hard:
+        # a compliant sample on which no onset is found (a creep or stress-relaxation
+        # ramp too slow or too noisy for the onset criteria): the compliance line's zero
+        # is the one contact there is, flagged not_hard_wall (an indentation fit finds its
+        # own contact; force models are screened out as compliant_sample)
+        usable = {"constant_compliance": cc}
+        chosen = "constant_compliance"
+        excluded.pop("constant_compliance", None)
+        flags.append("not_hard_wall")
     if chosen is None:
         why = "; ".join(f"{n}: {m}" for n, m in {**failed, **excluded}.items())
         raise FitError(
@@ -1051,6 +1075,8 @@ def _consensus(data: ContactInput, methods: str, prefer: str, agreement: float):
             "positions": {n: float(e.position) for n, e in runs.items()},
             "uncertainties": {n: float(e.uncertainty) for n, e in runs.items()},
             DETAIL_EXCLUDED: excluded,
+            DETAIL_HARD_WALL: None if cc is None else bool(hard),
+            **({} if cc is None else {DETAIL_COMPLIANCE_RATIO: cc.compliance_ratio}),
             "failed": failed,
             "disagreeing": disagree,
         },

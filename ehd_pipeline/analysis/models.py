@@ -429,8 +429,7 @@ PARAMETERS = MappingProxyType(
                 1e-3,
                 1.5,
                 False,
-                "indenter half angle: a cone's half opening angle, a pyramid's axis-to-face "
-                "angle",
+                "indenter half angle: a cone's half opening angle, a pyramid's axis-to-face angle",
                 1.0,
                 (0.0, np.pi / 2),
                 True,

@@ -1179,6 +1179,11 @@ class ResultsTables:
     curves : dict of int to pandas.DataFrame
         The raw force curves (index into ``measurements``), one column per
         stored or derived column (``height_piezo [m]``, ``force [N]``, ...).
+    maps : dict of str to pandas.DataFrame
+        Per map record (``map-<model>``), one row per grid point: ``grid_index_x``,
+        ``grid_index_y``, ``x [m]``, ``y [m]``, ``index`` (the measurement, -1 for none),
+        ``status`` (the status name) and every grid array (``youngs_modulus [Pa]``,
+        ``youngs_modulus_stderr [Pa]``, ``contact_point [m]``, ...).
     file : ResultsFile
         Everything else (film profiles, fields, correlations, settings).
     """
@@ -1188,6 +1193,7 @@ class ResultsTables:
     measurements: Any
     arrays: Mapping[str, Any]
     curves: Mapping[int, Any]
+    maps: Mapping[str, Any]
     file: ResultsFile
 
 
@@ -1205,6 +1211,32 @@ def _analysis_row(name, rec) -> dict:
     }
     row.update(dict(rec.statistics))
     return row
+
+
+def _map_frame(rec):
+    """One row per grid point of a map record (its 2-D arrays of the grid's shape)."""
+    import pandas as pd
+
+    status = rec.arrays.get("status")
+    if status is None or status.values.ndim != 2:
+        return None
+    shape = status.values.shape
+    gy, gx = np.indices(shape)
+    cols = {"grid_index_x": gx.ravel(), "grid_index_y": gy.ravel()}
+    codes = list(rec.settings.get("status_codes") or ())
+    for k, a in rec.arrays.items():
+        if a.values.shape != shape:
+            continue
+        v = a.values.ravel()
+        if k == "status":
+            cols["status"] = [
+                codes[int(c)] if np.isfinite(c) and 0 <= int(c) < len(codes) else str(c) for c in v
+            ]
+        elif k == "index":
+            cols["index"] = np.where(np.isfinite(v), v, -1).astype(int)
+        else:
+            cols[_col(k, a.unit)] = v
+    return pd.DataFrame(cols)
 
 
 def _arrays_frame(rec):
@@ -1309,6 +1341,13 @@ def read_tables(path) -> ResultsTables:
         measurements=pd.DataFrame(mrows, columns=None if mrows else ["index", "kind"]),
         arrays=MappingProxyType({n: _arrays_frame(r) for n, r in res.analyses.items()}),
         curves=MappingProxyType(curves),
+        maps=MappingProxyType(
+            {
+                n: f
+                for n, f in ((n, _map_frame(r)) for n, r in res.analyses.items())
+                if f is not None
+            }
+        ),
         file=res,
     )
 

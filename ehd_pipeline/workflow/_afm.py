@@ -174,6 +174,16 @@ def allowed_parameters(model: str) -> tuple[str, ...]:
     return tuple(names)
 
 
+def _needs_viscosity(model: str) -> bool:
+    """True when a fit of ``model`` needs the liquid's viscosity (a solver model, the
+    dynamic model, or a hydrodynamic force component)."""
+    from ..analysis import models as md
+
+    if solver_model(model) is not None or model == "dynamic":
+        return True
+    return any(md.MODELS[c].kind == "hydrodynamic" for c in model.split("+") if c in md.MODELS)
+
+
 def _keeps_drag(pipeline) -> bool:
     from ..analysis import stages as st
 
@@ -207,9 +217,23 @@ def validate_run(exp, run) -> None:
     from ..analysis import contact as ct
     from ..analysis import models as md
 
+    from . import _indentation
+
     where = exp.sidecar
     cfg = run.analysis
     models = models_of(cfg, exp.instrument)
+    if exp.instrument == "sfa" and not cfg.get("models"):
+        if (exp.config.get("fluid") or {}).get("viscosity") is None:
+            raise ConfigError(
+                f"{where}: the SFA model {models[0]} needs the liquid's viscosity: give "
+                "fluid.viscosity (--viscosity MU [Pa s])"
+            )
+    if cfg.get("indentation") and not any(_indentation.is_indentation(m) for m in models):
+        if cfg.get("models"):
+            raise ConfigError(
+                f"{where}: analysis.indentation sets an indentation fit, but analysis.models "
+                f"({', '.join(models)}) names no indentation model (e.g. hertz)"
+            )
     allowed = []
     for m in models:
         try:
@@ -217,8 +241,20 @@ def validate_run(exp, run) -> None:
         except ConfigError as exc:
             raise ConfigError(f"{where}: analysis.models: {exc}") from None
         allowed.extend(n for n in names if n not in allowed)
+        if cfg.get("models") and _needs_viscosity(m):
+            if (exp.config.get("fluid") or {}).get("viscosity") is None:
+                raise ConfigError(
+                    f"{where}: the model {m} needs the liquid's viscosity: give "
+                    "fluid.viscosity (--viscosity MU [Pa s])"
+                )
         comp = solver_model(m)
-        if comp is not None:
+        if _indentation.is_indentation(m):
+            if exp.instrument != "afm":
+                raise ConfigError(
+                    f"{where}: analysis.models: the indentation model {m} is for AFM runs"
+                )
+            _indentation.validate(exp, cfg, m)
+        elif comp is not None:
             wall_settings(exp, comp)  # a wall it cannot fit: ConfigError
         elif m == "dynamic":
             if exp.instrument != "sfa":
@@ -290,7 +326,9 @@ def validate_run(exp, run) -> None:
             keeps = _keeps_drag(pipeline)
         except ConfigError as exc:
             raise ConfigError(f"{where}: analysis.preprocessing: {exc}") from None
-        lacking = [m for m in force_models if not _has_drag(md, m)]
+        lacking = [
+            m for m in force_models if not _has_drag(md, m) and not _indentation.is_indentation(m)
+        ]
         if keeps and lacking:
             raise ConfigError(
                 f"{where}: the preprocessing keeps the cantilever drag in the "
@@ -374,7 +412,13 @@ def _method_options(ct, method, exp):
     if "radius" in names:
         opts["radius"] = exp.config["probe"]["radius"]
     if "viscosity" in names:
-        opts["viscosity"] = exp.config["fluid"]["viscosity"]
+        mu = (exp.config.get("fluid") or {}).get("viscosity")
+        if mu is None:
+            raise ConfigError(
+                f"{exp.sidecar}: the contact method {method!r} needs the liquid's viscosity: "
+                "give fluid.viscosity (--viscosity MU [Pa s]) or another contact method"
+            )
+        opts["viscosity"] = mu
     return opts
 
 
@@ -458,8 +502,10 @@ def _preprocess(exp, run, curves, log):
 
 def _fixed_values(param_names, exp, cfg):
     """Values held fixed: the experiment's probe and fluid, then ``analysis.fixed``."""
-    fluid = exp.config["fluid"]
-    fixed = {"radius": exp.config["probe"]["radius"], "viscosity": fluid["viscosity"]}
+    fluid = exp.config.get("fluid") or {}
+    fixed = {"radius": exp.config["probe"]["radius"]}
+    if "viscosity" in fluid:
+        fixed["viscosity"] = fluid["viscosity"]
     for key, name in (
         ("temperature", "temperature"),
         ("relative_permittivity", "relative_permittivity"),
@@ -543,7 +589,7 @@ def _force_fit(exp, run, model_name, prepared, log):
         settings["separation_reference_curve"] = used[slowest]
     options = {
         c: o
-        for c, o in model_options(md, model_name, cfg, exp.config["fluid"]).items()
+        for c, o in model_options(md, model_name, cfg, exp.config.get("fluid") or {}).items()
         if c in by_kind.values()
     }
     settings["options"] = options
@@ -748,7 +794,49 @@ def analyse_curves(exp, run, curves, log, screen=None) -> list[AnalysisRecord]:
             for m in models
         ]
     records, prepared = _preprocess(exp, run, curves, log)
+    from . import _indentation
+
+    if not cfg.get("models") and exp.instrument == "afm":
+        # no model named: a compliant sample gets the indentation model (the rigid-wall
+        # default describes no indented point), every other curve the default force model
+        chosen = _indentation.compliant_curves(prepared)
+        if chosen:
+            from ..analysis.indentation import DEFAULT_INDENTATION_MODEL
+
+            log(
+                f"{len(chosen)} of {len(prepared)} curve(s) on a compliant sample: "
+                f"fitted with the indentation model {DEFAULT_INDENTATION_MODEL}"
+            )
+            records.extend(
+                _indentation.fit_curves(
+                    exp,
+                    run,
+                    DEFAULT_INDENTATION_MODEL,
+                    prepared,
+                    log,
+                    indices=sorted(chosen),
+                    choice=chosen,
+                )
+            )
+            prepared = [None if i in chosen else p for i, p in enumerate(prepared)]
+            if all(p is None for p in prepared):
+                return records
     for m in models:
+        if _indentation.is_indentation(m):
+            records.extend(_indentation.fit_curves(exp, run, m, prepared, log))
+            continue
+        if _needs_viscosity(m) and (exp.config.get("fluid") or {}).get("viscosity") is None:
+            records.append(
+                AnalysisRecord(
+                    f"fit-{m}",
+                    status="failed",
+                    settings={"model": m},
+                    message=f"the model {m} needs the liquid's viscosity: give "
+                    "fluid.viscosity (--viscosity MU [Pa s]); not fitted",
+                    measurements=tuple(i for i, p in enumerate(prepared) if p is not None),
+                )
+            )
+            continue
         comp = solver_model(m)
         if comp is not None:
             fits = _solver_fits(exp, run, m, comp, prepared, log)

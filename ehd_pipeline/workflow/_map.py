@@ -94,7 +94,11 @@ STATUS_CODES = (
     "too_few_points",
     "no_signal",
     "drainage_mismatch",
+    "no_indentation",
 )
+
+#: Curves of a map whose fitted curve (data and model) is kept for the report's examples.
+N_EXAMPLES = 3
 
 #: Default of ``analysis.map_min_points``: points out of contact a map curve's fit needs.
 MIN_POINTS = 40
@@ -146,9 +150,9 @@ def screen(exp, run, model, prep) -> AnalysisRecord | None:
         return _screen_record(
             model,
             "compliant_sample",
-            f"{why}, which the rigid-wall model {model} does not describe; use "
-            "contact_methods: [onset_fit] (or consensus) with segment: approach, or the "
-            "ehd model",
+            f"{why}, which the rigid-wall model {model} does not describe; fit it with an "
+            "indentation model (analysis.models: [hertz], --model hertz; or leave the "
+            "models unnamed: a compliant sample then gets hertz), or the ehd model",
             {"contact_method": est.method, "contact_flags": list(est.flags)},
         )
     fr = cfg.get("fit_range") or {}
@@ -416,7 +420,7 @@ def _one(i, curve):
                 out["contact"] = (est.value, math.nan if est.stderr is None else est.stderr)
         elif rec.name.startswith("fit-"):
             model = rec.name[4:]
-            out["fits"][model] = {
+            out["fits"][model] = {  # the fitted and derived values (held ones are settings)
                 n: (
                     p.value,
                     math.nan if p.stderr is None else p.stderr,
@@ -424,8 +428,18 @@ def _one(i, curve):
                     getattr(p, "role", None),
                 )
                 for n, p in rec.parameters.items()
+                if getattr(p, "role", None) != "fixed"
             }
             out["status"][model] = rec.status
+            mc = rec.settings.get("model_choice")
+            if isinstance(mc, Mapping) and mc.get("by") == "default":
+                out.setdefault("choice", {})[model] = str(mc.get("reason", ""))
+            if i in _STATE.get("examples", ()) and "model_force" in rec.arrays:
+                out.setdefault("examples", {})[model] = {
+                    k: np.asarray(rec.arrays[k].values, float)
+                    for k in ("separation", "force", "model_force")
+                    if k in rec.arrays
+                }
             if rec.message and rec.status not in ("success", "ok"):
                 out["message"] = out.get("preprocess_failed") or rec.message
     return out
@@ -453,6 +467,26 @@ def _grid(places, first):
     return gx, gy, nx, ny, sx, sy, x, y
 
 
+def _clock(seconds: float) -> str:
+    """``seconds`` as ``1 h 02 min``, ``3 min 05 s`` or ``12 s``."""
+    s = int(round(max(seconds, 0.0)))
+    if s >= 3600:
+        return f"{s // 3600} h {s % 3600 // 60:02d} min"
+    if s >= 60:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s} s"
+
+
+def _examples(n_hint) -> tuple[int, ...]:
+    """Indices of the curves whose fits are kept as the report's examples: the quartiles
+    of the map's order (the first ones when its size is not known)."""
+    if not n_hint:
+        return tuple(range(N_EXAMPLES))
+    if n_hint <= N_EXAMPLES:
+        return tuple(range(n_hint))
+    return tuple(sorted({int(n_hint * q) for q in (0.25, 0.5, 0.75)}))
+
+
 def _stream(curves, nproc, chunk, log, n_hint):
     """Per-curve results of ``curves`` (any iterable), consumed in chunks with at most
     ``2 * nproc`` chunks in flight; also each curve's grid keys, the first curve's
@@ -460,16 +494,23 @@ def _stream(curves, nproc, chunk, log, n_hint):
     import concurrent.futures as cf
     import multiprocessing as mp
 
+    import time
+
     results, places, first = [], [], {}
     held = [0, 0]  # now, most
     n_of = f"/{n_hint}" if n_hint else ""
+    t0 = time.monotonic()
 
     def done(outs):
         for res in outs:
             results.append(res)
             k = len(results)
             if k == n_hint or k % max(1, (n_hint or 500) // 50) == 0:
-                log(f"map {k}{n_of} curves")
+                spent = time.monotonic() - t0
+                eta = ""
+                if n_hint and k < n_hint:
+                    eta = f", ETA {_clock(spent / k * (n_hint - k))}"
+                log(f"map {k}{n_of} curves ({_clock(spent)} elapsed{eta})")
         held[0] -= len(outs)
 
     def take():
@@ -534,7 +575,7 @@ def analyse_map(exp, run, curves, models, log, *, n_curves=None) -> list[Analysi
     n_hint = (
         n_curves if n_curves is not None else (len(curves) if hasattr(curves, "__len__") else None)
     )
-    _STATE.update(exp=exp, run=run, limit=limit)
+    _STATE.update(exp=exp, run=run, limit=limit, examples=_examples(n_hint))
     try:
         results, places, first, most_held = _stream(curves, nproc, chunk, log, n_hint)
     finally:
@@ -547,8 +588,31 @@ def analyse_map(exp, run, curves, models, log, *, n_curves=None) -> list[Analysi
     for i in range(n):
         index[gy[i], gx[i]] = i
     records = []
+    seen = []
+    for res in results:
+        seen.extend(m for m in res["status"] if m not in seen)
+    if not cfg.get("models"):
+        # the default: each curve got the force model or, on a compliant sample, the
+        # indentation model; a map record for each model some curve got
+        models = [m for m in seen if m not in models] + [m for m in models if m in seen] or list(
+            models
+        )
     for model in models:
         arrays = {"x": (x, "m"), "y": (y, "m"), "index": (index, "")}
+        examples = [
+            (res["i"], res["examples"][model])
+            for res in results
+            if model in res.get("examples", {})
+        ]
+        for j, (i, ex) in enumerate(examples):
+            for k, v in ex.items():
+                arrays[f"example_{j}_{k}"] = (v, "m" if k == "separation" else "N")
+        chosen = [res["choice"][model] for res in results if model in res.get("choice", {})]
+        choice = (
+            {"by": "default", "curves": len(chosen), "reason": f"e.g. curve: {chosen[0]}"}
+            if chosen
+            else {}
+        )
         contact = np.full((ny, nx), np.nan)
         contact_err = np.full((ny, nx), np.nan)
         status = np.full((ny, nx), float(STATUS_CODES.index("not_fitted")))
@@ -616,6 +680,8 @@ def analyse_map(exp, run, curves, models, log, *, n_curves=None) -> list[Analysi
                 statistics=stats,
                 settings={
                     "model": model,
+                    **({"model_choice": choice} if choice else {}),
+                    "examples": [int(i) for i, _ in examples],
                     "status_codes": list(STATUS_CODES),
                     "free": free,
                     "time_limit": limit,

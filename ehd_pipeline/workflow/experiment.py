@@ -30,8 +30,9 @@ Keys
     ``afm`` (force curves) or ``sfa`` (FECO film profiles).
 ``probe.radius`` (required) [m]
     Colloid-probe radius, or the SFA radius of curvature.
-``fluid`` (``viscosity`` required) [Pa s]
-    Plus ``temperature`` [K], ``electrolyte_concentration`` [mol/m^3] (the
+``fluid``: ``viscosity`` [Pa s] (needed by the models with drainage, the EHD solver and
+    the dynamic model; an indentation fit needs no fluid),
+    ``temperature`` [K], ``electrolyte_concentration`` [mol/m^3] (the
     Debye length follows from it when not fitted), ``relative_permittivity``.
 ``wall``
     ``material`` (free text) and the model for EHD analyses: ``model``
@@ -339,7 +340,7 @@ def load_experiment(folder, root=None) -> Experiment:
         ident = folder.name
     return Experiment(
         folder=folder,
-        config=MappingProxyType(doc),
+        config=MappingProxyType({"fluid": {}, **doc}),
         runs=MappingProxyType(runs),
         ident=ident or folder.name,
     )

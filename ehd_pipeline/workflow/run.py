@@ -87,9 +87,11 @@ def _overrides(exp: Experiment) -> dict:
         meta.setdefault("probe_radius", exp.config["probe"]["radius"])
     else:
         meta.setdefault("radius_of_curvature", exp.config["probe"]["radius"])
-        meta.setdefault("viscosity", exp.config["fluid"]["viscosity"])
-        if "temperature" in exp.config["fluid"]:
-            meta.setdefault("temperature", exp.config["fluid"]["temperature"])
+        fluid = exp.config.get("fluid") or {}
+        if "viscosity" in fluid:
+            meta.setdefault("viscosity", fluid["viscosity"])
+        if "temperature" in fluid:
+            meta.setdefault("temperature", fluid["temperature"])
     return meta
 
 
@@ -238,8 +240,19 @@ def _streamed_map(exp, run, log):
     if not _map.is_map(head, cfg):
         stream.close()
         return None
+    # the progress total (with an ETA): the grid's size when the run is one map file
+    # (an extracted map holds fewer curves: the last line then says how many there were)
+    md0 = head[0].metadata
+    n_hint = None
+    if len(exp.run(run).files) == 1 and "grid_shape_x" in md0 and "grid_shape_y" in md0:
+        n_hint = int(md0["grid_shape_x"]) * int(md0["grid_shape_y"])
     records = _map.analyse_map(
-        exp, exp.run(run), itertools.chain(head, stream), _afm.models_of(cfg), log
+        exp,
+        exp.run(run),
+        itertools.chain(head, stream),
+        _afm.models_of(cfg),
+        log,
+        n_curves=n_hint,
     )
     return records, inputs
 

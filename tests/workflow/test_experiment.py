@@ -107,7 +107,7 @@ def test_bad_run_name_is_refused():
 
 def test_schema_ships_with_the_package():
     schema = experiment_schema()
-    assert set(schema["required"]) == {"instrument", "probe", "fluid", "runs"}
+    assert set(schema["required"]) == {"instrument", "probe", "runs"}
 
 
 def _write(folder: Path, doc, files=("a.txt", "b.txt")) -> Path:

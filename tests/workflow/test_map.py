@@ -172,6 +172,7 @@ def test_map_of_a_gel_force_volume_ends_fast_as_compliant(shared_afm, tmp_path, 
             "map_processes": 1,
             "map_chunk": 4,
             "map_min_points": 40,
+            "models": ["drainage+drag+dlvo"],  # named: the screen's verdict, not hertz
             **({"contact_methods": [contact]} if contact else {}),
         },
         "runs": {"map": {"files": [fv.name]}},
@@ -189,7 +190,7 @@ def test_map_of_a_gel_force_volume_ends_fast_as_compliant(shared_afm, tmp_path, 
             n_curves=6,
         )
     assert rec.statistics["count_compliant_sample"] == 6, rec.message
-    assert why in rec.message and "segment: approach" in rec.message
+    assert why in rec.message and "--model hertz" in rec.message
     assert np.isfinite(rec.arrays["contact"].values).sum() == 6
 
 
