@@ -178,10 +178,11 @@ def sneddon_sphere_force(indentation, youngs_modulus, poisson_ratio, radius):
     d = _depth(indentation)
     x = sneddon_sphere_contact_radius(d, radius) / radius
     with np.errstate(divide="ignore", invalid="ignore"):
-        # (1 + x^2) artanh(x) - x = (4/3) x^3 + (4/15) x^5 + ...: the series below x = 1e-2
+        # (1 + x^2) artanh(x) - x = sum_k 4k/(4k^2 - 1) x^(2k+1)
+        # = (4/3) x^3 + (8/15) x^5 + (12/35) x^7 + ...: the series below x = 1e-2
         # (the closed form cancels to round-off there)
         closed = (1.0 + x * x) * np.arctanh(x) - x
-        series = x**3 * (4.0 / 3.0 + x * x * (4.0 / 15.0 + x * x * (4.0 / 35.0)))
+        series = x**3 * (4.0 / 3.0 + x * x * (8.0 / 15.0 + x * x * (12.0 / 35.0)))
         g = np.where(x < 1e-2, series, closed)
     return reduced_modulus(youngs_modulus, poisson_ratio) * radius**2 * g
 
