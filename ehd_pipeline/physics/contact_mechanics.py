@@ -131,9 +131,24 @@ def _check_positive(name, value):
 
 def _check_poisson(nu):
     v = np.asarray(nu, float)
-    if not np.all(np.isfinite(v)) or np.any(v < -1) or np.any(v > 0.5):
-        raise ParameterError(f"poisson_ratio must be in [-1, 0.5], got {nu!r}")
+    if not np.all(np.isfinite(v)) or np.any(v <= -1) or np.any(v > 0.5):
+        raise ParameterError(f"poisson_ratio must be in (-1, 0.5], got {nu!r}")
     return v
+
+
+def _check_angle(name, value):
+    v = np.asarray(value, float)
+    if not np.all(np.isfinite(v)) or np.any(v <= 0) or np.any(v >= np.pi / 2):
+        raise ParameterError(f"{name} must be in (0, pi/2) rad, got {value!r}")
+    return v
+
+
+_SHAPE_CHECKS = {"radius": _check_positive, "half_angle": _check_angle}
+
+
+def _check_shape(geometry, value):
+    name = GEOMETRIES[geometry]
+    return _SHAPE_CHECKS[name](name, value)
 
 
 def reduced_modulus(youngs_modulus, poisson_ratio):
@@ -150,6 +165,7 @@ def _depth(indentation):
 def hertz_paraboloid_force(indentation, youngs_modulus, poisson_ratio, radius):
     """Hertz force [N] of a paraboloid of apex ``radius`` [m] at depth ``indentation`` [m]."""
     d = _depth(indentation)
+    radius = _check_positive("radius", radius)
     return 4.0 / 3.0 * reduced_modulus(youngs_modulus, poisson_ratio) * np.sqrt(radius) * d**1.5
 
 
@@ -160,6 +176,7 @@ def sneddon_sphere_contact_radius(indentation, radius):
     (y tanh y = delta / R, increasing and convex: Newton from the lower bound
     max(sqrt(u), u) converges monotonically after its first step).
     """
+    radius = _check_positive("radius", radius)
     u = _depth(indentation) / radius
     y = np.maximum(np.sqrt(u), u)
     for _ in range(60):
@@ -176,6 +193,7 @@ def sneddon_sphere_contact_radius(indentation, radius):
 def sneddon_sphere_force(indentation, youngs_modulus, poisson_ratio, radius):
     """Sneddon's exact force [N] of a rigid sphere of ``radius`` [m] (see the module)."""
     d = _depth(indentation)
+    radius = _check_positive("radius", radius)
     x = sneddon_sphere_contact_radius(d, radius) / radius
     with np.errstate(divide="ignore", invalid="ignore"):
         # (1 + x^2) artanh(x) - x = sum_k 4k/(4k^2 - 1) x^(2k+1)
@@ -190,6 +208,7 @@ def sneddon_sphere_force(indentation, youngs_modulus, poisson_ratio, radius):
 def cone_force(indentation, youngs_modulus, poisson_ratio, half_angle):
     """Sneddon's force [N] of a cone of half opening angle ``half_angle`` [rad]."""
     d = _depth(indentation)
+    half_angle = _check_angle("half_angle", half_angle)
     es = reduced_modulus(youngs_modulus, poisson_ratio)
     return 2.0 / np.pi * es * np.tan(half_angle) * d**2
 
@@ -197,6 +216,7 @@ def cone_force(indentation, youngs_modulus, poisson_ratio, half_angle):
 def pyramid_force(indentation, youngs_modulus, poisson_ratio, half_angle):
     """Bilodeau's force [N] of a four-sided pyramid, ``half_angle`` [rad] axis to face."""
     d = _depth(indentation)
+    half_angle = _check_angle("half_angle", half_angle)
     es = reduced_modulus(youngs_modulus, poisson_ratio)
     return PYRAMID_FACTOR * es * np.tan(half_angle) * d**2
 
@@ -204,6 +224,7 @@ def pyramid_force(indentation, youngs_modulus, poisson_ratio, half_angle):
 def flat_punch_force(indentation, youngs_modulus, poisson_ratio, radius):
     """Boussinesq's force [N] of a flat cylindrical punch of ``radius`` [m]."""
     d = _depth(indentation)
+    radius = _check_positive("radius", radius)
     return 2.0 * reduced_modulus(youngs_modulus, poisson_ratio) * radius * d
 
 
@@ -236,6 +257,7 @@ def contact_radius(geometry, indentation, shape):
     the equal-area cone's (pyramid), the punch radius (flat punch)."""
     d = _depth(indentation)
     g = _geometry(geometry)
+    shape = _check_shape(g, shape)
     if g == "paraboloid":
         return np.sqrt(shape * d)
     if g == "sphere":
@@ -287,6 +309,7 @@ def bottom_effect_ratio(geometry, indentation, thickness, shape):
     d = _depth(indentation)
     h = _check_positive("sample_thickness", thickness)
     g = _geometry(geometry)
+    shape = _check_shape(g, shape)
     if g in ("paraboloid", "sphere"):
         return np.sqrt(shape * d) / h
     if g == "cone":
@@ -329,6 +352,7 @@ def bottom_effect_factor(
 def jkr_jump_off(youngs_modulus, poisson_ratio, radius, work_of_adhesion):
     """(depth [m], force [N]) where a displacement-controlled probe leaves a JKR contact:
     (-3 a_c^2 / R, -(5/6) pi W R), a_c^3 = pi W R^2 / (8 E*)."""
+    radius = _check_positive("radius", radius)
     es = reduced_modulus(youngs_modulus, poisson_ratio)
     ac = np.cbrt(np.pi * work_of_adhesion * radius**2 / (8.0 * es))
     return -3.0 * ac**2 / radius, -5.0 / 6.0 * np.pi * work_of_adhesion * radius
@@ -336,11 +360,13 @@ def jkr_jump_off(youngs_modulus, poisson_ratio, radius, work_of_adhesion):
 
 def jkr_pull_off_force(radius, work_of_adhesion):
     """Load-controlled JKR pull-off force [N]: -(3/2) pi W R."""
+    radius = _check_positive("radius", radius)
     return -1.5 * np.pi * np.asarray(work_of_adhesion, float) * radius
 
 
 def dmt_pull_off_force(radius, work_of_adhesion):
     """DMT pull-off force [N]: -2 pi W R."""
+    radius = _check_positive("radius", radius)
     return -2.0 * np.pi * np.asarray(work_of_adhesion, float) * radius
 
 
@@ -364,6 +390,7 @@ def _jkr_s(dt):
 def jkr_contact_radius(indentation, youngs_modulus, poisson_ratio, radius, work_of_adhesion):
     """JKR contact radius a [m] on the stable branch at depth ``indentation`` [m] (NaN
     beyond the jump-off, where there is no contact)."""
+    radius = _check_positive("radius", radius)
     es = reduced_modulus(youngs_modulus, poisson_ratio)
     w = float(work_of_adhesion)
     d = np.asarray(indentation, float)
@@ -381,6 +408,7 @@ def jkr_force(indentation, youngs_modulus, poisson_ratio, radius, work_of_adhesi
     w = float(work_of_adhesion)
     if w < 0 or not np.isfinite(w):
         raise ParameterError(f"work_of_adhesion must be finite and >= 0, got {w!r}")
+    radius = _check_positive("radius", radius)
     if w == 0:
         return hertz_paraboloid_force(indentation, youngs_modulus, poisson_ratio, radius)
     es = reduced_modulus(youngs_modulus, poisson_ratio)
