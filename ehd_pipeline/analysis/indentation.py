@@ -545,11 +545,22 @@ def fit_indentation(
             start,
             nprof,
         )
-    if not start["youngs_modulus"] > 0:
+    rise = 0.0
+    if start["youngs_modulus"] > 0:  # the start model's force at the deepest point
+        shape = "hertz" if comp in im.ADHESIVE_MODELS else comp
+        g = im.indentation_shape(
+            shape,
+            np.atleast_1d(start["zero_offset"] - np.min(D)),
+            dict(fixed, youngs_modulus=1.0),
+            st.sample,
+        )
+        rise = float(start["youngs_modulus"] * g[0])
+    if not rise > 3.0 * sigma0:
         return give_up(
             "no_indentation",
             f"the force does not rise after any contact in the fit range as the {comp} model "
-            "does (the best modulus at every trial contact is 0)",
+            f"does (the best start model rises by {rise:.3g} N at the deepest point, "
+            f"below 3 x the noise {sigma0:.3g} N)",
             start,
             nprof,
         )

@@ -678,7 +678,9 @@ def _stage_baseline(
 ) -> PreparedCurve:
     h = np.asarray(prep.height, float)
     f = np.asarray(prep.force, float)
-    t = np.asarray(prep.time, float)
+    t = _time_or_none(prep)
+    if t is None:  # no time base: the baseline without the drag speeds
+        t = np.zeros(h.size)
     segments = {}
     for name in ("approach", "retract"):
         m = prep.mask(name)
@@ -835,12 +837,26 @@ def _derivative(y, t, window, polyorder):
     return np.gradient(savgol_filter(y, w, polyorder, mode="interp"), t)
 
 
+def _time_or_none(prep) -> np.ndarray | None:
+    """The curve's time [s], or None when it has no time base (no time column, no rate)."""
+    try:
+        return np.asarray(prep.time, float)
+    except MissingMetadataError as exc:
+        if "rate" in exc.keys:
+            return None
+        raise
+
+
 def _stage_velocity(prep: PreparedCurve, window, polyorder) -> PreparedCurve:
     if polyorder >= window:
         raise ConfigError(
             f"stage 'velocity': 'polyorder' ({polyorder}) must be smaller than 'window' ({window})"
         )
-    t = np.asarray(prep.time, float)
+    t = _time_or_none(prep)
+    if t is None:
+        # a file without a time base (no time column, no rate): no velocities; the fits
+        # that need them (drainage, EHD) say so, an indentation fit does not need them
+        return prep.evolve("velocity", {"window": window, "polyorder": polyorder, "time": None})
     if not np.ptp(t) > 0:
         raise FitError(
             f"{prep.source}: stage 'velocity': the time column is constant; "
@@ -930,7 +946,10 @@ def contact_input(prep: PreparedCurve, segment: str = "approach") -> _contact.Co
         height=prep.height[m],
         force=prep.force[m] - kept,
         tip_position=prep.tip_position[m],
-        time=prep.time[m],
+        # no time base: NaN times (no contact method reads them; velocities are None)
+        time=t[m]
+        if (t := _time_or_none(prep)) is not None
+        else np.full(np.count_nonzero(m), np.nan),
         noise=prep.baseline.scatter(segment),
         deflection_offset=kept / prep.spring_constant,
         spring_constant=prep.spring_constant,

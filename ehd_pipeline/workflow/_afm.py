@@ -461,7 +461,11 @@ def _preprocess(exp, run, curves, log):
         base = prep.baseline
         if base is not None and getattr(base, "drag_coefficient", None) is not None:
             params["drag_coefficient"] = (base.drag_coefficient, None, "N s/m")
-        arrays = {"time": (prep.time, "s"), "height": (prep.height, "m")}
+        arrays = {"height": (prep.height, "m")}
+        try:
+            arrays["time"] = (prep.time, "s")
+        except EhdError:  # no time base: nothing time-resolved is stored
+            pass
         for key, unit in (
             ("force", "N"),
             ("tip_position", "m"),
@@ -825,7 +829,25 @@ def analyse_curves(exp, run, curves, log, screen=None) -> list[AnalysisRecord]:
         if _indentation.is_indentation(m):
             records.extend(_indentation.fit_curves(exp, run, m, prepared, log))
             continue
-        if _needs_viscosity(m) and (exp.config.get("fluid") or {}).get("viscosity") is None:
+        live = [i for i, p in enumerate(prepared) if p is not None]
+        if live and _needs_viscosity(m) and any(prepared[i].velocity is None for i in live):
+            records.append(
+                AnalysisRecord(
+                    f"fit-{m}",
+                    status="failed",
+                    settings={"model": m},
+                    message=f"the model {m} needs the probe's velocity, and the file has no "
+                    "time base: give the sampling rate (--meta rate=HZ, metadata: rate [Hz]); "
+                    "not fitted",
+                    measurements=tuple(live),
+                )
+            )
+            continue
+        if (
+            live
+            and _needs_viscosity(m)
+            and (exp.config.get("fluid") or {}).get("viscosity") is None
+        ):
             records.append(
                 AnalysisRecord(
                     f"fit-{m}",
