@@ -325,18 +325,31 @@ def _select(prep, st: IndentationSettings):
 
 def _linear(g, y, w, extra=None):
     """Weighted least squares y ~ E g (+ c extra) + b with E >= 0 (and the extra's
-    coefficient >= 0 when given); (coefficients, chi2)."""
+    coefficient >= 0 when given); (coefficients, chi2).
+
+    The columns are scaled to unit norm before the solve: the shape g of a modulus of
+    1 Pa is ~1e-14 N next to the offset's column of ones, which lstsq's default rcond
+    would otherwise drop as rank-deficient (E = 0 at every contact: a 20 nm tip on a
+    kPa gel)."""
     cols = [g, np.ones_like(g)] if extra is None else [g, extra, np.ones_like(g)]
     X = np.column_stack(cols) * w[:, None]
     yw = y * w
-    coef, *_ = np.linalg.lstsq(X, yw, rcond=None)
+    scale = np.linalg.norm(X, axis=0)
+    scale[~(scale > 0)] = 1.0
+    Xs = X / scale
+
+    def solve(keep):
+        sub, *_ = np.linalg.lstsq(Xs[:, keep], yw, rcond=None)
+        out = np.zeros(len(cols))
+        out[keep] = sub / scale[keep]
+        return out
+
+    coef = solve(list(range(len(cols))))
     if coef[0] < 0 or (extra is not None and coef[1] < 0):
         keep = [len(cols) - 1] + ([1] if extra is not None and coef[1] >= 0 else [])
         if extra is not None and coef[0] >= 0:
             keep = [0, len(cols) - 1]
-        sub, *_ = np.linalg.lstsq(X[:, keep], yw, rcond=None)
-        coef = np.zeros(len(cols))
-        coef[keep] = sub
+        coef = solve(keep)
     r = yw - X @ coef
     return coef, float(r @ r)
 
