@@ -20,7 +20,21 @@ Run (from the repository root)::
         --project-python /work/main/.venv/bin/python
 
 This writes ``tests/data/peers/nanite_indentation.json`` and
-``tests/data/peers/bruker_peers.json``.  The Bruker curves (which
+``tests/data/peers/bruker_peers.json``; ``--skip-files`` leaves the first
+untouched and (re)writes only the Bruker file (``--fv-limit N``: the first N
+curves of the force volume only).  Only the sources are needed from the
+PyFMLab checkout (``git archive HEAD PyFMReader_DyNaMo/src ...``: some of its
+test files are large blobs a partial clone may lack).
+
+Bruker part, per curve: nanite hertz_para (contact free, whole approach;
+raw and standard preprocessing; E with the contact held at each nanite POC
+estimate; a contact scan around its own contact; a depth scan of the fit
+range), PyFMLab's doHertzFit with its GUI defaults (contact started at its
+RoV estimate) and PyFMLab's HertzModel started at nanite's contact, and, for
+comparison, the project's own fit (ehd_pipeline's default preprocessing, then
+``fit_indentation``: contact free, profiled start), run in the project's
+python during the export.  ``20200904_Egel4-Z1.0_00025.spm`` is the single
+curve, ``20200903_Egel2.0_00023.spm`` the 16 x 16 force volume.  The Bruker curves (which
 afmformats cannot read) are exported by the project's own loader
 (``ehd_pipeline.load``) in a subprocess run with ``--project-python`` and
 ``PYTHONPATH=<repo root>``; the export goes to a temporary directory only.
@@ -298,8 +312,10 @@ def nanite_fit(
     cp_initial=None,
     cp_vary=True,
     baseline_vary=True,
+    range_x=(0, 0),
 ):
-    """Fit one curve; return the record"""
+    """Fit one curve; return the record (range_x: nanite's absolute tip-position window,
+    (0, 0) = the whole approach)"""
     options = {}
     if "correct_tip_offset" in preprocessing:
         options = {"correct_tip_offset": {"method": poc_method}}
@@ -308,7 +324,11 @@ def nanite_fit(
         "preprocessing": list(preprocessing),
         "preprocessing_options": options,
         "segment": "approach",
-        "range": "full approach (range_x=(0, 0), absolute)",
+        "range": (
+            "full approach (range_x=(0, 0), absolute)"
+            if tuple(range_x) == (0, 0)
+            else f"tip position in [{range_x[0]:.6g}, {range_x[1]:.6g}] m (absolute)"
+        ),
         "weight_cp": False,
         "nu": NU,
         "baseline_vary": baseline_vary,
@@ -331,7 +351,7 @@ def nanite_fit(
         idnt.fit_model(
             model_key=model_key,
             params_initial=params,
-            range_x=(0, 0),
+            range_x=tuple(range_x),
             range_type="absolute",
             x_axis="tip position",
             y_axis="force",
@@ -490,14 +510,16 @@ def self_check_spot3():
 BRUKER = ["20200904_Egel4-Z1.0_00025.spm", "20200903_Egel2.0_00023.spm"]
 
 
-def export_bruker(out_npz):
-    """Run under the PROJECT's python: export curves via ehd_pipeline"""
+def export_bruker(out_npz, fv_limit=None):
+    """Run under the PROJECT's python: export curves via ehd_pipeline, and the project's
+    own indentation fit of each (for comparison; the project is not a peer)"""
     import ehd_pipeline
 
     arrays = {}
     for fi, name in enumerate(BRUKER):
         curves = ehd_pipeline.load(str(DATA / name))
         arrays[f"f{fi}_n"] = np.array(len(curves))
+        R = bruker_tip_radius(name) or R_DEFAULT
         for ci, c in enumerate(curves):
             col = c.columns
             pre = f"f{fi}_c{ci}_"
@@ -506,8 +528,50 @@ def export_bruker(out_npz):
             arrays[pre + "segment"] = np.asarray(col["segment"])
             arrays[pre + "time"] = np.asarray(col["time"])
             arrays[pre + "k"] = np.array(c.metadata["spring_constant"])
+            if fv_limit is None or ci < fv_limit:
+                for key, val in project_fit(c, R).items():
+                    arrays[pre + "project_" + key] = np.array(val)
     arrays["ehd_pipeline_version"] = np.array(getattr(ehd_pipeline, "__version__", "unknown"))
     np.savez_compressed(out_npz, **arrays)
+
+
+PROJECT_KEYS = ("E", "E_stderr", "contact", "contact_raw", "contact_pre", "max_indentation")
+
+
+def project_fit(curve, R):
+    """The project's Hertz fit (default preprocessing, then
+    ehd_pipeline.analysis.indentation.fit_indentation: contact free, profiled start,
+    effective-variance weights, approach up to its maximum force).
+
+    ``contact`` is the project's tip position (height + CORRECTED deflection: the baseline
+    stage removes the offset and tilt); ``contact_raw`` the same point on nanite's axis
+    (height + raw deflection), ``contact_pre`` the contact stage's estimate."""
+    from ehd_pipeline.analysis.indentation import fit_indentation
+    from ehd_pipeline.analysis.stages import run_pipeline
+
+    nan = float("nan")
+    out = dict.fromkeys(PROJECT_KEYS, nan)
+    out["status"] = "not run"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            prep = run_pipeline(curve)
+            fit = fit_indentation(prep, values={"radius": R, "poisson_ratio": NU})
+        except Exception as exc:  # noqa: BLE001
+            out["status"] = f"{type(exc).__name__}: {exc}"[:200]
+            return out
+    out["status"] = fit.status
+    out["E"] = fit.youngs_modulus
+    out["E_stderr"] = fit.report.stderr("youngs_modulus") or nan
+    out["contact"] = fit.contact_position
+    out["contact_pre"] = float(prep.contact.position)
+    out["max_indentation"] = fit.max_indentation
+    a = np.asarray(prep.approach, bool)
+    tip = np.asarray(prep.tip_position)[a]
+    raw = (np.asarray(curve.columns["height_piezo"]) + np.asarray(curve.columns["deflection"]))[a]
+    j = int(np.argmin(np.abs(tip - fit.contact_position)))
+    out["contact_raw"] = fit.contact_position + float(raw[j] - tip[j])
+    return out
 
 
 def bruker_indentation(npz, fi, ci, name):
@@ -605,8 +669,9 @@ def pyfmlab_record(zext, defl, k, R):
     d_corr = correct_offset(z, d, z.min() + 0.2 * dz, z.min())
     rov = get_poc_RoV_method(z, d_corr, PYFMLAB_PARAMS["poc_win"])
     hm = pyfmlab_fit(z, d, k, R)
-    center_x = rov[0] - rov[1]
-    cp_ext = hm.delta0 + center_x  # in z - d
+    # doHertzFit passes poc = [RoV height, 0] to get_force_vs_indentation: its
+    # indentation is z - d - z_RoV, so the fitted contact is at z - d = z_RoV + delta0
+    cp_ext = hm.delta0 + rov[0]
     return {
         "E": _f(hm.E0),
         "delta0": _f(hm.delta0),
@@ -625,6 +690,33 @@ def pyfmlab_record(zext, defl, k, R):
     }
 
 
+def pyfmlab_from_start(zext, defl, k, R, cp_start):
+    """PyFMLab's HertzModel (as doHertzFit sets it up: offset-corrected deflection,
+    indentation from the RoV point, paraboloid, least_squares) but with delta0 started at
+    the contact ``cp_start`` (tip position, nanite's axis) instead of at the RoV point (0).
+    doHertzFit itself cannot be given a start: it sets ``d0_init``, which HertzModel does
+    not read (it reads ``delta0_init``)."""
+    from pyfmrheo.models.hertz import HertzModel
+    from pyfmrheo.utils.force_curves import correct_offset, get_poc_RoV_method
+
+    z = np.array(zext, float)
+    d = np.array(defl, float)
+    dz = z.max() - z.min()
+    d_corr = correct_offset(z, d, z.min() + 0.2 * dz, z.min())
+    rov = get_poc_RoV_method(z, d_corr, PYFMLAB_PARAMS["poc_win"])
+    hm = HertzModel(PYFMLAB_PARAMS["contact_model"], R)
+    hm.delta0_init = -cp_start - rov[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        hm.fit(z - d_corr - rov[0], d_corr * k)
+    return {
+        "cp_start": _f(cp_start),
+        "E": _f(hm.E0),
+        "contact_point_abs": _f(-(hm.delta0 + rov[0])),
+        "sse": _f(np.sum(hm.SE)),
+    }
+
+
 def run_bruker(project_python, with_pyfmlab=True, fv_limit=None):
     out = {"files": []}
     with tempfile.TemporaryDirectory() as tmp:
@@ -636,6 +728,8 @@ def run_bruker(project_python, with_pyfmlab=True, fv_limit=None):
             "--export-bruker",
             str(npz_path),
         ]
+        if fv_limit:
+            cmd += ["--fv-limit", str(fv_limit)]
         subprocess.run(cmd, check=True, env=env, cwd=str(REPO))
         npz = dict(np.load(npz_path, allow_pickle=False))
     out["exported_by"] = (
@@ -719,6 +813,19 @@ def run_bruker(project_python, with_pyfmlab=True, fv_limit=None):
                 except BaseException as exc:
                     pocs[meth] = {"error": f"{type(exc).__name__}: {exc}"}
             crec["nanite_poc"] = pocs
+            # E with the contact held at a series of tip positions around nanite's own
+            # (free) contact, and with the fit range cut at a depth past it
+            cp_free = crec["nanite_raw"]["contact_point_abs"]
+            crec["nanite_contact_scan"] = contact_scan(idnt, R, cp_free)
+            crec["nanite_depth_scan"] = depth_scan(idnt, R, cp_free)
+            pj = {
+                key: _f(npz[f"f{fi}_c{ci}_project_{key}"])
+                for key in PROJECT_KEYS
+                if f"f{fi}_c{ci}_project_{key}" in npz
+            }
+            if pj:
+                pj["status"] = str(npz[f"f{fi}_c{ci}_project_status"])
+                crec["project"] = pj
             if with_pyfmlab:
                 h = npz[f"f{fi}_c{ci}_height"]
                 dfl = npz[f"f{fi}_c{ci}_deflection"]
@@ -727,6 +834,9 @@ def run_bruker(project_python, with_pyfmlab=True, fv_limit=None):
                 app = seg == 0
                 pf = pyfmlab_record(-h[app], dfl[app], k, R)
                 crec["pyfmlab_on_loader"] = pf
+                pf["started_at_nanite_contact"] = pyfmlab_from_start(
+                    -h[app], dfl[app], k, R, cp_free
+                )
                 # nanite's E with the contact fixed where PyFMLab puts it
                 for key in ("poc_RoV_tip", "contact_point_abs"):
                     rf = nanite_fit(
@@ -741,10 +851,112 @@ def run_bruker(project_python, with_pyfmlab=True, fv_limit=None):
                     pf[f"nanite_E_cp_fixed_at_{key}"] = rf["E"]
                     pf[f"nanite_chi_sqr_cp_fixed_at_{key}"] = rf["chi_sqr"]
             fentry["curves"].append(crec)
+        fentry["summary"] = summarise(fentry["curves"])
         out["files"].append(fentry)
         print(f"{name}: {n} curve(s)", file=sys.stderr)
     if with_pyfmlab:
         out["pyfmlab_native"] = pyfmlab_native()
+    return out
+
+
+CONTACT_OFFSETS = (-100e-9, -50e-9, -25e-9, 0.0, 25e-9, 50e-9, 100e-9, 150e-9)
+DEPTHS = (50e-9, 100e-9, 200e-9, 300e-9)
+RAW_OFFSET = ["compute_tip_position", "correct_force_offset"]
+
+
+def contact_scan(idnt, R, cp_free):
+    """nanite hertz_para, contact held at cp_free + offset (positive: farther from the
+    sample, i.e. an earlier contact), baseline free, whole approach"""
+    out = []
+    for off in CONTACT_OFFSETS:
+        r = nanite_fit(idnt, "hertz_para", R, RAW_OFFSET, cp_initial=cp_free + off, cp_vary=False)
+        out.append({"offset": off, "cp": _f(cp_free + off), "E": r["E"], "chi_sqr": r["chi_sqr"]})
+    return out
+
+
+def depth_scan(idnt, R, cp_free):
+    """nanite hertz_para, contact free, fit range cut at tip position >= cp_free - depth
+    (from the start of the approach to that depth past nanite's whole-approach contact)"""
+    idnt.apply_preprocessing(RAW_OFFSET)
+    seg = np.asarray(idnt["segment"])
+    tip = np.asarray(idnt["tip position"])[seg == 0]
+    out = []
+    for depth in DEPTHS:
+        r = nanite_fit(
+            idnt, "hertz_para", R, RAW_OFFSET, cp_initial=cp_free, range_x=(cp_free - depth, 1.0)
+        )
+        out.append(
+            {
+                "max_depth": depth,
+                "E": r["E"],
+                "contact_point_abs": r["contact_point_abs"],
+                "n_fit": r["n_fit"],
+                # a contact outside the approach's tip positions is no contact (the
+                # window ends before the force rises: E -> 0, the contact runs off)
+                "contact_in_data": bool(
+                    r["contact_point_abs"] is not None
+                    and tip.min() <= r["contact_point_abs"] <= tip.max()
+                ),
+            }
+        )
+    return out
+
+
+def summarise(curves):
+    """Median and quartiles over the curves of a file (E [Pa], contact [m])"""
+    picks = {
+        "nanite_standard_E": lambda c: c["nanite_standard"]["E"],
+        "nanite_standard_cp": lambda c: c["nanite_standard"]["contact_point_abs"],
+        "nanite_raw_E": lambda c: c["nanite_raw"]["E"],
+        "nanite_raw_cp": lambda c: c["nanite_raw"]["contact_point_abs"],
+        "pyfmlab_E": lambda c: c["pyfmlab_on_loader"]["E"],
+        "pyfmlab_cp": lambda c: c["pyfmlab_on_loader"]["contact_point_abs"],
+        "pyfmlab_RoV_cp": lambda c: c["pyfmlab_on_loader"]["poc_RoV_tip"],
+        "pyfmlab_sse": lambda c: c["pyfmlab_on_loader"]["sse"],
+        "nanite_E_at_pyfmlab_cp": lambda c: c["pyfmlab_on_loader"][
+            "nanite_E_cp_fixed_at_contact_point_abs"
+        ],
+        "pyfmlab_nanite_start_E": lambda c: c["pyfmlab_on_loader"]["started_at_nanite_contact"][
+            "E"
+        ],
+        "pyfmlab_nanite_start_cp": lambda c: c["pyfmlab_on_loader"]["started_at_nanite_contact"][
+            "contact_point_abs"
+        ],
+        "pyfmlab_nanite_start_sse": lambda c: c["pyfmlab_on_loader"]["started_at_nanite_contact"][
+            "sse"
+        ],
+        "nanite_raw_sse": lambda c: c["nanite_raw"]["chi_sqr"],
+        "project_E": lambda c: c["project"]["E"],
+        "project_cp_raw": lambda c: c["project"]["contact_raw"],
+        "E_ratio_nanite_over_pyfmlab": lambda c: (
+            c["nanite_standard"]["E"] / c["pyfmlab_on_loader"]["E"]
+        ),
+        "cp_pyfmlab_minus_nanite": lambda c: (
+            c["pyfmlab_on_loader"]["contact_point_abs"] - c["nanite_standard"]["contact_point_abs"]
+        ),
+        "cp_RoV_minus_nanite": lambda c: (
+            c["pyfmlab_on_loader"]["poc_RoV_tip"] - c["nanite_standard"]["contact_point_abs"]
+        ),
+        "cp_project_minus_nanite": lambda c: (
+            c["project"]["contact_raw"] - c["nanite_standard"]["contact_point_abs"]
+        ),
+    }
+    out = {"n": len(curves)}
+    for key, fn in picks.items():
+        vals = []
+        for c in curves:
+            try:
+                v = fn(c)
+            except (KeyError, TypeError, ZeroDivisionError):
+                continue
+            if v is not None and math.isfinite(v):
+                vals.append(v)
+        if vals:
+            q1, med, q3 = np.percentile(vals, [25, 50, 75])
+            out[key] = {"median": _f(med), "q1": _f(q1), "q3": _f(q3), "n": len(vals)}
+    ok = [c["project"]["status"] for c in curves if "project" in c]
+    if ok:
+        out["project_status"] = {s: ok.count(s) for s in sorted(set(ok))}
     return out
 
 
@@ -809,7 +1021,7 @@ def main():
     ap.add_argument("--fv-limit", type=int, default=None)
     args = ap.parse_args()
     if args.export_bruker:
-        export_bruker(args.export_bruker)
+        export_bruker(args.export_bruker, args.fv_limit)
         return
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
