@@ -7,7 +7,9 @@ every analysis with its status) and the fitted parameters with standard errors,
 units and fit status (continued on further pages when they do not fit); then,
 for AFM runs, the raw and corrected curves, the
 contact points by each method, each force fit over the data with residuals,
-its decoupled components and F_s(D) with its band, each EHD fit; for SFA runs,
+its decoupled components and F_s(D) with its band, each EHD fit, each indentation fit
+(force against indentation, residual) and each map (parameter or Young's modulus maps,
+the status map, example curves); for SFA runs,
 the profiles with the model and the rigid prediction and the central gap and
 deformation against time. A section appears only when the results hold what it
 shows (a run without a fit has no fit pages). Writes are atomic.
@@ -29,6 +31,7 @@ from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
 from .._atomic import atomic_path  # noqa: E402
 from ..io.results import ResultsFile, read_results  # noqa: E402
 from . import figures as fg  # noqa: E402
+from .indentation import INDENTATION_METHOD  # noqa: E402
 
 __all__ = ["ReportOutcome", "report_sections", "build_report", "summary_pdf"]
 
@@ -72,7 +75,14 @@ def report_sections(res: ResultsFile) -> list[tuple[str, object]]:
         a = rec.arrays
         if not n.startswith("fit-"):
             continue
-        if "model_storage" in a and "model_loss" in a:
+        if rec.settings.get("method") == INDENTATION_METHOD:
+            from .indentation import indentation_fit_figure, is_indentation_fit
+
+            # an indentation fit has its own page (force against indentation), never the
+            # EHD page its model_force and separation arrays would otherwise select
+            if is_indentation_fit(rec):
+                sections.append((f"indentation:{n}", lambda n=n: indentation_fit_figure(res, n)))
+        elif "model_storage" in a and "model_loss" in a:
             from .dynamic import dynamic_figure
 
             sections.append((f"dynamic:{n}", lambda n=n: dynamic_figure(res, n)))
