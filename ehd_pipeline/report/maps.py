@@ -28,7 +28,7 @@ import textwrap
 import numpy as np
 from matplotlib.colors import BoundaryNorm, ListedColormap, LogNorm
 from matplotlib.patches import Patch
-from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+from matplotlib.ticker import NullFormatter
 
 from .figures import _arr, _page, format_quantity, unit_scale
 
@@ -152,20 +152,45 @@ def _imshow(ax, grid, v, **kw):
     )
 
 
+def log_ticks(lo, hi, most=8) -> list[float]:
+    """Round tick values (1, 2, 3, 5 x 10^n or finer) between ``lo`` and ``hi`` for a log
+    axis: the finest set with at most ``most`` ticks and at least two."""
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo < hi):
+        return []
+    decades = range(int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi))) + 1)
+    best = []
+    for subs in ((1, 2, 3, 4, 5, 6, 7, 8, 9), (1, 2, 3, 5), (1, 2, 5), (1, 3), (1,)):
+        ticks = [
+            float(f"{m * 10.0**e:.12g}")
+            for e in decades
+            for m in subs
+            if lo * (1 - 1e-9) <= m * 10.0**e <= hi * (1 + 1e-9)
+        ]
+        if len(ticks) <= most:
+            best = ticks
+            break
+    if len(best) < 2:  # a range within one step: its ends, to as few digits as tell them apart
+        for d in (2, 3, 4, 6, 9):
+            a, b = float(f"{lo:.{d}g}"), float(f"{hi:.{d}g}")
+            if a < b:
+                break
+        best = sorted({a, b} | set(best))
+    span = np.log(hi / lo)
+    if best and np.log(hi / best[-1]) > 0.25 * span:  # the top quarter unlabelled: its end
+        q = 10.0 ** (np.floor(np.log10(hi)) - 1)
+        best.append(float(f"{np.floor(hi / q) * q:.12g}"))
+    if best and np.log(best[0] / lo) > 0.25 * span:
+        q = 10.0 ** (np.floor(np.log10(lo)) - 1)
+        best.insert(0, float(f"{np.ceil(lo / q) * q:.12g}"))
+    return sorted(set(best))
+
+
 def _plain_log_ticks(axis, lo, hi):
-    """Plain numbers (``4``, ``6``, ``10``) on a log axis; the minor ticks labelled
-    (at 2, 3 and 5 x 10^n, or all of them) when the range spans less than a decade or two."""
-    plain = FuncFormatter(lambda v, _: f"{v:g}")
-    axis.set_major_formatter(plain)
-    decades = np.log10(hi / lo) if lo > 0 and hi > lo else 0.0
-    if decades < 1.3:
-        axis.set_minor_locator(LogLocator(subs=np.arange(2, 10)))
-        axis.set_minor_formatter(plain)
-    elif decades < 2.5:
-        axis.set_minor_locator(LogLocator(subs=(2, 3, 5)))
-        axis.set_minor_formatter(plain)
-    else:
-        axis.set_minor_formatter(NullFormatter())
+    """Plain numbers (``4``, ``6``, ``10``) at round values on a log axis, no minor labels."""
+    ticks = log_ticks(lo, hi)
+    if ticks:
+        axis.set_ticks(ticks, labels=[f"{t:g}" for t in ticks])
+    axis.set_minor_formatter(NullFormatter())
 
 
 # ----------------------------------------------------------------------------- status
@@ -365,7 +390,10 @@ def indentation_map_figure(res, name):
         cb = fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
         cb.set_label(f"Young's modulus E [{unit}] (log scale)", fontsize=_FS)
         cb.ax.tick_params(labelsize=_FS, which="both")
-        _plain_log_ticks(cb.ax.yaxis, lo, hi)
+        ticks = log_ticks(lo, hi)
+        if ticks:
+            cb.set_ticks(ticks, labels=[f"{t:g}" for t in ticks])
+        cb.ax.yaxis.set_minor_formatter(NullFormatter())
     else:
         _imshow(ax, grid, shown, cmap="viridis")
     _image_axes(ax, grid, "Young's modulus E")
