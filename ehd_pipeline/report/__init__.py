@@ -5,7 +5,9 @@ Page checklist
 Every page (:mod:`ehd_pipeline.report.figures`) is checked against this list, by eye
 on the PDFs of ``raw_examples`` and, for the items a program can check, by
 ``tests/workflow/test_report_pages.py`` (which renders every page type from synthetic
-results with long names and many parameters):
+results with long names and many parameters) and, for the indentation fit and map pages
+(:mod:`ehd_pipeline.report.indentation`, :mod:`ehd_pipeline.report.maps`), by
+``tests/report/test_indentation_pages.py``:
 
 1. Units on every axis (``[nm]``, ``[nN]``, ``[um]``, ``[s]``; dimensionless
    residuals say ``(data - model) / sigma``).

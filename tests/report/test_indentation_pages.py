@@ -364,3 +364,35 @@ def test_the_page_of_a_real_force_volume_map(shared_afm, tmp_path):
     assert _axes(fig, "status")[0].get_legend() is not None
     assert all(_axes(fig, f"example-{k}")[0].lines for k in range(3))
     assert not _outside(fig)
+
+
+def test_a_map_without_any_fitted_curve_still_has_its_page(tmp_path):
+    """Every curve failed: no E, no examples; the page says so instead of failing."""
+    nx, ny, size = 3, 2, 1e-6
+    status = np.full((ny, nx), float(STATUS_CODES.index("no_indentation")))
+    nan = np.full((ny, nx), np.nan)
+    rec = AnalysisRecord(
+        "map-hertz",
+        arrays={
+            **_grid_arrays(nx, ny, size),
+            "contact": (nan, "m"),
+            "status": (status, ""),
+            "youngs_modulus": (nan, "Pa"),
+            "max_indentation": (nan, "m"),
+        },
+        statistics=_stats(nx, ny, size, status),
+        settings={"model": "hertz", "status_codes": STATUS_CODES, "examples": []},
+        status="failed",
+        message="0 of 6 curves fitted",
+    )
+    path = write_results(
+        tmp_path / "none.h5",
+        measurements=[_hertz_curve()],
+        analyses=[rec],
+        configuration={"experiment": "hertz", "run": "none"},
+    )
+    fig = _draw(lambda: map_figure(read_results(path), "map-hertz"))
+    assert "no fitted E" in _texts(fig)
+    (sx,) = _axes(fig, "status")
+    assert [t.get_text() for t in sx.get_legend().get_texts()] == ["no_indentation (6)"]
+    assert not _outside(fig)
