@@ -348,7 +348,9 @@ def test_the_pages_of_a_real_single_curve_fit(shared_afm, tmp_path):
     (name,) = [n for n in res.analyses if n.startswith("fit-hertz")]
     assert f"indentation:{name}" in [t for t, _ in report_sections(res)]
     fig = _draw(lambda: indentation_fit_figure(res, name))
-    assert "E = 14.7" in "\n".join(_texts(fig))  # nanite: 14742 Pa
+    e = res.analyses[name].parameters["youngs_modulus"].value
+    assert 1.38e4 < e < 1.5e4  # nanite: 14739 Pa (uniform weights)
+    assert f"E = {int(e / 1e3)}." in "\n".join(_texts(fig))  # in kPa
     assert not _outside(fig)
 
 

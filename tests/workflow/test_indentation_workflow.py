@@ -36,19 +36,39 @@ def _nanite(name):
 
 def test_a_compliant_curve_gets_hertz_by_default_without_a_viscosity(shared_afm, tmp_path, capsys):
     """spot3 (a cell, R = 10 um) with nothing but the radius: the contact is on a compliant
-    sample, so the default fit is Hertz; the record says why; E agrees with nanite's
-    (14739 +- 67 Pa, its raw configuration) within 2 combined sigma."""
+    sample, so the default fit is Hertz; the record says why. With nanite's weights
+    (uniform) E agrees with nanite's (14739 +- 67 Pa, its raw configuration) within 2
+    combined sigma; the default weights sigma (1 + F'/k) (the deflection noise carried
+    into the depth) give less weight to the deep, steep points and move E by < 4 %."""
     name = "fmt-jpk-fd_spot3-0192.jpk-force"
     out = tmp_path / "spot3.h5"
+    ref = _nanite(name)
+    cfg = tmp_path / "uniform.yaml"
+    cfg.write_text(yaml.safe_dump({"analysis": {"indentation": {"weighting": "uniform"}}}))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        rc, stdout, err = _fit(
+            [
+                shared_afm(name),
+                "--radius",
+                "1e-5",
+                "-o",
+                tmp_path / "u.h5",
+                "--json",
+                "--config",
+                cfg,
+            ],
+            capsys,
+        )
+        assert rc == 0, err
+        e = json.loads(stdout)["parameters"]["youngs_modulus"]
+        assert abs(e["value"] - ref["E"]) <= 2 * np.hypot(e["stderr"], ref["E_stderr"])
         rc, stdout, err = _fit([shared_afm(name), "--radius", "1e-5", "-o", out, "--json"], capsys)
     assert rc == 0, err
     summary = json.loads(stdout)
     assert summary["analysis"] == "fit-hertz" and summary["status"] == "success"
     e = summary["parameters"]["youngs_modulus"]
-    ref = _nanite(name)
-    assert abs(e["value"] - ref["E"]) <= 2 * np.hypot(e["stderr"], ref["E_stderr"])
+    assert abs(e["value"] / ref["E"] - 1) < 0.04
     assert summary["parameters"]["contact_point"]["derived"] is True
     rec = read_tables(out).file.analyses["fit-hertz"]
     choice = rec.settings["model_choice"]
