@@ -1,6 +1,6 @@
 """Indentation fits against nanite on nanite's own files (the values nanite 4.2.1 fitted,
 recorded with the command that made them in ``tests/data/peers/nanite_indentation.json``
-by ``benchmarks/peer_indentation.py``; nanite is not a dependency of the project).
+by ``benchmarks/_peer_indentation.py``; nanite is not a dependency of the project).
 
 The comparison uses nanite's ``raw`` configuration (its ``tests/test_indent.py``: tip
 position only, a constant force offset, the contact point free, the whole approach, no

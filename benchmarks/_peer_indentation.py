@@ -1,5 +1,8 @@
 """Peer reference values for contact mechanics (E and contact point).
 
+Not a benchmark (a leading underscore keeps it out of ``benchmarks/run.py``): it makes the
+test data in ``tests/data/peers/`` in a separate virtual environment with the peers.
+
 Runs PEER software -- nanite (GPL-3) and PyFMLab (PyFMReader + PyFMRheo,
 MIT) -- on the real AFM files in ``../shared/data/afm`` and records, per
 curve, what they fit.  No code of those packages is copied here: they are
@@ -16,7 +19,7 @@ Set-up (once, outside the repo)::
 
 Run (from the repository root)::
 
-    /tmp/peer-venv/bin/python benchmarks/peer_indentation.py \
+    /tmp/peer-venv/bin/python benchmarks/_peer_indentation.py \
         --project-python /work/main/.venv/bin/python
 
 This writes ``tests/data/peers/nanite_indentation.json`` and
@@ -1026,7 +1029,7 @@ def main():
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     command = (
-        "/tmp/peer-venv/bin/python benchmarks/peer_indentation.py " + " ".join(sys.argv[1:])
+        "/tmp/peer-venv/bin/python benchmarks/_peer_indentation.py " + " ".join(sys.argv[1:])
     ).strip()
     header = {
         "command": command,
