@@ -130,6 +130,10 @@ def _check_positive(name, value):
 
 
 def _check_poisson(nu):
+    if isinstance(nu, (float, int)) and not isinstance(nu, bool):  # the common scalar
+        if -1.0 <= nu <= 0.5:  # False for NaN
+            return float(nu)
+        raise ParameterError(f"poisson_ratio must be in [-1, 0.5], got {nu!r}")
     v = np.asarray(nu, float)
     if not np.all(np.isfinite(v)) or np.any(v < -1) or np.any(v > 0.5):
         raise ParameterError(f"poisson_ratio must be in [-1, 0.5], got {nu!r}")
@@ -150,39 +154,70 @@ def _depth(indentation):
 def hertz_paraboloid_force(indentation, youngs_modulus, poisson_ratio, radius):
     """Hertz force [N] of a paraboloid of apex ``radius`` [m] at depth ``indentation`` [m]."""
     d = _depth(indentation)
-    return 4.0 / 3.0 * reduced_modulus(youngs_modulus, poisson_ratio) * np.sqrt(radius) * d**1.5
+    es = reduced_modulus(youngs_modulus, poisson_ratio)
+    return 4.0 / 3.0 * es * np.sqrt(radius) * (d * np.sqrt(d))  # d**1.5, 4x cheaper
+
+
+#: Coefficients of u^2 .. u^6 in the series of y^2 (y tanh y = u) divided by u.
+_SNEDDON_ROOT_SERIES = (1.0 / 3.0, 4.0 / 45.0, 16.0 / 945.0, 16.0 / 14175.0, -64.0 / 93555.0)
+
+
+def _sneddon_sphere_artanh(u):
+    """(y, x): y = artanh(x) >= 0 with y tanh(y) = u (u = delta / R >= 0, x = a / R), by
+    Newton.
+
+    The start is the series of the root, y^2 = u + u^2/3 + 4u^3/45 + 16u^4/945 +
+    16u^5/14175 - 64u^6/93555 + O(u^7) (relative error 2e-10 at u = 0.1, 1e-4 at u = 1;
+    taken at min(u, 1.2)), or, deep, the lower bound u when larger. Newton converges
+    quadratically with the constant f''/(2 f') <= 1/(2y): once every step is below
+    1e-8 y, the stepped y is the root to 1e-16 and x = tanh(y) is updated to first order
+    (x - (1 - x^2) step, exact to round-off) instead of evaluated again: one step for
+    u <= 0.1, two up to u = 1 (at most 60). Only the points in contact (u > 0) are
+    iterated: y = x = 0 elsewhere.
+    """
+    u = np.asarray(u, float)
+    y = np.zeros(u.shape)
+    x = np.zeros(u.shape)
+    inside = u > 0
+    if not np.any(inside):
+        return y, x
+    ui = u[inside]
+    v = np.minimum(ui, 1.2)
+    c = _SNEDDON_ROOT_SERIES
+    yi = np.maximum(
+        np.sqrt(v * (1.0 + v * (c[0] + v * (c[1] + v * (c[2] + v * (c[3] + v * c[4])))))), ui
+    )
+    for _ in range(60):
+        t = np.tanh(yi)
+        dt = 1.0 - t * t
+        step = (yi * t - ui) / (t + yi * dt)  # the derivative is > 0 for y > 0
+        yi = yi - step
+        if np.all(np.abs(step) <= 1e-8 * yi):
+            break
+    y[inside] = yi
+    x[inside] = t - dt * step
+    return y, x
 
 
 def sneddon_sphere_contact_radius(indentation, radius):
     """Contact radius a [m] of a rigid sphere at depth ``indentation`` [m] (Sneddon, exact).
 
     Solves delta / R = x artanh(x) for x = a / R in the variable y = artanh(x)
-    (y tanh y = delta / R, increasing and convex: Newton from the lower bound
-    max(sqrt(u), u) converges monotonically after its first step).
+    (y tanh y = delta / R, increasing in y: Newton from the small-depth series of the root,
+    see :func:`_sneddon_sphere_artanh`).
     """
-    u = _depth(indentation) / radius
-    y = np.maximum(np.sqrt(u), u)
-    for _ in range(60):
-        t = np.tanh(y)
-        g = y * t - u
-        dg = t + y * (1.0 - t * t)
-        step = np.where(dg > 0, g / np.where(dg > 0, dg, 1.0), 0.0)
-        y = y - step
-        if np.all(np.abs(step) <= 1e-14 * np.maximum(y, 1e-300)):
-            break
-    return np.tanh(y) * radius
+    return _sneddon_sphere_artanh(_depth(indentation) / radius)[1] * radius
 
 
 def sneddon_sphere_force(indentation, youngs_modulus, poisson_ratio, radius):
     """Sneddon's exact force [N] of a rigid sphere of ``radius`` [m] (see the module)."""
-    d = _depth(indentation)
-    x = sneddon_sphere_contact_radius(d, radius) / radius
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # (1 + x^2) artanh(x) - x = (4/3) x^3 + (4/15) x^5 + ...: the series below x = 1e-2
-        # (the closed form cancels to round-off there)
-        closed = (1.0 + x * x) * np.arctanh(x) - x
-        series = x**3 * (4.0 / 3.0 + x * x * (4.0 / 15.0 + x * x * (4.0 / 35.0)))
-        g = np.where(x < 1e-2, series, closed)
+    y, x = _sneddon_sphere_artanh(_depth(indentation) / radius)
+    # (1 + x^2) artanh(x) - x = (4/3) x^3 + (4/15) x^5 + ...: the series below x = 1e-2
+    # (the closed form cancels to round-off there)
+    x2 = x * x
+    closed = (1.0 + x2) * y - x
+    series = x2 * x * (4.0 / 3.0 + x2 * (4.0 / 15.0 + x2 * (4.0 / 35.0)))
+    g = np.where(x < 1e-2, series, closed)
     return reduced_modulus(youngs_modulus, poisson_ratio) * radius**2 * g
 
 
