@@ -68,6 +68,8 @@ DEFAULT_INDENTATION_MODEL = "hertz"
 MIN_POINTS = 10
 #: Points of the start profile (the data are thinned to at most this many).
 _PROFILE_POINTS = 800
+#: Elements (trial contacts x points) of one block of the profile's grid.
+_BLOCK = 16384
 _WEIGHTINGS = ("effective_variance", "uniform")
 _CONTACTS = ("fit", "fixed")
 
@@ -325,56 +327,158 @@ def _select(prep, st: IndentationSettings):
 
 def _linear(g, y, w, extra=None):
     """Weighted least squares y ~ E g (+ c extra) + b with E >= 0 (and the extra's
-    coefficient >= 0 when given); (coefficients, chi2)."""
+    coefficient >= 0 when given); (coefficients, chi2).
+
+    The columns are scaled to unit norm before the solve: g [N/Pa] is ~1e-13 of the offset
+    column, which ``lstsq``'s default singular-value cutoff (eps x rows) would otherwise
+    take for rank deficiency (returning E ~ 0 at every contact where the indentation is
+    shallow).
+    """
     cols = [g, np.ones_like(g)] if extra is None else [g, extra, np.ones_like(g)]
     X = np.column_stack(cols) * w[:, None]
+    norm = np.sqrt(np.einsum("ij,ij->j", X, X))
+    norm[norm == 0] = 1.0
+    Xs = X / norm
     yw = y * w
-    coef, *_ = np.linalg.lstsq(X, yw, rcond=None)
+    coef, *_ = np.linalg.lstsq(Xs, yw, rcond=None)
     if coef[0] < 0 or (extra is not None and coef[1] < 0):
         keep = [len(cols) - 1] + ([1] if extra is not None and coef[1] >= 0 else [])
         if extra is not None and coef[0] >= 0:
             keep = [0, len(cols) - 1]
-        sub, *_ = np.linalg.lstsq(X[:, keep], yw, rcond=None)
+        sub, *_ = np.linalg.lstsq(Xs[:, keep], yw, rcond=None)
         coef = np.zeros(len(cols))
         coef[keep] = sub
-    r = yw - X @ coef
-    return coef, float(r @ r)
+    r = yw - Xs @ coef
+    return coef / norm, float(r @ r)
+
+
+class _Profile:
+    """The weighted chi-square of ``F ~ E g(z - D) + b`` profiled over the contact ``z``
+    (E >= 0 and b by linear least squares at each z).
+
+    Without adhesion the two-column least squares has a closed form (centred sums), so a
+    whole grid of trial contacts is one array operation; the adhesive models (a third
+    column, -2 pi R in contact, with its own sign constraint) go through :func:`_linear`
+    point by point. ``count`` is the number of trial contacts evaluated.
+    """
+
+    def __init__(self, comp, sample, fixed, D, F, w):
+        self.shape = "hertz" if comp in im.ADHESIVE_MODELS else comp
+        self.adhesive = comp in im.ADHESIVE_MODELS
+        self.sample = sample
+        self.p1 = dict(fixed, youngs_modulus=1.0, work_of_adhesion=0.0)
+        self.radius = fixed.get("radius")
+        self.D, self.F, self.w = D, F, w
+        self.W = w * w
+        self.sW = float(np.sum(self.W))
+        self.ybar = float(self.W @ F) / self.sW
+        self.Wyc = self.W * (F - self.ybar)
+        self.syy = float((F - self.ybar) @ self.Wyc)
+        self.count = 0
+
+    def coefficients(self, z):
+        """(E, b) (or (E, W, b)) at the contacts ``z`` (scalar or 1-d) and their chi2."""
+        z = np.asarray(z, float)
+        self.count += z.size
+        if self.adhesive:
+            out = [self._adhesive(float(zi)) for zi in np.atleast_1d(z)]
+            coef = np.array([c for c, _ in out])
+            chi = np.array([c for _, c in out])
+            return (coef[0], float(chi[0])) if z.ndim == 0 else (coef, chi)
+        zs = np.atleast_1d(z)
+        if zs.size == 1:  # one contact: the residual itself (no cancellation)
+            g = im.indentation_shape(self.shape, zs[0] - self.D, self.p1, self.sample)
+            gbar = float(g @ self.W) / self.sW
+            sgg = float(((g - gbar) ** 2) @ self.W)
+            sgy = float(g @ self.Wyc)
+            E = sgy / sgg if sgg > 0 and sgy > 0 else 0.0
+            b = self.ybar - E * gbar
+            r = (self.F - E * g - b) * self.w
+            coef = np.array([E, b])
+            chi = float(r @ r)
+            return (coef, chi) if z.ndim == 0 else (coef[None, :], np.array([chi]))
+        # a grid: chi2 = Syy - E Sgy at the optimum, in blocks of rows (the temporaries
+        # stay in the cache)
+        E = np.zeros(zs.size)
+        gbar = np.zeros(zs.size)
+        sgy = np.zeros(zs.size)
+        rows = max(1, _BLOCK // max(self.D.size, 1))
+        for i in range(0, zs.size, rows):
+            G = im.indentation_shape(
+                self.shape, zs[i : i + rows, None] - self.D[None, :], self.p1, self.sample
+            )
+            gb = (G @ self.W) / self.sW
+            G -= gb[:, None]
+            sgg = (G * G) @ self.W
+            sy = G @ self.Wyc
+            with np.errstate(divide="ignore", invalid="ignore"):
+                E[i : i + rows] = np.where((sgg > 0) & (sy > 0), sy / sgg, 0.0)
+            gbar[i : i + rows] = gb
+            sgy[i : i + rows] = sy
+        b = self.ybar - E * gbar
+        chi = self.syy - E * sgy
+        return np.column_stack([E, b]), chi
+
+    def _adhesive(self, z):
+        depth = z - self.D
+        g = im.indentation_shape(self.shape, depth, self.p1, self.sample)
+        extra = np.where(depth >= 0, -2.0 * np.pi * self.radius, 0.0)
+        return _linear(g, self.F, self.w, extra)
+
+    def chi2(self, z):
+        return self.coefficients(z)[1]
 
 
 def _profile(comp, sample, fixed, D, F, w, lo, hi):
-    """Start values (E, b, zero offset[, W]) from the chi-square profiled over the contact."""
+    """Start values (E, b, zero offset[, W]) from the chi-square profiled over the contact:
+    a 97-point grid on [lo, hi], then a bounded scalar search between the neighbours of its
+    best point (to 1e-4 of that bracket: the start and the weights computed from it do not
+    need more); (values, trial contacts evaluated)."""
     from scipy.optimize import minimize_scalar
 
-    p1 = dict(fixed, youngs_modulus=1.0, work_of_adhesion=0.0)
-    shape = "hertz" if comp in im.ADHESIVE_MODELS else comp
-    radius = fixed.get("radius")
-    count = [0]
-
-    def at(z):
-        count[0] += 1
-        depth = z - D
-        g = im.indentation_shape(shape, depth, p1, sample)
-        extra = None
-        if comp in im.ADHESIVE_MODELS:  # DMT: - 2 pi R W in contact
-            extra = np.where(depth >= 0, -2.0 * np.pi * radius, 0.0)
-        return _linear(g, F, w, extra)
-
+    prof = _Profile(comp, sample, fixed, D, F, w)
     grid = np.linspace(lo, hi, 97)
-    chi = np.array([at(z)[1] for z in grid])
+    _, chi = prof.coefficients(grid)
     k = int(np.argmin(chi))
     a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
     res = minimize_scalar(
-        lambda z: at(z)[1],
+        prof.chi2,
         bounds=(a, b),
         method="bounded",
-        options={"xatol": 1e-12 * max(abs(hi - lo), 1e-9) + 1e-13},
+        options={"xatol": 1e-4 * (b - a) + 1e-15},
     )
     z = float(res.x) if res.fun <= chi[k] else float(grid[k])
-    coef, _ = at(z)
+    coef, _ = prof.coefficients(z)
     out = {"youngs_modulus": float(coef[0]), "zero_offset": z, "baseline_offset": float(coef[-1])}
     if comp in im.ADHESIVE_MODELS:
         out["work_of_adhesion"] = float(coef[1])
-    return out, count[0]
+    return out, prof.count
+
+
+def _polish(comp, sample, fixed, D, F, w, start, step, lo, hi):
+    """The start of the lmfit fit: the minimum of the chi-square profiled over the contact
+    on every fitted point with the fit's weights ``w`` (1 / sigma), searched within
+    ``step`` of the profile's contact (bounded to [lo, hi]); (values, trial contacts).
+
+    The weights themselves come from the profile's start (they are not recomputed), so
+    the fit is unchanged: only its starting point moves to (nearly) its optimum.
+    """
+    from scipy.optimize import minimize_scalar
+
+    prof = _Profile(comp, sample, fixed, D, F, w)
+    z0 = float(start["zero_offset"])
+    a, b = max(lo, z0 - step), min(hi, z0 + step)
+    res = minimize_scalar(
+        prof.chi2, bounds=(a, b), method="bounded", options={"xatol": 1e-6 * (b - a)}
+    )
+    coef, chi = prof.coefficients(float(res.x))
+    if not (coef[0] > 0 and chi <= prof.chi2(z0)):
+        return start, prof.count
+    return {
+        "youngs_modulus": float(coef[0]),
+        "zero_offset": float(res.x),
+        "baseline_offset": float(coef[-1]),
+    }, prof.count
 
 
 def _stiffness(comp, sample, params, depth):
@@ -579,8 +683,17 @@ def fit_indentation(
         fx["zero_offset"] = 0.0
         bounds.pop("zero_offset")
     vals = {k: v for k, v in start.items() if k in fm.param_names and k not in fx}
-    # the scales of the minimiser: the start's magnitudes (a 1 kPa gel and a 1 GPa polymer
-    # both near 1)
+    if (
+        st.contact == "fit"
+        and comp not in im.ADHESIVE_MODELS
+        and set(fm.param_names) - set(fixed) == {"youngs_modulus", "zero_offset", "baseline_offset"}
+        and "youngs_modulus" not in values
+    ):
+        # lmfit's objective is the profile's on all points with the weights 1 / sig: its
+        # minimum, near the start, is where lmfit starts (it then needs a few evaluations)
+        step = (hi - lo) / 96 * (0.2 if st.weighting == "effective_variance" else 1.0)
+        vals, n3 = _polish(comp, st.sample, fixed, D, F, 1.0 / sig, vals, step, lo, hi)
+        nprof += n3
     report = _fit(fm, F, D, vals, fx, free, bounds, sig, st.max_nfev)
     notes = []
     zfit = float(report.value("zero_offset"))
