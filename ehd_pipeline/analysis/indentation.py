@@ -15,9 +15,14 @@ preprocessing's contact (``zero_offset = 0``).
 
 How the fit starts (no start value needed): every elastic model is linear in E at a given
 contact, ``F = E g(c - tip) + b``; the weighted chi-square is profiled over the contact on a
-grid spanning the fitted points (E and b by linear least squares at each, E >= 0), refined
-by a bounded scalar search, and the best (E, b, c) start the lmfit fit (which gives the
-covariance). The adhesive ``dmt`` is linear in (E, W, b) too; ``jkr`` starts from DMT.
+97-point grid spanning the fitted points (E and b by weighted linear least squares at each,
+E >= 0: closed-form centred sums, the whole grid as one array operation), refined by a
+bounded scalar search; with effective-variance weights the profile is repeated with the
+weights at that start, on a grid of +-10 % of the range around it. The best (E, b, c) is the
+``start`` (the weights are computed there). The lmfit fit (which gives the covariance)
+starts from the minimum of the same profile on every fitted point with the fit's own
+weights, searched next to the start: its objective's minimum, so lmfit needs only a few
+evaluations. The adhesive ``dmt`` is linear in (E, W, b) too; ``jkr`` starts from DMT.
 
 Weights: the deflection noise sigma (the baseline stage's white-noise level) enters the
 force and, through the tip position (tip = height + F / k), the depth: the residual noise
@@ -192,9 +197,10 @@ class IndentationFit:
         segment (``curve_separation``, ``curve_force``) for plots.
     notes : tuple of str
     start : mapping of str to float
-        The start values found by the profile (SI).
+        The start values found by the profile (SI); the weights are computed there.
     nfev_profile : int
-        Model evaluations of the start profile.
+        Trial contacts of the start profile (each an evaluation of the model on the
+        profiled points; a grid counts its points), the search for lmfit's start included.
     """
 
     report: Any
