@@ -184,18 +184,28 @@ def _sneddon_sphere_artanh(u):
     ui = u[inside]
     v = np.minimum(ui, 1.2)
     c = _SNEDDON_ROOT_SERIES
-    yi = np.maximum(
-        np.sqrt(v * (1.0 + v * (c[0] + v * (c[1] + v * (c[2] + v * (c[3] + v * c[4])))))), ui
-    )
+    yi = v * c[4]  # Horner, in place: y0^2 = v (1 + v (c0 + v (c1 + ...)))
+    for ck in (c[3], c[2], c[1], c[0], 1.0):
+        yi += ck
+        yi *= v
+    np.sqrt(yi, out=yi)
+    np.maximum(yi, ui, out=yi)
+    t, dt, step = np.empty_like(yi), np.empty_like(yi), np.empty_like(yi)
     for _ in range(60):
-        t = np.tanh(yi)
-        dt = 1.0 - t * t
-        step = (yi * t - ui) / (t + yi * dt)  # the derivative is > 0 for y > 0
-        yi = yi - step
+        # step = (y t - u) / (t + y (1 - t^2)), t = tanh(y) (the derivative is > 0 for y > 0)
+        np.tanh(yi, out=t)
+        np.multiply(t, t, out=dt)
+        np.subtract(1.0, dt, out=dt)
+        np.multiply(yi, dt, out=step)
+        step += t
+        np.divide(yi * t - ui, step, out=step)
+        yi -= step
         if np.all(np.abs(step) <= 1e-8 * yi):
             break
     y[inside] = yi
-    x[inside] = t - dt * step
+    dt *= step
+    t -= dt
+    x[inside] = t
     return y, x
 
 
