@@ -90,9 +90,9 @@ def time_block(prep, settings, values, fits: int) -> float:
     return (time.process_time() - t0) / fits
 
 
-def measure(repeat: int, fits: int) -> list[dict]:
+def measure(repeat: int, fits: int, files=None) -> list[dict]:
     rows = []
-    for name in FILES:
+    for name in files or FILES:
         prep = prepared(name)
         cases = {m: (ind.IndentationSettings(model=m), v) for m, v in MODELS.items()}
         first = {m: ind.fit_indentation(prep, s, values=v) for m, (s, v) in cases.items()}
@@ -189,8 +189,11 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, help="also write the rows as JSON here")
     ap.add_argument("--compare", type=Path, help="a --json file of an earlier run")
     ap.add_argument("--report", type=Path, default=REPORT)
+    ap.add_argument(
+        "--file", action="append", choices=sorted(FILES), help="only this file (repeatable)"
+    )
     args = ap.parse_args(argv)
-    rows = measure(args.repeat, args.fits)
+    rows = measure(args.repeat, args.fits, args.file)
     old = json.loads(args.compare.read_text()) if args.compare else None
     save_report(args.report, report(rows, args.repeat, args.fits, old))
     if args.json:
@@ -198,7 +201,10 @@ def main(argv=None) -> int:
 
         args.json.write_text(json.dumps({"commit": commit(), "rows": rows}, indent=1))
     for r in rows:
-        print(f"{r['file'][:40]:40s} {r['model']:15s} {r['ms_median']:8.2f} ms  E={r['E']:.3f}")
+        print(
+            f"{r['file'][:40]:40s} {r['model']:15s} {r['ms_median']:8.2f} "
+            f"[{r['ms_min']:.2f}] ms  E={r['E']:.3f} nfev={r['nfev']} profile={r['nfev_profile']}"
+        )
     return 0
 
 

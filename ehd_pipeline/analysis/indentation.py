@@ -73,6 +73,8 @@ DEFAULT_INDENTATION_MODEL = "hertz"
 MIN_POINTS = 10
 #: Points of the start profile (the data are thinned to at most this many).
 _PROFILE_POINTS = 800
+#: Trial contacts of the start profile's grid (evaluated coarse to fine).
+_GRID_POINTS = 97
 #: Elements (trial contacts x points) of one block of the profile's grid.
 _BLOCK = 16384
 _WEIGHTINGS = ("effective_variance", "uniform")
@@ -358,6 +360,12 @@ def _linear(g, y, w, extra=None):
     return coef / norm, float(r @ r)
 
 
+def _dot(a, b) -> float:
+    """sum(a * b) without BLAS (whose threads, woken for long vectors, cost more CPU time
+    than the sum)."""
+    return float(np.einsum("i,i->", a, b))
+
+
 class _Profile:
     """The weighted chi-square of ``F ~ E g(z - D) + b`` profiled over the contact ``z``
     (E >= 0 and b by linear least squares at each z).
@@ -377,9 +385,9 @@ class _Profile:
         self.D, self.F, self.w = D, F, w
         self.W = w * w
         self.sW = float(np.sum(self.W))
-        self.ybar = float(self.W @ F) / self.sW
+        self.ybar = _dot(self.W, F) / self.sW
         self.Wyc = self.W * (F - self.ybar)
-        self.syy = float((F - self.ybar) @ self.Wyc)
+        self.syy = _dot(F - self.ybar, self.Wyc)
         self.count = 0
 
     def coefficients(self, z):
@@ -394,14 +402,15 @@ class _Profile:
         zs = np.atleast_1d(z)
         if zs.size == 1:  # one contact: the residual itself (no cancellation)
             g = im.indentation_shape(self.shape, zs[0] - self.D, self.p1, self.sample)
-            gbar = float(g @ self.W) / self.sW
-            sgg = float(((g - gbar) ** 2) @ self.W)
-            sgy = float(g @ self.Wyc)
+            gbar = _dot(g, self.W) / self.sW
+            gc = g - gbar
+            sgg = _dot(gc * gc, self.W)
+            sgy = _dot(g, self.Wyc)
             E = sgy / sgg if sgg > 0 and sgy > 0 else 0.0
             b = self.ybar - E * gbar
             r = (self.F - E * g - b) * self.w
             coef = np.array([E, b])
-            chi = float(r @ r)
+            chi = _dot(r, r)
             return (coef, chi) if z.ndim == 0 else (coef[None, :], np.array([chi]))
         # a grid: chi2 = Syy - E Sgy at the optimum, in blocks of rows (the temporaries
         # stay in the cache)
@@ -413,10 +422,10 @@ class _Profile:
             G = im.indentation_shape(
                 self.shape, zs[i : i + rows, None] - self.D[None, :], self.p1, self.sample
             )
-            gb = (G @ self.W) / self.sW
+            gb = np.einsum("ij,j->i", G, self.W) / self.sW
             G -= gb[:, None]
-            sgg = (G * G) @ self.W
-            sy = G @ self.Wyc
+            sgg = np.einsum("ij,ij,j->i", G, G, self.W)
+            sy = np.einsum("ij,j->i", G, self.Wyc)
             with np.errstate(divide="ignore", invalid="ignore"):
                 E[i : i + rows] = np.where((sgg > 0) & (sy > 0), sy / sgg, 0.0)
             gbar[i : i + rows] = gb
@@ -435,17 +444,42 @@ class _Profile:
         return self.coefficients(z)[1]
 
 
+def _grid_minimum(prof, grid, stride=4):
+    """(index, chi2) of the grid's best trial contact, coarse to fine.
+
+    The chi-square is evaluated on every ``stride``-th point, then on the fine points
+    between the neighbours of the two best coarse points: the fine grid's minimum unless
+    a dip narrower than ``stride`` fine steps lies elsewhere below both (about a third of
+    the evaluations of the whole grid).
+    """
+    coarse = np.arange(0, grid.size, stride)
+    if coarse[-1] != grid.size - 1:
+        coarse = np.append(coarse, grid.size - 1)
+    _, chi_c = prof.coefficients(grid[coarse])
+    fine = set()
+    for kc in np.argsort(chi_c, kind="stable")[:2]:
+        lo_i = coarse[max(kc - 1, 0)]
+        hi_i = coarse[min(kc + 1, coarse.size - 1)]
+        fine.update(range(lo_i + 1, hi_i))
+    fine = np.array(sorted(fine - set(coarse.tolist())), int)
+    idx, chi = coarse, chi_c
+    if fine.size:
+        _, chi_f = prof.coefficients(grid[fine])
+        idx, chi = np.concatenate([coarse, fine]), np.concatenate([chi_c, chi_f])
+    best = np.lexsort((idx, chi))[0]  # the lowest chi2, the first point on a tie
+    return int(idx[best]), float(chi[best])
+
+
 def _profile(comp, sample, fixed, D, F, w, lo, hi):
     """Start values (E, b, zero offset[, W]) from the chi-square profiled over the contact:
-    a 97-point grid on [lo, hi], then a bounded scalar search between the neighbours of its
-    best point (to 1e-4 of that bracket: the start and the weights computed from it do not
+    the best point of a 97-point grid on [lo, hi] (:func:`_grid_minimum`), then a bounded
+    scalar search between its neighbours (to 1e-4 of that bracket: the start and the weights computed from it do not
     need more); (values, trial contacts evaluated)."""
     from scipy.optimize import minimize_scalar
 
     prof = _Profile(comp, sample, fixed, D, F, w)
-    grid = np.linspace(lo, hi, 97)
-    _, chi = prof.coefficients(grid)
-    k = int(np.argmin(chi))
+    grid = np.linspace(lo, hi, _GRID_POINTS)
+    k, chi_k = _grid_minimum(prof, grid)
     a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
     res = minimize_scalar(
         prof.chi2,
@@ -453,7 +487,7 @@ def _profile(comp, sample, fixed, D, F, w, lo, hi):
         method="bounded",
         options={"xatol": 1e-4 * (b - a) + 1e-15},
     )
-    z = float(res.x) if res.fun <= chi[k] else float(grid[k])
+    z = float(res.x) if res.fun <= chi_k else float(grid[k])
     coef, _ = prof.coefficients(z)
     out = {"youngs_modulus": float(coef[0]), "zero_offset": z, "baseline_offset": float(coef[-1])}
     if comp in im.ADHESIVE_MODELS:

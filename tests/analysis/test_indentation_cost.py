@@ -43,7 +43,8 @@ def test_lmfit_starts_at_its_optimum(spot3, model, values, weighting):
     )
     assert fit.status == "ok"
     assert fit.report.nfev <= 20  # 37-66 when the profile's least squares lost E (< 0.3.x)
-    assert fit.nfev_profile <= 2 * 97 + 60  # two grids and three bounded searches
+    # two grids coarse to fine (25 + up to 14 of 97 points each) and three bounded searches
+    assert fit.nfev_profile <= 2 * 39 + 45
     z = fit.report.value("zero_offset")
     assert abs(fit.start["zero_offset"] - z) < fit.report.stderr("zero_offset")
     e = fit.youngs_modulus
