@@ -150,7 +150,11 @@ def report(rows, repeat, fits, old=None) -> list[str]:
             f"## Against `{old.get('commit', 'the previous run')}`",
             "",
             "Differences of this run's values from the compared run's (same curves and "
-            "settings): speed-up = old CPU time / new (medians).",
+            "settings): speed-up = old CPU time / new (medians). Against a run before commit "
+            "9314618, the effective-variance values differ where the old start profile had "
+            "lost the modulus (its unscaled least squares: E ~ 0 at shallow contacts, so a "
+            "spurious start, and the weights computed there); with uniform weights they agree "
+            "to lmfit's convergence.",
             "",
             "| file | model | old ms | new ms | speed-up | dE [Pa] | d contact [nm] | "
             "d E stderr [%] | d contact stderr [%] | status |",
