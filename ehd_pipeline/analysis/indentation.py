@@ -15,9 +15,14 @@ preprocessing's contact (``zero_offset = 0``).
 
 How the fit starts (no start value needed): every elastic model is linear in E at a given
 contact, ``F = E g(c - tip) + b``; the weighted chi-square is profiled over the contact on a
-grid spanning the fitted points (E and b by linear least squares at each, E >= 0), refined
-by a bounded scalar search, and the best (E, b, c) start the lmfit fit (which gives the
-covariance). The adhesive ``dmt`` is linear in (E, W, b) too; ``jkr`` starts from DMT.
+97-point grid spanning the fitted points (E and b by weighted linear least squares at each,
+E >= 0: closed-form centred sums, the whole grid as one array operation), refined by a
+bounded scalar search; with effective-variance weights the profile is repeated with the
+weights at that start, on a grid of +-10 % of the range around it. The best (E, b, c) is the
+``start`` (the weights are computed there). The lmfit fit (which gives the covariance)
+starts from the minimum of the same profile on every fitted point with the fit's own
+weights, searched next to the start: its objective's minimum, so lmfit needs only a few
+evaluations. The adhesive ``dmt`` is linear in (E, W, b) too; ``jkr`` starts from DMT.
 
 Weights: the deflection noise sigma (the baseline stage's white-noise level) enters the
 force and, through the tip position (tip = height + F / k), the depth: the residual noise
@@ -68,6 +73,10 @@ DEFAULT_INDENTATION_MODEL = "hertz"
 MIN_POINTS = 10
 #: Points of the start profile (the data are thinned to at most this many).
 _PROFILE_POINTS = 800
+#: Trial contacts of the start profile's grid (evaluated coarse to fine).
+_GRID_POINTS = 97
+#: Elements (trial contacts x points) of one block of the profile's grid.
+_BLOCK = 16384
 _WEIGHTINGS = ("effective_variance", "uniform")
 _CONTACTS = ("fit", "fixed")
 
@@ -190,9 +199,10 @@ class IndentationFit:
         segment (``curve_separation``, ``curve_force``) for plots.
     notes : tuple of str
     start : mapping of str to float
-        The start values found by the profile (SI).
+        The start values found by the profile (SI); the weights are computed there.
     nfev_profile : int
-        Model evaluations of the start profile.
+        Trial contacts of the start profile (each an evaluation of the model on the
+        profiled points; a grid counts its points), the search for lmfit's start included.
     """
 
     report: Any
@@ -327,67 +337,188 @@ def _linear(g, y, w, extra=None):
     """Weighted least squares y ~ E g (+ c extra) + b with E >= 0 (and the extra's
     coefficient >= 0 when given); (coefficients, chi2).
 
-    The columns are scaled to unit norm before the solve: the shape g of a modulus of
-    1 Pa is ~1e-14 N next to the offset's column of ones, which lstsq's default rcond
-    would otherwise drop as rank-deficient (E = 0 at every contact: a 20 nm tip on a
-    kPa gel)."""
+    The columns are scaled to unit norm before the solve: g [N/Pa] is ~1e-13 of the offset
+    column, which ``lstsq``'s default singular-value cutoff (eps x rows) would otherwise
+    take for rank deficiency (returning E ~ 0 at every contact where the indentation is
+    shallow).
+    """
     cols = [g, np.ones_like(g)] if extra is None else [g, extra, np.ones_like(g)]
     X = np.column_stack(cols) * w[:, None]
+    norm = np.sqrt(np.einsum("ij,ij->j", X, X))
+    norm[norm == 0] = 1.0
+    Xs = X / norm
     yw = y * w
-    scale = np.linalg.norm(X, axis=0)
-    scale[~(scale > 0)] = 1.0
-    Xs = X / scale
-
-    def solve(keep):
-        sub, *_ = np.linalg.lstsq(Xs[:, keep], yw, rcond=None)
-        out = np.zeros(len(cols))
-        out[keep] = sub / scale[keep]
-        return out
-
-    coef = solve(list(range(len(cols))))
+    coef, *_ = np.linalg.lstsq(Xs, yw, rcond=None)
     if coef[0] < 0 or (extra is not None and coef[1] < 0):
         keep = [len(cols) - 1] + ([1] if extra is not None and coef[1] >= 0 else [])
         if extra is not None and coef[0] >= 0:
             keep = [0, len(cols) - 1]
-        coef = solve(keep)
-    r = yw - X @ coef
-    return coef, float(r @ r)
+        sub, *_ = np.linalg.lstsq(Xs[:, keep], yw, rcond=None)
+        coef = np.zeros(len(cols))
+        coef[keep] = sub
+    r = yw - Xs @ coef
+    return coef / norm, float(r @ r)
+
+
+def _dot(a, b) -> float:
+    """sum(a * b) without BLAS (whose threads, woken for long vectors, cost more CPU time
+    than the sum)."""
+    return float(np.einsum("i,i->", a, b))
+
+
+class _Profile:
+    """The weighted chi-square of ``F ~ E g(z - D) + b`` profiled over the contact ``z``
+    (E >= 0 and b by linear least squares at each z).
+
+    Without adhesion the two-column least squares has a closed form (centred sums), so a
+    whole grid of trial contacts is one array operation; the adhesive models (a third
+    column, -2 pi R in contact, with its own sign constraint) go through :func:`_linear`
+    point by point. ``count`` is the number of trial contacts evaluated.
+    """
+
+    def __init__(self, comp, sample, fixed, D, F, w):
+        self.shape = "hertz" if comp in im.ADHESIVE_MODELS else comp
+        self.adhesive = comp in im.ADHESIVE_MODELS
+        self.sample = sample
+        self.p1 = dict(fixed, youngs_modulus=1.0, work_of_adhesion=0.0)
+        self.radius = fixed.get("radius")
+        self.D, self.F, self.w = D, F, w
+        self.W = w * w
+        self.sW = float(np.sum(self.W))
+        self.ybar = _dot(self.W, F) / self.sW
+        self.Wyc = self.W * (F - self.ybar)
+        self.syy = _dot(F - self.ybar, self.Wyc)
+        self.count = 0
+
+    def coefficients(self, z):
+        """(E, b) (or (E, W, b)) at the contacts ``z`` (scalar or 1-d) and their chi2."""
+        z = np.asarray(z, float)
+        self.count += z.size
+        if self.adhesive:
+            out = [self._adhesive(float(zi)) for zi in np.atleast_1d(z)]
+            coef = np.array([c for c, _ in out])
+            chi = np.array([c for _, c in out])
+            return (coef[0], float(chi[0])) if z.ndim == 0 else (coef, chi)
+        zs = np.atleast_1d(z)
+        if zs.size == 1:  # one contact: the residual itself (no cancellation)
+            g = im.indentation_shape(self.shape, zs[0] - self.D, self.p1, self.sample)
+            gbar = _dot(g, self.W) / self.sW
+            gc = g - gbar
+            sgg = _dot(gc * gc, self.W)
+            sgy = _dot(g, self.Wyc)
+            E = sgy / sgg if sgg > 0 and sgy > 0 else 0.0
+            b = self.ybar - E * gbar
+            r = (self.F - E * g - b) * self.w
+            coef = np.array([E, b])
+            chi = _dot(r, r)
+            return (coef, chi) if z.ndim == 0 else (coef[None, :], np.array([chi]))
+        # a grid: chi2 = Syy - E Sgy at the optimum, in blocks of rows (the temporaries
+        # stay in the cache)
+        E = np.zeros(zs.size)
+        gbar = np.zeros(zs.size)
+        sgy = np.zeros(zs.size)
+        rows = max(1, _BLOCK // max(self.D.size, 1))
+        for i in range(0, zs.size, rows):
+            G = im.indentation_shape(
+                self.shape, zs[i : i + rows, None] - self.D[None, :], self.p1, self.sample
+            )
+            gb = np.einsum("ij,j->i", G, self.W) / self.sW
+            G -= gb[:, None]
+            sgg = np.einsum("ij,ij,j->i", G, G, self.W)
+            sy = np.einsum("ij,j->i", G, self.Wyc)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                E[i : i + rows] = np.where((sgg > 0) & (sy > 0), sy / sgg, 0.0)
+            gbar[i : i + rows] = gb
+            sgy[i : i + rows] = sy
+        b = self.ybar - E * gbar
+        chi = self.syy - E * sgy
+        return np.column_stack([E, b]), chi
+
+    def _adhesive(self, z):
+        depth = z - self.D
+        g = im.indentation_shape(self.shape, depth, self.p1, self.sample)
+        extra = np.where(depth >= 0, -2.0 * np.pi * self.radius, 0.0)
+        return _linear(g, self.F, self.w, extra)
+
+    def chi2(self, z):
+        return self.coefficients(z)[1]
+
+
+def _grid_minimum(prof, grid, stride=4):
+    """(index, chi2) of the grid's best trial contact, coarse to fine.
+
+    The chi-square is evaluated on every ``stride``-th point, then on the fine points
+    between the neighbours of the two best coarse points: the fine grid's minimum unless
+    a dip narrower than ``stride`` fine steps lies elsewhere below both (about a third of
+    the evaluations of the whole grid).
+    """
+    coarse = np.arange(0, grid.size, stride)
+    if coarse[-1] != grid.size - 1:
+        coarse = np.append(coarse, grid.size - 1)
+    _, chi_c = prof.coefficients(grid[coarse])
+    fine = set()
+    for kc in np.argsort(chi_c, kind="stable")[:2]:
+        lo_i = coarse[max(kc - 1, 0)]
+        hi_i = coarse[min(kc + 1, coarse.size - 1)]
+        fine.update(range(lo_i + 1, hi_i))
+    fine = np.array(sorted(fine - set(coarse.tolist())), int)
+    idx, chi = coarse, chi_c
+    if fine.size:
+        _, chi_f = prof.coefficients(grid[fine])
+        idx, chi = np.concatenate([coarse, fine]), np.concatenate([chi_c, chi_f])
+    best = np.lexsort((idx, chi))[0]  # the lowest chi2, the first point on a tie
+    return int(idx[best]), float(chi[best])
 
 
 def _profile(comp, sample, fixed, D, F, w, lo, hi):
-    """Start values (E, b, zero offset[, W]) from the chi-square profiled over the contact."""
+    """Start values (E, b, zero offset[, W]) from the chi-square profiled over the contact:
+    the best point of a 97-point grid on [lo, hi] (:func:`_grid_minimum`), then a bounded
+    scalar search between its neighbours (to 1e-4 of that bracket: the start and the weights computed from it do not
+    need more); (values, trial contacts evaluated)."""
     from scipy.optimize import minimize_scalar
 
-    p1 = dict(fixed, youngs_modulus=1.0, work_of_adhesion=0.0)
-    shape = "hertz" if comp in im.ADHESIVE_MODELS else comp
-    radius = fixed.get("radius")
-    count = [0]
-
-    def at(z):
-        count[0] += 1
-        depth = z - D
-        g = im.indentation_shape(shape, depth, p1, sample)
-        extra = None
-        if comp in im.ADHESIVE_MODELS:  # DMT: - 2 pi R W in contact
-            extra = np.where(depth >= 0, -2.0 * np.pi * radius, 0.0)
-        return _linear(g, F, w, extra)
-
-    grid = np.linspace(lo, hi, 97)
-    chi = np.array([at(z)[1] for z in grid])
-    k = int(np.argmin(chi))
+    prof = _Profile(comp, sample, fixed, D, F, w)
+    grid = np.linspace(lo, hi, _GRID_POINTS)
+    k, chi_k = _grid_minimum(prof, grid)
     a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
     res = minimize_scalar(
-        lambda z: at(z)[1],
+        prof.chi2,
         bounds=(a, b),
         method="bounded",
-        options={"xatol": 1e-12 * max(abs(hi - lo), 1e-9) + 1e-13},
+        options={"xatol": 1e-4 * (b - a) + 1e-15},
     )
-    z = float(res.x) if res.fun <= chi[k] else float(grid[k])
-    coef, _ = at(z)
+    z = float(res.x) if res.fun <= chi_k else float(grid[k])
+    coef, _ = prof.coefficients(z)
     out = {"youngs_modulus": float(coef[0]), "zero_offset": z, "baseline_offset": float(coef[-1])}
     if comp in im.ADHESIVE_MODELS:
         out["work_of_adhesion"] = float(coef[1])
-    return out, count[0]
+    return out, prof.count
+
+
+def _polish(comp, sample, fixed, D, F, w, start, step, lo, hi):
+    """The start of the lmfit fit: the minimum of the chi-square profiled over the contact
+    on every fitted point with the fit's weights ``w`` (1 / sigma), searched within
+    ``step`` of the profile's contact (bounded to [lo, hi]); (values, trial contacts).
+
+    The weights themselves come from the profile's start (they are not recomputed), so
+    the fit is unchanged: only its starting point moves to (nearly) its optimum.
+    """
+    from scipy.optimize import minimize_scalar
+
+    prof = _Profile(comp, sample, fixed, D, F, w)
+    z0 = float(start["zero_offset"])
+    a, b = max(lo, z0 - step), min(hi, z0 + step)
+    res = minimize_scalar(
+        prof.chi2, bounds=(a, b), method="bounded", options={"xatol": 1e-6 * (b - a)}
+    )
+    coef, chi = prof.coefficients(float(res.x))
+    if not (coef[0] > 0 and chi <= prof.chi2(z0)):
+        return start, prof.count
+    return {
+        "youngs_modulus": float(coef[0]),
+        "zero_offset": float(res.x),
+        "baseline_offset": float(coef[-1]),
+    }, prof.count
 
 
 def _stiffness(comp, sample, params, depth):
@@ -603,8 +734,17 @@ def fit_indentation(
         fx["zero_offset"] = 0.0
         bounds.pop("zero_offset")
     vals = {k: v for k, v in start.items() if k in fm.param_names and k not in fx}
-    # the scales of the minimiser: the start's magnitudes (a 1 kPa gel and a 1 GPa polymer
-    # both near 1)
+    if (
+        st.contact == "fit"
+        and comp not in im.ADHESIVE_MODELS
+        and set(fm.param_names) - set(fixed) == {"youngs_modulus", "zero_offset", "baseline_offset"}
+        and "youngs_modulus" not in values
+    ):
+        # lmfit's objective is the profile's on all points with the weights 1 / sig: its
+        # minimum, near the start, is where lmfit starts (it then needs a few evaluations)
+        step = (hi - lo) / 96 * (0.2 if st.weighting == "effective_variance" else 1.0)
+        vals, n3 = _polish(comp, st.sample, fixed, D, F, 1.0 / sig, vals, step, lo, hi)
+        nprof += n3
     report = _fit(fm, F, D, vals, fx, free, bounds, sig, st.max_nfev)
     notes = []
     zfit = float(report.value("zero_offset"))
