@@ -227,9 +227,10 @@ class IndentationFit:
     def youngs_modulus(self) -> float:
         return self.report.value("youngs_modulus")
 
-    def to_record(self, name: str, measurements=(0,), extra_settings=None):
+    def to_record(self, name: str, measurements=(0,), extra_settings=None, stages=()):
         """An :class:`~ehd_pipeline.io.results.AnalysisRecord` (parameters with their
-        roles, the contact point as a derived value, arrays, settings, statistics)."""
+        roles, the contact point as a derived value, arrays, settings, statistics;
+        ``stages``: the preprocessing stages, as the record lists them)."""
         from ..io.results import AnalysisRecord, Parameter
 
         rep = self.report
@@ -269,6 +270,7 @@ class IndentationFit:
             },
             status=status,
             message=message,
+            stages=list(stages),
             measurements=tuple(measurements),
         )
 

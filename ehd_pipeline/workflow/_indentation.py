@@ -119,29 +119,22 @@ def fit_curves(exp, run, model, prepared, log, *, indices=None, choice=None) -> 
             }
         else:
             extra["model_choice"] = {"by": "analysis.models", "reason": "named by the run"}
-        if prep is None:
+        failure = "the curve could not be preprocessed" if prep is None else ""
+        if prep is not None:
+            try:
+                fit = ind.fit_indentation(prep, st, values=values, free=free, where=where)
+            except ConfigError:
+                raise
+            except EhdError as exc:
+                failure = str(exc)
+        if failure:
             records.append(
                 AnalysisRecord(
                     name,
                     status="failed",
                     settings={"model": model, **extra},
                     measurements=(i,),
-                    message="the curve could not be preprocessed",
-                )
-            )
-            continue
-        try:
-            fit = ind.fit_indentation(prep, st, values=values, free=free, where=where)
-        except ConfigError:
-            raise
-        except EhdError as exc:
-            records.append(
-                AnalysisRecord(
-                    name,
-                    status="failed",
-                    settings={"model": model, **extra},
-                    measurements=(i,),
-                    message=str(exc),
+                    message=failure,
                 )
             )
             continue
@@ -149,11 +142,8 @@ def fit_curves(exp, run, model, prepared, log, *, indices=None, choice=None) -> 
             name,
             measurements=(i,),
             extra_settings=extra,
+            stages=[{"stage": s.name, "options": dict(s.options)} for s in prep.stages],
         )
-        stages = [{"stage": s.name, "options": dict(s.options)} for s in prep.stages]
-        import dataclasses
-
-        rec = dataclasses.replace(rec, stages=stages)
         e = fit.report.value("youngs_modulus")
         log(
             f"{model} fit of curve {i + 1}/{len(prepared)}: E = {e:.4g} Pa, "

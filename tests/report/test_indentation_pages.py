@@ -23,25 +23,9 @@ from ehd_pipeline.io.results import AnalysisRecord, read_results, write_results
 from ehd_pipeline.report.indentation import indentation_fit_figure
 from ehd_pipeline.report.maps import map_figure
 from ehd_pipeline.report.pdf import PDF_RC, build_report, report_sections
+from ehd_pipeline.workflow._map import STATUS_CODES
 
 K, R, E_TRUE, NU = 0.05, 5e-6, 1e4, 0.5
-STATUS_CODES = [
-    "ok",
-    "at_physical_bound",
-    "failed",
-    "preprocessing_failed",
-    "time_limit",
-    "no_convergence",
-    "singular_covariance",
-    "at_bounds",
-    "stopped_at_cap",
-    "not_fitted",
-    "compliant_sample",
-    "too_few_points",
-    "no_signal",
-    "drainage_mismatch",
-    "no_indentation",
-]
 #: a long message, as the map screen writes it (one curve per status with its reason)
 MESSAGE = (
     "9 of 12 curves fitted; preprocessing_failed: e.g. curve 3: the contact stage found no "
